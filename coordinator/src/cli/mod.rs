@@ -1,0 +1,57 @@
+//! The `flapfarm` command line: the [`Cli`] definition and dispatch to one module per
+//! subcommand. Each subcommand module has an `Args` (clap) and a `run(args)` returning
+//! the process exit code; errors are reported by `main` as one sentence with exit code 2.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+pub mod optimize;
+pub mod query;
+pub mod sim;
+pub mod wing;
+
+/// flapfarm: evolve flapping-wing morphologies in simulation, measure them on a force
+/// rig, and study the gap between the two.
+#[derive(Debug, Parser)]
+#[command(name = "flapfarm", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Simulate one wing (JSON) or many (JSONL, one result line each).
+    Sim(sim::Args),
+    /// Wing utilities: express a genotype, write a build sheet.
+    #[command(subcommand)]
+    Wing(wing::Command),
+    /// Run NSGA-II on a built-in test problem in-process.
+    Optimize(optimize::Args),
+    /// Run a read-only SQL query against the store.
+    Query(query::Args),
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Sim(a) => sim::run(a),
+        Command::Wing(c) => wing::run(c),
+        Command::Optimize(a) => optimize::run(a),
+        Command::Query(a) => query::run(a),
+    }
+}
+
+/// Logs go to stderr, filtered by `RUST_LOG` (default `warn`), so stdout stays clean for
+/// `--json` output.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}

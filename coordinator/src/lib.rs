@@ -1,0 +1,15 @@
+//! # coordinator — flapfarm's coordinator library
+//!
+//! | module | what it is for |
+//! | --- | --- |
+//! | [`nsga`] | the NSGA-II engine (ask/tell by generation), quality indicators, test problems; no I/O |
+//! | [`store`] | the results store over SQLite and PostgreSQL (sqlx), one API for both |
+//! | [`cli`] | the `flapfarm` command line, one module per subcommand |
+//! | [`error`] | the crate's one error type |
+
+pub mod cli;
+pub mod error;
+pub mod nsga;
+pub mod store;
+
+pub use error::{Error, Result};

@@ -1,0 +1,1 @@
+//! (to be written: see lib.rs for what this module is for)
