@@ -2,11 +2,13 @@
 //!
 //! | module | what it is for |
 //! | --- | --- |
+//! | [`campaign`] | campaign configs, genotype evaluation, the resumable in-process run loop |
 //! | [`nsga`] | the NSGA-II engine (ask/tell by generation), quality indicators, test problems; no I/O |
 //! | [`store`] | the results store over SQLite and PostgreSQL (sqlx), one API for both |
 //! | [`cli`] | the `flapfarm` command line, one module per subcommand |
 //! | [`error`] | the crate's one error type |
 
+pub mod campaign;
 pub mod cli;
 pub mod error;
 pub mod nsga;

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 pub mod optimize;
 pub mod query;
+pub mod run;
 pub mod sim;
 pub mod wing;
 
@@ -24,6 +25,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Run (or resume) a campaign to the end on this machine, results in the store.
+    Run(run::Args),
     /// Simulate one wing (JSON) or many (JSONL, one result line each).
     Sim(sim::Args),
     /// Wing utilities: express a genotype, write a build sheet.
@@ -38,6 +41,7 @@ pub enum Command {
 /// Run a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Run(a) => run::run(a),
         Command::Sim(a) => sim::run(a),
         Command::Wing(c) => wing::run(c),
         Command::Optimize(a) => optimize::run(a),

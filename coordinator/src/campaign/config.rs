@@ -1,0 +1,282 @@
+//! The campaign config: what a user writes in `CAMPAIGN.toml` (documented field by field
+//! in `docs/campaign.md`), parsed with unknown keys refused and validated as a whole
+//! before anything runs, so a bad config is an error naming its field, never a failed run.
+
+use serde::{Deserialize, Serialize};
+use wing::morphospace::Morphospace;
+use wing::sim::{EngineKind, SimOptions};
+
+use crate::nsga::{self, Sense, TestProblem};
+use crate::{Error, Result};
+
+/// A whole campaign.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CampaignConfig {
+    /// Human name of the campaign; non-empty, at most 200 characters.
+    pub name: String,
+    /// Seed of every random stream of the run. Default 0.
+    #[serde(default)]
+    pub seed: u64,
+    /// What is optimised.
+    pub problem: ProblemConfig,
+    /// NSGA-II settings (population, generations, operators). Defaults: pymoo's.
+    #[serde(default)]
+    pub nsga: nsga::Config,
+    /// Run limits. Defaults: see [`Limits`].
+    #[serde(default)]
+    pub limits: Limits,
+}
+
+/// The problem a campaign optimises.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ProblemConfig {
+    /// Evolve wings: genotype → wing → simulation → objectives.
+    Wing(WingProblem),
+    /// A built-in test problem (ZDT1–4, ZDT6, DTLZ2), to measure the machinery without
+    /// physics.
+    Test {
+        /// Problem name: `zdt1`, `zdt2`, `zdt3`, `zdt4`, `zdt6` or `dtlz2`.
+        name: String,
+    },
+}
+
+/// One objective of a wing campaign.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WingObjective {
+    /// Maximise the mean lift per cycle, N.
+    Lift,
+    /// Minimise the mean drive power, W.
+    Power,
+    /// Minimise the peak drive torque, N·m.
+    PeakTorque,
+}
+
+impl WingObjective {
+    /// Whether larger or smaller is better.
+    pub fn sense(self) -> Sense {
+        match self {
+            WingObjective::Lift => Sense::Maximize,
+            WingObjective::Power | WingObjective::PeakTorque => Sense::Minimize,
+        }
+    }
+
+    /// Column-style name with unit.
+    pub fn name(self) -> &'static str {
+        match self {
+            WingObjective::Lift => "mean_lift_n",
+            WingObjective::Power => "mean_power_w",
+            WingObjective::PeakTorque => "peak_torque_nm",
+        }
+    }
+
+    /// The objective's value in a simulation result.
+    pub fn value(self, r: &wing::sim::SimResult) -> f64 {
+        match self {
+            WingObjective::Lift => r.mean_lift_n,
+            WingObjective::Power => r.mean_power_w,
+            WingObjective::PeakTorque => r.peak_torque_nm,
+        }
+    }
+
+    /// Default hypervolume reference value: 0 N of lift (only lifting designs count),
+    /// 1 W of power, 0.1 N·m of torque (well beyond the morphospace's designs at 5 Hz).
+    pub fn default_reference(self) -> f64 {
+        match self {
+            WingObjective::Lift => 0.0,
+            WingObjective::Power => 1.0,
+            WingObjective::PeakTorque => 0.1,
+        }
+    }
+}
+
+fn default_objectives() -> Vec<WingObjective> {
+    vec![WingObjective::Lift, WingObjective::Power]
+}
+
+/// A wing campaign.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WingProblem {
+    /// Bounds of the genotype. Default: [`Morphospace::default`].
+    #[serde(default)]
+    pub morphospace: Morphospace,
+    /// Simulation engine: `"chain"` (fast, default) or `"rapier"` (reference).
+    #[serde(default)]
+    pub engine: EngineKind,
+    /// Simulation options: stroke (default 5 Hz sinusoid, ±40°), time step, warm-up and
+    /// measured cycles. Default: [`SimOptions::default`].
+    #[serde(default)]
+    pub sim: SimOptions,
+    /// Objectives, 2 or 3 of `lift`, `power`, `peak_torque`, no repeats.
+    /// Default `["lift", "power"]`.
+    #[serde(default = "default_objectives")]
+    pub objectives: Vec<WingObjective>,
+    /// Hypervolume reference point, one value per objective in the objectives' units
+    /// and senses. Default: each objective's [`WingObjective::default_reference`].
+    #[serde(default)]
+    pub hypervolume_reference: Option<Vec<f64>>,
+}
+
+/// Limits of a run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest population accepted, >= 4. Default 10 000.
+    pub max_population: usize,
+    /// Largest number of generations accepted. Default 100 000.
+    pub max_generations: u64,
+    /// Largest total evaluations (population × generations). Default 10 000 000.
+    pub max_evaluations: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_population: 10_000,
+            max_generations: 100_000,
+            max_evaluations: 10_000_000,
+        }
+    }
+}
+
+impl CampaignConfig {
+    /// Parse a TOML config and validate it.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        let config: CampaignConfig = toml::from_str(text).map_err(|e| {
+            Error::invalid("campaign config", e.to_string().trim_end().to_string())
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Check every part; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if self.name.trim().is_empty() || self.name.len() > 200 {
+            return Err(Error::invalid("name", "must be 1 to 200 characters"));
+        }
+        if self.seed > i64::MAX as u64 {
+            return Err(Error::invalid("seed", format!("must be at most {}", i64::MAX)));
+        }
+        self.nsga.validate()?;
+        let l = &self.limits;
+        if self.nsga.population_size > l.max_population {
+            return Err(Error::invalid(
+                "nsga.population_size",
+                format!("{} exceeds limits.max_population {}", self.nsga.population_size, l.max_population),
+            ));
+        }
+        if self.nsga.generations > l.max_generations {
+            return Err(Error::invalid(
+                "nsga.generations",
+                format!("{} exceeds limits.max_generations {}", self.nsga.generations, l.max_generations),
+            ));
+        }
+        let evals = (self.nsga.population_size as u64).saturating_mul(self.nsga.generations);
+        if evals > l.max_evaluations {
+            return Err(Error::invalid(
+                "nsga",
+                format!("population × generations = {evals} exceeds limits.max_evaluations {}", l.max_evaluations),
+            ));
+        }
+        match &self.problem {
+            ProblemConfig::Test { name } => {
+                name.parse::<TestProblem>()
+                    .map_err(|e| Error::invalid("problem.name", e.to_string()))?;
+            }
+            ProblemConfig::Wing(w) => w.validate()?,
+        }
+        Ok(())
+    }
+}
+
+impl WingProblem {
+    /// Check the morphospace, the simulation options and the objectives.
+    pub fn validate(&self) -> Result<()> {
+        self.morphospace
+            .validate()
+            .map_err(|e| Error::invalid("problem.morphospace", e.to_string()))?;
+        self.sim
+            .validate()
+            .map_err(|e| Error::invalid("problem.sim", e.to_string()))?;
+        if !(2..=3).contains(&self.objectives.len()) {
+            return Err(Error::invalid(
+                "problem.objectives",
+                format!("needs 2 or 3 objectives, got {}", self.objectives.len()),
+            ));
+        }
+        for (i, o) in self.objectives.iter().enumerate() {
+            if self.objectives[..i].contains(o) {
+                return Err(Error::invalid(
+                    "problem.objectives",
+                    format!("{} is listed twice", o.name()),
+                ));
+            }
+        }
+        if let Some(r) = &self.hypervolume_reference {
+            if r.len() != self.objectives.len() || r.iter().any(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    "problem.hypervolume_reference",
+                    format!("needs {} finite values, one per objective", self.objectives.len()),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The hypervolume reference point in the objectives' senses.
+    pub fn reference_point(&self) -> Vec<f64> {
+        self.hypervolume_reference
+            .clone()
+            .unwrap_or_else(|| self.objectives.iter().map(|o| o.default_reference()).collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+name = "t"
+seed = 3
+[problem]
+type = "wing"
+objectives = ["lift", "peak_torque"]
+[nsga]
+population_size = 8
+generations = 2
+"#;
+
+    #[test]
+    fn parses_minimal_and_defaults() {
+        let c = CampaignConfig::from_toml(MINIMAL).expect("valid");
+        let ProblemConfig::Wing(w) = &c.problem else {
+            panic!("wing problem expected")
+        };
+        assert_eq!(w.objectives, vec![WingObjective::Lift, WingObjective::PeakTorque]);
+        assert_eq!(w.engine, EngineKind::Chain);
+        assert_eq!(w.reference_point(), vec![0.0, 0.1]);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_field() {
+        let e = CampaignConfig::from_toml(&MINIMAL.replace("seed = 3", "seed = 3\ncolour = 1"))
+            .expect_err("unknown key")
+            .to_string();
+        assert!(e.contains("colour"), "{e}");
+        let e = CampaignConfig::from_toml(&MINIMAL.replace("\"peak_torque\"", "\"lift\""))
+            .expect_err("repeat")
+            .to_string();
+        assert!(e.contains("problem.objectives"), "{e}");
+        let e = CampaignConfig::from_toml("name = \"x\"\n[problem]\ntype = \"test\"\nname = \"zdt9\"")
+            .expect_err("unknown problem")
+            .to_string();
+        assert!(e.contains("problem.name"), "{e}");
+        let e = CampaignConfig::from_toml(&MINIMAL.replace("population_size = 8", "population_size = 20000"))
+            .expect_err("limit")
+            .to_string();
+        assert!(e.contains("population_size"), "{e}");
+    }
+}
