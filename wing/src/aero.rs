@@ -1,1 +1,325 @@
-//! (to be written: see lib.rs for what this module is for)
+//! Quasi-steady blade-element aerodynamics (Sane & Dickinson 2002), shared by every engine.
+//!
+//! Each blade is a flat rectangular plate with its spar (pitch axis) at `x̂0` chords behind
+//! the leading edge. Per spanwise element at distance `s` along the spar the model takes
+//! the air velocity relative to the spar point, drops its spanwise component (U), and
+//! forms, with α the angle between U and the chord line folded into [0, 90°]:
+//!
+//! * **translational lift and drag**, ½ρc|U|²C_L(α) perpendicular to U and ½ρc|U|²C_D(α)
+//!   along U, with the robofly fits (Sane & Dickinson 2001/2002, α in degrees)
+//!   C_L = 0.225 + 1.58 sin(2.13α − 7.20°), C_D = 1.92 − 1.55 cos(2.04α − 9.82°). The
+//!   lift points to the side the flow pushes the plate (geometry gives the sign); at
+//!   exactly α = 0° or 90° that side is undefined and the lift is zero (the fit's
+//!   C_L(90°) = 0.101 is a curve-fit artefact; by symmetry a plate broadside to the flow
+//!   makes no lift). This is what makes a rigid vertical plate (CD-A) lift-free.
+//! * **rotational circulation**, F_rot = C_rot ρ ω_p c² |U| normal to the plate, with
+//!   C_rot = π(0.75 − x̂0) and ω_p the blade's angular velocity about its own span. We take
+//!   **ρ**, not ½ρ (Sane & Dickinson 2002 eq. 7 write ρ; Whitney & Wood 2010 also use ρ).
+//!   Its sign is that of the Kutta–Joukowski force ρ U × Γ with Γ along ω_p (pitching up
+//!   adds to the lift).
+//! * **added mass**, dF_a = −(π/4)ρc²(n̂·a) dr normal to the plate, a the acceleration of
+//!   the mid-chord point. It is proportional to acceleration, so it is not computed here:
+//!   an engine treats it as a (rank-one) inertia, see [`added_mass_per_span_kg_per_m`].
+//! * **centre of pressure** x_cp/c = 0.82 α/π + 0.05 (α in rad) behind the edge that
+//!   faces the flow (the spar-side leading edge in normal flapping). Translational and
+//!   rotational forces act there; this offset from the spar is what twists a passive wing.
+//!
+//! Left out on purpose, as in the paper: wake capture. Rotational damping (flappy's
+//! M_rd) is not used: the rotational and translational terms already damp pitching.
+//!
+//! **Spanwise integration**: two-point Gauss–Legendre per blade. The air velocity is linear
+//! along a rigid blade, so for a blade at constant α the integrand |U|²·(lever arm) is at
+//! most cubic in s and the two-point rule is exact (it reproduces the r̂₂ moment of a
+//! revolving rectangle exactly); where α varies along a blade it is an O(L⁴) rule.
+//! The same two points carry the added mass (half each), so its first and second
+//! spanwise moments are exact.
+//!
+//! All vectors are world-frame `[f64; 3]`, SI units.
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+use crate::error::{Error, Result};
+use crate::model::Blade;
+
+/// Default air density, kg/m³ (ISA sea level, 15 °C).
+pub const DEFAULT_AIR_DENSITY_KG_PER_M3: f64 = 1.225;
+
+/// Aerodynamic model parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AeroParams {
+    /// Air density ρ in kg/m³, in [0, 10]; 0 turns aerodynamics off. Default 1.225.
+    pub air_density_kg_per_m3: f64,
+    /// Include the rotational-circulation force. Default true.
+    pub rotational: bool,
+    /// Include the added-mass force. Default true.
+    pub added_mass: bool,
+}
+
+impl Default for AeroParams {
+    fn default() -> Self {
+        AeroParams {
+            air_density_kg_per_m3: DEFAULT_AIR_DENSITY_KG_PER_M3,
+            rotational: true,
+            added_mass: true,
+        }
+    }
+}
+
+impl AeroParams {
+    /// Check the documented ranges.
+    pub fn validate(&self) -> Result<()> {
+        let r = self.air_density_kg_per_m3;
+        if r.is_finite() && (0.0..=10.0).contains(&r) {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                "aero.air_density_kg_per_m3",
+                format!("{r} is outside [0, 10]"),
+            ))
+        }
+    }
+}
+
+/// Translational lift coefficient (robofly fit) at α in radians, folded into [0, π/2].
+pub fn lift_coefficient(alpha_rad: f64) -> f64 {
+    let a = alpha_rad.to_degrees();
+    0.225 + 1.58 * (2.13 * a - 7.20).to_radians().sin()
+}
+
+/// Translational drag coefficient (robofly fit) at α in radians, folded into [0, π/2].
+pub fn drag_coefficient(alpha_rad: f64) -> f64 {
+    let a = alpha_rad.to_degrees();
+    1.92 - 1.55 * (2.04 * a - 9.82).to_radians().cos()
+}
+
+/// Chordwise centre of pressure from the edge facing the flow, in chords: 0.82 α/π + 0.05.
+pub fn centre_of_pressure_chords(alpha_rad: f64) -> f64 {
+    0.82 * alpha_rad / PI + 0.05
+}
+
+/// Rotational-circulation coefficient C_rot = π(0.75 − x̂0) for a pitch axis at x̂0 chords.
+pub fn rotational_coefficient(pitch_axis_chords: f64) -> f64 {
+    PI * (0.75 - pitch_axis_chords)
+}
+
+/// Added mass per unit span of a flat plate of chord `chord_m`: (π/4)ρc², kg/m.
+pub fn added_mass_per_span_kg_per_m(params: &AeroParams, chord_m: f64) -> f64 {
+    if params.added_mass {
+        PI / 4.0 * params.air_density_kg_per_m3 * chord_m * chord_m
+    } else {
+        0.0
+    }
+}
+
+/// The two Gauss–Legendre stations along a blade of span `span_m`, metres from its
+/// inboard edge, each carrying weight `span_m / 2`.
+pub fn gauss_stations_m(span_m: f64) -> [f64; 2] {
+    let d = 0.5 / 3f64.sqrt();
+    [span_m * (0.5 - d), span_m * (0.5 + d)]
+}
+
+/// The pose and velocity of one blade, world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BladeKinematics {
+    /// Spar point at the blade's inboard edge, m.
+    pub origin_m: [f64; 3],
+    /// Unit span axis (along the spar, outboard).
+    pub span_axis: [f64; 3],
+    /// Unit chord axis, from leading to trailing edge (−z of the blade at rest).
+    pub chord_axis: [f64; 3],
+    /// Unit plate normal, `span_axis × chord_axis`.
+    pub normal: [f64; 3],
+    /// Velocity of the spar point at the inboard edge, m/s.
+    pub origin_velocity_m_per_s: [f64; 3],
+    /// Angular velocity, rad/s.
+    pub angular_velocity_rad_per_s: [f64; 3],
+}
+
+/// The aerodynamic load on a blade (without added mass).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct AeroLoad {
+    /// Resultant force, N.
+    pub force_n: [f64; 3],
+    /// Moment of the force about the world origin, N·m.
+    pub moment_origin_nm: [f64; 3],
+}
+
+#[inline]
+pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+#[inline]
+pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+#[inline]
+fn axpy(a: f64, x: [f64; 3], y: [f64; 3]) -> [f64; 3] {
+    [a * x[0] + y[0], a * x[1] + y[1], a * x[2] + y[2]]
+}
+
+#[inline]
+fn sgn(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+/// Translational + rotational force on one blade, integrated over its span with the
+/// two-point Gauss rule (see the module docs).
+pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> AeroLoad {
+    let rho = params.air_density_kg_per_m3;
+    let mut load = AeroLoad::default();
+    if rho == 0.0 {
+        return load;
+    }
+    let c = blade.chord_m;
+    let x0 = blade.pitch_axis_chords;
+    let w = blade.span_m / 2.0;
+    let omega = kin.angular_velocity_rad_per_s;
+    let pitch_rate = dot(omega, kin.span_axis);
+    let c_rot = if params.rotational {
+        rotational_coefficient(x0)
+    } else {
+        0.0
+    };
+    for s in gauss_stations_m(blade.span_m) {
+        let r = axpy(s, kin.span_axis, [0.0; 3]);
+        let p = axpy(1.0, r, kin.origin_m);
+        let v = axpy(1.0, cross(omega, r), kin.origin_velocity_m_per_s);
+        // Air relative to the plate, in the plate's (chord, normal) plane.
+        let uc = -dot(v, kin.chord_axis);
+        let un = -dot(v, kin.normal);
+        let u2 = uc * uc + un * un;
+        if u2 < 1e-24 {
+            continue;
+        }
+        let u = u2.sqrt();
+        let alpha = un.abs().atan2(uc.abs());
+        let (cl, cd) = (lift_coefficient(alpha), drag_coefficient(alpha));
+        let q = 0.5 * rho * c * w;
+        // Drag along the air velocity; lift perpendicular (see module docs for the sign).
+        let kd = q * cd * u;
+        let kl = q * cl * u * sgn(un * uc);
+        let krot = -rho * c_rot * c * c * w * pitch_rate * u * sgn(uc);
+        let f_c = kd * uc - kl * un;
+        let f_n = kd * un + kl * uc + krot;
+        let f = [
+            f_c * kin.chord_axis[0] + f_n * kin.normal[0],
+            f_c * kin.chord_axis[1] + f_n * kin.normal[1],
+            f_c * kin.chord_axis[2] + f_n * kin.normal[2],
+        ];
+        // Centre of pressure, measured from the edge facing the flow.
+        let xcp = centre_of_pressure_chords(alpha);
+        let d = if uc >= 0.0 {
+            (xcp - x0) * c
+        } else {
+            (1.0 - x0 - xcp) * c
+        };
+        let at = axpy(d, kin.chord_axis, p);
+        let m = cross(at, f);
+        for k in 0..3 {
+            load.force_n[k] += f[k];
+            load.moment_origin_nm[k] += m[k];
+        }
+    }
+    load
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn coefficients_at_the_check_angles() {
+        // PHYSICS.md check values (α in degrees, C_L, C_D).
+        let checks = [
+            (0.0, 0.027, 0.393),
+            (20.0, 1.140, 0.591),
+            (30.0, 1.546, 0.953),
+            (45.0, 1.8046, 1.7037),
+            (60.0, 1.585, 2.515),
+            (90.0, 0.101, 3.461),
+        ];
+        for (a, cl, cd) in checks {
+            let r = f64::to_radians(a);
+            assert!((lift_coefficient(r) - cl).abs() < 1.5e-3, "C_L({a})");
+            assert!((drag_coefficient(r) - cd).abs() < 1.5e-3, "C_D({a})");
+        }
+        assert!((rotational_coefficient(0.25) - 1.5708).abs() < 1e-4);
+        assert!((rotational_coefficient(0.0) - 2.356).abs() < 1e-3);
+        assert!((centre_of_pressure_chords(PI / 2.0) - 0.46).abs() < 1e-12);
+    }
+
+    #[test]
+    fn documented_defaults_are_the_real_ones() {
+        let p = AeroParams::default();
+        assert_eq!(p.air_density_kg_per_m3, 1.225);
+        assert!(p.rotational && p.added_mass);
+        let parsed: AeroParams = serde_json::from_str("{}").expect("parse");
+        assert_eq!(parsed, p);
+        assert!(
+            AeroParams {
+                air_density_kg_per_m3: -1.0,
+                ..p
+            }
+            .validate()
+            .is_err()
+        );
+    }
+
+    fn plate_kin(vel: [f64; 3]) -> BladeKinematics {
+        BladeKinematics {
+            origin_m: [0.0; 3],
+            span_axis: [1.0, 0.0, 0.0],
+            chord_axis: [0.0, 0.0, -1.0],
+            normal: [0.0, 1.0, 0.0],
+            origin_velocity_m_per_s: vel,
+            angular_velocity_rad_per_s: [0.0; 3],
+        }
+    }
+
+    fn blade() -> Blade {
+        Blade {
+            span_m: 0.1,
+            chord_m: 0.05,
+            mass_kg: 1e-3,
+            pitch_axis_chords: 0.0,
+            twist: None,
+            bend: None,
+        }
+    }
+
+    #[test]
+    fn broadside_plate_has_drag_only_and_it_opposes_motion() {
+        let l = blade_load(&AeroParams::default(), &blade(), &plate_kin([0.0, 2.0, 0.0]));
+        let expect = 0.5 * 1.225 * 0.05 * 0.1 * 4.0 * drag_coefficient(PI / 2.0);
+        assert!((l.force_n[1] + expect).abs() < 1e-12 * expect.max(1.0));
+        assert_eq!(l.force_n[2], 0.0, "no lift broadside");
+    }
+
+    #[test]
+    fn translating_plate_at_angle_lifts_up() {
+        // Chord tilted so the trailing edge trails: moving +y with the TE swept to -y.
+        let th: f64 = -0.6;
+        let mut k = plate_kin([0.0, 3.0, 0.0]);
+        k.chord_axis = [0.0, th.sin(), -th.cos()];
+        k.normal = cross(k.span_axis, k.chord_axis);
+        let l = blade_load(&AeroParams::default(), &blade(), &k);
+        let alpha = PI / 2.0 - th.abs();
+        let q = 0.5 * 1.225 * 0.05 * 0.1 * 9.0;
+        assert!((l.force_n[2] - q * lift_coefficient(alpha)).abs() < 1e-9);
+        assert!((l.force_n[1] + q * drag_coefficient(alpha)).abs() < 1e-9);
+    }
+}

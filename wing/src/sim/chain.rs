@@ -1,0 +1,485 @@
+//! The reduced-coordinate chain engine: the fast default.
+//!
+//! The wing is a serial chain, so its configuration is the prescribed root angle φ(t)
+//! plus the non-rigid twist/bend angles q (rigid DOFs are simply absent). Each step:
+//!
+//! 1. **Kinematics** in the world frame with spatial (Plücker) vectors about the world
+//!    origin (Featherstone, *Rigid Body Dynamics Algorithms*, 2008): joint axes
+//!    S_k = [a_k; o_k × a_k], body velocities V_b and velocity-product (bias)
+//!    accelerations A_b, with the root's φ̈ left out.
+//! 2. **Recursive Newton–Euler** for the bias forces G (gravity, aerodynamics,
+//!    gyroscopic and Coriolis terms, the velocity part of the added mass) and the
+//!    **composite-rigid-body algorithm** for the mass matrix M over [φ, q], both O(n)
+//!    and O(n²) with 6×6 composites. The added mass (π/4)ρc² of each blade is a
+//!    rank-one inertia m u uᵀ, u = [p × n̂; n̂], at each of its two Gauss stations, so it
+//!    enters M and is treated implicitly: a membrane lighter than the air it moves is
+//!    still stable.
+//! 3. **Semi-implicit Euler** with implicit springs and dampers:
+//!    (M_qq + hC + h²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺, so stiff
+//!    music-wire springs do not force small steps. The system is factored by Cholesky.
+//! 4. **Inverse dynamics at the root**: τ = M_φ· [φ̈; q̈] + G_φ, with q̈ = (q̇⁺ − q̇)/h; the
+//!    tared base force comes from the same composite forces: lift = W − (f_root)_z, with
+//!    f_root = f_bias + Σ_k (I^c S_k) ẍ_k.
+//!
+//! Every buffer is allocated once per evaluation; the step loop does not allocate.
+//! Aerodynamics is [`crate::aero::blade_load`], shared with the rapier engine.
+
+use super::record::{Recorder, Sample};
+use super::{Engine, EngineKind, SimOptions, SimResult};
+use crate::aero::{
+    self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot, gauss_stations_m,
+};
+use crate::error::{Error, Result};
+use crate::model::{Blade, Wing};
+
+/// The reduced-coordinate chain engine (see the module docs).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ChainEngine;
+
+type V3 = [f64; 3];
+type V6 = [f64; 6];
+type M3 = [[f64; 3]; 3];
+type M6 = [[f64; 6]; 6];
+
+/// An elastic DOF of the chain.
+#[derive(Debug, Clone, Copy)]
+struct Dof {
+    /// Blade it moves (and every blade outboard).
+    blade: usize,
+    /// True for twist (about the parent's span axis), false for bend (chord axis).
+    twist: bool,
+    stiffness: f64,
+    damping: f64,
+}
+
+/// Everything precomputed from the wing, and the scratch space of one evaluation.
+struct Chain<'a> {
+    blades: &'a [Blade],
+    root_offset_m: f64,
+    aero: AeroParams,
+    gravity: f64,
+    dofs: Vec<Dof>,
+    /// For blade b, the range of its own DOFs in `dofs`.
+    own: Vec<(usize, usize)>,
+    /// Body inertia about the centre of mass, diagonal in the blade frame.
+    inertia_body: Vec<V3>,
+    added_mass_per_station: Vec<f64>,
+    // --- scratch, per step ---
+    /// Joint axes; index 0 is the root, k + 1 the DOF k.
+    axes: Vec<V6>,
+    /// Spatial inertia of each blade about the origin (added mass included).
+    inertia: Vec<M6>,
+    /// Composite inertia of blade b and everything outboard.
+    composite: Vec<M6>,
+    /// Bias force of each blade, then its composite (outboard sum).
+    force: Vec<V6>,
+    /// I^c S_k per joint.
+    ics: Vec<V6>,
+    /// Mass matrix over [φ, q], row-major (n+1)².
+    mass: Vec<f64>,
+    /// Bias generalised force over [φ, q].
+    bias: Vec<f64>,
+    /// System matrix and right-hand side of the implicit step.
+    sys: Vec<f64>,
+    rhs: Vec<f64>,
+    /// Per-blade pitch relative to the root (sum of twists).
+    pitch: Vec<f64>,
+}
+
+#[inline]
+fn add3(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline]
+fn scale3(s: f64, a: V3) -> V3 {
+    [s * a[0], s * a[1], s * a[2]]
+}
+#[inline]
+fn mat_vec(r: &M3, v: V3) -> V3 {
+    [
+        r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
+        r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
+        r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2],
+    ]
+}
+#[inline]
+fn col(r: &M3, j: usize) -> V3 {
+    [r[0][j], r[1][j], r[2][j]]
+}
+/// r · Rx(q): rotate the frame about its own x axis.
+#[inline]
+fn rot_x(r: &M3, q: f64) -> M3 {
+    let (s, c) = q.sin_cos();
+    let mut o = *r;
+    for row in &mut o {
+        let (y, z) = (row[1], row[2]);
+        row[1] = c * y + s * z;
+        row[2] = -s * y + c * z;
+    }
+    o
+}
+/// r · Rz(q): rotate the frame about its own z axis.
+#[inline]
+fn rot_z(r: &M3, q: f64) -> M3 {
+    let (s, c) = q.sin_cos();
+    let mut o = *r;
+    for row in &mut o {
+        let (x, y) = (row[0], row[1]);
+        row[0] = c * x + s * y;
+        row[1] = -s * x + c * y;
+    }
+    o
+}
+#[inline]
+fn split(v: &V6) -> (V3, V3) {
+    ([v[0], v[1], v[2]], [v[3], v[4], v[5]])
+}
+#[inline]
+fn join(a: V3, b: V3) -> V6 {
+    [a[0], a[1], a[2], b[0], b[1], b[2]]
+}
+/// Spatial motion cross product V × S.
+#[inline]
+fn crm(v: &V6, s: &V6) -> V6 {
+    let (w, v0) = split(v);
+    let (a, b) = split(s);
+    join(cross(w, a), add3(cross(w, b), cross(v0, a)))
+}
+/// Spatial force cross product V ×* F.
+#[inline]
+fn crf(v: &V6, f: &V6) -> V6 {
+    let (w, v0) = split(v);
+    let (n, f3) = split(f);
+    join(add3(cross(w, n), cross(v0, f3)), cross(w, f3))
+}
+#[inline]
+fn m6v(m: &M6, v: &V6) -> V6 {
+    let mut o = [0.0; 6];
+    for (i, row) in m.iter().enumerate() {
+        o[i] = row.iter().zip(v).map(|(a, b)| a * b).sum();
+    }
+    o
+}
+#[inline]
+fn dot6(a: &V6, b: &V6) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+impl<'a> Chain<'a> {
+    fn new(wing: &'a Wing, opts: &SimOptions) -> Self {
+        let mut dofs = Vec::new();
+        let mut own = Vec::with_capacity(wing.blades.len());
+        for (b, blade) in wing.blades.iter().enumerate() {
+            let start = dofs.len();
+            for (spring, twist) in [(blade.twist, true), (blade.bend, false)] {
+                if let Some(s) = spring {
+                    dofs.push(Dof {
+                        blade: b,
+                        twist,
+                        stiffness: s.stiffness_nm_per_rad,
+                        damping: s.damping_nms_per_rad,
+                    });
+                }
+            }
+            own.push((start, dofs.len()));
+        }
+        let nb = wing.blades.len();
+        let n = dofs.len() + 1;
+        let inertia_body = wing
+            .blades
+            .iter()
+            .map(|b| {
+                let (m, l, c) = (b.mass_kg, b.span_m, b.chord_m);
+                [m * c * c / 12.0, m * (l * l + c * c) / 12.0, m * l * l / 12.0]
+            })
+            .collect();
+        let added_mass_per_station = wing
+            .blades
+            .iter()
+            .map(|b| added_mass_per_span_kg_per_m(&opts.aero, b.chord_m) * b.span_m / 2.0)
+            .collect();
+        Chain {
+            blades: &wing.blades,
+            root_offset_m: wing.root_offset_m,
+            aero: opts.aero,
+            gravity: opts.gravity_m_per_s2,
+            dofs,
+            own,
+            inertia_body,
+            added_mass_per_station,
+            axes: vec![[0.0; 6]; n],
+            inertia: vec![[[0.0; 6]; 6]; nb],
+            composite: vec![[[0.0; 6]; 6]; nb],
+            force: vec![[0.0; 6]; nb],
+            ics: vec![[0.0; 6]; n],
+            mass: vec![0.0; n * n],
+            bias: vec![0.0; n],
+            sys: vec![0.0; (n - 1) * (n - 1)],
+            rhs: vec![0.0; n - 1],
+            pitch: vec![0.0; nb],
+        }
+    }
+
+    /// Assemble M and G at state (φ, φ̇; q, q̇). Returns the wing's total weight, N.
+    fn assemble(&mut self, phi: f64, phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
+        let z: V3 = [0.0, 0.0, 1.0];
+        let (s, c) = phi.sin_cos();
+        let mut rot: M3 = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
+        self.axes[0] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
+        let mut vel: V6 = [0.0, 0.0, phi_rate, 0.0, 0.0, 0.0];
+        let mut acc: V6 = [0.0; 6];
+        let mut origin = scale3(self.root_offset_m, col(&rot, 0));
+        let mut weight = 0.0;
+        let mut pitch = 0.0;
+        for b in 0..self.blades.len() {
+            let blade = &self.blades[b];
+            if b > 0 {
+                origin = add3(origin, scale3(self.blades[b - 1].span_m, col(&rot, 0)));
+            }
+            let (start, end) = self.own[b];
+            for k in start..end {
+                let dof = self.dofs[k];
+                let a = if dof.twist { col(&rot, 0) } else { col(&rot, 2) };
+                let axis = join(a, cross(origin, a));
+                self.axes[k + 1] = axis;
+                if dof.twist {
+                    rot = rot_x(&rot, q[k]);
+                    pitch += q[k];
+                } else {
+                    rot = rot_z(&rot, q[k]);
+                }
+                for i in 0..6 {
+                    vel[i] += axis[i] * qd[k];
+                }
+                let va = crm(&vel, &axis);
+                for i in 0..6 {
+                    acc[i] += va[i] * qd[k];
+                }
+            }
+            self.pitch[b] = pitch;
+            let (w, v0) = split(&vel);
+            let (m, l, ch) = (blade.mass_kg, blade.span_m, blade.chord_m);
+            let mid_chord = (blade.pitch_axis_chords - 0.5) * ch;
+            let com = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
+            // Spatial inertia about the origin: [[Ī, [h]×], [[h]×ᵀ, m1]].
+            let ib = self.inertia_body[b];
+            let mut ibar = [[0.0; 3]; 3];
+            for (i, row) in ibar.iter_mut().enumerate() {
+                for (j, e) in row.iter_mut().enumerate() {
+                    *e = (0..3).map(|k| rot[i][k] * ib[k] * rot[j][k]).sum::<f64>()
+                        - m * com[i] * com[j];
+                }
+                row[i] += m * dot(com, com);
+            }
+            let h = scale3(m, com);
+            let hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]];
+            let inertia = &mut self.inertia[b];
+            for i in 0..3 {
+                for j in 0..3 {
+                    inertia[i][j] = ibar[i][j];
+                    inertia[i][j + 3] = hx[i][j];
+                    inertia[i + 3][j] = hx[j][i];
+                    inertia[i + 3][j + 3] = if i == j { m } else { 0.0 };
+                }
+            }
+            // Bias force: I A + V ×* I V − f_ext.
+            let iv = m6v(inertia, &vel);
+            let ia = m6v(inertia, &acc);
+            let gyro = crf(&vel, &iv);
+            let mut f = [0.0; 6];
+            for i in 0..6 {
+                f[i] = ia[i] + gyro[i];
+            }
+            let g = [0.0, 0.0, -m * self.gravity];
+            weight += m * self.gravity;
+            let gm = cross(com, g);
+            for i in 0..3 {
+                f[i] -= gm[i];
+                f[i + 3] -= g[i];
+            }
+            let span_axis = col(&rot, 0);
+            let normal = col(&rot, 1);
+            let kin = BladeKinematics {
+                origin_m: origin,
+                span_axis,
+                chord_axis: scale3(-1.0, col(&rot, 2)),
+                normal,
+                origin_velocity_m_per_s: add3(v0, cross(w, origin)),
+                angular_velocity_rad_per_s: w,
+            };
+            let load = aero::blade_load(&self.aero, blade, &kin);
+            for i in 0..3 {
+                f[i] -= load.moment_origin_nm[i];
+                f[i + 3] -= load.force_n[i];
+            }
+            // Added mass: rank-one inertia at each Gauss station (mid-chord).
+            let ma = self.added_mass_per_station[b];
+            if ma > 0.0 {
+                for st in gauss_stations_m(l) {
+                    let p = add3(origin, mat_vec(&rot, [st, 0.0, mid_chord]));
+                    let u = join(cross(p, normal), normal);
+                    let vp = add3(v0, cross(w, p));
+                    let an = dot6(&u, &acc) + dot(normal, cross(w, vp));
+                    for i in 0..6 {
+                        f[i] += ma * u[i] * an;
+                        for j in 0..6 {
+                            inertia[i][j] += ma * u[i] * u[j];
+                        }
+                    }
+                }
+            }
+            self.force[b] = f;
+        }
+        // Backward pass: composite inertias and forces.
+        let nb = self.blades.len();
+        for b in (0..nb).rev() {
+            let mut ic = self.inertia[b];
+            if b + 1 < nb {
+                let next = self.composite[b + 1];
+                let fnext = self.force[b + 1];
+                for i in 0..6 {
+                    self.force[b][i] += fnext[i];
+                    for j in 0..6 {
+                        ic[i][j] += next[i][j];
+                    }
+                }
+            }
+            self.composite[b] = ic;
+        }
+        let n = self.dofs.len() + 1;
+        for k in 0..n {
+            let blade = if k == 0 { 0 } else { self.dofs[k - 1].blade };
+            self.ics[k] = m6v(&self.composite[blade], &self.axes[k]);
+            self.bias[k] = dot6(&self.axes[k], &self.force[blade]);
+            for j in 0..=k {
+                let mjk = dot6(&self.axes[j], &self.ics[k]);
+                self.mass[j * n + k] = mjk;
+                self.mass[k * n + j] = mjk;
+            }
+        }
+        weight
+    }
+}
+
+/// In-place Cholesky factorisation (lower triangle) of the n×n row-major `a`.
+fn cholesky(a: &mut [f64], n: usize) -> Result<()> {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return Err(Error::Unstable(
+                "the mass matrix lost positive definiteness".into(),
+            ));
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    Ok(())
+}
+
+/// Solve L Lᵀ x = b in place, with L from [`cholesky`].
+fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i * n + k] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= l[k * n + i] * b[k];
+        }
+        b[i] = s / l[i * n + i];
+    }
+}
+
+impl Engine for ChainEngine {
+    fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
+        wing.validate()?;
+        let steps_per_cycle = opts.validate()?;
+        let h = opts.effective_dt_s(steps_per_cycle);
+        let mut chain = Chain::new(wing, opts);
+        let nq = chain.dofs.len();
+        let n = nq + 1;
+        let mut q = vec![0.0; nq];
+        let mut qd = vec![0.0; nq];
+        let mut recorder = Recorder::new(
+            steps_per_cycle,
+            opts.warmup_cycles,
+            opts.cycles,
+            h,
+            nq,
+            opts.record_series,
+        );
+        for step in 0..recorder.total_steps() {
+            let t = step as f64 * h;
+            let st = opts.stroke.state(t);
+            let weight = chain.assemble(st.angle_rad, st.rate_rad_per_s, &q, &qd);
+            let phi_acc = st.accel_rad_per_s2;
+            for i in 0..nq {
+                let dof = chain.dofs[i];
+                let mut mq = 0.0;
+                for j in 0..nq {
+                    let mij = chain.mass[(i + 1) * n + j + 1];
+                    chain.sys[i * nq + j] = mij;
+                    mq += mij * qd[j];
+                }
+                chain.sys[i * nq + i] += h * dof.damping + h * h * dof.stiffness;
+                chain.rhs[i] = mq
+                    - h * (chain.bias[i + 1]
+                        + chain.mass[(i + 1) * n] * phi_acc
+                        + dof.stiffness * q[i]);
+            }
+            cholesky(&mut chain.sys, nq)?;
+            cholesky_solve(&chain.sys, nq, &mut chain.rhs);
+            // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈].
+            let mut torque = chain.mass[0] * phi_acc + chain.bias[0];
+            let mut root_fz = chain.force[0][5] + chain.ics[0][5] * phi_acc;
+            let mut max_twist: f64 = 0.0;
+            let mut max_bend: f64 = 0.0;
+            for i in 0..nq {
+                let qdd = (chain.rhs[i] - qd[i]) / h;
+                torque += chain.mass[i + 1] * qdd;
+                root_fz += chain.ics[i + 1][5] * qdd;
+                qd[i] = chain.rhs[i];
+                q[i] += h * qd[i];
+                if chain.dofs[i].twist {
+                    max_twist = max_twist.max(q[i].abs());
+                } else {
+                    max_bend = max_bend.max(q[i].abs());
+                }
+                if q[i].abs() > 1e3 {
+                    return Err(Error::Unstable(format!(
+                        "joint angle {} rad at t = {t:.4} s",
+                        q[i]
+                    )));
+                }
+            }
+            let max_pitch = chain.pitch.iter().fold(0.0f64, |a, p| a.max(p.abs()));
+            recorder.push(&Sample {
+                t_s: t,
+                stroke_rad: st.angle_rad,
+                stroke_rate_rad_per_s: st.rate_rad_per_s,
+                lift_n: weight - root_fz,
+                torque_nm: torque,
+                max_pitch_rad: max_pitch,
+                tip_pitch_rad: chain.pitch.last().copied().unwrap_or(0.0),
+                max_joint_twist_rad: max_twist,
+                max_bend_rad: max_bend,
+                stroke_error_rad: 0.0,
+            })?;
+        }
+        Ok(recorder.finish(EngineKind::Chain))
+    }
+}
