@@ -1,1 +1,0 @@
-//! (to be written: see lib.rs for what this module is for)
