@@ -30,10 +30,10 @@
 //! G ≈ 81.7 GPa) is `E / (2G) ≈ 1.22` times `k_t` — less than half a gauge step. We keep
 //! the torsion formula, as specified, and note this as a known source of sim2real gap.
 
-// mod sheet;
-// mod svg;
+mod sheet;
+mod svg;
 
-// pub use sheet::{BuildSheet, RibSpec, build_sheet};
+pub use sheet::{BuildSheet, RibSpec, WireSpec, build_sheet, build_sheet_with};
 
 use serde::{Deserialize, Serialize};
 
