@@ -17,6 +17,33 @@ pub enum Error {
         /// Why, with the allowed range.
         reason: String,
     },
+    /// A result was told for a generation other than the one in evaluation.
+    #[error("result for generation {got}, but generation {expected} is in evaluation")]
+    WrongGeneration {
+        /// The generation of the key told.
+        got: u64,
+        /// The generation in evaluation.
+        expected: u64,
+    },
+    /// A result was told for an index outside the generation.
+    #[error("no design ({generation}, {index}) in this generation")]
+    UnknownKey {
+        /// Generation of the key.
+        generation: u64,
+        /// Index of the key.
+        index: u32,
+    },
+    /// A result was told twice for the same key; the first one stands.
+    #[error("result for ({generation}, {index}) was already told")]
+    DuplicateResult {
+        /// Generation of the key.
+        generation: u64,
+        /// Index of the key.
+        index: u32,
+    },
+    /// A result was told after the last generation completed.
+    #[error("the run is finished: every generation is complete")]
+    RunFinished,
     /// An error from the wing crate (validation, simulation).
     #[error(transparent)]
     Wing(#[from] wing::Error),

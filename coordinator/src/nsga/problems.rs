@@ -1,0 +1,262 @@
+//! The problem interface and the built-in test problems (ZDT1-4, 6; DTLZ2), which run
+//! through the same engine as the wing campaign, with no wing involved.
+//!
+//! Definitions as in Zitzler, Deb & Thiele 2000 and Deb et al. 2002 (DTLZ), with pymoo's
+//! sizes: ZDT1-3 have 30 variables, ZDT4 and ZDT6 have 10, DTLZ2 has 12 variables and
+//! 3 objectives. All objectives are minimised. Each comes with its analytic Pareto
+//! front, sampled, for IGD, and the reference point 1.1 in every objective for
+//! hypervolume.
+
+use std::f64::consts::PI;
+use std::str::FromStr;
+
+use super::sort::non_dominated_ranks;
+use super::{Outcome, ProblemSpec, Sense, VarSpec};
+use crate::Error;
+
+/// Something the engine can optimise in-process.
+pub trait Problem {
+    /// Variables, objectives and constraint count.
+    fn spec(&self) -> ProblemSpec;
+    /// Evaluate one genotype (its length is `spec().vars.len()`).
+    fn evaluate(&self, genes: &[f64]) -> Outcome;
+    /// Points of the true Pareto front in the problem's senses, if known (for IGD).
+    fn reference_front(&self) -> Option<Vec<Vec<f64>>> {
+        None
+    }
+    /// The hypervolume reference point in the problem's senses, if there is a usual one.
+    fn reference_point(&self) -> Option<Vec<f64>> {
+        None
+    }
+}
+
+/// The built-in test problems.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TestProblem {
+    /// ZDT1: convex front f2 = 1 − √f1, 30 variables.
+    Zdt1,
+    /// ZDT2: concave front f2 = 1 − f1², 30 variables.
+    Zdt2,
+    /// ZDT3: disconnected front, 30 variables.
+    Zdt3,
+    /// ZDT4: ZDT1's front behind 21⁹ local fronts (Rastrigin), 10 variables.
+    Zdt4,
+    /// ZDT6: non-uniform, concave front, 10 variables.
+    Zdt6,
+    /// DTLZ2: the unit-sphere octant, 12 variables, 3 objectives.
+    Dtlz2,
+}
+
+impl TestProblem {
+    /// Every built-in problem.
+    pub const ALL: [TestProblem; 6] = [
+        TestProblem::Zdt1,
+        TestProblem::Zdt2,
+        TestProblem::Zdt3,
+        TestProblem::Zdt4,
+        TestProblem::Zdt6,
+        TestProblem::Dtlz2,
+    ];
+
+    /// The lower-case name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            TestProblem::Zdt1 => "zdt1",
+            TestProblem::Zdt2 => "zdt2",
+            TestProblem::Zdt3 => "zdt3",
+            TestProblem::Zdt4 => "zdt4",
+            TestProblem::Zdt6 => "zdt6",
+            TestProblem::Dtlz2 => "dtlz2",
+        }
+    }
+
+    fn n_vars(self) -> usize {
+        match self {
+            TestProblem::Zdt1 | TestProblem::Zdt2 | TestProblem::Zdt3 => 30,
+            TestProblem::Zdt4 | TestProblem::Zdt6 => 10,
+            TestProblem::Dtlz2 => 12,
+        }
+    }
+
+    fn n_objs(self) -> usize {
+        if self == TestProblem::Dtlz2 { 3 } else { 2 }
+    }
+
+    /// The objective vector of `x` (no allocation beyond the result).
+    pub fn objectives(self, x: &[f64]) -> Vec<f64> {
+        let n = x.len() as f64;
+        let tail = || x[1..].iter();
+        match self {
+            TestProblem::Zdt1 | TestProblem::Zdt2 | TestProblem::Zdt3 => {
+                let f1 = x[0];
+                let g = 1.0 + 9.0 / (n - 1.0) * tail().sum::<f64>();
+                let r = f1 / g;
+                let h = match self {
+                    TestProblem::Zdt1 => 1.0 - r.sqrt(),
+                    TestProblem::Zdt2 => 1.0 - r * r,
+                    _ => 1.0 - r.sqrt() - r * (10.0 * PI * f1).sin(),
+                };
+                vec![f1, g * h]
+            }
+            TestProblem::Zdt4 => {
+                let f1 = x[0];
+                let g = 1.0
+                    + 10.0 * (n - 1.0)
+                    + tail()
+                        .map(|v| v * v - 10.0 * (4.0 * PI * v).cos())
+                        .sum::<f64>();
+                vec![f1, g * (1.0 - (f1 / g).sqrt())]
+            }
+            TestProblem::Zdt6 => {
+                let f1 = 1.0 - (-4.0 * x[0]).exp() * (6.0 * PI * x[0]).sin().powi(6);
+                let g = 1.0 + 9.0 * (tail().sum::<f64>() / (n - 1.0)).powf(0.25);
+                let r = f1 / g;
+                vec![f1, g * (1.0 - r * r)]
+            }
+            TestProblem::Dtlz2 => {
+                let g: f64 = x[2..].iter().map(|v| (v - 0.5) * (v - 0.5)).sum();
+                let (a, b) = (x[0] * PI / 2.0, x[1] * PI / 2.0);
+                vec![
+                    (1.0 + g) * a.cos() * b.cos(),
+                    (1.0 + g) * a.cos() * b.sin(),
+                    (1.0 + g) * a.sin(),
+                ]
+            }
+        }
+    }
+}
+
+impl FromStr for TestProblem {
+    type Err = Error;
+
+    fn from_str(s: &str) -> Result<Self, Error> {
+        TestProblem::ALL
+            .into_iter()
+            .find(|p| p.name().eq_ignore_ascii_case(s))
+            .ok_or_else(|| {
+                let names: Vec<&str> = TestProblem::ALL.iter().map(|p| p.name()).collect();
+                Error::invalid(
+                    "problem",
+                    format!("unknown problem {s:?}; expected one of {}", names.join(", ")),
+                )
+            })
+    }
+}
+
+impl Problem for TestProblem {
+    fn spec(&self) -> ProblemSpec {
+        let vars = (0..self.n_vars())
+            .map(|i| {
+                let (lo, hi) = if *self == TestProblem::Zdt4 && i > 0 {
+                    (-5.0, 5.0)
+                } else {
+                    (0.0, 1.0)
+                };
+                VarSpec {
+                    lo,
+                    hi,
+                    integer: false,
+                }
+            })
+            .collect();
+        ProblemSpec {
+            vars,
+            objectives: vec![Sense::Minimize; self.n_objs()],
+            constraints: 0,
+        }
+    }
+
+    fn evaluate(&self, genes: &[f64]) -> Outcome {
+        Outcome::Evaluated {
+            objectives: self.objectives(genes),
+            violations: Vec::new(),
+        }
+    }
+
+    fn reference_front(&self) -> Option<Vec<Vec<f64>>> {
+        const N: usize = 500;
+        let line = |lo: f64, hi: f64, h: &dyn Fn(f64) -> f64| -> Vec<Vec<f64>> {
+            (0..N)
+                .map(|i| {
+                    let f1 = lo + (hi - lo) * i as f64 / (N - 1) as f64;
+                    vec![f1, h(f1)]
+                })
+                .collect()
+        };
+        Some(match self {
+            TestProblem::Zdt1 | TestProblem::Zdt4 => line(0.0, 1.0, &|f| 1.0 - f.sqrt()),
+            TestProblem::Zdt2 => line(0.0, 1.0, &|f| 1.0 - f * f),
+            TestProblem::Zdt6 => line(0.280_775_319_1, 1.0, &|f| 1.0 - f * f),
+            TestProblem::Zdt3 => {
+                // The g = 1 curve, kept where it is non-dominated (five pieces).
+                let dense = line(0.0, 1.0, &|f| {
+                    1.0 - f.sqrt() - f * (10.0 * PI * f).sin()
+                });
+                let dense: Vec<Vec<f64>> = (0..20 * N)
+                    .map(|i| {
+                        let f = i as f64 / (20 * N - 1) as f64;
+                        vec![f, 1.0 - f.sqrt() - f * (10.0 * PI * f).sin()]
+                    })
+                    .chain(dense)
+                    .collect();
+                let flat: Vec<f64> = dense.iter().flatten().copied().collect();
+                let ranks = non_dominated_ranks(&flat, 2);
+                dense
+                    .into_iter()
+                    .zip(ranks)
+                    .filter(|(_, r)| *r == 0)
+                    .map(|(p, _)| p)
+                    .collect()
+            }
+            TestProblem::Dtlz2 => {
+                // Das-Dennis directions (20 partitions, 231 points) projected on the sphere.
+                let p = 20;
+                let mut pts = Vec::new();
+                for i in 0..=p {
+                    for j in 0..=p - i {
+                        let w = [i as f64, j as f64, (p - i - j) as f64];
+                        let norm = w.iter().map(|v| v * v).sum::<f64>().sqrt();
+                        pts.push(w.iter().map(|v| v / norm).collect());
+                    }
+                }
+                pts
+            }
+        })
+    }
+
+    fn reference_point(&self) -> Option<Vec<f64>> {
+        Some(vec![1.1; self.n_objs()])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn optimal_points_lie_on_the_analytic_fronts() {
+        // ZDT1: x = (a, 0, ..., 0) gives (a, 1 - sqrt a).
+        let mut x = vec![0.0; 30];
+        x[0] = 0.25;
+        assert_eq!(TestProblem::Zdt1.objectives(&x), vec![0.25, 0.5]);
+        // ZDT4: the optimum has x_i = 0 for i > 0 (g = 1).
+        let mut x = vec![0.0; 10];
+        x[0] = 0.64;
+        let f = TestProblem::Zdt4.objectives(&x);
+        assert!((f[1] - 0.2).abs() < 1e-12);
+        // DTLZ2: x_i = 0.5 for i >= 2 puts the point on the unit sphere.
+        let mut x = vec![0.5; 12];
+        x[0] = 0.3;
+        x[1] = 0.8;
+        let f = TestProblem::Dtlz2.objectives(&x);
+        assert!((f.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn names_round_trip_and_unknown_is_an_error() {
+        for p in TestProblem::ALL {
+            assert_eq!(p.name().parse::<TestProblem>().unwrap(), p);
+        }
+        assert!("zdt5".parse::<TestProblem>().is_err());
+    }
+}
