@@ -20,6 +20,68 @@ pub enum Error {
     /// An error from the wing crate (validation, simulation).
     #[error(transparent)]
     Wing(#[from] wing::Error),
+    /// The store's database could not be opened or reached.
+    #[error("cannot open the store at {url}: {source}")]
+    StoreOpen {
+        /// The URL or path, with any password removed.
+        url: String,
+        /// What the driver said.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// The store file or directory does not allow writing.
+    #[error("the store at {url} is read-only ({source}); open it with `flapfarm query`, or fix its permissions")]
+    StoreReadOnly {
+        /// The URL or path.
+        url: String,
+        /// What the driver said.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// The database's schema was written by a newer flapfarm than this binary.
+    #[error(
+        "the store's schema is version {database_version}, newer than this binary's {binary_version}; \
+         use a flapfarm built with that migration"
+    )]
+    SchemaTooNew {
+        /// Highest migration version recorded in the database.
+        database_version: i64,
+        /// Highest migration version this binary embeds.
+        binary_version: i64,
+    },
+    /// Applying the embedded migrations failed.
+    #[error("migrating the store failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// The disk, or the SQLite page limit, is full; the failed batch was rolled back.
+    #[error("the store is full while {op} (nothing of this batch was written): {source}")]
+    StoreFull {
+        /// What the store was doing.
+        op: String,
+        /// What the driver said.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// A database statement failed; the message is the database's own.
+    #[error("store error while {op}: {source}")]
+    Database {
+        /// What the store was doing.
+        op: String,
+        /// What the driver said.
+        #[source]
+        source: sqlx::Error,
+    },
+    /// A statement given to the read-only query path would write, or is not one query.
+    #[error("the query path is read-only: {reason}")]
+    ReadOnlyQuery {
+        /// Why it was refused.
+        reason: String,
+    },
+    /// A row the caller named does not exist.
+    #[error("{what} not found")]
+    NotFound {
+        /// What was looked for, e.g. `campaign 7`.
+        what: String,
+    },
 }
 
 impl Error {

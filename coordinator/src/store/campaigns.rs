@@ -1,0 +1,333 @@
+//! Campaigns, generations, individuals, fronts and the engine state that lets a campaign
+//! resume after a restart. Each write that touches several rows is one transaction.
+
+use serde_json::Value;
+use sqlx::types::Json;
+use sqlx::{AssertSqlSafe, Row};
+
+use super::types::{
+    CampaignId, CampaignRow, CampaignStatus, FrontMember, GenerationSummary, IndividualRow,
+    NewCampaign, finite_opt,
+};
+use super::{Store, db_err, to_u32, with_pool};
+use crate::error::{Error, Result};
+
+impl Store {
+    /// Store a new campaign (status `pending`) and return its id.
+    pub async fn create_campaign(&self, c: &NewCampaign) -> Result<CampaignId> {
+        let seed = i64::try_from(c.seed)
+            .map_err(|_| Error::invalid("seed", format!("{} exceeds {}", c.seed, i64::MAX)))?;
+        let sql = "INSERT INTO campaigns (name, config_toml, config_json, seed, sim_version) \
+                   VALUES ($1, $2, $3, $4, $5) RETURNING campaign_id";
+        let id: i64 = with_pool!(self, pool => sqlx::query_scalar(sql)
+            .bind(&c.name)
+            .bind(&c.config_toml)
+            .bind(Json(&c.config_json))
+            .bind(seed)
+            .bind(&c.sim_version)
+            .fetch_one(pool)
+            .await)
+        .map_err(|e| db_err("creating a campaign", e))?;
+        Ok(CampaignId(id))
+    }
+
+    /// Change a campaign's status; a terminal status (completed, failed, cancelled) also
+    /// sets `finished_at`.
+    pub async fn set_campaign_status(&self, id: CampaignId, status: CampaignStatus) -> Result<()> {
+        let now = self.backend().now_sql();
+        let terminal = matches!(
+            status,
+            CampaignStatus::Completed | CampaignStatus::Failed | CampaignStatus::Cancelled
+        );
+        let sql = format!(
+            "UPDATE campaigns SET status = $1, updated_at = {now}, \
+             finished_at = CASE WHEN $2 THEN {now} ELSE NULL END WHERE campaign_id = $3"
+        );
+        let done = with_pool!(self, pool => sqlx::query(AssertSqlSafe(sql))
+            .bind(status.as_str())
+            .bind(terminal)
+            .bind(id.0)
+            .execute(pool)
+            .await
+            .map(|d| d.rows_affected()))
+        .map_err(|e| db_err("setting a campaign's status", e))?;
+        if done == 0 {
+            return Err(Error::NotFound {
+                what: format!("campaign {id}"),
+            });
+        }
+        Ok(())
+    }
+
+    fn campaign_select(&self) -> String {
+        let b = self.backend();
+        format!(
+            "SELECT campaign_id, name, config_toml, config_json, seed, sim_version, status, \
+             {} AS created_at, {} AS updated_at, {} AS finished_at FROM campaigns",
+            b.ts_sql("created_at"),
+            b.ts_sql("updated_at"),
+            b.ts_sql("finished_at")
+        )
+    }
+
+    /// One campaign, or [`Error::NotFound`].
+    pub async fn get_campaign(&self, id: CampaignId) -> Result<CampaignRow> {
+        let sql = format!("{} WHERE campaign_id = $1", self.campaign_select());
+        let row = with_pool!(self, pool => {
+            let row = sqlx::query(AssertSqlSafe(sql))
+                .bind(id.0)
+                .fetch_optional(pool)
+                .await
+                .map_err(|e| db_err("reading a campaign", e))?;
+            row.map(|r| campaign_from_row(&r)).transpose()?
+        });
+        row.ok_or_else(|| Error::NotFound {
+            what: format!("campaign {id}"),
+        })
+    }
+
+    /// Every campaign, oldest first.
+    pub async fn list_campaigns(&self) -> Result<Vec<CampaignRow>> {
+        let sql = format!("{} ORDER BY campaign_id", self.campaign_select());
+        with_pool!(self, pool => {
+            let rows = sqlx::query(AssertSqlSafe(sql))
+                .fetch_all(pool)
+                .await
+                .map_err(|e| db_err("listing campaigns", e))?;
+            rows.iter().map(campaign_from_row).collect()
+        })
+    }
+
+    /// Record generation `generation` of `campaign` (its population size) and its
+    /// individuals, in one transaction. Idempotent: individuals already stored under the
+    /// same key are left alone (as on a resume). Returns how many were newly stored.
+    pub async fn insert_generation_individuals(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+        individuals: &[IndividualRow],
+    ) -> Result<u64> {
+        for ind in individuals {
+            let f = |n: &str| format!("individual {campaign}/{generation}/{} {n}", ind.index);
+            finite_opt(&f("b_m"), ind.b_m)?;
+            finite_opt(&f("s_m"), ind.s_m)?;
+            finite_opt(&f("c_ms"), ind.c_ms)?;
+        }
+        let op = "recording a generation's individuals";
+        let gen_sql = "INSERT INTO generations (campaign_id, generation, population_size) \
+                       VALUES ($1, $2, $3) ON CONFLICT (campaign_id, generation) DO NOTHING";
+        let ind_sql = "INSERT INTO individuals (campaign_id, generation, idx, genotype_json, \
+                       genotype_hash, wing_json, b_m, s_m, c_ms) \
+                       VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) \
+                       ON CONFLICT (campaign_id, generation, idx) DO NOTHING";
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+            sqlx::query(gen_sql)
+                .bind(campaign.0)
+                .bind(i64::from(generation))
+                .bind(individuals.len() as i64)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            let mut inserted = 0;
+            for ind in individuals {
+                let done = sqlx::query(ind_sql)
+                    .bind(campaign.0)
+                    .bind(i64::from(generation))
+                    .bind(i64::from(ind.index))
+                    .bind(Json(&ind.genotype))
+                    .bind(&ind.genotype_hash)
+                    .bind(ind.wing.as_ref().map(Json))
+                    .bind(ind.b_m)
+                    .bind(ind.s_m)
+                    .bind(ind.c_ms)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                inserted += done.rows_affected();
+            }
+            tx.commit().await.map_err(|e| db_err(op, e))?;
+            Ok(inserted)
+        })
+    }
+
+    /// The individuals of a generation, by index.
+    pub async fn individuals_for_generation(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+    ) -> Result<Vec<IndividualRow>> {
+        let sql = "SELECT idx, genotype_json, genotype_hash, wing_json, b_m, s_m, c_ms \
+                   FROM individuals WHERE campaign_id = $1 AND generation = $2 ORDER BY idx";
+        with_pool!(self, pool => {
+            let rows = sqlx::query(sql)
+                .bind(campaign.0)
+                .bind(i64::from(generation))
+                .fetch_all(pool)
+                .await
+                .map_err(|e| db_err("reading individuals", e))?;
+            rows.iter()
+                .map(|r| {
+                    let dec = |e| db_err("decoding an individual", e);
+                    Ok(IndividualRow {
+                        index: to_u32("individuals.idx", r.try_get("idx").map_err(dec)?)?,
+                        genotype: r.try_get::<Json<Value>, _>("genotype_json").map_err(dec)?.0,
+                        genotype_hash: r.try_get("genotype_hash").map_err(dec)?,
+                        wing: r
+                            .try_get::<Option<Json<Value>>, _>("wing_json")
+                            .map_err(dec)?
+                            .map(|j| j.0),
+                        b_m: r.try_get("b_m").map_err(dec)?,
+                        s_m: r.try_get("s_m").map_err(dec)?,
+                        c_ms: r.try_get("c_ms").map_err(dec)?,
+                    })
+                })
+                .collect()
+        })
+    }
+
+    /// Close generation `generation`: store the engine state (for resume), hypervolume,
+    /// IGD, the front's members and the evaluation counts, in one transaction.
+    /// Calling it again for the same generation replaces what it stored.
+    pub async fn complete_generation(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+        summary: &GenerationSummary,
+    ) -> Result<()> {
+        finite_opt("hypervolume", summary.hypervolume)?;
+        finite_opt("igd", summary.igd)?;
+        if let Some(m) = summary.front.iter().find(|m| m.generation > generation) {
+            return Err(Error::invalid(
+                "front",
+                format!(
+                    "member {}/{} is from a generation after {generation}",
+                    m.generation, m.index
+                ),
+            ));
+        }
+        let op = "completing a generation";
+        let now = self.backend().now_sql();
+        let update = format!(
+            "UPDATE generations SET engine_state_json = $1, hypervolume = $2, igd = $3, \
+             front_size = $4, completed_at = {now}, \
+             evaluated_count = (SELECT COUNT(*) FROM evaluations e WHERE e.campaign_id = $5 \
+                 AND e.generation = $6 AND e.status = 'ok'), \
+             failed_count = (SELECT COUNT(*) FROM evaluations e WHERE e.campaign_id = $5 \
+                 AND e.generation = $6 AND e.status = 'failed') \
+             WHERE campaign_id = $5 AND generation = $6"
+        );
+        let insert = "INSERT INTO fronts (campaign_id, generation, member_generation, member_idx) \
+                      VALUES ($1, $2, $3, $4) ON CONFLICT DO NOTHING";
+        with_pool!(self, pool => {
+            let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+            let done = sqlx::query(AssertSqlSafe(update))
+                .bind(Json(&summary.engine_state))
+                .bind(summary.hypervolume)
+                .bind(summary.igd)
+                .bind(summary.front.len() as i64)
+                .bind(campaign.0)
+                .bind(i64::from(generation))
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            if done.rows_affected() == 0 {
+                return Err(Error::NotFound {
+                    what: format!("generation {campaign}/{generation}"),
+                });
+            }
+            sqlx::query("DELETE FROM fronts WHERE campaign_id = $1 AND generation = $2")
+                .bind(campaign.0)
+                .bind(i64::from(generation))
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            for m in &summary.front {
+                sqlx::query(insert)
+                    .bind(campaign.0)
+                    .bind(i64::from(generation))
+                    .bind(i64::from(m.generation))
+                    .bind(i64::from(m.index))
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+            }
+            tx.commit().await.map_err(|e| db_err(op, e))?;
+            Ok(())
+        })
+    }
+
+    /// The newest completed generation's number and engine state, to resume from;
+    /// `None` if no generation has completed.
+    pub async fn latest_engine_state(&self, campaign: CampaignId) -> Result<Option<(u32, Value)>> {
+        let sql = "SELECT generation, engine_state_json FROM generations \
+                   WHERE campaign_id = $1 AND completed_at IS NOT NULL \
+                   ORDER BY generation DESC LIMIT 1";
+        with_pool!(self, pool => {
+            let row = sqlx::query(sql)
+                .bind(campaign.0)
+                .fetch_optional(pool)
+                .await
+                .map_err(|e| db_err("reading the engine state", e))?;
+            match row {
+                None => Ok(None),
+                Some(r) => {
+                    let dec = |e| db_err("decoding the engine state", e);
+                    let g = to_u32("generations.generation", r.try_get("generation").map_err(dec)?)?;
+                    let state: Json<Value> = r.try_get("engine_state_json").map_err(dec)?;
+                    Ok(Some((g, state.0)))
+                }
+            }
+        })
+    }
+
+    /// The front members stored for a generation, sorted.
+    pub async fn front(&self, campaign: CampaignId, generation: u32) -> Result<Vec<FrontMember>> {
+        let sql = "SELECT member_generation, member_idx FROM fronts \
+                   WHERE campaign_id = $1 AND generation = $2 \
+                   ORDER BY member_generation, member_idx";
+        with_pool!(self, pool => {
+            let rows = sqlx::query(sql)
+                .bind(campaign.0)
+                .bind(i64::from(generation))
+                .fetch_all(pool)
+                .await
+                .map_err(|e| db_err("reading a front", e))?;
+            rows.iter()
+                .map(|r| {
+                    let dec = |e| db_err("decoding a front", e);
+                    Ok(FrontMember {
+                        generation: to_u32("fronts.member_generation", r.try_get(0).map_err(dec)?)?,
+                        index: to_u32("fronts.member_idx", r.try_get(1).map_err(dec)?)?,
+                    })
+                })
+                .collect()
+        })
+    }
+}
+
+fn campaign_from_row<R>(r: &R) -> Result<CampaignRow>
+where
+    R: Row,
+    for<'a> &'a str: sqlx::ColumnIndex<R>,
+    i64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    String: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    Json<Value>: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+{
+    let dec = |e| db_err("decoding a campaign", e);
+    let seed: i64 = r.try_get("seed").map_err(dec)?;
+    let status: String = r.try_get("status").map_err(dec)?;
+    Ok(CampaignRow {
+        id: CampaignId(r.try_get("campaign_id").map_err(dec)?),
+        name: r.try_get("name").map_err(dec)?,
+        config_toml: r.try_get("config_toml").map_err(dec)?,
+        config_json: r.try_get::<Json<Value>, _>("config_json").map_err(dec)?.0,
+        seed: u64::try_from(seed)
+            .map_err(|_| Error::invalid("campaigns.seed", format!("stored {seed} is negative")))?,
+        sim_version: r.try_get("sim_version").map_err(dec)?,
+        status: status.parse()?,
+        created_at: r.try_get("created_at").map_err(dec)?,
+        updated_at: r.try_get("updated_at").map_err(dec)?,
+        finished_at: r.try_get::<Option<String>, _>("finished_at").map_err(dec)?,
+    })
+}

@@ -1,0 +1,302 @@
+//! Evaluation ingest: results from many workers, written in batches.
+//!
+//! A batch is one transaction: all of it is stored or none of it. Within it rows go in as
+//! multi-row `INSERT ... VALUES (...), (...)` statements on SQLite (up to
+//! [`SQLITE_ROWS_PER_STATEMENT`] rows, under SQLite's bind-parameter limit) and as one
+//! `INSERT ... SELECT FROM UNNEST($1::bigint[], ...)` per [`PG_ROWS_PER_STATEMENT`] rows on
+//! PostgreSQL. Both end in `ON CONFLICT DO NOTHING` on the job key, so a result reported
+//! twice (a retried RPC, a worker that was presumed lost) is a no-op and counted as a
+//! duplicate, never a second row and never an error.
+
+use std::sync::OnceLock;
+
+use serde_json::Value;
+use sqlx::types::Json;
+use sqlx::{AssertSqlSafe, Row};
+
+use super::types::{
+    CampaignId, EvalStatus, EvaluationRow, IngestReport, JobKey, StoredEvaluation, WorkerId,
+};
+use super::{Store, db_err, to_u32, with_pool};
+use crate::error::Result;
+
+/// Rows per multi-row `INSERT` on SQLite: 16 binds each, under the 32,766-bind limit.
+pub const SQLITE_ROWS_PER_STATEMENT: usize = 1000;
+/// Rows per `UNNEST` insert on PostgreSQL.
+pub const PG_ROWS_PER_STATEMENT: usize = 10_000;
+
+const COLUMNS: &str = "campaign_id, generation, idx, status, error, objectives_json, \
+    lift_mean_n, lift_cycle_sd_n, power_mean_w, peak_torque_nm, peak_twist_rad, \
+    diagnostics_json, worker_id, attempt, wall_time_ms, sim_version";
+const N_COLUMNS: usize = 16;
+
+/// The SQLite multi-row insert for `rows` rows.
+fn sqlite_insert_sql(rows: usize) -> String {
+    let mut sql = format!("INSERT INTO evaluations ({COLUMNS}) VALUES ");
+    for r in 0..rows {
+        if r > 0 {
+            sql.push(',');
+        }
+        sql.push('(');
+        for c in 0..N_COLUMNS {
+            if c > 0 {
+                sql.push(',');
+            }
+            sql.push('$');
+            sql.push_str(&(r * N_COLUMNS + c + 1).to_string());
+        }
+        sql.push(')');
+    }
+    sql.push_str(" ON CONFLICT (campaign_id, generation, idx) DO NOTHING");
+    sql
+}
+
+fn sqlite_full_chunk_sql() -> &'static str {
+    static SQL: OnceLock<String> = OnceLock::new();
+    SQL.get_or_init(|| sqlite_insert_sql(SQLITE_ROWS_PER_STATEMENT))
+}
+
+const PG_INSERT: &str = "INSERT INTO evaluations (campaign_id, generation, idx, status, error, \
+    objectives_json, lift_mean_n, lift_cycle_sd_n, power_mean_w, peak_torque_nm, peak_twist_rad, \
+    diagnostics_json, worker_id, attempt, wall_time_ms, sim_version) \
+    SELECT c, g, i, s, err, obj::jsonb, l, lsd, p, t, tw, d::jsonb, w, a, wt, sv \
+    FROM UNNEST($1::bigint[], $2::bigint[], $3::bigint[], $4::text[], $5::text[], $6::text[], \
+    $7::float8[], $8::float8[], $9::float8[], $10::float8[], $11::float8[], $12::text[], \
+    $13::bigint[], $14::bigint[], $15::float8[], $16::text[]) \
+    AS u(c, g, i, s, err, obj, l, lsd, p, t, tw, d, w, a, wt, sv) \
+    ON CONFLICT (campaign_id, generation, idx) DO NOTHING";
+
+/// A row's JSON columns, serialised once.
+struct Encoded<'a> {
+    row: &'a EvaluationRow,
+    objectives: Option<String>,
+    diagnostics: Option<String>,
+}
+
+fn encode(row: &EvaluationRow) -> Encoded<'_> {
+    Encoded {
+        row,
+        // Serialising `Vec<f64>` and `Value` cannot fail (no non-string map keys).
+        objectives: row
+            .objectives
+            .as_ref()
+            .map(|o| serde_json::to_string(o).expect("a Vec<f64> always serialises")),
+        diagnostics: row
+            .diagnostics
+            .as_ref()
+            .map(|d| serde_json::to_string(d).expect("a JSON value always serialises")),
+    }
+}
+
+impl Store {
+    /// Store a batch of evaluation results in one transaction. Rows whose job key is
+    /// already stored (or repeated within the batch) are skipped and counted as
+    /// duplicates. Every row is validated first; an invalid row, or an unknown job key
+    /// (no such individual), fails the whole batch and stores nothing.
+    pub async fn ingest_evaluations(&self, rows: &[EvaluationRow]) -> Result<IngestReport> {
+        for r in rows {
+            r.validate()?;
+        }
+        if rows.is_empty() {
+            return Ok(IngestReport::default());
+        }
+        let encoded: Vec<Encoded<'_>> = rows.iter().map(encode).collect();
+        let op = "ingesting evaluations";
+        let inserted = match &self.pool {
+            super::Pool::Sqlite(pool) => {
+                let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+                let mut inserted = 0;
+                for chunk in encoded.chunks(SQLITE_ROWS_PER_STATEMENT) {
+                    let sql = if chunk.len() == SQLITE_ROWS_PER_STATEMENT {
+                        AssertSqlSafe(sqlite_full_chunk_sql().to_string())
+                    } else {
+                        AssertSqlSafe(sqlite_insert_sql(chunk.len()))
+                    };
+                    let mut q = sqlx::query(sql);
+                    for e in chunk {
+                        let r = e.row;
+                        q = q
+                            .bind(r.key.campaign.0)
+                            .bind(i64::from(r.key.generation))
+                            .bind(i64::from(r.key.index))
+                            .bind(r.status.as_str())
+                            .bind(r.error.as_deref())
+                            .bind(e.objectives.as_deref())
+                            .bind(r.lift_mean_n)
+                            .bind(r.lift_cycle_sd_n)
+                            .bind(r.power_mean_w)
+                            .bind(r.peak_torque_nm)
+                            .bind(r.peak_twist_rad)
+                            .bind(e.diagnostics.as_deref())
+                            .bind(r.worker.map(|w| w.0))
+                            .bind(i64::from(r.attempt))
+                            .bind(r.wall_time_ms)
+                            .bind(r.sim_version.as_str());
+                    }
+                    inserted += q
+                        .execute(&mut *tx)
+                        .await
+                        .map_err(|e| db_err(op, e))?
+                        .rows_affected();
+                }
+                tx.commit().await.map_err(|e| db_err(op, e))?;
+                inserted
+            }
+            super::Pool::Postgres(pool) => {
+                let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+                let mut inserted = 0;
+                for chunk in encoded.chunks(PG_ROWS_PER_STATEMENT) {
+                    let col = |f: &dyn Fn(&Encoded<'_>) -> i64| -> Vec<i64> {
+                        chunk.iter().map(f).collect()
+                    };
+                    let fcol = |f: &dyn Fn(&EvaluationRow) -> Option<f64>| -> Vec<Option<f64>> {
+                        chunk.iter().map(|e| f(e.row)).collect()
+                    };
+                    let q = sqlx::query(PG_INSERT)
+                        .bind(col(&|e| e.row.key.campaign.0))
+                        .bind(col(&|e| i64::from(e.row.key.generation)))
+                        .bind(col(&|e| i64::from(e.row.key.index)))
+                        .bind(chunk.iter().map(|e| e.row.status.as_str()).collect::<Vec<_>>())
+                        .bind(chunk.iter().map(|e| e.row.error.as_deref()).collect::<Vec<_>>())
+                        .bind(chunk.iter().map(|e| e.objectives.as_deref()).collect::<Vec<_>>())
+                        .bind(fcol(&|r| r.lift_mean_n))
+                        .bind(fcol(&|r| r.lift_cycle_sd_n))
+                        .bind(fcol(&|r| r.power_mean_w))
+                        .bind(fcol(&|r| r.peak_torque_nm))
+                        .bind(fcol(&|r| r.peak_twist_rad))
+                        .bind(chunk.iter().map(|e| e.diagnostics.as_deref()).collect::<Vec<_>>())
+                        .bind(chunk.iter().map(|e| e.row.worker.map(|w| w.0)).collect::<Vec<_>>())
+                        .bind(col(&|e| i64::from(e.row.attempt)))
+                        .bind(chunk.iter().map(|e| e.row.wall_time_ms).collect::<Vec<_>>())
+                        .bind(
+                            chunk
+                                .iter()
+                                .map(|e| e.row.sim_version.as_str())
+                                .collect::<Vec<_>>(),
+                        );
+                    inserted += q
+                        .execute(&mut *tx)
+                        .await
+                        .map_err(|e| db_err(op, e))?
+                        .rows_affected();
+                }
+                tx.commit().await.map_err(|e| db_err(op, e))?;
+                inserted
+            }
+        };
+        Ok(IngestReport {
+            inserted,
+            duplicates: rows.len() as u64 - inserted,
+        })
+    }
+
+    fn evaluation_select(&self, prefix: &str) -> String {
+        let cols: Vec<String> = COLUMNS
+            .split(',')
+            .map(|c| format!("{prefix}{}", c.trim()))
+            .collect();
+        format!(
+            "SELECT {}, {} AS evaluated_at",
+            cols.join(", "),
+            self.backend().ts_sql(&format!("{prefix}evaluated_at"))
+        )
+    }
+
+    /// The evaluations stored for a generation, by index.
+    pub async fn evaluations_for_generation(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+    ) -> Result<Vec<StoredEvaluation>> {
+        let sql = format!(
+            "{} FROM evaluations WHERE campaign_id = $1 AND generation = $2 ORDER BY idx",
+            self.evaluation_select("")
+        );
+        with_pool!(self, pool => {
+            let rows = sqlx::query(AssertSqlSafe(sql))
+                .bind(campaign.0)
+                .bind(i64::from(generation))
+                .fetch_all(pool)
+                .await
+                .map_err(|e| db_err("reading evaluations", e))?;
+            rows.iter().map(evaluation_from_row).collect()
+        })
+    }
+
+    /// The evaluation cache: an `ok` evaluation of a genotype with this hash by this
+    /// simulator version, from any campaign (the earliest stored), or `None`.
+    pub async fn cached_evaluation(
+        &self,
+        sim_version: &str,
+        genotype_hash: &str,
+    ) -> Result<Option<StoredEvaluation>> {
+        let sql = format!(
+            "{} FROM individuals i JOIN evaluations e ON e.campaign_id = i.campaign_id \
+             AND e.generation = i.generation AND e.idx = i.idx \
+             WHERE i.genotype_hash = $1 AND e.sim_version = $2 AND e.status = 'ok' \
+             ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx LIMIT 1",
+            self.evaluation_select("e.")
+        );
+        with_pool!(self, pool => {
+            let row = sqlx::query(AssertSqlSafe(sql))
+                .bind(genotype_hash)
+                .bind(sim_version)
+                .fetch_optional(pool)
+                .await
+                .map_err(|e| db_err("looking up the evaluation cache", e))?;
+            row.as_ref().map(evaluation_from_row).transpose()
+        })
+    }
+}
+
+fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>
+where
+    R: Row,
+    for<'a> &'a str: sqlx::ColumnIndex<R>,
+    i64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    f64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    String: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    Json<Value>: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+{
+    let dec = |e| db_err("decoding an evaluation", e);
+    let status: String = r.try_get("status").map_err(dec)?;
+    let objectives: Option<Json<Vec<f64>>> = match r
+        .try_get::<Option<Json<Value>>, _>("objectives_json")
+        .map_err(dec)?
+    {
+        None => None,
+        Some(Json(v)) => Some(Json(serde_json::from_value(v).map_err(|e| {
+            crate::Error::invalid("evaluations.objectives_json", e.to_string())
+        })?)),
+    };
+    let row = EvaluationRow {
+        key: JobKey {
+            campaign: CampaignId(r.try_get("campaign_id").map_err(dec)?),
+            generation: to_u32("evaluations.generation", r.try_get("generation").map_err(dec)?)?,
+            index: to_u32("evaluations.idx", r.try_get("idx").map_err(dec)?)?,
+        },
+        status: status.parse::<EvalStatus>()?,
+        error: r.try_get("error").map_err(dec)?,
+        objectives: objectives.map(|j| j.0),
+        lift_mean_n: r.try_get("lift_mean_n").map_err(dec)?,
+        lift_cycle_sd_n: r.try_get("lift_cycle_sd_n").map_err(dec)?,
+        power_mean_w: r.try_get("power_mean_w").map_err(dec)?,
+        peak_torque_nm: r.try_get("peak_torque_nm").map_err(dec)?,
+        peak_twist_rad: r.try_get("peak_twist_rad").map_err(dec)?,
+        diagnostics: r
+            .try_get::<Option<Json<Value>>, _>("diagnostics_json")
+            .map_err(dec)?
+            .map(|j| j.0),
+        worker: r
+            .try_get::<Option<i64>, _>("worker_id")
+            .map_err(dec)?
+            .map(WorkerId),
+        attempt: to_u32("evaluations.attempt", r.try_get("attempt").map_err(dec)?)?,
+        wall_time_ms: r.try_get("wall_time_ms").map_err(dec)?,
+        sim_version: r.try_get("sim_version").map_err(dec)?,
+    };
+    Ok(StoredEvaluation {
+        row,
+        evaluated_at: r.try_get("evaluated_at").map_err(dec)?,
+    })
+}

@@ -1,0 +1,304 @@
+//! The read-only SQL path behind `flapfarm query`.
+//!
+//! Read-only by construction, in three layers:
+//! 1. the statement is checked to be exactly one statement starting with `SELECT`,
+//!    `WITH`, `VALUES`, `EXPLAIN` or `TABLE` (comments and quoted text are skipped), so
+//!    `DROP ...`, `PRAGMA query_only=OFF; ...`, `ATTACH ...` and multi-statement strings
+//!    are refused before they reach the database;
+//! 2. the connection cannot write: SQLite is opened with `mode=ro` and
+//!    `PRAGMA query_only=ON`; PostgreSQL runs the statement inside `BEGIN READ ONLY`
+//!    (rolled back afterwards), after PostgreSQL itself has confirmed it is a single
+//!    statement by preparing it;
+//! 3. a write that passes layer 1 (e.g. `WITH d AS (DELETE ... RETURNING *) SELECT ...`)
+//!    is refused by the database, and reported as read-only, not as a generic error.
+//!
+//! Results are typed: integers, reals, text, NULL, JSON (PostgreSQL `json`/`jsonb`
+//! columns, and on SQLite text in a column whose name ends in `_json`), booleans.
+
+use serde_json::Value;
+use sqlx::postgres::PgRow;
+use sqlx::sqlite::SqliteRow;
+use sqlx::{AssertSqlSafe, Column, Executor, Row, SqlSafeStr, TypeInfo, ValueRef};
+
+use super::{Pool, Store, db_err, is_read_only_error};
+use crate::error::{Error, Result};
+
+/// One value of a query result.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Cell {
+    /// SQL NULL.
+    Null,
+    /// An integer.
+    Int(i64),
+    /// A real number (may be non-finite on PostgreSQL).
+    Real(f64),
+    /// A boolean (PostgreSQL).
+    Bool(bool),
+    /// Text (times are text too).
+    Text(String),
+    /// A JSON value.
+    Json(Value),
+    /// Bytes (shown as hex).
+    Blob(Vec<u8>),
+}
+
+/// A query's result: column names and rows of cells.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct QueryResult {
+    /// Column names, in order.
+    pub columns: Vec<String>,
+    /// Rows, each with one cell per column.
+    pub rows: Vec<Vec<Cell>>,
+}
+
+/// Statement kinds the query path accepts.
+const READ_KEYWORDS: [&str; 5] = ["SELECT", "WITH", "VALUES", "EXPLAIN", "TABLE"];
+
+/// Check `sql` is one statement that starts like a read. This is layer 1 of 3: a
+/// convenience that gives a clear message; the database enforces read-only anyway.
+pub fn check_read_statement(sql: &str) -> Result<()> {
+    let refuse = |reason: String| Err(Error::ReadOnlyQuery { reason });
+    let bytes = sql.as_bytes();
+    let mut i = 0;
+    let mut first_word: Option<String> = None;
+    let mut ended = false; // saw a top-level `;`
+    while i < bytes.len() {
+        let c = bytes[i];
+        if c == b'-' && bytes.get(i + 1) == Some(&b'-') {
+            while i < bytes.len() && bytes[i] != b'\n' {
+                i += 1;
+            }
+            continue;
+        }
+        if c == b'/' && bytes.get(i + 1) == Some(&b'*') {
+            match sql[i + 2..].find("*/") {
+                Some(end) => i += 2 + end + 2,
+                None => return refuse("unterminated /* comment".into()),
+            }
+            continue;
+        }
+        if c.is_ascii_whitespace() {
+            i += 1;
+            continue;
+        }
+        if ended {
+            return refuse("only one statement is accepted; remove what follows the `;`".into());
+        }
+        match c {
+            b'\'' | b'"' | b'`' | b'[' => {
+                let close = if c == b'[' { b']' } else { c };
+                i += 1;
+                loop {
+                    match bytes.get(i) {
+                        None => return refuse("unterminated quoted text".into()),
+                        Some(&b) if b == close => {
+                            // a doubled quote is an escaped quote
+                            if close != b']' && bytes.get(i + 1) == Some(&close) {
+                                i += 2;
+                                continue;
+                            }
+                            i += 1;
+                            break;
+                        }
+                        Some(_) => i += 1,
+                    }
+                }
+            }
+            b'$' => {
+                // PostgreSQL dollar quoting: $tag$ ... $tag$
+                let tag_end = sql[i + 1..]
+                    .find(|ch: char| !(ch.is_ascii_alphanumeric() || ch == '_'))
+                    .map(|n| i + 1 + n);
+                match tag_end {
+                    Some(t) if bytes[t] == b'$' && !sql[i + 1..t].starts_with(|ch: char| ch.is_ascii_digit()) => {
+                        let tag = &sql[i..=t];
+                        match sql[t + 1..].find(tag) {
+                            Some(end) => i = t + 1 + end + tag.len(),
+                            None => return refuse("unterminated dollar-quoted text".into()),
+                        }
+                    }
+                    _ => i += 1,
+                }
+            }
+            b';' => {
+                ended = true;
+                i += 1;
+            }
+            _ if c.is_ascii_alphabetic() || c == b'_' => {
+                let start = i;
+                while i < bytes.len() && (bytes[i].is_ascii_alphanumeric() || bytes[i] == b'_') {
+                    i += 1;
+                }
+                if first_word.is_none() {
+                    first_word = Some(sql[start..i].to_ascii_uppercase());
+                }
+            }
+            _ => {
+                if first_word.is_none() {
+                    return refuse(format!(
+                        "a query starts with one of {}",
+                        READ_KEYWORDS.join(", ")
+                    ));
+                }
+                i += 1;
+            }
+        }
+    }
+    match first_word {
+        None => refuse("the statement is empty".into()),
+        Some(w) if READ_KEYWORDS.contains(&w.as_str()) => Ok(()),
+        Some(w) => refuse(format!(
+            "{w} statements are not accepted; only a single {} statement",
+            READ_KEYWORDS.join("/")
+        )),
+    }
+}
+
+/// Map a database error of the query path: writes become [`Error::ReadOnlyQuery`], the
+/// rest keep the database's own message.
+fn query_err(e: sqlx::Error) -> Error {
+    if is_read_only_error(&e) {
+        Error::ReadOnlyQuery {
+            reason: format!("the database refused a write ({e})"),
+        }
+    } else {
+        db_err("running the query", e)
+    }
+}
+
+impl Store {
+    /// Run one read-only SQL statement and return its typed result. See the module doc
+    /// for how writes are made impossible. Works on any store, but `flapfarm query` opens
+    /// it with [`Store::open_read_only`].
+    pub async fn query_read_only(&self, sql: &str) -> Result<QueryResult> {
+        check_read_statement(sql)?;
+        match &self.pool {
+            Pool::Sqlite(pool) => {
+                let mut conn = pool.acquire().await.map_err(query_err)?;
+                // Belt and braces on a writable store too.
+                sqlx::query("PRAGMA query_only = ON")
+                    .execute(&mut *conn)
+                    .await
+                    .map_err(query_err)?;
+                let result = sqlx::query(AssertSqlSafe(sql)).fetch_all(&mut *conn).await;
+                let reset = sqlx::query(if self.read_only {
+                    "PRAGMA query_only = ON"
+                } else {
+                    "PRAGMA query_only = OFF"
+                })
+                .execute(&mut *conn)
+                .await;
+                let rows = result.map_err(query_err)?;
+                reset.map_err(query_err)?;
+                let columns = sqlite_columns(&mut conn, sql, &rows).await?;
+                Ok(QueryResult {
+                    rows: rows.iter().map(|r| sqlite_cells(r, &columns)).collect(),
+                    columns,
+                })
+            }
+            Pool::Postgres(pool) => {
+                let mut tx = pool.begin().await.map_err(query_err)?;
+                sqlx::query("SET TRANSACTION READ ONLY")
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(query_err)?;
+                // Preparing proves to PostgreSQL's own parser that this is one statement
+                // ("cannot insert multiple commands into a prepared statement").
+                let described = (&mut *tx)
+                    .describe(AssertSqlSafe(sql).into_sql_str())
+                    .await
+                    .map_err(query_err)?;
+                let columns: Vec<String> =
+                    described.columns().iter().map(|c| c.name().to_string()).collect();
+                // The simple protocol returns every value as text, whatever its type.
+                let rows: Vec<PgRow> = sqlx::raw_sql(AssertSqlSafe(sql))
+                    .fetch_all(&mut *tx)
+                    .await
+                    .map_err(query_err)?;
+                tx.rollback().await.map_err(query_err)?;
+                let mut out = Vec::with_capacity(rows.len());
+                for r in &rows {
+                    out.push(pg_cells(r)?);
+                }
+                Ok(QueryResult { columns, rows: out })
+            }
+        }
+    }
+}
+
+/// Column names of an SQLite result (from the rows, or by describing when empty).
+async fn sqlite_columns(
+    conn: &mut sqlx::pool::PoolConnection<sqlx::Sqlite>,
+    sql: &str,
+    rows: &[SqliteRow],
+) -> Result<Vec<String>> {
+    if let Some(r) = rows.first() {
+        return Ok(r.columns().iter().map(|c| c.name().to_string()).collect());
+    }
+    let d = (&mut **conn)
+        .describe(AssertSqlSafe(sql).into_sql_str())
+        .await
+        .map_err(query_err)?;
+    Ok(d.columns().iter().map(|c| c.name().to_string()).collect())
+}
+
+fn sqlite_cells(r: &SqliteRow, columns: &[String]) -> Vec<Cell> {
+    (0..r.len())
+        .map(|i| {
+            let Ok(v) = r.try_get_raw(i) else {
+                return Cell::Null;
+            };
+            if v.is_null() {
+                return Cell::Null;
+            }
+            // The value's own storage class, not the column's declared type.
+            let kind = v.type_info().name().to_ascii_uppercase();
+            let is_json = columns.get(i).is_some_and(|c| c.ends_with("_json"));
+            match kind.as_str() {
+                "INTEGER" | "BOOLEAN" => r.try_get::<i64, _>(i).map(Cell::Int).unwrap_or(Cell::Null),
+                "REAL" => r.try_get::<f64, _>(i).map(Cell::Real).unwrap_or(Cell::Null),
+                "BLOB" => r.try_get::<Vec<u8>, _>(i).map(Cell::Blob).unwrap_or(Cell::Null),
+                _ => match r.try_get::<String, _>(i) {
+                    Ok(s) if is_json => match serde_json::from_str(&s) {
+                        Ok(j) => Cell::Json(j),
+                        Err(_) => Cell::Text(s),
+                    },
+                    Ok(s) => Cell::Text(s),
+                    Err(_) => Cell::Null,
+                },
+            }
+        })
+        .collect()
+}
+
+fn pg_cells(r: &PgRow) -> Result<Vec<Cell>> {
+    let mut cells = Vec::with_capacity(r.len());
+    for (i, col) in r.columns().iter().enumerate() {
+        let v = r.try_get_raw(i).map_err(query_err)?;
+        if v.is_null() {
+            cells.push(Cell::Null);
+            continue;
+        }
+        let text = v.as_str().map_err(|e| Error::Database {
+            op: "decoding a query result".into(),
+            source: sqlx::Error::Decode(e),
+        })?;
+        let ty = col.type_info().name().to_ascii_uppercase();
+        let cell = match ty.as_str() {
+            "INT2" | "INT4" | "INT8" | "SMALLINT" | "INT" | "INTEGER" | "BIGINT" | "OID" => {
+                text.parse().map(Cell::Int).unwrap_or_else(|_| Cell::Text(text.into()))
+            }
+            "FLOAT4" | "FLOAT8" | "REAL" | "DOUBLE PRECISION" | "NUMERIC" => text
+                .parse::<f64>()
+                .map(Cell::Real)
+                .unwrap_or_else(|_| Cell::Text(text.into())),
+            "BOOL" | "BOOLEAN" => Cell::Bool(text == "t"),
+            "JSON" | "JSONB" => serde_json::from_str(text)
+                .map(Cell::Json)
+                .unwrap_or_else(|_| Cell::Text(text.into())),
+            _ => Cell::Text(text.into()),
+        };
+        cells.push(cell);
+    }
+    Ok(cells)
+}
