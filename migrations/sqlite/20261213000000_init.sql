@@ -79,7 +79,7 @@ CREATE TABLE evaluations (
     evaluated_at     TEXT    NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now')),
     PRIMARY KEY (campaign_id, generation, idx),
     FOREIGN KEY (campaign_id, generation, idx) REFERENCES individuals (campaign_id, generation, idx),
-    CHECK ((status = 'ok' AND error IS NULL AND objectives_json IS NOT NULL AND lift_mean_n IS NOT NULL)
+    CHECK ((status = 'ok' AND error IS NULL AND objectives_json IS NOT NULL)
         OR (status = 'failed' AND error IS NOT NULL))
 );
 CREATE INDEX evaluations_by_sim_version ON evaluations (sim_version, status);

@@ -203,7 +203,7 @@ pub struct IndividualRow {
 }
 
 /// One evaluation result, for [`Store::ingest_evaluations`](super::Store::ingest_evaluations).
-/// With `status == Ok`, `objectives` and `lift_mean_n` are required and `error` must be
+/// With `status == Ok`, `objectives` is required (the wing figures are absent for test problems) and `error` must be
 /// `None`; with `Failed`, `error` is required. Every number must be finite.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EvaluationRow {
@@ -400,9 +400,9 @@ impl EvaluationRow {
                 if self.error.is_some() {
                     return Err(Error::invalid(field("error"), "must be empty when status is ok"));
                 }
-                if self.objectives.is_none() || self.lift_mean_n.is_none() {
+                if self.objectives.is_none() {
                     return Err(Error::invalid(
-                        field("objectives/lift_mean_n"),
+                        field("objectives"),
                         "required when status is ok",
                     ));
                 }
