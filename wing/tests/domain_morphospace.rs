@@ -233,10 +233,11 @@ fn damping_ratio_is_relative_to_outboard_inertia() {
 fn thousands_of_random_genotypes_give_valid_buildable_wings() {
     let m = Morphospace::default();
     let mut rng = ChaCha8Rng::seed_from_u64(2026);
-    let mut corners = Vec::new();
     // The corners of the box matter most: all-lo and all-hi.
-    corners.push(m.genes().iter().map(|g| g.lo).collect::<Vec<_>>());
-    corners.push(m.genes().iter().map(|g| g.hi).collect::<Vec<_>>());
+    let corners = vec![
+        m.genes().iter().map(|g| g.lo).collect::<Vec<_>>(),
+        m.genes().iter().map(|g| g.hi).collect::<Vec<_>>(),
+    ];
     let genotypes = corners
         .into_iter()
         .chain((0..3000).map(|_| random_genes(&m, &mut rng)));
