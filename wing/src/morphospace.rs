@@ -16,9 +16,9 @@
 //! | 1 | `blades` | blade count B, **integer gene** (rounded half away from zero) | `1..b_max` (1–6) |
 //! | 2 + 5k | `slot[k].position` | where slot k's rib sits, as a fraction of S | 0–1 |
 //! | 3 + 5k | `slot[k].chord_m` | chord (= rib length), metres | `chord_min_m..chord_max_m` (0.02–0.10) |
-//! | 4 + 5k | `slot[k].log10_twist_nm_per_rad` | log₁₀ of the twist (rib spring) stiffness | log₁₀ of `twist_min/max` (8e-4–8e-2) |
+//! | 4 + 5k | `slot[k].log10_twist_nm_per_rad` | log₁₀ of the twist (rib spring) stiffness | log₁₀ of `twist_min/max` (8e-4–0.2) |
 //! | 5 + 5k | `slot[k].log10_bend_nm_per_rad` | log₁₀ of the bend stiffness to the inboard blade | log₁₀ of `bend_min/max` (0.05–5) |
-//! | 6 + 5k | `slot[k].rib_mass_kg` | mass of the rib (wire + stiffener + ballast), kg | `rib_mass_min_kg..rib_mass_max_kg` (7e-5–3e-4) |
+//! | 6 + 5k | `slot[k].rib_mass_kg` | mass of the rib (wire + stiffener + ballast), kg | `rib_mass_min_kg..rib_mass_max_kg` (9e-5–3e-4) |
 //!
 //! # Expression
 //!
@@ -72,7 +72,8 @@ pub struct Morphospace {
     /// Softest twist (rib spring) stiffness, N·m/rad; gene on a log₁₀ scale. Must be
     /// within the wire catalogue's range. Default 8e-4 (≈ the 0.20 mm gauge).
     pub twist_min_nm_per_rad: f64,
-    /// Stiffest twist stiffness, N·m/rad. Default 8e-2 (≈ the 0.60 mm gauge).
+    /// Stiffest twist stiffness, N·m/rad. Large 5–6-blade wings need stiff ribs to keep
+    /// their serial twist under 90°. Default 0.2 (snaps to the 0.80 mm gauge).
     pub twist_max_nm_per_rad: f64,
     /// Softest bend stiffness, N·m/rad; gene on a log₁₀ scale. (A 1 mm carbon spar has
     /// EI ≈ 6e-3 N·m², i.e. 0.06–0.6 N·m/rad over 10–100 mm.) Default 0.05.
@@ -81,7 +82,7 @@ pub struct Morphospace {
     pub bend_max_nm_per_rad: f64,
     /// Lightest rib, kg; must be at least the heaviest structural rib (wire + stiffener at
     /// `chord_max_m` and the gauge `twist_max` snaps to) so the build can realise it with
-    /// ballast. Default 7e-5 (0.07 g).
+    /// ballast. Default 9e-5 (0.09 g).
     pub rib_mass_min_kg: f64,
     /// Heaviest rib, kg. Default 3e-4 (0.3 g).
     pub rib_mass_max_kg: f64,
@@ -103,10 +104,10 @@ impl Default for Morphospace {
             chord_min_m: 0.02,
             chord_max_m: 0.10,
             twist_min_nm_per_rad: 8e-4,
-            twist_max_nm_per_rad: 8e-2,
+            twist_max_nm_per_rad: 0.2,
             bend_min_nm_per_rad: 0.05,
             bend_max_nm_per_rad: 5.0,
-            rib_mass_min_kg: 7e-5,
+            rib_mass_min_kg: 9e-5,
             rib_mass_max_kg: 3e-4,
             damping_ratio: 0.05,
             min_blade_share: 0.5,

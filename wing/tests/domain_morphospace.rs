@@ -121,7 +121,7 @@ fn out_of_range_nan_and_wrong_length_are_refused_naming_the_gene() {
         (1, 6.6, "genes[1] (blades)"),
         (2 + 5 * 4, -0.01, "genes[22] (slot[4].position)"),
         (3, f64::NAN, "genes[3] (slot[0].chord_m)"),
-        (4, -1.0, "genes[4] (slot[0].log10_twist_nm_per_rad)"),
+        (4, 0.0, "genes[4] (slot[0].log10_twist_nm_per_rad)"),
         (
             5 + 5,
             f64::INFINITY,
