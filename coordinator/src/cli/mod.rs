@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod gap;
 pub mod optimize;
 pub mod query;
 pub mod run;
@@ -32,6 +33,8 @@ pub enum Command {
     /// Wing utilities: express a genotype, write a build sheet.
     #[command(subcommand)]
     Wing(wing::Command),
+    /// Sim2real gap analysis of a set of transfers (STR vs C_MS, fit, figures, tables).
+    Gap(gap::Args),
     /// Run NSGA-II on a built-in test problem in-process.
     Optimize(optimize::Args),
     /// Run a read-only SQL query against the store.
@@ -44,6 +47,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(a) => run::run(a),
         Command::Sim(a) => sim::run(a),
         Command::Wing(c) => wing::run(c),
+        Command::Gap(a) => gap::run(a),
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
     }
