@@ -113,6 +113,56 @@ pub fn added_mass_per_span_kg_per_m(params: &AeroParams, chord_m: f64) -> f64 {
     }
 }
 
+/// Intervals of each coefficient table (see [`coefficients_tabulated`]).
+const TABLE_INTERVALS: usize = 1024;
+
+/// C_L, C_D and x_cp/c tabulated against t = tan α on [0, 1] (α ≤ 45°) and against
+/// t = cot α on [0, 1] (α ≥ 45°): both are smooth in t, so linear interpolation is
+/// accurate to ~1e-6 everywhere, and a lookup needs no atan2, sin or cos.
+struct CoefficientTable {
+    below_45: Vec<[f64; 3]>,
+    above_45: Vec<[f64; 3]>,
+}
+
+static TABLE: std::sync::LazyLock<CoefficientTable> = std::sync::LazyLock::new(|| {
+    let build = |alpha_of_t: &dyn Fn(f64) -> f64| {
+        (0..=TABLE_INTERVALS)
+            .map(|i| {
+                let a = alpha_of_t(i as f64 / TABLE_INTERVALS as f64);
+                [
+                    lift_coefficient(a),
+                    drag_coefficient(a),
+                    centre_of_pressure_chords(a),
+                ]
+            })
+            .collect()
+    };
+    CoefficientTable {
+        below_45: build(&|t: f64| t.atan()),
+        above_45: build(&|t: f64| PI / 2.0 - t.atan()),
+    }
+});
+
+/// `[C_L, C_D, x_cp/c]` at the angle of attack α = atan2(`normal_speed`, `chord_speed`)
+/// (both ≥ 0, not both 0), by linear interpolation in the tables described on
+/// `CoefficientTable`. Matches the analytic fits to better than 1e-5.
+pub fn coefficients_tabulated(normal_speed: f64, chord_speed: f64) -> [f64; 3] {
+    let (t, table) = if normal_speed <= chord_speed {
+        (normal_speed / chord_speed, &TABLE.below_45)
+    } else {
+        (chord_speed / normal_speed, &TABLE.above_45)
+    };
+    let x = t * TABLE_INTERVALS as f64;
+    let i = (x as usize).min(TABLE_INTERVALS - 1);
+    let f = x - i as f64;
+    let (a, b) = (table[i], table[i + 1]);
+    [
+        a[0] + f * (b[0] - a[0]),
+        a[1] + f * (b[1] - a[1]),
+        a[2] + f * (b[2] - a[2]),
+    ]
+}
+
 /// The two Gauss–Legendre stations along a blade of span `span_m`, metres from its
 /// inboard edge, each carrying weight `span_m / 2`.
 pub fn gauss_stations_m(span_m: f64) -> [f64; 2] {
@@ -206,8 +256,7 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
             continue;
         }
         let u = u2.sqrt();
-        let alpha = un.abs().atan2(uc.abs());
-        let (cl, cd) = (lift_coefficient(alpha), drag_coefficient(alpha));
+        let [cl, cd, xcp] = coefficients_tabulated(un.abs(), uc.abs());
         let q = 0.5 * rho * c * w;
         // Drag along the air velocity; lift perpendicular (see module docs for the sign).
         let kd = q * cd * u;
@@ -221,7 +270,6 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
             f_c * kin.chord_axis[2] + f_n * kin.normal[2],
         ];
         // Centre of pressure, measured from the edge facing the flow.
-        let xcp = centre_of_pressure_chords(alpha);
         let d = if uc >= 0.0 {
             (xcp - x0) * c
         } else {
@@ -260,6 +308,18 @@ mod tests {
         assert!((rotational_coefficient(0.25) - 1.5708).abs() < 1e-4);
         assert!((rotational_coefficient(0.0) - 2.356).abs() < 1e-3);
         assert!((centre_of_pressure_chords(PI / 2.0) - 0.46).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tabulated_coefficients_match_the_fits() {
+        for i in 0..=9000 {
+            let alpha = (i as f64 / 9000.0) * PI / 2.0;
+            let (n, c) = alpha.sin_cos();
+            let [cl, cd, xcp] = coefficients_tabulated(n.abs(), c.abs());
+            assert!((cl - lift_coefficient(alpha)).abs() < 1e-5, "C_L at {alpha}");
+            assert!((cd - drag_coefficient(alpha)).abs() < 1e-5, "C_D at {alpha}");
+            assert!((xcp - centre_of_pressure_chords(alpha)).abs() < 1e-6);
+        }
     }
 
     #[test]

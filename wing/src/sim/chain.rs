@@ -26,9 +26,7 @@
 
 use super::record::{Recorder, Sample};
 use super::{Engine, EngineKind, SimOptions, SimResult};
-use crate::aero::{
-    self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot, gauss_stations_m,
-};
+use crate::aero::{self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot};
 use crate::error::{Error, Result};
 use crate::model::{Blade, Wing};
 
@@ -154,15 +152,19 @@ fn crf(v: &V6, f: &V6) -> V6 {
 }
 #[inline]
 fn m6v(m: &M6, v: &V6) -> V6 {
+    // Row sums accumulated column by column: six independent lanes (vectorises), not six
+    // latency-bound dot products.
     let mut o = [0.0; 6];
-    for (i, row) in m.iter().enumerate() {
-        o[i] = row.iter().zip(v).map(|(a, b)| a * b).sum();
+    for (j, vj) in v.iter().enumerate() {
+        for (i, oi) in o.iter_mut().enumerate() {
+            *oi += m[i][j] * vj;
+        }
     }
     o
 }
 #[inline]
 fn dot6(a: &V6, b: &V6) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3]) + (a[4] * b[4] + a[5] * b[5])
 }
 
 impl<'a> Chain<'a> {
@@ -222,7 +224,6 @@ impl<'a> Chain<'a> {
 
     /// Assemble M and G at state (φ, φ̇; q, q̇). Returns the wing's total weight, N.
     fn assemble(&mut self, phi: f64, phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
-        let z: V3 = [0.0, 0.0, 1.0];
         let (s, c) = phi.sin_cos();
         let mut rot: M3 = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         self.axes[0] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
@@ -261,15 +262,21 @@ impl<'a> Chain<'a> {
             let (m, l, ch) = (blade.mass_kg, blade.span_m, blade.chord_m);
             let mid_chord = (blade.pitch_axis_chords - 0.5) * ch;
             let com = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
-            // Spatial inertia about the origin: [[Ī, [h]×], [[h]×ᵀ, m1]].
+            // Spatial inertia about the origin: [[Ī, [h]×], [[h]×ᵀ, m1]], with
+            // Ī = R diag(I_body) Rᵀ + m(|c|² 1 − c cᵀ) and h = m c.
             let ib = self.inertia_body[b];
+            let cc = dot(com, com);
             let mut ibar = [[0.0; 3]; 3];
-            for (i, row) in ibar.iter_mut().enumerate() {
-                for (j, e) in row.iter_mut().enumerate() {
-                    *e = (0..3).map(|k| rot[i][k] * ib[k] * rot[j][k]).sum::<f64>()
+            for i in 0..3 {
+                for j in i..3 {
+                    let e = rot[i][0] * ib[0] * rot[j][0]
+                        + rot[i][1] * ib[1] * rot[j][1]
+                        + rot[i][2] * ib[2] * rot[j][2]
                         - m * com[i] * com[j];
+                    ibar[i][j] = e;
+                    ibar[j][i] = e;
                 }
-                row[i] += m * dot(com, com);
+                ibar[i][i] += m * cc;
             }
             let h = scale3(m, com);
             let hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]];
@@ -282,9 +289,16 @@ impl<'a> Chain<'a> {
                     inertia[i + 3][j + 3] = if i == j { m } else { 0.0 };
                 }
             }
-            // Bias force: I A + V ×* I V − f_ext.
-            let iv = m6v(inertia, &vel);
-            let ia = m6v(inertia, &acc);
+            // Bias force: I A + V ×* I V − f_ext, with I·[ω; v₀] = [Īω + h×v₀; m v₀ − h×ω].
+            let apply = |x: &V6| -> V6 {
+                let (xw, xv) = split(x);
+                join(
+                    add3(mat_vec(&ibar, xw), cross(h, xv)),
+                    add3(scale3(m, xv), cross(xw, h)),
+                )
+            };
+            let iv = apply(&vel);
+            let ia = apply(&acc);
             let gyro = crf(&vel, &iv);
             let mut f = [0.0; 6];
             for i in 0..6 {
@@ -312,19 +326,33 @@ impl<'a> Chain<'a> {
                 f[i] -= load.moment_origin_nm[i];
                 f[i + 3] -= load.force_n[i];
             }
-            // Added mass: rank-one inertia at each Gauss station (mid-chord).
+            // Added mass: a rank-one inertia m u uᵀ at each Gauss station (mid-chord),
+            // u = [p × n̂; n̂]. The stations are p_c ± d ŝ about mid-span, so the pair sums
+            // to 2m (u_c u_cᵀ + d² e eᵀ) with e = [ŝ × n̂; 0] = [−ĉ; 0]: one rank-one
+            // update plus an angular-only term.
             let ma = self.added_mass_per_station[b];
             if ma > 0.0 {
-                for st in gauss_stations_m(l) {
-                    let p = add3(origin, mat_vec(&rot, [st, 0.0, mid_chord]));
-                    let u = join(cross(p, normal), normal);
-                    let vp = add3(v0, cross(w, p));
-                    let an = dot6(&u, &acc) + dot(normal, cross(w, vp));
-                    for i in 0..6 {
-                        f[i] += ma * u[i] * an;
-                        for j in 0..6 {
-                            inertia[i][j] += ma * u[i] * u[j];
-                        }
+                let d = l * (0.5 / 3f64.sqrt());
+                let pc = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
+                let uc = join(cross(pc, normal), normal);
+                let e = cross(span_axis, normal);
+                let vpc = add3(v0, cross(w, pc));
+                let x = dot6(&uc, &acc) + dot(normal, cross(w, vpc));
+                let y = dot(e, [acc[0], acc[1], acc[2]])
+                    + dot(normal, cross(w, cross(w, span_axis)));
+                let m2 = 2.0 * ma;
+                for (i, row) in inertia.iter_mut().enumerate() {
+                    let mu = m2 * uc[i];
+                    f[i] += mu * x;
+                    for (el, uj) in row.iter_mut().zip(&uc) {
+                        *el += mu * uj;
+                    }
+                }
+                let md2 = m2 * d * d;
+                for i in 0..3 {
+                    f[i] += md2 * e[i] * y;
+                    for j in 0..3 {
+                        inertia[i][j] += md2 * e[i] * e[j];
                     }
                 }
             }

@@ -5,8 +5,8 @@
 //! * [`chain`] — the default: reduced coordinates for the serial blade chain, the root
 //!   angle prescribed exactly, spatial-vector RNEA + composite-rigid-body mass matrix,
 //!   implicit springs, dampers and added mass.
-//! * [`rapier`] — the general reference: rapier3d multibody joints, aerodynamics applied
-//!   as external forces each step.
+//! * [`rapier`] — the general reference on rapier3d multibody joints. **Not implemented
+//!   yet**: selecting it returns an error naming the engine (never chain results).
 //! * [`record`] — the per-step recorder both engines feed, which turns the time history
 //!   into a [`SimResult`] identically for both.
 //!

@@ -1,0 +1,68 @@
+//! Evaluations per second per core of the chain engine for B = 1…6 and 10 blades, and
+//! its time-step convergence (printed before the timings).
+//!
+//! `cargo bench -p wing --bench sim`
+
+use std::hint::black_box;
+
+use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
+use wing::sim::{EngineKind, SimOptions, simulate};
+use wing::{Blade, Spring, Wing};
+
+/// A 250 mm wing of `b` equal blades, every twist and bend joint elastic (2B DOFs), rib
+/// springs on the 0.3 mm gauge: the most expensive wing of its blade count.
+fn bench_wing(b: usize) -> Wing {
+    let spring = |k: f64, c: f64| {
+        Some(Spring {
+            stiffness_nm_per_rad: k,
+            damping_nms_per_rad: c,
+        })
+    };
+    Wing {
+        label: format!("bench-{b}"),
+        root_offset_m: 0.0,
+        blades: (0..b)
+            .map(|i| Blade {
+                span_m: 0.25 / b as f64,
+                chord_m: 0.08 - 0.03 * i as f64 / b as f64,
+                mass_kg: 1.2e-3 / b as f64,
+                pitch_axis_chords: 0.0,
+                twist: spring(6.5e-3, 2e-5),
+                bend: spring(0.5, 1e-4),
+            })
+            .collect(),
+    }
+}
+
+fn convergence() {
+    println!("time-step convergence, chain engine, 5-blade bench wing (mean lift N, power W, peak torque N·m):");
+    for dt_ms in [2.0, 1.0, 0.5, 0.25, 0.125] {
+        let opts = SimOptions {
+            dt_s: dt_ms / 1000.0,
+            ..SimOptions::default()
+        };
+        match simulate(EngineKind::Chain, &bench_wing(5), &opts) {
+            Ok(r) => println!(
+                "  dt {dt_ms} ms: lift {:.6}  power {:.6}  torque {:.6}",
+                r.mean_lift_n, r.mean_power_w, r.peak_torque_nm
+            ),
+            Err(e) => println!("  dt {dt_ms} ms: {e}"),
+        }
+    }
+}
+
+fn chain(c: &mut Criterion) {
+    convergence();
+    let opts = SimOptions::default();
+    let mut group = c.benchmark_group("chain_2s_eval");
+    for b in [1usize, 2, 3, 4, 5, 6, 10] {
+        let wing = bench_wing(b);
+        group.bench_with_input(BenchmarkId::from_parameter(b), &wing, |bench, w| {
+            bench.iter(|| simulate(EngineKind::Chain, black_box(w), &opts))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, chain);
+criterion_main!(benches);
