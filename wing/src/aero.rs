@@ -13,7 +13,8 @@
 //!   C_L(90°) = 0.101 is a curve-fit artefact; by symmetry a plate broadside to the flow
 //!   makes no lift). This is what makes a rigid vertical plate (CD-A) lift-free.
 //! * **rotational circulation**, F_rot = C_rot ρ ω_p c² |U| normal to the plate, with
-//!   C_rot = π(0.75 − x̂0) and ω_p the blade's angular velocity about its own span. We take
+//!   C_rot = π(0.75 − x̂0) (x̂0 from the edge facing the flow, so 1 − x̂0 when the flow
+//!   arrives from the trailing edge) and ω_p the blade's angular velocity about its own span. We take
 //!   **ρ**, not ½ρ (Sane & Dickinson 2002 eq. 7 write ρ; Whitney & Wood 2010 also use ρ).
 //!   Its sign is that of the Kutta–Joukowski force ρ U × Γ with Γ along ω_p (pitching up
 //!   adds to the lift).
@@ -24,8 +25,12 @@
 //!   faces the flow (the spar-side leading edge in normal flapping). Translational and
 //!   rotational forces act there; this offset from the spar is what twists a passive wing.
 //!
-//! Left out on purpose, as in the paper: wake capture. Rotational damping (flappy's
-//! M_rd) is not used: the rotational and translational terms already damp pitching.
+//! * **rotational damping** (purdue-biorobotics/flappy, after Whitney & Wood 2010):
+//!   M_rd = −C_rd ρ |ω_p| ω_p c⁴ L / 8 about the span, C_rd = 5: the drag of a plate
+//!   spinning about its spar. Quasi-steady translational terms vanish when the blade
+//!   tumbles at stroke reversal; without this term a very soft rib can autorotate.
+//!
+//! Left out on purpose, as in the paper: wake capture.
 //!
 //! **Spanwise integration**: two-point Gauss–Legendre per blade. The air velocity is linear
 //! along a rigid blade, so for a blade at constant α the integrand |U|²·(lever arm) is at
@@ -55,6 +60,9 @@ pub struct AeroParams {
     pub rotational: bool,
     /// Include the added-mass force. Default true.
     pub added_mass: bool,
+    /// Rotational damping coefficient C_rd (dimensionless), in [0, 50]; 0 turns the term
+    /// off. Default 5 (flappy).
+    pub rotational_damping_coefficient: f64,
 }
 
 impl Default for AeroParams {
@@ -63,6 +71,7 @@ impl Default for AeroParams {
             air_density_kg_per_m3: DEFAULT_AIR_DENSITY_KG_PER_M3,
             rotational: true,
             added_mass: true,
+            rotational_damping_coefficient: 5.0,
         }
     }
 }
@@ -71,6 +80,13 @@ impl AeroParams {
     /// Check the documented ranges.
     pub fn validate(&self) -> Result<()> {
         let r = self.air_density_kg_per_m3;
+        let crd = self.rotational_damping_coefficient;
+        if !(crd.is_finite() && (0.0..=50.0).contains(&crd)) {
+            return Err(Error::invalid(
+                "aero.rotational_damping_coefficient",
+                format!("{crd} is outside [0, 50]"),
+            ));
+        }
         if r.is_finite() && (0.0..=10.0).contains(&r) {
             Ok(())
         } else {
@@ -194,6 +210,13 @@ pub struct AeroLoad {
     pub force_n: [f64; 3],
     /// Moment of the force about the world origin, N·m.
     pub moment_origin_nm: [f64; 3],
+    /// An estimate of −∂f_n/∂v_n, the aerodynamic damping of the blade's motion along its
+    /// normal, N·s/m: Σ ½ρc·w·|U|·(2 C_D(α) + 3.4 cos²α) over the stations (drag's
+    /// quadratic law, plus the lift-curve slope dC_L/dα ≈ 3.4 /rad near α = 0). Engines
+    /// use it only to make the aerodynamic damping implicit; the force itself is exact.
+    pub normal_damping_ns_per_m: f64,
+    /// −∂M_rd/∂ω_p of the rotational damping, N·m·s/rad (for the same implicit use).
+    pub pitch_damping_nms_per_rad: f64,
 }
 
 #[inline]
@@ -239,11 +262,12 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
     let w = blade.span_m / 2.0;
     let omega = kin.angular_velocity_rad_per_s;
     let pitch_rate = dot(omega, kin.span_axis);
-    let c_rot = if params.rotational {
-        rotational_coefficient(x0)
-    } else {
-        0.0
-    };
+    let krd = params.rotational_damping_coefficient * rho * c.powi(4) * blade.span_m / 8.0;
+    let m_rd = -krd * pitch_rate.abs() * pitch_rate;
+    load.pitch_damping_nms_per_rad = 2.0 * krd * pitch_rate.abs();
+    for k in 0..3 {
+        load.moment_origin_nm[k] += m_rd * kin.span_axis[k];
+    }
     for s in gauss_stations_m(blade.span_m) {
         let r = axpy(s, kin.span_axis, [0.0; 3]);
         let p = axpy(1.0, r, kin.origin_m);
@@ -258,9 +282,18 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
         let u = u2.sqrt();
         let [cl, cd, xcp] = coefficients_tabulated(un.abs(), uc.abs());
         let q = 0.5 * rho * c * w;
+        load.normal_damping_ns_per_m += q * u * (2.0 * cd + 3.4 * uc * uc / u2);
         // Drag along the air velocity; lift perpendicular (see module docs for the sign).
         let kd = q * cd * u;
         let kl = q * cl * u * sgn(un * uc);
+        // With the flow arriving from the trailing edge (uc < 0) that edge leads: the pitch
+        // axis sits 1 − x̂0 behind it, so C_rot = π(0.75 − (1 − x̂0)). Without this the
+        // reversed-flow rotational force would feed pitching instead of damping it.
+        let c_rot = match (params.rotational, uc >= 0.0) {
+            (false, _) => 0.0,
+            (true, true) => rotational_coefficient(x0),
+            (true, false) => rotational_coefficient(1.0 - x0),
+        };
         let krot = -rho * c_rot * c * c * w * pitch_rate * u * sgn(uc);
         let f_c = kd * uc - kl * un;
         let f_n = kd * un + kl * uc + krot;
@@ -327,6 +360,7 @@ mod tests {
         let p = AeroParams::default();
         assert_eq!(p.air_density_kg_per_m3, 1.225);
         assert!(p.rotational && p.added_mass);
+        assert_eq!(p.rotational_damping_coefficient, 5.0);
         let parsed: AeroParams = serde_json::from_str("{}").expect("parse");
         assert_eq!(parsed, p);
         assert!(

@@ -16,7 +16,10 @@
 //!    still stable.
 //! 3. **Semi-implicit Euler** with implicit springs and dampers:
 //!    (M_qq + hC + h²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺, so stiff
-//!    music-wire springs do not force small steps. The system is factored by Cholesky.
+//!    music-wire springs do not force small steps. The aerodynamic damping along each
+//!    blade's normal is made implicit the same way (an estimate D enters the system
+//!    matrix as hD through the added-mass vectors; see `assemble`), so light blades with
+//!    strong air damping stay stable at 1 ms. The system is factored by Cholesky.
 //! 4. **Inverse dynamics at the root**: τ = M_φ· [φ̈; q̈] + G_φ, with q̈ = (q̇⁺ − q̇)/h; the
 //!    tared base force comes from the same composite forces: lift = W − (f_root)_z, with
 //!    f_root = f_bias + Σ_k (I^c S_k) ẍ_k.
@@ -56,6 +59,8 @@ struct Chain<'a> {
     root_offset_m: f64,
     aero: AeroParams,
     gravity: f64,
+    /// Time step, s (for the implicit aerodynamic damping).
+    dt_s: f64,
     dofs: Vec<Dof>,
     /// For blade b, the range of its own DOFs in `dofs`.
     own: Vec<(usize, usize)>,
@@ -168,7 +173,7 @@ fn dot6(a: &V6, b: &V6) -> f64 {
 }
 
 impl<'a> Chain<'a> {
-    fn new(wing: &'a Wing, opts: &SimOptions) -> Self {
+    fn new(wing: &'a Wing, opts: &SimOptions, dt_s: f64) -> Self {
         let mut dofs = Vec::new();
         let mut own = Vec::with_capacity(wing.blades.len());
         for (b, blade) in wing.blades.iter().enumerate() {
@@ -205,6 +210,7 @@ impl<'a> Chain<'a> {
             root_offset_m: wing.root_offset_m,
             aero: opts.aero,
             gravity: opts.gravity_m_per_s2,
+            dt_s,
             dofs,
             own,
             inertia_body,
@@ -330,8 +336,16 @@ impl<'a> Chain<'a> {
             // u = [p × n̂; n̂]. The stations are p_c ± d ŝ about mid-span, so the pair sums
             // to 2m (u_c u_cᵀ + d² e eᵀ) with e = [ŝ × n̂; 0] = [−ĉ; 0]: one rank-one
             // update plus an angular-only term.
+            //
+            // The same vectors carry the aerodynamic normal damping D (an estimate, see
+            // `AeroLoad::normal_damping_ns_per_m`) into the *system* matrix as h·D: the
+            // step then solves (M + hD)(q̇⁺ − q̇) = h·Q, a linearly implicit Euler step that
+            // is first-order consistent whatever D is, and stable for blades much lighter
+            // than their aerodynamic damping. τ and lift read the same composites, so they
+            // include the aerodynamic force at the new velocity.
             let ma = self.added_mass_per_station[b];
-            if ma > 0.0 {
+            let weight = 2.0 * ma + self.dt_s * load.normal_damping_ns_per_m;
+            if weight > 0.0 {
                 let d = l * (0.5 / 3f64.sqrt());
                 let pc = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
                 let uc = join(cross(pc, normal), normal);
@@ -342,18 +356,25 @@ impl<'a> Chain<'a> {
                     + dot(normal, cross(w, cross(w, span_axis)));
                 let m2 = 2.0 * ma;
                 for (i, row) in inertia.iter_mut().enumerate() {
-                    let mu = m2 * uc[i];
-                    f[i] += mu * x;
+                    f[i] += m2 * uc[i] * x;
+                    let wu = weight * uc[i];
                     for (el, uj) in row.iter_mut().zip(&uc) {
-                        *el += mu * uj;
+                        *el += wu * uj;
                     }
                 }
-                let md2 = m2 * d * d;
+                let (md2, wd2) = (m2 * d * d, weight * d * d);
                 for i in 0..3 {
                     f[i] += md2 * e[i] * y;
                     for j in 0..3 {
-                        inertia[i][j] += md2 * e[i] * e[j];
+                        inertia[i][j] += wd2 * e[i] * e[j];
                     }
+                }
+            }
+            // Rotational damping about the span, implicit through the system matrix.
+            let kr = self.dt_s * load.pitch_damping_nms_per_rad;
+            for i in 0..3 {
+                for j in 0..3 {
+                    inertia[i][j] += kr * span_axis[i] * span_axis[j];
                 }
             }
             self.force[b] = f;
@@ -437,7 +458,7 @@ impl Engine for ChainEngine {
         wing.validate()?;
         let steps_per_cycle = opts.validate()?;
         let h = opts.effective_dt_s(steps_per_cycle);
-        let mut chain = Chain::new(wing, opts);
+        let mut chain = Chain::new(wing, opts, h);
         let nq = chain.dofs.len();
         let n = nq + 1;
         let mut q = vec![0.0; nq];
