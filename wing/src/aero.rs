@@ -349,8 +349,14 @@ mod tests {
             let alpha = (i as f64 / 9000.0) * PI / 2.0;
             let (n, c) = alpha.sin_cos();
             let [cl, cd, xcp] = coefficients_tabulated(n.abs(), c.abs());
-            assert!((cl - lift_coefficient(alpha)).abs() < 1e-5, "C_L at {alpha}");
-            assert!((cd - drag_coefficient(alpha)).abs() < 1e-5, "C_D at {alpha}");
+            assert!(
+                (cl - lift_coefficient(alpha)).abs() < 1e-5,
+                "C_L at {alpha}"
+            );
+            assert!(
+                (cd - drag_coefficient(alpha)).abs() < 1e-5,
+                "C_D at {alpha}"
+            );
             assert!((xcp - centre_of_pressure_chords(alpha)).abs() < 1e-6);
         }
     }
@@ -397,7 +403,11 @@ mod tests {
 
     #[test]
     fn broadside_plate_has_drag_only_and_it_opposes_motion() {
-        let l = blade_load(&AeroParams::default(), &blade(), &plate_kin([0.0, 2.0, 0.0]));
+        let l = blade_load(
+            &AeroParams::default(),
+            &blade(),
+            &plate_kin([0.0, 2.0, 0.0]),
+        );
         let expect = 0.5 * 1.225 * 0.05 * 0.1 * 4.0 * drag_coefficient(PI / 2.0);
         assert!((l.force_n[1] + expect).abs() < 1e-12 * expect.max(1.0));
         assert_eq!(l.force_n[2], 0.0, "no lift broadside");

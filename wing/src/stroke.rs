@@ -160,7 +160,9 @@ impl Stroke {
                 }
             }
             Stroke::Revolve { rate_rad_per_s } => {
-                if rate_rad_per_s.is_finite() && rate_rad_per_s != 0.0 && rate_rad_per_s.abs() <= 1e4
+                if rate_rad_per_s.is_finite()
+                    && rate_rad_per_s != 0.0
+                    && rate_rad_per_s.abs() <= 1e4
                 {
                     Ok(())
                 } else {
@@ -327,7 +329,10 @@ mod tests {
             for i in 0..200 {
                 let t = 0.00137 * i as f64;
                 let d = num_derivative(|t| s.angle_rad(t), t);
-                assert!((d - s.rate_rad_per_s(t)).abs() < 1e-4 * (1.0 + d.abs()), "{s:?} {t}");
+                assert!(
+                    (d - s.rate_rad_per_s(t)).abs() < 1e-4 * (1.0 + d.abs()),
+                    "{s:?} {t}"
+                );
             }
         }
         let s = Stroke::default();

@@ -14,9 +14,12 @@
 //!    rank-one inertia m u uᵀ, u = [p × n̂; n̂], at each of its two Gauss stations, so it
 //!    enters M and is treated implicitly: a membrane lighter than the air it moves is
 //!    still stable.
-//! 3. **Semi-implicit Euler** with implicit springs and dampers:
-//!    (M_qq + hC + h²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺, so stiff
-//!    music-wire springs do not force small steps. The aerodynamic damping along each
+//! 3. **Semi-implicit Euler** with implicit dampers and, per spring, θ-implicit springs:
+//!    (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺. θ = 1 for
+//!    bend springs and twist springs too stiff for the step (h²k/I_blade ≥ 0.1), so
+//!    stiff music-wire and spar springs do not force tiny steps; θ = 0 (symplectic
+//!    Euler, no numerical damping) for soft twist springs, whose numerical damping would
+//!    otherwise bias the pitching and so the lift. The aerodynamic damping along each
 //!    blade's normal is made implicit the same way (an estimate D enters the system
 //!    matrix as hD through the added-mass vectors; see `assemble`), so light blades with
 //!    strong air damping stay stable at 1 ms. The system is factored by Cholesky.
@@ -197,7 +200,11 @@ impl<'a> Chain<'a> {
             .iter()
             .map(|b| {
                 let (m, l, c) = (b.mass_kg, b.span_m, b.chord_m);
-                [m * c * c / 12.0, m * (l * l + c * c) / 12.0, m * l * l / 12.0]
+                [
+                    m * c * c / 12.0,
+                    m * (l * l + c * c) / 12.0,
+                    m * l * l / 12.0,
+                ]
             })
             .collect();
         let added_mass_per_station = wing
@@ -246,7 +253,11 @@ impl<'a> Chain<'a> {
             let (start, end) = self.own[b];
             for k in start..end {
                 let dof = self.dofs[k];
-                let a = if dof.twist { col(&rot, 0) } else { col(&rot, 2) };
+                let a = if dof.twist {
+                    col(&rot, 0)
+                } else {
+                    col(&rot, 2)
+                };
                 let axis = join(a, cross(origin, a));
                 self.axes[k + 1] = axis;
                 if dof.twist {
@@ -352,8 +363,8 @@ impl<'a> Chain<'a> {
                 let e = cross(span_axis, normal);
                 let vpc = add3(v0, cross(w, pc));
                 let x = dot6(&uc, &acc) + dot(normal, cross(w, vpc));
-                let y = dot(e, [acc[0], acc[1], acc[2]])
-                    + dot(normal, cross(w, cross(w, span_axis)));
+                let y =
+                    dot(e, [acc[0], acc[1], acc[2]]) + dot(normal, cross(w, cross(w, span_axis)));
                 let m2 = 2.0 * ma;
                 for (i, row) in inertia.iter_mut().enumerate() {
                     f[i] += m2 * uc[i] * x;
@@ -471,6 +482,27 @@ impl Engine for ChainEngine {
             nq,
             opts.record_series,
         );
+        // Per-DOF spring implicitness θ, fixed per evaluation: a twist spring whose blade
+        // alone (pitch inertia about the spar, added mass included — the lightest inertia
+        // that spring can see) has h²k/I < 0.1 is integrated symplectically (θ = 0: no
+        // numerical damping of the pitching, which sets the lift); every other spring
+        // backward (θ = 1: stable at any stiffness, its fast mode made quasi-static).
+        let theta: Vec<f64> = chain
+            .dofs
+            .iter()
+            .map(|d| {
+                let bl = &wing.blades[d.blade];
+                let (c, x0) = (bl.chord_m, bl.pitch_axis_chords);
+                let arm = c * (0.5 - x0);
+                let inertia = bl.mass_kg * c * c * (1.0 / 3.0 - x0 + x0 * x0)
+                    + added_mass_per_span_kg_per_m(&opts.aero, c) * bl.span_m * arm * arm;
+                if d.twist && h * h * d.stiffness < 0.1 * inertia {
+                    0.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
         for step in 0..recorder.total_steps() {
             let t = step as f64 * h;
             let st = opts.stroke.state(t);
@@ -484,7 +516,7 @@ impl Engine for ChainEngine {
                     chain.sys[i * nq + j] = mij;
                     mq += mij * qd[j];
                 }
-                chain.sys[i * nq + i] += h * dof.damping + h * h * dof.stiffness;
+                chain.sys[i * nq + i] += h * dof.damping + h * h * theta[i] * dof.stiffness;
                 chain.rhs[i] = mq
                     - h * (chain.bias[i + 1]
                         + chain.mass[(i + 1) * n] * phi_acc
