@@ -43,7 +43,11 @@ fn one_wing_json_and_summary() {
     let dir = tempfile::tempdir().expect("tempdir");
     let wing = write(dir.path(), "w.json", &wing_json("B"));
     let out = flapfarm(&["sim", &wing, "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v = &json_lines(&out)[0];
     let lift = v["mean_lift_n"].as_f64().expect("mean_lift_n");
     assert!(lift > 0.0 && lift.is_finite());
@@ -63,12 +67,20 @@ fn one_wing_json_and_summary() {
     let csv = dir.path().join("s.csv");
     let csv_s = csv.to_string_lossy().into_owned();
     let out = flapfarm(&["sim", &wing, "--series", &csv_s, "--cycles", "2"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("mean lift") && text.contains(" g)"), "{text}");
     let series = std::fs::read_to_string(csv).expect("series written");
     assert!(series.starts_with("t_s,stroke_rad,lift_n"));
-    assert_eq!(series.lines().count(), 1 + 2 * 200, "two cycles of 200 steps");
+    assert_eq!(
+        series.lines().count(),
+        1 + 2 * 200,
+        "two cycles of 200 steps"
+    );
 }
 
 #[test]
@@ -89,7 +101,12 @@ fn jsonl_batch_keeps_order_and_reports_bad_lines() {
         assert_eq!(r["line"], i as u64 + 1, "input order");
     }
     assert_eq!(rows[5]["label"], "w5");
-    assert!(rows[3]["error"].as_str().expect("error").contains("chord_m"));
+    assert!(
+        rows[3]["error"]
+            .as_str()
+            .expect("error")
+            .contains("chord_m")
+    );
     assert!(rows[4]["error"].as_str().is_some());
     // The same wing gives bit-identical results wherever it sits in the batch.
     assert_eq!(rows[0]["mean_lift_n"], rows[5]["mean_lift_n"]);

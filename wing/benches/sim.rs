@@ -35,7 +35,9 @@ fn bench_wing(b: usize) -> Wing {
 }
 
 fn convergence() {
-    println!("time-step convergence, chain engine, 5-blade bench wing (mean lift N, power W, peak torque N·m):");
+    println!(
+        "time-step convergence, chain engine, 5-blade bench wing (mean lift N, power W, peak torque N·m):"
+    );
     for dt_ms in [2.0, 1.0, 0.5, 0.25, 0.125] {
         let opts = SimOptions {
             dt_s: dt_ms / 1000.0,

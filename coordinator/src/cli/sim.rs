@@ -228,7 +228,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         bail!("{} holds no wing", args.input.display());
     }
     if args.series.is_some() && lines.len() > 1 {
-        bail!("--series needs a single wing, but the input has {} lines", lines.len());
+        bail!(
+            "--series needs a single wing, but the input has {} lines",
+            lines.len()
+        );
     }
     let hash = sim::config_hash(kind, &opts);
     let snap = !args.no_snap;
@@ -398,15 +401,20 @@ fn write_summary(
 }
 
 fn write_series(path: &Path, s: &wing::sim::Series) -> anyhow::Result<()> {
-    let file = std::fs::File::create(path)
-        .with_context(|| format!("cannot create {}", path.display()))?;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
     let mut w = std::io::BufWriter::new(file);
     writeln!(w, "t_s,stroke_rad,lift_n,torque_nm,power_w,tip_pitch_rad")?;
     for i in 0..s.t_s.len() {
         writeln!(
             w,
             "{},{},{},{},{},{}",
-            s.t_s[i], s.stroke_rad[i], s.lift_n[i], s.torque_nm[i], s.power_w[i], s.tip_pitch_rad[i]
+            s.t_s[i],
+            s.stroke_rad[i],
+            s.lift_n[i],
+            s.torque_nm[i],
+            s.power_w[i],
+            s.tip_pitch_rad[i]
         )?;
     }
     w.flush()
