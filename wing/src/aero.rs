@@ -338,7 +338,8 @@ mod tests {
             assert!((lift_coefficient(r) - cl).abs() < 1.5e-3, "C_L({a})");
             assert!((drag_coefficient(r) - cd).abs() < 1.5e-3, "C_D({a})");
         }
-        assert!((rotational_coefficient(0.25) - 1.5708).abs() < 1e-4);
+        // PHYSICS.md check value 1.5708 (= π/2) for x̂0 = 0.25.
+        assert!((rotational_coefficient(0.25) - PI / 2.0).abs() < 1e-12);
         assert!((rotational_coefficient(0.0) - 2.356).abs() < 1e-3);
         assert!((centre_of_pressure_chords(PI / 2.0) - 0.46).abs() < 1e-12);
     }
@@ -423,7 +424,8 @@ mod tests {
         let l = blade_load(&AeroParams::default(), &blade(), &k);
         let alpha = PI / 2.0 - th.abs();
         let q = 0.5 * 1.225 * 0.05 * 0.1 * 9.0;
-        assert!((l.force_n[2] - q * lift_coefficient(alpha)).abs() < 1e-9);
-        assert!((l.force_n[1] + q * drag_coefficient(alpha)).abs() < 1e-9);
+        // Tabulated coefficients: within 1e-5 of the fits.
+        assert!((l.force_n[2] - q * lift_coefficient(alpha)).abs() < 1e-5 * q);
+        assert!((l.force_n[1] + q * drag_coefficient(alpha)).abs() < 1e-5 * q);
     }
 }

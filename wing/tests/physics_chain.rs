@@ -216,11 +216,18 @@ fn mirrored_stroke_gives_the_same_lift() {
 
 #[test]
 fn halving_dt_changes_lift_by_under_two_percent() {
-    // The CD-B-like wing at 1 ms vs 0.5 ms. (Across random morphospace wings the chain
+    // The CD-B-like wing and the shipped CD-B example at 1 ms vs 0.5 ms. (Across random morphospace wings the chain
     // engine is first order in dt and some soft multi-blade wings move by more: the
     // distribution is recorded in BENCHMARKS.md.)
     let o = SimOptions::default();
-    for w in [cd_b()] {
+    let shipped = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/wings/cd-b.json"
+    ))
+    .expect("examples/wings/cd-b.json");
+    let shipped = wing::fabrication::snap_wing(&Wing::from_json(&shipped).expect("CD-B parses"))
+        .expect("CD-B snaps");
+    for w in [cd_b(), shipped] {
         let a = simulate(EngineKind::Chain, &w, &o)
             .expect("dt 1 ms")
             .mean_lift_n;

@@ -511,10 +511,12 @@ impl Engine for ChainEngine {
             for i in 0..nq {
                 let dof = chain.dofs[i];
                 let mut mq = 0.0;
-                for j in 0..nq {
-                    let mij = chain.mass[(i + 1) * n + j + 1];
-                    chain.sys[i * nq + j] = mij;
-                    mq += mij * qd[j];
+                let row = &chain.mass[(i + 1) * n + 1..(i + 2) * n];
+                for ((dst, &mij), &qdj) in
+                    chain.sys[i * nq..(i + 1) * nq].iter_mut().zip(row).zip(&qd)
+                {
+                    *dst = mij;
+                    mq += mij * qdj;
                 }
                 chain.sys[i * nq + i] += h * dof.damping + h * h * theta[i] * dof.stiffness;
                 chain.rhs[i] = mq
