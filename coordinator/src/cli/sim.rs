@@ -283,7 +283,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         },
                     )?;
                     writeln!(out)?;
-                } else {
+                } else if lines.len() > 1 {
+                    // A single wing's error goes to stderr only (below), once.
                     writeln!(out, "line {number}: error: {msg}")?;
                 }
             }
