@@ -13,7 +13,8 @@
 //!   C_L(90°) = 0.101 is a curve-fit artefact; by symmetry a plate broadside to the flow
 //!   makes no lift). This is what makes a rigid vertical plate (CD-A) lift-free.
 //! * **rotational circulation**, F_rot = C_rot ρ ω_p c² |U| normal to the plate, with
-//!   C_rot = π(0.75 − x̂0) and ω_p the blade's angular velocity about its own span. We take
+//!   C_rot = π(0.75 − x̂0) (x̂0 from the edge facing the flow, so 1 − x̂0 when the flow
+//!   arrives from the trailing edge) and ω_p the blade's angular velocity about its own span. We take
 //!   **ρ**, not ½ρ (Sane & Dickinson 2002 eq. 7 write ρ; Whitney & Wood 2010 also use ρ).
 //!   Its sign is that of the Kutta–Joukowski force ρ U × Γ with Γ along ω_p (pitching up
 //!   adds to the lift).
@@ -24,8 +25,12 @@
 //!   faces the flow (the spar-side leading edge in normal flapping). Translational and
 //!   rotational forces act there; this offset from the spar is what twists a passive wing.
 //!
-//! Left out on purpose, as in the paper: wake capture. Rotational damping (flappy's
-//! M_rd) is not used: the rotational and translational terms already damp pitching.
+//! * **rotational damping** (purdue-biorobotics/flappy, after Whitney & Wood 2010):
+//!   M_rd = −C_rd ρ |ω_p| ω_p c⁴ L / 8 about the span, C_rd = 5: the drag of a plate
+//!   spinning about its spar. Quasi-steady translational terms vanish when the blade
+//!   tumbles at stroke reversal; without this term a very soft rib can autorotate.
+//!
+//! Left out on purpose, as in the paper: wake capture.
 //!
 //! **Spanwise integration**: two-point Gauss–Legendre per blade. The air velocity is linear
 //! along a rigid blade, so for a blade at constant α the integrand |U|²·(lever arm) is at
@@ -55,6 +60,9 @@ pub struct AeroParams {
     pub rotational: bool,
     /// Include the added-mass force. Default true.
     pub added_mass: bool,
+    /// Rotational damping coefficient C_rd (dimensionless), in [0, 50]; 0 turns the term
+    /// off. Default 5 (flappy).
+    pub rotational_damping_coefficient: f64,
 }
 
 impl Default for AeroParams {
@@ -63,6 +71,7 @@ impl Default for AeroParams {
             air_density_kg_per_m3: DEFAULT_AIR_DENSITY_KG_PER_M3,
             rotational: true,
             added_mass: true,
+            rotational_damping_coefficient: 5.0,
         }
     }
 }
@@ -71,6 +80,13 @@ impl AeroParams {
     /// Check the documented ranges.
     pub fn validate(&self) -> Result<()> {
         let r = self.air_density_kg_per_m3;
+        let crd = self.rotational_damping_coefficient;
+        if !(crd.is_finite() && (0.0..=50.0).contains(&crd)) {
+            return Err(Error::invalid(
+                "aero.rotational_damping_coefficient",
+                format!("{crd} is outside [0, 50]"),
+            ));
+        }
         if r.is_finite() && (0.0..=10.0).contains(&r) {
             Ok(())
         } else {
@@ -113,6 +129,56 @@ pub fn added_mass_per_span_kg_per_m(params: &AeroParams, chord_m: f64) -> f64 {
     }
 }
 
+/// Intervals of each coefficient table (see [`coefficients_tabulated`]).
+const TABLE_INTERVALS: usize = 1024;
+
+/// C_L, C_D and x_cp/c tabulated against t = tan α on [0, 1] (α ≤ 45°) and against
+/// t = cot α on [0, 1] (α ≥ 45°): both are smooth in t, so linear interpolation is
+/// accurate to ~1e-6 everywhere, and a lookup needs no atan2, sin or cos.
+struct CoefficientTable {
+    below_45: Vec<[f64; 3]>,
+    above_45: Vec<[f64; 3]>,
+}
+
+static TABLE: std::sync::LazyLock<CoefficientTable> = std::sync::LazyLock::new(|| {
+    let build = |alpha_of_t: &dyn Fn(f64) -> f64| {
+        (0..=TABLE_INTERVALS)
+            .map(|i| {
+                let a = alpha_of_t(i as f64 / TABLE_INTERVALS as f64);
+                [
+                    lift_coefficient(a),
+                    drag_coefficient(a),
+                    centre_of_pressure_chords(a),
+                ]
+            })
+            .collect()
+    };
+    CoefficientTable {
+        below_45: build(&|t: f64| t.atan()),
+        above_45: build(&|t: f64| PI / 2.0 - t.atan()),
+    }
+});
+
+/// `[C_L, C_D, x_cp/c]` at the angle of attack α = atan2(`normal_speed`, `chord_speed`)
+/// (both ≥ 0, not both 0), by linear interpolation in the tables described on
+/// `CoefficientTable`. Matches the analytic fits to better than 1e-5.
+pub fn coefficients_tabulated(normal_speed: f64, chord_speed: f64) -> [f64; 3] {
+    let (t, table) = if normal_speed <= chord_speed {
+        (normal_speed / chord_speed, &TABLE.below_45)
+    } else {
+        (chord_speed / normal_speed, &TABLE.above_45)
+    };
+    let x = t * TABLE_INTERVALS as f64;
+    let i = (x as usize).min(TABLE_INTERVALS - 1);
+    let f = x - i as f64;
+    let (a, b) = (table[i], table[i + 1]);
+    [
+        a[0] + f * (b[0] - a[0]),
+        a[1] + f * (b[1] - a[1]),
+        a[2] + f * (b[2] - a[2]),
+    ]
+}
+
 /// The two Gauss–Legendre stations along a blade of span `span_m`, metres from its
 /// inboard edge, each carrying weight `span_m / 2`.
 pub fn gauss_stations_m(span_m: f64) -> [f64; 2] {
@@ -144,6 +210,13 @@ pub struct AeroLoad {
     pub force_n: [f64; 3],
     /// Moment of the force about the world origin, N·m.
     pub moment_origin_nm: [f64; 3],
+    /// An estimate of −∂f_n/∂v_n, the aerodynamic damping of the blade's motion along its
+    /// normal, N·s/m: Σ ½ρc·w·|U|·(2 C_D(α) + 3.4 cos²α) over the stations (drag's
+    /// quadratic law, plus the lift-curve slope dC_L/dα ≈ 3.4 /rad near α = 0). Engines
+    /// use it only to make the aerodynamic damping implicit; the force itself is exact.
+    pub normal_damping_ns_per_m: f64,
+    /// −∂M_rd/∂ω_p of the rotational damping, N·m·s/rad (for the same implicit use).
+    pub pitch_damping_nms_per_rad: f64,
 }
 
 #[inline]
@@ -189,11 +262,12 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
     let w = blade.span_m / 2.0;
     let omega = kin.angular_velocity_rad_per_s;
     let pitch_rate = dot(omega, kin.span_axis);
-    let c_rot = if params.rotational {
-        rotational_coefficient(x0)
-    } else {
-        0.0
-    };
+    let krd = params.rotational_damping_coefficient * rho * c.powi(4) * blade.span_m / 8.0;
+    let m_rd = -krd * pitch_rate.abs() * pitch_rate;
+    load.pitch_damping_nms_per_rad = 2.0 * krd * pitch_rate.abs();
+    for k in 0..3 {
+        load.moment_origin_nm[k] += m_rd * kin.span_axis[k];
+    }
     for s in gauss_stations_m(blade.span_m) {
         let r = axpy(s, kin.span_axis, [0.0; 3]);
         let p = axpy(1.0, r, kin.origin_m);
@@ -206,12 +280,20 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
             continue;
         }
         let u = u2.sqrt();
-        let alpha = un.abs().atan2(uc.abs());
-        let (cl, cd) = (lift_coefficient(alpha), drag_coefficient(alpha));
+        let [cl, cd, xcp] = coefficients_tabulated(un.abs(), uc.abs());
         let q = 0.5 * rho * c * w;
+        load.normal_damping_ns_per_m += q * u * (2.0 * cd + 3.4 * uc * uc / u2);
         // Drag along the air velocity; lift perpendicular (see module docs for the sign).
         let kd = q * cd * u;
         let kl = q * cl * u * sgn(un * uc);
+        // With the flow arriving from the trailing edge (uc < 0) that edge leads: the pitch
+        // axis sits 1 − x̂0 behind it, so C_rot = π(0.75 − (1 − x̂0)). Without this the
+        // reversed-flow rotational force would feed pitching instead of damping it.
+        let c_rot = match (params.rotational, uc >= 0.0) {
+            (false, _) => 0.0,
+            (true, true) => rotational_coefficient(x0),
+            (true, false) => rotational_coefficient(1.0 - x0),
+        };
         let krot = -rho * c_rot * c * c * w * pitch_rate * u * sgn(uc);
         let f_c = kd * uc - kl * un;
         let f_n = kd * un + kl * uc + krot;
@@ -221,7 +303,6 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
             f_c * kin.chord_axis[2] + f_n * kin.normal[2],
         ];
         // Centre of pressure, measured from the edge facing the flow.
-        let xcp = centre_of_pressure_chords(alpha);
         let d = if uc >= 0.0 {
             (xcp - x0) * c
         } else {
@@ -257,9 +338,28 @@ mod tests {
             assert!((lift_coefficient(r) - cl).abs() < 1.5e-3, "C_L({a})");
             assert!((drag_coefficient(r) - cd).abs() < 1.5e-3, "C_D({a})");
         }
-        assert!((rotational_coefficient(0.25) - 1.5708).abs() < 1e-4);
+        // PHYSICS.md check value 1.5708 (= π/2) for x̂0 = 0.25.
+        assert!((rotational_coefficient(0.25) - PI / 2.0).abs() < 1e-12);
         assert!((rotational_coefficient(0.0) - 2.356).abs() < 1e-3);
         assert!((centre_of_pressure_chords(PI / 2.0) - 0.46).abs() < 1e-12);
+    }
+
+    #[test]
+    fn tabulated_coefficients_match_the_fits() {
+        for i in 0..=9000 {
+            let alpha = (i as f64 / 9000.0) * PI / 2.0;
+            let (n, c) = alpha.sin_cos();
+            let [cl, cd, xcp] = coefficients_tabulated(n.abs(), c.abs());
+            assert!(
+                (cl - lift_coefficient(alpha)).abs() < 1e-5,
+                "C_L at {alpha}"
+            );
+            assert!(
+                (cd - drag_coefficient(alpha)).abs() < 1e-5,
+                "C_D at {alpha}"
+            );
+            assert!((xcp - centre_of_pressure_chords(alpha)).abs() < 1e-6);
+        }
     }
 
     #[test]
@@ -267,6 +367,7 @@ mod tests {
         let p = AeroParams::default();
         assert_eq!(p.air_density_kg_per_m3, 1.225);
         assert!(p.rotational && p.added_mass);
+        assert_eq!(p.rotational_damping_coefficient, 5.0);
         let parsed: AeroParams = serde_json::from_str("{}").expect("parse");
         assert_eq!(parsed, p);
         assert!(
@@ -303,7 +404,11 @@ mod tests {
 
     #[test]
     fn broadside_plate_has_drag_only_and_it_opposes_motion() {
-        let l = blade_load(&AeroParams::default(), &blade(), &plate_kin([0.0, 2.0, 0.0]));
+        let l = blade_load(
+            &AeroParams::default(),
+            &blade(),
+            &plate_kin([0.0, 2.0, 0.0]),
+        );
         let expect = 0.5 * 1.225 * 0.05 * 0.1 * 4.0 * drag_coefficient(PI / 2.0);
         assert!((l.force_n[1] + expect).abs() < 1e-12 * expect.max(1.0));
         assert_eq!(l.force_n[2], 0.0, "no lift broadside");
@@ -319,7 +424,8 @@ mod tests {
         let l = blade_load(&AeroParams::default(), &blade(), &k);
         let alpha = PI / 2.0 - th.abs();
         let q = 0.5 * 1.225 * 0.05 * 0.1 * 9.0;
-        assert!((l.force_n[2] - q * lift_coefficient(alpha)).abs() < 1e-9);
-        assert!((l.force_n[1] + q * drag_coefficient(alpha)).abs() < 1e-9);
+        // Tabulated coefficients: within 1e-5 of the fits.
+        assert!((l.force_n[2] - q * lift_coefficient(alpha)).abs() < 1e-5 * q);
+        assert!((l.force_n[1] + q * drag_coefficient(alpha)).abs() < 1e-5 * q);
     }
 }

@@ -14,9 +14,15 @@
 //!    rank-one inertia m u uᵀ, u = [p × n̂; n̂], at each of its two Gauss stations, so it
 //!    enters M and is treated implicitly: a membrane lighter than the air it moves is
 //!    still stable.
-//! 3. **Semi-implicit Euler** with implicit springs and dampers:
-//!    (M_qq + hC + h²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺, so stiff
-//!    music-wire springs do not force small steps. The system is factored by Cholesky.
+//! 3. **Semi-implicit Euler** with implicit dampers and, per spring, θ-implicit springs:
+//!    (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺. θ = 1 for
+//!    bend springs and twist springs too stiff for the step (h²k/I_blade ≥ 0.1), so
+//!    stiff music-wire and spar springs do not force tiny steps; θ = 0 (symplectic
+//!    Euler, no numerical damping) for soft twist springs, whose numerical damping would
+//!    otherwise bias the pitching and so the lift. The aerodynamic damping along each
+//!    blade's normal is made implicit the same way (an estimate D enters the system
+//!    matrix as hD through the added-mass vectors; see `assemble`), so light blades with
+//!    strong air damping stay stable at 1 ms. The system is factored by Cholesky.
 //! 4. **Inverse dynamics at the root**: τ = M_φ· [φ̈; q̈] + G_φ, with q̈ = (q̇⁺ − q̇)/h; the
 //!    tared base force comes from the same composite forces: lift = W − (f_root)_z, with
 //!    f_root = f_bias + Σ_k (I^c S_k) ẍ_k.
@@ -26,9 +32,7 @@
 
 use super::record::{Recorder, Sample};
 use super::{Engine, EngineKind, SimOptions, SimResult};
-use crate::aero::{
-    self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot, gauss_stations_m,
-};
+use crate::aero::{self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot};
 use crate::error::{Error, Result};
 use crate::model::{Blade, Wing};
 
@@ -58,6 +62,8 @@ struct Chain<'a> {
     root_offset_m: f64,
     aero: AeroParams,
     gravity: f64,
+    /// Time step, s (for the implicit aerodynamic damping).
+    dt_s: f64,
     dofs: Vec<Dof>,
     /// For blade b, the range of its own DOFs in `dofs`.
     own: Vec<(usize, usize)>,
@@ -154,19 +160,23 @@ fn crf(v: &V6, f: &V6) -> V6 {
 }
 #[inline]
 fn m6v(m: &M6, v: &V6) -> V6 {
+    // Row sums accumulated column by column: six independent lanes (vectorises), not six
+    // latency-bound dot products.
     let mut o = [0.0; 6];
-    for (i, row) in m.iter().enumerate() {
-        o[i] = row.iter().zip(v).map(|(a, b)| a * b).sum();
+    for (j, vj) in v.iter().enumerate() {
+        for (i, oi) in o.iter_mut().enumerate() {
+            *oi += m[i][j] * vj;
+        }
     }
     o
 }
 #[inline]
 fn dot6(a: &V6, b: &V6) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3]) + (a[4] * b[4] + a[5] * b[5])
 }
 
 impl<'a> Chain<'a> {
-    fn new(wing: &'a Wing, opts: &SimOptions) -> Self {
+    fn new(wing: &'a Wing, opts: &SimOptions, dt_s: f64) -> Self {
         let mut dofs = Vec::new();
         let mut own = Vec::with_capacity(wing.blades.len());
         for (b, blade) in wing.blades.iter().enumerate() {
@@ -190,7 +200,11 @@ impl<'a> Chain<'a> {
             .iter()
             .map(|b| {
                 let (m, l, c) = (b.mass_kg, b.span_m, b.chord_m);
-                [m * c * c / 12.0, m * (l * l + c * c) / 12.0, m * l * l / 12.0]
+                [
+                    m * c * c / 12.0,
+                    m * (l * l + c * c) / 12.0,
+                    m * l * l / 12.0,
+                ]
             })
             .collect();
         let added_mass_per_station = wing
@@ -203,6 +217,7 @@ impl<'a> Chain<'a> {
             root_offset_m: wing.root_offset_m,
             aero: opts.aero,
             gravity: opts.gravity_m_per_s2,
+            dt_s,
             dofs,
             own,
             inertia_body,
@@ -222,7 +237,6 @@ impl<'a> Chain<'a> {
 
     /// Assemble M and G at state (φ, φ̇; q, q̇). Returns the wing's total weight, N.
     fn assemble(&mut self, phi: f64, phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
-        let z: V3 = [0.0, 0.0, 1.0];
         let (s, c) = phi.sin_cos();
         let mut rot: M3 = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         self.axes[0] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
@@ -239,7 +253,11 @@ impl<'a> Chain<'a> {
             let (start, end) = self.own[b];
             for k in start..end {
                 let dof = self.dofs[k];
-                let a = if dof.twist { col(&rot, 0) } else { col(&rot, 2) };
+                let a = if dof.twist {
+                    col(&rot, 0)
+                } else {
+                    col(&rot, 2)
+                };
                 let axis = join(a, cross(origin, a));
                 self.axes[k + 1] = axis;
                 if dof.twist {
@@ -261,15 +279,21 @@ impl<'a> Chain<'a> {
             let (m, l, ch) = (blade.mass_kg, blade.span_m, blade.chord_m);
             let mid_chord = (blade.pitch_axis_chords - 0.5) * ch;
             let com = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
-            // Spatial inertia about the origin: [[Ī, [h]×], [[h]×ᵀ, m1]].
+            // Spatial inertia about the origin: [[Ī, [h]×], [[h]×ᵀ, m1]], with
+            // Ī = R diag(I_body) Rᵀ + m(|c|² 1 − c cᵀ) and h = m c.
             let ib = self.inertia_body[b];
+            let cc = dot(com, com);
             let mut ibar = [[0.0; 3]; 3];
-            for (i, row) in ibar.iter_mut().enumerate() {
-                for (j, e) in row.iter_mut().enumerate() {
-                    *e = (0..3).map(|k| rot[i][k] * ib[k] * rot[j][k]).sum::<f64>()
+            for i in 0..3 {
+                for j in i..3 {
+                    let e = rot[i][0] * ib[0] * rot[j][0]
+                        + rot[i][1] * ib[1] * rot[j][1]
+                        + rot[i][2] * ib[2] * rot[j][2]
                         - m * com[i] * com[j];
+                    ibar[i][j] = e;
+                    ibar[j][i] = e;
                 }
-                row[i] += m * dot(com, com);
+                ibar[i][i] += m * cc;
             }
             let h = scale3(m, com);
             let hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]];
@@ -282,9 +306,16 @@ impl<'a> Chain<'a> {
                     inertia[i + 3][j + 3] = if i == j { m } else { 0.0 };
                 }
             }
-            // Bias force: I A + V ×* I V − f_ext.
-            let iv = m6v(inertia, &vel);
-            let ia = m6v(inertia, &acc);
+            // Bias force: I A + V ×* I V − f_ext, with I·[ω; v₀] = [Īω + h×v₀; m v₀ − h×ω].
+            let apply = |x: &V6| -> V6 {
+                let (xw, xv) = split(x);
+                join(
+                    add3(mat_vec(&ibar, xw), cross(h, xv)),
+                    add3(scale3(m, xv), cross(xw, h)),
+                )
+            };
+            let iv = apply(&vel);
+            let ia = apply(&acc);
             let gyro = crf(&vel, &iv);
             let mut f = [0.0; 6];
             for i in 0..6 {
@@ -312,20 +343,49 @@ impl<'a> Chain<'a> {
                 f[i] -= load.moment_origin_nm[i];
                 f[i + 3] -= load.force_n[i];
             }
-            // Added mass: rank-one inertia at each Gauss station (mid-chord).
+            // Added mass: a rank-one inertia m u uᵀ at each Gauss station (mid-chord),
+            // u = [p × n̂; n̂]. The stations are p_c ± d ŝ about mid-span, so the pair sums
+            // to 2m (u_c u_cᵀ + d² e eᵀ) with e = [ŝ × n̂; 0] = [−ĉ; 0]: one rank-one
+            // update plus an angular-only term.
+            //
+            // The same vectors carry the aerodynamic normal damping D (an estimate, see
+            // `AeroLoad::normal_damping_ns_per_m`) into the *system* matrix as h·D: the
+            // step then solves (M + hD)(q̇⁺ − q̇) = h·Q, a linearly implicit Euler step that
+            // is first-order consistent whatever D is, and stable for blades much lighter
+            // than their aerodynamic damping. τ and lift read the same composites, so they
+            // include the aerodynamic force at the new velocity.
             let ma = self.added_mass_per_station[b];
-            if ma > 0.0 {
-                for st in gauss_stations_m(l) {
-                    let p = add3(origin, mat_vec(&rot, [st, 0.0, mid_chord]));
-                    let u = join(cross(p, normal), normal);
-                    let vp = add3(v0, cross(w, p));
-                    let an = dot6(&u, &acc) + dot(normal, cross(w, vp));
-                    for i in 0..6 {
-                        f[i] += ma * u[i] * an;
-                        for j in 0..6 {
-                            inertia[i][j] += ma * u[i] * u[j];
-                        }
+            let weight = 2.0 * ma + self.dt_s * load.normal_damping_ns_per_m;
+            if weight > 0.0 {
+                let d = l * (0.5 / 3f64.sqrt());
+                let pc = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
+                let uc = join(cross(pc, normal), normal);
+                let e = cross(span_axis, normal);
+                let vpc = add3(v0, cross(w, pc));
+                let x = dot6(&uc, &acc) + dot(normal, cross(w, vpc));
+                let y =
+                    dot(e, [acc[0], acc[1], acc[2]]) + dot(normal, cross(w, cross(w, span_axis)));
+                let m2 = 2.0 * ma;
+                for (i, row) in inertia.iter_mut().enumerate() {
+                    f[i] += m2 * uc[i] * x;
+                    let wu = weight * uc[i];
+                    for (el, uj) in row.iter_mut().zip(&uc) {
+                        *el += wu * uj;
                     }
+                }
+                let (md2, wd2) = (m2 * d * d, weight * d * d);
+                for i in 0..3 {
+                    f[i] += md2 * e[i] * y;
+                    for j in 0..3 {
+                        inertia[i][j] += wd2 * e[i] * e[j];
+                    }
+                }
+            }
+            // Rotational damping about the span, implicit through the system matrix.
+            let kr = self.dt_s * load.pitch_damping_nms_per_rad;
+            for i in 0..3 {
+                for j in 0..3 {
+                    inertia[i][j] += kr * span_axis[i] * span_axis[j];
                 }
             }
             self.force[b] = f;
@@ -409,7 +469,7 @@ impl Engine for ChainEngine {
         wing.validate()?;
         let steps_per_cycle = opts.validate()?;
         let h = opts.effective_dt_s(steps_per_cycle);
-        let mut chain = Chain::new(wing, opts);
+        let mut chain = Chain::new(wing, opts, h);
         let nq = chain.dofs.len();
         let n = nq + 1;
         let mut q = vec![0.0; nq];
@@ -422,6 +482,27 @@ impl Engine for ChainEngine {
             nq,
             opts.record_series,
         );
+        // Per-DOF spring implicitness θ, fixed per evaluation: a twist spring whose blade
+        // alone (pitch inertia about the spar, added mass included — the lightest inertia
+        // that spring can see) has h²k/I < 0.1 is integrated symplectically (θ = 0: no
+        // numerical damping of the pitching, which sets the lift); every other spring
+        // backward (θ = 1: stable at any stiffness, its fast mode made quasi-static).
+        let theta: Vec<f64> = chain
+            .dofs
+            .iter()
+            .map(|d| {
+                let bl = &wing.blades[d.blade];
+                let (c, x0) = (bl.chord_m, bl.pitch_axis_chords);
+                let arm = c * (0.5 - x0);
+                let inertia = bl.mass_kg * c * c * (1.0 / 3.0 - x0 + x0 * x0)
+                    + added_mass_per_span_kg_per_m(&opts.aero, c) * bl.span_m * arm * arm;
+                if d.twist && h * h * d.stiffness < 0.1 * inertia {
+                    0.0
+                } else {
+                    1.0
+                }
+            })
+            .collect();
         for step in 0..recorder.total_steps() {
             let t = step as f64 * h;
             let st = opts.stroke.state(t);
@@ -430,12 +511,14 @@ impl Engine for ChainEngine {
             for i in 0..nq {
                 let dof = chain.dofs[i];
                 let mut mq = 0.0;
-                for j in 0..nq {
-                    let mij = chain.mass[(i + 1) * n + j + 1];
-                    chain.sys[i * nq + j] = mij;
-                    mq += mij * qd[j];
+                let row = &chain.mass[(i + 1) * n + 1..(i + 2) * n];
+                for ((dst, &mij), &qdj) in
+                    chain.sys[i * nq..(i + 1) * nq].iter_mut().zip(row).zip(&qd)
+                {
+                    *dst = mij;
+                    mq += mij * qdj;
                 }
-                chain.sys[i * nq + i] += h * dof.damping + h * h * dof.stiffness;
+                chain.sys[i * nq + i] += h * dof.damping + h * h * theta[i] * dof.stiffness;
                 chain.rhs[i] = mq
                     - h * (chain.bias[i + 1]
                         + chain.mass[(i + 1) * n] * phi_acc
