@@ -30,7 +30,14 @@ fn whole_run(c: &mut Criterion) {
         per_generation: true,
     };
     group.bench_function("final_indicators", |b| {
-        b.iter(|| run_with(&TestProblem::Zdt1, Config::default(), black_box(1), &only_final))
+        b.iter(|| {
+            run_with(
+                &TestProblem::Zdt1,
+                Config::default(),
+                black_box(1),
+                &only_final,
+            )
+        })
     });
     group.bench_function("per_generation_hv_igd", |b| {
         b.iter(|| run_with(&TestProblem::Zdt1, Config::default(), black_box(1), &every))

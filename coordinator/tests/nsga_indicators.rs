@@ -42,7 +42,10 @@ fn exact_hypervolume_agrees_with_monte_carlo() {
             // Binomial standard error of the estimate, times 5.
             let p = mc / 1.1f64.powi(m as i32);
             let tol = 5.0 * 1.1f64.powi(m as i32) * (p * (1.0 - p) / samples as f64).sqrt();
-            assert!((exact - mc).abs() < tol.max(1e-3), "m={m} n={n}: {exact} vs {mc}");
+            assert!(
+                (exact - mc).abs() < tol.max(1e-3),
+                "m={m} n={n}: {exact} vs {mc}"
+            );
         }
     }
 }
@@ -94,8 +97,16 @@ fn hypervolume_rejects_bad_input() {
 #[test]
 fn igd_decreases_towards_the_front() {
     let f = TestProblem::Zdt1.reference_front().unwrap();
-    let near: Vec<Vec<f64>> = f.iter().step_by(10).map(|p| vec![p[0], p[1] + 0.01]).collect();
-    let far: Vec<Vec<f64>> = f.iter().step_by(10).map(|p| vec![p[0], p[1] + 0.5]).collect();
+    let near: Vec<Vec<f64>> = f
+        .iter()
+        .step_by(10)
+        .map(|p| vec![p[0], p[1] + 0.01])
+        .collect();
+    let far: Vec<Vec<f64>> = f
+        .iter()
+        .step_by(10)
+        .map(|p| vec![p[0], p[1] + 0.5])
+        .collect();
     let (a, b) = (igd(&near, &f).unwrap(), igd(&far, &f).unwrap());
     assert!(a < 0.02 && b > 0.3 && a < b, "{a} {b}");
 }

@@ -3,7 +3,8 @@
 
 use coordinator::nsga::VarSpec;
 use coordinator::nsga::operators::{
-    Contender, PmParams, SbxParams, polynomial_mutation, repair, sample, sbx, tournament_a_wins,
+    Contender, PmParams, SbxParams, TournamentKind, polynomial_mutation, repair, sample, sbx,
+    tournament_a_wins,
 };
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
@@ -70,7 +71,10 @@ fn sbx_spread(eta: f64) -> f64 {
 #[test]
 fn larger_sbx_eta_gives_children_closer_to_parents() {
     let (wide, mid, narrow) = (sbx_spread(1.0), sbx_spread(15.0), sbx_spread(100.0));
-    assert!(wide > 1.5 * mid && mid > 1.5 * narrow, "{wide} {mid} {narrow}");
+    assert!(
+        wide > 1.5 * mid && mid > 1.5 * narrow,
+        "{wide} {mid} {narrow}"
+    );
     // SBX's spread factor for eta = 15 has E|beta - 1| ~ 1/(eta+2): with parents 0.6
     // apart a child is on average ~0.6 * 0.5 * E|beta - 1| from its parent, well under 0.05.
     assert!(mid < 0.05, "{mid}");
@@ -79,7 +83,11 @@ fn larger_sbx_eta_gives_children_closer_to_parents() {
 #[test]
 fn sbx_preserves_the_parents_mean_away_from_bounds() {
     // Unbounded-like case: the two children are symmetric about the parents' mean.
-    let v = vec![VarSpec { lo: -100.0, hi: 100.0, integer: false }];
+    let v = vec![VarSpec {
+        lo: -100.0,
+        hi: 100.0,
+        integer: false,
+    }];
     let mut rng = ChaCha12Rng::seed_from_u64(3);
     for _ in 0..200 {
         let (c1, c2) = sbx(&[0.3], &[0.5], &v, &sbx_params(15.0), &mut rng);
@@ -104,7 +112,10 @@ fn pm_spread(eta: f64) -> f64 {
 #[test]
 fn larger_pm_eta_gives_smaller_steps_and_bounds_hold() {
     let (wide, mid, narrow) = (pm_spread(1.0), pm_spread(20.0), pm_spread(200.0));
-    assert!(wide > 2.0 * mid && mid > 2.0 * narrow, "{wide} {mid} {narrow}");
+    assert!(
+        wide > 2.0 * mid && mid > 2.0 * narrow,
+        "{wide} {mid} {narrow}"
+    );
     // Near a bound too.
     let v = vars(2);
     let mut rng = ChaCha12Rng::seed_from_u64(5);
@@ -119,7 +130,11 @@ fn larger_pm_eta_gives_smaller_steps_and_bounds_hold() {
 fn pm_probabilities_are_honoured() {
     let v = vars(100);
     let mut rng = ChaCha12Rng::seed_from_u64(6);
-    let params = PmParams { probability: 1.0, eta: 20.0, var_probability: 0.1 };
+    let params = PmParams {
+        probability: 1.0,
+        eta: 20.0,
+        var_probability: 0.1,
+    };
     let mut changed = 0;
     for _ in 0..100 {
         let mut x = vec![0.5; 100];
@@ -128,7 +143,10 @@ fn pm_probabilities_are_honoured() {
     }
     // 10,000 Bernoulli(0.1) trials: mean 1000, sd 30.
     assert!((850..1150).contains(&changed), "{changed}");
-    let never = PmParams { probability: 0.0, ..params };
+    let never = PmParams {
+        probability: 0.0,
+        ..params
+    };
     let mut x = vec![0.5; 100];
     polynomial_mutation(&mut x, &v, &never, &mut rng);
     assert!(x.iter().all(|g| *g == 0.5));
@@ -136,7 +154,11 @@ fn pm_probabilities_are_honoured() {
 
 #[test]
 fn integer_genes_take_every_value_and_only_integers() {
-    let v = vec![VarSpec { lo: 2.0, hi: 6.0, integer: true }];
+    let v = vec![VarSpec {
+        lo: 2.0,
+        hi: 6.0,
+        integer: true,
+    }];
     let mut rng = ChaCha12Rng::seed_from_u64(7);
     let mut seen_sample = [0usize; 7];
     let mut seen_var = [0usize; 7];
@@ -149,16 +171,30 @@ fn integer_genes_take_every_value_and_only_integers() {
         seen_var[c1[0] as usize] += 1;
     }
     for k in 2..=6 {
-        assert!(seen_sample[k] > 0 && seen_var[k] > 0, "value {k} never produced");
+        assert!(
+            seen_sample[k] > 0 && seen_var[k] > 0,
+            "value {k} never produced"
+        );
     }
-    assert_eq!(seen_sample[0] + seen_sample[1] + seen_var[0] + seen_var[1], 0);
+    assert_eq!(
+        seen_sample[0] + seen_sample[1] + seen_var[0] + seen_var[1],
+        0
+    );
 }
 
 #[test]
 fn repair_clamps_and_rounds() {
     let v = vec![
-        VarSpec { lo: 0.0, hi: 1.0, integer: false },
-        VarSpec { lo: 1.5, hi: 4.5, integer: true },
+        VarSpec {
+            lo: 0.0,
+            hi: 1.0,
+            integer: false,
+        },
+        VarSpec {
+            lo: 1.5,
+            hi: 4.5,
+            integer: true,
+        },
     ];
     let mut x = [1.7, 4.6];
     repair(&mut x, &v);
@@ -170,23 +206,37 @@ fn repair_clamps_and_rounds() {
 
 #[test]
 fn tournament_rules() {
+    use TournamentKind::{Dominance, Rank};
     let mut rng = ChaCha12Rng::seed_from_u64(8);
-    let c = |o: &'static [f64], violation: f64, crowding: f64| Contender {
+    let c = |o: &'static [f64], violation: f64, crowding: f64, rank: u32| Contender {
         objectives: o,
         violation,
         crowding,
+        rank,
     };
-    // Feasible beats infeasible even with worse objectives.
-    assert!(tournament_a_wins(&c(&[9.0, 9.0], 0.0, 0.0), &c(&[0.0, 0.0], 0.1, 9.0), &mut rng));
-    // Of two infeasible, the smaller violation wins.
-    assert!(!tournament_a_wins(&c(&[0.0, 0.0], 0.5, 9.0), &c(&[9.0, 9.0], 0.2, 0.0), &mut rng));
-    // Domination beats crowding.
-    assert!(tournament_a_wins(&c(&[0.0, 0.0], 0.0, 0.0), &c(&[1.0, 1.0], 0.0, 9.0), &mut rng));
-    // Incomparable: larger crowding wins.
-    assert!(!tournament_a_wins(&c(&[0.0, 1.0], 0.0, 0.1), &c(&[1.0, 0.0], 0.0, 0.2), &mut rng));
-    // Full tie: both outcomes happen.
-    let wins = (0..200)
-        .filter(|_| tournament_a_wins(&c(&[0.0, 1.0], 0.0, 1.0), &c(&[1.0, 0.0], 0.0, 1.0), &mut rng))
-        .count();
-    assert!((50..150).contains(&wins), "{wins}");
+    for kind in [Rank, Dominance] {
+        // Feasible beats infeasible even with worse objectives.
+        let (a, b) = (c(&[9.0, 9.0], 0.0, 0.0, 3), c(&[0.0, 0.0], 0.1, 9.0, 0));
+        assert!(tournament_a_wins(&a, &b, kind, &mut rng));
+        // Of two infeasible, the smaller violation wins.
+        let (a, b) = (c(&[0.0, 0.0], 0.5, 9.0, 1), c(&[9.0, 9.0], 0.2, 0.0, 2));
+        assert!(!tournament_a_wins(&a, &b, kind, &mut rng));
+        // Dominance (and the rank it implies) beats crowding.
+        let (a, b) = (c(&[0.0, 0.0], 0.0, 0.0, 0), c(&[1.0, 1.0], 0.0, 9.0, 1));
+        assert!(tournament_a_wins(&a, &b, kind, &mut rng));
+        // Same rank, incomparable: larger crowding wins.
+        let (a, b) = (c(&[0.0, 1.0], 0.0, 0.1, 0), c(&[1.0, 0.0], 0.0, 0.2, 0));
+        assert!(!tournament_a_wins(&a, &b, kind, &mut rng));
+        // Full tie: both outcomes happen.
+        let (a, b) = (c(&[0.0, 1.0], 0.0, 1.0, 0), c(&[1.0, 0.0], 0.0, 1.0, 0));
+        let wins = (0..200)
+            .filter(|_| tournament_a_wins(&a, &b, kind, &mut rng))
+            .count();
+        assert!((50..150).contains(&wins), "{wins}");
+    }
+    // Incomparable but in different fronts: rank decides under Rank, crowding under
+    // Dominance.
+    let (a, b) = (c(&[0.0, 5.0], 0.0, 0.0, 0), c(&[5.0, 0.0], 0.0, 9.0, 1));
+    assert!(tournament_a_wins(&a, &b, Rank, &mut rng));
+    assert!(!tournament_a_wins(&a, &b, Dominance, &mut rng));
 }

@@ -13,9 +13,7 @@ fn naive_ranks(obj: &[f64], m: usize) -> Vec<u32> {
     while rank.contains(&u32::MAX) {
         let current: Vec<usize> = (0..n)
             .filter(|&i| rank[i] == u32::MAX)
-            .filter(|&i| {
-                !(0..n).any(|j| (rank[j] == u32::MAX) && dominates(row(j), row(i)))
-            })
+            .filter(|&i| !(0..n).any(|j| (rank[j] == u32::MAX) && dominates(row(j), row(i))))
             .collect();
         for i in current {
             rank[i] = r;
@@ -120,6 +118,10 @@ fn ranks_match_naive_on_large_random_sets() {
     let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(5);
     for m in [2, 3, 4] {
         let pts: Vec<f64> = (0..1500 * m).map(|_| rng.random::<f64>()).collect();
-        assert_eq!(non_dominated_ranks(&pts, m), naive_ranks(&pts, m), "m = {m}");
+        assert_eq!(
+            non_dominated_ranks(&pts, m),
+            naive_ranks(&pts, m),
+            "m = {m}"
+        );
     }
 }

@@ -66,7 +66,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             let flag = match field.as_str() {
                 "population_size" => "--pop",
                 "generations" => "--generations",
-                other => return crate::Error::Invalid { field: other.to_owned(), reason },
+                other => {
+                    return crate::Error::Invalid {
+                        field: other.to_owned(),
+                        reason,
+                    };
+                }
             };
             crate::Error::Invalid {
                 field: flag.to_owned(),
@@ -119,7 +124,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             result.evaluations,
             front.len()
         )?;
-        writeln!(out, "# hypervolume (reference 1.1 in every objective): {hv:.6}")?;
+        writeln!(
+            out,
+            "# hypervolume (reference 1.1 in every objective): {hv:.6}"
+        )?;
         if let Some(d) = result.igd {
             writeln!(out, "# IGD against the analytic front: {d:.6}")?;
         }

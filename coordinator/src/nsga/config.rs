@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::operators::{PmParams, SbxParams};
+use super::operators::{PmParams, SbxParams, TournamentKind};
 use crate::{Error, Result};
 
 /// NSGA-II settings. Every field's default is pymoo 0.6.2's `NSGA2()` default.
@@ -15,6 +15,9 @@ pub struct Config {
     /// Number of generations, counting the initial population as generation 0, so a
     /// run evaluates `population_size * generations` designs; ≥ 1. Default: 250.
     pub generations: u64,
+    /// How feasible candidates are compared in the binary tournament before crowding:
+    /// `rank` (Deb et al. 2002) or `dominance` (pymoo). Default: `rank`.
+    pub tournament: TournamentKind,
     /// Probability that a mating applies SBX at all, in [0, 1]. Default: 0.9.
     pub crossover_probability: f64,
     /// SBX distribution index η_c, > 0 (larger: children nearer their parents).
@@ -42,6 +45,7 @@ impl Default for Config {
         Config {
             population_size: 100,
             generations: 250,
+            tournament: TournamentKind::Rank,
             crossover_probability: 0.9,
             crossover_eta: 15.0,
             crossover_var_probability: 0.5,
@@ -66,7 +70,10 @@ fn eta(field: &str, e: f64) -> Result<()> {
     if e.is_finite() && e > 0.0 {
         Ok(())
     } else {
-        Err(Error::invalid(field, format!("must be finite and > 0, got {e}")))
+        Err(Error::invalid(
+            field,
+            format!("must be finite and > 0, got {e}"),
+        ))
     }
 }
 
@@ -91,7 +98,10 @@ impl Config {
         probability("crossover_probability", self.crossover_probability)?;
         eta("crossover_eta", self.crossover_eta)?;
         probability("crossover_var_probability", self.crossover_var_probability)?;
-        probability("crossover_swap_probability", self.crossover_swap_probability)?;
+        probability(
+            "crossover_swap_probability",
+            self.crossover_swap_probability,
+        )?;
         probability("mutation_probability", self.mutation_probability)?;
         eta("mutation_eta", self.mutation_eta)?;
         if let Some(p) = self.mutation_var_probability {

@@ -51,6 +51,95 @@ mod tests {
     #[test]
     fn small_fronts_are_all_boundary() {
         let obj = [0.0, 1.0, 1.0, 0.0];
-        assert!(crowding_distances(&obj, 2, &[0, 1]).iter().all(|d| d.is_infinite()));
+        assert!(
+            crowding_distances(&obj, 2, &[0, 1])
+                .iter()
+                .all(|d| d.is_infinite())
+        );
     }
+}
+
+/// Shrink a front to `keep` members by removing, one at a time, the member with the
+/// smallest crowding distance and updating its neighbours' distances (the "pruning"
+/// variant of NSGA-II's truncation, pymoo's `pcd`; Kukkonen & Deb 2006). Removing points
+/// one by one never opens two adjacent gaps where one-shot truncation would, which
+/// spreads the survivors better. Ties are broken by `tie_keys` (smaller goes first).
+///
+/// Objectives are normalised by the front's range at the start. Returns the kept
+/// members (in the order of `members`) with their final crowding distances.
+pub fn truncate_by_crowding(
+    objectives: &[f64],
+    m: usize,
+    members: &[usize],
+    keep: usize,
+    tie_keys: &[u64],
+) -> Vec<(usize, f64)> {
+    let k = members.len();
+    if keep >= k {
+        return members
+            .iter()
+            .copied()
+            .zip(crowding_distances(objectives, m, members))
+            .collect();
+    }
+    const NONE: usize = usize::MAX;
+    let val = |p: usize, j: usize| objectives[members[p] * m + j];
+    // prev[j * k + p], next[j * k + p]: neighbours of p in objective j's order.
+    let mut prev = vec![NONE; m * k];
+    let mut next = vec![NONE; m * k];
+    let mut range = vec![0.0; m];
+    let mut order: Vec<usize> = (0..k).collect();
+    for j in 0..m {
+        order.sort_by(|&a, &b| val(a, j).total_cmp(&val(b, j)).then(a.cmp(&b)));
+        for w in order.windows(2) {
+            next[j * k + w[0]] = w[1];
+            prev[j * k + w[1]] = w[0];
+        }
+        range[j] = val(order[k - 1], j) - val(order[0], j);
+    }
+    let distance = |p: usize, prev: &[usize], next: &[usize]| -> f64 {
+        let mut d = 0.0;
+        for j in 0..m {
+            let (a, b) = (prev[j * k + p], next[j * k + p]);
+            if a == NONE || b == NONE {
+                return f64::INFINITY;
+            }
+            if range[j] > 0.0 && range[j].is_finite() {
+                d += (val(b, j) - val(a, j)) / range[j];
+            }
+        }
+        d
+    };
+    let mut dist: Vec<f64> = (0..k).map(|p| distance(p, &prev, &next)).collect();
+    let mut alive = vec![true; k];
+    for _ in keep..k {
+        let victim = (0..k)
+            .filter(|&p| alive[p])
+            .min_by(|&a, &b| {
+                dist[a]
+                    .total_cmp(&dist[b])
+                    .then(tie_keys[a].cmp(&tie_keys[b]))
+            })
+            .expect("more members alive than kept");
+        alive[victim] = false;
+        let mut touched = Vec::with_capacity(2 * m);
+        for j in 0..m {
+            let (a, b) = (prev[j * k + victim], next[j * k + victim]);
+            if a != NONE {
+                next[j * k + a] = b;
+                touched.push(a);
+            }
+            if b != NONE {
+                prev[j * k + b] = a;
+                touched.push(b);
+            }
+        }
+        for p in touched {
+            dist[p] = distance(p, &prev, &next);
+        }
+    }
+    (0..k)
+        .filter(|&p| alive[p])
+        .map(|p| (members[p], dist[p]))
+        .collect()
 }

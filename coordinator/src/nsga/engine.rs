@@ -29,7 +29,7 @@ use std::collections::HashSet;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use super::crowding::crowding_distances;
+use super::crowding::{crowding_distances, truncate_by_crowding};
 use super::operators::{self, Contender};
 use super::rng::{self, Purpose};
 use super::sort::constrained_ranks;
@@ -317,7 +317,7 @@ impl Engine {
                         ),
                     ));
                 }
-                let total: f64 = violations.iter().map(|v| v.max(0.0)).sum();
+                let total: f64 = 0.0 + violations.iter().map(|v| v.max(0.0)).sum::<f64>();
                 let finite = objectives.iter().all(|v| v.is_finite())
                     && violations.iter().all(|v| !v.is_nan())
                     && total.is_finite();
@@ -391,19 +391,28 @@ impl Engine {
         merged.extend(offspring);
         let all: Vec<usize> = (0..merged.len()).collect();
         let (rank, crowding) = self.rank_and_crowding(&merged, &all);
+        let (obj, violation) = self.minimised(&merged, &all);
         let mut tie = rng::stream(self.state.seed, g, Purpose::Survival);
         let mut chosen: Vec<usize> = Vec::with_capacity(n);
+        let mut crowding = crowding;
+        let m = self.state.problem.objectives.len();
         for front in fronts(&rank) {
             if chosen.len() + front.len() <= n {
                 chosen.extend_from_slice(&front);
             } else {
-                let mut keyed: Vec<(f64, u64, usize)> = front
-                    .iter()
-                    .map(|&p| (crowding[p], tie.random::<u64>(), p))
-                    .collect();
-                keyed.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
                 let take = n - chosen.len();
-                chosen.extend(keyed.iter().take(take).map(|k| k.2));
+                let keys: Vec<u64> = front.iter().map(|_| tie.random::<u64>()).collect();
+                if violation[front[0]] > 0.0 {
+                    // An infeasible front (one violation value): keep a random subset.
+                    let mut keyed: Vec<(u64, usize)> = keys.into_iter().zip(front).collect();
+                    keyed.sort_unstable();
+                    chosen.extend(keyed.iter().take(take).map(|k| k.1));
+                } else {
+                    for (p, d) in truncate_by_crowding(&obj, m, &front, take, &keys) {
+                        crowding[p] = d;
+                        chosen.push(p);
+                    }
+                }
             }
             if chosen.len() == n {
                 break;
@@ -484,7 +493,9 @@ impl Engine {
             objectives: &obj[i * m..(i + 1) * m],
             violation: cv[i],
             crowding: self.crowding[i],
+            rank: self.rank[i],
         };
+        let kind = self.state.config.tournament;
         // Competitors from concatenated random permutations, as pymoo does, so every
         // member enters about the same number of tournaments.
         let mut competitors: Vec<usize> = Vec::with_capacity(4 * matings);
@@ -505,14 +516,19 @@ impl Engine {
             for (p, slot) in parent.iter_mut().enumerate() {
                 let a = competitors[4 * k + 2 * p];
                 let b = competitors[4 * k + 2 * p + 1];
-                *slot = if operators::tournament_a_wins(&contender(a), &contender(b), rng) {
+                *slot = if operators::tournament_a_wins(&contender(a), &contender(b), kind, rng) {
                     a
                 } else {
                     b
                 };
             }
-            let (mut c1, mut c2) =
-                operators::sbx(&pop[parent[0]].genes, &pop[parent[1]].genes, vars, &sbx, rng);
+            let (mut c1, mut c2) = operators::sbx(
+                &pop[parent[0]].genes,
+                &pop[parent[1]].genes,
+                vars,
+                &sbx,
+                rng,
+            );
             operators::polynomial_mutation(&mut c1, vars, &pm, rng);
             operators::polynomial_mutation(&mut c2, vars, &pm, rng);
             children.push(c1);

@@ -29,7 +29,12 @@ pub fn hypervolume(points: &[Vec<f64>], reference: &[f64]) -> Result<f64> {
             format!("every point needs {m} objectives, one has {}", p.len()),
         ));
     }
-    if points.iter().flatten().chain(reference).any(|v| !v.is_finite()) {
+    if points
+        .iter()
+        .flatten()
+        .chain(reference)
+        .any(|v| !v.is_finite())
+    {
         return Err(Error::invalid("points", "objective values must be finite"));
     }
     let inside: Vec<&Vec<f64>> = points
@@ -136,7 +141,12 @@ mod tests {
     #[test]
     fn hand_computed_2d() {
         // Staircase (1,3) (2,2) (3,1) with ref (4,4): 3 + 2*... = 1*3 + 1*2 + 1*1 = 6.
-        let pts = vec![vec![3.0, 1.0], vec![1.0, 3.0], vec![2.0, 2.0], vec![2.5, 2.5]];
+        let pts = vec![
+            vec![3.0, 1.0],
+            vec![1.0, 3.0],
+            vec![2.0, 2.0],
+            vec![2.5, 2.5],
+        ];
         assert!((hypervolume(&pts, &[4.0, 4.0]).unwrap() - 6.0).abs() < 1e-12);
         // A point on the reference boundary adds nothing.
         let pts = vec![vec![4.0, 0.0], vec![1.0, 3.0]];

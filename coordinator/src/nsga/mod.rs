@@ -94,7 +94,10 @@ impl ProblemSpec {
             if !(v.lo.is_finite() && v.hi.is_finite() && v.lo <= v.hi) {
                 return Err(Error::invalid(
                     format!("vars[{i}]"),
-                    format!("bounds must be finite with lo <= hi, got [{}, {}]", v.lo, v.hi),
+                    format!(
+                        "bounds must be finite with lo <= hi, got [{}, {}]",
+                        v.lo, v.hi
+                    ),
                 ));
             }
             if v.integer && v.lo.ceil() > v.hi.floor() {

@@ -138,7 +138,11 @@ pub fn polynomial_mutation<R: Rng + ?Sized>(
 /// clamped again so a rounded end value never leaves the range).
 pub fn repair(x: &mut [f64], vars: &[VarSpec]) {
     for (g, v) in x.iter_mut().zip(vars) {
-        let mut y = if g.is_nan() { v.lo } else { g.clamp(v.lo, v.hi) };
+        let mut y = if g.is_nan() {
+            v.lo
+        } else {
+            g.clamp(v.lo, v.hi)
+        };
         if v.integer {
             y = y.round().clamp(v.lo.ceil(), v.hi.floor());
         }
@@ -170,20 +174,41 @@ pub struct Contender<'a> {
     pub violation: f64,
     /// Crowding distance in its front.
     pub crowding: f64,
+    /// Non-dominated rank in the population (0 = first front).
+    pub rank: u32,
 }
 
-/// pymoo's NSGA-II binary tournament: if either is infeasible the smaller violation
-/// wins; otherwise a dominating candidate wins; otherwise the larger crowding distance;
+/// How a binary tournament between two feasible candidates is decided before crowding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TournamentKind {
+    /// Deb et al. 2002's crowded-comparison operator: lower rank wins, then crowding.
+    #[default]
+    Rank,
+    /// pymoo's `comp_by_dom_and_crowding`: a dominating candidate wins, then crowding.
+    Dominance,
+}
+
+/// The NSGA-II binary tournament: if either is infeasible the smaller violation wins;
+/// otherwise the lower rank ([`TournamentKind::Rank`]) or a dominating candidate
+/// ([`TournamentKind::Dominance`]) wins; otherwise the larger crowding distance;
 /// remaining ties are broken at random. Returns `true` if `a` wins.
-pub fn tournament_a_wins<R: Rng + ?Sized>(a: &Contender, b: &Contender, rng: &mut R) -> bool {
+pub fn tournament_a_wins<R: Rng + ?Sized>(
+    a: &Contender,
+    b: &Contender,
+    kind: TournamentKind,
+    rng: &mut R,
+) -> bool {
     use super::sort::dominates;
     if a.violation > 0.0 || b.violation > 0.0 {
         if a.violation != b.violation {
             return a.violation < b.violation;
         }
-    } else if dominates(a.objectives, b.objectives) {
+    } else if kind == TournamentKind::Rank && a.rank != b.rank {
+        return a.rank < b.rank;
+    } else if kind == TournamentKind::Dominance && dominates(a.objectives, b.objectives) {
         return true;
-    } else if dominates(b.objectives, a.objectives) {
+    } else if kind == TournamentKind::Dominance && dominates(b.objectives, a.objectives) {
         return false;
     } else if a.crowding != b.crowding {
         return a.crowding > b.crowding;

@@ -137,7 +137,10 @@ impl FromStr for TestProblem {
                 let names: Vec<&str> = TestProblem::ALL.iter().map(|p| p.name()).collect();
                 Error::invalid(
                     "problem",
-                    format!("unknown problem {s:?}; expected one of {}", names.join(", ")),
+                    format!(
+                        "unknown problem {s:?}; expected one of {}",
+                        names.join(", ")
+                    ),
                 )
             })
     }
@@ -189,9 +192,7 @@ impl Problem for TestProblem {
             TestProblem::Zdt6 => line(0.280_775_319_1, 1.0, &|f| 1.0 - f * f),
             TestProblem::Zdt3 => {
                 // The g = 1 curve, kept where it is non-dominated (five pieces).
-                let dense = line(0.0, 1.0, &|f| {
-                    1.0 - f.sqrt() - f * (10.0 * PI * f).sin()
-                });
+                let dense = line(0.0, 1.0, &|f| 1.0 - f.sqrt() - f * (10.0 * PI * f).sin());
                 let dense: Vec<Vec<f64>> = (0..20 * N)
                     .map(|i| {
                         let f = i as f64 / (20 * N - 1) as f64;
