@@ -85,6 +85,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         per_generation: args.history,
     };
     let result = nsga::run_with(&problem, config, args.seed, &options)?;
+    match print(&args, problem, &result) {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        // A closed pipe (`| head`) is the reader's choice, not an error.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(ExitCode::SUCCESS),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn print(args: &Args, problem: TestProblem, result: &nsga::RunResult) -> std::io::Result<()> {
     let hv = result.hypervolume.unwrap_or(0.0);
     let mut front: Vec<Point> = result
         .front
@@ -111,7 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             front,
             history: args.history.then_some(result.history.as_slice()),
         };
-        serde_json::to_writer(&mut out, &report)?;
+        serde_json::to_writer(&mut out, &report).map_err(std::io::Error::from)?;
         writeln!(out)?;
     } else {
         writeln!(
@@ -154,5 +163,5 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             writeln!(out, "{} | {}", fmt(p.objectives), fmt(p.variables))?;
         }
     }
-    Ok(ExitCode::SUCCESS)
+    out.flush()
 }

@@ -442,7 +442,7 @@ impl Engine {
         let n = self.state.config.population_size;
         let vars = self.state.problem.vars.clone();
         let eliminate = self.state.config.eliminate_duplicates;
-        let mut seen: HashSet<Vec<u64>> = self
+        let mut seen: HashSet<u128> = self
             .state
             .population
             .iter()
@@ -539,9 +539,17 @@ impl Engine {
     }
 }
 
-/// Bit patterns of a genotype (for exact duplicate detection; -0.0 taken as 0.0).
-fn bits(genes: &[f64]) -> Vec<u64> {
-    genes.iter().map(|g| (g + 0.0).to_bits()).collect()
+/// A 128-bit fingerprint of a genotype's bit patterns (-0.0 taken as 0.0), for exact
+/// duplicate detection; two independent 64-bit mixes make a false match (which would
+/// only cause one extra regeneration) negligible (~2⁻¹²⁸ per pair).
+fn bits(genes: &[f64]) -> u128 {
+    let (mut a, mut b) = (0x243F_6A88_85A3_08D3u64, 0x1319_8A2E_0370_7344u64);
+    for g in genes {
+        let x = (g + 0.0).to_bits();
+        a = (a ^ x).wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(29);
+        b = (b.rotate_left(17) ^ x).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    }
+    (u128::from(a) << 64) | u128::from(b ^ (b >> 31))
 }
 
 /// The members of each rank, ranks ascending, members ascending.

@@ -18,6 +18,14 @@
 //! | [`driver`] | [`run`]: a synchronous in-process loop with per-generation indicators |
 //! | [`rng`] | random streams derived from (seed, generation) |
 //!
+//! # Choices beyond pymoo's NSGA-II (both within Deb's algorithm)
+//! - Mating selection compares feasible candidates by rank, then crowding: Deb et al.
+//!   2002's crowded-comparison operator (pymoo compares by domination instead;
+//!   [`Config::tournament`] selects either).
+//! - The last front that does not fit is truncated one member at a time, updating the
+//!   neighbours' crowding distances after each removal (pymoo's `pcd`), instead of in one
+//!   shot; see [`crowding::truncate_by_crowding`].
+//!
 //! # Conventions
 //! - Objectives are reported in their own [`Sense`]; the engine minimises `-f` for a
 //!   maximised `f` internally.

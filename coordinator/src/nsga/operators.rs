@@ -1,8 +1,8 @@
 //! Variation and mating selection: simulated binary crossover (SBX), polynomial mutation
 //! (PM), the binary tournament, and the integer repair.
 //!
-//! The operators follow pymoo 0.6.2 exactly in their semantics, so quality compares
-//! like with like:
+//! SBX and PM follow pymoo 0.6.2 in their semantics, so quality compares like with like;
+//! the tournament is Deb et al. 2002's by default (pymoo's is an option):
 //! - **SBX** (Deb & Agrawal 1995, bounded form): with probability `probability` a mating
 //!   recombines; then each variable recombines with probability `var_probability` (pymoo:
 //!   0.5), unless the parents are within 1e-14 of each other there; the two children are
@@ -11,6 +11,9 @@
 //! - **PM** (Deb & Goyal 1996, bounded form): an individual is mutated with probability
 //!   `probability` (pymoo: 0.9), then each variable with probability `var_probability`
 //!   (pymoo: 1/n). Larger `eta` gives smaller steps.
+//! - **Binary tournament**: the smaller violation wins if either is infeasible; then
+//!   the lower rank ([`TournamentKind::Rank`], Deb 2002, the default) or domination
+//!   ([`TournamentKind::Dominance`], pymoo); then the larger crowding distance.
 //! - Results are clamped into the bounds; integer genes are then rounded to the nearest
 //!   integer (pymoo-style rounding repair: variation acts on the continuous relaxation,
 //!   the stored and evaluated gene is an integer). Every integer in `[lo, hi]` is

@@ -191,14 +191,13 @@ impl Problem for TestProblem {
             TestProblem::Zdt2 => line(0.0, 1.0, &|f| 1.0 - f * f),
             TestProblem::Zdt6 => line(0.280_775_319_1, 1.0, &|f| 1.0 - f * f),
             TestProblem::Zdt3 => {
-                // The g = 1 curve, kept where it is non-dominated (five pieces).
-                let dense = line(0.0, 1.0, &|f| 1.0 - f.sqrt() - f * (10.0 * PI * f).sin());
+                // The g = 1 curve, sampled densely and kept where it is non-dominated
+                // (five pieces).
                 let dense: Vec<Vec<f64>> = (0..20 * N)
                     .map(|i| {
                         let f = i as f64 / (20 * N - 1) as f64;
                         vec![f, 1.0 - f.sqrt() - f * (10.0 * PI * f).sin()]
                     })
-                    .chain(dense)
                     .collect();
                 let flat: Vec<f64> = dense.iter().flatten().copied().collect();
                 let ranks = non_dominated_ranks(&flat, 2);

@@ -21,9 +21,15 @@
 
 use std::cmp::Ordering;
 
+/// A `u64` whose unsigned order is `f64::total_cmp`'s, with -0.0 taken as 0.0.
+fn order_key(x: f64) -> u64 {
+    let b = (x + 0.0).to_bits();
+    if b >> 63 == 1 { !b } else { b | (1 << 63) }
+}
+
 fn lex_cmp(a: &[f64], b: &[f64]) -> Ordering {
     for (x, y) in a.iter().zip(b) {
-        match x.total_cmp(y) {
+        match (x + 0.0).total_cmp(&(y + 0.0)) {
             Ordering::Equal => continue,
             o => return o,
         }
@@ -49,17 +55,45 @@ pub fn dominates(a: &[f64], b: &[f64]) -> bool {
 /// The non-dominated rank of each of the `objectives.len() / m` points (row-major,
 /// minimised). Rank 0 is the non-dominated front.
 ///
-/// `m` must be ≥ 1 and divide `objectives.len()`; otherwise every point gets rank 0
-/// (there is nothing meaningful to sort), and an empty input gives an empty output.
+/// `m` must be ≥ 1; a trailing partial row (when `m` does not divide the length) is
+/// ignored, and `m = 0` or an empty input gives an empty output.
 pub fn non_dominated_ranks(objectives: &[f64], m: usize) -> Vec<u32> {
-    if m == 0 || objectives.len() % m != 0 {
-        return vec![0; objectives.len().checked_div(m).unwrap_or(0)];
+    if m == 0 {
+        return Vec::new();
     }
     let n = objectives.len() / m;
     let row = |i: u32| &objectives[i as usize * m..(i as usize + 1) * m];
-    let mut order: Vec<u32> = (0..n as u32).collect();
-    order.sort_unstable_by(|&a, &b| lex_cmp(row(a), row(b)));
-    // Collapse exact duplicates: `unique` holds the first of each run, `dup_of` maps a
+    // Lexicographic order. For 2 and 3 objectives sort packed integer keys (a monotone
+    // map of the f64 order, -0.0 folded onto 0.0), much faster than indirect float
+    // comparisons.
+    let order: Vec<u32> = match m {
+        2 => {
+            let mut keyed: Vec<(u64, u64, u32)> = (0..n as u32)
+                .map(|i| {
+                    let r = row(i);
+                    (order_key(r[0]), order_key(r[1]), i)
+                })
+                .collect();
+            keyed.sort_unstable();
+            keyed.into_iter().map(|k| k.2).collect()
+        }
+        3 => {
+            let mut keyed: Vec<(u64, u64, u64, u32)> = (0..n as u32)
+                .map(|i| {
+                    let r = row(i);
+                    (order_key(r[0]), order_key(r[1]), order_key(r[2]), i)
+                })
+                .collect();
+            keyed.sort_unstable();
+            keyed.into_iter().map(|k| k.3).collect()
+        }
+        _ => {
+            let mut order: Vec<u32> = (0..n as u32).collect();
+            order.sort_unstable_by(|&a, &b| lex_cmp(row(a), row(b)));
+            order
+        }
+    };
+    // Collapse exact duplicates: `unique` holds the first of each run, `rep` maps a
     // sorted position to its representative's position in `unique`.
     let mut unique: Vec<u32> = Vec::with_capacity(n);
     let mut rep: Vec<u32> = Vec::with_capacity(n);
