@@ -32,33 +32,6 @@ pub fn crowding_distances(objectives: &[f64], m: usize, members: &[usize]) -> Ve
     dist
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn boundary_points_are_infinite_and_interior_analytic() {
-        // Linear front f2 = 1 - f1 at f1 = 0, 0.25, 0.5, 1 (given out of order).
-        let obj = [0.5, 0.5, 0.0, 1.0, 1.0, 0.0, 0.25, 0.75];
-        let d = crowding_distances(&obj, 2, &[0, 1, 2, 3]);
-        assert!(d[1].is_infinite() && d[2].is_infinite());
-        // Point 0 (0.5): neighbours 0.25 and 1.0 in both objectives -> 2 * 0.75.
-        assert!((d[0] - 1.5).abs() < 1e-12);
-        // Point 3 (0.25): neighbours 0 and 0.5 -> 2 * 0.5.
-        assert!((d[3] - 1.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn small_fronts_are_all_boundary() {
-        let obj = [0.0, 1.0, 1.0, 0.0];
-        assert!(
-            crowding_distances(&obj, 2, &[0, 1])
-                .iter()
-                .all(|d| d.is_infinite())
-        );
-    }
-}
-
 /// Shrink a front to `keep` members by removing, one at a time, the member with the
 /// smallest crowding distance and updating its neighbours' distances (the "pruning"
 /// variant of NSGA-II's truncation, pymoo's `pcd`; Kukkonen & Deb 2006). Removing points
@@ -142,4 +115,50 @@ pub fn truncate_by_crowding(
         .filter(|&p| alive[p])
         .map(|p| (members[p], dist[p]))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boundary_points_are_infinite_and_interior_analytic() {
+        // Linear front f2 = 1 - f1 at f1 = 0, 0.25, 0.5, 1 (given out of order).
+        let obj = [0.5, 0.5, 0.0, 1.0, 1.0, 0.0, 0.25, 0.75];
+        let d = crowding_distances(&obj, 2, &[0, 1, 2, 3]);
+        assert!(d[1].is_infinite() && d[2].is_infinite());
+        // Point 0 (0.5): neighbours 0.25 and 1.0 in both objectives -> 2 * 0.75.
+        assert!((d[0] - 1.5).abs() < 1e-12);
+        // Point 3 (0.25): neighbours 0 and 0.5 -> 2 * 0.5.
+        assert!((d[3] - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn small_fronts_are_all_boundary() {
+        let obj = [0.0, 1.0, 1.0, 0.0];
+        assert!(
+            crowding_distances(&obj, 2, &[0, 1])
+                .iter()
+                .all(|d| d.is_infinite())
+        );
+    }
+
+    #[test]
+    fn truncation_removes_the_most_crowded_one_at_a_time() {
+        // Linear front f2 = 1 - f1 at f1 = 0, 0.1, 0.2, 0.5, 1.
+        let f1 = [0.0, 0.1, 0.2, 0.5, 1.0];
+        let obj: Vec<f64> = f1.iter().flat_map(|&x| [x, 1.0 - x]).collect();
+        let keys = [0u64; 5];
+        let kept: Vec<usize> = truncate_by_crowding(&obj, 2, &[0, 1, 2, 3, 4], 4, &keys)
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect();
+        assert_eq!(kept, vec![0, 2, 3, 4]);
+        // Down to 3: after removing 0.1, 0.2 (gap 0.5) is more crowded than 0.5 (gap 0.8).
+        let kept = truncate_by_crowding(&obj, 2, &[0, 1, 2, 3, 4], 3, &keys);
+        let ids: Vec<usize> = kept.iter().map(|k| k.0).collect();
+        assert_eq!(ids, vec![0, 3, 4]);
+        assert!(kept[0].1.is_infinite() && kept[2].1.is_infinite());
+        assert!((kept[1].1 - 2.0).abs() < 1e-12);
+    }
 }
