@@ -29,7 +29,7 @@ use std::collections::HashSet;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
-use super::crowding::crowding_distances;
+use super::crowding::{crowding_distances, truncate_by_crowding};
 use super::operators::{self, Contender};
 use super::rng::{self, Purpose};
 use super::sort::constrained_ranks;
@@ -317,7 +317,7 @@ impl Engine {
                         ),
                     ));
                 }
-                let total: f64 = violations.iter().map(|v| v.max(0.0)).sum();
+                let total: f64 = 0.0 + violations.iter().map(|v| v.max(0.0)).sum::<f64>();
                 let finite = objectives.iter().all(|v| v.is_finite())
                     && violations.iter().all(|v| !v.is_nan())
                     && total.is_finite();
@@ -391,19 +391,28 @@ impl Engine {
         merged.extend(offspring);
         let all: Vec<usize> = (0..merged.len()).collect();
         let (rank, crowding) = self.rank_and_crowding(&merged, &all);
+        let (obj, violation) = self.minimised(&merged, &all);
         let mut tie = rng::stream(self.state.seed, g, Purpose::Survival);
         let mut chosen: Vec<usize> = Vec::with_capacity(n);
+        let mut crowding = crowding;
+        let m = self.state.problem.objectives.len();
         for front in fronts(&rank) {
             if chosen.len() + front.len() <= n {
                 chosen.extend_from_slice(&front);
             } else {
-                let mut keyed: Vec<(f64, u64, usize)> = front
-                    .iter()
-                    .map(|&p| (crowding[p], tie.random::<u64>(), p))
-                    .collect();
-                keyed.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
                 let take = n - chosen.len();
-                chosen.extend(keyed.iter().take(take).map(|k| k.2));
+                let keys: Vec<u64> = front.iter().map(|_| tie.random::<u64>()).collect();
+                if violation[front[0]] > 0.0 {
+                    // An infeasible front (one violation value): keep a random subset.
+                    let mut keyed: Vec<(u64, usize)> = keys.into_iter().zip(front).collect();
+                    keyed.sort_unstable();
+                    chosen.extend(keyed.iter().take(take).map(|k| k.1));
+                } else {
+                    for (p, d) in truncate_by_crowding(&obj, m, &front, take, &keys) {
+                        crowding[p] = d;
+                        chosen.push(p);
+                    }
+                }
             }
             if chosen.len() == n {
                 break;
@@ -433,7 +442,7 @@ impl Engine {
         let n = self.state.config.population_size;
         let vars = self.state.problem.vars.clone();
         let eliminate = self.state.config.eliminate_duplicates;
-        let mut seen: HashSet<Vec<u64>> = self
+        let mut seen: HashSet<u128> = self
             .state
             .population
             .iter()
@@ -484,7 +493,9 @@ impl Engine {
             objectives: &obj[i * m..(i + 1) * m],
             violation: cv[i],
             crowding: self.crowding[i],
+            rank: self.rank[i],
         };
+        let kind = self.state.config.tournament;
         // Competitors from concatenated random permutations, as pymoo does, so every
         // member enters about the same number of tournaments.
         let mut competitors: Vec<usize> = Vec::with_capacity(4 * matings);
@@ -505,14 +516,19 @@ impl Engine {
             for (p, slot) in parent.iter_mut().enumerate() {
                 let a = competitors[4 * k + 2 * p];
                 let b = competitors[4 * k + 2 * p + 1];
-                *slot = if operators::tournament_a_wins(&contender(a), &contender(b), rng) {
+                *slot = if operators::tournament_a_wins(&contender(a), &contender(b), kind, rng) {
                     a
                 } else {
                     b
                 };
             }
-            let (mut c1, mut c2) =
-                operators::sbx(&pop[parent[0]].genes, &pop[parent[1]].genes, vars, &sbx, rng);
+            let (mut c1, mut c2) = operators::sbx(
+                &pop[parent[0]].genes,
+                &pop[parent[1]].genes,
+                vars,
+                &sbx,
+                rng,
+            );
             operators::polynomial_mutation(&mut c1, vars, &pm, rng);
             operators::polynomial_mutation(&mut c2, vars, &pm, rng);
             children.push(c1);
@@ -523,9 +539,17 @@ impl Engine {
     }
 }
 
-/// Bit patterns of a genotype (for exact duplicate detection; -0.0 taken as 0.0).
-fn bits(genes: &[f64]) -> Vec<u64> {
-    genes.iter().map(|g| (g + 0.0).to_bits()).collect()
+/// A 128-bit fingerprint of a genotype's bit patterns (-0.0 taken as 0.0), for exact
+/// duplicate detection; two independent 64-bit mixes make a false match (which would
+/// only cause one extra regeneration) negligible (~2⁻¹²⁸ per pair).
+fn bits(genes: &[f64]) -> u128 {
+    let (mut a, mut b) = (0x243F_6A88_85A3_08D3u64, 0x1319_8A2E_0370_7344u64);
+    for g in genes {
+        let x = (g + 0.0).to_bits();
+        a = (a ^ x).wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(29);
+        b = (b.rotate_left(17) ^ x).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
+    }
+    (u128::from(a) << 64) | u128::from(b ^ (b >> 31))
 }
 
 /// The members of each rank, ranks ascending, members ascending.

@@ -1,8 +1,8 @@
 //! Variation and mating selection: simulated binary crossover (SBX), polynomial mutation
 //! (PM), the binary tournament, and the integer repair.
 //!
-//! The operators follow pymoo 0.6.2 exactly in their semantics, so quality compares
-//! like with like:
+//! SBX and PM follow pymoo 0.6.2 in their semantics, so quality compares like with like;
+//! the tournament is Deb et al. 2002's by default (pymoo's is an option):
 //! - **SBX** (Deb & Agrawal 1995, bounded form): with probability `probability` a mating
 //!   recombines; then each variable recombines with probability `var_probability` (pymoo:
 //!   0.5), unless the parents are within 1e-14 of each other there; the two children are
@@ -11,6 +11,9 @@
 //! - **PM** (Deb & Goyal 1996, bounded form): an individual is mutated with probability
 //!   `probability` (pymoo: 0.9), then each variable with probability `var_probability`
 //!   (pymoo: 1/n). Larger `eta` gives smaller steps.
+//! - **Binary tournament**: the smaller violation wins if either is infeasible; then
+//!   the lower rank ([`TournamentKind::Rank`], Deb 2002, the default) or domination
+//!   ([`TournamentKind::Dominance`], pymoo); then the larger crowding distance.
 //! - Results are clamped into the bounds; integer genes are then rounded to the nearest
 //!   integer (pymoo-style rounding repair: variation acts on the continuous relaxation,
 //!   the stored and evaluated gene is an integer). Every integer in `[lo, hi]` is
@@ -138,7 +141,11 @@ pub fn polynomial_mutation<R: Rng + ?Sized>(
 /// clamped again so a rounded end value never leaves the range).
 pub fn repair(x: &mut [f64], vars: &[VarSpec]) {
     for (g, v) in x.iter_mut().zip(vars) {
-        let mut y = if g.is_nan() { v.lo } else { g.clamp(v.lo, v.hi) };
+        let mut y = if g.is_nan() {
+            v.lo
+        } else {
+            g.clamp(v.lo, v.hi)
+        };
         if v.integer {
             y = y.round().clamp(v.lo.ceil(), v.hi.floor());
         }
@@ -170,20 +177,41 @@ pub struct Contender<'a> {
     pub violation: f64,
     /// Crowding distance in its front.
     pub crowding: f64,
+    /// Non-dominated rank in the population (0 = first front).
+    pub rank: u32,
 }
 
-/// pymoo's NSGA-II binary tournament: if either is infeasible the smaller violation
-/// wins; otherwise a dominating candidate wins; otherwise the larger crowding distance;
+/// How a binary tournament between two feasible candidates is decided before crowding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TournamentKind {
+    /// Deb et al. 2002's crowded-comparison operator: lower rank wins, then crowding.
+    #[default]
+    Rank,
+    /// pymoo's `comp_by_dom_and_crowding`: a dominating candidate wins, then crowding.
+    Dominance,
+}
+
+/// The NSGA-II binary tournament: if either is infeasible the smaller violation wins;
+/// otherwise the lower rank ([`TournamentKind::Rank`]) or a dominating candidate
+/// ([`TournamentKind::Dominance`]) wins; otherwise the larger crowding distance;
 /// remaining ties are broken at random. Returns `true` if `a` wins.
-pub fn tournament_a_wins<R: Rng + ?Sized>(a: &Contender, b: &Contender, rng: &mut R) -> bool {
+pub fn tournament_a_wins<R: Rng + ?Sized>(
+    a: &Contender,
+    b: &Contender,
+    kind: TournamentKind,
+    rng: &mut R,
+) -> bool {
     use super::sort::dominates;
     if a.violation > 0.0 || b.violation > 0.0 {
         if a.violation != b.violation {
             return a.violation < b.violation;
         }
-    } else if dominates(a.objectives, b.objectives) {
+    } else if kind == TournamentKind::Rank && a.rank != b.rank {
+        return a.rank < b.rank;
+    } else if kind == TournamentKind::Dominance && dominates(a.objectives, b.objectives) {
         return true;
-    } else if dominates(b.objectives, a.objectives) {
+    } else if kind == TournamentKind::Dominance && dominates(b.objectives, a.objectives) {
         return false;
     } else if a.crowding != b.crowding {
         return a.crowding > b.crowding;
