@@ -30,6 +30,7 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
+use sqlx::AssertSqlSafe;
 use sqlx::migrate::Migrator;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
 use sqlx::sqlite::{
@@ -262,6 +263,7 @@ impl Store {
             url: shown,
             read_only: false,
         };
+        store.check_writable().await?;
         store.migrate().await?;
         Ok(store)
     }
@@ -377,6 +379,30 @@ impl Store {
                 .fetch_one(pool)
                 .await
                 .map_err(|e| db_err("reading the schema version", e))
+        })
+    }
+
+    /// SQLite: prove the file can be written (a read-only file, directory or `mode=ro`
+    /// URL would otherwise only fail at the first write) by rewriting `user_version`.
+    async fn check_writable(&self) -> Result<()> {
+        let Pool::Sqlite(pool) = &self.pool else {
+            return Ok(());
+        };
+        let probe = async {
+            let v: i64 = sqlx::query_scalar("PRAGMA user_version").fetch_one(pool).await?;
+            sqlx::query(AssertSqlSafe(format!("PRAGMA user_version = {v}")))
+                .execute(pool)
+                .await
+        };
+        probe.await.map(|_| ()).map_err(|source| {
+            if is_read_only_error(&source) {
+                Error::StoreReadOnly {
+                    url: self.url.clone(),
+                    source,
+                }
+            } else {
+                db_err("checking the store is writable", source)
+            }
         })
     }
 
