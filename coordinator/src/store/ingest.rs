@@ -42,8 +42,9 @@ fn sqlite_insert_sql(rows: usize) -> String {
             if c > 0 {
                 sql.push(',');
             }
-            sql.push('$');
-            sql.push_str(&(r * N_COLUMNS + c + 1).to_string());
+            // Anonymous `?` binds: SQLite looks up every named `$n` in a list, which
+            // is quadratic in a statement with thousands of them.
+            sql.push('?');
         }
         sql.push(')');
     }
