@@ -21,22 +21,20 @@ pub enum Error {
     #[error(transparent)]
     Wing(#[from] wing::Error),
     /// The store's database could not be opened or reached.
-    #[error("cannot open the store at {url}: {source}")]
+    #[error("cannot open the store at {url}: {cause}")]
     StoreOpen {
         /// The URL or path, with any password removed.
         url: String,
-        /// What the driver said.
-        #[source]
-        source: sqlx::Error,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
     },
     /// The store file or directory does not allow writing.
-    #[error("the store at {url} is read-only ({source}); open it with `flapfarm query`, or fix its permissions")]
+    #[error("the store at {url} is read-only ({cause}); open it with `flapfarm query`, or fix its permissions")]
     StoreReadOnly {
         /// The URL or path.
         url: String,
-        /// What the driver said.
-        #[source]
-        source: sqlx::Error,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
     },
     /// The database's schema was written by a newer flapfarm than this binary.
     #[error(
@@ -53,22 +51,20 @@ pub enum Error {
     #[error("migrating the store failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
     /// The disk, or the SQLite page limit, is full; the failed batch was rolled back.
-    #[error("the store is full while {op} (nothing of this batch was written): {source}")]
+    #[error("the store is full while {op} (nothing of this batch was written): {cause}")]
     StoreFull {
         /// What the store was doing.
         op: String,
-        /// What the driver said.
-        #[source]
-        source: sqlx::Error,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
     },
     /// A database statement failed; the message is the database's own.
-    #[error("store error while {op}: {source}")]
+    #[error("store error while {op}: {cause}")]
     Database {
         /// What the store was doing.
         op: String,
-        /// What the driver said.
-        #[source]
-        source: sqlx::Error,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
     },
     /// A statement given to the read-only query path would write, or is not one query.
     #[error("the query path is read-only: {reason}")]

@@ -156,7 +156,7 @@ fn sqlite_options(url: &str) -> Result<SqliteConnectOptions> {
     if url.starts_with("sqlite:") {
         SqliteConnectOptions::from_str(url).map_err(|source| Error::StoreOpen {
             url: url.to_string(),
-            source,
+            cause: source,
         })
     } else {
         Ok(SqliteConnectOptions::new().filename(url))
@@ -176,12 +176,12 @@ pub(crate) fn db_err(op: &str, source: sqlx::Error) -> Error {
     if full {
         Error::StoreFull {
             op: op.to_string(),
-            source,
+            cause: source,
         }
     } else {
         Error::Database {
             op: op.to_string(),
-            source,
+            cause: source,
         }
     }
 }
@@ -214,7 +214,7 @@ impl Store {
         let pool = if is_postgres(url) {
             let connect = PgConnectOptions::from_str(url).map_err(|source| Error::StoreOpen {
                 url: shown.clone(),
-                source,
+                cause: source,
             })?;
             let pool = PgPoolOptions::new()
                 .max_connections(opts.pg_max_connections.max(1))
@@ -223,7 +223,7 @@ impl Store {
                 .await
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?;
             Pool::Postgres(pool)
         } else {
@@ -247,12 +247,12 @@ impl Store {
                     if is_read_only_error(&source) {
                         Error::StoreReadOnly {
                             url: shown.clone(),
-                            source,
+                            cause: source,
                         }
                     } else {
                         Error::StoreOpen {
                             url: shown.clone(),
-                            source,
+                            cause: source,
                         }
                     }
                 })?;
@@ -278,7 +278,7 @@ impl Store {
             let connect = PgConnectOptions::from_str(url)
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?
                 .options([("default_transaction_read_only", "on")]);
             let pool = PgPoolOptions::new()
@@ -288,7 +288,7 @@ impl Store {
                 .await
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?;
             Pool::Postgres(pool)
         } else {
@@ -310,7 +310,7 @@ impl Store {
                 .await
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?;
             Pool::Sqlite(pool)
         };
@@ -398,7 +398,7 @@ impl Store {
             if is_read_only_error(&source) {
                 Error::StoreReadOnly {
                     url: self.url.clone(),
-                    source,
+                    cause: source,
                 }
             } else {
                 db_err("checking the store is writable", source)
@@ -423,7 +423,7 @@ impl Store {
             sqlx::migrate::MigrateError::Execute(source) if is_read_only_error(&source) => {
                 Error::StoreReadOnly {
                     url: self.url.clone(),
-                    source,
+                    cause: source,
                 }
             }
             other => Error::Migrate(other),

@@ -281,7 +281,7 @@ fn pg_cells(r: &PgRow) -> Result<Vec<Cell>> {
         }
         let text = v.as_str().map_err(|e| Error::Database {
             op: "decoding a query result".into(),
-            source: sqlx::Error::Decode(e),
+            cause: sqlx::Error::Decode(e),
         })?;
         let ty = col.type_info().name().to_ascii_uppercase();
         let cell = match ty.as_str() {
