@@ -192,7 +192,10 @@ async fn main() {
                 s.remove().await;
             }
             report(&format!("postgres batched ({pg_gens} x {pg_per} rows)"), &b);
-            report(&format!("postgres naive (1 row/transaction, {naive_n})"), &n);
+            report(
+                &format!("postgres naive (1 row/transaction, {naive_n})"),
+                &n,
+            );
         }
         _ => println!("postgres: skipped (set DATABASE_URL=postgres://... to include it)"),
     }

@@ -29,7 +29,9 @@ pub enum Error {
         cause: sqlx::Error,
     },
     /// The store file or directory does not allow writing.
-    #[error("the store at {url} is read-only ({cause}); open it with `flapfarm query`, or fix its permissions")]
+    #[error(
+        "the store at {url} is read-only ({cause}); open it with `flapfarm query`, or fix its permissions"
+    )]
     StoreReadOnly {
         /// The URL or path.
         url: String,

@@ -47,7 +47,10 @@ async fn formats(url: &str) {
     .expect("join");
 
     let lines: Vec<&str> = table.lines().collect();
-    assert!(lines[0].contains("transfer_id") && lines[0].contains("str"), "{table}");
+    assert!(
+        lines[0].contains("transfer_id") && lines[0].contains("str"),
+        "{table}"
+    );
     assert!(lines[1].starts_with("---"));
     assert_eq!(lines.len(), 2 + 3 + 1, "{table}");
     assert_eq!(*lines.last().expect("a last line"), "(3 rows)");
@@ -139,7 +142,12 @@ async fn syntax_errors_are_shown(url: &str) {
 fn a_missing_sqlite_file_is_not_created() {
     let dir = tempfile::tempdir().expect("tempdir");
     let path = dir.path().join("absent.db");
-    let o = flapfarm(&["query", "SELECT 1", "--db", path.to_str().expect("UTF-8 path")]);
+    let o = flapfarm(&[
+        "query",
+        "SELECT 1",
+        "--db",
+        path.to_str().expect("UTF-8 path"),
+    ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("not found"));
     assert!(!path.exists());
@@ -150,7 +158,10 @@ fn a_missing_sqlite_file_is_not_created() {
 async fn queries_work_while_a_campaign_runs() {
     let db = store_support::sqlite();
     let store = Store::open(&db.url).await.expect("open");
-    let c = store.create_campaign(&new_campaign("live")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("live"))
+        .await
+        .expect("create");
     let writer = {
         let store = store.clone();
         tokio::spawn(async move {

@@ -53,7 +53,10 @@ async fn newer_schema_is_refused(url: &str) {
     let err = Store::open(url).await.expect_err("a newer schema");
     let msg = err.to_string();
     assert!(matches!(err, Error::SchemaTooNew { .. }), "{msg}");
-    assert!(msg.contains(&future.to_string()) && msg.contains(&binary.to_string()), "{msg}");
+    assert!(
+        msg.contains(&future.to_string()) && msg.contains(&binary.to_string()),
+        "{msg}"
+    );
     // Nothing was touched: the data is all there.
     let ro = Store::open_read_only(url).await.expect("read-only");
     assert_eq!(count(&ro, "SELECT COUNT(*) FROM evaluations").await, 8);
@@ -72,7 +75,10 @@ async fn unreachable_postgres_is_a_clear_error() {
         .expect_err("nothing listens on port 1");
     let msg = err.to_string();
     assert!(matches!(err, Error::StoreOpen { .. }), "{msg}");
-    assert!(msg.starts_with("cannot open the store at postgres://postgres:***@127.0.0.1:1/test"), "{msg}");
+    assert!(
+        msg.starts_with("cannot open the store at postgres://postgres:***@127.0.0.1:1/test"),
+        "{msg}"
+    );
     assert!(!msg.contains("secret"), "the password leaked: {msg}");
     assert!(t0.elapsed() < Duration::from_secs(30));
     let err = Store::open("postgres://[bad").await.expect_err("bad URL");
@@ -85,9 +91,15 @@ async fn unreachable_sqlite_is_a_clear_error() {
         .await
         .expect_err("no such directory");
     assert!(matches!(err, Error::StoreOpen { .. }), "{err}");
-    assert!(err.to_string().contains("/nonexistent-dir/flapfarm/store.db"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("/nonexistent-dir/flapfarm/store.db"),
+        "{err}"
+    );
     let db = store_support::sqlite();
-    let err = Store::open_read_only(&db.url).await.expect_err("read-only never creates");
+    let err = Store::open_read_only(&db.url)
+        .await
+        .expect_err("read-only never creates");
     assert!(matches!(err, Error::NotFound { .. }), "{err}");
     assert!(!db.path().exists());
 }
@@ -142,7 +154,10 @@ fn batch(c: coordinator::store::CampaignId, generation: u32, n: u32) -> Vec<Eval
 async fn full_sqlite_fails_the_batch_and_keeps_the_rest() {
     let db = store_support::sqlite();
     let store = Store::open(&db.url).await.expect("open");
-    let c = store.create_campaign(&new_campaign("full")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("full"))
+        .await
+        .expect("create");
     let pages = count(&store, "SELECT page_count FROM pragma_page_count()").await;
     store.close().await;
     // Room for a little more than the schema.
@@ -197,7 +212,10 @@ async fn full_sqlite_fails_the_batch_and_keeps_the_rest() {
         .insert_generation_individuals(c, g, &inds)
         .await
         .expect("room again");
-    let r = store.ingest_evaluations(&batch(c, g, 50)).await.expect("room again");
+    let r = store
+        .ingest_evaluations(&batch(c, g, 50))
+        .await
+        .expect("room again");
     assert_eq!(r.inserted, 50);
 }
 
@@ -218,7 +236,10 @@ fn sigkill_child() {
         let store = Store::open(&url).await.expect("child open");
         let c = match store.list_campaigns().await.expect("list").first() {
             Some(c) => c.id,
-            None => store.create_campaign(&new_campaign("kill")).await.expect("create"),
+            None => store
+                .create_campaign(&new_campaign("kill"))
+                .await
+                .expect("create"),
         };
         let mut g = match store
             .query_read_only("SELECT COALESCE(MAX(generation) + 1, 0) FROM evaluations")
@@ -252,7 +273,13 @@ async fn sigkill_mid_batch_loses_nothing() {
     let mut acknowledged = Vec::new();
     for round in 0..3u64 {
         let mut child = Command::new(&exe)
-            .args(["--exact", "sigkill_child", "--ignored", "--nocapture", "--test-threads=1"])
+            .args([
+                "--exact",
+                "sigkill_child",
+                "--ignored",
+                "--nocapture",
+                "--test-threads=1",
+            ])
             .env(CHILD_ENV, &db.url)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())

@@ -42,13 +42,22 @@ fn is_iso_utc(s: &str) -> bool {
 
 async fn campaigns_round_trip(url: &str) {
     let store = Store::open(url).await.expect("open");
-    let c = store.create_campaign(&new_campaign("a")).await.expect("create");
-    let d = store.create_campaign(&new_campaign("b")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("a"))
+        .await
+        .expect("create");
+    let d = store
+        .create_campaign(&new_campaign("b"))
+        .await
+        .expect("create");
     assert_ne!(c, d);
     let row = store.get_campaign(c).await.expect("get");
     assert_eq!(row.name, "a");
     assert_eq!(row.config_toml, new_campaign("a").config_toml);
-    assert_eq!(row.config_json, json!({"seed": 7, "nsga": {"population": 4}}));
+    assert_eq!(
+        row.config_json,
+        json!({"seed": 7, "nsga": {"population": 4}})
+    );
     assert_eq!(row.seed, 7);
     assert_eq!(row.status, CampaignStatus::Pending);
     assert!(is_iso_utc(&row.created_at), "{}", row.created_at);
@@ -58,7 +67,14 @@ async fn campaigns_round_trip(url: &str) {
         .set_campaign_status(c, CampaignStatus::Running)
         .await
         .expect("status");
-    assert!(store.get_campaign(c).await.expect("get").finished_at.is_none());
+    assert!(
+        store
+            .get_campaign(c)
+            .await
+            .expect("get")
+            .finished_at
+            .is_none()
+    );
     store
         .set_campaign_status(c, CampaignStatus::Completed)
         .await
@@ -71,30 +87,50 @@ async fn campaigns_round_trip(url: &str) {
     assert_eq!(all.iter().map(|r| r.id).collect::<Vec<_>>(), vec![c, d]);
 
     let missing = coordinator::store::CampaignId(9_999);
-    assert!(matches!(store.get_campaign(missing).await, Err(Error::NotFound { .. })));
     assert!(matches!(
-        store.set_campaign_status(missing, CampaignStatus::Failed).await,
+        store.get_campaign(missing).await,
+        Err(Error::NotFound { .. })
+    ));
+    assert!(matches!(
+        store
+            .set_campaign_status(missing, CampaignStatus::Failed)
+            .await,
         Err(Error::NotFound { .. })
     ));
     let mut big = new_campaign("big");
     big.seed = u64::MAX;
-    assert!(matches!(store.create_campaign(&big).await, Err(Error::Invalid { .. })));
+    assert!(matches!(
+        store.create_campaign(&big).await,
+        Err(Error::Invalid { .. })
+    ));
 }
 
 async fn ingest_is_idempotent(url: &str) {
     let store = Store::open(url).await.expect("open");
-    let c = store.create_campaign(&new_campaign("a")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("a"))
+        .await
+        .expect("create");
     let inds: Vec<_> = (0..10).map(|i| individual(0, i)).collect();
     assert_eq!(
-        store.insert_generation_individuals(c, 0, &inds).await.expect("inds"),
+        store
+            .insert_generation_individuals(c, 0, &inds)
+            .await
+            .expect("inds"),
         10
     );
     // Re-recording the generation (as on resume) adds nothing.
     assert_eq!(
-        store.insert_generation_individuals(c, 0, &inds).await.expect("inds"),
+        store
+            .insert_generation_individuals(c, 0, &inds)
+            .await
+            .expect("inds"),
         0
     );
-    assert_eq!(store.individuals_for_generation(c, 0).await.expect("read"), inds);
+    assert_eq!(
+        store.individuals_for_generation(c, 0).await.expect("read"),
+        inds
+    );
 
     let mut rows: Vec<EvaluationRow> = (0..9)
         .map(|i| ok_eval(key(c, 0, i), 1.0 + f64::from(i) / 3.0, None))
@@ -122,7 +158,10 @@ async fn ingest_is_idempotent(url: &str) {
     let r = store.ingest_evaluations(&again).await.expect("re-ingest");
     assert_eq!((r.inserted, r.duplicates), (0, 10));
     // Duplicates inside one batch count once.
-    let c2 = store.create_campaign(&new_campaign("b")).await.expect("create");
+    let c2 = store
+        .create_campaign(&new_campaign("b"))
+        .await
+        .expect("create");
     store
         .insert_generation_individuals(c2, 0, &[individual(0, 0)])
         .await
@@ -144,18 +183,33 @@ async fn ingest_is_idempotent(url: &str) {
 
 async fn a_bad_batch_stores_nothing(url: &str) {
     let store = Store::open(url).await.expect("open");
-    let c = store.create_campaign(&new_campaign("a")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("a"))
+        .await
+        .expect("create");
     let inds: Vec<_> = (0..3).map(|i| individual(0, i)).collect();
-    store.insert_generation_individuals(c, 0, &inds).await.expect("inds");
+    store
+        .insert_generation_individuals(c, 0, &inds)
+        .await
+        .expect("inds");
     // Index 7 has no individual: the foreign key fails the whole batch.
     let batch = vec![
         ok_eval(key(c, 0, 0), 1.0, None),
         ok_eval(key(c, 0, 1), 1.0, None),
         ok_eval(key(c, 0, 7), 1.0, None),
     ];
-    let err = store.ingest_evaluations(&batch).await.expect_err("unknown key");
+    let err = store
+        .ingest_evaluations(&batch)
+        .await
+        .expect_err("unknown key");
     assert!(matches!(err, Error::Database { .. }), "{err}");
-    assert!(store.evaluations_for_generation(c, 0).await.expect("read").is_empty());
+    assert!(
+        store
+            .evaluations_for_generation(c, 0)
+            .await
+            .expect("read")
+            .is_empty()
+    );
     // A non-finite number is refused before touching the database.
     let mut nan = ok_eval(key(c, 0, 2), 1.0, None);
     nan.power_mean_w = Some(f64::NAN);
@@ -171,7 +225,13 @@ async fn a_bad_batch_stores_nothing(url: &str) {
         store.ingest_evaluations(&[bad]).await,
         Err(Error::Invalid { .. })
     ));
-    assert!(store.evaluations_for_generation(c, 0).await.expect("read").is_empty());
+    assert!(
+        store
+            .evaluations_for_generation(c, 0)
+            .await
+            .expect("read")
+            .is_empty()
+    );
 }
 
 async fn engine_state_survives_reopen(url: &str) {
@@ -191,14 +251,24 @@ async fn engine_state_survives_reopen(url: &str) {
     store.close().await;
 
     let store = Store::open(url).await.expect("reopen");
-    let (g, _) = store.latest_engine_state(c).await.expect("state").expect("some");
+    let (g, _) = store
+        .latest_engine_state(c)
+        .await
+        .expect("state")
+        .expect("some");
     assert_eq!(g, 1);
     let front = store.front(c, 1).await.expect("front");
     assert_eq!(
         front,
         vec![
-            FrontMember { generation: 0, index: 0 },
-            FrontMember { generation: 1, index: 3 }
+            FrontMember {
+                generation: 0,
+                index: 0
+            },
+            FrontMember {
+                generation: 1,
+                index: 3
+            }
         ]
     );
     // A front member from a later generation is refused.
@@ -210,7 +280,10 @@ async fn engine_state_survives_reopen(url: &str) {
                 engine_state: json!({}),
                 hypervolume: None,
                 igd: None,
-                front: vec![FrontMember { generation: 1, index: 0 }],
+                front: vec![FrontMember {
+                    generation: 1,
+                    index: 0,
+                }],
             },
         )
         .await
@@ -226,12 +299,33 @@ async fn engine_state_survives_reopen(url: &str) {
     assert_eq!(
         hv.rows,
         vec![
-            vec![Cell::Int(0), Cell::Real(1.5), Cell::Int(2), Cell::Int(4), Cell::Int(0)],
-            vec![Cell::Int(1), Cell::Real(2.5), Cell::Int(2), Cell::Int(4), Cell::Int(0)],
+            vec![
+                Cell::Int(0),
+                Cell::Real(1.5),
+                Cell::Int(2),
+                Cell::Int(4),
+                Cell::Int(0)
+            ],
+            vec![
+                Cell::Int(1),
+                Cell::Real(2.5),
+                Cell::Int(2),
+                Cell::Int(4),
+                Cell::Int(0)
+            ],
         ]
     );
-    let empty = store.create_campaign(&new_campaign("new")).await.expect("create");
-    assert!(store.latest_engine_state(empty).await.expect("state").is_none());
+    let empty = store
+        .create_campaign(&new_campaign("new"))
+        .await
+        .expect("create");
+    assert!(
+        store
+            .latest_engine_state(empty)
+            .await
+            .expect("state")
+            .is_none()
+    );
 }
 
 async fn evaluation_cache(url: &str) {
@@ -244,8 +338,20 @@ async fn evaluation_cache(url: &str) {
         .expect("a hit");
     assert_eq!(hit.row.key, key(c, 1, 2));
     assert_eq!(hit.row.lift_mean_n, Some(4.0));
-    assert!(store.cached_evaluation("sim-2", "h1-2").await.expect("cache").is_none());
-    assert!(store.cached_evaluation("sim-1", "nope").await.expect("cache").is_none());
+    assert!(
+        store
+            .cached_evaluation("sim-2", "h1-2")
+            .await
+            .expect("cache")
+            .is_none()
+    );
+    assert!(
+        store
+            .cached_evaluation("sim-1", "nope")
+            .await
+            .expect("cache")
+            .is_none()
+    );
     // A failed evaluation is not a cache entry.
     store
         .insert_generation_individuals(c, 2, &[individual(2, 0)])
@@ -259,7 +365,13 @@ async fn evaluation_cache(url: &str) {
         ..ok_eval(key(c, 2, 0), 0.0, None)
     };
     store.ingest_evaluations(&[failed]).await.expect("ingest");
-    assert!(store.cached_evaluation("sim-1", "h2-0").await.expect("cache").is_none());
+    assert!(
+        store
+            .cached_evaluation("sim-1", "h2-0")
+            .await
+            .expect("cache")
+            .is_none()
+    );
 }
 
 async fn workers_register_and_heartbeat(url: &str) {
@@ -281,13 +393,18 @@ async fn workers_register_and_heartbeat(url: &str) {
     assert!(is_iso_utc(&all[0].last_heartbeat_at));
     assert!(all[0].last_heartbeat_at >= all[0].registered_at);
     assert!(matches!(
-        store.heartbeat(coordinator::store::WorkerId(w.0 + 100)).await,
+        store
+            .heartbeat(coordinator::store::WorkerId(w.0 + 100))
+            .await,
         Err(Error::NotFound { .. })
     ));
     reg.threads = 0;
     assert!(store.upsert_worker(&reg).await.is_err());
     // Evaluations can name their worker.
-    let c = store.create_campaign(&new_campaign("a")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("a"))
+        .await
+        .expect("create");
     store
         .insert_generation_individuals(c, 0, &[individual(0, 0)])
         .await
@@ -363,7 +480,10 @@ async fn transfers_and_transfer_gap(url: &str) {
     assert_eq!(row.status, TransferStatus::Failed);
     assert_eq!(row.steps, steps);
     assert_eq!(row.reason.as_deref(), Some("sensor saturated"));
-    let measured = store.get_transfer(coordinator::store::TransferId(3)).await.expect("get");
+    let measured = store
+        .get_transfer(coordinator::store::TransferId(3))
+        .await
+        .expect("get");
     let result = measured.result.expect("measured");
     assert!(result.emulated);
     assert_eq!(result.lift_mean_n, 1.0);
@@ -387,14 +507,20 @@ async fn latest_front_view(url: &str) {
         .expect("view");
     // Newest generation (1): members 0/0 (lift 1 N) and 1/3 (lift 5 N).
     assert_eq!(r.rows.len(), 2);
-    assert_eq!(r.rows[0][..4], [Cell::Int(1), Cell::Int(0), Cell::Int(0), Cell::Real(1.0)]);
-    assert_eq!(r.rows[1][..5], [
-        Cell::Int(1),
-        Cell::Int(1),
-        Cell::Int(3),
-        Cell::Real(5.0),
-        Cell::Real(10.0)
-    ]);
+    assert_eq!(
+        r.rows[0][..4],
+        [Cell::Int(1), Cell::Int(0), Cell::Int(0), Cell::Real(1.0)]
+    );
+    assert_eq!(
+        r.rows[1][..5],
+        [
+            Cell::Int(1),
+            Cell::Int(1),
+            Cell::Int(3),
+            Cell::Real(5.0),
+            Cell::Real(10.0)
+        ]
+    );
     let ind = individual(1, 3);
     assert_eq!(r.rows[1][5], Cell::Real(ind.b_m.expect("b")));
     assert_eq!(r.rows[1][7], Cell::Real(ind.c_ms.expect("c_ms")));
@@ -402,9 +528,17 @@ async fn latest_front_view(url: &str) {
 
 async fn events_are_append_only(url: &str) {
     let store = Store::open(url).await.expect("open");
-    let c = store.create_campaign(&new_campaign("a")).await.expect("create");
+    let c = store
+        .create_campaign(&new_campaign("a"))
+        .await
+        .expect("create");
     let e1 = store
-        .log_event(Some(c), "coordinator", "campaign.created", &json!({"by": "test"}))
+        .log_event(
+            Some(c),
+            "coordinator",
+            "campaign.created",
+            &json!({"by": "test"}),
+        )
         .await
         .expect("log");
     let e2 = store
@@ -445,11 +579,24 @@ async fn query_is_typed(url: &str) {
         )
         .await
         .expect("query");
-    assert_eq!(r.columns, ["campaign_id", "name", "seed", "config_json", "finished_at", "x"]);
+    assert_eq!(
+        r.columns,
+        [
+            "campaign_id",
+            "name",
+            "seed",
+            "config_json",
+            "finished_at",
+            "x"
+        ]
+    );
     assert_eq!(r.rows[0][0], Cell::Int(1));
     assert_eq!(r.rows[0][1], Cell::Text("demo".into()));
     assert_eq!(r.rows[0][2], Cell::Int(7));
-    assert_eq!(r.rows[0][3], Cell::Json(json!({"seed": 7, "nsga": {"population": 4}})));
+    assert_eq!(
+        r.rows[0][3],
+        Cell::Json(json!({"seed": 7, "nsga": {"population": 4}}))
+    );
     assert_eq!(r.rows[0][4], Cell::Null);
     assert_eq!(r.rows[0][5], Cell::Real(2.5));
     let empty = ro
@@ -520,7 +667,10 @@ async fn query_refuses_writes(url: &str) {
     assert_eq!(counts(&store).await, before);
     assert!(!std::path::Path::new("/tmp/flapfarm-attack.db").exists());
     // The writer still writes after its connection served a refused query.
-    store.create_campaign(&new_campaign("after")).await.expect("write after");
+    store
+        .create_campaign(&new_campaign("after"))
+        .await
+        .expect("write after");
 }
 
 async fn query_shows_syntax_errors(url: &str) {
@@ -548,7 +698,11 @@ async fn cookbook_queries_run(url: &str) {
     let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/schema.md"))
         .expect("docs/schema.md");
     // ```sql runs on both backends; ```sql sqlite / ```sql postgres on one.
-    let backend = if url.starts_with("postgres") { "postgres" } else { "sqlite" };
+    let backend = if url.starts_with("postgres") {
+        "postgres"
+    } else {
+        "sqlite"
+    };
     let mut blocks = Vec::new();
     let mut current: Option<String> = None;
     let mut skipping = false;
@@ -575,12 +729,19 @@ async fn cookbook_queries_run(url: &str) {
             _ => {}
         }
     }
-    assert!(blocks.len() >= 8, "the cookbook has {} queries", blocks.len());
+    assert!(
+        blocks.len() >= 8,
+        "the cookbook has {} queries",
+        blocks.len()
+    );
     for sql in &blocks {
         let r = ro
             .query_read_only(sql)
             .await
             .unwrap_or_else(|e| panic!("cookbook query failed: {e}\n{sql}"));
-        assert!(!r.rows.is_empty(), "cookbook query returned no rows on the demo:\n{sql}");
+        assert!(
+            !r.rows.is_empty(),
+            "cookbook query returned no rows on the demo:\n{sql}"
+        );
     }
 }

@@ -88,7 +88,11 @@ fn real_text(x: f64) -> String {
     if x.is_nan() {
         "NaN".into()
     } else if x.is_infinite() {
-        if x > 0.0 { "Infinity".into() } else { "-Infinity".into() }
+        if x > 0.0 {
+            "Infinity".into()
+        } else {
+            "-Infinity".into()
+        }
     } else {
         format!("{x:?}")
     }
@@ -215,7 +219,12 @@ mod tests {
     fn csv_has_header_and_quotes() {
         let csv = render_csv(&sample()).expect("csv renders");
         let mut rd = csv::Reader::from_reader(csv.as_bytes());
-        let header: Vec<String> = rd.headers().expect("header").iter().map(String::from).collect();
+        let header: Vec<String> = rd
+            .headers()
+            .expect("header")
+            .iter()
+            .map(String::from)
+            .collect();
         assert_eq!(header, ["id", "name", "lift_n", "d_json"]);
         let rows: Vec<csv::StringRecord> = rd.records().map(|r| r.expect("record")).collect();
         assert_eq!(&rows[0][1], "a, \"b\"");

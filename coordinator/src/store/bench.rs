@@ -17,7 +17,10 @@ impl Store {
     /// name is known; returns its stable id.
     pub async fn upsert_worker(&self, w: &WorkerRegistration) -> Result<WorkerId> {
         if w.threads == 0 {
-            return Err(Error::invalid("threads", "a worker offers at least 1 thread"));
+            return Err(Error::invalid(
+                "threads",
+                "a worker offers at least 1 thread",
+            ));
         }
         let now = self.backend().now_sql();
         let sql = format!(

@@ -157,16 +157,41 @@ impl Store {
                         .bind(col(&|e| e.row.key.campaign.0))
                         .bind(col(&|e| i64::from(e.row.key.generation)))
                         .bind(col(&|e| i64::from(e.row.key.index)))
-                        .bind(chunk.iter().map(|e| e.row.status.as_str()).collect::<Vec<_>>())
-                        .bind(chunk.iter().map(|e| e.row.error.as_deref()).collect::<Vec<_>>())
-                        .bind(chunk.iter().map(|e| e.objectives.as_deref()).collect::<Vec<_>>())
+                        .bind(
+                            chunk
+                                .iter()
+                                .map(|e| e.row.status.as_str())
+                                .collect::<Vec<_>>(),
+                        )
+                        .bind(
+                            chunk
+                                .iter()
+                                .map(|e| e.row.error.as_deref())
+                                .collect::<Vec<_>>(),
+                        )
+                        .bind(
+                            chunk
+                                .iter()
+                                .map(|e| e.objectives.as_deref())
+                                .collect::<Vec<_>>(),
+                        )
                         .bind(fcol(&|r| r.lift_mean_n))
                         .bind(fcol(&|r| r.lift_cycle_sd_n))
                         .bind(fcol(&|r| r.power_mean_w))
                         .bind(fcol(&|r| r.peak_torque_nm))
                         .bind(fcol(&|r| r.peak_twist_rad))
-                        .bind(chunk.iter().map(|e| e.diagnostics.as_deref()).collect::<Vec<_>>())
-                        .bind(chunk.iter().map(|e| e.row.worker.map(|w| w.0)).collect::<Vec<_>>())
+                        .bind(
+                            chunk
+                                .iter()
+                                .map(|e| e.diagnostics.as_deref())
+                                .collect::<Vec<_>>(),
+                        )
+                        .bind(
+                            chunk
+                                .iter()
+                                .map(|e| e.row.worker.map(|w| w.0))
+                                .collect::<Vec<_>>(),
+                        )
                         .bind(col(&|e| i64::from(e.row.attempt)))
                         .bind(chunk.iter().map(|e| e.row.wall_time_ms).collect::<Vec<_>>())
                         .bind(
@@ -273,7 +298,10 @@ where
     let row = EvaluationRow {
         key: JobKey {
             campaign: CampaignId(r.try_get("campaign_id").map_err(dec)?),
-            generation: to_u32("evaluations.generation", r.try_get("generation").map_err(dec)?)?,
+            generation: to_u32(
+                "evaluations.generation",
+                r.try_get("generation").map_err(dec)?,
+            )?,
             index: to_u32("evaluations.idx", r.try_get("idx").map_err(dec)?)?,
         },
         status: status.parse::<EvalStatus>()?,

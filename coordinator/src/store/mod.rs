@@ -389,7 +389,9 @@ impl Store {
             return Ok(());
         };
         let probe = async {
-            let v: i64 = sqlx::query_scalar("PRAGMA user_version").fetch_one(pool).await?;
+            let v: i64 = sqlx::query_scalar("PRAGMA user_version")
+                .fetch_one(pool)
+                .await?;
             sqlx::query(AssertSqlSafe(format!("PRAGMA user_version = {v}")))
                 .execute(pool)
                 .await

@@ -110,7 +110,10 @@ pub fn check_read_statement(sql: &str) -> Result<()> {
                     .find(|ch: char| !(ch.is_ascii_alphanumeric() || ch == '_'))
                     .map(|n| i + 1 + n);
                 match tag_end {
-                    Some(t) if bytes[t] == b'$' && !sql[i + 1..t].starts_with(|ch: char| ch.is_ascii_digit()) => {
+                    Some(t)
+                        if bytes[t] == b'$'
+                            && !sql[i + 1..t].starts_with(|ch: char| ch.is_ascii_digit()) =>
+                    {
                         let tag = &sql[i..=t];
                         match sql[t + 1..].find(tag) {
                             Some(end) => i = t + 1 + end + tag.len(),
@@ -208,8 +211,11 @@ impl Store {
                     .describe(AssertSqlSafe(sql).into_sql_str())
                     .await
                     .map_err(query_err)?;
-                let columns: Vec<String> =
-                    described.columns().iter().map(|c| c.name().to_string()).collect();
+                let columns: Vec<String> = described
+                    .columns()
+                    .iter()
+                    .map(|c| c.name().to_string())
+                    .collect();
                 // The simple protocol returns every value as text, whatever its type.
                 let rows: Vec<PgRow> = sqlx::raw_sql(AssertSqlSafe(sql))
                     .fetch_all(&mut *tx)
@@ -255,9 +261,14 @@ fn sqlite_cells(r: &SqliteRow, columns: &[String]) -> Vec<Cell> {
             let kind = v.type_info().name().to_ascii_uppercase();
             let is_json = columns.get(i).is_some_and(|c| c.ends_with("_json"));
             match kind.as_str() {
-                "INTEGER" | "BOOLEAN" => r.try_get::<i64, _>(i).map(Cell::Int).unwrap_or(Cell::Null),
+                "INTEGER" | "BOOLEAN" => {
+                    r.try_get::<i64, _>(i).map(Cell::Int).unwrap_or(Cell::Null)
+                }
                 "REAL" => r.try_get::<f64, _>(i).map(Cell::Real).unwrap_or(Cell::Null),
-                "BLOB" => r.try_get::<Vec<u8>, _>(i).map(Cell::Blob).unwrap_or(Cell::Null),
+                "BLOB" => r
+                    .try_get::<Vec<u8>, _>(i)
+                    .map(Cell::Blob)
+                    .unwrap_or(Cell::Null),
                 _ => match r.try_get::<String, _>(i) {
                     Ok(s) if is_json => match serde_json::from_str(&s) {
                         Ok(j) => Cell::Json(j),
@@ -285,9 +296,10 @@ fn pg_cells(r: &PgRow) -> Result<Vec<Cell>> {
         })?;
         let ty = col.type_info().name().to_ascii_uppercase();
         let cell = match ty.as_str() {
-            "INT2" | "INT4" | "INT8" | "SMALLINT" | "INT" | "INTEGER" | "BIGINT" | "OID" => {
-                text.parse().map(Cell::Int).unwrap_or_else(|_| Cell::Text(text.into()))
-            }
+            "INT2" | "INT4" | "INT8" | "SMALLINT" | "INT" | "INTEGER" | "BIGINT" | "OID" => text
+                .parse()
+                .map(Cell::Int)
+                .unwrap_or_else(|_| Cell::Text(text.into())),
             "FLOAT4" | "FLOAT8" | "REAL" | "DOUBLE PRECISION" | "NUMERIC" => text
                 .parse::<f64>()
                 .map(Cell::Real)

@@ -381,7 +381,10 @@ pub(crate) fn finite(field: &str, v: f64) -> Result<f64> {
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(Error::invalid(field, format!("must be a finite number, got {v}")))
+        Err(Error::invalid(
+            field,
+            format!("must be a finite number, got {v}"),
+        ))
     }
 }
 
@@ -398,7 +401,10 @@ impl EvaluationRow {
         match self.status {
             EvalStatus::Ok => {
                 if self.error.is_some() {
-                    return Err(Error::invalid(field("error"), "must be empty when status is ok"));
+                    return Err(Error::invalid(
+                        field("error"),
+                        "must be empty when status is ok",
+                    ));
                 }
                 if self.objectives.is_none() || self.lift_mean_n.is_none() {
                     return Err(Error::invalid(
@@ -409,7 +415,10 @@ impl EvaluationRow {
             }
             EvalStatus::Failed => {
                 if self.error.is_none() {
-                    return Err(Error::invalid(field("error"), "required when status is failed"));
+                    return Err(Error::invalid(
+                        field("error"),
+                        "required when status is failed",
+                    ));
                 }
             }
         }

@@ -10,8 +10,8 @@
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use coordinator::store::{
-    CampaignId, EvalStatus, EvaluationRow, FrontMember, GenerationSummary, IndividualRow,
-    JobKey, NewCampaign, NewTransfer, Store, TransferResult, WorkerId,
+    CampaignId, EvalStatus, EvaluationRow, FrontMember, GenerationSummary, IndividualRow, JobKey,
+    NewCampaign, NewTransfer, Store, TransferResult, WorkerId,
 };
 use serde_json::json;
 use sqlx::Connection;
@@ -48,7 +48,9 @@ impl Drop for TestDb {
                 rt.block_on(async {
                     if let Ok(mut c) = sqlx::PgConnection::connect(&admin).await {
                         let sql = format!("DROP DATABASE IF EXISTS {name} WITH (FORCE)");
-                        let _ = sqlx::raw_sql(sqlx::AssertSqlSafe(sql)).execute(&mut c).await;
+                        let _ = sqlx::raw_sql(sqlx::AssertSqlSafe(sql))
+                            .execute(&mut c)
+                            .await;
                     }
                 });
             })
