@@ -30,6 +30,7 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::Duration;
 
+use sqlx::AssertSqlSafe;
 use sqlx::migrate::Migrator;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
 use sqlx::sqlite::{
@@ -155,7 +156,7 @@ fn sqlite_options(url: &str) -> Result<SqliteConnectOptions> {
     if url.starts_with("sqlite:") {
         SqliteConnectOptions::from_str(url).map_err(|source| Error::StoreOpen {
             url: url.to_string(),
-            source,
+            cause: source,
         })
     } else {
         Ok(SqliteConnectOptions::new().filename(url))
@@ -175,12 +176,12 @@ pub(crate) fn db_err(op: &str, source: sqlx::Error) -> Error {
     if full {
         Error::StoreFull {
             op: op.to_string(),
-            source,
+            cause: source,
         }
     } else {
         Error::Database {
             op: op.to_string(),
-            source,
+            cause: source,
         }
     }
 }
@@ -213,7 +214,7 @@ impl Store {
         let pool = if is_postgres(url) {
             let connect = PgConnectOptions::from_str(url).map_err(|source| Error::StoreOpen {
                 url: shown.clone(),
-                source,
+                cause: source,
             })?;
             let pool = PgPoolOptions::new()
                 .max_connections(opts.pg_max_connections.max(1))
@@ -222,7 +223,7 @@ impl Store {
                 .await
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?;
             Pool::Postgres(pool)
         } else {
@@ -246,12 +247,12 @@ impl Store {
                     if is_read_only_error(&source) {
                         Error::StoreReadOnly {
                             url: shown.clone(),
-                            source,
+                            cause: source,
                         }
                     } else {
                         Error::StoreOpen {
                             url: shown.clone(),
-                            source,
+                            cause: source,
                         }
                     }
                 })?;
@@ -262,6 +263,7 @@ impl Store {
             url: shown,
             read_only: false,
         };
+        store.check_writable().await?;
         store.migrate().await?;
         Ok(store)
     }
@@ -276,7 +278,7 @@ impl Store {
             let connect = PgConnectOptions::from_str(url)
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?
                 .options([("default_transaction_read_only", "on")]);
             let pool = PgPoolOptions::new()
@@ -286,7 +288,7 @@ impl Store {
                 .await
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?;
             Pool::Postgres(pool)
         } else {
@@ -308,7 +310,7 @@ impl Store {
                 .await
                 .map_err(|source| Error::StoreOpen {
                     url: shown.clone(),
-                    source,
+                    cause: source,
                 })?;
             Pool::Sqlite(pool)
         };
@@ -380,6 +382,32 @@ impl Store {
         })
     }
 
+    /// SQLite: prove the file can be written (a read-only file, directory or `mode=ro`
+    /// URL would otherwise only fail at the first write) by rewriting `user_version`.
+    async fn check_writable(&self) -> Result<()> {
+        let Pool::Sqlite(pool) = &self.pool else {
+            return Ok(());
+        };
+        let probe = async {
+            let v: i64 = sqlx::query_scalar("PRAGMA user_version")
+                .fetch_one(pool)
+                .await?;
+            sqlx::query(AssertSqlSafe(format!("PRAGMA user_version = {v}")))
+                .execute(pool)
+                .await
+        };
+        probe.await.map(|_| ()).map_err(|source| {
+            if is_read_only_error(&source) {
+                Error::StoreReadOnly {
+                    url: self.url.clone(),
+                    cause: source,
+                }
+            } else {
+                db_err("checking the store is writable", source)
+            }
+        })
+    }
+
     /// Refuse a newer schema, then apply the embedded migrations.
     async fn migrate(&self) -> Result<()> {
         let binary_version = self.binary_schema_version();
@@ -397,7 +425,7 @@ impl Store {
             sqlx::migrate::MigrateError::Execute(source) if is_read_only_error(&source) => {
                 Error::StoreReadOnly {
                     url: self.url.clone(),
-                    source,
+                    cause: source,
                 }
             }
             other => Error::Migrate(other),
