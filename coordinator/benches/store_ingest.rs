@@ -61,8 +61,8 @@ async fn setup(store: &Store, generations: u32, per_gen: u32) -> CampaignId {
                 genotype: json!({"i": i}),
                 genotype_hash: format!("{g}-{i}"),
                 wing: None,
-                b_m: Some(0.1),
-                s_m: Some(0.05),
+                blades: Some(3),
+                span_m: Some(0.05),
                 c_ms: Some(0.5),
             })
             .collect();

@@ -49,7 +49,11 @@ fn query(db: &Path, sql: &str) -> serde_json::Value {
         .arg(sql)
         .output()
         .expect("run flapfarm query");
-    assert!(out.status.success(), "query failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "query failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).expect("JSON rows")
 }
 
@@ -105,23 +109,37 @@ fn a_killed_run_resumes_to_the_same_front_with_nothing_doubled() {
                 .output()
                 .expect("query");
             let text = String::from_utf8_lossy(&out.stdout);
-            let done: u64 = text.lines().nth(1).and_then(|l| l.trim().parse().ok()).unwrap_or(0);
+            let done: u64 = text
+                .lines()
+                .nth(1)
+                .and_then(|l| l.trim().parse().ok())
+                .unwrap_or(0);
             if done >= 5 {
                 child.kill().expect("SIGKILL");
                 let _ = child.wait();
                 break;
             }
         }
-        assert!(Instant::now() < deadline, "the run never stored 5 generations");
+        assert!(
+            Instant::now() < deadline,
+            "the run never stored 5 generations"
+        );
     }
     let resumed = run_to_end(b.path(), &db_b, &config_b);
     assert_eq!(resumed["evaluations"], 40 * 60);
-    assert_eq!(front(a.path()), front(b.path()), "resumed front differs from the uninterrupted one");
+    assert_eq!(
+        front(a.path()),
+        front(b.path()),
+        "resumed front differs from the uninterrupted one"
+    );
     let rows = query(
         &db_b,
         "SELECT COUNT(*) AS n, COUNT(DISTINCT generation * 100000 + idx) AS k FROM evaluations",
     );
-    assert_eq!(rows[0]["n"], 2400, "one evaluation per job key, none lost, none doubled");
+    assert_eq!(
+        rows[0]["n"], 2400,
+        "one evaluation per job key, none lost, none doubled"
+    );
     assert_eq!(rows[0]["k"], 2400);
 }
 
@@ -129,8 +147,11 @@ fn a_killed_run_resumes_to_the_same_front_with_nothing_doubled() {
 fn a_bad_config_names_the_field_and_exits_non_zero() {
     let d = tempfile::tempdir().expect("tempdir");
     let config = d.path().join("bad.toml");
-    std::fs::write(&config, CONFIG.replace("population_size = 40", "population_size = 40\nflavour = 2"))
-        .expect("write");
+    std::fs::write(
+        &config,
+        CONFIG.replace("population_size = 40", "population_size = 40\nflavour = 2"),
+    )
+    .expect("write");
     let out = flapfarm()
         .arg("run")
         .arg(&config)
@@ -142,7 +163,10 @@ fn a_bad_config_names_the_field_and_exits_non_zero() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("flavour"), "{err}");
     assert!(!err.contains("panicked"), "{err}");
-    let missing = flapfarm().args(["run", "/nonexistent/c.toml"]).output().expect("run");
+    let missing = flapfarm()
+        .args(["run", "/nonexistent/c.toml"])
+        .output()
+        .expect("run");
     assert!(!missing.status.success());
     assert!(String::from_utf8_lossy(&missing.stderr).contains("cannot read the campaign config"));
 }

@@ -501,7 +501,7 @@ async fn latest_front_view(url: &str) {
     let r = store
         .query_read_only(
             "SELECT generation, member_generation, member_idx, lift_mean_n, power_mean_w, \
-             b_m, s_m, c_ms FROM latest_front ORDER BY member_generation, member_idx",
+             blades, span_m, c_ms FROM latest_front ORDER BY member_generation, member_idx",
         )
         .await
         .expect("view");
@@ -522,7 +522,7 @@ async fn latest_front_view(url: &str) {
         ]
     );
     let ind = individual(1, 3);
-    assert_eq!(r.rows[1][5], Cell::Real(ind.b_m.expect("b")));
+    assert_eq!(r.rows[1][5], Cell::Int(i64::from(ind.blades.expect("b"))));
     assert_eq!(r.rows[1][7], Cell::Real(ind.c_ms.expect("c_ms")));
 }
 

@@ -40,8 +40,8 @@ CREATE TABLE individuals (
     genotype_json JSONB NOT NULL,
     genotype_hash TEXT    NOT NULL,
     wing_json     JSONB,
-    b_m           DOUBLE PRECISION,
-    s_m           DOUBLE PRECISION,
+    blades        BIGINT CHECK (blades IS NULL OR blades >= 1),
+    span_m        DOUBLE PRECISION,
     c_ms          DOUBLE PRECISION,
     PRIMARY KEY (campaign_id, generation, idx),
     FOREIGN KEY (campaign_id, generation) REFERENCES generations (campaign_id, generation)
@@ -153,8 +153,8 @@ SELECT f.campaign_id,
        e.lift_mean_n,
        e.power_mean_w,
        e.peak_torque_nm,
-       i.b_m,
-       i.s_m,
+       i.blades,
+       i.span_m,
        i.c_ms
 FROM fronts f
 JOIN (SELECT campaign_id, MAX(generation) AS generation FROM fronts GROUP BY campaign_id) newest

@@ -40,8 +40,8 @@ CREATE TABLE individuals (
     genotype_json TEXT    NOT NULL CHECK (json_valid(genotype_json)),
     genotype_hash TEXT    NOT NULL,
     wing_json     TEXT CHECK (wing_json IS NULL OR json_valid(wing_json)),
-    b_m           REAL,
-    s_m           REAL,
+    blades        INTEGER CHECK (blades IS NULL OR blades >= 1),
+    span_m        REAL,
     c_ms          REAL,
     PRIMARY KEY (campaign_id, generation, idx),
     FOREIGN KEY (campaign_id, generation) REFERENCES generations (campaign_id, generation)
@@ -153,8 +153,8 @@ SELECT f.campaign_id,
        e.lift_mean_n,
        e.power_mean_w,
        e.peak_torque_nm,
-       i.b_m,
-       i.s_m,
+       i.blades,
+       i.span_m,
        i.c_ms
 FROM fronts f
 JOIN (SELECT campaign_id, MAX(generation) AS generation FROM fronts GROUP BY campaign_id) newest

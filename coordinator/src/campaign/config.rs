@@ -145,9 +145,8 @@ impl Default for Limits {
 impl CampaignConfig {
     /// Parse a TOML config and validate it.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let config: CampaignConfig = toml::from_str(text).map_err(|e| {
-            Error::invalid("campaign config", e.to_string().trim_end().to_string())
-        })?;
+        let config: CampaignConfig = toml::from_str(text)
+            .map_err(|e| Error::invalid("campaign config", e.to_string().trim_end().to_string()))?;
         config.validate()?;
         Ok(config)
     }
@@ -158,27 +157,39 @@ impl CampaignConfig {
             return Err(Error::invalid("name", "must be 1 to 200 characters"));
         }
         if self.seed > i64::MAX as u64 {
-            return Err(Error::invalid("seed", format!("must be at most {}", i64::MAX)));
+            return Err(Error::invalid(
+                "seed",
+                format!("must be at most {}", i64::MAX),
+            ));
         }
         self.nsga.validate()?;
         let l = &self.limits;
         if self.nsga.population_size > l.max_population {
             return Err(Error::invalid(
                 "nsga.population_size",
-                format!("{} exceeds limits.max_population {}", self.nsga.population_size, l.max_population),
+                format!(
+                    "{} exceeds limits.max_population {}",
+                    self.nsga.population_size, l.max_population
+                ),
             ));
         }
         if self.nsga.generations > l.max_generations {
             return Err(Error::invalid(
                 "nsga.generations",
-                format!("{} exceeds limits.max_generations {}", self.nsga.generations, l.max_generations),
+                format!(
+                    "{} exceeds limits.max_generations {}",
+                    self.nsga.generations, l.max_generations
+                ),
             ));
         }
         let evals = (self.nsga.population_size as u64).saturating_mul(self.nsga.generations);
         if evals > l.max_evaluations {
             return Err(Error::invalid(
                 "nsga",
-                format!("population × generations = {evals} exceeds limits.max_evaluations {}", l.max_evaluations),
+                format!(
+                    "population × generations = {evals} exceeds limits.max_evaluations {}",
+                    l.max_evaluations
+                ),
             ));
         }
         match &self.problem {
@@ -219,7 +230,10 @@ impl WingProblem {
             if r.len() != self.objectives.len() || r.iter().any(|v| !v.is_finite()) {
                 return Err(Error::invalid(
                     "problem.hypervolume_reference",
-                    format!("needs {} finite values, one per objective", self.objectives.len()),
+                    format!(
+                        "needs {} finite values, one per objective",
+                        self.objectives.len()
+                    ),
                 ));
             }
         }
@@ -228,9 +242,12 @@ impl WingProblem {
 
     /// The hypervolume reference point in the objectives' senses.
     pub fn reference_point(&self) -> Vec<f64> {
-        self.hypervolume_reference
-            .clone()
-            .unwrap_or_else(|| self.objectives.iter().map(|o| o.default_reference()).collect())
+        self.hypervolume_reference.clone().unwrap_or_else(|| {
+            self.objectives
+                .iter()
+                .map(|o| o.default_reference())
+                .collect()
+        })
     }
 }
 
@@ -255,7 +272,10 @@ generations = 2
         let ProblemConfig::Wing(w) = &c.problem else {
             panic!("wing problem expected")
         };
-        assert_eq!(w.objectives, vec![WingObjective::Lift, WingObjective::PeakTorque]);
+        assert_eq!(
+            w.objectives,
+            vec![WingObjective::Lift, WingObjective::PeakTorque]
+        );
         assert_eq!(w.engine, EngineKind::Chain);
         assert_eq!(w.reference_point(), vec![0.0, 0.1]);
     }
@@ -270,13 +290,16 @@ generations = 2
             .expect_err("repeat")
             .to_string();
         assert!(e.contains("problem.objectives"), "{e}");
-        let e = CampaignConfig::from_toml("name = \"x\"\n[problem]\ntype = \"test\"\nname = \"zdt9\"")
-            .expect_err("unknown problem")
-            .to_string();
+        let e =
+            CampaignConfig::from_toml("name = \"x\"\n[problem]\ntype = \"test\"\nname = \"zdt9\"")
+                .expect_err("unknown problem")
+                .to_string();
         assert!(e.contains("problem.name"), "{e}");
-        let e = CampaignConfig::from_toml(&MINIMAL.replace("population_size = 8", "population_size = 20000"))
-            .expect_err("limit")
-            .to_string();
+        let e = CampaignConfig::from_toml(
+            &MINIMAL.replace("population_size = 8", "population_size = 20000"),
+        )
+        .expect_err("limit")
+        .to_string();
         assert!(e.contains("population_size"), "{e}");
     }
 }

@@ -122,7 +122,9 @@ impl Evaluator {
             Evaluator::Wing { objectives, .. } => {
                 objectives.iter().map(|o| o.name().to_string()).collect()
             }
-            Evaluator::Test(p) => (1..=p.spec().objectives.len()).map(|i| format!("f{i}")).collect(),
+            Evaluator::Test(p) => (1..=p.spec().objectives.len())
+                .map(|i| format!("f{i}"))
+                .collect(),
         }
     }
 
@@ -143,7 +145,8 @@ impl Evaluator {
             return None;
         };
         let wing = morphospace.express(genes).ok()?;
-        let c_ms = wing::metrics::wing_c_ms(&wing, morphospace.b_max, morphospace.span_max_m).ok()?;
+        let c_ms =
+            wing::metrics::wing_c_ms(&wing, morphospace.b_max, morphospace.span_max_m).ok()?;
         Some(Expressed {
             blades: wing.blade_count(),
             span_m: wing.span_m(),

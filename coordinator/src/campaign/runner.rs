@@ -120,12 +120,17 @@ pub async fn run_campaign(
         }
         None => Engine::new(spec, config.nsga.clone(), config.seed)?,
     };
-    store.set_campaign_status(campaign, CampaignStatus::Running).await?;
+    store
+        .set_campaign_status(campaign, CampaignStatus::Running)
+        .await?;
 
     // Genotype bits → key of the individual, for naming front members.
     let mut keys: HashMap<Vec<u64>, FrontMember> = HashMap::new();
     for g in 0..engine.generation() {
-        for ind in store.individuals_for_generation(campaign, to_u32(g)?).await? {
+        for ind in store
+            .individuals_for_generation(campaign, to_u32(g)?)
+            .await?
+        {
             if let Some(genes) = genes_of(&ind.genotype) {
                 keys.entry(bits(&genes)).or_insert(FrontMember {
                     generation: to_u32(g)?,
@@ -145,7 +150,9 @@ pub async fn run_campaign(
             .iter()
             .map(|(key, genes)| individual_row(&evaluator, key.index, genes))
             .collect();
-        store.insert_generation_individuals(campaign, generation, &rows).await?;
+        store
+            .insert_generation_individuals(campaign, generation, &rows)
+            .await?;
         for (key, genes) in &batch.designs {
             keys.entry(bits(genes)).or_insert(FrontMember {
                 generation,
@@ -155,11 +162,17 @@ pub async fn run_campaign(
 
         // Results already stored (a resume mid-generation) are told, not recomputed.
         let mut done = vec![false; batch.designs.len()];
-        for stored in store.evaluations_for_generation(campaign, generation).await? {
+        for stored in store
+            .evaluations_for_generation(campaign, generation)
+            .await?
+        {
             let idx = stored.row.key.index as usize;
             if idx < done.len() && !done[idx] {
                 done[idx] = true;
-                engine.tell(Key::new(batch.generation, stored.row.key.index), stored_outcome(&stored.row))?;
+                engine.tell(
+                    Key::new(batch.generation, stored.row.key.index),
+                    stored_outcome(&stored.row),
+                )?;
             }
         }
         let todo: Vec<(Key, Vec<f64>)> = batch
@@ -173,7 +186,9 @@ pub async fn run_campaign(
             let rows: Vec<EvaluationRow> = part
                 .iter()
                 .zip(&results)
-                .map(|((key, _), ev)| evaluation_row(campaign, generation, key.index, ev, &sim_version))
+                .map(|((key, _), ev)| {
+                    evaluation_row(campaign, generation, key.index, ev, &sim_version)
+                })
                 .collect();
             store.ingest_evaluations(&rows).await?;
             computed += part.len() as u64;
@@ -207,12 +222,18 @@ pub async fn run_campaign(
             generation: batch.generation,
             generations_total: config.nsga.generations,
             evaluations_computed: computed,
-            evaluations_per_s: if secs > 0.0 { (computed - computed_before) as f64 / secs } else { 0.0 },
+            evaluations_per_s: if secs > 0.0 {
+                (computed - computed_before) as f64 / secs
+            } else {
+                0.0
+            },
             hypervolume: hv,
             best_first_objective: best_first(&engine, &senses),
         });
     }
-    store.set_campaign_status(campaign, CampaignStatus::Completed).await?;
+    store
+        .set_campaign_status(campaign, CampaignStatus::Completed)
+        .await?;
 
     let front = engine
         .front()
@@ -305,7 +326,10 @@ async fn evaluate_parallel(
         if v.len() == part.len() {
             Ok(v)
         } else {
-            Err(Error::invalid("evaluation", "an evaluation thread panicked"))
+            Err(Error::invalid(
+                "evaluation",
+                "an evaluation thread panicked",
+            ))
         }
     })
 }
@@ -359,8 +383,10 @@ fn individual_row(evaluator: &Evaluator, index: u32, genes: &[f64]) -> Individua
         genotype: Value::from(genes.to_vec()),
         genotype_hash: genotype_hash(genes),
         wing: expressed.as_ref().map(|e| e.wing.clone()),
-        b_m: expressed.as_ref().map(|e| e.blades as f64),
-        s_m: expressed.as_ref().map(|e| e.span_m),
+        blades: expressed
+            .as_ref()
+            .and_then(|e| u32::try_from(e.blades).ok()),
+        span_m: expressed.as_ref().map(|e| e.span_m),
         c_ms: expressed.as_ref().map(|e| e.c_ms),
     }
 }

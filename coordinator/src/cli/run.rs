@@ -112,7 +112,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!(
             "campaign {} {}: {} evaluations ({} computed now), front of {} designs, hypervolume {:.6}",
             summary.campaign,
-            if summary.resumed { "resumed and finished" } else { "finished" },
+            if summary.resumed {
+                "resumed and finished"
+            } else {
+                "finished"
+            },
             summary.evaluations,
             summary.evaluations_computed,
             summary.front.len(),
@@ -129,7 +133,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 fn sanitise(name: &str) -> String {
     name.chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect()
 }
 
@@ -156,7 +166,8 @@ fn write_front(out: &std::path::Path, s: &RunSummary) -> anyhow::Result<()> {
         }));
     }
     let csv_path = out.join("front.csv");
-    std::fs::write(&csv_path, csv).with_context(|| format!("cannot write {}", csv_path.display()))?;
+    std::fs::write(&csv_path, csv)
+        .with_context(|| format!("cannot write {}", csv_path.display()))?;
     let json_path = out.join("front.json");
     let doc = json!({ "campaign_id": s.campaign.0, "objectives": s.objective_names, "hypervolume": s.hypervolume, "front": rows });
     std::fs::write(&json_path, serde_json::to_string_pretty(&doc)?)

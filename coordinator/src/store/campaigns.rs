@@ -109,15 +109,14 @@ impl Store {
     ) -> Result<u64> {
         for ind in individuals {
             let f = |n: &str| format!("individual {campaign}/{generation}/{} {n}", ind.index);
-            finite_opt(&f("b_m"), ind.b_m)?;
-            finite_opt(&f("s_m"), ind.s_m)?;
+            finite_opt(&f("span_m"), ind.span_m)?;
             finite_opt(&f("c_ms"), ind.c_ms)?;
         }
         let op = "recording a generation's individuals";
         let gen_sql = "INSERT INTO generations (campaign_id, generation, population_size) \
                        VALUES ($1, $2, $3) ON CONFLICT (campaign_id, generation) DO NOTHING";
         let ind_sql = "INSERT INTO individuals (campaign_id, generation, idx, genotype_json, \
-                       genotype_hash, wing_json, b_m, s_m, c_ms) \
+                       genotype_hash, wing_json, blades, span_m, c_ms) \
                        VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) \
                        ON CONFLICT (campaign_id, generation, idx) DO NOTHING";
         with_pool!(self, pool => {
@@ -138,8 +137,8 @@ impl Store {
                     .bind(Json(&ind.genotype))
                     .bind(&ind.genotype_hash)
                     .bind(ind.wing.as_ref().map(Json))
-                    .bind(ind.b_m)
-                    .bind(ind.s_m)
+                    .bind(ind.blades.map(i64::from))
+                    .bind(ind.span_m)
                     .bind(ind.c_ms)
                     .execute(&mut *tx)
                     .await
@@ -157,7 +156,7 @@ impl Store {
         campaign: CampaignId,
         generation: u32,
     ) -> Result<Vec<IndividualRow>> {
-        let sql = "SELECT idx, genotype_json, genotype_hash, wing_json, b_m, s_m, c_ms \
+        let sql = "SELECT idx, genotype_json, genotype_hash, wing_json, blades, span_m, c_ms \
                    FROM individuals WHERE campaign_id = $1 AND generation = $2 ORDER BY idx";
         with_pool!(self, pool => {
             let rows = sqlx::query(sql)
@@ -177,8 +176,12 @@ impl Store {
                             .try_get::<Option<Json<Value>>, _>("wing_json")
                             .map_err(dec)?
                             .map(|j| j.0),
-                        b_m: r.try_get("b_m").map_err(dec)?,
-                        s_m: r.try_get("s_m").map_err(dec)?,
+                        blades: r
+                            .try_get::<Option<i64>, _>("blades")
+                            .map_err(dec)?
+                            .map(|b| to_u32("individuals.blades", b))
+                            .transpose()?,
+                        span_m: r.try_get("span_m").map_err(dec)?,
                         c_ms: r.try_get("c_ms").map_err(dec)?,
                     })
                 })

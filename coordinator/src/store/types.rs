@@ -194,10 +194,10 @@ pub struct IndividualRow {
     pub genotype_hash: String,
     /// The expressed wing (phenotype) as JSON, if expression succeeded.
     pub wing: Option<Value>,
-    /// B, the expressed wing's first morphospace size, m.
-    pub b_m: Option<f64>,
-    /// S, the expressed wing's second morphospace size, m.
-    pub s_m: Option<f64>,
+    /// B, the expressed wing's number of blades.
+    pub blades: Option<u32>,
+    /// S, the expressed wing's total span, m.
+    pub span_m: Option<f64>,
     /// C_MS = ½(B/B_max + S/S_max), dimensionless in [0, 1].
     pub c_ms: Option<f64>,
 }

@@ -164,16 +164,16 @@ pub fn new_campaign(name: &str) -> NewCampaign {
 
 /// Individual `i` with a hash unique to (generation, i) and B, S, C_MS from `i`.
 pub fn individual(generation: u32, i: u32) -> IndividualRow {
-    let b_m = 0.05 + 0.01 * f64::from(i);
-    let s_m = 0.02 + 0.005 * f64::from(i);
+    let blades = 1 + i % 6;
+    let span_m = 0.02 + 0.005 * f64::from(i);
     IndividualRow {
         index: i,
-        genotype: json!({"span": b_m, "ribs": i}),
+        genotype: json!({"span": span_m, "ribs": i}),
         genotype_hash: format!("h{generation}-{i}"),
-        wing: Some(json!({"span_m": b_m})),
-        b_m: Some(b_m),
-        s_m: Some(s_m),
-        c_ms: Some(0.5 * (b_m / 0.2 + s_m / 0.1)),
+        wing: Some(json!({"span_m": span_m})),
+        blades: Some(blades),
+        span_m: Some(span_m),
+        c_ms: Some(0.5 * (f64::from(blades) / 6.0 + span_m / 0.526)),
     }
 }
 
