@@ -31,6 +31,7 @@ pub struct CampaignConfig {
 /// The problem a campaign optimises.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+#[allow(clippy::large_enum_variant)] // one value per campaign: boxing buys nothing
 pub enum ProblemConfig {
     /// Evolve wings: genotype → wing → simulation → objectives.
     Wing(WingProblem),
@@ -226,16 +227,16 @@ impl WingProblem {
                 ));
             }
         }
-        if let Some(r) = &self.hypervolume_reference {
-            if r.len() != self.objectives.len() || r.iter().any(|v| !v.is_finite()) {
-                return Err(Error::invalid(
-                    "problem.hypervolume_reference",
-                    format!(
-                        "needs {} finite values, one per objective",
-                        self.objectives.len()
-                    ),
-                ));
-            }
+        if let Some(r) = &self.hypervolume_reference
+            && (r.len() != self.objectives.len() || r.iter().any(|v| !v.is_finite()))
+        {
+            return Err(Error::invalid(
+                "problem.hypervolume_reference",
+                format!(
+                    "needs {} finite values, one per objective",
+                    self.objectives.len()
+                ),
+            ));
         }
         Ok(())
     }

@@ -53,6 +53,7 @@ pub struct Expressed {
 
 /// Evaluates genotypes of one campaign. Cheap to share between threads.
 #[derive(Debug, Clone)]
+#[allow(clippy::large_enum_variant)] // one value per campaign: boxing buys nothing
 pub enum Evaluator {
     /// A wing campaign.
     Wing {
