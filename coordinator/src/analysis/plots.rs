@@ -1,0 +1,354 @@
+//! Figures with plotters, each written as SVG and PNG of the same layout.
+//!
+//! Sized for a journal column: 1050 × 780 px, i.e. 3.5 in at 300 dpi, with axis labels
+//! (units in brackets) at 34 px and tick labels at 28 px so they stay readable when
+//! the PNG is printed at 3.5 in. Text in PNGs is rasterised with DejaVu Sans, shipped in
+//! `src/analysis/fonts/` and registered for plotters' pure-Rust `ab_glyph` path (with
+//! plotters' default `ttf` feature the system's sans-serif font is used instead).
+//!
+//! * [`fig4`]: STR vs C_MS with the labelled points, the chosen fit, the neighbour bound
+//!   region, the linear-decay prediction and the zone where reality beats simulation;
+//! * [`front`]: a non-dominated front, lift vs a cost (power or torque), coloured by C_MS
+//!   (the paper's Fig. 1c);
+//! * [`hypervolume`]: hypervolume per generation.
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::error::{Error, Result};
+
+use super::GapAnalysis;
+
+/// Figure width in pixels (3.5 in at 300 dpi).
+pub const WIDTH_PX: u32 = 1050;
+/// Figure height in pixels.
+pub const HEIGHT_PX: u32 = 780;
+const FONT: &str = "sans-serif";
+const AXIS_PX: u32 = 34;
+const TICK_PX: u32 = 28;
+const LEGEND_PX: u32 = 26;
+const POINT_LABEL_PX: u32 = 22;
+
+static FONT_BYTES: &[u8] = include_bytes!("fonts/DejaVuSans.ttf");
+
+/// Register the shipped font with plotters (once; harmless when plotters uses `ttf`).
+pub fn register_font() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The font is compiled in and known to parse; a failure leaves the system font.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+}
+
+/// A plotters error as the crate's error.
+pub(crate) fn fig_err(e: impl std::fmt::Debug) -> Error {
+    Error::invalid("figure", format!("{e:?}"))
+}
+
+/// A point of a non-dominated front.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontPoint {
+    /// Mean lift in grams-force.
+    pub lift_g: f64,
+    /// The cost objective (e.g. mean drive power in W or peak torque in N·m).
+    pub cost: f64,
+    /// The design's C_MS.
+    pub c_ms: f64,
+}
+
+/// Write `draw` to `<stem>.svg` and `<stem>.png`; returns both paths.
+macro_rules! render_both {
+    ($stem:expr, $size:expr, $draw:ident, $($arg:expr),*) => {{
+        register_font();
+        let stem: &Path = $stem;
+        let svg = stem.with_extension("svg");
+        let png = stem.with_extension("png");
+        {
+            let root = SVGBackend::new(&svg, $size).into_drawing_area();
+            $draw(&root, $($arg),*)?;
+            root.present().map_err(fig_err)?;
+        }
+        {
+            let root = BitMapBackend::new(&png, $size).into_drawing_area();
+            $draw(&root, $($arg),*)?;
+            root.present().map_err(fig_err)?;
+        }
+        Ok((svg, png))
+    }};
+}
+pub(crate) use render_both;
+
+/// Draw Fig. 4 of `a` to `<stem>.svg` and `<stem>.png`.
+pub fn fig4(a: &GapAnalysis, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_fig4, a)
+}
+
+fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis) -> Result<()> {
+    root.fill(&WHITE).map_err(fig_err)?;
+    let (lo, hi) = a.c_ms_range;
+    let x0 = (lo - 0.05).min(0.0);
+    let x1 = (hi + 0.05).max(1.0);
+    let curve: Vec<(f64, f64)> = (0..=200)
+        .map(|k| lo + (hi - lo) * k as f64 / 200.0)
+        .map(|x| (x, a.fit.eval(x)))
+        .collect();
+    let lin: Vec<(f64, f64)> = [a.linear.anchor_c_ms, x1 - 0.02]
+        .iter()
+        .map(|x| (*x, a.linear.eval(*x)))
+        .collect();
+    let ys = a
+        .transfers
+        .iter()
+        .map(|t| t.str_gap)
+        .chain(curve.iter().map(|p| p.1))
+        .chain(lin.iter().map(|p| p.1));
+    let (mut y0, mut y1) = ys.fold((f64::MAX, f64::MIN), |(l, h), v| (l.min(v), h.max(v)));
+    let pad = 0.08 * (y1 - y0).max(0.1);
+    y0 -= pad;
+    y1 += pad;
+    let mut chart = ChartBuilder::on(root)
+        .margin(24)
+        .x_label_area_size(90)
+        .y_label_area_size(110)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(fig_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("morphological simulation complexity C_MS (–)")
+        .y_desc("STR = (L_R − L_S) / L_max (–)")
+        .axis_desc_style((FONT, AXIS_PX))
+        .label_style((FONT, TICK_PX))
+        .x_labels(6)
+        .y_labels(8)
+        .light_line_style(WHITE.mix(0.0))
+        .bold_line_style(BLACK.mix(0.08))
+        .x_label_formatter(&|v| format!("{v:.1}"))
+        .y_label_formatter(&|v| format!("{v:.1}"))
+        .draw()
+        .map_err(fig_err)?;
+    let blue = RGBColor(70, 130, 220);
+    for (i, z) in a.positive_zone.iter().enumerate() {
+        let s = chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(z.lo, y0), (z.hi, y1)],
+                blue.mix(0.15).filled(),
+            )))
+            .map_err(fig_err)?;
+        if i == 0 {
+            s.label("fit STR > 0: reality beats sim").legend(move |(x, y)| {
+                Rectangle::new([(x, y - 10), (x + 30, y + 10)], blue.mix(0.3).filled())
+            });
+        }
+    }
+    let pink = RGBColor(240, 110, 170);
+    chart
+        .draw_series(std::iter::once(Polygon::new(
+            a.region.polygon(),
+            pink.mix(0.3).filled(),
+        )))
+        .map_err(fig_err)?
+        .label("neighbour bound region")
+        .legend(move |(x, y)| Rectangle::new([(x, y - 10), (x + 30, y + 10)], pink.mix(0.5).filled()));
+    chart
+        .draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], BLACK.mix(0.5).stroke_width(1)))
+        .map_err(fig_err)?;
+    let green = RGBColor(0, 140, 60);
+    chart
+        .draw_series(DashedLineSeries::new(
+            curve,
+            14,
+            8,
+            green.stroke_width(4),
+        ))
+        .map_err(fig_err)?
+        .label(format!("order-{} least-squares fit", a.fit.order))
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 30, y)], green.stroke_width(4)));
+    let red = RGBColor(210, 30, 30);
+    chart
+        .draw_series(DashedLineSeries::new(lin, 4, 6, red.stroke_width(4)))
+        .map_err(fig_err)?
+        .label(format!("linear decay from {}", a.linear.anchor_label))
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 30, y)], red.stroke_width(4)));
+    chart
+        .draw_series(
+            a.transfers
+                .iter()
+                .map(|t| Circle::new((t.c_ms, t.str_gap), 7, BLACK.filled())),
+        )
+        .map_err(fig_err)?
+        .label("transfer")
+        .legend(|(x, y)| Circle::new((x + 15, y), 7, BLACK.filled()));
+    // Labels: alternate above/below the point along C_MS so neighbours do not collide.
+    let mut order: Vec<&super::Transfer> = a.transfers.iter().collect();
+    order.sort_by(|p, q| p.c_ms.total_cmp(&q.c_ms));
+    let style = TextStyle::from((FONT, POINT_LABEL_PX).into_font()).color(&BLACK);
+    for (i, t) in order.iter().enumerate() {
+        let dy = if i % 2 == 0 { -34 } else { 12 };
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at((t.c_ms, t.str_gap))
+                    + Text::new(t.record.label.clone(), (8, dy), style.clone()),
+            ))
+            .map_err(fig_err)?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font((FONT, LEGEND_PX))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK.mix(0.4))
+        .margin(12)
+        .draw()
+        .map_err(fig_err)?;
+    Ok(())
+}
+
+/// Draw a non-dominated front (lift vs `cost_label`, colour = C_MS) to `<stem>.svg/png`.
+/// `cost_label` is the y-axis title with its unit, e.g. `"mean drive power (W)"`.
+/// Errors on an empty front or a non-finite value.
+pub fn front(points: &[FrontPoint], cost_label: &str, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+    if points.is_empty() {
+        return Err(Error::invalid("front", "no points to plot"));
+    }
+    if points
+        .iter()
+        .any(|p| !(p.lift_g.is_finite() && p.cost.is_finite() && p.c_ms.is_finite()))
+    {
+        return Err(Error::invalid("front", "a point holds a non-finite value"));
+    }
+    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_front, points, cost_label)
+}
+
+fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = v.fold((f64::MAX, f64::MIN), |(l, h), x| (l.min(x), h.max(x)));
+    let pad = 0.06 * (hi - lo).max(1e-9 + hi.abs() * 0.1);
+    (lo - pad, hi + pad)
+}
+
+fn draw_front<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    points: &[FrontPoint],
+    cost_label: &str,
+) -> Result<()> {
+    root.fill(&WHITE).map_err(fig_err)?;
+    let (main, bar) = root.split_horizontally(WIDTH_PX - 190);
+    let (x0, x1) = span(points.iter().map(|p| p.lift_g));
+    let (y0, y1) = span(points.iter().map(|p| p.cost));
+    let cmin = points.iter().map(|p| p.c_ms).fold(f64::MAX, f64::min);
+    let cmax = points.iter().map(|p| p.c_ms).fold(f64::MIN, f64::max);
+    let cmax = if cmax > cmin { cmax } else { cmin + 1e-6 };
+    let colour = |c: f64| ViridisRGB::get_color_normalized(c, cmin, cmax);
+    let mut chart = ChartBuilder::on(&main)
+        .margin(24)
+        .x_label_area_size(90)
+        .y_label_area_size(120)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(fig_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("mean lift L_S (g)")
+        .y_desc(cost_label)
+        .axis_desc_style((FONT, AXIS_PX))
+        .label_style((FONT, TICK_PX))
+        .x_labels(6)
+        .y_labels(7)
+        .light_line_style(WHITE.mix(0.0))
+        .bold_line_style(BLACK.mix(0.08))
+        .draw()
+        .map_err(fig_err)?;
+    chart
+        .draw_series(points.iter().map(|p| {
+            Circle::new((p.lift_g, p.cost), 8, colour(p.c_ms).filled())
+        }))
+        .map_err(fig_err)?;
+    chart
+        .draw_series(
+            points
+                .iter()
+                .map(|p| Circle::new((p.lift_g, p.cost), 8, BLACK.mix(0.6).stroke_width(1))),
+        )
+        .map_err(fig_err)?;
+    // Colour bar.
+    let mut cb = ChartBuilder::on(&bar)
+        .margin_top(24)
+        .margin_bottom(114)
+        .margin_right(10)
+        .y_label_area_size(0)
+        .right_y_label_area_size(100)
+        .build_cartesian_2d(0.0..1.0, cmin..cmax)
+        .map_err(fig_err)?;
+    cb.configure_mesh()
+        .disable_x_axis()
+        .disable_mesh()
+        .y_desc("C_MS (–)")
+        .axis_desc_style((FONT, AXIS_PX))
+        .label_style((FONT, TICK_PX))
+        .y_labels(6)
+        .y_label_formatter(&|v| format!("{v:.2}"))
+        .draw()
+        .map_err(fig_err)?;
+    let steps = 100;
+    cb.draw_series((0..steps).map(|k| {
+        let a = cmin + (cmax - cmin) * k as f64 / steps as f64;
+        let b = cmin + (cmax - cmin) * (k + 1) as f64 / steps as f64;
+        Rectangle::new([(0.0, a), (1.0, b)], colour(0.5 * (a + b)).filled())
+    }))
+    .map_err(fig_err)?;
+    Ok(())
+}
+
+/// Draw hypervolume per generation (`(generation, hypervolume)`) to `<stem>.svg/png`.
+/// `hv_label` is the y-axis title with its unit. Errors on no points or a non-finite one.
+pub fn hypervolume(hv: &[(u64, f64)], hv_label: &str, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+    if hv.is_empty() {
+        return Err(Error::invalid("hypervolume", "no generations to plot"));
+    }
+    if hv.iter().any(|p| !p.1.is_finite()) {
+        return Err(Error::invalid("hypervolume", "a hypervolume is not finite"));
+    }
+    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_hv, hv, hv_label)
+}
+
+fn draw_hv<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    hv: &[(u64, f64)],
+    hv_label: &str,
+) -> Result<()> {
+    root.fill(&WHITE).map_err(fig_err)?;
+    let g0 = hv.iter().map(|p| p.0).min().unwrap_or(0) as f64;
+    let g1 = (hv.iter().map(|p| p.0).max().unwrap_or(0) as f64).max(g0 + 1.0);
+    let (y0, y1) = span(hv.iter().map(|p| p.1));
+    let mut chart = ChartBuilder::on(root)
+        .margin(24)
+        .x_label_area_size(90)
+        .y_label_area_size(130)
+        .build_cartesian_2d(g0..g1, y0..y1)
+        .map_err(fig_err)?;
+    chart
+        .configure_mesh()
+        .x_desc("generation")
+        .y_desc(hv_label)
+        .axis_desc_style((FONT, AXIS_PX))
+        .label_style((FONT, TICK_PX))
+        .x_labels(6)
+        .y_labels(7)
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .light_line_style(WHITE.mix(0.0))
+        .bold_line_style(BLACK.mix(0.08))
+        .draw()
+        .map_err(fig_err)?;
+    let blue = RGBColor(30, 90, 180);
+    chart
+        .draw_series(LineSeries::new(
+            hv.iter().map(|p| (p.0 as f64, p.1)),
+            blue.stroke_width(3),
+        ))
+        .map_err(fig_err)?;
+    chart
+        .draw_series(hv.iter().map(|p| Circle::new((p.0 as f64, p.1), 5, blue.filled())))
+        .map_err(fig_err)?;
+    Ok(())
+}
