@@ -8,7 +8,9 @@ fn noise(n: usize, amp: f64, seed: u64) -> Vec<f64> {
     let mut s = seed;
     (0..n)
         .map(|_| {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             amp * (2.0 * ((s >> 11) as f64 / (1u64 << 53) as f64) - 1.0)
         })
         .collect()
@@ -53,7 +55,13 @@ fn exact_cubic_is_recovered() {
     let truth = [0.4, -1.5, 2.0, -0.8];
     let y: Vec<f64> = x
         .iter()
-        .map(|x| truth.iter().enumerate().map(|(i, c)| c * x.powi(i as i32)).sum())
+        .map(|x| {
+            truth
+                .iter()
+                .enumerate()
+                .map(|(i, c)| c * x.powi(i as i32))
+                .sum()
+        })
         .collect();
     let f = fit(&x, &y, 3).unwrap();
     for (a, b) in f.coeffs.iter().zip(truth) {
@@ -66,7 +74,9 @@ fn exact_cubic_is_recovered() {
 #[test]
 fn noisy_quadratic_matches_normal_equations_and_is_selected() {
     let n = 24;
-    let x: Vec<f64> = (0..n).map(|i| 0.1 + 0.8 * i as f64 / (n - 1) as f64).collect();
+    let x: Vec<f64> = (0..n)
+        .map(|i| 0.1 + 0.8 * i as f64 / (n - 1) as f64)
+        .collect();
     let e = noise(n, 0.03, 7);
     let y: Vec<f64> = x
         .iter()
@@ -77,7 +87,10 @@ fn noisy_quadratic_matches_normal_equations_and_is_selected() {
         let f = fit(&x, &y, order).unwrap();
         let c = normal_equations(&x, &y, order);
         for (a, b) in f.coeffs.iter().zip(&c) {
-            assert!((a - b).abs() < 1e-6 * (1.0 + b.abs()), "order {order}: {a} vs {b}");
+            assert!(
+                (a - b).abs() < 1e-6 * (1.0 + b.abs()),
+                "order {order}: {a} vs {b}"
+            );
         }
     }
     let sel = select_order(&x, &y, 4).unwrap();

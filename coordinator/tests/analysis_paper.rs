@@ -5,7 +5,10 @@
 use coordinator::analysis::{GapOptions, analyse, transfers};
 
 fn paper() -> Vec<transfers::TransferRecord> {
-    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/transfers/paper_table2.csv");
+    let p = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/transfers/paper_table2.csv"
+    );
     transfers::read_csv_path(std::path::Path::new(p)).unwrap()
 }
 
@@ -18,8 +21,18 @@ fn str_and_c_ms_match_the_paper_column() {
     assert_eq!(a.normalisers.l_max_g, 13.9);
     for t in &a.transfers {
         let r = &t.record;
-        assert!((t.c_ms - r.c_ms_given.unwrap()).abs() <= 0.01, "{} C_MS {}", r.label, t.c_ms);
-        assert!((t.str_gap - r.str_given.unwrap()).abs() <= 0.01, "{} STR {}", r.label, t.str_gap);
+        assert!(
+            (t.c_ms - r.c_ms_given.unwrap()).abs() <= 0.01,
+            "{} C_MS {}",
+            r.label,
+            t.c_ms
+        );
+        assert!(
+            (t.str_gap - r.str_given.unwrap()).abs() <= 0.01,
+            "{} STR {}",
+            r.label,
+            t.str_gap
+        );
     }
 }
 
@@ -49,9 +62,18 @@ fn chosen_fit_is_second_order_with_a_maximum_inside_and_a_fast_fall() {
     assert_eq!(a.positive_zone.len(), 1);
     let z = a.positive_zone[0];
     assert!((z.lo - 0.13).abs() < 1e-3, "{z:?}");
-    let root = (2.1975433917 - (2.1975433917f64.powi(2) - 4.0 * 3.1644311561 * 0.1912574684).sqrt())
+    let root = (2.1975433917
+        - (2.1975433917f64.powi(2) - 4.0 * 3.1644311561 * 0.1912574684).sqrt())
         / (2.0 * 3.1644311561);
-    assert!((z.hi - (2.1975433917 + (2.1975433917f64.powi(2) - 4.0 * 3.1644311561 * 0.1912574684).sqrt()) / (2.0 * 3.1644311561)).abs() < 1e-6, "{z:?}");
+    assert!(
+        (z.hi
+            - (2.1975433917
+                + (2.1975433917f64.powi(2) - 4.0 * 3.1644311561 * 0.1912574684).sqrt())
+                / (2.0 * 3.1644311561))
+            .abs()
+            < 1e-6,
+        "{z:?}"
+    );
     assert!(root < 0.13);
 }
 
@@ -59,9 +81,17 @@ fn chosen_fit_is_second_order_with_a_maximum_inside_and_a_fast_fall() {
 fn region_encloses_every_point_and_excludes_far_ones() {
     let a = analyse(&paper(), &GapOptions::default()).unwrap();
     for t in &a.transfers {
-        assert!(a.region.contains(t.c_ms, t.str_gap, 1e-12), "{}", t.record.label);
+        assert!(
+            a.region.contains(t.c_ms, t.str_gap, 1e-12),
+            "{}",
+            t.record.label
+        );
     }
-    let top = a.transfers.iter().map(|t| t.str_gap).fold(f64::MIN, f64::max);
+    let top = a
+        .transfers
+        .iter()
+        .map(|t| t.str_gap)
+        .fold(f64::MIN, f64::max);
     assert!(!a.region.contains(0.5, top + 0.1, 0.0));
     assert!(!a.region.contains(0.05, 0.0, 0.0));
     let poly = a.region.polygon();
@@ -79,7 +109,10 @@ fn linear_prediction_goes_through_min_with_the_constrained_slope() {
     // Slope Σ dx·dy / Σ dx² computed directly here.
     let (x0, y0) = (a.linear.anchor_c_ms, a.linear.anchor_str);
     let (sxy, sxx) = a.transfers.iter().fold((0.0, 0.0), |(p, q), t| {
-        (p + (t.c_ms - x0) * (t.str_gap - y0), q + (t.c_ms - x0).powi(2))
+        (
+            p + (t.c_ms - x0) * (t.str_gap - y0),
+            q + (t.c_ms - x0).powi(2),
+        )
     });
     assert!((a.linear.slope - sxy / sxx).abs() < 1e-12);
     assert!(a.linear.slope < 0.0, "a decay");

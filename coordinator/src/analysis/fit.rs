@@ -100,7 +100,11 @@ pub fn fit(x: &[f64], y: &[f64], order: usize) -> Result<PolyFit> {
         r2: 0.0,
         rmse: 0.0,
     };
-    let rss: f64 = x.iter().zip(y).map(|(xi, yi)| (yi - f.eval(*xi)).powi(2)).sum();
+    let rss: f64 = x
+        .iter()
+        .zip(y)
+        .map(|(xi, yi)| (yi - f.eval(*xi)).powi(2))
+        .sum();
     let mean = y.iter().sum::<f64>() / n as f64;
     let tss: f64 = y.iter().map(|v| (v - mean).powi(2)).sum();
     f.rss = rss;

@@ -74,8 +74,8 @@ pub fn write_dir(
         Ok(PathBuf::from(name))
     };
     let table2 = (write("table2.md", &t_md)?, write("table2.csv", &t_csv)?);
-    let json = serde_json::to_string_pretty(a)
-        .map_err(|e| Error::invalid("gap.json", e.to_string()))?;
+    let json =
+        serde_json::to_string_pretty(a).map_err(|e| Error::invalid("gap.json", e.to_string()))?;
     let json = write("gap.json", &json)?;
     let markdown = write("gap.md", &markdown(a, &t_md))?;
     let rel = |p: &Path| p.strip_prefix(dir).unwrap_or(p).to_path_buf();
@@ -150,17 +150,23 @@ fn markdown(a: &GapAnalysis, table: &str) -> String {
     let mut s = String::from("# Sim2real gap: STR vs C_MS\n\n");
     let _ = writeln!(s, "```text\n{}```\n", summary(a));
     s.push_str("![STR vs C_MS](fig4_str_vs_cms.png)\n\n");
-    s.push_str("## Order selection\n\nOrder chosen by the smallest AICc; leave-one-out \
+    s.push_str(
+        "## Order selection\n\nOrder chosen by the smallest AICc; leave-one-out \
                 cross-validation error reported beside it.\n\n\
                 | order | AICc | LOO MSE | R² | RMSE | coefficients (c0, c1, …) |\n\
-                | ---: | ---: | ---: | ---: | ---: | --- |\n");
+                | ---: | ---: | ---: | ---: | ---: | --- |\n",
+    );
     for c in &a.selection.candidates {
         let coeffs: Vec<String> = c.fit.coeffs.iter().map(|v| format!("{v:.4}")).collect();
         let _ = writeln!(
             s,
             "| {}{} | {:.2} | {} | {:.3} | {:.3} | {} |",
             c.fit.order,
-            if c.fit.order == a.selection.chosen_order { " (chosen)" } else { "" },
+            if c.fit.order == a.selection.chosen_order {
+                " (chosen)"
+            } else {
+                ""
+            },
             c.aicc,
             c.loo_mse.map_or("n/a".to_string(), |v| format!("{v:.4}")),
             c.fit.r2,
@@ -168,7 +174,9 @@ fn markdown(a: &GapAnalysis, table: &str) -> String {
             coeffs.join(", ")
         );
     }
-    s.push_str("\n## Neighbour bound region\n\n| C_MS | lower STR | upper STR |\n| ---: | ---: | ---: |\n");
+    s.push_str(
+        "\n## Neighbour bound region\n\n| C_MS | lower STR | upper STR |\n| ---: | ---: | ---: |\n",
+    );
     for i in 0..a.region.c_ms.len() {
         let _ = writeln!(
             s,

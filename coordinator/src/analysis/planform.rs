@@ -104,9 +104,11 @@ fn draw_planform<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, p: &Planform
         )
         .map_err(fig_err)?;
     chart
-        .draw_series(p.rects_mm().into_iter().map(|(x0, y0, x1, y1)| {
-            Rectangle::new([(x0, y0), (x1, y1)], edge.stroke_width(2))
-        }))
+        .draw_series(
+            p.rects_mm()
+                .into_iter()
+                .map(|(x0, y0, x1, y1)| Rectangle::new([(x0, y0), (x1, y1)], edge.stroke_width(2))),
+        )
         .map_err(fig_err)?;
     // The stroke axis.
     chart

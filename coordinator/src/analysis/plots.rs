@@ -138,9 +138,10 @@ fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis)
             )))
             .map_err(fig_err)?;
         if i == 0 {
-            s.label("fit STR > 0: reality beats sim").legend(move |(x, y)| {
-                Rectangle::new([(x, y - 10), (x + 30, y + 10)], blue.mix(0.3).filled())
-            });
+            s.label("fit STR > 0: reality beats sim")
+                .legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 10), (x + 30, y + 10)], blue.mix(0.3).filled())
+                });
         }
     }
     let pink = RGBColor(240, 110, 170);
@@ -151,18 +152,18 @@ fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis)
         )))
         .map_err(fig_err)?
         .label("neighbour bound region")
-        .legend(move |(x, y)| Rectangle::new([(x, y - 10), (x + 30, y + 10)], pink.mix(0.5).filled()));
+        .legend(move |(x, y)| {
+            Rectangle::new([(x, y - 10), (x + 30, y + 10)], pink.mix(0.5).filled())
+        });
     chart
-        .draw_series(LineSeries::new([(x0, 0.0), (x1, 0.0)], BLACK.mix(0.5).stroke_width(1)))
+        .draw_series(LineSeries::new(
+            [(x0, 0.0), (x1, 0.0)],
+            BLACK.mix(0.5).stroke_width(1),
+        ))
         .map_err(fig_err)?;
     let green = RGBColor(0, 140, 60);
     chart
-        .draw_series(DashedLineSeries::new(
-            curve,
-            14,
-            8,
-            green.stroke_width(4),
-        ))
+        .draw_series(DashedLineSeries::new(curve, 14, 8, green.stroke_width(4)))
         .map_err(fig_err)?
         .label(format!("order-{} least-squares fit", a.fit.order))
         .legend(move |(x, y)| PathElement::new([(x, y), (x + 30, y)], green.stroke_width(4)));
@@ -181,22 +182,55 @@ fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis)
         .map_err(fig_err)?
         .label("transfer")
         .legend(|(x, y)| Circle::new((x + 15, y), 7, BLACK.filled()));
-    // Labels: alternate above/below the point along C_MS so neighbours do not collide.
+    // Labels: greedy placement in pixels, first of eight offsets around the point whose
+    // box hits no other point nor an already placed label.
     let mut order: Vec<&super::Transfer> = a.transfers.iter().collect();
     order.sort_by(|p, q| p.c_ms.total_cmp(&q.c_ms));
     let style = TextStyle::from((FONT, POINT_LABEL_PX).into_font()).color(&BLACK);
-    for (i, t) in order.iter().enumerate() {
-        let dy = if i % 2 == 0 { -34 } else { 12 };
+    let px: Vec<(i32, i32)> = order
+        .iter()
+        .map(|t| chart.backend_coord(&(t.c_ms, t.str_gap)))
+        .collect();
+    let h = POINT_LABEL_PX as i32;
+    let mut boxes: Vec<(i32, i32, i32, i32)> = px
+        .iter()
+        .map(|(x, y)| (x - 8, y - 8, x + 8, y + 8))
+        .collect();
+    let hit = |b: &(i32, i32, i32, i32), o: &(i32, i32, i32, i32)| {
+        b.0 < o.2 && o.0 < b.2 && b.1 < o.3 && o.1 < b.3
+    };
+    for (t, (x, y)) in order.iter().zip(&px) {
+        let w = (t.record.label.chars().count() as f64 * 0.62 * h as f64) as i32;
+        let offsets = [
+            (10, -h - 8),
+            (10, 8),
+            (-w - 10, -h - 8),
+            (-w - 10, 8),
+            (12, -h / 2),
+            (-w - 12, -h / 2),
+            (-w / 2, -h - 14),
+            (-w / 2, 14),
+        ];
+        let pick = offsets
+            .iter()
+            .map(|(dx, dy)| (x + dx, y + dy, x + dx + w, y + dy + h))
+            .find(|b| !boxes.iter().any(|o| hit(b, o)))
+            .unwrap_or((x + 10, y - h - 8, x + 10 + w, y - 8));
+        boxes.push(pick);
         chart
             .draw_series(std::iter::once(
                 EmptyElement::at((t.c_ms, t.str_gap))
-                    + Text::new(t.record.label.clone(), (8, dy), style.clone()),
+                    + Text::new(
+                        t.record.label.clone(),
+                        (pick.0 - x, pick.1 - y),
+                        style.clone(),
+                    ),
             ))
             .map_err(fig_err)?;
     }
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
+        .position(SeriesLabelPosition::LowerLeft)
         .label_font((FONT, LEGEND_PX))
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK.mix(0.4))
@@ -260,9 +294,11 @@ fn draw_front<DB: DrawingBackend>(
         .draw()
         .map_err(fig_err)?;
     chart
-        .draw_series(points.iter().map(|p| {
-            Circle::new((p.lift_g, p.cost), 8, colour(p.c_ms).filled())
-        }))
+        .draw_series(
+            points
+                .iter()
+                .map(|p| Circle::new((p.lift_g, p.cost), 8, colour(p.c_ms).filled())),
+        )
         .map_err(fig_err)?;
     chart
         .draw_series(
@@ -348,7 +384,10 @@ fn draw_hv<DB: DrawingBackend>(
         ))
         .map_err(fig_err)?;
     chart
-        .draw_series(hv.iter().map(|p| Circle::new((p.0 as f64, p.1), 5, blue.filled())))
+        .draw_series(
+            hv.iter()
+                .map(|p| Circle::new((p.0 as f64, p.1), 5, blue.filled())),
+        )
         .map_err(fig_err)?;
     Ok(())
 }

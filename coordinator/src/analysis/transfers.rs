@@ -86,7 +86,10 @@ impl Normalisers {
             Some(s) => s,
             None => records.iter().map(|r| r.span_mm).fold(f64::MIN, f64::max),
         };
-        let l_max_g = records.iter().map(|r| r.lift_sim_g).fold(f64::MIN, f64::max);
+        let l_max_g = records
+            .iter()
+            .map(|r| r.lift_sim_g)
+            .fold(f64::MIN, f64::max);
         if !(l_max_g.is_finite() && l_max_g > 0.0) {
             return Err(Error::invalid(
                 "lift_sim_g",
@@ -134,9 +137,8 @@ pub const REQUIRED_COLUMNS: [&str; 6] = [
 
 /// Read a transfers CSV from `path`.
 pub fn read_csv_path(path: &Path) -> Result<Vec<TransferRecord>> {
-    let file = std::fs::File::open(path).map_err(|e| {
-        Error::invalid("transfers", format!("cannot open {}: {e}", path.display()))
-    })?;
+    let file = std::fs::File::open(path)
+        .map_err(|e| Error::invalid("transfers", format!("cannot open {}: {e}", path.display())))?;
     read_csv(file)
 }
 
@@ -231,7 +233,9 @@ pub fn read_csv(reader: impl Read) -> Result<Vec<TransferRecord>> {
             lift_real_sd_g,
             c_ms_given: opt_num(cms, "c_ms")?,
             str_given: opt_num(strc, "str")?,
-            wing_path: wingc.map(|i| field(i).to_string()).filter(|s| !s.is_empty()),
+            wing_path: wingc
+                .map(|i| field(i).to_string())
+                .filter(|s| !s.is_empty()),
         });
     }
     if out.is_empty() {
