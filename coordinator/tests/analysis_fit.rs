@@ -17,7 +17,8 @@ fn noise(n: usize, amp: f64, seed: u64) -> Vec<f64> {
 }
 
 /// Independent least squares: normal equations AᵀA c = Aᵀy by Gaussian elimination
-/// with partial pivoting.
+/// with partial pivoting. Indexed loops read like the textbook algorithm.
+#[allow(clippy::needless_range_loop)]
 fn normal_equations(x: &[f64], y: &[f64], order: usize) -> Vec<f64> {
     let p = order + 1;
     let mut m = vec![vec![0.0; p + 1]; p];

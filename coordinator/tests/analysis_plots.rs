@@ -14,7 +14,9 @@ fn png_size(path: &std::path::Path) -> (u32, u32) {
 
 #[test]
 fn front_and_hypervolume_from_synthetic_data() {
-    let dir = tempfile::tempdir().unwrap();
+    // Kept under target/tmp so the images can be looked at after the run.
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("analysis_plots");
+    std::fs::create_dir_all(&dir).unwrap();
     // A convex trade-off: power grows with the square of lift, C_MS with lift.
     let pts: Vec<FrontPoint> = (0..30)
         .map(|i| {
@@ -26,24 +28,24 @@ fn front_and_hypervolume_from_synthetic_data() {
             }
         })
         .collect();
-    let (svg, png) = plots::front(&pts, "mean drive power (W)", &dir.path().join("front")).unwrap();
+    let (svg, png) = plots::front(&pts, "mean drive power (W)", &dir.join("front")).unwrap();
     assert_eq!(png_size(&png), (WIDTH_PX, HEIGHT_PX));
     let svg = std::fs::read_to_string(svg).unwrap();
     assert!(svg.contains("mean drive power (W)") && svg.contains("C_MS"));
     let hv: Vec<(u64, f64)> = (0..40)
         .map(|g| (g, 1.0 - (-0.1 * g as f64).exp()))
         .collect();
-    let (_, png) = plots::hypervolume(&hv, "hypervolume (g·W)", &dir.path().join("hv")).unwrap();
+    let (_, png) = plots::hypervolume(&hv, "hypervolume (g·W)", &dir.join("hv")).unwrap();
     assert_eq!(png_size(&png), (WIDTH_PX, HEIGHT_PX));
 
-    assert!(plots::front(&[], "x", &dir.path().join("e")).is_err());
+    assert!(plots::front(&[], "x", &dir.join("e")).is_err());
     let bad = [FrontPoint {
         lift_g: f64::NAN,
         cost: 1.0,
         c_ms: 0.5,
     }];
-    assert!(plots::front(&bad, "x", &dir.path().join("e")).is_err());
-    assert!(plots::hypervolume(&[(0, f64::INFINITY)], "x", &dir.path().join("e")).is_err());
+    assert!(plots::front(&bad, "x", &dir.join("e")).is_err());
+    assert!(plots::hypervolume(&[(0, f64::INFINITY)], "x", &dir.join("e")).is_err());
 }
 
 #[test]

@@ -3,9 +3,9 @@
 //!
 //! The fit solves the Vandermonde system by Householder QR (nalgebra), which is better
 //! conditioned than the normal equations. The order is chosen over `1..=max_order` by
-//! the **smallest AICc** (Akaike's criterion with the small-sample correction, k = order
-//! + 2 parameters: the coefficients and the residual variance); orders for which AICc is
-//! undefined (n ≤ k + 1) are skipped. Leave-one-out cross-validation error is computed
+//! the **smallest AICc** (Akaike's criterion with the small-sample correction, with
+//! k = order plus 2 parameters: the coefficients and the residual variance); orders for
+//! which AICc is undefined (n ≤ k + 1) are skipped. Leave-one-out cross-validation error is computed
 //! for every candidate too and reported beside it, so a reader can see whether the two
 //! criteria agree.
 

@@ -157,7 +157,7 @@ pub struct Interval {
 pub fn positive_zone(fit: &PolyFit, lo: f64, hi: f64) -> Vec<Interval> {
     const STEPS: usize = 4000;
     let mut out = Vec::new();
-    if !(hi > lo) {
+    if lo.is_nan() || hi.is_nan() || hi <= lo {
         return out;
     }
     let root = |mut a: f64, mut b: f64| {
