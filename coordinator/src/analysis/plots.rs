@@ -356,6 +356,8 @@ fn draw_hv<DB: DrawingBackend>(
     root.fill(&WHITE).map_err(fig_err)?;
     let g0 = hv.iter().map(|p| p.0).min().unwrap_or(0) as f64;
     let g1 = (hv.iter().map(|p| p.0).max().unwrap_or(0) as f64).max(g0 + 1.0);
+    // A little room either side so the first and last markers are not cut by the axes.
+    let (g0, g1) = (g0 - 0.02 * (g1 - g0), g1 + 0.02 * (g1 - g0));
     let (y0, y1) = span(hv.iter().map(|p| p.1));
     let mut chart = ChartBuilder::on(root)
         .margin(24)
