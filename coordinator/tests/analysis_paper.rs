@@ -164,3 +164,27 @@ fn explicit_normalisers_change_c_ms() {
     let min = &a.transfers[0];
     assert!((min.c_ms - 0.5 * (1.0 / 5.0 + 50.0 / 600.0)).abs() < 1e-12);
 }
+
+#[test]
+fn csv_round_trip_keeps_rows_and_writes_recomputed_metrics() {
+    let recs = paper();
+    let a = analyse(&recs, &GapOptions::default()).unwrap();
+    let mut buf = Vec::new();
+    transfers::write_csv(&a.all_transfers, &mut buf).unwrap();
+    let back = transfers::read_csv(buf.as_slice()).unwrap();
+    assert_eq!(back.len(), recs.len());
+    for ((b, r), t) in back.iter().zip(&recs).zip(&a.all_transfers) {
+        assert_eq!(
+            (&b.label, &b.origin, b.blades),
+            (&r.label, &r.origin, r.blades)
+        );
+        assert_eq!(
+            (b.span_mm, b.lift_sim_g, b.lift_real_g),
+            (r.span_mm, r.lift_sim_g, r.lift_real_g)
+        );
+        assert_eq!(b.lift_real_sd_g, r.lift_real_sd_g);
+        // The written c_ms/str columns are the recomputed values (4 decimals).
+        assert!((b.c_ms_given.unwrap() - t.c_ms).abs() < 1e-4);
+        assert!((b.str_given.unwrap() - t.str_gap).abs() < 1e-4);
+    }
+}
