@@ -254,16 +254,18 @@ fn deterministic_bit_identical() {
 }
 
 #[test]
-fn whole_morphospace_is_finite() {
+fn whole_morphospace_is_finite_and_never_tumbles() {
     let space = Morphospace::default();
     let mut rng = Rng(2026);
+    // No warm-up: the peak pitch is then taken over every step from rest, including the
+    // first stroke reversals, where an unstopped soft rib would flip.
     let opts = SimOptions {
-        warmup_cycles: 3,
-        cycles: 2,
+        warmup_cycles: 0,
+        cycles: 5,
         ..SimOptions::default()
     };
-    let mut tumbling = 0usize;
     let n = 2000;
+    let mut worst: f64 = 0.0;
     for i in 0..n {
         let genes = random_genes(&space, &mut rng);
         let wing = space.express(&genes).expect("express");
@@ -279,13 +281,44 @@ fn whole_morphospace_is_finite() {
             assert!(v.is_finite(), "genotype {i}");
         }
         assert!(r.mean_power_w >= 0.0);
-        if r.peak_twist_rad >= PI / 2.0 {
-            tumbling += 1;
-        }
+        // Every blade's pitch relative to the root stays within ±90° (the skin's stops).
+        assert!(
+            r.peak_twist_rad < PI / 2.0,
+            "genotype {i} {genes:?} pitches to {} rad",
+            r.peak_twist_rad
+        );
+        worst = worst.max(r.peak_twist_rad);
     }
-    // Soft ribs on long blades tumble past 90° at stroke reversal (inertia alone exceeds
-    // the spring; no membrane stop is modelled): counted, not asserted — see the notes.
-    println!("{tumbling} of {n} genotypes pitch beyond 90°");
+    println!("largest blade pitch over {n} genotypes: {worst:.3} rad");
+}
+
+#[test]
+fn pitch_stops_hold_a_wing_that_tumbles_without_them() {
+    // The softest morphospace rib (0.20 mm gauge) on long outboard blades: without the
+    // skin's stops inertia at reversal flips it past 90°; with them it stays below.
+    let mut w = cd_b();
+    for b in &mut w.blades {
+        b.twist = spring(8e-4, 1e-6);
+    }
+    let free = SimOptions {
+        warmup_cycles: 0,
+        pitch_stop: wing::sim::PitchStop {
+            stiffness_nm_per_rad: 0.0,
+            ..wing::sim::PitchStop::default()
+        },
+        ..SimOptions::default()
+    };
+    let stopped = SimOptions {
+        warmup_cycles: 0,
+        ..SimOptions::default()
+    };
+    let a = simulate(EngineKind::Chain, &w, &free).expect("free");
+    let b = simulate(EngineKind::Chain, &w, &stopped).expect("stopped");
+    assert!(a.peak_twist_rad > PI / 2.0, "free: {}", a.peak_twist_rad);
+    assert!(b.peak_twist_rad < PI / 2.0, "stopped: {}", b.peak_twist_rad);
+    // The stop does no more than stop: within its angle plus a small compression.
+    let s = wing::sim::PitchStop::default();
+    assert!(b.peak_twist_rad < s.pitch_angle_rad + 0.15);
 }
 
 #[test]

@@ -23,6 +23,8 @@
 //!    blade's normal is made implicit the same way (an estimate D enters the system
 //!    matrix as hD through the added-mass vectors; see `assemble`), so light blades with
 //!    strong air damping stay stable at 1 ms. The system is factored by Cholesky.
+//!    The skin's pitch end-stops ([`super::stop`]) enter the same system matrix, as
+//!    stiff θ = 1 springs on each twist joint and on each blade's pitch, while engaged.
 //! 4. **Inverse dynamics at the root**: τ = M_φ· [φ̈; q̈] + G_φ, with q̈ = (q̇⁺ − q̇)/h; the
 //!    tared base force comes from the same composite forces: lift = W − (f_root)_z, with
 //!    f_root = f_bias + Σ_k (I^c S_k) ẍ_k.
@@ -31,7 +33,7 @@
 //! Aerodynamics is [`crate::aero::blade_load`], shared with the rapier engine.
 
 use super::record::{Recorder, Sample};
-use super::{Engine, EngineKind, SimOptions, SimResult};
+use super::{Engine, EngineKind, PitchStop, SimOptions, SimResult};
 use crate::aero::{self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot};
 use crate::error::{Error, Result};
 use crate::model::{Blade, Wing};
@@ -464,6 +466,54 @@ fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
     }
 }
 
+/// Add the engaged pitch end-stops (see [`super::stop`]) to the step's system matrix and
+/// right-hand side, implicitly: per twist joint on its own angle, per blade on its pitch
+/// relative to the root, i.e. on the sum of the twists of it and every blade inboard
+/// (Jacobian J = 1 on those twist DOFs, so the update is (h²k + hc) J Jᵀ and −h·f·J).
+fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f64], h: f64) {
+    let nq = chain.dofs.len();
+    for i in 0..nq {
+        if !chain.dofs[i].twist {
+            continue;
+        }
+        if let Some((diag, force)) = stop.engage(q[i], qd[i], stop.joint_angle_rad, h) {
+            chain.sys[i * nq + i] += diag;
+            chain.rhs[i] -= h * force;
+        }
+    }
+    let mut pitch = 0.0;
+    let mut rate = 0.0;
+    for b in 0..chain.blades.len() {
+        let (start, end) = chain.own[b];
+        let mut has_twist = false;
+        for k in start..end {
+            if chain.dofs[k].twist {
+                pitch += q[k];
+                rate += qd[k];
+                has_twist = true;
+            }
+        }
+        if !has_twist {
+            // Same pitch as the blade inboard: its stop (if any) already acts.
+            continue;
+        }
+        let Some((diag, force)) = stop.engage(pitch, rate, stop.pitch_angle_rad, h) else {
+            continue;
+        };
+        for i in 0..end {
+            if !chain.dofs[i].twist {
+                continue;
+            }
+            chain.rhs[i] -= h * force;
+            for j in 0..end {
+                if chain.dofs[j].twist {
+                    chain.sys[i * nq + j] += diag;
+                }
+            }
+        }
+    }
+}
+
 impl Engine for ChainEngine {
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
         wing.validate()?;
@@ -524,6 +574,7 @@ impl Engine for ChainEngine {
                         + chain.mass[(i + 1) * n] * phi_acc
                         + dof.stiffness * q[i]);
             }
+            apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
             cholesky(&mut chain.sys, nq)?;
             cholesky_solve(&chain.sys, nq, &mut chain.rhs);
             // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈].

@@ -7,6 +7,8 @@
 //!   implicit springs, dampers and added mass.
 //! * [`rapier`] — the general reference on rapier3d multibody joints. **Not implemented
 //!   yet**: selecting it returns an error naming the engine (never chain results).
+//! * [`stop`] — the skin's pitch end-stops ([`PitchStop`]), which keep soft ribs from
+//!   tumbling at stroke reversal.
 //! * [`record`] — the per-step recorder both engines feed, which turns the time history
 //!   into a [`SimResult`] identically for both.
 //!
@@ -35,6 +37,7 @@
 pub mod chain;
 pub mod rapier;
 pub mod record;
+pub mod stop;
 
 use serde::{Deserialize, Serialize};
 
@@ -42,10 +45,11 @@ use crate::aero::AeroParams;
 use crate::error::{Error, Result};
 use crate::model::Wing;
 use crate::stroke::Stroke;
+pub use stop::PitchStop;
 
 /// Version of the simulator's physics; part of every evaluation's config hash. Bump it
 /// whenever a change can move any result.
-pub const SIM_VERSION: &str = "wing-sim/1.0.0";
+pub const SIM_VERSION: &str = "wing-sim/1.1.0";
 
 /// Which engine evaluates a wing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -104,6 +108,8 @@ pub struct SimOptions {
     pub aero: AeroParams,
     /// Gravity magnitude in m/s², acting along −z, in [0, 100]. Default 9.81.
     pub gravity_m_per_s2: f64,
+    /// The skin's pitch end-stops (chain engine). Default [`PitchStop::default`].
+    pub pitch_stop: PitchStop,
 }
 
 impl Default for SimOptions {
@@ -116,6 +122,7 @@ impl Default for SimOptions {
             record_series: false,
             aero: AeroParams::default(),
             gravity_m_per_s2: DEFAULT_GRAVITY_M_PER_S2,
+            pitch_stop: PitchStop::default(),
         }
     }
 }
@@ -125,6 +132,7 @@ impl SimOptions {
     pub fn validate(&self) -> Result<usize> {
         self.stroke.validate()?;
         self.aero.validate()?;
+        self.pitch_stop.validate()?;
         if !(self.dt_s.is_finite() && (1e-6..=0.01).contains(&self.dt_s)) {
             return Err(Error::invalid(
                 "dt_s",
