@@ -17,9 +17,10 @@
 //! z up, gravity −9.81 m/s² along z (a documented option). The root rotates about z by
 //! the stroke φ(t). Blade i hangs from its inboard neighbour (blade 0 from the root) by a
 //! twist DOF about the parent's span axis, then a bend DOF about the twisted frame's chord
-//! axis (z of the blade frame); each is a spring-damper at rest angle 0 or rigid. Blade
-//! frame: origin on the spar at the inboard edge, x along the span, y the plate normal,
-//! z up (the chord hangs along −z from `+x̂0·c` to `−(1−x̂0)c`). A blade is a thin flat
+//! axis (z of the blade frame); each is a spring-damper at rest angle 0 or rigid; twist
+//! joints and each blade's pitch relative to the root are also held by the skin's
+//! end-stops ([`stop`]; chain engine). Blade frame: origin on the spar at the inboard
+//! edge, x along the span, y the plate normal, z up (the chord hangs along −z from `+x̂0·c` to `−(1−x̂0)c`). A blade is a thin flat
 //! rectangle of its mass: centre of mass at mid-span, mid-chord; inertia about it
 //! I_xx = m c²/12, I_yy = m (L² + c²)/12, I_zz = m L²/12.
 //!
