@@ -20,9 +20,10 @@
 //! axis (z of the blade frame); each is a spring-damper at rest angle 0 or rigid; twist
 //! joints and each blade's pitch relative to the root are also held by the skin's
 //! end-stops ([`stop`]; chain engine). Blade frame: origin on the spar at the inboard
-//! edge, x along the span, y the plate normal, z up (the chord hangs along −z from `+x̂0·c` to `−(1−x̂0)c`). A blade is a thin flat
-//! rectangle of its mass: centre of mass at mid-span, mid-chord; inertia about it
-//! I_xx = m c²/12, I_yy = m (L² + c²)/12, I_zz = m L²/12.
+//! edge, x along the span, y the plate normal, z up (the chord hangs along −z from
+//! `+x̂0·c` to `−(1−x̂0)c`). A blade is a thin flat rectangle of its mass: centre of mass
+//! at mid-span, mid-chord; inertia about it I_xx = m c²/12, I_yy = m (L² + c²)/12,
+//! I_zz = m L²/12.
 //!
 //! # Outputs (SI)
 //!
