@@ -137,27 +137,53 @@ fn sweep2(obj: &[f64], sorted: &[u32]) -> Vec<u32> {
     ranks
 }
 
+/// One front's 2-D staircase for [`sweep3`]: the minimal (f2, f3) points of the front,
+/// f2 ascending and f3 strictly descending, kept as two parallel arrays so the binary
+/// search touches only the f2 column.
+#[derive(Default)]
+struct Stair {
+    f2: Vec<f64>,
+    f3: Vec<f64>,
+}
+
+impl Stair {
+    /// Whether some point of the staircase weakly dominates `(f2, f3)`.
+    fn dominates(&self, f2: f64, f3: f64) -> bool {
+        let idx = self.f2.partition_point(|&x| x <= f2);
+        idx > 0 && self.f3[idx - 1] <= f3
+    }
+
+    /// Insert `(f2, f3)`, which no point of the staircase dominates, removing the points
+    /// it dominates.
+    fn insert(&mut self, f2: f64, f3: f64) {
+        let pos = self.f2.partition_point(|&x| x < f2);
+        let end = pos + self.f3[pos..].iter().take_while(|&&x| x >= f3).count();
+        if end > pos {
+            self.f2[pos] = f2;
+            self.f3[pos] = f3;
+            self.f2.drain(pos + 1..end);
+            self.f3.drain(pos + 1..end);
+        } else {
+            self.f2.insert(pos, f2);
+            self.f3.insert(pos, f3);
+        }
+    }
+}
+
 /// Ranks of distinct 3-objective points given in lexicographic order.
 fn sweep3(obj: &[f64], sorted: &[u32]) -> Vec<u32> {
-    // stairs[k]: minimal (f2, f3) of front k, f2 ascending and f3 strictly descending.
-    let mut stairs: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut stairs: Vec<Stair> = Vec::new();
     let mut ranks = Vec::with_capacity(sorted.len());
-    let dominated_by = |stair: &[(f64, f64)], f2: f64, f3: f64| {
-        let idx = stair.partition_point(|e| e.0 <= f2);
-        idx > 0 && stair[idx - 1].1 <= f3
-    };
     for &i in sorted {
         let base = i as usize * 3;
         let (f2, f3) = (obj[base + 1], obj[base + 2]);
-        let k = stairs.partition_point(|s| dominated_by(s, f2, f3));
+        // Every earlier point has f1 <= ours and differs from us, so it dominates us iff
+        // its (f2, f3) weakly dominates ours; that holds for a prefix of the fronts.
+        let k = stairs.partition_point(|s| s.dominates(f2, f3));
         if k == stairs.len() {
-            stairs.push(vec![(f2, f3)]);
-        } else {
-            let stair = &mut stairs[k];
-            let pos = stair.partition_point(|e| e.0 < f2);
-            let end = pos + stair[pos..].iter().take_while(|e| e.1 >= f3).count();
-            stair.splice(pos..end, std::iter::once((f2, f3)));
+            stairs.push(Stair::default());
         }
+        stairs[k].insert(f2, f3);
         ranks.push(k as u32);
     }
     ranks
