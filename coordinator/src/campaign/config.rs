@@ -83,12 +83,13 @@ impl WingObjective {
     }
 
     /// Default hypervolume reference value: 0 N of lift (only lifting designs count),
-    /// 1 W of power, 0.1 N·m of torque (well beyond the morphospace's designs at 5 Hz).
+    /// 20 W of power, 1 N·m of peak torque (beyond the default morphospace's designs at
+    /// 5 Hz, ±40°, whose fronts reach ≈ 10 W).
     pub fn default_reference(self) -> f64 {
         match self {
             WingObjective::Lift => 0.0,
-            WingObjective::Power => 1.0,
-            WingObjective::PeakTorque => 0.1,
+            WingObjective::Power => 20.0,
+            WingObjective::PeakTorque => 1.0,
         }
     }
 }
@@ -278,7 +279,7 @@ generations = 2
             vec![WingObjective::Lift, WingObjective::PeakTorque]
         );
         assert_eq!(w.engine, EngineKind::Chain);
-        assert_eq!(w.reference_point(), vec![0.0, 0.1]);
+        assert_eq!(w.reference_point(), vec![0.0, 1.0]);
     }
 
     #[test]
