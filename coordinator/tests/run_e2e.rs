@@ -141,6 +141,14 @@ fn a_killed_run_resumes_to_the_same_front_with_nothing_doubled() {
         "one evaluation per job key, none lost, none doubled"
     );
     assert_eq!(rows[0]["k"], 2400);
+
+    // Running a completed campaign again recomputes nothing and reports the same front.
+    let again = run_to_end(b.path(), &db_b, &config_b);
+    assert_eq!(again["evaluations_computed"], 0);
+    assert_eq!(again["resumed"], true);
+    assert_eq!(front(a.path()), front(b.path()));
+    let rows = query(&db_b, "SELECT COUNT(*) AS n FROM evaluations");
+    assert_eq!(rows[0]["n"], 2400);
 }
 
 #[test]

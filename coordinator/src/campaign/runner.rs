@@ -12,7 +12,8 @@
 //! config against the same store again resumes an unfinished campaign: the engine is
 //! rebuilt from the newest stored state, the evaluations already stored for the generation
 //! in progress are told from the store instead of being recomputed, and the run carries
-//! on. Because the engine's random streams depend only on (seed, generation), a resumed
+//! on; a campaign that already completed is not run again, its summary is read back.
+//! Because the engine's random streams depend only on (seed, generation), a resumed
 //! run ends with exactly the front an uninterrupted one would have, and the store holds
 //! exactly one evaluation per job key.
 
@@ -265,18 +266,13 @@ async fn find_or_create(
     for c in store.list_campaigns().await? {
         if c.name == config.name && c.config_toml == config_toml && c.sim_version == sim_version {
             match c.status {
-                CampaignStatus::Pending | CampaignStatus::Running | CampaignStatus::Paused => {
+                // A completed campaign "resumes" to its stored end: nothing is recomputed
+                // and the summary is rebuilt from the store.
+                CampaignStatus::Pending
+                | CampaignStatus::Running
+                | CampaignStatus::Paused
+                | CampaignStatus::Completed => {
                     return Ok((c.id, true));
-                }
-                CampaignStatus::Completed => {
-                    return Err(Error::invalid(
-                        "campaign",
-                        format!(
-                            "{:?} with this exact config already completed in this store as campaign {}; \
-                             change its name or seed to run it again, or query its results",
-                            c.name, c.id
-                        ),
-                    ));
                 }
                 CampaignStatus::Failed | CampaignStatus::Cancelled => {}
             }

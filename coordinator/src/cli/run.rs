@@ -112,10 +112,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         println!(
             "campaign {} {}: {} evaluations ({} computed now), front of {} designs, hypervolume {:.6}",
             summary.campaign,
-            if summary.resumed {
-                "resumed and finished"
-            } else {
-                "finished"
+            match (summary.resumed, summary.evaluations_computed) {
+                (true, 0) => "was already complete in this store (nothing recomputed)",
+                (true, _) => "resumed and finished",
+                _ => "finished",
             },
             summary.evaluations,
             summary.evaluations_computed,
