@@ -101,6 +101,13 @@ pub enum Error {
         /// Why it was refused.
         reason: String,
     },
+    /// The request is well-formed but the system is not in a state to serve it (e.g. a
+    /// worker whose simulator version cannot run the campaign).
+    #[error("{reason}")]
+    Precondition {
+        /// Why, with what would make it work.
+        reason: String,
+    },
     /// A row the caller named does not exist.
     #[error("{what} not found")]
     NotFound {
@@ -116,5 +123,36 @@ impl Error {
             field: field.into(),
             reason: reason.into(),
         }
+    }
+}
+
+impl From<Error> for tonic::Status {
+    /// The one place errors become gRPC statuses: the message is the error's sentence.
+    fn from(e: Error) -> Self {
+        use tonic::Code;
+        let code = match &e {
+            Error::Invalid { .. }
+            | Error::Wing(_)
+            | Error::WrongGeneration { .. }
+            | Error::UnknownKey { .. } => Code::InvalidArgument,
+            Error::DuplicateResult { .. } => Code::AlreadyExists,
+            Error::RunFinished | Error::Precondition { .. } | Error::SchemaTooNew { .. } => {
+                Code::FailedPrecondition
+            }
+            Error::NotFound { .. } => Code::NotFound,
+            Error::ReadOnlyQuery { .. } => Code::PermissionDenied,
+            Error::StoreFull { .. } => Code::ResourceExhausted,
+            Error::StoreReadOnly { .. } | Error::StoreOpen { .. } => Code::Unavailable,
+            Error::Database { cause, .. } => match cause {
+                // A statement the database itself refused (a user's query): their error.
+                sqlx::Error::Database(_) => Code::InvalidArgument,
+                sqlx::Error::PoolTimedOut | sqlx::Error::Io(_) | sqlx::Error::PoolClosed => {
+                    Code::Unavailable
+                }
+                _ => Code::Internal,
+            },
+            Error::Migrate(_) => Code::Internal,
+        };
+        tonic::Status::new(code, e.to_string())
     }
 }

@@ -75,10 +75,15 @@ impl WingObjective {
 
     /// The objective's value in a simulation result.
     pub fn value(self, r: &wing::sim::SimResult) -> f64 {
+        self.of(&super::evaluate::WingFigures::from(r))
+    }
+
+    /// Its value from a simulation's figures (in-process or reported by a worker).
+    pub fn of(self, f: &super::evaluate::WingFigures) -> f64 {
         match self {
-            WingObjective::Lift => r.mean_lift_n,
-            WingObjective::Power => r.mean_power_w,
-            WingObjective::PeakTorque => r.peak_torque_nm,
+            WingObjective::Lift => f.mean_lift_n,
+            WingObjective::Power => f.mean_power_w,
+            WingObjective::PeakTorque => f.peak_torque_nm,
         }
     }
 

@@ -9,6 +9,7 @@
 
 use std::time::Instant;
 
+use flapfarm_proto::v1;
 use serde_json::{Value, json};
 use wing::morphospace::Morphospace;
 use wing::sim::{self, EngineKind, SimOptions};
@@ -156,7 +157,8 @@ impl Evaluator {
         })
     }
 
-    /// Evaluate one genotype. Never panics on a bad design: failures are outcomes.
+    /// Evaluate one genotype in this process. Never panics on a bad design: failures
+    /// are outcomes.
     pub fn evaluate(&self, genes: &[f64]) -> Evaluation {
         let start = Instant::now();
         let mut e = match self {
@@ -165,7 +167,7 @@ impl Evaluator {
                 morphospace,
                 engine,
                 sim,
-                objectives,
+                ..
             } => match morphospace
                 .express(genes)
                 .and_then(|wing| sim::simulate(*engine, &wing, sim))
@@ -173,29 +175,210 @@ impl Evaluator {
                 Err(err) => Evaluation::plain(Outcome::Failed {
                     reason: err.to_string(),
                 }),
-                Ok(r) => Evaluation {
-                    outcome: Outcome::Evaluated {
-                        objectives: objectives.iter().map(|o| o.value(&r)).collect(),
-                        violations: Vec::new(),
-                    },
-                    lift_mean_n: Some(r.mean_lift_n),
-                    lift_cycle_sd_n: Some(r.lift_cycle_sd_n),
-                    power_mean_w: Some(r.mean_power_w),
-                    peak_torque_nm: Some(r.peak_torque_nm),
-                    peak_twist_rad: Some(r.peak_twist_rad),
-                    diagnostics: serde_json::to_value(&r.diagnostics).ok().map(|d| {
-                        json!({ "engine": r.engine.name(), "cycle_lift_n": r.cycle_lift_n, "diagnostics": d })
-                    }),
-                    wall_time_ms: 0.0,
-                },
+                Ok(r) => self.from_figures(&WingFigures::from(&r)),
             },
         };
         e.wall_time_ms = start.elapsed().as_secs_f64() * 1e3;
         e
     }
+
+    /// The evaluation of a wing campaign's design from its simulated figures.
+    pub fn from_figures(&self, f: &WingFigures) -> Evaluation {
+        let Evaluator::Wing {
+            objectives, engine, ..
+        } = self
+        else {
+            return Evaluation::plain(Outcome::Failed {
+                reason: "wing figures reported for a test-problem campaign".into(),
+            });
+        };
+        let values: Vec<f64> = objectives.iter().map(|o| o.of(f)).collect();
+        if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
+            return Evaluation::plain(Outcome::Failed {
+                reason: format!("the simulation produced a non-finite objective ({bad})"),
+            });
+        }
+        Evaluation {
+            outcome: Outcome::Evaluated {
+                objectives: values,
+                violations: Vec::new(),
+            },
+            lift_mean_n: Some(f.mean_lift_n),
+            lift_cycle_sd_n: Some(f.lift_cycle_sd_n),
+            power_mean_w: Some(f.mean_power_w),
+            peak_torque_nm: Some(f.peak_torque_nm),
+            peak_twist_rad: Some(f.peak_twist_rad),
+            diagnostics: Some(json!({
+                "engine": engine.name(),
+                "cycle_lift_n": f.cycle_lift_n,
+                "diagnostics": f.diagnostics.clone().unwrap_or(Value::Null),
+            })),
+            wall_time_ms: 0.0,
+        }
+    }
+
+    /// What a worker must compute for a genotype, or why it cannot be evaluated at all
+    /// (the wing cannot be expressed: a failed evaluation without simulating).
+    pub fn task(&self, genes: &[f64]) -> std::result::Result<v1::job::Task, String> {
+        match self {
+            Evaluator::Test(p) => Ok(v1::job::Task::TestProblem(v1::TestProblemTask {
+                problem: p.name().to_string(),
+                x: genes.to_vec(),
+            })),
+            Evaluator::Wing {
+                morphospace,
+                engine,
+                sim,
+                ..
+            } => {
+                let wing = morphospace.express(genes).map_err(|e| e.to_string())?;
+                let options_json = serde_json::to_string(sim)
+                    .map_err(|e| format!("simulation options cannot be serialised: {e}"))?;
+                Ok(v1::job::Task::Wing(v1::WingTask {
+                    wing: Some(v1::Wing::from(&wing)),
+                    settings: Some(v1::SimSettings {
+                        engine: engine.name().to_string(),
+                        options_json,
+                    }),
+                }))
+            }
+        }
+    }
+
+    /// The evaluation a worker reported, checked against this campaign: the objective
+    /// count of a test problem, finiteness of every figure. `Err` names what is wrong
+    /// with the report itself (it is then refused, not stored).
+    pub fn from_result(&self, r: &v1::JobResult) -> std::result::Result<Evaluation, String> {
+        let mut e = match (&r.outcome, self) {
+            (None, _) => return Err("the result has no outcome".into()),
+            (Some(v1::job_result::Outcome::Failure(reason)), _) => {
+                Evaluation::plain(Outcome::Failed {
+                    reason: if reason.is_empty() {
+                        "the worker reported a failure without a reason".into()
+                    } else {
+                        reason.clone()
+                    },
+                })
+            }
+            (Some(v1::job_result::Outcome::Objectives(o)), Evaluator::Test(p)) => {
+                let n = p.spec().objectives.len();
+                if o.values.len() != n {
+                    return Err(format!(
+                        "{} objective values reported, the problem has {n}",
+                        o.values.len()
+                    ));
+                }
+                if o.values.iter().any(|v| !v.is_finite()) {
+                    Evaluation::plain(Outcome::Failed {
+                        reason: "non-finite objective value".into(),
+                    })
+                } else {
+                    Evaluation::plain(Outcome::Evaluated {
+                        objectives: o.values.clone(),
+                        violations: Vec::new(),
+                    })
+                }
+            }
+            (Some(v1::job_result::Outcome::Wing(w)), Evaluator::Wing { .. }) => {
+                let diagnostics = if w.diagnostics_json.is_empty() {
+                    None
+                } else {
+                    Some(
+                        serde_json::from_str(&w.diagnostics_json)
+                            .map_err(|e| format!("diagnostics_json is not JSON: {e}"))?,
+                    )
+                };
+                let f = WingFigures {
+                    mean_lift_n: w.mean_lift_n,
+                    lift_cycle_sd_n: w.lift_cycle_sd_n,
+                    mean_power_w: w.mean_power_w,
+                    peak_torque_nm: w.peak_torque_nm,
+                    peak_twist_rad: w.peak_twist_rad,
+                    cycle_lift_n: w.cycle_lift_n.clone(),
+                    diagnostics,
+                };
+                if !f.is_finite() {
+                    Evaluation::plain(Outcome::Failed {
+                        reason: "the simulation produced non-finite figures".into(),
+                    })
+                } else {
+                    self.from_figures(&f)
+                }
+            }
+            (Some(v1::job_result::Outcome::Objectives(_)), Evaluator::Wing { .. }) => {
+                return Err(
+                    "objectives reported for a wing campaign (expected wing figures)".into(),
+                );
+            }
+            (Some(v1::job_result::Outcome::Wing(_)), Evaluator::Test(_)) => {
+                return Err("wing figures reported for a test-problem campaign".into());
+            }
+        };
+        if !(r.wall_time_ms.is_finite() && r.wall_time_ms >= 0.0) {
+            return Err(format!("wall_time_ms {} is not a duration", r.wall_time_ms));
+        }
+        e.wall_time_ms = r.wall_time_ms;
+        Ok(e)
+    }
+}
+
+/// The figures of one wing simulation, whether it ran here ([`sim::SimResult`]) or on a
+/// worker (the wire's `WingOutcome`): what objectives and the store are made of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WingFigures {
+    /// Mean lift over the measured cycles, N.
+    pub mean_lift_n: f64,
+    /// Cycle-to-cycle sd of lift, N.
+    pub lift_cycle_sd_n: f64,
+    /// Mean drive power, W.
+    pub mean_power_w: f64,
+    /// Peak absolute drive torque, N·m.
+    pub peak_torque_nm: f64,
+    /// Peak absolute twist, rad.
+    pub peak_twist_rad: f64,
+    /// Mean lift of each measured cycle, N.
+    pub cycle_lift_n: Vec<f64>,
+    /// The engine's diagnostics.
+    pub diagnostics: Option<Value>,
+}
+
+impl WingFigures {
+    fn is_finite(&self) -> bool {
+        [
+            self.mean_lift_n,
+            self.lift_cycle_sd_n,
+            self.mean_power_w,
+            self.peak_torque_nm,
+            self.peak_twist_rad,
+        ]
+        .iter()
+        .chain(&self.cycle_lift_n)
+        .all(|v| v.is_finite())
+    }
+}
+
+impl From<&sim::SimResult> for WingFigures {
+    fn from(r: &sim::SimResult) -> Self {
+        WingFigures {
+            mean_lift_n: r.mean_lift_n,
+            lift_cycle_sd_n: r.lift_cycle_sd_n,
+            mean_power_w: r.mean_power_w,
+            peak_torque_nm: r.peak_torque_nm,
+            peak_twist_rad: r.peak_twist_rad,
+            cycle_lift_n: r.cycle_lift_n.clone(),
+            diagnostics: serde_json::to_value(&r.diagnostics).ok(),
+        }
+    }
 }
 
 impl Evaluation {
+    /// A failed evaluation with its reason and no figures.
+    pub fn failed(reason: impl Into<String>) -> Self {
+        Evaluation::plain(Outcome::Failed {
+            reason: reason.into(),
+        })
+    }
+
     fn plain(outcome: Outcome) -> Self {
         Evaluation {
             outcome,

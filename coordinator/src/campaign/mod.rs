@@ -9,12 +9,15 @@
 //! | --- | --- |
 //! | [`config`] | the TOML config users write (`docs/campaign.md`), parsed strictly and validated |
 //! | [`evaluate`] | genotype → outcome: express and simulate a wing, or call a test problem |
+//! | [`driver`] | one campaign's generation loop over the store: individuals, resume, cache, fronts |
 //! | [`runner`] | the in-process run loop over the store, resumable after a crash |
 
 pub mod config;
+pub mod driver;
 pub mod evaluate;
 pub mod runner;
 
 pub use config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};
+pub use driver::{Driver, Pending, Progress, RunSummary};
 pub use evaluate::{Evaluation, Evaluator};
-pub use runner::{RunOptions, RunSummary, run_campaign};
+pub use runner::{RunOptions, run_campaign};

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod coordinator;
 pub mod gap;
 pub mod optimize;
 pub mod query;
@@ -26,8 +27,11 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Run (or resume) a campaign to the end on this machine, results in the store.
+    /// Run (or resume) a campaign to the end on this machine: a coordinator and local
+    /// worker processes over loopback gRPC, results in the store.
     Run(run::Args),
+    /// Serve a lone coordinator (worker, campaign and query services) for a cluster.
+    Coordinator(coordinator::Args),
     /// Simulate one wing (JSON) or many (JSONL, one result line each).
     Sim(sim::Args),
     /// Wing utilities: express a genotype, write a build sheet.
@@ -45,6 +49,7 @@ pub enum Command {
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(a) => run::run(a),
+        Command::Coordinator(a) => coordinator::run(a),
         Command::Sim(a) => sim::run(a),
         Command::Wing(c) => wing::run(c),
         Command::Gap(a) => gap::run(a),

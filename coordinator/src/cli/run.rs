@@ -1,20 +1,28 @@
 //! `flapfarm run CAMPAIGN.toml [--workers N] [--db URL] [--out DIR] [--json]`: the main
-//! job on one machine. Runs (or resumes) a campaign to the end with every result in the
-//! store (default: the embedded SQLite file `flapfarm.db`), shows a progress bar, and
-//! writes the final front to `DIR/front.csv` and `DIR/front.json`.
+//! job on one machine. Starts a coordinator on the store (default: the embedded SQLite
+//! file `flapfarm.db`) serving gRPC on a loopback port, and `N` local worker processes
+//! (default: one per core) that dial it, exactly as a cluster would; runs (or resumes)
+//! the campaign to the end with a progress bar (generation, evaluations/s,
+//! hypervolume, best lift), and writes the final front to `DIR/front.csv` and
+//! `DIR/front.json`.
 //!
-//! Evaluations run on `N` threads of this process (default: one per core). Killing the
-//! command loses at most the chunk in flight: running it again resumes from the store.
+//! Killing the command loses nothing acknowledged: running it again resumes the
+//! campaign from the store. `--in-process` evaluates on threads of this process
+//! instead, without gRPC (the baseline the farm's overhead is measured against); both
+//! give the same front bit for bit.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use std::process::ExitCode;
+use std::process::{ExitCode, Stdio};
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
+use super::coordinator::FarmArgs;
 use crate::campaign::runner::{Progress, RunOptions, RunSummary, run_campaign};
+use crate::farm::server::serve;
+use crate::farm::{Event, Farm};
 use crate::store::Store;
 
 /// Arguments of `flapfarm run`.
@@ -22,7 +30,7 @@ use crate::store::Store;
 pub struct Args {
     /// The campaign config (TOML, see docs/campaign.md), e.g. examples/paper.toml.
     pub config: PathBuf,
-    /// Evaluation threads. Default: one per core.
+    /// Local worker processes (or threads with --in-process). Default: one per core.
     #[arg(long)]
     pub workers: Option<usize>,
     /// The store: a SQLite path or sqlite:// URL, or postgres://... .
@@ -34,6 +42,12 @@ pub struct Args {
     /// Print the summary as one JSON object instead of text; no progress bar.
     #[arg(long)]
     pub json: bool,
+    /// Evaluate on threads of this process, without the coordinator and workers.
+    #[arg(long)]
+    pub in_process: bool,
+    /// Leasing and message-size settings of the coordinator.
+    #[command(flatten)]
+    pub farm: FarmArgs,
 }
 
 /// Run `flapfarm run`.
@@ -41,7 +55,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read the campaign config {}", args.config.display()))?;
     let config = crate::campaign::CampaignConfig::from_toml(&text)?;
-    let threads = match args.workers {
+    let workers = match args.workers {
         Some(0) => anyhow::bail!("--workers must be at least 1"),
         Some(n) => n,
         None => RunOptions::default().threads,
@@ -69,25 +83,29 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         b
     };
     let lift_in_n = matches!(config.problem, crate::campaign::ProblemConfig::Wing(_));
+    let show = |p: &Progress| {
+        bar.set_position(p.generation + 1);
+        let best = match p.best_first_objective {
+            Some(v) if lift_in_n => format!(" best lift {:.1} mN", v * 1e3),
+            Some(v) => format!(" best f1 {v:.4}"),
+            None => String::new(),
+        };
+        bar.set_message(format!(
+            "{:.0} eval/s  HV {:.5}{best}",
+            p.evaluations_per_s, p.hypervolume
+        ));
+    };
     let summary = rt.block_on(async {
         let store = Store::open(&args.db).await?;
-        let opts = RunOptions {
-            threads,
-            ..RunOptions::default()
-        };
-        let result = run_campaign(&store, &text, &opts, |p: &Progress| {
-            bar.set_position(p.generation + 1);
-            let best = match p.best_first_objective {
-                Some(v) if lift_in_n => format!(" best lift {:.1} mN", v * 1e3),
-                Some(v) => format!(" best f1 {v:.4}"),
-                None => String::new(),
+        let result = if args.in_process {
+            let opts = RunOptions {
+                threads: workers,
+                ..RunOptions::default()
             };
-            bar.set_message(format!(
-                "{:.0} eval/s  HV {:.5}{best}",
-                p.evaluations_per_s, p.hypervolume
-            ));
-        })
-        .await;
+            run_campaign(&store, &text, &opts, show).await
+        } else {
+            run_farm(&store, &args, &text, workers, &bar, show).await
+        };
         store.close().await;
         result
     });
@@ -129,6 +147,122 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The farm on loopback: a coordinator in this process, `workers` worker processes.
+async fn run_farm(
+    store: &Store,
+    args: &Args,
+    text: &str,
+    workers: usize,
+    bar: &ProgressBar,
+    show: impl Fn(&Progress),
+) -> crate::Result<RunSummary> {
+    let farm = Farm::start(store.clone(), args.farm.farm_config(false)).await?;
+    let query_store = Store::open_read_only(&args.db).await?;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .map_err(|e| crate::Error::Precondition {
+            reason: format!("cannot listen on a loopback port: {e}"),
+        })?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| crate::Error::Precondition {
+            reason: format!("cannot read the bound address: {e}"),
+        })?;
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(serve(
+        farm.clone(),
+        query_store,
+        listener,
+        args.farm.server_config(),
+        async move {
+            let _ = stop_rx.await;
+        },
+    ));
+    let (id, _) = farm.submit_or_resume(text).await?;
+    let subscription = farm.subscribe(id);
+
+    let exe = std::env::current_exe().map_err(|e| crate::Error::Precondition {
+        reason: format!("cannot find the flapfarm executable to start workers: {e}"),
+    })?;
+    let url = format!("http://{addr}");
+    let mut children = Vec::with_capacity(workers);
+    for i in 0..workers {
+        let child = tokio::process::Command::new(&exe)
+            .args(["worker", "--coordinator", &url, "--capacity", "1"])
+            .args(["--name", &format!("local-{}-{i}", std::process::id())])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .kill_on_drop(true)
+            .spawn()
+            .map_err(|e| crate::Error::Precondition {
+                reason: format!("cannot start worker process {}: {e}", exe.display()),
+            })?;
+        children.push(child);
+    }
+    let progress = async {
+        if let Some((latest, mut events)) = subscription {
+            if let Some(p) = latest {
+                show(&p);
+            }
+            while let Ok(ev) = events.recv().await {
+                match ev {
+                    Event::Progress(p) => show(&p),
+                    Event::Finished(..) => break,
+                }
+            }
+        }
+        std::future::pending::<()>().await;
+    };
+    let watch_workers = async {
+        // The campaign cannot finish if every worker died: say so instead of hanging.
+        let mut exits = Vec::new();
+        for c in &mut children {
+            exits.push(c.wait().await);
+        }
+        exits
+    };
+    let result = tokio::select! {
+        r = farm.wait(id) => r,
+        _ = progress => unreachable!("the progress loop never returns"),
+        exits = watch_workers => {
+            let codes: Vec<String> = exits
+                .into_iter()
+                .map(|e| e.map_or_else(|e| e.to_string(), |s| s.to_string()))
+                .collect();
+            Err(crate::Error::Precondition {
+                reason: format!(
+                    "every worker process exited before the campaign finished ({}); see their messages above",
+                    codes.join(", ")
+                ),
+            })
+        }
+    };
+    bar.set_message("stopping workers");
+    farm.shutdown();
+    for c in &mut children {
+        // SIGTERM: the worker finishes what it runs, reports, drains.
+        if let Some(pid) = c
+            .id()
+            .and_then(|p| i32::try_from(p).ok())
+            .and_then(rustix::process::Pid::from_raw)
+        {
+            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        }
+    }
+    for c in &mut children {
+        if tokio::time::timeout(std::time::Duration::from_secs(5), c.wait())
+            .await
+            .is_err()
+        {
+            let _ = c.kill().await;
+        }
+    }
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    result
 }
 
 fn sanitise(name: &str) -> String {

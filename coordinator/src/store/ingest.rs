@@ -275,6 +275,57 @@ impl Store {
     }
 }
 
+impl Store {
+    /// The evaluation cache for a whole generation at once: for each of `hashes`, an
+    /// `ok` evaluation of an individual with that `genotype_hash` by this simulator
+    /// version, from any campaign (the earliest stored). Hashes without one are absent.
+    pub async fn cached_evaluations(
+        &self,
+        sim_version: &str,
+        hashes: &[String],
+    ) -> Result<std::collections::HashMap<String, StoredEvaluation>> {
+        let mut out = std::collections::HashMap::new();
+        for chunk in hashes.chunks(500) {
+            if chunk.is_empty() {
+                continue;
+            }
+            let mut placeholders = String::new();
+            for i in 0..chunk.len() {
+                if i > 0 {
+                    placeholders.push(',');
+                }
+                placeholders.push_str(&format!("${}", i + 2));
+            }
+            let sql = format!(
+                "{}, i.genotype_hash AS cache_key FROM individuals i JOIN evaluations e \
+                 ON e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx \
+                 WHERE e.sim_version = $1 AND e.status = 'ok' AND i.genotype_hash IN ({placeholders}) \
+                 ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
+                self.evaluation_select("e.")
+            );
+            with_pool!(self, pool => {
+                let mut q = sqlx::query(AssertSqlSafe(sql)).bind(sim_version);
+                for h in chunk {
+                    q = q.bind(h);
+                }
+                let rows = q
+                    .fetch_all(pool)
+                    .await
+                    .map_err(|e| db_err("looking up the evaluation cache", e))?;
+                for r in &rows {
+                    let key: String = r
+                        .try_get("cache_key")
+                        .map_err(|e| db_err("decoding a cache hit", e))?;
+                    if !out.contains_key(&key) {
+                        out.insert(key, evaluation_from_row(r)?);
+                    }
+                }
+            });
+        }
+        Ok(out)
+    }
+}
+
 fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>
 where
     R: Row,

@@ -41,10 +41,12 @@ use crate::error::{Error, Result};
 
 mod bench;
 mod campaigns;
+mod farm;
 mod ingest;
 pub mod readonly;
 pub mod types;
 
+pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
 pub use readonly::{Cell, QueryResult};
 pub use types::*;
 

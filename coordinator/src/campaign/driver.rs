@@ -1,0 +1,639 @@
+//! One campaign's generation loop over the store, whatever evaluates the designs.
+//!
+//! The [`Driver`] owns a campaign's NSGA-II engine and does everything of a generation
+//! except the evaluations themselves: it asks the engine for the generation's
+//! genotypes, records them as individuals (with their expressed wing), tells the engine
+//! what the store already holds for them (a resume) or what the evaluation cache knows,
+//! and hands back the designs left to evaluate. Whoever evaluates them — threads of this
+//! process ([`super::runner`]) or the farm's workers ([`crate::farm`]) — stores each
+//! result first and then [`Driver::tell`]s it; when every design is told,
+//! [`Driver::end_generation`] stores the engine state (enough to resume), the front and
+//! its hypervolume in one transaction.
+//!
+//! # Identity and resuming
+//!
+//! A campaign is identified by its name, its exact config text and its simulator
+//! version ([`Driver::open`]). The engine is rebuilt from the newest stored state and
+//! the generation in progress is completed from the evaluations already stored, so a
+//! resumed campaign ends with exactly the front an uninterrupted one would have (the
+//! engine's random streams depend only on (seed, generation)), and the store holds
+//! exactly one evaluation per job key.
+//!
+//! # The evaluation cache
+//!
+//! An individual's `genotype_hash` hashes its genes *and* the problem they are
+//! expressed in (the morphospace, or the test problem), so two individuals with equal
+//! hashes under the same simulator version are the same design simulated the same way.
+//! Before a generation is dispatched, every design is looked up (one query for the whole
+//! generation); a hit is stored as this job's evaluation, copied from the earlier one
+//! (its diagnostics say where from), and never simulated again. NSGA-II makes such
+//! clones all the time: offspring that neither crossover nor mutation changed.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde_json::{Value, json};
+
+use super::config::{CampaignConfig, ProblemConfig};
+use super::evaluate::{Evaluation, Evaluator};
+use crate::nsga::indicators::hypervolume;
+use crate::nsga::{Engine, EngineState, Individual, Key, Outcome, Sense};
+use crate::store::{
+    CampaignId, CampaignRow, CampaignStatus, EvalStatus, EvaluationRow, FrontMember,
+    GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, WorkerId,
+};
+use crate::{Error, Result};
+
+/// Progress after one generation, for a progress bar or a watch stream.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Progress {
+    /// The campaign.
+    pub campaign: CampaignId,
+    /// The generation just completed.
+    pub generation: u64,
+    /// Generations in the run (the initial population is generation 0).
+    pub generations_total: u64,
+    /// Evaluations in the campaign so far (cached and resumed ones included).
+    pub evaluations: u64,
+    /// Evaluations computed in this process's lifetime of the campaign.
+    pub evaluations_computed: u64,
+    /// Evaluations per second over the last generation (computed ones).
+    pub evaluations_per_s: f64,
+    /// Hypervolume of the front.
+    pub hypervolume: f64,
+    /// Best objective 0 on the front (the mean lift, N, for wing campaigns).
+    pub best_first_objective: Option<f64>,
+}
+
+/// A member of the final front, with its key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrontEntry {
+    /// Generation and index of the individual.
+    pub member: FrontMember,
+    /// The individual.
+    pub individual: Individual,
+}
+
+/// The end of a run.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// The campaign's id in the store.
+    pub campaign: CampaignId,
+    /// True if this run resumed a stored campaign.
+    pub resumed: bool,
+    /// Objective names in order.
+    pub objective_names: Vec<String>,
+    /// The final non-dominated front.
+    pub front: Vec<FrontEntry>,
+    /// Its hypervolume.
+    pub hypervolume: f64,
+    /// Evaluations in the campaign (the initial population counted).
+    pub evaluations: u64,
+    /// Evaluations computed by this process.
+    pub evaluations_computed: u64,
+}
+
+/// A design left to evaluate in the generation in progress.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pending {
+    /// Its key.
+    pub key: Key,
+    /// Its genes.
+    pub genes: Vec<f64>,
+}
+
+struct Open {
+    generation: u32,
+    started: Instant,
+    computed_before: u64,
+    remaining: usize,
+}
+
+/// A campaign's generation loop; see the module docs.
+pub struct Driver {
+    store: Store,
+    campaign: CampaignId,
+    resumed: bool,
+    config: CampaignConfig,
+    evaluator: Arc<Evaluator>,
+    senses: Vec<Sense>,
+    reference: Vec<f64>,
+    sim_version: String,
+    problem_hash: u64,
+    engine: Engine,
+    keys: HashMap<Vec<u64>, FrontMember>,
+    computed: u64,
+    hypervolume: f64,
+    open: Option<Open>,
+}
+
+impl Driver {
+    /// Find the campaign with this name, config text and simulator version in the store
+    /// (resuming it; a completed one resumes to its end) or create it.
+    pub async fn open(store: &Store, config_toml: &str) -> Result<Driver> {
+        let config = CampaignConfig::from_toml(config_toml)?;
+        let evaluator = Evaluator::new(&config)?;
+        let sim_version = evaluator.sim_version();
+        for c in store.list_campaigns().await? {
+            if c.name == config.name
+                && c.config_toml == config_toml
+                && c.sim_version == sim_version
+                && !matches!(c.status, CampaignStatus::Failed | CampaignStatus::Cancelled)
+            {
+                return Driver::resume(store, &c).await;
+            }
+        }
+        let id = Driver::create(store, config_toml).await?;
+        let row = store.get_campaign(id).await?;
+        let mut d = Driver::resume(store, &row).await?;
+        d.resumed = false;
+        Ok(d)
+    }
+
+    /// Validate a config and store it as a new campaign (status pending); its id.
+    pub async fn create(store: &Store, config_toml: &str) -> Result<CampaignId> {
+        let config = CampaignConfig::from_toml(config_toml)?;
+        let evaluator = Evaluator::new(&config)?;
+        let config_json = serde_json::to_value(&config)
+            .map_err(|e| Error::invalid("campaign config", format!("cannot be serialised: {e}")))?;
+        store
+            .create_campaign(&NewCampaign {
+                name: config.name.clone(),
+                config_toml: config_toml.to_string(),
+                config_json,
+                seed: config.seed,
+                sim_version: evaluator.sim_version(),
+            })
+            .await
+    }
+
+    /// Pick up a stored campaign where its newest stored state left it.
+    pub async fn resume(store: &Store, row: &CampaignRow) -> Result<Driver> {
+        let config = CampaignConfig::from_toml(&row.config_toml)?;
+        let evaluator = Evaluator::new(&config)?;
+        let sim_version = evaluator.sim_version();
+        if sim_version != row.sim_version {
+            return Err(Error::Precondition {
+                reason: format!(
+                    "campaign {} was run with simulator {}, this coordinator has {}; \
+                     resume it with that flapfarm version",
+                    row.id, row.sim_version, sim_version
+                ),
+            });
+        }
+        let spec = evaluator.spec();
+        let engine = match store.latest_engine_state(row.id).await? {
+            Some((_, state)) => {
+                let state: EngineState = serde_json::from_value(state).map_err(|e| {
+                    Error::invalid("stored engine state", format!("cannot be read back: {e}"))
+                })?;
+                Engine::from_state(state)?
+            }
+            None => Engine::new(spec.clone(), config.nsga.clone(), config.seed)?,
+        };
+        let reference = reference_point(&config, &evaluator);
+        let mut keys: HashMap<Vec<u64>, FrontMember> = HashMap::new();
+        for g in 0..engine.generation() {
+            let generation = to_u32(g)?;
+            for ind in store.individuals_for_generation(row.id, generation).await? {
+                if let Some(genes) = genes_of(&ind.genotype) {
+                    keys.entry(bits(&genes)).or_insert(FrontMember {
+                        generation,
+                        index: ind.index,
+                    });
+                }
+            }
+        }
+        let mut d = Driver {
+            store: store.clone(),
+            campaign: row.id,
+            resumed: true,
+            problem_hash: problem_hash(&config),
+            senses: spec.objectives.clone(),
+            reference,
+            sim_version,
+            config,
+            evaluator: Arc::new(evaluator),
+            engine,
+            keys,
+            computed: 0,
+            hypervolume: 0.0,
+            open: None,
+        };
+        d.hypervolume = d.front_hypervolume()?;
+        Ok(d)
+    }
+
+    /// The campaign's id.
+    pub fn campaign(&self) -> CampaignId {
+        self.campaign
+    }
+
+    /// The campaign's config.
+    pub fn config(&self) -> &CampaignConfig {
+        &self.config
+    }
+
+    /// The campaign's evaluator (shared with whoever evaluates).
+    pub fn evaluator(&self) -> &Arc<Evaluator> {
+        &self.evaluator
+    }
+
+    /// The simulator version every evaluation of this campaign carries.
+    pub fn sim_version(&self) -> &str {
+        &self.sim_version
+    }
+
+    /// Has every generation completed?
+    pub fn is_finished(&self) -> bool {
+        self.engine.is_finished()
+    }
+
+    /// Generations completed so far.
+    pub fn generations_done(&self) -> u64 {
+        self.engine.generation()
+    }
+
+    /// Hypervolume of the current front.
+    pub fn hypervolume(&self) -> f64 {
+        self.hypervolume
+    }
+
+    /// Start the next generation: record its individuals, tell what the store and the
+    /// cache already know, and return the designs left to evaluate (possibly none).
+    /// `None` when the campaign is finished.
+    pub async fn begin_generation(&mut self) -> Result<Option<Vec<Pending>>> {
+        if self.open.is_some() {
+            return Err(Error::invalid(
+                "generation",
+                "the previous generation is still open",
+            ));
+        }
+        let Some(batch) = self.engine.ask() else {
+            return Ok(None);
+        };
+        let generation = to_u32(batch.generation)?;
+        let rows: Vec<IndividualRow> = batch
+            .designs
+            .iter()
+            .map(|(key, genes)| self.individual_row(key.index, genes))
+            .collect();
+        self.store
+            .insert_generation_individuals(self.campaign, generation, &rows)
+            .await?;
+        for (key, genes) in &batch.designs {
+            self.keys.entry(bits(genes)).or_insert(FrontMember {
+                generation,
+                index: key.index,
+            });
+        }
+
+        // Results already stored (a resume mid-generation) are told, not recomputed.
+        let mut done = vec![false; batch.designs.len()];
+        for stored in self
+            .store
+            .evaluations_for_generation(self.campaign, generation)
+            .await?
+        {
+            let idx = stored.row.key.index as usize;
+            if idx < done.len() && !done[idx] {
+                done[idx] = true;
+                self.engine.tell(
+                    Key::new(batch.generation, stored.row.key.index),
+                    stored_outcome(&stored.row),
+                )?;
+            }
+        }
+
+        // The cache: designs evaluated before (in any campaign) under this simulator.
+        let wanted: Vec<String> = rows
+            .iter()
+            .filter(|r| !done[r.index as usize])
+            .map(|r| r.genotype_hash.clone())
+            .collect();
+        let hits = self
+            .store
+            .cached_evaluations(&self.sim_version, &wanted)
+            .await?;
+        let mut copies = Vec::new();
+        for r in &rows {
+            let i = r.index as usize;
+            if done[i] {
+                continue;
+            }
+            if let Some(hit) = hits.get(&r.genotype_hash) {
+                let mut row = hit.row.clone();
+                let from = hit.row.key;
+                row.key = JobKey {
+                    campaign: self.campaign,
+                    generation,
+                    index: r.index,
+                };
+                row.worker = None;
+                row.attempt = 0;
+                row.wall_time_ms = 0.0;
+                row.diagnostics = Some(json!({
+                    "cached_from": {
+                        "campaign_id": from.campaign.0,
+                        "generation": from.generation,
+                        "index": from.index,
+                    }
+                }));
+                copies.push(row);
+                done[i] = true;
+            }
+        }
+        if !copies.is_empty() {
+            self.store.ingest_evaluations(&copies).await?;
+            for row in &copies {
+                self.engine.tell(
+                    Key::new(batch.generation, row.key.index),
+                    stored_outcome(row),
+                )?;
+            }
+        }
+
+        let todo: Vec<Pending> = batch
+            .designs
+            .into_iter()
+            .filter(|(k, _)| !done[k.index as usize])
+            .map(|(key, genes)| Pending { key, genes })
+            .collect();
+        self.open = Some(Open {
+            generation,
+            started: Instant::now(),
+            computed_before: self.computed,
+            remaining: todo.len(),
+        });
+        Ok(Some(todo))
+    }
+
+    /// The store row of an evaluation of the open generation (store it, then
+    /// [`tell`](Self::tell) it).
+    pub fn evaluation_row(
+        &self,
+        key: Key,
+        ev: &Evaluation,
+        worker: Option<WorkerId>,
+        attempt: u32,
+    ) -> Result<EvaluationRow> {
+        evaluation_row(
+            self.campaign,
+            to_u32(key.generation)?,
+            key.index,
+            ev,
+            &self.sim_version,
+            worker,
+            attempt,
+        )
+    }
+
+    /// Tell the engine the (already stored) outcome of a design of the open generation.
+    pub fn tell(&mut self, key: Key, outcome: Outcome) -> Result<()> {
+        let open = self
+            .open
+            .as_mut()
+            .ok_or_else(|| Error::invalid("generation", "no generation is open"))?;
+        self.engine.tell(key, outcome)?;
+        open.remaining = open.remaining.saturating_sub(1);
+        self.computed += 1;
+        Ok(())
+    }
+
+    /// Designs of the open generation not told yet.
+    pub fn remaining(&self) -> usize {
+        self.open.as_ref().map_or(0, |o| o.remaining)
+    }
+
+    /// Close the open generation (every design told): store the engine state, the front
+    /// and its hypervolume in one transaction.
+    pub async fn end_generation(&mut self) -> Result<Progress> {
+        let open = self
+            .open
+            .take()
+            .ok_or_else(|| Error::invalid("generation", "no generation is open"))?;
+        self.hypervolume = self.front_hypervolume()?;
+        let front: Vec<FrontMember> = self
+            .engine
+            .front()
+            .iter()
+            .filter_map(|ind| self.keys.get(&bits(&ind.genes)).copied())
+            .collect();
+        let state = serde_json::to_value(self.engine.state())
+            .map_err(|e| Error::invalid("engine state", format!("cannot be serialised: {e}")))?;
+        self.store
+            .complete_generation(
+                self.campaign,
+                open.generation,
+                &GenerationSummary {
+                    engine_state: state,
+                    hypervolume: Some(self.hypervolume),
+                    igd: None,
+                    front,
+                },
+            )
+            .await?;
+        let secs = open.started.elapsed().as_secs_f64();
+        let n = self.computed - open.computed_before;
+        Ok(Progress {
+            campaign: self.campaign,
+            generation: u64::from(open.generation),
+            generations_total: self.config.nsga.generations,
+            evaluations: self.engine.evaluations(),
+            evaluations_computed: self.computed,
+            evaluations_per_s: if secs > 0.0 { n as f64 / secs } else { 0.0 },
+            hypervolume: self.hypervolume,
+            best_first_objective: self.best_first(),
+        })
+    }
+
+    /// Progress as of the last completed generation (for a watcher that just joined).
+    pub fn progress(&self) -> Progress {
+        Progress {
+            campaign: self.campaign,
+            generation: self.engine.generation().saturating_sub(1),
+            generations_total: self.config.nsga.generations,
+            evaluations: self.engine.evaluations(),
+            evaluations_computed: self.computed,
+            evaluations_per_s: 0.0,
+            hypervolume: self.hypervolume,
+            best_first_objective: self.best_first(),
+        }
+    }
+
+    /// Mark the campaign completed and summarise it.
+    pub async fn finish(self) -> Result<RunSummary> {
+        self.store
+            .set_campaign_status(self.campaign, CampaignStatus::Completed)
+            .await?;
+        let front = self
+            .engine
+            .front()
+            .into_iter()
+            .filter_map(|ind| {
+                self.keys.get(&bits(&ind.genes)).map(|m| FrontEntry {
+                    member: *m,
+                    individual: ind.clone(),
+                })
+            })
+            .collect();
+        Ok(RunSummary {
+            campaign: self.campaign,
+            resumed: self.resumed,
+            objective_names: self.evaluator.objective_names(),
+            front,
+            hypervolume: self.hypervolume,
+            evaluations: self.engine.evaluations(),
+            evaluations_computed: self.computed,
+        })
+    }
+
+    fn individual_row(&self, index: u32, genes: &[f64]) -> IndividualRow {
+        let expressed = self.evaluator.express(genes);
+        IndividualRow {
+            index,
+            genotype: Value::from(genes.to_vec()),
+            genotype_hash: design_hash(self.problem_hash, genes),
+            wing: expressed.as_ref().map(|e| e.wing.clone()),
+            blades: expressed
+                .as_ref()
+                .and_then(|e| u32::try_from(e.blades).ok()),
+            span_m: expressed.as_ref().map(|e| e.span_m),
+            c_ms: expressed.as_ref().map(|e| e.c_ms),
+        }
+    }
+
+    fn front_hypervolume(&self) -> Result<f64> {
+        let pts: Vec<Vec<f64>> = self
+            .engine
+            .front()
+            .iter()
+            .filter_map(|i| i.objectives.as_ref().map(|o| minimised(o, &self.senses)))
+            .collect();
+        if pts.is_empty() || self.reference.is_empty() {
+            return Ok(0.0);
+        }
+        hypervolume(&pts, &minimised(&self.reference, &self.senses))
+    }
+
+    fn best_first(&self) -> Option<f64> {
+        let vals = self
+            .engine
+            .front()
+            .into_iter()
+            .filter_map(|i| i.objectives.as_ref().and_then(|o| o.first().copied()));
+        match self.senses.first() {
+            Some(Sense::Maximize) => vals.reduce(f64::max),
+            _ => vals.reduce(f64::min),
+        }
+    }
+}
+
+fn reference_point(config: &CampaignConfig, evaluator: &Evaluator) -> Vec<f64> {
+    match (&config.problem, evaluator) {
+        (ProblemConfig::Wing(w), _) => w.reference_point(),
+        (ProblemConfig::Test { .. }, Evaluator::Test(p)) => {
+            use crate::nsga::Problem;
+            p.reference_point()
+                .unwrap_or_else(|| vec![1.1; p.spec().objectives.len()])
+        }
+        (ProblemConfig::Test { .. }, _) => Vec::new(),
+    }
+}
+
+fn minimised(v: &[f64], senses: &[Sense]) -> Vec<f64> {
+    v.iter()
+        .zip(senses)
+        .map(|(x, s)| if *s == Sense::Maximize { -x } else { *x })
+        .collect()
+}
+
+/// The store row of one evaluation.
+pub fn evaluation_row(
+    campaign: CampaignId,
+    generation: u32,
+    index: u32,
+    ev: &Evaluation,
+    sim_version: &str,
+    worker: Option<WorkerId>,
+    attempt: u32,
+) -> Result<EvaluationRow> {
+    let (status, error, objectives) = match &ev.outcome {
+        Outcome::Evaluated { objectives, .. } => (EvalStatus::Ok, None, Some(objectives.clone())),
+        Outcome::Failed { reason } => (EvalStatus::Failed, Some(reason.clone()), None),
+    };
+    Ok(EvaluationRow {
+        key: JobKey {
+            campaign,
+            generation,
+            index,
+        },
+        status,
+        error,
+        objectives,
+        lift_mean_n: ev.lift_mean_n,
+        lift_cycle_sd_n: ev.lift_cycle_sd_n,
+        power_mean_w: ev.power_mean_w,
+        peak_torque_nm: ev.peak_torque_nm,
+        peak_twist_rad: ev.peak_twist_rad,
+        diagnostics: ev.diagnostics.clone(),
+        worker,
+        attempt,
+        wall_time_ms: ev.wall_time_ms,
+        sim_version: sim_version.to_string(),
+    })
+}
+
+/// What the engine is told for a stored evaluation.
+pub fn stored_outcome(row: &EvaluationRow) -> Outcome {
+    match (&row.status, &row.objectives) {
+        (EvalStatus::Ok, Some(o)) => Outcome::Evaluated {
+            objectives: o.clone(),
+            violations: Vec::new(),
+        },
+        _ => Outcome::Failed {
+            reason: row.error.clone().unwrap_or_else(|| "failed".into()),
+        },
+    }
+}
+
+fn genes_of(v: &Value) -> Option<Vec<f64>> {
+    v.as_array()?.iter().map(Value::as_f64).collect()
+}
+
+fn bits(genes: &[f64]) -> Vec<u64> {
+    genes.iter().map(|g| g.to_bits()).collect()
+}
+
+fn fnv(mut h: u64, bytes: &[u8]) -> u64 {
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// Hash of what a genotype is expressed in: the problem section of the config (the
+/// morphospace, stroke, engine and objectives of a wing campaign; the test problem's
+/// name), canonicalised through JSON so formatting of the TOML does not matter.
+fn problem_hash(config: &CampaignConfig) -> u64 {
+    let canon = serde_json::to_string(&config.problem).unwrap_or_default();
+    fnv(FNV_OFFSET, canon.as_bytes())
+}
+
+/// The cache key of a design (FNV-1a 64, hex): the problem hash, then the genes' bit
+/// patterns. Equal keys under one simulator version mean the same simulation.
+pub fn design_hash(problem_hash: u64, genes: &[f64]) -> String {
+    let mut h = fnv(FNV_OFFSET, &problem_hash.to_le_bytes());
+    for g in genes {
+        h = fnv(h, &g.to_bits().to_le_bytes());
+    }
+    format!("{h:016x}")
+}
+
+fn to_u32(g: u64) -> Result<u32> {
+    u32::try_from(g).map_err(|_| Error::invalid("generation", format!("{g} exceeds u32")))
+}

@@ -1,0 +1,771 @@
+//! # The farm: campaigns fanned out to simulation workers over gRPC
+//!
+//! The coordinator side of `proto/flapfarm/v1/worker.proto`. Many campaigns run at
+//! once, each as a task driving its [`Driver`] (the same generation loop as the
+//! in-process runner, so the two give the same fronts bit for bit). A generation's
+//! designs become jobs keyed by (campaign, generation, index) in one shared [`Queue`];
+//! workers lease them in batches, report results, heartbeat, drain.
+//!
+//! # Layout
+//! | module | what it is for |
+//! | --- | --- |
+//! | [`queue`] | jobs, leases, attempts, worker sessions: pure state with time passed in |
+//! | [`writer`] | group commit: one writer task stores every reported result before it is acknowledged |
+//! | [`service`] | the tonic handlers of the worker, campaign and query services |
+//! | [`server`] | one gRPC server with the three services, health and reflection, graceful shutdown |
+//!
+//! # Nothing lost, nothing doubled
+//! - A result is acknowledged to its worker only after it is committed to the store; the
+//!   engine is told only committed results. A coordinator killed at any point loses no
+//!   acknowledged result, and on restart ([`FarmConfig::resume`]) every unfinished
+//!   campaign resumes from the store: finished generations are not redone and the
+//!   generation in progress is completed from the evaluations already stored.
+//! - The store's primary key on the job key makes a repeated report a no-op; the queue
+//!   accepts a result only from the worker holding the job's lease with its attempt.
+//! - A worker that stops heartbeating loses its leases, which return to the queue. A
+//!   job whose worker is lost [`QueueConfig::max_attempts`] times is stored as a failed
+//!   evaluation (the engine treats it as infeasible) instead of stalling the campaign.
+//! - A design whose wing cannot even be built is a failed evaluation at once, without a
+//!   worker; identical designs under the same simulator version come from the
+//!   evaluation cache ([`crate::campaign::driver`]).
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use flapfarm_proto::v1;
+use tokio::sync::{Notify, broadcast, mpsc, watch};
+
+use crate::campaign::{Driver, Evaluation, Evaluator, Progress, RunSummary};
+use crate::nsga::{Key, Outcome};
+use crate::store::{
+    CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
+};
+use crate::{Error, Result};
+
+pub mod queue;
+pub mod server;
+pub mod service;
+pub mod writer;
+
+pub use queue::{Queue, QueueConfig, Verdict};
+use writer::Writer;
+
+/// How the farm runs.
+#[derive(Debug, Clone)]
+pub struct FarmConfig {
+    /// Leasing rules.
+    pub queue: QueueConfig,
+    /// Resume every unfinished campaign of the store at start (a lone coordinator);
+    /// `flapfarm run` resumes only its own.
+    pub resume: bool,
+}
+
+impl Default for FarmConfig {
+    fn default() -> Self {
+        FarmConfig {
+            queue: QueueConfig::default(),
+            resume: true,
+        }
+    }
+}
+
+impl FarmConfig {
+    /// How often workers are told to heartbeat: a third of the lease timeout.
+    pub fn heartbeat_interval(&self) -> Duration {
+        (self.queue.lease_timeout / 3).max(Duration::from_millis(10))
+    }
+}
+
+/// Something that happened to a running campaign, for watchers.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A generation completed.
+    Progress(Progress),
+    /// The campaign stopped: completed, failed (with the reason) or cancelled.
+    Finished(CampaignStatus, Option<String>),
+}
+
+/// How a campaign task ended, for [`Farm::wait`].
+type Done = Option<std::result::Result<RunSummary, String>>;
+
+struct Active {
+    evaluator: Arc<Evaluator>,
+    sim_version: String,
+    sink: mpsc::UnboundedSender<(Key, Outcome)>,
+    events: broadcast::Sender<Event>,
+    latest: Option<Progress>,
+    generations_total: u64,
+    cancel: watch::Sender<bool>,
+    done: watch::Receiver<Done>,
+}
+
+struct Inner {
+    store: Store,
+    config: FarmConfig,
+    queue: Mutex<Queue>,
+    work: Notify,
+    writer: Writer,
+    campaigns: Mutex<HashMap<CampaignId, Active>>,
+    names: AtomicU64,
+    stopping: watch::Sender<bool>,
+}
+
+/// The farm: shared by the gRPC handlers, cheap to clone.
+#[derive(Clone)]
+pub struct Farm {
+    inner: Arc<Inner>,
+}
+
+/// Counters for logs and metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FarmStats {
+    /// Jobs waiting for a lease.
+    pub pending: usize,
+    /// Jobs leased out (or being reported).
+    pub leased: usize,
+    /// Workers connected.
+    pub workers: usize,
+    /// Campaigns running here.
+    pub campaigns: usize,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panic while holding the lock leaves plain data behind; keep serving.
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl Farm {
+    /// Start the farm over `store`: the writer, the lease sweeper and (with
+    /// [`FarmConfig::resume`]) every unfinished campaign.
+    pub async fn start(store: Store, config: FarmConfig) -> Result<Farm> {
+        let (stopping, _) = watch::channel(false);
+        let farm = Farm {
+            inner: Arc::new(Inner {
+                writer: Writer::spawn(store.clone()),
+                queue: Mutex::new(Queue::new(config.queue)),
+                store,
+                config,
+                work: Notify::new(),
+                campaigns: Mutex::new(HashMap::new()),
+                names: AtomicU64::new(0),
+                stopping,
+            }),
+        };
+        tokio::spawn(sweeper(Arc::downgrade(&farm.inner)));
+        if farm.inner.config.resume {
+            for c in farm.inner.store.list_campaigns().await? {
+                if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running) {
+                    match Driver::resume(&farm.inner.store, &c).await {
+                        Ok(d) => farm.launch(d),
+                        Err(e) => {
+                            tracing::error!(campaign = %c.id, error = %e, "cannot resume campaign")
+                        }
+                    }
+                }
+            }
+        }
+        Ok(farm)
+    }
+
+    /// The store.
+    pub fn store(&self) -> &Store {
+        &self.inner.store
+    }
+
+    /// The farm's settings.
+    pub fn config(&self) -> &FarmConfig {
+        &self.inner.config
+    }
+
+    /// Stop every campaign task (they stay `running` in the store, to be resumed) and
+    /// ask workers to drain.
+    pub fn shutdown(&self) {
+        let _ = self.inner.stopping.send(true);
+        lock(&self.inner.queue).drain_all();
+        self.inner.work.notify_waiters();
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> FarmStats {
+        let q = lock(&self.inner.queue);
+        FarmStats {
+            pending: q.pending_len(),
+            leased: q.leased_len(),
+            workers: q.workers().len(),
+            campaigns: lock(&self.inner.campaigns).len(),
+        }
+    }
+
+    /// Validate and store a new campaign, and start it.
+    pub async fn submit(&self, config_toml: &str) -> Result<CampaignId> {
+        let id = Driver::create(&self.inner.store, config_toml).await?;
+        let row = self.inner.store.get_campaign(id).await?;
+        let driver = Driver::resume(&self.inner.store, &row).await?;
+        self.launch(driver);
+        Ok(id)
+    }
+
+    /// The campaign with this name, config and simulator version if the store has one
+    /// (resumed, or already complete), else a new one; started unless complete.
+    pub async fn submit_or_resume(&self, config_toml: &str) -> Result<(CampaignId, bool)> {
+        let driver = Driver::open(&self.inner.store, config_toml).await?;
+        let id = driver.campaign();
+        let resumed = driver.generations_done() > 0;
+        if lock(&self.inner.campaigns).contains_key(&id) {
+            return Ok((id, resumed));
+        }
+        self.launch(driver);
+        Ok((id, resumed))
+    }
+
+    /// Wait for a campaign started here to end; its summary, or why it failed.
+    pub async fn wait(&self, id: CampaignId) -> Result<RunSummary> {
+        let done = lock(&self.inner.campaigns).get(&id).map(|a| a.done.clone());
+        let Some(mut done) = done else {
+            return Err(Error::NotFound {
+                what: format!("running campaign {id}"),
+            });
+        };
+        loop {
+            if let Some(r) = done.borrow().clone() {
+                return r.map_err(|reason| Error::Precondition { reason });
+            }
+            if done.changed().await.is_err() {
+                return match done.borrow().clone() {
+                    Some(r) => r.map_err(|reason| Error::Precondition { reason }),
+                    None => Err(Error::Precondition {
+                        reason: format!("campaign {id} stopped before it finished"),
+                    }),
+                };
+            }
+        }
+    }
+
+    /// Follow a running campaign: its latest progress and a receiver of what happens
+    /// next; `None` if it is not running here.
+    pub fn subscribe(
+        &self,
+        id: CampaignId,
+    ) -> Option<(Option<Progress>, broadcast::Receiver<Event>)> {
+        lock(&self.inner.campaigns)
+            .get(&id)
+            .map(|a| (a.latest.clone(), a.events.subscribe()))
+    }
+
+    /// Generations done, total, evaluations and hypervolume of a running campaign.
+    pub fn live_progress(&self, id: CampaignId) -> Option<(Option<Progress>, u64)> {
+        lock(&self.inner.campaigns)
+            .get(&id)
+            .map(|a| (a.latest.clone(), a.generations_total))
+    }
+
+    /// Cancel a campaign: it stops at once, its stored results stay.
+    pub async fn cancel(&self, id: CampaignId) -> Result<()> {
+        let row = self.inner.store.get_campaign(id).await?;
+        if matches!(
+            row.status,
+            CampaignStatus::Completed | CampaignStatus::Failed | CampaignStatus::Cancelled
+        ) {
+            return Err(Error::Precondition {
+                reason: format!("campaign {id} is already {}", row.status.as_str()),
+            });
+        }
+        self.inner
+            .store
+            .set_campaign_status(id, CampaignStatus::Cancelled)
+            .await?;
+        if let Some(a) = lock(&self.inner.campaigns).get(&id) {
+            let _ = a.cancel.send(true);
+        }
+        Ok(())
+    }
+
+    fn launch(&self, driver: Driver) {
+        let id = driver.campaign();
+        let (sink, rx) = mpsc::unbounded_channel();
+        let (events, _) = broadcast::channel(4096);
+        let (cancel, cancel_rx) = watch::channel(false);
+        let (done_tx, done) = watch::channel(None);
+        let active = Active {
+            evaluator: driver.evaluator().clone(),
+            sim_version: driver.sim_version().to_string(),
+            sink,
+            events,
+            latest: (driver.generations_done() > 0).then(|| driver.progress()),
+            generations_total: driver.config().nsga.generations,
+            cancel,
+            done,
+        };
+        lock(&self.inner.campaigns).insert(id, active);
+        let farm = self.clone();
+        tokio::spawn(async move {
+            let stopping = farm.inner.stopping.subscribe();
+            let result = farm.drive(driver, rx, cancel_rx, stopping).await;
+            let done = farm.finish(id, result).await;
+            let _ = done_tx.send(done);
+        });
+    }
+
+    /// Record how a campaign task ended and forget it; what [`Farm::wait`] returns.
+    async fn finish(&self, id: CampaignId, result: Result<Option<RunSummary>>) -> Done {
+        let stopping = *self.inner.stopping.borrow();
+        let (status, reason, done): (Option<CampaignStatus>, Option<String>, Done) = match result {
+            Ok(Some(summary)) => (Some(CampaignStatus::Completed), None, Some(Ok(summary))),
+            // Stopping: the campaign stays `running` in the store and resumes on restart.
+            Ok(None) | Err(_) if stopping => {
+                (None, None, Some(Err("the coordinator is stopping".into())))
+            }
+            Ok(None) => (
+                Some(CampaignStatus::Cancelled),
+                None,
+                Some(Err(format!("campaign {id} was cancelled"))),
+            ),
+            Err(e) => {
+                let reason = e.to_string();
+                tracing::error!(campaign = %id, error = %reason, "campaign failed");
+                if let Err(e) = self
+                    .inner
+                    .store
+                    .set_campaign_status(id, CampaignStatus::Failed)
+                    .await
+                {
+                    tracing::error!(campaign = %id, error = %e, "cannot mark the campaign failed");
+                }
+                let _ = self
+                    .inner
+                    .store
+                    .log_event(
+                        Some(id),
+                        "coordinator",
+                        "campaign.failed",
+                        &serde_json::json!({ "error": reason }),
+                    )
+                    .await;
+                (
+                    Some(CampaignStatus::Failed),
+                    Some(reason.clone()),
+                    Some(Err(reason)),
+                )
+            }
+        };
+        lock(&self.inner.queue).remove_campaign(id);
+        if let Some(active) = lock(&self.inner.campaigns).remove(&id)
+            && let Some(status) = status
+        {
+            let _ = active.events.send(Event::Finished(status, reason));
+        }
+        done
+    }
+
+    async fn drive(
+        &self,
+        mut driver: Driver,
+        mut results: mpsc::UnboundedReceiver<(Key, Outcome)>,
+        mut cancel: watch::Receiver<bool>,
+        mut stopping: watch::Receiver<bool>,
+    ) -> Result<Option<RunSummary>> {
+        let id = driver.campaign();
+        self.inner
+            .store
+            .set_campaign_status(id, CampaignStatus::Running)
+            .await?;
+        let evaluator = driver.evaluator().clone();
+        let sim_version = driver.sim_version().to_string();
+        loop {
+            if *cancel.borrow() || *stopping.borrow() {
+                return Ok(None);
+            }
+            let Some(todo) = driver.begin_generation().await? else {
+                break;
+            };
+            let generation = match todo.first() {
+                Some(p) => u32::try_from(p.key.generation)
+                    .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
+                None => u32::try_from(driver.generations_done())
+                    .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
+            };
+            lock(&self.inner.queue).open_generation(id, &sim_version, generation);
+            let mut jobs = Vec::with_capacity(todo.len());
+            let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
+            for p in &todo {
+                match evaluator.task(&p.genes) {
+                    Ok(task) => jobs.push((
+                        JobKey {
+                            campaign: id,
+                            generation,
+                            index: p.key.index,
+                        },
+                        v1::Job {
+                            key: Some(v1::JobKey {
+                                campaign_id: id.0,
+                                generation,
+                                index: p.key.index,
+                            }),
+                            attempt: 0,
+                            sim_version: sim_version.clone(),
+                            task: Some(task),
+                        },
+                    )),
+                    Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
+                }
+            }
+            if !unbuildable.is_empty() {
+                let rows: Vec<EvaluationRow> = unbuildable
+                    .iter()
+                    .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 0))
+                    .collect::<Result<_>>()?;
+                self.inner.writer.write(rows).await?;
+                for (k, ev) in unbuildable {
+                    driver.tell(k, ev.outcome)?;
+                }
+            }
+            if !jobs.is_empty() {
+                lock(&self.inner.queue).enqueue(jobs);
+                self.inner.work.notify_waiters();
+            }
+            while driver.remaining() > 0 {
+                tokio::select! {
+                    m = results.recv() => {
+                        let Some((key, outcome)) = m else {
+                            return Err(Error::Precondition { reason: "the result channel closed".into() });
+                        };
+                        driver.tell(key, outcome)?;
+                    }
+                    _ = cancel.changed() => return Ok(None),
+                    _ = stopping.changed() => return Ok(None),
+                }
+            }
+            let progress = driver.end_generation().await?;
+            if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
+                a.latest = Some(progress.clone());
+                let _ = a.events.send(Event::Progress(progress));
+            }
+        }
+        Ok(Some(driver.finish().await?))
+    }
+
+    // ---- the worker protocol -------------------------------------------------------
+
+    /// Register a worker; its id, heartbeat interval and lease timeout.
+    pub async fn register(&self, r: &v1::RegisterRequest) -> Result<v1::RegisterResponse> {
+        if r.protocol_version != flapfarm_proto::PROTOCOL_VERSION {
+            return Err(Error::Precondition {
+                reason: format!(
+                    "worker protocol version {} differs from the coordinator's {}; \
+                     run a worker built from the same flapfarm version",
+                    r.protocol_version,
+                    flapfarm_proto::PROTOCOL_VERSION
+                ),
+            });
+        }
+        if r.capacity == 0 {
+            return Err(Error::invalid(
+                "capacity",
+                "a worker runs at least 1 evaluation at once",
+            ));
+        }
+        if r.sim_version.trim().is_empty() {
+            return Err(Error::invalid(
+                "sim_version",
+                "must name the worker's simulator version",
+            ));
+        }
+        if let Err(reason) = lock(&self.inner.queue).can_serve(&r.sim_version) {
+            return Err(Error::Precondition { reason });
+        }
+        let name = if r.name.trim().is_empty() {
+            format!(
+                "{}/{}-{}",
+                if r.hostname.is_empty() {
+                    "worker"
+                } else {
+                    &r.hostname
+                },
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_millis()),
+                self.inner.names.fetch_add(1, Ordering::Relaxed)
+            )
+        } else {
+            r.name.clone()
+        };
+        let id = self
+            .inner
+            .store
+            .upsert_worker(&WorkerRegistration {
+                name: name.clone(),
+                host: r.hostname.clone(),
+                sim_version: r.sim_version.clone(),
+                protocol_version: r.protocol_version,
+                threads: r.capacity,
+            })
+            .await?;
+        lock(&self.inner.queue).register(
+            id,
+            Queue::session(&r.sim_version, r.capacity, &name),
+            Instant::now(),
+        );
+        self.inner.work.notify_waiters();
+        tracing::info!(worker = %id, %name, capacity = r.capacity, "worker registered");
+        let cfg = &self.inner.config;
+        Ok(v1::RegisterResponse {
+            worker_id: id.0,
+            heartbeat_interval_ms: u32::try_from(cfg.heartbeat_interval().as_millis())
+                .unwrap_or(u32::MAX),
+            lease_timeout_ms: u32::try_from(cfg.queue.lease_timeout.as_millis())
+                .unwrap_or(u32::MAX),
+        })
+    }
+
+    fn unknown_worker(id: WorkerId) -> Error {
+        Error::NotFound {
+            what: format!("worker {id} (not registered with this coordinator; register again)"),
+        }
+    }
+
+    /// Lease jobs, waiting up to `wait_ms` for some to appear.
+    pub async fn lease(&self, r: &v1::LeaseRequest) -> Result<v1::LeaseResponse> {
+        if r.max_jobs == 0 {
+            return Err(Error::invalid("max_jobs", "must be at least 1"));
+        }
+        if r.wait_ms > 30_000 {
+            return Err(Error::invalid(
+                "wait_ms",
+                format!("{} exceeds 30000", r.wait_ms),
+            ));
+        }
+        let id = WorkerId(r.worker_id);
+        let until = Instant::now() + Duration::from_millis(u64::from(r.wait_ms));
+        let mut stopping = self.inner.stopping.subscribe();
+        loop {
+            let notified = self.inner.work.notified();
+            tokio::pin!(notified);
+            notified.as_mut().enable();
+            let now = Instant::now();
+            let got = lock(&self.inner.queue)
+                .lease(id, r.max_jobs as usize, now)
+                .map_err(|reason| Error::Precondition { reason })?;
+            let Some(jobs) = got else {
+                return Err(Self::unknown_worker(id));
+            };
+            if !jobs.is_empty() || now >= until || *stopping.borrow() {
+                let deadline = std::time::SystemTime::now() + self.inner.config.queue.lease_timeout;
+                return Ok(v1::LeaseResponse {
+                    jobs,
+                    lease_deadline_unix_ms: deadline
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX)),
+                });
+            }
+            tokio::select! {
+                _ = notified => {}
+                _ = tokio::time::sleep_until(until.into()) => {}
+                _ = stopping.changed() => {}
+            }
+        }
+    }
+
+    /// Store and acknowledge results. The whole request is refused (nothing stored) if
+    /// it is malformed; single results not leased to this worker are refused one by one.
+    pub async fn report(&self, r: &v1::ReportRequest) -> Result<v1::ReportResponse> {
+        let id = WorkerId(r.worker_id);
+        let mut keyed = Vec::with_capacity(r.results.len());
+        for (i, res) in r.results.iter().enumerate() {
+            let Some(k) = &res.key else {
+                return Err(Error::invalid(format!("results[{i}].key"), "is missing"));
+            };
+            if res.outcome.is_none() {
+                return Err(Error::invalid(
+                    format!("results[{i}].outcome"),
+                    "is missing",
+                ));
+            }
+            keyed.push((
+                JobKey {
+                    campaign: CampaignId(k.campaign_id),
+                    generation: k.generation,
+                    index: k.index,
+                },
+                res,
+            ));
+        }
+        let now = Instant::now();
+        let mut accepted = Vec::new();
+        let mut duplicates = 0u32;
+        let mut rejected = Vec::new();
+        {
+            let mut q = lock(&self.inner.queue);
+            if q.heartbeat(id, now).is_none() {
+                return Err(Self::unknown_worker(id));
+            }
+            for (key, res) in keyed {
+                match q.begin_report(id, key, res.attempt) {
+                    Verdict::Accept => accepted.push((key, res)),
+                    Verdict::Duplicate => duplicates += 1,
+                    Verdict::Reject(why) => rejected.push(why),
+                }
+            }
+        }
+        // Convert with each campaign's evaluator; a result that does not fit its
+        // campaign is refused (its lease then expires and the job is retried).
+        let mut rows = Vec::with_capacity(accepted.len());
+        let mut told = Vec::with_capacity(accepted.len());
+        let mut bad = Vec::new();
+        {
+            let campaigns = lock(&self.inner.campaigns);
+            for (key, res) in accepted {
+                let Some(a) = campaigns.get(&key.campaign) else {
+                    bad.push((key, format!("job {key}: campaign is not running")));
+                    continue;
+                };
+                match a.evaluator.from_result(res) {
+                    Ok(ev) => {
+                        let row = crate::campaign::driver::evaluation_row(
+                            key.campaign,
+                            key.generation,
+                            key.index,
+                            &ev,
+                            &a.sim_version,
+                            Some(id),
+                            res.attempt,
+                        )?;
+                        rows.push(row);
+                        told.push((key, ev.outcome));
+                    }
+                    Err(why) => bad.push((key, format!("job {key}: {why}"))),
+                }
+            }
+        }
+        if !bad.is_empty() {
+            let mut q = lock(&self.inner.queue);
+            for (key, why) in bad {
+                q.abort_report(key, now);
+                rejected.push(why);
+            }
+        }
+        if let Err(e) = self.inner.writer.write(rows).await {
+            let mut q = lock(&self.inner.queue);
+            for (key, _) in &told {
+                q.abort_report(*key, Instant::now());
+            }
+            return Err(e);
+        }
+        let accepted_n = u32::try_from(told.len()).unwrap_or(u32::MAX);
+        self.deliver(told);
+        Ok(v1::ReportResponse {
+            accepted: accepted_n,
+            duplicates,
+            rejected,
+        })
+    }
+
+    /// Committed results leave the queue and go to their campaigns' engines.
+    fn deliver(&self, told: Vec<(JobKey, Outcome)>) {
+        let mut q = lock(&self.inner.queue);
+        let campaigns = lock(&self.inner.campaigns);
+        for (key, outcome) in told {
+            if q.commit(key)
+                && let Some(a) = campaigns.get(&key.campaign)
+            {
+                let _ = a
+                    .sink
+                    .send((Key::new(u64::from(key.generation), key.index), outcome));
+            }
+        }
+    }
+
+    /// A heartbeat; whether the worker should drain.
+    pub fn heartbeat(&self, r: &v1::HeartbeatRequest) -> Result<v1::HeartbeatResponse> {
+        let id = WorkerId(r.worker_id);
+        match lock(&self.inner.queue).heartbeat(id, Instant::now()) {
+            Some(drain) => Ok(v1::HeartbeatResponse { drain }),
+            None => Err(Self::unknown_worker(id)),
+        }
+    }
+
+    /// A worker leaves; its unreported leases return to the queue.
+    pub fn drain(&self, r: &v1::DrainRequest) -> Result<v1::DrainResponse> {
+        let id = WorkerId(r.worker_id);
+        let mut q = lock(&self.inner.queue);
+        if !q.is_registered(id) {
+            return Err(Self::unknown_worker(id));
+        }
+        let returned = q.drop_session(id);
+        drop(q);
+        self.inner.work.notify_waiters();
+        tracing::info!(worker = %id, returned, "worker drained");
+        Ok(v1::DrainResponse {
+            returned_leases: u32::try_from(returned).unwrap_or(u32::MAX),
+        })
+    }
+
+    /// One sweep: expire silent workers and overdue leases; store jobs given up on as
+    /// failed evaluations.
+    async fn sweep(&self) -> Result<Vec<WorkerId>> {
+        let (gone, exhausted) = lock(&self.inner.queue).expire(Instant::now());
+        for w in &gone {
+            tracing::warn!(worker = %w, "worker stopped heartbeating; its leases return to the queue");
+        }
+        if !exhausted.is_empty() || !gone.is_empty() {
+            self.inner.work.notify_waiters();
+        }
+        if !exhausted.is_empty() {
+            let mut rows = Vec::new();
+            let mut told = Vec::new();
+            {
+                let campaigns = lock(&self.inner.campaigns);
+                for e in &exhausted {
+                    let Some(a) = campaigns.get(&e.key.campaign) else {
+                        continue;
+                    };
+                    let ev = Evaluation::failed(format!(
+                        "given up after the worker evaluating it was lost {} times \
+                         (the design may crash the simulator)",
+                        e.lost
+                    ));
+                    rows.push(crate::campaign::driver::evaluation_row(
+                        e.key.campaign,
+                        e.key.generation,
+                        e.key.index,
+                        &ev,
+                        &a.sim_version,
+                        None,
+                        e.lost,
+                    )?);
+                    told.push((e.key, ev.outcome));
+                }
+            }
+            self.inner.writer.write(rows).await?;
+            self.deliver(told);
+        }
+        let live: Vec<WorkerId> = lock(&self.inner.queue).workers().keys().copied().collect();
+        Ok(live)
+    }
+}
+
+async fn sweeper(inner: std::sync::Weak<Inner>) {
+    let mut last_persist = Instant::now();
+    loop {
+        let Some(strong) = inner.upgrade() else {
+            return;
+        };
+        let period = (strong.config.queue.lease_timeout / 4)
+            .clamp(Duration::from_millis(5), Duration::from_millis(500));
+        let farm = Farm { inner: strong };
+        match farm.sweep().await {
+            Ok(live) => {
+                if last_persist.elapsed() >= Duration::from_secs(5) {
+                    last_persist = Instant::now();
+                    if let Err(e) = farm.inner.store.heartbeat_many(&live).await {
+                        tracing::warn!(error = %e, "cannot record worker heartbeats");
+                    }
+                }
+            }
+            Err(e) => tracing::error!(error = %e, "lease sweep failed"),
+        }
+        drop(farm);
+        tokio::time::sleep(period).await;
+    }
+}

@@ -1,0 +1,663 @@
+//! The farm's job queue and worker sessions: pure state, no I/O, time passed in.
+//!
+//! Every design of a generation that must be evaluated becomes a job keyed by
+//! (campaign, generation, index). A job is *pending* (in the FIFO), *leased* to one
+//! worker until a deadline, or *reporting* (its result is being written to the store).
+//! It leaves the queue only when its result is committed ([`Queue::commit`]).
+//!
+//! - Leases go out in batches, oldest job first, only to a worker whose simulator
+//!   version can run the job's campaign; every lease bumps the job's attempt number.
+//! - A heartbeat extends all of a worker's leases. A worker silent for longer than the
+//!   lease timeout loses its session; its leases, and any lease past its deadline,
+//!   return to the front of the queue.
+//! - A job whose lease was lost [`QueueConfig::max_attempts`] times (a design that
+//!   kills the worker that simulates it, again and again) is taken out and handed back
+//!   as *exhausted*: the farm stores it as a failed evaluation, which the engine treats
+//!   as infeasible, instead of stalling the campaign.
+//! - A result is accepted only from the worker holding the job's lease with the
+//!   attempt it was given; a result for a job already committed is a duplicate (an
+//!   idempotent no-op); anything else is rejected with the reason.
+//!
+//! The whole structure sits behind one mutex in [`super::Farm`]; every operation is
+//! O(jobs touched), never O(queue length), except leasing past jobs no asking worker
+//! can run (it skips them in order).
+
+use std::collections::{HashMap, HashSet, VecDeque};
+use std::time::{Duration, Instant};
+
+use flapfarm_proto::v1;
+
+use crate::store::{CampaignId, JobKey, WorkerId};
+
+/// Leasing rules.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct QueueConfig {
+    /// A lease not reported or heartbeated within this long expires.
+    pub lease_timeout: Duration,
+    /// Lost leases after which a job is given up as failed, >= 1.
+    pub max_attempts: u32,
+    /// Most jobs one lease call hands out.
+    pub max_lease_batch: usize,
+}
+
+impl Default for QueueConfig {
+    fn default() -> Self {
+        QueueConfig {
+            lease_timeout: Duration::from_secs(10),
+            max_attempts: 3,
+            max_lease_batch: 4096,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum JobState {
+    Pending,
+    Leased { worker: WorkerId, deadline: Instant },
+    Reporting { worker: WorkerId },
+}
+
+#[derive(Debug)]
+struct JobEntry {
+    job: v1::Job,
+    attempt: u32,
+    lost: u32,
+    state: JobState,
+}
+
+/// A connected worker.
+#[derive(Debug, Clone)]
+pub struct Session {
+    /// Its simulator version (`wing::sim::SIM_VERSION` of its build).
+    pub sim_version: String,
+    /// Simulations it runs at once.
+    pub capacity: u32,
+    /// Display name.
+    pub name: String,
+    last_seen: Instant,
+    leases: HashSet<JobKey>,
+    drain: bool,
+}
+
+#[derive(Debug)]
+struct CampaignEntry {
+    sim_version: String,
+    generation: u32,
+    committed: HashSet<u32>,
+}
+
+/// How a reported result was classified by [`Queue::begin_report`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Verdict {
+    /// Leased to this worker with this attempt: now being written.
+    Accept,
+    /// Already committed: a no-op.
+    Duplicate,
+    /// Refused, with the reason.
+    Reject(String),
+}
+
+/// A job taken out of the queue after too many lost leases.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Exhausted {
+    /// The job.
+    pub key: JobKey,
+    /// Leases lost.
+    pub lost: u32,
+}
+
+/// The queue; see the module docs.
+#[derive(Debug)]
+pub struct Queue {
+    config: QueueConfig,
+    jobs: HashMap<JobKey, JobEntry>,
+    pending: VecDeque<JobKey>,
+    workers: HashMap<WorkerId, Session>,
+    campaigns: HashMap<CampaignId, CampaignEntry>,
+}
+
+/// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
+/// carry `campaign`? A wing campaign's version is `SIM_VERSION+confighash`; a test
+/// problem's is `test-problem/<name>`, which every worker can run.
+pub fn compatible(worker: &str, campaign: &str) -> bool {
+    campaign.starts_with("test-problem/")
+        || campaign == worker
+        || campaign
+            .strip_prefix(worker)
+            .is_some_and(|rest| rest.starts_with('+'))
+}
+
+impl Queue {
+    /// An empty queue.
+    pub fn new(config: QueueConfig) -> Queue {
+        Queue {
+            config: QueueConfig {
+                max_attempts: config.max_attempts.max(1),
+                max_lease_batch: config.max_lease_batch.max(1),
+                ..config
+            },
+            jobs: HashMap::new(),
+            pending: VecDeque::new(),
+            workers: HashMap::new(),
+            campaigns: HashMap::new(),
+        }
+    }
+
+    /// The rules.
+    pub fn config(&self) -> QueueConfig {
+        self.config
+    }
+
+    /// Open (or move on) a campaign's current generation; results of earlier
+    /// generations count as duplicates from now on.
+    pub fn open_generation(&mut self, campaign: CampaignId, sim_version: &str, generation: u32) {
+        let e = self
+            .campaigns
+            .entry(campaign)
+            .or_insert_with(|| CampaignEntry {
+                sim_version: sim_version.to_string(),
+                generation,
+                committed: HashSet::new(),
+            });
+        if e.generation != generation {
+            e.generation = generation;
+            e.committed.clear();
+        }
+    }
+
+    /// Add jobs (of an open generation) at the back of the queue. A key already queued
+    /// is left as it is.
+    pub fn enqueue(&mut self, jobs: impl IntoIterator<Item = (JobKey, v1::Job)>) -> usize {
+        let mut n = 0;
+        for (key, job) in jobs {
+            if self.jobs.contains_key(&key) {
+                continue;
+            }
+            self.jobs.insert(
+                key,
+                JobEntry {
+                    job,
+                    attempt: 0,
+                    lost: 0,
+                    state: JobState::Pending,
+                },
+            );
+            self.pending.push_back(key);
+            n += 1;
+        }
+        n
+    }
+
+    /// Remove a campaign and all its jobs (finished, failed or cancelled); leases of
+    /// them simply vanish and later results for them are rejected.
+    pub fn remove_campaign(&mut self, campaign: CampaignId) {
+        self.campaigns.remove(&campaign);
+        self.jobs.retain(|k, _| k.campaign != campaign);
+        self.pending.retain(|k| k.campaign != campaign);
+        for s in self.workers.values_mut() {
+            s.leases.retain(|k| k.campaign != campaign);
+        }
+    }
+
+    /// Jobs waiting for a lease.
+    pub fn pending_len(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// Jobs leased or being reported.
+    pub fn leased_len(&self) -> usize {
+        self.jobs.len() - self.pending.len()
+    }
+
+    /// Connected workers.
+    pub fn workers(&self) -> &HashMap<WorkerId, Session> {
+        &self.workers
+    }
+
+    /// Is there a running campaign this simulator version can work for (or none at all)?
+    pub fn can_serve(&self, sim_version: &str) -> Result<(), String> {
+        if self.campaigns.is_empty()
+            || self
+                .campaigns
+                .values()
+                .any(|c| compatible(sim_version, &c.sim_version))
+        {
+            return Ok(());
+        }
+        let mut needed: Vec<&str> = self
+            .campaigns
+            .values()
+            .map(|c| c.sim_version.as_str())
+            .collect();
+        needed.sort_unstable();
+        needed.dedup();
+        Err(format!(
+            "worker simulator version {sim_version} cannot run any running campaign \
+             (they need {}); start a worker built from the same flapfarm version",
+            needed.join(", ")
+        ))
+    }
+
+    /// Start a worker's session (a re-registration under the same id first returns the
+    /// old session's leases to the queue).
+    pub fn register(&mut self, id: WorkerId, session_template: Session, now: Instant) {
+        self.drop_session(id);
+        self.workers.insert(
+            id,
+            Session {
+                last_seen: now,
+                leases: HashSet::new(),
+                drain: false,
+                ..session_template
+            },
+        );
+    }
+
+    /// A new session value for [`register`](Self::register).
+    pub fn session(sim_version: &str, capacity: u32, name: &str) -> Session {
+        Session {
+            sim_version: sim_version.to_string(),
+            capacity,
+            name: name.to_string(),
+            last_seen: Instant::now(),
+            leases: HashSet::new(),
+            drain: false,
+        }
+    }
+
+    /// Is this worker connected?
+    pub fn is_registered(&self, id: WorkerId) -> bool {
+        self.workers.contains_key(&id)
+    }
+
+    /// A heartbeat: the worker is alive and its leases are extended. Returns whether it
+    /// should drain, or `None` for an unknown worker.
+    pub fn heartbeat(&mut self, id: WorkerId, now: Instant) -> Option<bool> {
+        let s = self.workers.get_mut(&id)?;
+        s.last_seen = now;
+        let deadline = now + self.config.lease_timeout;
+        for k in &s.leases {
+            if let Some(j) = self.jobs.get_mut(k)
+                && let JobState::Leased { worker, .. } = j.state
+                && worker == id
+            {
+                j.state = JobState::Leased { worker, deadline };
+            }
+        }
+        Some(s.drain)
+    }
+
+    /// Ask every connected worker to drain at its next heartbeat.
+    pub fn drain_all(&mut self) {
+        for s in self.workers.values_mut() {
+            s.drain = true;
+        }
+    }
+
+    /// Lease up to `max` jobs to a worker. `Ok(None)` for an unknown worker; an error
+    /// if the queue holds work but none this worker's simulator version may run and no
+    /// running campaign is compatible with it.
+    pub fn lease(
+        &mut self,
+        id: WorkerId,
+        max: usize,
+        now: Instant,
+    ) -> Result<Option<Vec<v1::Job>>, String> {
+        let Some(session) = self.workers.get_mut(&id) else {
+            return Ok(None);
+        };
+        session.last_seen = now;
+        let sim_version = session.sim_version.clone();
+        let max = max.clamp(1, self.config.max_lease_batch);
+        let deadline = now + self.config.lease_timeout;
+        let mut out = Vec::new();
+        let mut skipped = Vec::new();
+        while out.len() < max {
+            let Some(key) = self.pending.pop_front() else {
+                break;
+            };
+            let runnable = self
+                .campaigns
+                .get(&key.campaign)
+                .is_some_and(|c| compatible(&sim_version, &c.sim_version));
+            let Some(entry) = self.jobs.get_mut(&key) else {
+                continue;
+            };
+            if !runnable {
+                skipped.push(key);
+                continue;
+            }
+            entry.attempt += 1;
+            entry.state = JobState::Leased {
+                worker: id,
+                deadline,
+            };
+            let mut job = entry.job.clone();
+            job.attempt = entry.attempt;
+            out.push(job);
+            session.leases.insert(key);
+        }
+        for key in skipped.into_iter().rev() {
+            self.pending.push_front(key);
+        }
+        if out.is_empty() && !self.pending.is_empty() {
+            self.can_serve(&sim_version)?;
+        }
+        Ok(Some(out))
+    }
+
+    /// Classify a reported result; an accepted one is marked as being written.
+    pub fn begin_report(&mut self, id: WorkerId, key: JobKey, attempt: u32) -> Verdict {
+        if let Some(entry) = self.jobs.get_mut(&key) {
+            return match entry.state {
+                JobState::Leased { worker, .. } if worker == id && entry.attempt == attempt => {
+                    entry.state = JobState::Reporting { worker };
+                    Verdict::Accept
+                }
+                JobState::Leased { worker, .. } | JobState::Reporting { worker }
+                    if worker == id =>
+                {
+                    Verdict::Reject(format!(
+                        "job {key}: attempt {attempt} is stale, the current attempt is {}",
+                        entry.attempt
+                    ))
+                }
+                JobState::Reporting { .. } => {
+                    Verdict::Reject(format!("job {key} is being reported by another worker"))
+                }
+                _ => Verdict::Reject(format!("job {key} is not leased to worker {id}")),
+            };
+        }
+        match self.campaigns.get(&key.campaign) {
+            Some(c) if key.generation < c.generation || c.committed.contains(&key.index) => {
+                Verdict::Duplicate
+            }
+            Some(_) => Verdict::Reject(format!("job {key} is not in the queue")),
+            None => Verdict::Reject(format!(
+                "job {key}: campaign {} is not running on this coordinator",
+                key.campaign
+            )),
+        }
+    }
+
+    /// The result of an accepted job could not be stored: it is leased again to the
+    /// worker that reported it (which will retry), or queued if that worker is gone.
+    pub fn abort_report(&mut self, key: JobKey, now: Instant) {
+        let lease_timeout = self.config.lease_timeout;
+        let Some(entry) = self.jobs.get_mut(&key) else {
+            return;
+        };
+        if let JobState::Reporting { worker } = entry.state {
+            if self.workers.contains_key(&worker) {
+                entry.state = JobState::Leased {
+                    worker,
+                    deadline: now + lease_timeout,
+                };
+            } else {
+                entry.state = JobState::Pending;
+                self.pending.push_front(key);
+            }
+        }
+    }
+
+    /// The job's result is stored: it leaves the queue. Returns whether it was there.
+    pub fn commit(&mut self, key: JobKey) -> bool {
+        let Some(entry) = self.jobs.remove(&key) else {
+            return false;
+        };
+        if let JobState::Leased { worker, .. } | JobState::Reporting { worker } = entry.state
+            && let Some(s) = self.workers.get_mut(&worker)
+        {
+            s.leases.remove(&key);
+        }
+        if entry.state == JobState::Pending {
+            self.pending.retain(|k| *k != key);
+        }
+        if let Some(c) = self.campaigns.get_mut(&key.campaign)
+            && c.generation == key.generation
+        {
+            c.committed.insert(key.index);
+        }
+        true
+    }
+
+    /// A worker leaves (drain or re-registration): its unreported leases return to the
+    /// front of the queue without counting as lost. Returns how many.
+    pub fn drop_session(&mut self, id: WorkerId) -> usize {
+        let Some(s) = self.workers.remove(&id) else {
+            return 0;
+        };
+        let mut returned = 0;
+        for key in s.leases {
+            if let Some(entry) = self.jobs.get_mut(&key)
+                && matches!(entry.state, JobState::Leased { worker, .. } if worker == id)
+            {
+                entry.state = JobState::Pending;
+                self.pending.push_front(key);
+                returned += 1;
+            }
+        }
+        returned
+    }
+
+    /// Expire silent workers and overdue leases. Lost leases go back to the front of
+    /// the queue; jobs lost `max_attempts` times are removed and returned as exhausted.
+    /// Also returns the workers whose sessions ended.
+    pub fn expire(&mut self, now: Instant) -> (Vec<WorkerId>, Vec<Exhausted>) {
+        let timeout = self.config.lease_timeout;
+        let gone: Vec<WorkerId> = self
+            .workers
+            .iter()
+            .filter(|(_, s)| now.saturating_duration_since(s.last_seen) > timeout)
+            .map(|(id, _)| *id)
+            .collect();
+        for id in &gone {
+            self.workers.remove(id);
+        }
+        let mut lost = Vec::new();
+        for (key, entry) in &mut self.jobs {
+            match entry.state {
+                JobState::Leased { worker, deadline }
+                    if deadline < now || !self.workers.contains_key(&worker) =>
+                {
+                    lost.push(*key);
+                }
+                _ => {}
+            }
+        }
+        lost.sort_unstable();
+        let mut exhausted = Vec::new();
+        for key in lost.into_iter().rev() {
+            let max_attempts = self.config.max_attempts;
+            let Some(entry) = self.jobs.get_mut(&key) else {
+                continue;
+            };
+            if let JobState::Leased { worker, .. } = entry.state
+                && let Some(s) = self.workers.get_mut(&worker)
+            {
+                s.leases.remove(&key);
+            }
+            entry.lost += 1;
+            if entry.lost >= max_attempts {
+                exhausted.push(Exhausted {
+                    key,
+                    lost: entry.lost,
+                });
+                entry.state = JobState::Reporting {
+                    worker: WorkerId(0),
+                };
+            } else {
+                entry.state = JobState::Pending;
+                self.pending.push_front(key);
+            }
+        }
+        exhausted.sort_by_key(|e| e.key);
+        (gone, exhausted)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SIM: &str = "wing-sim/1.1.0";
+
+    fn key(i: u32) -> JobKey {
+        JobKey {
+            campaign: CampaignId(1),
+            generation: 0,
+            index: i,
+        }
+    }
+
+    fn job(i: u32) -> v1::Job {
+        v1::Job {
+            key: Some(v1::JobKey {
+                campaign_id: 1,
+                generation: 0,
+                index: i,
+            }),
+            attempt: 0,
+            sim_version: "test-problem/zdt1".into(),
+            task: None,
+        }
+    }
+
+    fn queue(n: u32, lease_ms: u64) -> (Queue, Instant) {
+        let mut q = Queue::new(QueueConfig {
+            lease_timeout: Duration::from_millis(lease_ms),
+            max_attempts: 3,
+            max_lease_batch: 100,
+        });
+        q.open_generation(CampaignId(1), "test-problem/zdt1", 0);
+        q.enqueue((0..n).map(|i| (key(i), job(i))));
+        let now = Instant::now();
+        q.register(WorkerId(1), Queue::session(SIM, 1, "a"), now);
+        q.register(WorkerId(2), Queue::session(SIM, 1, "b"), now);
+        (q, now)
+    }
+
+    #[test]
+    fn leases_in_order_and_attempts_count() {
+        let (mut q, now) = queue(5, 1000);
+        let a = q.lease(WorkerId(1), 3, now).unwrap().unwrap();
+        assert_eq!(
+            a.iter().map(|j| j.key.unwrap().index).collect::<Vec<_>>(),
+            [0, 1, 2]
+        );
+        assert!(a.iter().all(|j| j.attempt == 1));
+        let b = q.lease(WorkerId(2), 10, now).unwrap().unwrap();
+        assert_eq!(b.len(), 2);
+        assert_eq!(q.pending_len(), 0);
+        assert_eq!(q.leased_len(), 5);
+        assert!(q.lease(WorkerId(9), 1, now).unwrap().is_none());
+    }
+
+    #[test]
+    fn only_the_leaseholder_with_its_attempt_may_report() {
+        let (mut q, now) = queue(2, 1000);
+        q.lease(WorkerId(1), 1, now).unwrap();
+        assert!(matches!(
+            q.begin_report(WorkerId(2), key(0), 1),
+            Verdict::Reject(_)
+        ));
+        assert!(matches!(
+            q.begin_report(WorkerId(1), key(0), 2),
+            Verdict::Reject(_)
+        ));
+        assert!(matches!(
+            q.begin_report(WorkerId(1), key(1), 1),
+            Verdict::Reject(_)
+        ));
+        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
+        assert!(q.commit(key(0)));
+        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Duplicate);
+        assert!(matches!(
+            q.begin_report(
+                WorkerId(1),
+                JobKey {
+                    campaign: CampaignId(7),
+                    generation: 0,
+                    index: 0
+                },
+                1
+            ),
+            Verdict::Reject(_)
+        ));
+    }
+
+    #[test]
+    fn silent_worker_loses_its_leases_and_heartbeats_keep_them() {
+        let (mut q, now) = queue(4, 100);
+        q.lease(WorkerId(1), 2, now).unwrap();
+        q.lease(WorkerId(2), 2, now).unwrap();
+        let later = now + Duration::from_millis(80);
+        assert_eq!(q.heartbeat(WorkerId(2), later), Some(false));
+        let (gone, exhausted) = q.expire(now + Duration::from_millis(150));
+        assert_eq!(gone, vec![WorkerId(1)]);
+        assert!(exhausted.is_empty());
+        assert_eq!(q.pending_len(), 2);
+        // The returned jobs go first, with a new attempt.
+        let again = q
+            .lease(WorkerId(2), 10, now + Duration::from_millis(150))
+            .unwrap()
+            .unwrap();
+        assert_eq!(again.len(), 2);
+        assert!(again.iter().all(|j| j.attempt == 2));
+        // Worker 1's late result is refused.
+        assert!(matches!(
+            q.begin_report(WorkerId(1), key(0), 1),
+            Verdict::Reject(_)
+        ));
+    }
+
+    #[test]
+    fn a_job_that_keeps_losing_its_worker_is_exhausted() {
+        let (mut q, mut now) = queue(1, 10);
+        for round in 1..=3 {
+            q.register(WorkerId(1), Queue::session(SIM, 1, "a"), now);
+            let got = q.lease(WorkerId(1), 1, now).unwrap().unwrap();
+            assert_eq!(got.len(), 1);
+            now += Duration::from_millis(50);
+            let (_, exhausted) = q.expire(now);
+            if round < 3 {
+                assert!(exhausted.is_empty());
+            } else {
+                assert_eq!(
+                    exhausted,
+                    vec![Exhausted {
+                        key: key(0),
+                        lost: 3
+                    }]
+                );
+            }
+        }
+        assert_eq!(q.pending_len(), 0);
+        assert!(q.commit(key(0)));
+    }
+
+    #[test]
+    fn drain_returns_leases_without_counting_them_lost() {
+        let (mut q, now) = queue(3, 1000);
+        q.lease(WorkerId(1), 3, now).unwrap();
+        assert_eq!(q.drop_session(WorkerId(1)), 3);
+        let got = q.lease(WorkerId(2), 3, now).unwrap().unwrap();
+        assert_eq!(got.len(), 3);
+    }
+
+    #[test]
+    fn incompatible_workers_get_nothing_and_a_reason() {
+        let mut q = Queue::new(QueueConfig::default());
+        q.open_generation(CampaignId(1), "wing-sim/2.0.0+abc", 0);
+        let mut j = job(0);
+        j.sim_version = "wing-sim/2.0.0+abc".into();
+        q.enqueue([(key(0), j)]);
+        let now = Instant::now();
+        q.register(WorkerId(1), Queue::session("wing-sim/1.1.0", 1, "old"), now);
+        assert!(q.lease(WorkerId(1), 1, now).is_err());
+        q.register(WorkerId(2), Queue::session("wing-sim/2.0.0", 1, "new"), now);
+        assert_eq!(q.lease(WorkerId(2), 1, now).unwrap().unwrap().len(), 1);
+        assert!(compatible("wing-sim/2.0.0", "test-problem/zdt1"));
+        assert!(!compatible("wing-sim/2.0", "wing-sim/2.0.0+abc"));
+    }
+}

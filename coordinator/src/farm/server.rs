@@ -1,0 +1,89 @@
+//! One gRPC server for the coordinator: the worker, campaign and query services, the
+//! standard health service (`grpc.health.v1.Health`, overall and per service) and
+//! reflection (v1 and v1alpha, so `grpcurl` works without the protos), bounded message
+//! sizes, and a graceful shutdown future. The server takes its listener, so tests bind
+//! `127.0.0.1:0` and read the port back.
+
+use std::future::Future;
+
+use flapfarm_proto::v1::campaign_service_server::CampaignServiceServer;
+use flapfarm_proto::v1::query_service_server::QueryServiceServer;
+use flapfarm_proto::v1::worker_service_server::WorkerServiceServer;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+
+use super::Farm;
+use super::service::{CampaignSvc, QuerySvc, WorkerSvc};
+use crate::store::Store;
+use crate::{Error, Result};
+
+/// Largest message a client may send or receive, bytes (a lease of a few thousand wing
+/// jobs, or a report of as many results, is well under it).
+pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 16 * 1024 * 1024;
+
+/// Server settings.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// Largest message accepted or sent, bytes; larger requests get RESOURCE_EXHAUSTED.
+    pub max_message_bytes: usize,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        ServerConfig {
+            max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+        }
+    }
+}
+
+/// Serve `farm` on `listener` until `shutdown` resolves; queries run on `query_store`
+/// (open it with [`Store::open_read_only`]).
+pub async fn serve(
+    farm: Farm,
+    query_store: Store,
+    listener: TcpListener,
+    config: ServerConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<()> {
+    let n = config.max_message_bytes;
+    let (health, health_service) = tonic_health::server::health_reporter();
+    health.set_serving::<WorkerServiceServer<WorkerSvc>>().await;
+    health
+        .set_serving::<CampaignServiceServer<CampaignSvc>>()
+        .await;
+    health.set_serving::<QueryServiceServer<QuerySvc>>().await;
+    let reflection = |b: tonic_reflection::server::Builder<'static>| {
+        b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection(tonic_reflection::server::Builder::configure())
+        .build_v1()
+        .map_err(|e| Error::invalid("reflection", e.to_string()))?;
+    let reflection_v1alpha = reflection(tonic_reflection::server::Builder::configure())
+        .build_v1alpha()
+        .map_err(|e| Error::invalid("reflection", e.to_string()))?;
+    tonic::transport::Server::builder()
+        .add_service(health_service)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha)
+        .add_service(
+            WorkerServiceServer::new(WorkerSvc(farm.clone()))
+                .max_decoding_message_size(n)
+                .max_encoding_message_size(n),
+        )
+        .add_service(
+            CampaignServiceServer::new(CampaignSvc(farm.clone()))
+                .max_decoding_message_size(n)
+                .max_encoding_message_size(n),
+        )
+        .add_service(
+            QueryServiceServer::new(QuerySvc(query_store))
+                .max_decoding_message_size(n)
+                .max_encoding_message_size(n),
+        )
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        .await
+        .map_err(|e| Error::Precondition {
+            reason: format!("the gRPC server stopped: {e}"),
+        })
+}

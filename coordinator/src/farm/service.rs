@@ -1,0 +1,396 @@
+//! The tonic handlers: thin adapters from the wire to [`Farm`] and the [`Store`], with
+//! every failure a gRPC status carrying a sentence (see `From<Error> for Status` in
+//! [`crate::error`]).
+
+use std::pin::Pin;
+
+use flapfarm_proto::v1;
+use flapfarm_proto::v1::campaign_service_server::CampaignService;
+use flapfarm_proto::v1::query_service_server::QueryService;
+use flapfarm_proto::v1::worker_service_server::WorkerService;
+use tokio_stream::Stream;
+use tonic::{Request, Response, Status};
+
+use super::{Event, Farm};
+use crate::campaign::{CampaignConfig, Evaluator, Progress};
+use crate::store::{CampaignId, CampaignStatus, Cell, Store};
+use crate::{Error, Result};
+
+/// `flapfarm.v1.WorkerService`.
+#[derive(Clone)]
+pub struct WorkerSvc(pub Farm);
+
+/// `flapfarm.v1.CampaignService`.
+#[derive(Clone)]
+pub struct CampaignSvc(pub Farm);
+
+/// `flapfarm.v1.QueryService`: read-only SQL, on its own read-only connection pool.
+#[derive(Clone)]
+pub struct QuerySvc(pub Store);
+
+#[tonic::async_trait]
+impl WorkerService for WorkerSvc {
+    #[tracing::instrument(skip_all, err, fields(hostname = %req.get_ref().hostname))]
+    async fn register(
+        &self,
+        req: Request<v1::RegisterRequest>,
+    ) -> Result<Response<v1::RegisterResponse>, Status> {
+        Ok(Response::new(self.0.register(req.get_ref()).await?))
+    }
+
+    async fn lease(
+        &self,
+        req: Request<v1::LeaseRequest>,
+    ) -> Result<Response<v1::LeaseResponse>, Status> {
+        Ok(Response::new(self.0.lease(req.get_ref()).await?))
+    }
+
+    #[tracing::instrument(skip_all, err, fields(worker = req.get_ref().worker_id, results = req.get_ref().results.len()))]
+    async fn report(
+        &self,
+        req: Request<v1::ReportRequest>,
+    ) -> Result<Response<v1::ReportResponse>, Status> {
+        Ok(Response::new(self.0.report(req.get_ref()).await?))
+    }
+
+    async fn heartbeat(
+        &self,
+        req: Request<v1::HeartbeatRequest>,
+    ) -> Result<Response<v1::HeartbeatResponse>, Status> {
+        Ok(Response::new(self.0.heartbeat(req.get_ref())?))
+    }
+
+    async fn drain(
+        &self,
+        req: Request<v1::DrainRequest>,
+    ) -> Result<Response<v1::DrainResponse>, Status> {
+        Ok(Response::new(self.0.drain(req.get_ref())?))
+    }
+}
+
+fn wire_status(s: CampaignStatus) -> v1::CampaignStatus {
+    match s {
+        CampaignStatus::Pending => v1::CampaignStatus::Pending,
+        CampaignStatus::Running | CampaignStatus::Paused => v1::CampaignStatus::Running,
+        CampaignStatus::Completed => v1::CampaignStatus::Finished,
+        CampaignStatus::Cancelled => v1::CampaignStatus::Cancelled,
+        CampaignStatus::Failed => v1::CampaignStatus::Failed,
+    }
+}
+
+fn unix_ms(iso: &str) -> i64 {
+    // ISO-8601 UTC as the store writes it: YYYY-MM-DDTHH:MM:SS(.fff)Z.
+    let parse = || -> Option<i64> {
+        let (date, time) = iso.trim_end_matches('Z').split_once(['T', ' '])?;
+        let mut d = date.split('-').map(|p| p.parse::<i64>().ok());
+        let (y, m, day) = (d.next()??, d.next()??, d.next()??);
+        let mut t = time.split(':');
+        let (hh, mm) = (
+            t.next()?.parse::<i64>().ok()?,
+            t.next()?.parse::<i64>().ok()?,
+        );
+        let ss: f64 = t.next()?.split('+').next()?.parse().ok()?;
+        // Days from the civil date (Howard Hinnant's algorithm).
+        let y = if m <= 2 { y - 1 } else { y };
+        let era = y.div_euclid(400);
+        let yoe = y - era * 400;
+        let mp = (m + 9) % 12;
+        let doy = (153 * mp + 2) / 5 + day - 1;
+        let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
+        let days = era * 146_097 + doe - 719_468;
+        Some(((days * 86_400 + hh * 3600 + mm * 60) as f64 * 1000.0 + ss * 1000.0).round() as i64)
+    };
+    parse().unwrap_or(0)
+}
+
+impl CampaignSvc {
+    async fn campaign(&self, id: CampaignId) -> Result<v1::Campaign> {
+        let store = self.0.store();
+        let row = store.get_campaign(id).await?;
+        let total = CampaignConfig::from_toml(&row.config_toml)
+            .map(|c| c.nsga.generations)
+            .unwrap_or(0);
+        let (done, evaluations, hv) = match self.0.live_progress(id) {
+            Some((Some(p), _)) => (p.generation + 1, p.evaluations, p.hypervolume),
+            _ => {
+                let p = store.campaign_progress(id).await?;
+                (
+                    u64::from(p.generations_done),
+                    p.evaluations,
+                    p.hypervolume.unwrap_or(0.0),
+                )
+            }
+        };
+        let error = if row.status == CampaignStatus::Failed {
+            store
+                .events(Some(id))
+                .await?
+                .into_iter()
+                .rev()
+                .find(|e| e.kind == "campaign.failed")
+                .and_then(|e| {
+                    e.detail
+                        .get("error")
+                        .and_then(|v| v.as_str())
+                        .map(String::from)
+                })
+                .unwrap_or_default()
+        } else {
+            String::new()
+        };
+        Ok(v1::Campaign {
+            campaign_id: row.id.0,
+            name: row.name,
+            status: wire_status(row.status).into(),
+            seed: row.seed,
+            sim_version: row.sim_version,
+            generations_done: u32::try_from(done).unwrap_or(u32::MAX),
+            generations_total: u32::try_from(total).unwrap_or(u32::MAX),
+            evaluations,
+            hypervolume: hv,
+            config_toml: row.config_toml,
+            error,
+            created_unix_ms: unix_ms(&row.created_at),
+        })
+    }
+}
+
+fn progress_message(p: &Progress, status: v1::CampaignStatus, lift: bool) -> v1::CampaignProgress {
+    v1::CampaignProgress {
+        campaign_id: p.campaign.0,
+        generation: u32::try_from(p.generation).unwrap_or(u32::MAX),
+        generations_total: u32::try_from(p.generations_total).unwrap_or(u32::MAX),
+        evaluations: p.evaluations,
+        evaluations_per_s: p.evaluations_per_s,
+        hypervolume: p.hypervolume,
+        best_lift_n: if lift {
+            p.best_first_objective
+                .filter(|v| v.is_finite())
+                .unwrap_or(0.0)
+        } else {
+            0.0
+        },
+        status: status.into(),
+    }
+}
+
+type ProgressStream = Pin<Box<dyn Stream<Item = Result<v1::CampaignProgress, Status>> + Send>>;
+
+#[tonic::async_trait]
+impl CampaignService for CampaignSvc {
+    #[tracing::instrument(skip_all, err)]
+    async fn submit_campaign(
+        &self,
+        req: Request<v1::SubmitCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let id = self.0.submit(&req.get_ref().config_toml).await?;
+        Ok(Response::new(self.campaign(id).await?))
+    }
+
+    async fn list_campaigns(
+        &self,
+        req: Request<v1::ListCampaignsRequest>,
+    ) -> Result<Response<v1::ListCampaignsResponse>, Status> {
+        let limit = match req.get_ref().limit {
+            0 => 100,
+            n => n as usize,
+        };
+        let mut rows = self
+            .0
+            .store()
+            .list_campaigns()
+            .await
+            .map_err(Status::from)?;
+        rows.sort_by_key(|c| std::cmp::Reverse(c.id.0));
+        let mut campaigns = Vec::new();
+        for c in rows.into_iter().take(limit) {
+            campaigns.push(self.campaign(c.id).await?);
+        }
+        Ok(Response::new(v1::ListCampaignsResponse { campaigns }))
+    }
+
+    async fn get_campaign(
+        &self,
+        req: Request<v1::GetCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        Ok(Response::new(
+            self.campaign(CampaignId(req.get_ref().campaign_id)).await?,
+        ))
+    }
+
+    type WatchCampaignStream = ProgressStream;
+
+    async fn watch_campaign(
+        &self,
+        req: Request<v1::WatchCampaignRequest>,
+    ) -> Result<Response<Self::WatchCampaignStream>, Status> {
+        let id = CampaignId(req.get_ref().campaign_id);
+        let row = self.0.store().get_campaign(id).await?;
+        let lift = CampaignConfig::from_toml(&row.config_toml)
+            .ok()
+            .and_then(|c| Evaluator::new(&c).ok())
+            .is_some_and(|e| matches!(e, Evaluator::Wing { .. }));
+        let (tx, rx) = tokio::sync::mpsc::channel(64);
+        match self.0.subscribe(id) {
+            Some((latest, mut events)) => {
+                tokio::spawn(async move {
+                    if let Some(p) = latest
+                        && tx
+                            .send(Ok(progress_message(&p, v1::CampaignStatus::Running, lift)))
+                            .await
+                            .is_err()
+                    {
+                        return;
+                    }
+                    loop {
+                        match events.recv().await {
+                            Ok(Event::Progress(p)) => {
+                                let done = p.generation + 1 >= p.generations_total;
+                                let status = if done {
+                                    v1::CampaignStatus::Finished
+                                } else {
+                                    v1::CampaignStatus::Running
+                                };
+                                if tx
+                                    .send(Ok(progress_message(&p, status, lift)))
+                                    .await
+                                    .is_err()
+                                {
+                                    return;
+                                }
+                            }
+                            Ok(Event::Finished(..)) => return,
+                            Err(tokio::sync::broadcast::error::RecvError::Lagged(n)) => {
+                                tracing::warn!(campaign = %id, skipped = n, "a slow watcher missed progress messages");
+                            }
+                            Err(tokio::sync::broadcast::error::RecvError::Closed) => return,
+                        }
+                    }
+                });
+            }
+            None => {
+                // Not running here: one message with where it stands, then the end.
+                let p = self.0.store().campaign_progress(id).await?;
+                let total = CampaignConfig::from_toml(&row.config_toml)
+                    .map(|c| c.nsga.generations)
+                    .unwrap_or(0);
+                let msg = v1::CampaignProgress {
+                    campaign_id: id.0,
+                    generation: p.generations_done.saturating_sub(1),
+                    generations_total: u32::try_from(total).unwrap_or(u32::MAX),
+                    evaluations: p.evaluations,
+                    evaluations_per_s: 0.0,
+                    hypervolume: p.hypervolume.unwrap_or(0.0),
+                    best_lift_n: 0.0,
+                    status: wire_status(row.status).into(),
+                };
+                let _ = tx.send(Ok(msg)).await;
+            }
+        }
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
+    }
+
+    #[tracing::instrument(skip_all, err, fields(campaign = req.get_ref().campaign_id))]
+    async fn cancel_campaign(
+        &self,
+        req: Request<v1::CancelCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let id = CampaignId(req.get_ref().campaign_id);
+        self.0.cancel(id).await?;
+        Ok(Response::new(self.campaign(id).await?))
+    }
+
+    async fn get_front(
+        &self,
+        req: Request<v1::GetFrontRequest>,
+    ) -> Result<Response<v1::Front>, Status> {
+        let id = CampaignId(req.get_ref().campaign_id);
+        let store = self.0.store();
+        let row = store.get_campaign(id).await?;
+        let names = CampaignConfig::from_toml(&row.config_toml)
+            .ok()
+            .and_then(|c| Evaluator::new(&c).ok())
+            .map(|e| e.objective_names())
+            .unwrap_or_default();
+        let Some(front) = store.front_details(id, req.get_ref().generation).await? else {
+            return Err(Status::not_found(match req.get_ref().generation {
+                Some(g) => format!("campaign {id} has not completed generation {g}"),
+                None => format!("campaign {id} has not completed a generation yet"),
+            }));
+        };
+        Ok(Response::new(v1::Front {
+            campaign_id: id.0,
+            generation: front.generation,
+            objective_names: names,
+            hypervolume: front.hypervolume.unwrap_or(0.0),
+            members: front
+                .members
+                .into_iter()
+                .map(|m| v1::FrontMember {
+                    generation: m.generation,
+                    index: m.index,
+                    genes: m.genes,
+                    objectives: m.objectives.unwrap_or_default(),
+                    blades: m.blades.unwrap_or(0),
+                    span_m: m.span_m.unwrap_or(0.0),
+                    c_ms: m.c_ms.unwrap_or(0.0),
+                    wing_json: m.wing.map(|w| w.to_string()).unwrap_or_default(),
+                })
+                .collect(),
+        }))
+    }
+}
+
+/// Default and largest row counts of a query.
+const DEFAULT_ROWS: u32 = 10_000;
+const MAX_ROWS: u32 = 1_000_000;
+
+#[tonic::async_trait]
+impl QueryService for QuerySvc {
+    #[tracing::instrument(skip_all, err)]
+    async fn query(
+        &self,
+        req: Request<v1::QueryRequest>,
+    ) -> Result<Response<v1::QueryResponse>, Status> {
+        let r = req.get_ref();
+        let max = match r.max_rows {
+            0 => DEFAULT_ROWS,
+            n if n > MAX_ROWS => {
+                return Err(Error::invalid("max_rows", format!("{n} exceeds {MAX_ROWS}")).into());
+            }
+            n => n,
+        } as usize;
+        let result = self.0.query_read_only(&r.sql).await?;
+        let truncated = result.rows.len() > max;
+        let rows = result
+            .rows
+            .into_iter()
+            .take(max)
+            .map(|row| v1::Row {
+                values: row
+                    .into_iter()
+                    .map(|c| v1::Value {
+                        kind: Some(match c {
+                            Cell::Null => v1::value::Kind::Null(true),
+                            Cell::Int(i) => v1::value::Kind::Integer(i),
+                            Cell::Real(x) => v1::value::Kind::Real(x),
+                            Cell::Bool(b) => v1::value::Kind::Integer(i64::from(b)),
+                            Cell::Text(t) => v1::value::Kind::Text(t),
+                            Cell::Json(j) => v1::value::Kind::Text(j.to_string()),
+                            Cell::Blob(b) => v1::value::Kind::Text(
+                                b.iter().map(|x| format!("{x:02x}")).collect(),
+                            ),
+                        }),
+                    })
+                    .collect(),
+            })
+            .collect();
+        Ok(Response::new(v1::QueryResponse {
+            columns: result.columns,
+            rows,
+            truncated,
+        }))
+    }
+}

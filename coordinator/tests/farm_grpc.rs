@@ -1,0 +1,680 @@
+//! The farm over real gRPC on 127.0.0.1:0, with small workers written in the test
+//! (register, lease, evaluate ZDT1, report): a campaign on the farm ends with the same
+//! front, bit for bit, as the in-process runner; a restarted coordinator resumes it; a
+//! silent worker's leases go to another worker; bad requests get clear statuses and
+//! store nothing.
+
+use std::time::Duration;
+
+use coordinator::campaign::{RunOptions, run_campaign};
+use coordinator::farm::server::{ServerConfig, serve};
+use coordinator::farm::{Farm, FarmConfig, QueueConfig};
+use coordinator::nsga::TestProblem;
+use coordinator::store::Store;
+use flapfarm_proto::v1;
+use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
+use flapfarm_proto::v1::query_service_client::QueryServiceClient;
+use flapfarm_proto::v1::worker_service_client::WorkerServiceClient;
+use tokio::sync::watch;
+use tonic::Code;
+use tonic::transport::Channel;
+
+const CONFIG: &str = r#"
+name = "farm-zdt1"
+seed = 7
+
+[problem]
+type = "test"
+name = "zdt1"
+
+[nsga]
+population_size = 24
+generations = 10
+"#;
+
+struct Coordinator {
+    url: String,
+    farm: Farm,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    server: tokio::task::JoinHandle<coordinator::Result<()>>,
+}
+
+impl Coordinator {
+    async fn start(db: &str, lease_ms: u64) -> Coordinator {
+        let store = Store::open(db).await.unwrap();
+        let query = Store::open_read_only(db).await.unwrap();
+        let farm = Farm::start(
+            store,
+            FarmConfig {
+                queue: QueueConfig {
+                    lease_timeout: Duration::from_millis(lease_ms),
+                    ..QueueConfig::default()
+                },
+                resume: true,
+            },
+        )
+        .await
+        .unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let url = format!("http://{}", listener.local_addr().unwrap());
+        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+        let server = tokio::spawn(serve(
+            farm.clone(),
+            query,
+            listener,
+            ServerConfig {
+                max_message_bytes: 1024 * 1024,
+            },
+            async move {
+                let _ = rx.await;
+            },
+        ));
+        Coordinator {
+            url,
+            farm,
+            stop: Some(stop),
+            server,
+        }
+    }
+
+    async fn stop(mut self) {
+        self.farm.shutdown();
+        if let Some(s) = self.stop.take() {
+            let _ = s.send(());
+        }
+        let _ = self.server.await;
+    }
+}
+
+async fn channel(url: &str) -> Channel {
+    for _ in 0..100 {
+        if let Ok(c) = Channel::from_shared(url.to_string())
+            .unwrap()
+            .connect()
+            .await
+        {
+            return c;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    panic!("cannot connect to {url}");
+}
+
+fn register_request(name: &str) -> v1::RegisterRequest {
+    v1::RegisterRequest {
+        protocol_version: flapfarm_proto::PROTOCOL_VERSION,
+        sim_version: wing::sim::SIM_VERSION.into(),
+        capacity: 1,
+        hostname: "test".into(),
+        name: name.into(),
+    }
+}
+
+fn evaluate(job: &v1::Job) -> v1::JobResult {
+    let Some(v1::job::Task::TestProblem(t)) = &job.task else {
+        panic!("a zdt1 job expected");
+    };
+    let p: TestProblem = t.problem.parse().unwrap();
+    v1::JobResult {
+        key: job.key,
+        attempt: job.attempt,
+        wall_time_ms: 0.0,
+        outcome: Some(v1::job_result::Outcome::Objectives(v1::Objectives {
+            values: p.objectives(&t.x),
+        })),
+    }
+}
+
+/// A worker: lease, evaluate, report until `stop` says so; re-registers when the
+/// coordinator forgets it.
+async fn worker(url: String, name: String, mut stop: watch::Receiver<bool>) -> u64 {
+    let mut done = 0u64;
+    'outer: loop {
+        if *stop.borrow() {
+            return done;
+        }
+        let Ok(ch) = Channel::from_shared(url.clone()).unwrap().connect().await else {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        };
+        let mut c = WorkerServiceClient::new(ch);
+        let Ok(reg) = c.register(register_request(&name)).await else {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        };
+        let id = reg.into_inner().worker_id;
+        loop {
+            if *stop.borrow() {
+                let _ = c.drain(v1::DrainRequest { worker_id: id }).await;
+                return done;
+            }
+            let lease = tokio::select! {
+                r = c.lease(v1::LeaseRequest { worker_id: id, max_jobs: 50, wait_ms: 100 }) => r,
+                _ = stop.changed() => continue,
+            };
+            let Ok(lease) = lease else {
+                continue 'outer;
+            };
+            let jobs = lease.into_inner().jobs;
+            if jobs.is_empty() {
+                continue;
+            }
+            let results: Vec<v1::JobResult> = jobs.iter().map(evaluate).collect();
+            match c
+                .report(v1::ReportRequest {
+                    worker_id: id,
+                    results,
+                })
+                .await
+            {
+                Ok(r) => done += u64::from(r.into_inner().accepted),
+                Err(_) => continue 'outer,
+            }
+        }
+    }
+}
+
+fn temp_db(dir: &tempfile::TempDir, name: &str) -> String {
+    dir.path().join(name).to_string_lossy().into_owned()
+}
+
+async fn in_process_front(dir: &tempfile::TempDir) -> Vec<(u32, u32, Vec<u64>, Vec<u64>)> {
+    let store = Store::open(&temp_db(dir, "inproc.db")).await.unwrap();
+    let s = run_campaign(&store, CONFIG, &RunOptions::default(), |_| {})
+        .await
+        .unwrap();
+    let mut v: Vec<_> = s
+        .front
+        .iter()
+        .map(|e| {
+            (
+                e.member.generation,
+                e.member.index,
+                e.individual.genes.iter().map(|g| g.to_bits()).collect(),
+                e.individual
+                    .objectives
+                    .iter()
+                    .flatten()
+                    .map(|g| g.to_bits())
+                    .collect(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+async fn farm_front(url: &str, id: i64) -> Vec<(u32, u32, Vec<u64>, Vec<u64>)> {
+    let mut c = CampaignServiceClient::new(channel(url).await);
+    let f = c
+        .get_front(v1::GetFrontRequest {
+            campaign_id: id,
+            generation: None,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut v: Vec<_> = f
+        .members
+        .iter()
+        .map(|m| {
+            (
+                m.generation,
+                m.index,
+                m.genes.iter().map(|g| g.to_bits()).collect(),
+                m.objectives.iter().map(|g| g.to_bits()).collect(),
+            )
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+async fn count(url: &str, sql: &str) -> i64 {
+    let mut q = QueryServiceClient::new(channel(url).await);
+    let r = q
+        .query(v1::QueryRequest {
+            sql: sql.into(),
+            max_rows: 0,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    match r.rows[0].values[0].kind {
+        Some(v1::value::Kind::Integer(n)) => n,
+        ref other => panic!("not a count: {other:?}"),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn farm_gives_the_in_process_front_and_one_evaluation_per_job() {
+    let dir = tempfile::tempdir().unwrap();
+    let expected = in_process_front(&dir).await;
+
+    let coord = Coordinator::start(&temp_db(&dir, "farm.db"), 2000).await;
+    let (stop_tx, stop) = watch::channel(false);
+    let workers: Vec<_> = (0..2)
+        .map(|i| tokio::spawn(worker(coord.url.clone(), format!("w{i}"), stop.clone())))
+        .collect();
+    let mut c = CampaignServiceClient::new(channel(&coord.url).await);
+    let campaign = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.into(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut watch = c
+        .watch_campaign(v1::WatchCampaignRequest {
+            campaign_id: campaign.campaign_id,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let mut generations = Vec::new();
+    while let Some(p) = watch.message().await.unwrap() {
+        generations.push(p.generation);
+    }
+    assert_eq!(generations.last(), Some(&9), "watched {generations:?}");
+    let got = c
+        .get_campaign(v1::GetCampaignRequest {
+            campaign_id: campaign.campaign_id,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(got.status(), v1::CampaignStatus::Finished);
+    assert_eq!(got.generations_done, 10);
+    assert_eq!(got.evaluations, 240);
+
+    assert_eq!(farm_front(&coord.url, campaign.campaign_id).await, expected);
+    let id = campaign.campaign_id;
+    assert_eq!(
+        count(
+            &coord.url,
+            &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND status = 'ok'")
+        )
+        .await,
+        240
+    );
+    assert_eq!(
+        count(&coord.url, &format!("SELECT COUNT(*) FROM individuals i LEFT JOIN evaluations e ON e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx WHERE i.campaign_id = {id} AND e.idx IS NULL")).await,
+        0,
+        "every individual has its evaluation"
+    );
+    stop_tx.send(true).unwrap();
+    let mut total = 0;
+    for w in workers {
+        total += w.await.unwrap();
+    }
+    // Clones of parents come from the cache, not from a worker.
+    let cached = count(
+        &coord.url,
+        &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND attempt = 0"),
+    )
+    .await;
+    assert_eq!(total as i64 + cached, 240);
+    coord.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_coordinator_resumes_the_campaign_to_the_same_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let expected = in_process_front(&dir).await;
+    let db = temp_db(&dir, "farm.db");
+
+    let coord = Coordinator::start(&db, 2000).await;
+    let (stop_tx, stop) = watch::channel(false);
+    let w = tokio::spawn(worker(coord.url.clone(), "w".into(), stop.clone()));
+    let mut c = CampaignServiceClient::new(channel(&coord.url).await);
+    let id = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .campaign_id;
+    let mut watch = c
+        .watch_campaign(v1::WatchCampaignRequest { campaign_id: id })
+        .await
+        .unwrap()
+        .into_inner();
+    while let Some(p) = watch.message().await.unwrap() {
+        if p.generation >= 3 {
+            break;
+        }
+    }
+    // The coordinator goes away mid-campaign; the worker keeps trying.
+    stop_tx.send(true).unwrap();
+    w.await.unwrap();
+    coord.stop().await;
+
+    let coord = Coordinator::start(&db, 2000).await;
+    let (stop_tx, stop) = watch::channel(false);
+    let w = tokio::spawn(worker(coord.url.clone(), "w".into(), stop.clone()));
+    let mut c = CampaignServiceClient::new(channel(&coord.url).await);
+    let mut watch = c
+        .watch_campaign(v1::WatchCampaignRequest { campaign_id: id })
+        .await
+        .unwrap()
+        .into_inner();
+    while watch.message().await.unwrap().is_some() {}
+    let got = c
+        .get_campaign(v1::GetCampaignRequest { campaign_id: id })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(got.status(), v1::CampaignStatus::Finished);
+    assert_eq!(farm_front(&coord.url, id).await, expected);
+    assert_eq!(
+        count(
+            &coord.url,
+            &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id}")
+        )
+        .await,
+        240
+    );
+    stop_tx.send(true).unwrap();
+    w.await.unwrap();
+    coord.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_workers_leases_go_to_another_worker() {
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coordinator::start(&temp_db(&dir, "farm.db"), 300).await;
+    let mut c = CampaignServiceClient::new(channel(&coord.url).await);
+    let id = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .campaign_id;
+    // A worker that leases the whole first generation and is never heard of again.
+    let mut silent = WorkerServiceClient::new(channel(&coord.url).await);
+    let sid = silent
+        .register(register_request("silent"))
+        .await
+        .unwrap()
+        .into_inner()
+        .worker_id;
+    let taken = silent
+        .lease(v1::LeaseRequest {
+            worker_id: sid,
+            max_jobs: 1000,
+            wait_ms: 2000,
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .jobs;
+    assert_eq!(taken.len(), 24);
+    let (stop_tx, stop) = watch::channel(false);
+    let w = tokio::spawn(worker(coord.url.clone(), "live".into(), stop.clone()));
+    let mut watch = c
+        .watch_campaign(v1::WatchCampaignRequest { campaign_id: id })
+        .await
+        .unwrap()
+        .into_inner();
+    while watch.message().await.unwrap().is_some() {}
+    assert_eq!(
+        count(&coord.url, &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND generation = 0 AND attempt = 2")).await,
+        24,
+        "the first generation was evaluated on the second attempt"
+    );
+    // The silent worker's late report is refused (it lost the session) and stores nothing.
+    let late = silent
+        .report(v1::ReportRequest {
+            worker_id: sid,
+            results: taken.iter().map(evaluate).collect(),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(late.code(), Code::NotFound, "{late:?}");
+    stop_tx.send(true).unwrap();
+    w.await.unwrap();
+    coord.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_requests_get_clear_statuses_and_store_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coordinator::start(&temp_db(&dir, "farm.db"), 5000).await;
+    let ch = channel(&coord.url).await;
+    let mut w = WorkerServiceClient::new(ch.clone());
+    let mut c = CampaignServiceClient::new(ch.clone());
+    let mut q = QueryServiceClient::new(ch.clone());
+
+    let mut wrong = register_request("old");
+    wrong.protocol_version = 99;
+    let e = w.register(wrong).await.unwrap_err();
+    assert_eq!(e.code(), Code::FailedPrecondition);
+    assert!(
+        e.message().contains("protocol version 99"),
+        "{}",
+        e.message()
+    );
+    let mut zero = register_request("zero");
+    zero.capacity = 0;
+    assert_eq!(
+        w.register(zero).await.unwrap_err().code(),
+        Code::InvalidArgument
+    );
+    let e = w
+        .lease(v1::LeaseRequest {
+            worker_id: 12345,
+            max_jobs: 1,
+            wait_ms: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::NotFound);
+    assert_eq!(
+        w.heartbeat(v1::HeartbeatRequest { worker_id: 12345 })
+            .await
+            .unwrap_err()
+            .code(),
+        Code::NotFound
+    );
+    let id = w
+        .register(register_request("ok"))
+        .await
+        .unwrap()
+        .into_inner()
+        .worker_id;
+    let e = w
+        .lease(v1::LeaseRequest {
+            worker_id: id,
+            max_jobs: 0,
+            wait_ms: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("max_jobs"), "{}", e.message());
+
+    // A campaign with results for it that were never leased.
+    let cid = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .campaign_id;
+    // Job 0 is leased to this worker; job 3 is not.
+    let jobs = w
+        .lease(v1::LeaseRequest {
+            worker_id: id,
+            max_jobs: 1,
+            wait_ms: 1000,
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .jobs;
+    assert_eq!(jobs.len(), 1);
+    let forged = v1::JobResult {
+        key: Some(v1::JobKey {
+            campaign_id: cid,
+            generation: 0,
+            index: 3,
+        }),
+        attempt: 1,
+        wall_time_ms: 1.0,
+        outcome: Some(v1::job_result::Outcome::Objectives(v1::Objectives {
+            values: vec![0.0, 0.0],
+        })),
+    };
+    let r = w
+        .report(v1::ReportRequest {
+            worker_id: id,
+            results: vec![forged.clone()],
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!((r.accepted, r.duplicates, r.rejected.len()), (0, 0, 1));
+    assert!(r.rejected[0].contains("not leased"), "{:?}", r.rejected);
+    let mut keyless = forged.clone();
+    keyless.key = None;
+    let e = w
+        .report(v1::ReportRequest {
+            worker_id: id,
+            results: vec![forged, keyless],
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("results[1].key"), "{}", e.message());
+    // A result of the wrong shape for its campaign (3 objectives for ZDT1).
+    let mut bad = evaluate(&jobs[0]);
+    bad.outcome = Some(v1::job_result::Outcome::Objectives(v1::Objectives {
+        values: vec![0.0, 0.0, 0.0],
+    }));
+    let r = w
+        .report(v1::ReportRequest {
+            worker_id: id,
+            results: vec![bad],
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(r.accepted, 0);
+    assert!(r.rejected[0].contains("objective"), "{:?}", r.rejected);
+    // An oversized request is refused by the transport; the server keeps serving.
+    let huge = v1::ReportRequest {
+        worker_id: id,
+        results: vec![v1::JobResult {
+            key: jobs[0].key,
+            attempt: 1,
+            wall_time_ms: 0.0,
+            outcome: Some(v1::job_result::Outcome::Failure(
+                "x".repeat(2 * 1024 * 1024),
+            )),
+        }],
+    };
+    let e = w.report(huge).await.unwrap_err();
+    assert!(
+        matches!(e.code(), Code::ResourceExhausted | Code::OutOfRange),
+        "{e:?}"
+    );
+    assert_eq!(
+        count(
+            &coord.url,
+            &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {cid}")
+        )
+        .await,
+        0,
+        "nothing was stored"
+    );
+
+    // Campaign service.
+    assert_eq!(
+        c.get_campaign(v1::GetCampaignRequest { campaign_id: 999 })
+            .await
+            .unwrap_err()
+            .code(),
+        Code::NotFound
+    );
+    assert_eq!(
+        c.watch_campaign(v1::WatchCampaignRequest { campaign_id: 999 })
+            .await
+            .unwrap_err()
+            .code(),
+        Code::NotFound
+    );
+    let e = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.replace("population_size = 24", "population_size = 1"),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("population_size"), "{}", e.message());
+    let e = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: format!("{CONFIG}\nbogus = 1\n"),
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    assert!(e.message().contains("bogus"), "{}", e.message());
+    let cancelled = c
+        .cancel_campaign(v1::CancelCampaignRequest { campaign_id: cid })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(cancelled.status(), v1::CampaignStatus::Cancelled);
+    assert_eq!(
+        c.cancel_campaign(v1::CancelCampaignRequest { campaign_id: cid })
+            .await
+            .unwrap_err()
+            .code(),
+        Code::FailedPrecondition
+    );
+
+    // Query service: read-only.
+    let e = q
+        .query(v1::QueryRequest {
+            sql: "DELETE FROM campaigns".into(),
+            max_rows: 0,
+        })
+        .await
+        .unwrap_err();
+    assert_eq!(e.code(), Code::PermissionDenied);
+    let e = q
+        .query(v1::QueryRequest {
+            sql: "SELEKT 1".into(),
+            max_rows: 0,
+        })
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(e.code(), Code::InvalidArgument | Code::PermissionDenied),
+        "{e:?}"
+    );
+    assert_eq!(
+        count(&coord.url, "SELECT COUNT(*) FROM campaigns").await,
+        1,
+        "nothing was deleted"
+    );
+
+    // Health stays SERVING.
+    let mut h = tonic_health::pb::health_client::HealthClient::new(ch);
+    let s = h
+        .check(tonic_health::pb::HealthCheckRequest {
+            service: String::new(),
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(
+        s.status(),
+        tonic_health::pb::health_check_response::ServingStatus::Serving
+    );
+    coord.stop().await;
+}
