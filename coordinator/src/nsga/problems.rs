@@ -8,11 +8,8 @@
 //! hypervolume.
 
 use std::f64::consts::PI;
-use std::str::FromStr;
-
 use super::sort::non_dominated_ranks;
 use super::{Outcome, ProblemSpec, Sense, VarSpec};
-use crate::Error;
 
 /// Something the engine can optimise in-process.
 pub trait Problem {
@@ -30,131 +27,15 @@ pub trait Problem {
     }
 }
 
-/// The built-in test problems.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum TestProblem {
-    /// ZDT1: convex front f2 = 1 − √f1, 30 variables.
-    Zdt1,
-    /// ZDT2: concave front f2 = 1 − f1², 30 variables.
-    Zdt2,
-    /// ZDT3: disconnected front, 30 variables.
-    Zdt3,
-    /// ZDT4: ZDT1's front behind 21⁹ local fronts (Rastrigin), 10 variables.
-    Zdt4,
-    /// ZDT6: non-uniform, concave front, 10 variables.
-    Zdt6,
-    /// DTLZ2: the unit-sphere octant, 12 variables, 3 objectives.
-    Dtlz2,
-}
-
-impl TestProblem {
-    /// Every built-in problem.
-    pub const ALL: [TestProblem; 6] = [
-        TestProblem::Zdt1,
-        TestProblem::Zdt2,
-        TestProblem::Zdt3,
-        TestProblem::Zdt4,
-        TestProblem::Zdt6,
-        TestProblem::Dtlz2,
-    ];
-
-    /// The lower-case name used on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            TestProblem::Zdt1 => "zdt1",
-            TestProblem::Zdt2 => "zdt2",
-            TestProblem::Zdt3 => "zdt3",
-            TestProblem::Zdt4 => "zdt4",
-            TestProblem::Zdt6 => "zdt6",
-            TestProblem::Dtlz2 => "dtlz2",
-        }
-    }
-
-    fn n_vars(self) -> usize {
-        match self {
-            TestProblem::Zdt1 | TestProblem::Zdt2 | TestProblem::Zdt3 => 30,
-            TestProblem::Zdt4 | TestProblem::Zdt6 => 10,
-            TestProblem::Dtlz2 => 12,
-        }
-    }
-
-    fn n_objs(self) -> usize {
-        if self == TestProblem::Dtlz2 { 3 } else { 2 }
-    }
-
-    /// The objective vector of `x` (no allocation beyond the result).
-    pub fn objectives(self, x: &[f64]) -> Vec<f64> {
-        let n = x.len() as f64;
-        let tail = || x[1..].iter();
-        match self {
-            TestProblem::Zdt1 | TestProblem::Zdt2 | TestProblem::Zdt3 => {
-                let f1 = x[0];
-                let g = 1.0 + 9.0 / (n - 1.0) * tail().sum::<f64>();
-                let r = f1 / g;
-                let h = match self {
-                    TestProblem::Zdt1 => 1.0 - r.sqrt(),
-                    TestProblem::Zdt2 => 1.0 - r * r,
-                    _ => 1.0 - r.sqrt() - r * (10.0 * PI * f1).sin(),
-                };
-                vec![f1, g * h]
-            }
-            TestProblem::Zdt4 => {
-                let f1 = x[0];
-                let g = 1.0
-                    + 10.0 * (n - 1.0)
-                    + tail()
-                        .map(|v| v * v - 10.0 * (4.0 * PI * v).cos())
-                        .sum::<f64>();
-                vec![f1, g * (1.0 - (f1 / g).sqrt())]
-            }
-            TestProblem::Zdt6 => {
-                let f1 = 1.0 - (-4.0 * x[0]).exp() * (6.0 * PI * x[0]).sin().powi(6);
-                let g = 1.0 + 9.0 * (tail().sum::<f64>() / (n - 1.0)).powf(0.25);
-                let r = f1 / g;
-                vec![f1, g * (1.0 - r * r)]
-            }
-            TestProblem::Dtlz2 => {
-                let g: f64 = x[2..].iter().map(|v| (v - 0.5) * (v - 0.5)).sum();
-                let (a, b) = (x[0] * PI / 2.0, x[1] * PI / 2.0);
-                vec![
-                    (1.0 + g) * a.cos() * b.cos(),
-                    (1.0 + g) * a.cos() * b.sin(),
-                    (1.0 + g) * a.sin(),
-                ]
-            }
-        }
-    }
-}
-
-impl FromStr for TestProblem {
-    type Err = Error;
-
-    fn from_str(s: &str) -> Result<Self, Error> {
-        TestProblem::ALL
-            .into_iter()
-            .find(|p| p.name().eq_ignore_ascii_case(s))
-            .ok_or_else(|| {
-                let names: Vec<&str> = TestProblem::ALL.iter().map(|p| p.name()).collect();
-                Error::invalid(
-                    "problem",
-                    format!(
-                        "unknown problem {s:?}; expected one of {}",
-                        names.join(", ")
-                    ),
-                )
-            })
-    }
-}
+/// The built-in test problems; the type lives in the worker crate, which evaluates them
+/// on the farm, so farm and in-process evaluations run the very same code.
+pub use worker::problems::TestProblem;
 
 impl Problem for TestProblem {
     fn spec(&self) -> ProblemSpec {
         let vars = (0..self.n_vars())
             .map(|i| {
-                let (lo, hi) = if *self == TestProblem::Zdt4 && i > 0 {
-                    (-5.0, 5.0)
-                } else {
-                    (0.0, 1.0)
-                };
+                let (lo, hi) = self.bounds(i);
                 VarSpec {
                     lo,
                     hi,

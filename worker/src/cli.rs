@@ -1,0 +1,106 @@
+//! The worker's command line, shared by `flapfarm-worker` and the coordinator's
+//! `flapfarm worker` subcommand (which flattens [`WorkerArgs`] and calls [`main`]).
+
+use std::process::ExitCode;
+
+use tracing::error;
+
+use crate::config::{WorkerConfig, default_capacity, local_hostname};
+use crate::{Error, run};
+
+/// Arguments of a worker process.
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    /// The coordinator to dial, e.g. http://127.0.0.1:50051.
+    #[arg(long, env = "FLAPFARM_COORDINATOR", value_name = "URL")]
+    pub coordinator: String,
+    /// Evaluations run at once [default: the available cores].
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub capacity: Option<u32>,
+    /// A name for this worker, shown to the operator (e.g. the pod name).
+    #[arg(long, env = "FLAPFARM_WORKER_NAME", value_name = "S", default_value = "")]
+    pub name: String,
+    /// Long-poll wait of a lease request, ms (at most 30000).
+    #[arg(long, value_name = "MS", default_value_t = 1000, value_parser = clap::value_parser!(u32).range(0..=30000))]
+    pub lease_wait_ms: u32,
+    /// Results wait at most this long before being reported, ms.
+    #[arg(long, value_name = "MS", default_value_t = 20)]
+    pub report_flush_ms: u64,
+    /// Largest delay between reconnection attempts, ms (at least 100).
+    #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(100..))]
+    pub backoff_max_ms: u64,
+}
+
+impl WorkerArgs {
+    /// The worker settings these arguments describe (defaults for the rest).
+    pub fn to_config(&self) -> WorkerConfig {
+        WorkerConfig {
+            coordinator_url: self.coordinator.clone(),
+            capacity: self.capacity.map_or_else(default_capacity, |n| n as usize),
+            name: self.name.clone(),
+            hostname: local_hostname(),
+            lease_wait_ms: self.lease_wait_ms,
+            report_flush_ms: self.report_flush_ms,
+            backoff_max_ms: self.backoff_max_ms,
+            ..WorkerConfig::default()
+        }
+    }
+}
+
+/// Run a worker until SIGTERM/SIGINT (then drain) and map the outcome to an exit
+/// code: 0 after a clean exit, 2 for bad arguments, 1 when the coordinator refused
+/// this worker. Expects a tracing subscriber to be installed by the caller.
+pub fn main(args: WorkerArgs) -> ExitCode {
+    let config = args.to_config();
+    if let Err(e) = config.validate() {
+        eprintln!("flapfarm-worker: {e}");
+        return ExitCode::from(2);
+    }
+    let runtime = match tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+    {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("flapfarm-worker: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(run(config, shutdown_signal())) {
+        Ok(_) => ExitCode::SUCCESS,
+        Err(e @ Error::Invalid { .. }) => {
+            eprintln!("flapfarm-worker: {e}");
+            ExitCode::from(2)
+        }
+        Err(e) => {
+            error!("{e}");
+            eprintln!("flapfarm-worker: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// Resolves on SIGINT or SIGTERM (SIGINT only off Unix).
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(e) => {
+                error!("cannot listen for SIGTERM ({e}); only SIGINT will stop this worker");
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}

@@ -1,0 +1,142 @@
+//! The pure evaluation API: one leased [`Job`] in, one [`JobResult`] out.
+//!
+//! The worker process calls [`evaluate_task`] for every job; the coordinator's
+//! in-process evaluator calls [`wing_outcome`] / [`TestProblem::try_objectives`], the
+//! very same code, so a farm evaluation and an in-process one are bit-identical (the
+//! options travel as JSON written with round-trip floats, see `worker.proto`).
+//!
+//! Nothing here panics on bad input: a malformed wing, unparsable options JSON, an
+//! unknown engine or problem, a wrong variable count, a simulator error — and even a
+//! panic inside the simulator, caught with [`std::panic::catch_unwind`] — become a
+//! `failure("reason")` outcome. The job's `sim_version` is *not* checked here (see
+//! [`expected_sim_version`]); the worker loop does that before evaluating.
+
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::time::Instant;
+
+use flapfarm_proto::v1::{self, Job, JobResult, job, job_result};
+use wing::sim::{self, EngineKind, SimOptions, SimResult};
+
+use crate::problems::TestProblem;
+use crate::{Error, Result};
+
+/// A wing task decoded into domain values, ready to simulate.
+#[derive(Debug, Clone)]
+pub struct WingJob {
+    /// The engine named by `SimSettings.engine`.
+    pub engine: EngineKind,
+    /// The wing.
+    pub wing: wing::Wing,
+    /// The options parsed from `SimSettings.options_json`.
+    pub options: SimOptions,
+}
+
+/// Decode a wire wing task: the wing through `flapfarm-proto`'s `TryFrom`, the engine
+/// by name, the options from JSON (unknown keys refused, as `SimOptions` denies them).
+pub fn decode_wing_task(task: &v1::WingTask) -> Result<WingJob> {
+    let wire = task.wing.clone().ok_or_else(|| Error::invalid("wing", "missing"))?;
+    let wing = wing::Wing::try_from(wire)?;
+    let settings = task
+        .settings
+        .as_ref()
+        .ok_or_else(|| Error::invalid("settings", "missing"))?;
+    let engine: EngineKind = settings.engine.parse()?;
+    let options: SimOptions = serde_json::from_str(&settings.options_json)
+        .map_err(|e| Error::invalid("settings.options_json", e.to_string()))?;
+    Ok(WingJob {
+        engine,
+        wing,
+        options,
+    })
+}
+
+/// The figures the farm reports for a simulation result.
+pub fn outcome_of(r: &SimResult) -> v1::WingOutcome {
+    v1::WingOutcome {
+        mean_lift_n: r.mean_lift_n,
+        lift_cycle_sd_n: r.lift_cycle_sd_n,
+        mean_power_w: r.mean_power_w,
+        peak_torque_nm: r.peak_torque_nm,
+        peak_twist_rad: r.peak_twist_rad,
+        cycle_lift_n: r.cycle_lift_n.clone(),
+        // Diagnostics hold plain numbers only; serialising them cannot fail, but an
+        // empty string ("may be empty") is the honest answer if it ever did.
+        diagnostics_json: serde_json::to_string(&r.diagnostics).unwrap_or_default(),
+    }
+}
+
+/// Simulate `wing` with `engine` under `options` and return the farm's figures. A panic
+/// inside the simulator is caught and returned as [`Error::Panicked`].
+pub fn wing_outcome(
+    engine: EngineKind,
+    wing: &wing::Wing,
+    options: &SimOptions,
+) -> Result<v1::WingOutcome> {
+    let r = catch_unwind(AssertUnwindSafe(|| sim::simulate(engine, wing, options)))
+        .map_err(|p| Error::Panicked(panic_message(p.as_ref())))??;
+    Ok(outcome_of(&r))
+}
+
+/// The `sim_version` a job must carry for this worker to run it: for a wing task
+/// `wing::sim::SIM_VERSION + "+" + config_hash(engine, options)` (what the coordinator's
+/// campaign records), for a test problem `test-problem/<name>`. A task that cannot be
+/// decoded is an error (the job then fails as malformed, whatever its version).
+pub fn expected_sim_version(job: &Job) -> Result<String> {
+    match &job.task {
+        Some(job::Task::Wing(t)) => {
+            let w = decode_wing_task(t)?;
+            Ok(format!(
+                "{}+{}",
+                sim::SIM_VERSION,
+                sim::config_hash(w.engine, &w.options)
+            ))
+        }
+        Some(job::Task::TestProblem(t)) => Ok(t.problem.parse::<TestProblem>()?.sim_version()),
+        None => Err(Error::invalid("task", "missing")),
+    }
+}
+
+/// Evaluate one job. Never panics; every failure is `outcome = failure(reason)`.
+/// `wall_time_ms` is the evaluation's wall time (decoding included).
+pub fn evaluate_task(job: &Job) -> JobResult {
+    let start = Instant::now();
+    let outcome = match catch_unwind(AssertUnwindSafe(|| evaluate_inner(job))) {
+        Ok(Ok(o)) => o,
+        Ok(Err(e)) => job_result::Outcome::Failure(e.to_string()),
+        Err(p) => job_result::Outcome::Failure(
+            Error::Panicked(panic_message(p.as_ref())).to_string(),
+        ),
+    };
+    JobResult {
+        key: job.key,
+        attempt: job.attempt,
+        wall_time_ms: start.elapsed().as_secs_f64() * 1e3,
+        outcome: Some(outcome),
+    }
+}
+
+fn evaluate_inner(job: &Job) -> Result<job_result::Outcome> {
+    match &job.task {
+        Some(job::Task::Wing(t)) => {
+            let w = decode_wing_task(t)?;
+            let o = wing_outcome(w.engine, &w.wing, &w.options)?;
+            Ok(job_result::Outcome::Wing(o))
+        }
+        Some(job::Task::TestProblem(t)) => {
+            let p: TestProblem = t.problem.parse()?;
+            let values = p.try_objectives(&t.x)?;
+            Ok(job_result::Outcome::Objectives(v1::Objectives { values }))
+        }
+        None => Err(Error::invalid("task", "missing")),
+    }
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "non-string panic payload".to_string()
+    }
+}

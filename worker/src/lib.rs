@@ -1,0 +1,82 @@
+//! # worker — the flapfarm simulation worker
+//!
+//! A stateless process that dials the coordinator, evaluates the jobs it leases on
+//! every core and reports the results. It keeps nothing on disk: everything it holds
+//! is either re-leased by the coordinator or recomputed.
+//!
+//! # Layout
+//!
+//! * [`evaluate`] — the pure evaluation API ([`evaluate_task`], [`wing_outcome`]), also
+//!   called in-process by the coordinator so farm and in-process results are
+//!   bit-identical;
+//! * [`problems`] — the built-in test problems (ZDT/DTLZ), evaluated here and
+//!   re-exported by the coordinator;
+//! * [`run`](mod@run) — the process loop ([`run()`], [`WorkerStats`]); [`config`] its
+//!   settings; [`cli`] the command line shared with `flapfarm worker`;
+//! * `pool` — the evaluation threads; `backoff` — retry delays.
+//!
+//! # The loop
+//!
+//! 1. **Register** (protocol version, `wing::sim::SIM_VERSION`, capacity, host name),
+//!    dialling with exponential backoff and jitter (100 ms → 5 s) until the coordinator
+//!    answers. FAILED_PRECONDITION (or another status retrying cannot cure, e.g.
+//!    INVALID_ARGUMENT) ends the worker with an error (exit code 1).
+//! 2. **Lease ahead**: `capacity` evaluation threads; the lease task keeps
+//!    `capacity + max_jobs` jobs leased and not done, asking for
+//!    `max_jobs = clamp(capacity × 50 ms / mean_job_ms, capacity, 2000)`
+//!    (`capacity × 4` before the first job is timed), long-polling 1 s. Cheap jobs
+//!    (ZDT1, ~1 µs) thus come ~2000 to a lease and are evaluated in chunks, not one
+//!    channel hand-off each.
+//! 3. **Report** in batches: when 2000 results wait, when the oldest has waited 20 ms,
+//!    or at once when every leased job is done. Rejected results are logged at warn.
+//! 4. **Heartbeat** every `heartbeat_interval_ms` (from the registration); an answer
+//!    with `drain = true` makes the worker leave as on SIGTERM.
+//!
+//! # Failure behaviour
+//!
+//! * A bad task (malformed wing, bad `options_json`, unknown engine or problem, wrong
+//!   variable count), a simulator error or a simulator **panic** is a `failure` result,
+//!   never a crash.
+//! * **Sim version.** Before queueing a job, the worker computes the version it would
+//!   produce (`SIM_VERSION+config_hash(engine, options)` for a wing task,
+//!   `test-problem/<name>` for a test problem). A job whose `sim_version` differs is
+//!   never run and never reported (a result of another simulator version must not land
+//!   in the campaign): the worker logs it and leaves as on FAILED_PRECONDITION from
+//!   Lease — it finishes and reports what runs, calls Drain (which returns the
+//!   mismatched lease at once, rather than holding it under heartbeats), and `run`
+//!   returns [`Error::SimVersionMismatch`] (exit code 1). The coordinator checks
+//!   versions at lease time, so this only fires on a coordinator bug.
+//! * **Transient errors** (UNAVAILABLE, DEADLINE_EXCEEDED, transport errors) are
+//!   retried with backoff under the same worker id; the channel reconnects by itself.
+//!   A network blip loses nothing.
+//! * **NOT_FOUND** from Lease, Report or Heartbeat means the coordinator does not know
+//!   this worker id (it restarted, or expired us): the queued jobs and unsent results
+//!   of that registration are dropped (the coordinator re-queues those jobs) and the
+//!   worker registers again with a new id. It never exits because the coordinator went
+//!   away.
+//! * **FAILED_PRECONDITION from Lease**: the coordinator holds no campaign this
+//!   worker's simulator can run. The worker logs the message, drains and returns
+//!   [`Error::Refused`] (exit code 1).
+//! * Any other unexpected status ends the registration after a best-effort Drain, and
+//!   the worker registers again.
+//! * **Shutdown** (SIGTERM/SIGINT, or the future given to [`run()`] resolving, or a
+//!   drain request): stop leasing, skip queued jobs not yet started, finish the running
+//!   ones, report them, call Drain (the coordinator returns the other leases to the
+//!   queue at once), and return the [`WorkerStats`] (exit code 0). If the coordinator
+//!   is unreachable then, the worker tries for `drain_timeout_ms` (10 s) and exits
+//!   anyway; the coordinator expires its leases.
+
+pub mod backoff;
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod evaluate;
+mod pool;
+pub mod problems;
+pub mod run;
+
+pub use config::WorkerConfig;
+pub use error::{Error, Result};
+pub use evaluate::{evaluate_task, wing_outcome};
+pub use problems::TestProblem;
+pub use run::{WorkerStats, run};

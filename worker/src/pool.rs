@@ -1,0 +1,234 @@
+//! The evaluation pool: `capacity` OS threads that take chunks of leased jobs from one
+//! queue, evaluate them with [`crate::evaluate::evaluate_task`] and hand the results to
+//! the reporter. A chunk is several cheap jobs (so 1 µs test-problem evaluations do not
+//! pay a channel hand-off each) or one expensive one (so the threads stay balanced).
+//!
+//! Bookkeeping is shared through atomics: `in_flight` counts jobs leased but whose
+//! chunk the reporter has not received yet (exact: incremented before a chunk is queued,
+//! decremented by the reporter), so "every leased job is done" and "there is room for
+//! another lease" need no locks; `epoch` names the current registration, and a chunk of
+//! an older one is discarded unevaluated (its leases belong to a worker id the
+//! coordinator has forgotten); `stopping` makes the threads skip jobs not yet started
+//! when the worker leaves.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex, mpsc};
+use std::thread::JoinHandle;
+use std::time::Instant;
+
+use flapfarm_proto::v1::{Job, JobResult, job_result};
+use tokio::sync::{Notify, mpsc as tmpsc};
+
+use crate::evaluate::evaluate_task;
+use crate::{Error, Result};
+
+/// A slice of one lease, evaluated by one thread.
+pub(crate) struct Chunk {
+    epoch: u64,
+    jobs: Vec<Job>,
+}
+
+/// What a thread hands the reporter for one chunk.
+pub(crate) struct Done {
+    /// Registration the chunk was leased under.
+    pub epoch: u64,
+    /// Jobs in the chunk (evaluated or skipped).
+    pub jobs: usize,
+    /// Results of the evaluated ones.
+    pub results: Vec<JobResult>,
+}
+
+/// Counters and flags shared by the pool, the leaser and the reporter.
+#[derive(Default)]
+pub(crate) struct Shared {
+    /// Jobs leased whose chunk the reporter has not received yet.
+    pub in_flight: AtomicUsize,
+    /// Current registration; chunks of another are discarded.
+    pub epoch: AtomicU64,
+    /// Leaving: do not start queued jobs.
+    pub stopping: AtomicBool,
+    /// Signalled when `in_flight` goes down (room for another lease).
+    pub room: Notify,
+    /// Jobs evaluated.
+    pub evaluated: AtomicU64,
+    /// Of those, results that are failures.
+    pub failed: AtomicU64,
+    /// Jobs discarded unevaluated (leaving, or leased under a forgotten registration).
+    pub skipped: AtomicU64,
+    /// Sum of evaluation wall times, ns.
+    pub busy_ns: AtomicU64,
+    /// Moving average of one job's evaluation time, ms, as f64 bits (0 = none yet).
+    mean_job_ms_bits: AtomicU64,
+    /// Successful registrations.
+    pub registrations: AtomicU64,
+    /// Lease calls answered.
+    pub lease_calls: AtomicU64,
+    /// Jobs received in leases.
+    pub jobs_leased: AtomicU64,
+    /// Report calls answered.
+    pub report_calls: AtomicU64,
+    /// Results the coordinator acknowledged (accepted or duplicate).
+    pub reported: AtomicU64,
+    /// Results the coordinator rejected.
+    pub rejected: AtomicU64,
+    /// Results evaluated but never acknowledged (registration lost, or the coordinator
+    /// unreachable while leaving).
+    pub dropped: AtomicU64,
+}
+
+impl Shared {
+    /// Moving average of one evaluation's wall time, ms, if any job was timed.
+    pub fn mean_job_ms(&self) -> Option<f64> {
+        let m = f64::from_bits(self.mean_job_ms_bits.load(Ordering::Relaxed));
+        (m > 0.0).then_some(m)
+    }
+
+    fn record_chunk(&self, jobs: usize, busy_ns: u64) {
+        if jobs == 0 {
+            return;
+        }
+        self.busy_ns.fetch_add(busy_ns, Ordering::Relaxed);
+        let sample = (busy_ns as f64 / 1e6 / jobs as f64).max(1e-6);
+        let old = f64::from_bits(self.mean_job_ms_bits.load(Ordering::Relaxed));
+        // Exponential moving average, weight 0.2 per chunk; the racy read-modify-write
+        // between threads loses a sample at worst.
+        let new = if old > 0.0 {
+            0.8 * old + 0.2 * sample
+        } else {
+            sample
+        };
+        self.mean_job_ms_bits
+            .store(new.to_bits(), Ordering::Relaxed);
+    }
+}
+
+/// The evaluation threads and their queue.
+pub(crate) struct Pool {
+    pub shared: Arc<Shared>,
+    submitter: Submitter,
+    threads: Vec<JoinHandle<()>>,
+}
+
+/// A handle to queue leased jobs (the lease task holds one).
+#[derive(Clone)]
+pub(crate) struct Submitter {
+    queue: mpsc::Sender<Chunk>,
+    shared: Arc<Shared>,
+    capacity: usize,
+}
+
+impl Pool {
+    /// Start `capacity` threads that send finished chunks to `done`.
+    pub fn start(capacity: usize, done: tmpsc::UnboundedSender<Done>) -> Result<Pool> {
+        let shared = Arc::new(Shared::default());
+        let (tx, rx) = mpsc::channel::<Chunk>();
+        let rx = Arc::new(Mutex::new(rx));
+        let mut threads = Vec::with_capacity(capacity);
+        for i in 0..capacity {
+            let (rx, shared, done) = (rx.clone(), shared.clone(), done.clone());
+            let t = std::thread::Builder::new()
+                .name(format!("flapfarm-eval-{i}"))
+                .spawn(move || eval_thread(&rx, &shared, &done))
+                .map_err(Error::Thread)?;
+            threads.push(t);
+        }
+        Ok(Pool {
+            submitter: Submitter {
+                queue: tx,
+                shared: shared.clone(),
+                capacity,
+            },
+            shared,
+            threads,
+        })
+    }
+
+    /// A handle to queue jobs.
+    pub fn submitter(&self) -> Submitter {
+        self.submitter.clone()
+    }
+
+    /// Stop the threads (once every submitter is gone and the queue is empty) and wait
+    /// for them.
+    pub fn join(self) {
+        let Pool {
+            submitter, threads, ..
+        } = self;
+        drop(submitter);
+        for t in threads {
+            // A thread that panicked outside catch_unwind has nothing left to report.
+            let _ = t.join();
+        }
+    }
+}
+
+impl Submitter {
+    /// Queue the jobs of one lease (already counted in `in_flight`), split into chunks
+    /// of about `lease / (4 × capacity)` jobs, at most ~2 ms of work each.
+    pub fn submit(&self, epoch: u64, jobs: Vec<Job>) {
+        let n = jobs.len();
+        let by_share = n.div_ceil(4 * self.capacity).max(1);
+        let by_time = match self.shared.mean_job_ms() {
+            Some(ms) => ((2.0 / ms) as usize).max(1),
+            None => 1,
+        };
+        let chunk = by_share.min(by_time);
+        let mut jobs = jobs.into_iter();
+        loop {
+            let part: Vec<Job> = jobs.by_ref().take(chunk).collect();
+            if part.is_empty() {
+                break;
+            }
+            // The receiver lives as long as the threads, which outlive every submitter.
+            if self.queue.send(Chunk { epoch, jobs: part }).is_err() {
+                break;
+            }
+        }
+    }
+}
+
+fn eval_thread(
+    rx: &Mutex<mpsc::Receiver<Chunk>>,
+    shared: &Shared,
+    done: &tmpsc::UnboundedSender<Done>,
+) {
+    loop {
+        let chunk = {
+            // A poisoned lock only means another thread panicked while holding it; the
+            // receiver itself is still sound.
+            let guard = rx.lock().unwrap_or_else(|p| p.into_inner());
+            guard.recv()
+        };
+        let Ok(chunk) = chunk else { return };
+        let jobs = chunk.jobs.len();
+        let mut results = Vec::with_capacity(jobs);
+        let mut busy_ns = 0u64;
+        for job in &chunk.jobs {
+            if shared.stopping.load(Ordering::Relaxed)
+                || shared.epoch.load(Ordering::Relaxed) != chunk.epoch
+            {
+                shared.skipped.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            let t0 = Instant::now();
+            let r = evaluate_task(job);
+            busy_ns += t0.elapsed().as_nanos() as u64;
+            if matches!(r.outcome, Some(job_result::Outcome::Failure(_))) {
+                shared.failed.fetch_add(1, Ordering::Relaxed);
+            }
+            results.push(r);
+        }
+        shared
+            .evaluated
+            .fetch_add(results.len() as u64, Ordering::Relaxed);
+        shared.record_chunk(results.len(), busy_ns);
+        let msg = Done {
+            epoch: chunk.epoch,
+            jobs,
+            results,
+        };
+        if done.send(msg).is_err() {
+            return;
+        }
+    }
+}
