@@ -300,14 +300,21 @@ impl Worker<'_> {
         ));
         let mut heart: JoinHandle<Ending> =
             tokio::spawn(heartbeat_loop(self.client.clone(), s.worker_id, s.heartbeat));
+        let (mut leaser_done, mut heart_done) = (false, false);
         let ending = loop {
             let flush_at = s.oldest.map(|t| t + self.config.flush_interval());
             let leave = self.wait_leave();
             tokio::select! {
                 biased;
                 () = leave => break Ending::Leave(Ok(())),
-                r = &mut leaser => break joined(r, "lease task"),
-                r = &mut heart => break joined(r, "heartbeat task"),
+                r = &mut leaser, if !leaser_done => {
+                    leaser_done = true;
+                    break joined(r, "lease task");
+                }
+                r = &mut heart, if !heart_done => {
+                    heart_done = true;
+                    break joined(r, "heartbeat task");
+                }
                 d = self.done_rx.recv() => {
                     let Some(d) = d else { break Ending::Leave(Ok(())) };
                     self.accept(&mut s, d);
@@ -325,11 +332,15 @@ impl Worker<'_> {
                 }
             }
         };
-        leaser.abort();
-        heart.abort();
-        // Wait for both to be gone (they hold a queue handle and a client).
-        let _ = leaser.await;
-        let _ = heart.await;
+        // Stop both and wait until they are gone (they hold a queue handle and a client).
+        if !leaser_done {
+            leaser.abort();
+            let _ = leaser.await;
+        }
+        if !heart_done {
+            heart.abort();
+            let _ = heart.await;
+        }
         match ending {
             Ending::Leave(result) => {
                 self.leave(&mut s).await;
