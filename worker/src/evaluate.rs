@@ -72,8 +72,7 @@ pub fn wing_outcome(
     wing: &wing::Wing,
     options: &SimOptions,
 ) -> Result<v1::WingOutcome> {
-    let r = catch_unwind(AssertUnwindSafe(|| sim::simulate(engine, wing, options)))
-        .map_err(|p| Error::Panicked(panic_message(p.as_ref())))??;
+    let r = catching(|| Ok(sim::simulate(engine, wing, options)?))?;
     Ok(outcome_of(&r))
 }
 
@@ -100,13 +99,8 @@ pub fn expected_sim_version(job: &Job) -> Result<String> {
 /// `wall_time_ms` is the evaluation's wall time (decoding included).
 pub fn evaluate_task(job: &Job) -> JobResult {
     let start = Instant::now();
-    let outcome = match catch_unwind(AssertUnwindSafe(|| evaluate_inner(job))) {
-        Ok(Ok(o)) => o,
-        Ok(Err(e)) => job_result::Outcome::Failure(e.to_string()),
-        Err(p) => job_result::Outcome::Failure(
-            Error::Panicked(panic_message(p.as_ref())).to_string(),
-        ),
-    };
+    let outcome = catching(|| evaluate_inner(job))
+        .unwrap_or_else(|e| job_result::Outcome::Failure(e.to_string()));
     JobResult {
         key: job.key,
         attempt: job.attempt,
@@ -131,6 +125,11 @@ fn evaluate_inner(job: &Job) -> Result<job_result::Outcome> {
     }
 }
 
+/// Run `f`, turning a panic into [`Error::Panicked`].
+fn catching<T>(f: impl FnOnce() -> Result<T>) -> Result<T> {
+    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|p| Err(Error::Panicked(panic_message(p.as_ref()))))
+}
+
 fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
     if let Some(s) = p.downcast_ref::<&str>() {
         (*s).to_string()
@@ -138,5 +137,19 @@ fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
         s.clone()
     } else {
         "non-string panic payload".to_string()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_panic_becomes_an_error_with_its_message() {
+        let e = catching::<()>(|| panic!("blade {} exploded", 3)).unwrap_err();
+        assert_eq!(e.to_string(), "the simulation panicked: blade 3 exploded");
+        let e = catching::<()>(|| std::panic::panic_any(7_u8)).unwrap_err();
+        assert!(matches!(e, Error::Panicked(_)));
+        assert_eq!(catching(|| Ok(5)).unwrap(), 5);
     }
 }

@@ -219,7 +219,11 @@ fn wing_job(index: u32, opts: &wing::sim::SimOptions) -> Job {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn shutdown_finishes_running_jobs_reports_them_and_drains() {
-    let opts = wing::sim::SimOptions::default();
+    // Long enough runs (20 measured cycles) that the shutdown lands amid the work.
+    let opts = wing::sim::SimOptions {
+        cycles: 20,
+        ..wing::sim::SimOptions::default()
+    };
     let jobs: Vec<Job> = (0..12).map(|i| wing_job(i, &opts)).collect();
     let fake = Fake::new(1, jobs);
     let served = serve(fake.clone(), "127.0.0.1:0").await;
