@@ -111,10 +111,7 @@ impl WorkerStats {
 /// Run a worker until `shutdown` resolves, the coordinator asks it to drain, or the
 /// coordinator refuses it. Returns what it did; an `Err` only for a refusal
 /// (FAILED_PRECONDITION, after draining), a sim-version mismatch, or a bad config.
-pub async fn run(
-    config: WorkerConfig,
-    shutdown: impl Future<Output = ()>,
-) -> Result<WorkerStats> {
+pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Result<WorkerStats> {
     config.validate()?;
     let started = Instant::now();
     let endpoint = Endpoint::from_shared(config.coordinator_url.clone())
@@ -298,8 +295,11 @@ impl Worker<'_> {
             },
             self.pool.submitter(),
         ));
-        let mut heart: JoinHandle<Ending> =
-            tokio::spawn(heartbeat_loop(self.client.clone(), s.worker_id, s.heartbeat));
+        let mut heart: JoinHandle<Ending> = tokio::spawn(heartbeat_loop(
+            self.client.clone(),
+            s.worker_id,
+            s.heartbeat,
+        ));
         let (mut leaser_done, mut heart_done) = (false, false);
         let ending = loop {
             let flush_at = s.oldest.map(|t| t + self.config.flush_interval());
@@ -442,7 +442,12 @@ impl Worker<'_> {
                     for why in &r.rejected {
                         warn!(worker_id = s.worker_id, "result rejected: {why}");
                     }
-                    debug!(results = n, accepted = r.accepted, duplicates = r.duplicates, "reported");
+                    debug!(
+                        results = n,
+                        accepted = r.accepted,
+                        duplicates = r.duplicates,
+                        "reported"
+                    );
                     return Ok(());
                 }
                 Err(status) => status,
@@ -460,7 +465,10 @@ impl Worker<'_> {
                     if let Some(d) = deadline {
                         if Instant::now() + delay > d {
                             lose(&shared);
-                            warn!(results = n, "coordinator unreachable while leaving; results dropped (their leases expire)");
+                            warn!(
+                                results = n,
+                                "coordinator unreachable while leaving; results dropped (their leases expire)"
+                            );
                             return Err(Ending::Reset("report deadline passed".into()));
                         }
                         tokio::time::sleep(delay).await;
@@ -492,17 +500,28 @@ impl Worker<'_> {
             let mut req = Request::new(v1::DrainRequest {
                 worker_id: s.worker_id,
             });
-            req.set_timeout(CALL_TIMEOUT.min(deadline.saturating_duration_since(Instant::now())).max(Duration::from_millis(10)));
+            req.set_timeout(
+                CALL_TIMEOUT
+                    .min(deadline.saturating_duration_since(Instant::now()))
+                    .max(Duration::from_millis(10)),
+            );
             let mut client = self.client.clone();
             match client.drain(req).await {
                 Ok(r) => {
-                    info!(worker_id = s.worker_id, returned_leases = r.into_inner().returned_leases, "drained");
+                    info!(
+                        worker_id = s.worker_id,
+                        returned_leases = r.into_inner().returned_leases,
+                        "drained"
+                    );
                     return;
                 }
                 Err(st) if is_transient(st.code()) => {
                     let delay = backoff.next_delay();
                     if Instant::now() + delay > deadline {
-                        warn!("could not drain ({}); the coordinator will expire this worker's leases", st.message());
+                        warn!(
+                            "could not drain ({}); the coordinator will expire this worker's leases",
+                            st.message()
+                        );
                         return;
                     }
                     tokio::time::sleep(delay).await;
@@ -595,7 +614,10 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
             Err(status) => match status.code() {
                 Code::NotFound => return Ending::Lost(format!("Lease: {}", status.message())),
                 Code::FailedPrecondition => {
-                    error!("the coordinator refused this worker's leases: {}", status.message());
+                    error!(
+                        "the coordinator refused this worker's leases: {}",
+                        status.message()
+                    );
                     return Ending::Leave(Err(Error::Refused {
                         call: "Lease",
                         message: status.message().to_string(),
@@ -675,4 +697,3 @@ fn is_fatal_at_register(c: Code) -> bool {
             | Code::Unimplemented
     )
 }
-

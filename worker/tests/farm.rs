@@ -103,7 +103,10 @@ async fn zdt1_jobs_are_leased_evaluated_and_reported_in_batches() {
         .count();
     assert!(leases * 10 <= N as usize, "{leases} leases for {N} jobs");
     // Left with a Drain, after the last report, returning nothing.
-    assert!(matches!(s.events.last(), Some(Event::Drain { returned: 0, .. })));
+    assert!(matches!(
+        s.events.last(),
+        Some(Event::Drain { returned: 0, .. })
+    ));
     assert!(s.heartbeats >= 1 || stats.wall_s < 0.1);
     assert_eq!(stats.evaluated, u64::from(N));
     assert_eq!(stats.reported, u64::from(N));
@@ -310,7 +313,8 @@ async fn malformed_jobs_become_failures_and_the_worker_goes_on() {
     let fake = Fake::new(1, jobs);
     let served = serve(fake.clone(), "127.0.0.1:0").await;
     let (stop, handle) = start(config(served.url(), 2));
-    fake.wait_until("four results", |s| s.results.len() == 4).await;
+    fake.wait_until("four results", |s| s.results.len() == 4)
+        .await;
     let _ = stop.send(());
     let stats = finish(handle).await.expect("clean exit");
     let s = fake.lock();

@@ -219,6 +219,33 @@ impl WingProblem {
         self.sim
             .validate()
             .map_err(|e| Error::invalid("problem.sim", e.to_string()))?;
+        // The morphospace must build wings the simulator accepts: its corners and its
+        // centre are expressed (and snapped to purchasable wire) here, so a campaign
+        // whose every design would fail is refused at submission, not after a day.
+        let genes = self.morphospace.genes();
+        for (what, t) in [
+            ("lower corner", 0.0),
+            ("centre", 0.5),
+            ("upper corner", 1.0),
+        ] {
+            let g: Vec<f64> = genes
+                .iter()
+                .map(|s| {
+                    let v = s.lo + t * (s.hi - s.lo);
+                    if s.integer {
+                        v.round().clamp(s.lo, s.hi)
+                    } else {
+                        v
+                    }
+                })
+                .collect();
+            self.morphospace.express(&g).map_err(|e| {
+                Error::invalid(
+                    "problem.morphospace",
+                    format!("the simulator cannot build its {what} design: {e}"),
+                )
+            })?;
+        }
         if !(2..=3).contains(&self.objectives.len()) {
             return Err(Error::invalid(
                 "problem.objectives",

@@ -32,6 +32,8 @@ pub enum Command {
     Run(run::Args),
     /// Serve a lone coordinator (worker, campaign and query services) for a cluster.
     Coordinator(coordinator::Args),
+    /// Run a simulation worker that dials a coordinator (same as `flapfarm-worker`).
+    Worker(worker::cli::WorkerArgs),
     /// Simulate one wing (JSON) or many (JSONL, one result line each).
     Sim(sim::Args),
     /// Wing utilities: express a genotype, write a build sheet.
@@ -50,6 +52,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(a) => run::run(a),
         Command::Coordinator(a) => coordinator::run(a),
+        Command::Worker(a) => Ok(worker::cli::main(a)),
         Command::Sim(a) => sim::run(a),
         Command::Wing(c) => wing::run(c),
         Command::Gap(a) => gap::run(a),

@@ -180,8 +180,8 @@ async fn run_farm(
             let _ = stop_rx.await;
         },
     ));
-    let (id, _) = farm.submit_or_resume(text).await?;
-    let subscription = farm.subscribe(id);
+    let handle = farm.submit_or_resume(text).await?;
+    let subscription = farm.subscribe(handle.id);
 
     let exe = std::env::current_exe().map_err(|e| crate::Error::Precondition {
         reason: format!("cannot find the flapfarm executable to start workers: {e}"),
@@ -225,7 +225,7 @@ async fn run_farm(
         exits
     };
     let result = tokio::select! {
-        r = farm.wait(id) => r,
+        r = handle.wait() => r,
         _ = progress => unreachable!("the progress loop never returns"),
         exits = watch_workers => {
             let codes: Vec<String> = exits

@@ -90,6 +90,34 @@ pub enum Event {
 /// How a campaign task ended, for [`Farm::wait`].
 type Done = Option<std::result::Result<RunSummary, String>>;
 
+/// A campaign started by [`Farm::submit_or_resume`].
+pub struct CampaignHandle {
+    /// Its id.
+    pub id: CampaignId,
+    /// Whether it had completed generations in the store already.
+    pub resumed: bool,
+    done: watch::Receiver<Done>,
+}
+
+impl CampaignHandle {
+    /// Wait for the campaign's end: its summary, or why it stopped.
+    pub async fn wait(mut self) -> Result<RunSummary> {
+        loop {
+            if let Some(r) = self.done.borrow().clone() {
+                return r.map_err(|reason| Error::Precondition { reason });
+            }
+            if self.done.changed().await.is_err() {
+                return match self.done.borrow().clone() {
+                    Some(r) => r.map_err(|reason| Error::Precondition { reason }),
+                    None => Err(Error::Precondition {
+                        reason: format!("campaign {} stopped before it finished", self.id),
+                    }),
+                };
+            }
+        }
+    }
+}
+
 struct Active {
     evaluator: Arc<Evaluator>,
     sim_version: String,
@@ -158,7 +186,9 @@ impl Farm {
             for c in farm.inner.store.list_campaigns().await? {
                 if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running) {
                     match Driver::resume(&farm.inner.store, &c).await {
-                        Ok(d) => farm.launch(d),
+                        Ok(d) => {
+                            farm.launch(d);
+                        }
                         Err(e) => {
                             tracing::error!(campaign = %c.id, error = %e, "cannot resume campaign")
                         }
@@ -208,39 +238,35 @@ impl Farm {
     }
 
     /// The campaign with this name, config and simulator version if the store has one
-    /// (resumed, or already complete), else a new one; started unless complete.
-    pub async fn submit_or_resume(&self, config_toml: &str) -> Result<(CampaignId, bool)> {
+    /// (resumed, or already complete), else a new one; started unless it is running
+    /// here already. The handle waits for its end.
+    pub async fn submit_or_resume(&self, config_toml: &str) -> Result<CampaignHandle> {
         let driver = Driver::open(&self.inner.store, config_toml).await?;
         let id = driver.campaign();
         let resumed = driver.generations_done() > 0;
-        if lock(&self.inner.campaigns).contains_key(&id) {
-            return Ok((id, resumed));
-        }
-        self.launch(driver);
-        Ok((id, resumed))
+        let running = lock(&self.inner.campaigns).get(&id).map(|a| a.done.clone());
+        let done = match running {
+            Some(done) => done,
+            None => self.launch(driver),
+        };
+        Ok(CampaignHandle { id, resumed, done })
     }
 
-    /// Wait for a campaign started here to end; its summary, or why it failed.
+    /// Wait for a campaign running here to end; its summary, or why it stopped.
     pub async fn wait(&self, id: CampaignId) -> Result<RunSummary> {
         let done = lock(&self.inner.campaigns).get(&id).map(|a| a.done.clone());
-        let Some(mut done) = done else {
+        let Some(done) = done else {
             return Err(Error::NotFound {
                 what: format!("running campaign {id}"),
             });
         };
-        loop {
-            if let Some(r) = done.borrow().clone() {
-                return r.map_err(|reason| Error::Precondition { reason });
-            }
-            if done.changed().await.is_err() {
-                return match done.borrow().clone() {
-                    Some(r) => r.map_err(|reason| Error::Precondition { reason }),
-                    None => Err(Error::Precondition {
-                        reason: format!("campaign {id} stopped before it finished"),
-                    }),
-                };
-            }
+        CampaignHandle {
+            id,
+            resumed: false,
+            done,
         }
+        .wait()
+        .await
     }
 
     /// Follow a running campaign: its latest progress and a receiver of what happens
@@ -282,7 +308,7 @@ impl Farm {
         Ok(())
     }
 
-    fn launch(&self, driver: Driver) {
+    fn launch(&self, driver: Driver) -> watch::Receiver<Done> {
         let id = driver.campaign();
         let (sink, rx) = mpsc::unbounded_channel();
         let (events, _) = broadcast::channel(4096);
@@ -298,6 +324,7 @@ impl Farm {
             cancel,
             done,
         };
+        let handle = active.done.clone();
         lock(&self.inner.campaigns).insert(id, active);
         let farm = self.clone();
         tokio::spawn(async move {
@@ -306,6 +333,7 @@ impl Farm {
             let done = farm.finish(id, result).await;
             let _ = done_tx.send(done);
         });
+        handle
     }
 
     /// Record how a campaign task ended and forget it; what [`Farm::wait`] returns.
