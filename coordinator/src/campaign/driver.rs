@@ -434,6 +434,15 @@ impl Driver {
                 },
             )
             .await?;
+        // Only the surviving population can be on a later front: forget the rest, so
+        // memory stays O(population) however long the campaign runs.
+        let alive: std::collections::HashSet<Vec<u64>> = self
+            .engine
+            .population()
+            .iter()
+            .map(|i| bits(&i.genes))
+            .collect();
+        self.keys.retain(|k, _| alive.contains(k));
         let secs = open.started.elapsed().as_secs_f64();
         let n = self.computed - open.computed_before;
         Ok(Progress {
