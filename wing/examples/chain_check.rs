@@ -1,0 +1,140 @@
+//! Regression and timing check for the chain engine (a developer tool, not a test).
+//!
+//! `cargo run --release -p wing --example chain_check -- dump FILE` writes, for every
+//! shipped example wing and 200 random genotypes of the default morphospace (SplitMix64
+//! seed 7), the mean lift (N), mean power (W), peak torque (N·m) and peak twist (rad) at
+//! full precision. `... -- compare OLD NEW` prints the largest relative change of each
+//! quantity between two dumps (relative to max(|old|, floor): 1e-6 N, 1e-6 W, 1e-6 N·m,
+//! 1e-6 rad), so a refactor of the engine can be checked against the model it replaces.
+//! `... -- time N` evaluates `examples/wings/ev-l.json` N times and prints the median
+//! wall time per evaluation (of batches of 20), for quick iteration; the recorded figures
+//! come from `cargo bench -p wing --bench sim`.
+
+use std::time::Instant;
+
+use wing::Wing;
+use wing::morphospace::Morphospace;
+use wing::sim::{EngineKind, SimOptions, simulate};
+
+/// SplitMix64, as in `wing/tests/physics_convergence.rs`.
+struct Rng(u64);
+impl Rng {
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn examples_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/wings")
+}
+
+fn wings() -> Vec<Wing> {
+    let mut out = Vec::new();
+    let mut paths: Vec<_> = std::fs::read_dir(examples_dir())
+        .expect("examples/wings")
+        .map(|e| e.expect("entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    paths.sort();
+    for p in paths {
+        let text = std::fs::read_to_string(&p).expect("read");
+        let mut w = Wing::from_json(&text).expect("wing");
+        w.label = p.file_stem().expect("stem").to_string_lossy().into_owned();
+        out.push(w);
+    }
+    let space = Morphospace::default();
+    let mut rng = Rng(7);
+    for i in 0..200 {
+        let genes: Vec<f64> = space
+            .genes()
+            .iter()
+            .map(|g| g.lo + (g.hi - g.lo) * rng.next_f64())
+            .collect();
+        let mut w = space.express(&genes).expect("express");
+        w.label = format!("g{i}");
+        out.push(w);
+    }
+    out
+}
+
+fn dump(path: &str) {
+    let opts = SimOptions::default();
+    let mut text = String::new();
+    for w in wings() {
+        match simulate(EngineKind::Chain, &w, &opts) {
+            Ok(r) => text.push_str(&format!(
+                "{} {:e} {:e} {:e} {:e}\n",
+                w.label, r.mean_lift_n, r.mean_power_w, r.peak_torque_nm, r.peak_twist_rad
+            )),
+            Err(e) => text.push_str(&format!("{} error {e}\n", w.label)),
+        }
+    }
+    std::fs::write(path, text).expect("write");
+}
+
+fn compare(a: &str, b: &str) {
+    let read = |p: &str| std::fs::read_to_string(p).expect("read");
+    let (ta, tb) = (read(a), read(b));
+    let names = ["lift", "power", "torque", "twist"];
+    let mut worst: [(f64, String); 4] = std::array::from_fn(|_| (0.0, String::new()));
+    for (la, lb) in ta.lines().zip(tb.lines()) {
+        let fa: Vec<&str> = la.split_whitespace().collect();
+        let fb: Vec<&str> = lb.split_whitespace().collect();
+        assert_eq!(fa[0], fb[0], "same wing order");
+        if fa[1] == "error" || fb[1] == "error" {
+            println!("{}: {la} | {lb}", fa[0]);
+            continue;
+        }
+        for k in 0..4 {
+            let x: f64 = fa[k + 1].parse().expect("number");
+            let y: f64 = fb[k + 1].parse().expect("number");
+            let rel = (x - y).abs() / x.abs().max(1e-6);
+            if rel > worst[k].0 {
+                worst[k] = (rel, fa[0].to_string());
+            }
+        }
+    }
+    for k in 0..4 {
+        println!(
+            "max relative change of {}: {:.3e} ({})",
+            names[k], worst[k].0, worst[k].1
+        );
+    }
+}
+
+fn time(n: usize) {
+    let text = std::fs::read_to_string(examples_dir().join("ev-l.json")).expect("read");
+    let w = Wing::from_json(&text).expect("wing");
+    let opts = SimOptions::default();
+    let mut per_eval = Vec::new();
+    for _ in 0..n.div_ceil(20) {
+        let t0 = Instant::now();
+        for _ in 0..20 {
+            std::hint::black_box(simulate(EngineKind::Chain, std::hint::black_box(&w), &opts))
+                .expect("sim");
+        }
+        per_eval.push(t0.elapsed().as_secs_f64() / 20.0);
+    }
+    per_eval.sort_by(f64::total_cmp);
+    println!(
+        "ev-l: median {:.3} ms per evaluation, min {:.3} ms ({} batches of 20)",
+        1e3 * per_eval[per_eval.len() / 2],
+        1e3 * per_eval[0],
+        per_eval.len()
+    );
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    match args.get(1).map(String::as_str) {
+        Some("dump") => dump(&args[2]),
+        Some("compare") => compare(&args[2], &args[3]),
+        Some("time") => time(args.get(2).map_or(200, |s| s.parse().expect("count"))),
+        _ => eprintln!("usage: chain_check dump FILE | compare OLD NEW | time N"),
+    }
+}
