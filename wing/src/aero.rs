@@ -162,6 +162,7 @@ static TABLE: std::sync::LazyLock<CoefficientTable> = std::sync::LazyLock::new(|
 /// `[C_L, C_D, x_cp/c]` at the angle of attack α = atan2(`normal_speed`, `chord_speed`)
 /// (both ≥ 0, not both 0), by linear interpolation in the tables described on
 /// `CoefficientTable`. Matches the analytic fits to better than 1e-5.
+#[inline]
 pub fn coefficients_tabulated(normal_speed: f64, chord_speed: f64) -> [f64; 3] {
     let (t, table) = if normal_speed <= chord_speed {
         (normal_speed / chord_speed, &TABLE.below_45)
@@ -234,11 +235,6 @@ pub(crate) fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 #[inline]
-fn axpy(a: f64, x: [f64; 3], y: [f64; 3]) -> [f64; 3] {
-    [a * x[0] + y[0], a * x[1] + y[1], a * x[2] + y[2]]
-}
-
-#[inline]
 fn sgn(x: f64) -> f64 {
     if x > 0.0 {
         1.0
@@ -251,6 +247,13 @@ fn sgn(x: f64) -> f64 {
 
 /// Translational + rotational force on one blade, integrated over its span with the
 /// two-point Gauss rule (see the module docs).
+///
+/// Evaluated in the blade's own (span ŝ, chord ĉ, normal n̂) frame: the air speeds are
+/// linear in the station's distance s along the span, u(s) = u(0) + s·u′, and a force
+/// f_c ĉ + f_n n̂ at s ŝ + d ĉ from the origin has the moment s f_c n̂ − s f_n ĉ + d f_n ŝ
+/// about it (n̂ = ŝ × ĉ), so the stations only accumulate scalars and the world-frame
+/// force and moment are formed once per blade.
+#[inline]
 pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> AeroLoad {
     let rho = params.air_density_kg_per_m3;
     let mut load = AeroLoad::default();
@@ -261,59 +264,71 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
     let x0 = blade.pitch_axis_chords;
     let w = blade.span_m / 2.0;
     let omega = kin.angular_velocity_rad_per_s;
-    let pitch_rate = dot(omega, kin.span_axis);
-    let krd = params.rotational_damping_coefficient * rho * c.powi(4) * blade.span_m / 8.0;
+    let (span, chord, normal) = (kin.span_axis, kin.chord_axis, kin.normal);
+    let pitch_rate = dot(omega, span);
+    let c2 = c * c;
+    let krd = params.rotational_damping_coefficient * rho * (c2 * c2) * blade.span_m / 8.0;
     let m_rd = -krd * pitch_rate.abs() * pitch_rate;
     load.pitch_damping_nms_per_rad = 2.0 * krd * pitch_rate.abs();
-    for k in 0..3 {
-        load.moment_origin_nm[k] += m_rd * kin.span_axis[k];
-    }
+    // Air speeds along the chord and the normal at the origin, and their rates along s.
+    let v0 = kin.origin_velocity_m_per_s;
+    let dv = cross(omega, span);
+    let (uc0, un0) = (-dot(v0, chord), -dot(v0, normal));
+    let (duc, dun) = (-dot(dv, chord), -dot(dv, normal));
+    let q = 0.5 * rho * c * w;
+    // C_rot for the flow arriving from the leading edge (uc ≥ 0) and from the trailing
+    // edge (uc < 0): with the flow from the trailing edge that edge leads, the pitch axis
+    // sits 1 − x̂0 behind it, so C_rot = π(0.75 − (1 − x̂0)). Without this the
+    // reversed-flow rotational force would feed pitching instead of damping it.
+    let (c_rot_fwd, c_rot_rev) = if params.rotational {
+        (rotational_coefficient(x0), rotational_coefficient(1.0 - x0))
+    } else {
+        (0.0, 0.0)
+    };
+    let krot_base = -rho * c2 * w * pitch_rate;
+    // Σ f_c, Σ f_n; Σ s f_c, Σ s f_n, Σ d f_n.
+    let (mut fc_sum, mut fn_sum) = (0.0, 0.0);
+    let (mut m_n, mut m_c, mut m_s) = (0.0, 0.0, m_rd);
     for s in gauss_stations_m(blade.span_m) {
-        let r = axpy(s, kin.span_axis, [0.0; 3]);
-        let p = axpy(1.0, r, kin.origin_m);
-        let v = axpy(1.0, cross(omega, r), kin.origin_velocity_m_per_s);
         // Air relative to the plate, in the plate's (chord, normal) plane.
-        let uc = -dot(v, kin.chord_axis);
-        let un = -dot(v, kin.normal);
+        let uc = uc0 + s * duc;
+        let un = un0 + s * dun;
         let u2 = uc * uc + un * un;
         if u2 < 1e-24 {
             continue;
         }
         let u = u2.sqrt();
         let [cl, cd, xcp] = coefficients_tabulated(un.abs(), uc.abs());
-        let q = 0.5 * rho * c * w;
         load.normal_damping_ns_per_m += q * u * (2.0 * cd + 3.4 * uc * uc / u2);
         // Drag along the air velocity; lift perpendicular (see module docs for the sign).
         let kd = q * cd * u;
         let kl = q * cl * u * sgn(un * uc);
-        // With the flow arriving from the trailing edge (uc < 0) that edge leads: the pitch
-        // axis sits 1 − x̂0 behind it, so C_rot = π(0.75 − (1 − x̂0)). Without this the
-        // reversed-flow rotational force would feed pitching instead of damping it.
-        let c_rot = match (params.rotational, uc >= 0.0) {
-            (false, _) => 0.0,
-            (true, true) => rotational_coefficient(x0),
-            (true, false) => rotational_coefficient(1.0 - x0),
-        };
-        let krot = -rho * c_rot * c * c * w * pitch_rate * u * sgn(uc);
+        let forward = uc >= 0.0;
+        let c_rot = if forward { c_rot_fwd } else { c_rot_rev };
+        let krot = krot_base * c_rot * u * sgn(uc);
         let f_c = kd * uc - kl * un;
         let f_n = kd * un + kl * uc + krot;
-        let f = [
-            f_c * kin.chord_axis[0] + f_n * kin.normal[0],
-            f_c * kin.chord_axis[1] + f_n * kin.normal[1],
-            f_c * kin.chord_axis[2] + f_n * kin.normal[2],
-        ];
         // Centre of pressure, measured from the edge facing the flow.
-        let d = if uc >= 0.0 {
+        let d = if forward {
             (xcp - x0) * c
         } else {
             (1.0 - x0 - xcp) * c
         };
-        let at = axpy(d, kin.chord_axis, p);
-        let m = cross(at, f);
-        for k in 0..3 {
-            load.force_n[k] += f[k];
-            load.moment_origin_nm[k] += m[k];
-        }
+        fc_sum += f_c;
+        fn_sum += f_n;
+        m_n += s * f_c;
+        m_c += s * f_n;
+        m_s += d * f_n;
+    }
+    let f = [
+        fc_sum * chord[0] + fn_sum * normal[0],
+        fc_sum * chord[1] + fn_sum * normal[1],
+        fc_sum * chord[2] + fn_sum * normal[2],
+    ];
+    let mo = cross(kin.origin_m, f);
+    for k in 0..3 {
+        load.force_n[k] = f[k];
+        load.moment_origin_nm[k] = mo[k] + m_n * normal[k] - m_c * chord[k] + m_s * span[k];
     }
     load
 }

@@ -37,6 +37,7 @@ use super::{Engine, EngineKind, PitchStop, SimOptions, SimResult};
 use crate::aero::{self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot};
 use crate::error::{Error, Result};
 use crate::model::{Blade, Wing};
+use crate::stroke::StrokeState;
 
 /// The reduced-coordinate chain engine (see the module docs).
 #[derive(Debug, Clone, Copy, Default)]
@@ -72,24 +73,30 @@ struct Chain<'a> {
     /// Body inertia about the centre of mass, diagonal in the blade frame.
     inertia_body: Vec<V3>,
     added_mass_per_station: Vec<f64>,
+    /// Blade whose composite each joint drives; index 0 is the root, k + 1 the DOF k.
+    joint_blade: Vec<usize>,
+    // --- state carried between steps ---
+    /// sin and cos of each DOF's angle, advanced by angle addition each step (see
+    /// [`advance_sin_cos`]) instead of a `sin_cos` per joint per step.
+    sin_cos_q: Vec<(f64, f64)>,
     // --- scratch, per step ---
     /// Joint axes; index 0 is the root, k + 1 the DOF k.
     axes: Vec<V6>,
-    /// Spatial inertia of each blade about the origin (added mass included).
-    inertia: Vec<M6>,
-    /// Composite inertia of blade b and everything outboard.
+    /// Spatial inertia of each blade about the origin (added mass and the implicit
+    /// aerodynamic damping included), then in place the composite of it and everything
+    /// outboard.
     composite: Vec<M6>,
     /// Bias force of each blade, then its composite (outboard sum).
     force: Vec<V6>,
-    /// I^c S_k per joint.
+    /// I^c S_k per joint (index as `axes`).
     ics: Vec<V6>,
-    /// Mass matrix over [φ, q], row-major (n+1)².
-    mass: Vec<f64>,
     /// Bias generalised force over [φ, q].
     bias: Vec<f64>,
-    /// System matrix and right-hand side of the implicit step.
+    /// System matrix (upper triangle) and right-hand side of the implicit step.
     sys: Vec<f64>,
     rhs: Vec<f64>,
+    /// Reciprocal diagonal of the Cholesky factor of `sys`.
+    inv_diag: Vec<f64>,
     /// Per-blade pitch relative to the root (sum of twists).
     pitch: Vec<f64>,
 }
@@ -114,10 +121,9 @@ fn mat_vec(r: &M3, v: V3) -> V3 {
 fn col(r: &M3, j: usize) -> V3 {
     [r[0][j], r[1][j], r[2][j]]
 }
-/// r · Rx(q): rotate the frame about its own x axis.
+/// r · Rx(q): rotate the frame about its own x axis, given (sin q, cos q).
 #[inline]
-fn rot_x(r: &M3, q: f64) -> M3 {
-    let (s, c) = q.sin_cos();
+fn rot_x(r: &M3, (s, c): (f64, f64)) -> M3 {
     let mut o = *r;
     for row in &mut o {
         let (y, z) = (row[1], row[2]);
@@ -126,10 +132,9 @@ fn rot_x(r: &M3, q: f64) -> M3 {
     }
     o
 }
-/// r · Rz(q): rotate the frame about its own z axis.
+/// r · Rz(q): rotate the frame about its own z axis, given (sin q, cos q).
 #[inline]
-fn rot_z(r: &M3, q: f64) -> M3 {
-    let (s, c) = q.sin_cos();
+fn rot_z(r: &M3, (s, c): (f64, f64)) -> M3 {
     let mut o = *r;
     for row in &mut o {
         let (x, y) = (row[0], row[1]);
@@ -214,6 +219,9 @@ impl<'a> Chain<'a> {
             .iter()
             .map(|b| added_mass_per_span_kg_per_m(&opts.aero, b.chord_m) * b.span_m / 2.0)
             .collect();
+        let joint_blade = std::iter::once(0)
+            .chain(dofs.iter().map(|d| d.blade))
+            .collect();
         Chain {
             blades: &wing.blades,
             root_offset_m: wing.root_offset_m,
@@ -224,22 +232,24 @@ impl<'a> Chain<'a> {
             own,
             inertia_body,
             added_mass_per_station,
+            joint_blade,
+            sin_cos_q: vec![(0.0, 1.0); n - 1],
             axes: vec![[0.0; 6]; n],
-            inertia: vec![[[0.0; 6]; 6]; nb],
             composite: vec![[[0.0; 6]; 6]; nb],
             force: vec![[0.0; 6]; nb],
             ics: vec![[0.0; 6]; n],
-            mass: vec![0.0; n * n],
             bias: vec![0.0; n],
             sys: vec![0.0; (n - 1) * (n - 1)],
             rhs: vec![0.0; n - 1],
+            inv_diag: vec![0.0; n - 1],
             pitch: vec![0.0; nb],
         }
     }
 
-    /// Assemble M and G at state (φ, φ̇; q, q̇). Returns the wing's total weight, N.
-    fn assemble(&mut self, phi: f64, phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
-        let (s, c) = phi.sin_cos();
+    /// Assemble the composites, I^c S and the bias forces at state (φ, φ̇; q, q̇), with
+    /// `(sin φ, cos φ)` given and the joints' sin/cos from `sin_cos_q`. Returns the wing's
+    /// total weight, N.
+    fn assemble(&mut self, (s, c): (f64, f64), phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
         let mut rot: M3 = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         self.axes[0] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
         let mut vel: V6 = [0.0, 0.0, phi_rate, 0.0, 0.0, 0.0];
@@ -262,11 +272,12 @@ impl<'a> Chain<'a> {
                 };
                 let axis = join(a, cross(origin, a));
                 self.axes[k + 1] = axis;
+                let sc = self.sin_cos_q[k];
                 if dof.twist {
-                    rot = rot_x(&rot, q[k]);
+                    rot = rot_x(&rot, sc);
                     pitch += q[k];
                 } else {
-                    rot = rot_z(&rot, q[k]);
+                    rot = rot_z(&rot, sc);
                 }
                 for i in 0..6 {
                     vel[i] += axis[i] * qd[k];
@@ -280,17 +291,23 @@ impl<'a> Chain<'a> {
             let (w, v0) = split(&vel);
             let (m, l, ch) = (blade.mass_kg, blade.span_m, blade.chord_m);
             let mid_chord = (blade.pitch_axis_chords - 0.5) * ch;
-            let com = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
+            // Centre of mass = mid-span, mid-chord (also where the added mass acts).
+            let com = add3(
+                origin,
+                add3(
+                    scale3(l / 2.0, col(&rot, 0)),
+                    scale3(mid_chord, col(&rot, 2)),
+                ),
+            );
             // Spatial inertia about the origin: [[Ī, [h]×], [[h]×ᵀ, m1]], with
             // Ī = R diag(I_body) Rᵀ + m(|c|² 1 − c cᵀ) and h = m c.
             let ib = self.inertia_body[b];
             let cc = dot(com, com);
             let mut ibar = [[0.0; 3]; 3];
             for i in 0..3 {
+                let ri = [rot[i][0] * ib[0], rot[i][1] * ib[1], rot[i][2] * ib[2]];
                 for j in i..3 {
-                    let e = rot[i][0] * ib[0] * rot[j][0]
-                        + rot[i][1] * ib[1] * rot[j][1]
-                        + rot[i][2] * ib[2] * rot[j][2]
+                    let e = ri[0] * rot[j][0] + ri[1] * rot[j][1] + ri[2] * rot[j][2]
                         - m * com[i] * com[j];
                     ibar[i][j] = e;
                     ibar[j][i] = e;
@@ -298,16 +315,6 @@ impl<'a> Chain<'a> {
                 ibar[i][i] += m * cc;
             }
             let h = scale3(m, com);
-            let hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]];
-            let inertia = &mut self.inertia[b];
-            for i in 0..3 {
-                for j in 0..3 {
-                    inertia[i][j] = ibar[i][j];
-                    inertia[i][j + 3] = hx[i][j];
-                    inertia[i + 3][j] = hx[j][i];
-                    inertia[i + 3][j + 3] = if i == j { m } else { 0.0 };
-                }
-            }
             // Bias force: I A + V ×* I V − f_ext, with I·[ω; v₀] = [Īω + h×v₀; m v₀ − h×ω].
             let apply = |x: &V6| -> V6 {
                 let (xw, xv) = split(x);
@@ -356,120 +363,160 @@ impl<'a> Chain<'a> {
             // is first-order consistent whatever D is, and stable for blades much lighter
             // than their aerodynamic damping. τ and lift read the same composites, so they
             // include the aerodynamic force at the new velocity.
+            //
+            // With ŝ × n̂ = −ĉ = z of the blade frame (column 2 of R), the angular term
+            // w d² e eᵀ and the implicit rotational damping k_r ŝ ŝᵀ about the span are
+            // R diag(k_r, 0, w d²) Rᵀ: they join the body-frame diagonal of Ī.
             let ma = self.added_mass_per_station[b];
-            let weight = 2.0 * ma + self.dt_s * load.normal_damping_ns_per_m;
-            if weight > 0.0 {
-                let d = l * (0.5 / 3f64.sqrt());
-                let pc = add3(origin, mat_vec(&rot, [l / 2.0, 0.0, mid_chord]));
-                let uc = join(cross(pc, normal), normal);
-                let e = cross(span_axis, normal);
-                let vpc = add3(v0, cross(w, pc));
-                let x = dot6(&uc, &acc) + dot(normal, cross(w, vpc));
-                let y =
-                    dot(e, [acc[0], acc[1], acc[2]]) + dot(normal, cross(w, cross(w, span_axis)));
-                let m2 = 2.0 * ma;
-                for (i, row) in inertia.iter_mut().enumerate() {
-                    f[i] += m2 * uc[i] * x;
-                    let wu = weight * uc[i];
-                    for (el, uj) in row.iter_mut().zip(&uc) {
-                        *el += wu * uj;
-                    }
-                }
-                let (md2, wd2) = (m2 * d * d, weight * d * d);
-                for i in 0..3 {
-                    f[i] += md2 * e[i] * y;
-                    for j in 0..3 {
-                        inertia[i][j] += wd2 * e[i] * e[j];
-                    }
-                }
-            }
-            // Rotational damping about the span, implicit through the system matrix.
+            let wgt = 2.0 * ma + self.dt_s * load.normal_damping_ns_per_m;
             let kr = self.dt_s * load.pitch_damping_nms_per_rad;
+            let d = l * (0.5 / 3f64.sqrt());
+            let e = col(&rot, 2);
+            let pn = cross(com, normal);
+            let uc = join(pn, normal);
+            let vpc = add3(v0, cross(w, com));
+            let x = dot6(&uc, &acc) + dot(normal, cross(w, vpc));
+            let y = dot(e, [acc[0], acc[1], acc[2]]) + dot(normal, cross(w, cross(w, span_axis)));
+            let m2 = 2.0 * ma;
+            let (md2, wd2) = (m2 * d * d, wgt * d * d);
+            for i in 0..6 {
+                f[i] += m2 * uc[i] * x;
+            }
             for i in 0..3 {
+                f[i] += md2 * e[i] * y;
+            }
+            // Blocks [[A, B], [Bᵀ, C]]: A = Ī + R diag(k_r, 0, w d²) Rᵀ + w p pᵀ,
+            // B = [h]× + w p n̂ᵀ, C = m 1 + w n̂ n̂ᵀ, p = p_c × n̂.
+            let hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]];
+            let inertia = &mut self.composite[b];
+            for i in 0..3 {
+                let (ri0, ri2) = (rot[i][0] * kr, rot[i][2] * wd2);
+                let wp = wgt * pn[i];
+                let wn = wgt * normal[i];
+                for j in i..3 {
+                    let a = ibar[i][j] + ri0 * rot[j][0] + ri2 * rot[j][2] + wp * pn[j];
+                    inertia[i][j] = a;
+                    inertia[j][i] = a;
+                    let cm = wn * normal[j] + if i == j { m } else { 0.0 };
+                    inertia[i + 3][j + 3] = cm;
+                    inertia[j + 3][i + 3] = cm;
+                }
                 for j in 0..3 {
-                    inertia[i][j] += kr * span_axis[i] * span_axis[j];
+                    let bij = hx[i][j] + wp * normal[j];
+                    inertia[i][j + 3] = bij;
+                    inertia[j + 3][i] = bij;
                 }
             }
             self.force[b] = f;
         }
-        // Backward pass: composite inertias and forces.
+        // Backward pass: composite inertias and forces, in place.
         let nb = self.blades.len();
-        for b in (0..nb).rev() {
-            let mut ic = self.inertia[b];
-            if b + 1 < nb {
-                let next = self.composite[b + 1];
-                let fnext = self.force[b + 1];
-                for i in 0..6 {
-                    self.force[b][i] += fnext[i];
-                    for j in 0..6 {
-                        ic[i][j] += next[i][j];
-                    }
+        for b in (0..nb.saturating_sub(1)).rev() {
+            let (inner, outer) = self.composite.split_at_mut(b + 1);
+            for (dst, src) in inner[b].iter_mut().zip(&outer[0]) {
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d += s;
                 }
             }
-            self.composite[b] = ic;
+            let (inner, outer) = self.force.split_at_mut(b + 1);
+            for (d, s) in inner[b].iter_mut().zip(&outer[0]) {
+                *d += s;
+            }
         }
-        let n = self.dofs.len() + 1;
-        for k in 0..n {
-            let blade = if k == 0 { 0 } else { self.dofs[k - 1].blade };
+        // I^c S per joint and the bias generalised forces. The root axis is e_z (angular),
+        // so I^c S₀ is column 2 of the root composite.
+        let c0 = &self.composite[0];
+        self.ics[0] = [c0[0][2], c0[1][2], c0[2][2], c0[3][2], c0[4][2], c0[5][2]];
+        self.bias[0] = self.force[0][2];
+        for k in 1..self.axes.len() {
+            let blade = self.joint_blade[k];
             self.ics[k] = m6v(&self.composite[blade], &self.axes[k]);
             self.bias[k] = dot6(&self.axes[k], &self.force[blade]);
-            for j in 0..=k {
-                let mjk = dot6(&self.axes[j], &self.ics[k]);
-                self.mass[j * n + k] = mjk;
-                self.mass[k * n + j] = mjk;
-            }
         }
         weight
     }
 }
 
-/// In-place Cholesky factorisation (lower triangle) of the n×n row-major `a`.
-fn cholesky(a: &mut [f64], n: usize) -> Result<()> {
+/// (sin, cos) of a joint angle after it moved by `dq` to `q`: by angle addition with a
+/// Taylor series of the increment when |dq| ≤ 0.1 rad (truncation below 3e-19, so the
+/// result matches `q.sin_cos()` to rounding; the drift of a few ulp per step is far
+/// below the integrator's error), otherwise `q.sin_cos()` afresh.
+#[inline]
+fn advance_sin_cos((s, c): (f64, f64), q: f64, dq: f64) -> (f64, f64) {
+    if dq.abs() > 0.1 {
+        return q.sin_cos();
+    }
+    let x2 = dq * dq;
+    // sin: x − x³/3! + x⁵/5! − x⁷/7! + x⁹/9!; cos: 1 − x²/2! + … − x¹⁰/10! (Horner).
+    let sd = dq
+        * (1.0
+            + x2 * (-1.0 / 6.0
+                + x2 * (1.0 / 120.0 + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0)))));
+    let cd = 1.0
+        + x2 * (-0.5
+            + x2 * (1.0 / 24.0
+                + x2 * (-1.0 / 720.0 + x2 * (1.0 / 40_320.0 + x2 * (-1.0 / 3_628_800.0)))));
+    (s * cd + c * sd, c * cd - s * sd)
+}
+
+/// In-place Cholesky factorisation A = Uᵀ U of the n×n row-major symmetric `a`, of which
+/// only the upper triangle is read and overwritten by U; the reciprocals of U's diagonal
+/// go to `inv_diag`. Right-looking (outer-product) order: after each pivot the trailing
+/// rows are updated by independent, contiguous row operations.
+fn cholesky(a: &mut [f64], n: usize, inv_diag: &mut [f64]) -> Result<()> {
     for j in 0..n {
-        let mut d = a[j * n + j];
-        for k in 0..j {
-            d -= a[j * n + k] * a[j * n + k];
-        }
+        let (head, tail) = a.split_at_mut((j + 1) * n);
+        let row = &mut head[j * n..];
+        let d = row[j];
         if !(d > 0.0 && d.is_finite()) {
             return Err(Error::Unstable(
                 "the mass matrix lost positive definiteness".into(),
             ));
         }
         let d = d.sqrt();
-        a[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = a[i * n + j];
-            for k in 0..j {
-                s -= a[i * n + k] * a[j * n + k];
+        let inv = 1.0 / d;
+        row[j] = d;
+        inv_diag[j] = inv;
+        for x in &mut row[j + 1..] {
+            *x *= inv;
+        }
+        let row = &row[..];
+        for (i, other) in (j + 1..n).zip(tail.chunks_exact_mut(n)) {
+            let f = row[i];
+            for (o, r) in other[i..].iter_mut().zip(&row[i..]) {
+                *o -= f * r;
             }
-            a[i * n + j] = s / d;
         }
     }
     Ok(())
 }
 
-/// Solve L Lᵀ x = b in place, with L from [`cholesky`].
-fn cholesky_solve(l: &[f64], n: usize, b: &mut [f64]) {
+/// Solve Uᵀ U x = b in place, with U and its reciprocal diagonal from [`cholesky`].
+fn cholesky_solve(u: &[f64], n: usize, inv_diag: &[f64], b: &mut [f64]) {
+    // Uᵀ y = b, by rows of U (columns of Uᵀ): contiguous.
     for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[i * n + k] * b[k];
+        let y = b[i] * inv_diag[i];
+        b[i] = y;
+        for (bk, uik) in b[i + 1..].iter_mut().zip(&u[i * n + i + 1..(i + 1) * n]) {
+            *bk -= uik * y;
         }
-        b[i] = s / l[i * n + i];
     }
+    // U x = y.
     for i in (0..n).rev() {
         let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
+        for (bk, uik) in b[i + 1..].iter().zip(&u[i * n + i + 1..(i + 1) * n]) {
+            s -= uik * bk;
         }
-        b[i] = s / l[i * n + i];
+        b[i] = s * inv_diag[i];
     }
 }
 
 /// Add the engaged pitch end-stops (see [`super::stop`]) to the step's system matrix and
 /// right-hand side, implicitly: per twist joint on its own angle, per blade on its pitch
 /// relative to the root, i.e. on the sum of the twists of it and every blade inboard
-/// (Jacobian J = 1 on those twist DOFs, so the update is (h²k + hc) J Jᵀ and −h·f·J).
+/// (Jacobian J = 1 on those twist DOFs, so the update is (h²k + hc) J Jᵀ and
+/// −(h·f + (h²k + hc)·J·q̇)·J, the step being solved for Δq̇; only the upper triangle of
+/// the system matrix is written).
 fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f64], h: f64) {
     let nq = chain.dofs.len();
     for i in 0..nq {
@@ -478,7 +525,7 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
         }
         if let Some((diag, force)) = stop.engage(q[i], qd[i], stop.joint_angle_rad, h) {
             chain.sys[i * nq + i] += diag;
-            chain.rhs[i] -= h * force;
+            chain.rhs[i] -= h * force + diag * qd[i];
         }
     }
     let mut pitch = 0.0;
@@ -504,8 +551,8 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
             if !chain.dofs[i].twist {
                 continue;
             }
-            chain.rhs[i] -= h * force;
-            for j in 0..end {
+            chain.rhs[i] -= h * force + diag * rate;
+            for j in i..end {
                 if chain.dofs[j].twist {
                     chain.sys[i * nq + j] += diag;
                 }
@@ -521,7 +568,6 @@ impl Engine for ChainEngine {
         let h = opts.effective_dt_s(steps_per_cycle);
         let mut chain = Chain::new(wing, opts, h);
         let nq = chain.dofs.len();
-        let n = nq + 1;
         let mut q = vec![0.0; nq];
         let mut qd = vec![0.0; nq];
         let mut recorder = Recorder::new(
@@ -553,41 +599,61 @@ impl Engine for ChainEngine {
                 }
             })
             .collect();
+        // The stroke is periodic in steps (h divides the period exactly), so its state and
+        // sin/cos are tabulated over one period. The angle itself is re-evaluated only
+        // for a recorded series (a revolving stroke's angle grows from cycle to cycle).
+        let stroke_table: Vec<(StrokeState, (f64, f64))> = (0..steps_per_cycle)
+            .map(|i| {
+                let st = opts.stroke.state(i as f64 * h);
+                (st, st.angle_rad.sin_cos())
+            })
+            .collect();
+        // Per-DOF diagonal of the implicit step: h·c + θ·h²·k.
+        let implicit: Vec<f64> = chain
+            .dofs
+            .iter()
+            .zip(&theta)
+            .map(|(d, th)| h * d.damping + h * h * th * d.stiffness)
+            .collect();
         for step in 0..recorder.total_steps() {
             let t = step as f64 * h;
-            let st = opts.stroke.state(t);
-            let weight = chain.assemble(st.angle_rad, st.rate_rad_per_s, &q, &qd);
+            let (st, sc_phi) = stroke_table[step % steps_per_cycle];
+            let weight = chain.assemble(sc_phi, st.rate_rad_per_s, &q, &qd);
             let phi_acc = st.accel_rad_per_s2;
+            // The step in Δ = q̇⁺ − q̇:
+            // (M_qq + hC + θh²K) Δ = −h (G_q + M_qφ φ̈ + K q) − (hC + θh²K) q̇,
+            // the same step as (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q).
+            // M_jk = S_jᵀ I^c S_k (j ≤ k), upper triangle only; M_kφ = (I^c S_k)_z.
             for i in 0..nq {
                 let dof = chain.dofs[i];
-                let mut mq = 0.0;
-                let row = &chain.mass[(i + 1) * n + 1..(i + 2) * n];
-                for ((dst, &mij), &qdj) in
-                    chain.sys[i * nq..(i + 1) * nq].iter_mut().zip(row).zip(&qd)
-                {
-                    *dst = mij;
-                    mq += mij * qdj;
+                let ai = chain.axes[i + 1];
+                let row = &mut chain.sys[i * nq..(i + 1) * nq];
+                for (dst, icsj) in row[i..].iter_mut().zip(&chain.ics[i + 1..]) {
+                    *dst = dot6(&ai, icsj);
                 }
-                chain.sys[i * nq + i] += h * dof.damping + h * h * theta[i] * dof.stiffness;
-                chain.rhs[i] = mq
-                    - h * (chain.bias[i + 1]
-                        + chain.mass[(i + 1) * n] * phi_acc
-                        + dof.stiffness * q[i]);
+                row[i] += implicit[i];
+                chain.rhs[i] = -h
+                    * (chain.bias[i + 1] + chain.ics[i + 1][2] * phi_acc + dof.stiffness * q[i])
+                    - implicit[i] * qd[i];
             }
             apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
-            cholesky(&mut chain.sys, nq)?;
-            cholesky_solve(&chain.sys, nq, &mut chain.rhs);
-            // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈].
-            let mut torque = chain.mass[0] * phi_acc + chain.bias[0];
+            cholesky(&mut chain.sys, nq, &mut chain.inv_diag)?;
+            cholesky_solve(&chain.sys, nq, &chain.inv_diag, &mut chain.rhs);
+            // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]
+            // (M_φφ = (I^c S₀)_z, M_φk = (I^c S_k)_z).
+            let mut torque = chain.ics[0][2] * phi_acc + chain.bias[0];
             let mut root_fz = chain.force[0][5] + chain.ics[0][5] * phi_acc;
             let mut max_twist: f64 = 0.0;
             let mut max_bend: f64 = 0.0;
             for i in 0..nq {
-                let qdd = (chain.rhs[i] - qd[i]) / h;
-                torque += chain.mass[i + 1] * qdd;
+                let delta = chain.rhs[i];
+                let qdd = delta / h;
+                torque += chain.ics[i + 1][2] * qdd;
                 root_fz += chain.ics[i + 1][5] * qdd;
-                qd[i] = chain.rhs[i];
-                q[i] += h * qd[i];
+                qd[i] += delta;
+                let dq = h * qd[i];
+                q[i] += dq;
+                chain.sin_cos_q[i] = advance_sin_cos(chain.sin_cos_q[i], q[i], dq);
                 if chain.dofs[i].twist {
                     max_twist = max_twist.max(q[i].abs());
                 } else {
@@ -603,7 +669,11 @@ impl Engine for ChainEngine {
             let max_pitch = chain.pitch.iter().fold(0.0f64, |a, p| a.max(p.abs()));
             recorder.push(&Sample {
                 t_s: t,
-                stroke_rad: st.angle_rad,
+                stroke_rad: if opts.record_series {
+                    opts.stroke.angle_rad(t)
+                } else {
+                    st.angle_rad
+                },
                 stroke_rate_rad_per_s: st.rate_rad_per_s,
                 lift_n: weight - root_fz,
                 torque_nm: torque,
