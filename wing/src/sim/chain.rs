@@ -22,7 +22,7 @@
 //!    otherwise bias the pitching and so the lift. The aerodynamic damping along each
 //!    blade's normal is made implicit the same way (an estimate D enters the system
 //!    matrix as hD through the added-mass vectors; see `assemble`), so light blades with
-//!    strong air damping stay stable at 1 ms. The system is factored by Cholesky.
+//!    strong air damping stay stable at 1 ms. The system is factored as Uᵀ D U (LDLᵀ, no square roots).
 //!    The skin's pitch end-stops ([`super::stop`]) enter the same system matrix, as
 //!    stiff θ = 1 springs on each twist joint and on each blade's pitch, while engaged.
 //! 4. **Inverse dynamics at the root**: τ = M_φ· [φ̈; q̈] + G_φ, with q̈ = (q̇⁺ − q̇)/h; the
@@ -95,7 +95,7 @@ struct Chain<'a> {
     /// System matrix (upper triangle) and right-hand side of the implicit step.
     sys: Vec<f64>,
     rhs: Vec<f64>,
-    /// Reciprocal diagonal of the Cholesky factor of `sys`.
+    /// Reciprocal of D in the Uᵀ D U factorisation of `sys`.
     inv_diag: Vec<f64>,
     /// Per-blade pitch relative to the root (sum of twists).
     pitch: Vec<f64>,
@@ -459,11 +459,12 @@ fn advance_sin_cos((s, c): (f64, f64), q: f64, dq: f64) -> (f64, f64) {
     (s * cd + c * sd, c * cd - s * sd)
 }
 
-/// In-place Cholesky factorisation A = Uᵀ U of the n×n row-major symmetric `a`, of which
-/// only the upper triangle is read and overwritten by U; the reciprocals of U's diagonal
-/// go to `inv_diag`. Right-looking (outer-product) order: after each pivot the trailing
-/// rows are updated by independent, contiguous row operations.
-fn cholesky(a: &mut [f64], n: usize, inv_diag: &mut [f64]) -> Result<()> {
+/// In-place LDLᵀ (here Uᵀ D U, U unit upper triangular) factorisation of the n×n
+/// row-major symmetric `a`, of which only the upper triangle is read and overwritten by
+/// U's strict upper part; the reciprocals of D go to `inv_diag`. Right-looking
+/// (outer-product) order: after each pivot the trailing rows are updated by
+/// independent, contiguous row operations. No square roots.
+fn factor(a: &mut [f64], n: usize, inv_diag: &mut [f64]) -> Result<()> {
     for j in 0..n {
         let (head, tail) = a.split_at_mut((j + 1) * n);
         let row = &mut head[j * n..];
@@ -473,33 +474,30 @@ fn cholesky(a: &mut [f64], n: usize, inv_diag: &mut [f64]) -> Result<()> {
                 "the mass matrix lost positive definiteness".into(),
             ));
         }
-        let d = d.sqrt();
         let inv = 1.0 / d;
-        row[j] = d;
         inv_diag[j] = inv;
-        for x in &mut row[j + 1..] {
-            *x *= inv;
-        }
-        let row = &row[..];
         for (i, other) in (j + 1..n).zip(tail.chunks_exact_mut(n)) {
-            let f = row[i];
+            let f = row[i] * inv;
             for (o, r) in other[i..].iter_mut().zip(&row[i..]) {
                 *o -= f * r;
             }
+        }
+        for x in &mut row[j + 1..] {
+            *x *= inv;
         }
     }
     Ok(())
 }
 
-/// Solve Uᵀ U x = b in place, with U and its reciprocal diagonal from [`cholesky`].
-fn cholesky_solve(u: &[f64], n: usize, inv_diag: &[f64], b: &mut [f64]) {
-    // Uᵀ y = b, by rows of U (columns of Uᵀ): contiguous.
+/// Solve Uᵀ D U x = b in place, with U and D⁻¹ from [`factor`].
+fn solve(u: &[f64], n: usize, inv_diag: &[f64], b: &mut [f64]) {
+    // Uᵀ y = b, by rows of U (columns of Uᵀ): contiguous; then D⁻¹.
     for i in 0..n {
-        let y = b[i] * inv_diag[i];
-        b[i] = y;
+        let y = b[i];
         for (bk, uik) in b[i + 1..].iter_mut().zip(&u[i * n + i + 1..(i + 1) * n]) {
             *bk -= uik * y;
         }
+        b[i] = y * inv_diag[i];
     }
     // U x = y.
     for i in (0..n).rev() {
@@ -507,7 +505,7 @@ fn cholesky_solve(u: &[f64], n: usize, inv_diag: &[f64], b: &mut [f64]) {
         for (bk, uik) in b[i + 1..].iter().zip(&u[i * n + i + 1..(i + 1) * n]) {
             s -= uik * bk;
         }
-        b[i] = s * inv_diag[i];
+        b[i] = s;
     }
 }
 
@@ -637,8 +635,8 @@ impl Engine for ChainEngine {
                     - implicit[i] * qd[i];
             }
             apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
-            cholesky(&mut chain.sys, nq, &mut chain.inv_diag)?;
-            cholesky_solve(&chain.sys, nq, &chain.inv_diag, &mut chain.rhs);
+            factor(&mut chain.sys, nq, &mut chain.inv_diag)?;
+            solve(&chain.sys, nq, &chain.inv_diag, &mut chain.rhs);
             // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]
             // (M_φφ = (I^c S₀)_z, M_φk = (I^c S_k)_z).
             let mut torque = chain.ics[0][2] * phi_acc + chain.bias[0];
