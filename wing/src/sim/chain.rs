@@ -73,8 +73,6 @@ struct Chain<'a> {
     /// Body inertia about the centre of mass, diagonal in the blade frame.
     inertia_body: Vec<V3>,
     added_mass_per_station: Vec<f64>,
-    /// Blade whose composite each joint drives; index 0 is the root, k + 1 the DOF k.
-    joint_blade: Vec<usize>,
     // --- state carried between steps ---
     /// sin and cos of each DOF's angle, advanced by angle addition each step (see
     /// [`advance_sin_cos`]) instead of a `sin_cos` per joint per step.
@@ -83,20 +81,29 @@ struct Chain<'a> {
     /// Joint axes; index 0 is the root, k + 1 the DOF k.
     axes: Vec<V6>,
     /// Spatial inertia of each blade about the origin (added mass and the implicit
-    /// aerodynamic damping included), then in place the composite of it and everything
-    /// outboard.
-    composite: Vec<M6>,
-    /// Bias force of each blade, then its composite (outboard sum).
+    /// aerodynamic damping included).
+    inertia: Vec<M6>,
+    /// Bias force of each blade (velocity products, gravity, aerodynamics).
     force: Vec<V6>,
-    /// I^c S_k per joint (index as `axes`).
-    ics: Vec<V6>,
-    /// Bias generalised force over [φ, q].
-    bias: Vec<f64>,
-    /// System matrix (upper triangle) and right-hand side of the implicit step.
-    sys: Vec<f64>,
-    rhs: Vec<f64>,
-    /// Reciprocal of D in the Uᵀ D U factorisation of `sys`.
-    inv_diag: Vec<f64>,
+    /// Per DOF: the joint-space terms added to the articulated pivot (h·c + θh²k and
+    /// engaged per-joint stops) and the generalised force (springs, dampers, stops) of
+    /// the step's equation in q̈.
+    extra: Vec<f64>,
+    tau: Vec<f64>,
+    /// Per DOF, from the articulated-body pass: U = Iᴬ S, 1/D and u = τ − Sᵀ pᴬ.
+    art_u: Vec<V6>,
+    art_inv_d: Vec<f64>,
+    art_small_u: Vec<f64>,
+    /// q̈ of the step.
+    qdd: Vec<f64>,
+    /// Engaged accumulated-pitch stops: (end of the blade's DOFs, h²k + hc).
+    stops: Vec<(usize, f64)>,
+    /// Scratch of the stop correction: A⁻¹J per engaged stop (row-major, one row of
+    /// length nq per stop), the small system and its right-hand side.
+    stop_z: Vec<f64>,
+    stop_sys: Vec<f64>,
+    stop_rhs: Vec<f64>,
+    stop_inv_d: Vec<f64>,
     /// Per-blade pitch relative to the root (sum of twists).
     pitch: Vec<f64>,
 }
@@ -219,9 +226,6 @@ impl<'a> Chain<'a> {
             .iter()
             .map(|b| added_mass_per_span_kg_per_m(&opts.aero, b.chord_m) * b.span_m / 2.0)
             .collect();
-        let joint_blade = std::iter::once(0)
-            .chain(dofs.iter().map(|d| d.blade))
-            .collect();
         Chain {
             blades: &wing.blades,
             root_offset_m: wing.root_offset_m,
@@ -232,23 +236,28 @@ impl<'a> Chain<'a> {
             own,
             inertia_body,
             added_mass_per_station,
-            joint_blade,
             sin_cos_q: vec![(0.0, 1.0); n - 1],
             axes: vec![[0.0; 6]; n],
-            composite: vec![[[0.0; 6]; 6]; nb],
+            inertia: vec![[[0.0; 6]; 6]; nb],
             force: vec![[0.0; 6]; nb],
-            ics: vec![[0.0; 6]; n],
-            bias: vec![0.0; n],
-            sys: vec![0.0; (n - 1) * (n - 1)],
-            rhs: vec![0.0; n - 1],
-            inv_diag: vec![0.0; n - 1],
+            extra: vec![0.0; n - 1],
+            tau: vec![0.0; n - 1],
+            art_u: vec![[0.0; 6]; n - 1],
+            art_inv_d: vec![0.0; n - 1],
+            art_small_u: vec![0.0; n - 1],
+            qdd: vec![0.0; n - 1],
+            stops: Vec::with_capacity(nb),
+            stop_z: vec![0.0; (n - 1) * nb],
+            stop_sys: vec![0.0; nb * nb],
+            stop_rhs: vec![0.0; nb],
+            stop_inv_d: vec![0.0; nb],
             pitch: vec![0.0; nb],
         }
     }
 
-    /// Assemble the composites, I^c S and the bias forces at state (φ, φ̇; q, q̇), with
-    /// `(sin φ, cos φ)` given and the joints' sin/cos from `sin_cos_q`. Returns the wing's
-    /// total weight, N.
+    /// Kinematics, each blade's spatial inertia and bias force at state (φ, φ̇; q, q̇),
+    /// with `(sin φ, cos φ)` given and the joints' sin/cos from `sin_cos_q`. Returns the
+    /// wing's total weight, N.
     fn assemble(&mut self, (s, c): (f64, f64), phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
         let mut rot: M3 = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         self.axes[0] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
@@ -388,7 +397,7 @@ impl<'a> Chain<'a> {
             // Blocks [[A, B], [Bᵀ, C]]: A = Ī + R diag(k_r, 0, w d²) Rᵀ + w p pᵀ,
             // B = [h]× + w p n̂ᵀ, C = m 1 + w n̂ n̂ᵀ, p = p_c × n̂.
             let hx = [[0.0, -h[2], h[1]], [h[2], 0.0, -h[0]], [-h[1], h[0], 0.0]];
-            let inertia = &mut self.composite[b];
+            let inertia = &mut self.inertia[b];
             for i in 0..3 {
                 let (ri0, ri2) = (rot[i][0] * kr, rot[i][2] * wd2);
                 let wp = wgt * pn[i];
@@ -409,31 +418,166 @@ impl<'a> Chain<'a> {
             }
             self.force[b] = f;
         }
-        // Backward pass: composite inertias and forces, in place.
-        let nb = self.blades.len();
-        for b in (0..nb.saturating_sub(1)).rev() {
-            let (inner, outer) = self.composite.split_at_mut(b + 1);
-            for (dst, src) in inner[b].iter_mut().zip(&outer[0]) {
-                for (d, s) in dst.iter_mut().zip(src) {
-                    *d += s;
+        weight
+    }
+
+    /// The articulated-body pass (Featherstone 2008, ch. 7, in world coordinates, so
+    /// with no frame transforms): from the tip inwards, U = Iᴬ S, D = Sᵀ U + extra,
+    /// u = τ − Sᵀ pᴬ, then Iᴬ ← Iᴬ − U D⁻¹ Uᵀ and pᴬ ← pᴬ + U D⁻¹ u; crossing to the
+    /// inboard blade adds its own inertia and bias force. The bias accelerations are
+    /// already inside each blade's bias force, so there is no c term. O(n).
+    fn articulate(&mut self) -> Result<()> {
+        let mut ia: M6 = [[0.0; 6]; 6];
+        let mut pa: V6 = [0.0; 6];
+        for b in (0..self.blades.len()).rev() {
+            for (row, add) in ia.iter_mut().zip(&self.inertia[b]) {
+                for (x, y) in row.iter_mut().zip(add) {
+                    *x += y;
                 }
             }
-            let (inner, outer) = self.force.split_at_mut(b + 1);
-            for (d, s) in inner[b].iter_mut().zip(&outer[0]) {
-                *d += s;
+            for (x, y) in pa.iter_mut().zip(&self.force[b]) {
+                *x += y;
+            }
+            let (start, end) = self.own[b];
+            for k in (start..end).rev() {
+                let s = self.axes[k + 1];
+                let u6 = m6v(&ia, &s);
+                let d = dot6(&s, &u6) + self.extra[k];
+                if !(d > 0.0 && d.is_finite()) {
+                    return Err(Error::Unstable(
+                        "the articulated inertia lost positive definiteness".into(),
+                    ));
+                }
+                let inv = 1.0 / d;
+                let u = self.tau[k] - dot6(&s, &pa);
+                for (row, ui) in ia.iter_mut().zip(&u6) {
+                    let f = ui * inv;
+                    for (x, uj) in row.iter_mut().zip(&u6) {
+                        *x -= f * uj;
+                    }
+                }
+                let g = u * inv;
+                for (x, ui) in pa.iter_mut().zip(&u6) {
+                    *x += ui * g;
+                }
+                self.art_u[k] = u6;
+                self.art_inv_d[k] = inv;
+                self.art_small_u[k] = u;
             }
         }
-        // I^c S per joint and the bias generalised forces. The root axis is e_z (angular),
-        // so I^c S₀ is column 2 of the root composite.
-        let c0 = &self.composite[0];
-        self.ics[0] = [c0[0][2], c0[1][2], c0[2][2], c0[3][2], c0[4][2], c0[5][2]];
-        self.bias[0] = self.force[0][2];
-        for k in 1..self.axes.len() {
-            let blade = self.joint_blade[k];
-            self.ics[k] = m6v(&self.composite[blade], &self.axes[k]);
-            self.bias[k] = dot6(&self.axes[k], &self.force[blade]);
+        Ok(())
+    }
+
+    /// The outward pass: with the root's spatial acceleration S₀ φ̈,
+    /// q̈_k = D⁻¹ (u − Uᵀ a), a ← a + S q̈_k.
+    fn accelerate(&mut self, phi_acc: f64) {
+        let mut a: V6 = [0.0, 0.0, phi_acc, 0.0, 0.0, 0.0];
+        for k in 0..self.dofs.len() {
+            let x = (self.art_small_u[k] - dot6(&self.art_u[k], &a)) * self.art_inv_d[k];
+            self.qdd[k] = x;
+            let s = &self.axes[k + 1];
+            for (ai, si) in a.iter_mut().zip(s) {
+                *ai += si * x;
+            }
         }
-        weight
+    }
+
+    /// The engaged accumulated-pitch stops add Σ d_s J_s J_sᵀ to the step's matrix A
+    /// (J_s = 1 on the twist DOFs of blade s and every blade inboard). With q̈₀ = A⁻¹ τ
+    /// from [`Self::accelerate`] and Z = A⁻¹ J by the same articulated factors (zero bias,
+    /// fixed root), Woodbury's identity gives
+    /// q̈ = q̈₀ − Z (D⁻¹ + Jᵀ Z)⁻¹ Jᵀ q̈₀: the same solution as the dense system.
+    fn correct_for_stops(&mut self) -> Result<()> {
+        let nq = self.dofs.len();
+        let ns = self.stops.len();
+        for si in 0..ns {
+            let end = self.stops[si].0;
+            // Inward: u = J − Sᵀ pᴬ, pᴬ ← pᴬ + U D⁻¹ u (no inertia or force terms).
+            let mut pa: V6 = [0.0; 6];
+            let z = &mut self.stop_z[si * nq..(si + 1) * nq];
+            for k in (0..nq).rev() {
+                let j = if k < end && self.dofs[k].twist {
+                    1.0
+                } else {
+                    0.0
+                };
+                let u = j - dot6(&self.axes[k + 1], &pa);
+                z[k] = u;
+                let g = u * self.art_inv_d[k];
+                for (x, ui) in pa.iter_mut().zip(&self.art_u[k]) {
+                    *x += ui * g;
+                }
+            }
+            // Outward from a fixed root.
+            let mut a: V6 = [0.0; 6];
+            for k in 0..nq {
+                let x = (z[k] - dot6(&self.art_u[k], &a)) * self.art_inv_d[k];
+                z[k] = x;
+                for (ai, si) in a.iter_mut().zip(&self.axes[k + 1]) {
+                    *ai += si * x;
+                }
+            }
+        }
+        // Small system (D⁻¹ + Jᵀ Z) y = Jᵀ q̈₀ (upper triangle), then q̈ −= Z y.
+        let jt = |end: usize, v: &[f64], dofs: &[Dof]| -> f64 {
+            v[..end]
+                .iter()
+                .zip(dofs)
+                .filter(|(_, d)| d.twist)
+                .map(|(x, _)| x)
+                .sum()
+        };
+        for si in 0..ns {
+            let (end, d) = self.stops[si];
+            self.stop_rhs[si] = jt(end, &self.qdd, &self.dofs);
+            for ti in si..ns {
+                let zt = &self.stop_z[ti * nq..(ti + 1) * nq];
+                let mut g = jt(end, zt, &self.dofs);
+                if ti == si {
+                    g += 1.0 / d;
+                }
+                self.stop_sys[si * ns + ti] = g;
+            }
+        }
+        factor(&mut self.stop_sys[..ns * ns], ns, &mut self.stop_inv_d)?;
+        solve(
+            &self.stop_sys[..ns * ns],
+            ns,
+            &self.stop_inv_d,
+            &mut self.stop_rhs[..ns],
+        );
+        for ti in 0..ns {
+            let y = self.stop_rhs[ti];
+            for (x, z) in self
+                .qdd
+                .iter_mut()
+                .zip(&self.stop_z[ti * nq..(ti + 1) * nq])
+            {
+                *x -= z * y;
+            }
+        }
+        Ok(())
+    }
+
+    /// The spatial force the wing exerts through the root, f = Σ_b (f_b + I_b a_b), with
+    /// a_b = S₀ φ̈ + Σ S_k q̈_k over the joints inboard of blade b.
+    fn root_force(&self, phi_acc: f64) -> V6 {
+        let mut a: V6 = [0.0, 0.0, phi_acc, 0.0, 0.0, 0.0];
+        let mut f: V6 = [0.0; 6];
+        for b in 0..self.blades.len() {
+            let (start, end) = self.own[b];
+            for k in start..end {
+                let x = self.qdd[k];
+                for (ai, si) in a.iter_mut().zip(&self.axes[k + 1]) {
+                    *ai += si * x;
+                }
+            }
+            let ia = m6v(&self.inertia[b], &a);
+            for ((fi, x), y) in f.iter_mut().zip(&ia).zip(&self.force[b]) {
+                *fi += x + y;
+            }
+        }
+        f
     }
 }
 
@@ -509,21 +653,22 @@ fn solve(u: &[f64], n: usize, inv_diag: &[f64], b: &mut [f64]) {
     }
 }
 
-/// Add the engaged pitch end-stops (see [`super::stop`]) to the step's system matrix and
-/// right-hand side, implicitly: per twist joint on its own angle, per blade on its pitch
-/// relative to the root, i.e. on the sum of the twists of it and every blade inboard
-/// (Jacobian J = 1 on those twist DOFs, so the update is (h²k + hc) J Jᵀ and
-/// −(h·f + (h²k + hc)·J·q̇)·J, the step being solved for Δq̇; only the upper triangle of
-/// the system matrix is written).
+/// Add the engaged pitch end-stops (see [`super::stop`]) to the step's equation in q̈,
+/// implicitly: per twist joint on its own angle (its h²k + hc joins the joint's pivot
+/// term, −(f + (h²k + hc) q̇/h) its generalised force), per blade on its pitch relative
+/// to the root, i.e. on the sum of the twists of it and every blade inboard (Jacobian
+/// J = 1 on those twist DOFs: the force term −(f + (h²k + hc) J·q̇/h)·J here, the matrix
+/// term (h²k + hc) J Jᵀ by [`Chain::correct_for_stops`]).
 fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f64], h: f64) {
+    chain.stops.clear();
     let nq = chain.dofs.len();
     for i in 0..nq {
         if !chain.dofs[i].twist {
             continue;
         }
         if let Some((diag, force)) = stop.engage(q[i], qd[i], stop.joint_angle_rad, h) {
-            chain.sys[i * nq + i] += diag;
-            chain.rhs[i] -= h * force + diag * qd[i];
+            chain.extra[i] += diag;
+            chain.tau[i] -= force + diag * qd[i] / h;
         }
     }
     let mut pitch = 0.0;
@@ -545,17 +690,13 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
         let Some((diag, force)) = stop.engage(pitch, rate, stop.pitch_angle_rad, h) else {
             continue;
         };
+        let r = force + diag * rate / h;
         for i in 0..end {
-            if !chain.dofs[i].twist {
-                continue;
-            }
-            chain.rhs[i] -= h * force + diag * rate;
-            for j in i..end {
-                if chain.dofs[j].twist {
-                    chain.sys[i * nq + j] += diag;
-                }
+            if chain.dofs[i].twist {
+                chain.tau[i] -= r;
             }
         }
+        chain.stops.push((end, diag));
     }
 }
 
@@ -613,42 +754,37 @@ impl Engine for ChainEngine {
             .zip(&theta)
             .map(|(d, th)| h * d.damping + h * h * th * d.stiffness)
             .collect();
+        let implicit_per_h: Vec<f64> = implicit.iter().map(|e| e / h).collect();
         for step in 0..recorder.total_steps() {
             let t = step as f64 * h;
             let (st, sc_phi) = stroke_table[step % steps_per_cycle];
             let weight = chain.assemble(sc_phi, st.rate_rad_per_s, &q, &qd);
             let phi_acc = st.accel_rad_per_s2;
-            // The step in Δ = q̇⁺ − q̇:
-            // (M_qq + hC + θh²K) Δ = −h (G_q + M_qφ φ̈ + K q) − (hC + θh²K) q̇,
-            // the same step as (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q).
-            // M_jk = S_jᵀ I^c S_k (j ≤ k), upper triangle only; M_kφ = (I^c S_k)_z.
+            // The step, in q̈ = (q̇⁺ − q̇)/h:
+            // (M_qq + hC + θh²K) q̈ = −(G_q + M_qφ φ̈ + K q) − (C + θhK) q̇,
+            // the same step as (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q),
+            // solved in O(n) by the articulated-body algorithm: the joint-space terms
+            // hC + θh²K join each joint's pivot, G_q and M_qφ φ̈ come from the blades' bias
+            // forces and the root's acceleration.
             for i in 0..nq {
-                let dof = chain.dofs[i];
-                let ai = chain.axes[i + 1];
-                let row = &mut chain.sys[i * nq..(i + 1) * nq];
-                for (dst, icsj) in row[i..].iter_mut().zip(&chain.ics[i + 1..]) {
-                    *dst = dot6(&ai, icsj);
-                }
-                row[i] += implicit[i];
-                chain.rhs[i] = -h
-                    * (chain.bias[i + 1] + chain.ics[i + 1][2] * phi_acc + dof.stiffness * q[i])
-                    - implicit[i] * qd[i];
+                chain.extra[i] = implicit[i];
+                chain.tau[i] = -(chain.dofs[i].stiffness * q[i]) - implicit_per_h[i] * qd[i];
             }
             apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
-            factor(&mut chain.sys, nq, &mut chain.inv_diag)?;
-            solve(&chain.sys, nq, &chain.inv_diag, &mut chain.rhs);
-            // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]
-            // (M_φφ = (I^c S₀)_z, M_φk = (I^c S_k)_z).
-            let mut torque = chain.ics[0][2] * phi_acc + chain.bias[0];
-            let mut root_fz = chain.force[0][5] + chain.ics[0][5] * phi_acc;
+            chain.articulate()?;
+            chain.accelerate(phi_acc);
+            if !chain.stops.is_empty() {
+                chain.correct_for_stops()?;
+            }
+            // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]: the
+            // drive torque is S₀ᵀ f_root, the vertical base force its z component.
+            let f_root = chain.root_force(phi_acc);
+            let torque = f_root[2];
+            let root_fz = f_root[5];
             let mut max_twist: f64 = 0.0;
             let mut max_bend: f64 = 0.0;
             for i in 0..nq {
-                let delta = chain.rhs[i];
-                let qdd = delta / h;
-                torque += chain.ics[i + 1][2] * qdd;
-                root_fz += chain.ics[i + 1][5] * qdd;
-                qd[i] += delta;
+                qd[i] += h * chain.qdd[i];
                 let dq = h * qd[i];
                 q[i] += dq;
                 chain.sin_cos_q[i] = advance_sin_cos(chain.sin_cos_q[i], q[i], dq);
