@@ -7,27 +7,37 @@
 //!    origin (Featherstone, *Rigid Body Dynamics Algorithms*, 2008): joint axes
 //!    S_k = [a_k; o_k × a_k], body velocities V_b and velocity-product (bias)
 //!    accelerations A_b, with the root's φ̈ left out.
-//! 2. **Recursive Newton–Euler** for the bias forces G (gravity, aerodynamics,
-//!    gyroscopic and Coriolis terms, the velocity part of the added mass) and the
-//!    **composite-rigid-body algorithm** for the mass matrix M over [φ, q], both O(n)
-//!    and O(n²) with 6×6 composites. The added mass (π/4)ρc² of each blade is a
+//! 2. **Recursive Newton–Euler** for each blade's bias force (gravity, aerodynamics,
+//!    gyroscopic and Coriolis terms, the velocity part of the added mass) and its
+//!    spatial inertia about the origin. The added mass (π/4)ρc² of each blade is a
 //!    rank-one inertia m u uᵀ, u = [p × n̂; n̂], at each of its two Gauss stations, so it
-//!    enters M and is treated implicitly: a membrane lighter than the air it moves is
-//!    still stable.
+//!    enters the inertia and is treated implicitly: a membrane lighter than the air it
+//!    moves is still stable.
 //! 3. **Semi-implicit Euler** with implicit dampers and, per spring, θ-implicit springs:
 //!    (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q), q⁺ = q + h q̇⁺. θ = 1 for
 //!    bend springs and twist springs too stiff for the step (h²k/I_blade ≥ 0.1), so
 //!    stiff music-wire and spar springs do not force tiny steps; θ = 0 (symplectic
 //!    Euler, no numerical damping) for soft twist springs, whose numerical damping would
 //!    otherwise bias the pitching and so the lift. The aerodynamic damping along each
-//!    blade's normal is made implicit the same way (an estimate D enters the system
-//!    matrix as hD through the added-mass vectors; see `assemble`), so light blades with
-//!    strong air damping stay stable at 1 ms. The system is factored as Uᵀ D U (LDLᵀ, no square roots).
-//!    The skin's pitch end-stops ([`super::stop`]) enter the same system matrix, as
-//!    stiff θ = 1 springs on each twist joint and on each blade's pitch, while engaged.
-//! 4. **Inverse dynamics at the root**: τ = M_φ· [φ̈; q̈] + G_φ, with q̈ = (q̇⁺ − q̇)/h; the
-//!    tared base force comes from the same composite forces: lift = W − (f_root)_z, with
-//!    f_root = f_bias + Σ_k (I^c S_k) ẍ_k.
+//!    blade's normal is made implicit the same way (an estimate D enters the blade's
+//!    inertia as hD through the added-mass vectors; see `assemble`), so light blades
+//!    with strong air damping stay stable at 1 ms. The step is solved for
+//!    q̈ = (q̇⁺ − q̇)/h by the **articulated-body algorithm** (O(n), world coordinates):
+//!    the joint-space terms hC + θh²K join each joint's articulated pivot D, G_q and
+//!    M_qφ φ̈ come from the bias forces and the root's prescribed acceleration. M is
+//!    never formed.
+//!    The skin's pitch end-stops ([`super::stop`]) enter the same step, as stiff θ = 1
+//!    springs on each twist joint (joint-space terms like the springs) and on each
+//!    blade's pitch (a rank-one J Jᵀ term per engaged stop, coupling all twists inboard,
+//!    solved exactly by Woodbury's identity on the same articulated factors).
+//! 4. **Inverse dynamics at the root**: with q̈ known, each blade's acceleration
+//!    a_b = S₀φ̈ + Σ S_k q̈_k gives the spatial force through the root,
+//!    f_root = Σ_b (f_b + I_b a_b); the drive torque is its z moment (τ = S₀ᵀ f_root =
+//!    M_φ· [φ̈; q̈] + G_φ) and lift = W − (f_root)_z.
+//!
+//! Until `wing-sim/1.1.0` the same step was solved by forming M with the
+//! composite-rigid-body algorithm and factoring it (O(n²) + O(n³)); the two agree to
+//! rounding (BENCHMARKS.md, Simulator).
 //!
 //! Every buffer is allocated once per evaluation; the step loop does not allocate.
 //! Aerodynamics is [`crate::aero::blade_load`], shared with the rapier engine.
