@@ -299,6 +299,7 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
         }
         let u = u2.sqrt();
         let [cl, cd, xcp] = coefficients_tabulated(un.abs(), uc.abs());
+        // 3.4 cos²α = 3.4 uc²/|U|².
         load.normal_damping_ns_per_m += q * u * (2.0 * cd + 3.4 * uc * uc / u2);
         // Drag along the air velocity; lift perpendicular (see module docs for the sign).
         let kd = q * cd * u;

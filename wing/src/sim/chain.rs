@@ -349,13 +349,12 @@ impl<'a> Chain<'a> {
             for i in 0..6 {
                 f[i] = ia[i] + gyro[i];
             }
-            let g = [0.0, 0.0, -m * self.gravity];
+            // Gravity (0, 0, −mg) at the centre of mass: force and its moment com × g.
+            let gz = -m * self.gravity;
             weight += m * self.gravity;
-            let gm = cross(com, g);
-            for i in 0..3 {
-                f[i] -= gm[i];
-                f[i + 3] -= g[i];
-            }
+            f[0] -= com[1] * gz;
+            f[1] += com[0] * gz;
+            f[5] -= gz;
             let span_axis = col(&rot, 0);
             let normal = col(&rot, 1);
             let kin = BladeKinematics {
@@ -460,10 +459,13 @@ impl<'a> Chain<'a> {
                 }
                 let inv = 1.0 / d;
                 let u = self.tau[k] - dot6(&s, &pa);
-                for (row, ui) in ia.iter_mut().zip(&u6) {
-                    let f = ui * inv;
-                    for (x, uj) in row.iter_mut().zip(&u6) {
-                        *x -= f * uj;
+                // Symmetric rank-one downdate: upper triangle, mirrored.
+                for i in 0..6 {
+                    let f = u6[i] * inv;
+                    for j in i..6 {
+                        let x = ia[i][j] - f * u6[j];
+                        ia[i][j] = x;
+                        ia[j][i] = x;
                     }
                 }
                 let g = u * inv;
