@@ -8,7 +8,11 @@
 //! 1e-6 rad), so a refactor of the engine can be checked against the model it replaces.
 //! `... -- time N` evaluates `examples/wings/ev-l.json` N times and prints the median
 //! wall time per evaluation (of batches of 20), for quick iteration; the recorded figures
-//! come from `cargo bench -p wing --bench sim`.
+//! come from `cargo bench -p wing --bench sim`. `... -- scan` prints, for the shipped
+//! example wings, the mean lift in grams-force at the default stroke, at half the
+//! amplitude, and with every chord scaled by 0.5 and 0.75 (skin mass rescaled with the
+//! chord, [`wing::fabrication::Materials`]) — the numbers behind the morphospace
+//! calibration in `wing/src/morphospace.rs`.
 
 use std::time::Instant;
 
@@ -129,12 +133,51 @@ fn time(n: usize) {
     );
 }
 
+fn scan() {
+    let materials = wing::fabrication::Materials::default();
+    let g = 9.81;
+    let base = SimOptions::default();
+    let half = SimOptions {
+        stroke: wing::stroke::Stroke::Sinusoid {
+            frequency_hz: 5.0,
+            amplitude_rad: wing::stroke::DEFAULT_AMPLITUDE_RAD / 2.0,
+            phase_rad: 0.0,
+        },
+        ..base
+    };
+    let lift_g = |w: &Wing, o: &SimOptions| {
+        simulate(EngineKind::Chain, w, o).map_or(f64::NAN, |r| 1e3 * r.mean_lift_n / g)
+    };
+    println!("wing  mass_g  lift_g(±40°)  lift_g(±20°)  lift_g(chord×0.75)  lift_g(chord×0.5)");
+    for w in wings().into_iter().filter(|w| !w.label.starts_with('g')) {
+        let scaled = |k: f64| {
+            let mut s = w.clone();
+            for b in &mut s.blades {
+                let skin = materials.skin_areal_density_kg_per_m2 * b.span_m * b.chord_m;
+                b.mass_kg += skin * (k - 1.0);
+                b.chord_m *= k;
+            }
+            s
+        };
+        println!(
+            "{:5} {:6.2} {:12.1} {:13.1} {:19.1} {:18.1}",
+            w.label,
+            1e3 * w.mass_kg(),
+            lift_g(&w, &base),
+            lift_g(&w, &half),
+            lift_g(&scaled(0.75), &base),
+            lift_g(&scaled(0.5), &base)
+        );
+    }
+}
+
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     match args.get(1).map(String::as_str) {
         Some("dump") => dump(&args[2]),
         Some("compare") => compare(&args[2], &args[3]),
+        Some("scan") => scan(),
         Some("time") => time(args.get(2).map_or(200, |s| s.parse().expect("count"))),
-        _ => eprintln!("usage: chain_check dump FILE | compare OLD NEW | time N"),
+        _ => eprintln!("usage: chain_check dump FILE | compare OLD NEW | time N | scan"),
     }
 }
