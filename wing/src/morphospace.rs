@@ -40,6 +40,39 @@
 //! 5. [`Morphospace::express`] then snaps each twist stiffness to the music-wire
 //!    catalogue ([`crate::fabrication::snap_wing`]): the returned wing is the one that
 //!    can be built, and the one to simulate.
+//!
+//! # Calibration against the paper (why the fronts lift ~10× more than Fig. 1c)
+//!
+//! The default bounds span the paper's designs: spans 50–526 mm and 1–5 blades (its
+//! Table II, also `examples/transfers/`), the chords of the wings mapped from
+//! its designs (20–88 mm, `examples/wings/`), wing masses 0.16–1.74 g (the paper: "a
+//! completed wing approximately weighed 1 gram"). A lift–power front of this morphospace at
+//! the paper's stated stroke (5 Hz, ±40°) reaches ≈ 1.25 N, ~10× the paper's front
+//! (Fig. 1c: 10–200 mN) and its largest simulated lift (Table II: L_S = 13.9 g, EV-M).
+//! The chord range is not the cause. On the same geometries (the shipped example wings;
+//! `cargo run --release -p wing --example chain_check -- scan`), mean lift in grams:
+//!
+//! | wing | paper L_S | ±40° | ±20° | ±40°, chords × 0.75 | ±40°, chords × 0.5 |
+//! | --- | --- | --- | --- | --- | --- |
+//! | CD-B | 3.8 | 6.6 | 2.6 | 6.9 | 4.2 |
+//! | EV-A | 3.4 | 13.2 | 3.3 | 9.5 | 4.4 |
+//! | EV-C | 2.9 | 13.4 | 2.9 | 8.5 | 3.4 |
+//! | EV-I | 5.4 | 30.8 | 7.3 | 23.0 | 11.6 |
+//! | EV-L | 10.1 | 44.6 | 10.2 | 33.0 | 17.0 |
+//! | EV-M | 13.9 | 52.8 | 13.2 | 40.5 | 21.7 |
+//!
+//! At ±40° this simulator gives 1.7–5.7× the paper's L_S (EV wings 3.8–5.7×); at ±20° it
+//! reproduces them (0.68–1.35×, EV-A, EV-C, EV-L, EV-M within 5 %). Translational lift
+//! goes as (A·f)², so the paper's simulated stroke behaves as half the stated amplitude
+//! (±40° read as a 40° peak-to-peak range), or its force model carries an equivalent
+//! factor ≈ 4. Its *measured* lifts fit ±40° instead (CD-B: L_R 6.4 g, ours 6.6 g). Halving
+//! every chord removes only 1.6–3.9× and would leave the paper's own designs outside the
+//! bounds; a 136 mN wing of 526 mm at ±40° would need a mean chord near 13 mm (at
+//! C_L ≈ 1.5: L = ½ρ C_L ⟨φ̇²⟩ c S³/3), below the 15 mm spring section every rib must hold. The rest of the factor 10 (EV-M 52.8 g →
+//! ≈ 127 g) is the search filling the bounds: the widest chord on every blade of the
+//! longest wing, a design inside the paper's morphospace that it did not transfer.
+//! So the bounds are kept; to compare absolute lifts with the paper's simulated ones, run
+//! the campaign at amplitude 0.349 rad (±20°).
 
 use serde::{Deserialize, Serialize};
 

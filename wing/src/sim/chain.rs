@@ -30,10 +30,11 @@
 //!    springs on each twist joint (joint-space terms like the springs) and on each
 //!    blade's pitch (a rank-one J Jᵀ term per engaged stop, coupling all twists inboard,
 //!    solved exactly by Woodbury's identity on the same articulated factors).
-//! 4. **Inverse dynamics at the root**: with q̈ known, each blade's acceleration
-//!    a_b = S₀φ̈ + Σ S_k q̈_k gives the spatial force through the root,
-//!    f_root = Σ_b (f_b + I_b a_b); the drive torque is its z moment (τ = S₀ᵀ f_root =
-//!    M_φ· [φ̈; q̈] + G_φ) and lift = W − (f_root)_z.
+//! 4. **Inverse dynamics at the root**: the spatial force through the root is the
+//!    articulated relation f_root = Iᴬ S₀ φ̈ + pᴬ of the whole wing (equal to
+//!    Σ_b (f_b + I_b a_b) with each blade's acceleration a_b = S₀φ̈ + Σ S_k q̈_k, which is
+//!    summed instead while an accumulated-pitch stop is engaged); the drive torque is its
+//!    z moment (τ = S₀ᵀ f_root = M_φ· [φ̈; q̈] + G_φ) and lift = W − (f_root)_z.
 //!
 //! Until `wing-sim/1.1.0` the same step was solved by forming M with the
 //! composite-rigid-body algorithm and factoring it (O(n²) + O(n³)); the two agree to
@@ -106,6 +107,10 @@ struct Chain<'a> {
     art_small_u: Vec<f64>,
     /// q̈ of the step.
     qdd: Vec<f64>,
+    /// The whole wing's articulated inertia times S₀ (its column 2) and articulated
+    /// bias force, as the root sees them.
+    root_ia_s0: V6,
+    root_pa: V6,
     /// Engaged accumulated-pitch stops: (end of the blade's DOFs, h²k + hc).
     stops: Vec<(usize, f64)>,
     /// Scratch of the stop correction: A⁻¹J per engaged stop (row-major, one row of
@@ -256,6 +261,8 @@ impl<'a> Chain<'a> {
             art_inv_d: vec![0.0; n - 1],
             art_small_u: vec![0.0; n - 1],
             qdd: vec![0.0; n - 1],
+            root_ia_s0: [0.0; 6],
+            root_pa: [0.0; 6],
             stops: Vec::with_capacity(nb),
             stop_z: vec![0.0; (n - 1) * nb],
             stop_sys: vec![0.0; nb * nb],
@@ -477,6 +484,8 @@ impl<'a> Chain<'a> {
                 self.art_small_u[k] = u;
             }
         }
+        self.root_ia_s0 = [ia[0][2], ia[1][2], ia[2][2], ia[3][2], ia[4][2], ia[5][2]];
+        self.root_pa = pa;
         Ok(())
     }
 
@@ -522,9 +531,9 @@ impl<'a> Chain<'a> {
             }
             // Outward from a fixed root.
             let mut a: V6 = [0.0; 6];
-            for k in 0..nq {
-                let x = (z[k] - dot6(&self.art_u[k], &a)) * self.art_inv_d[k];
-                z[k] = x;
+            for (k, zk) in z.iter_mut().enumerate() {
+                let x = (*zk - dot6(&self.art_u[k], &a)) * self.art_inv_d[k];
+                *zk = x;
                 for (ai, si) in a.iter_mut().zip(&self.axes[k + 1]) {
                     *ai += si * x;
                 }
@@ -785,12 +794,18 @@ impl Engine for ChainEngine {
             apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
             chain.articulate()?;
             chain.accelerate(phi_acc);
-            if !chain.stops.is_empty() {
-                chain.correct_for_stops()?;
-            }
             // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]: the
-            // drive torque is S₀ᵀ f_root, the vertical base force its z component.
-            let f_root = chain.root_force(phi_acc);
+            // drive torque is S₀ᵀ f_root, the vertical base force its z component. The
+            // force through the root is Iᴬ S₀ φ̈ + pᴬ of the whole wing (the articulated
+            // relation); with accumulated-pitch stops engaged, whose J Jᵀ term lies
+            // outside the articulated factors, it is summed blade by blade instead.
+            let f_root = if chain.stops.is_empty() {
+                let (ias, pa) = (chain.root_ia_s0, chain.root_pa);
+                std::array::from_fn(|i| ias[i] * phi_acc + pa[i])
+            } else {
+                chain.correct_for_stops()?;
+                chain.root_force(phi_acc)
+            };
             let torque = f_root[2];
             let root_fz = f_root[5];
             let mut max_twist: f64 = 0.0;
