@@ -68,11 +68,16 @@
 //! factor ≈ 4. Its *measured* lifts fit ±40° instead (CD-B: L_R 6.4 g, ours 6.6 g). Halving
 //! every chord removes only 1.6–3.9× and would leave the paper's own designs outside the
 //! bounds; a 136 mN wing of 526 mm at ±40° would need a mean chord near 13 mm (at
-//! C_L ≈ 1.5: L = ½ρ C_L ⟨φ̇²⟩ c S³/3), below the 15 mm spring section every rib must hold. The rest of the factor 10 (EV-M 52.8 g →
-//! ≈ 127 g) is the search filling the bounds: the widest chord on every blade of the
-//! longest wing, a design inside the paper's morphospace that it did not transfer.
-//! So the bounds are kept; to compare absolute lifts with the paper's simulated ones, run
-//! the campaign at amplitude 0.349 rad (±20°).
+//! C_L ≈ 1.5: L = ½ρ C_L ⟨φ̇²⟩ c S³/3), below the 15 mm spring section every rib must
+//! hold. The rest of the factor 10 (EV-M 52.8 g → 127 g) is the search filling a corner
+//! of the bounds: the best of the `examples/paper.toml` front (seed 2026, 1.248 N) has 2
+//! blades over 526 mm, both at the 100 mm chord bound, the stiffest twist gauge and bend
+//! springs at their 5 N·m/rad bound — a stiff plate the size of the paper's largest
+//! design, but untapered (the paper's evolved chords taper to ~40 mm at the tip). The
+//! same campaign at ±20° (amplitude 0.349 rad) ends with a front of 0.7 µN–0.347 N,
+//! against the paper's 10–200 mN: the same order, its top 1.7× higher. So the bounds are
+//! kept; to compare absolute lifts with the paper's simulated ones, run the campaign at
+//! ±20°.
 
 use serde::{Deserialize, Serialize};
 
