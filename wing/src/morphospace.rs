@@ -73,7 +73,7 @@
 //! of the bounds: the best of the `examples/paper.toml` front (seed 2026, 1.248 N) has 2
 //! blades over 526 mm, both at the 100 mm chord bound, the stiffest twist gauge and bend
 //! springs at their 5 N·m/rad bound — a stiff plate the size of the paper's largest
-//! design, but untapered (the example EV wings taper to 34–46 mm at the tip). The
+//! design, but untapered (the example EV wings taper to 28–46 mm at the tip). The
 //! same campaign at ±20° (amplitude 0.349 rad) ends with a front of 0.7 µN–0.347 N,
 //! against the paper's 10–200 mN: the same order, its top 1.7× higher. So the bounds are
 //! kept; to compare absolute lifts with the paper's simulated ones, run the campaign at
