@@ -63,7 +63,10 @@ mod tests {
         let mut nominal = 100.0;
         for _ in 0..12 {
             let d = b.next_delay().as_secs_f64() * 1e3;
-            assert!(d >= nominal / 2.0 - 1e-9 && d <= nominal + 1e-9, "{d} vs {nominal}");
+            assert!(
+                d >= nominal / 2.0 - 1e-9 && d <= nominal + 1e-9,
+                "{d} vs {nominal}"
+            );
             nominal = (nominal * 2.0_f64).min(5000.0);
         }
         b.reset();

@@ -18,7 +18,12 @@ pub struct WorkerArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub capacity: Option<u32>,
     /// A name for this worker, shown to the operator (e.g. the pod name).
-    #[arg(long, env = "FLAPFARM_WORKER_NAME", value_name = "S", default_value = "")]
+    #[arg(
+        long,
+        env = "FLAPFARM_WORKER_NAME",
+        value_name = "S",
+        default_value = ""
+    )]
     pub name: String,
     /// Long-poll wait of a lease request, ms (at most 30000).
     #[arg(long, value_name = "MS", default_value_t = 1000, value_parser = clap::value_parser!(u32).range(0..=30000))]

@@ -141,7 +141,12 @@ mod tests {
             coordinator_url: "127.0.0.1:5".into(),
             ..c.clone()
         };
-        assert!(bad.validate().unwrap_err().to_string().contains("coordinator"));
+        assert!(
+            bad.validate()
+                .unwrap_err()
+                .to_string()
+                .contains("coordinator")
+        );
         let bad = WorkerConfig {
             capacity: 0,
             ..c.clone()

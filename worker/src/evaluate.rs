@@ -34,7 +34,10 @@ pub struct WingJob {
 /// Decode a wire wing task: the wing through `flapfarm-proto`'s `TryFrom`, the engine
 /// by name, the options from JSON (unknown keys refused, as `SimOptions` denies them).
 pub fn decode_wing_task(task: &v1::WingTask) -> Result<WingJob> {
-    let wire = task.wing.clone().ok_or_else(|| Error::invalid("wing", "missing"))?;
+    let wire = task
+        .wing
+        .clone()
+        .ok_or_else(|| Error::invalid("wing", "missing"))?;
     let wing = wing::Wing::try_from(wire)?;
     let settings = task
         .settings
@@ -127,7 +130,8 @@ fn evaluate_inner(job: &Job) -> Result<job_result::Outcome> {
 
 /// Run `f`, turning a panic into [`Error::Panicked`].
 fn catching<T>(f: impl FnOnce() -> Result<T>) -> Result<T> {
-    catch_unwind(AssertUnwindSafe(f)).unwrap_or_else(|p| Err(Error::Panicked(panic_message(p.as_ref()))))
+    catch_unwind(AssertUnwindSafe(f))
+        .unwrap_or_else(|p| Err(Error::Panicked(panic_message(p.as_ref()))))
 }
 
 fn panic_message(p: &(dyn std::any::Any + Send)) -> String {

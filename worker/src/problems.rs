@@ -215,7 +215,10 @@ mod tests {
         assert!(TestProblem::Zdt1.try_objectives(&[]).is_err());
         let mut x = vec![0.5; 30];
         x[3] = f64::NAN;
-        let e = TestProblem::Zdt1.try_objectives(&x).unwrap_err().to_string();
+        let e = TestProblem::Zdt1
+            .try_objectives(&x)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("x[3]"), "{e}");
         x[3] = 0.5;
         assert_eq!(

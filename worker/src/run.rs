@@ -111,10 +111,7 @@ impl WorkerStats {
 /// Run a worker until `shutdown` resolves, the coordinator asks it to drain, or the
 /// coordinator refuses it. Returns what it did; an `Err` only for a refusal
 /// (FAILED_PRECONDITION, after draining), a sim-version mismatch, or a bad config.
-pub async fn run(
-    config: WorkerConfig,
-    shutdown: impl Future<Output = ()>,
-) -> Result<WorkerStats> {
+pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Result<WorkerStats> {
     config.validate()?;
     let started = Instant::now();
     let endpoint = Endpoint::from_shared(config.coordinator_url.clone())
@@ -271,7 +268,7 @@ impl Worker<'_> {
                 }
                 Err(s) => {
                     let delay = backoff.next_delay();
-                    if backoff.attempts() == 1 || backoff.attempts() % 10 == 0 {
+                    if backoff.attempts() == 1 || backoff.attempts().is_multiple_of(10) {
                         warn!(code = ?s.code(), attempt = backoff.attempts(), "coordinator unreachable ({}); retrying in {delay:?}", s.message());
                     } else {
                         debug!(code = ?s.code(), "register failed: {}", s.message());
@@ -298,8 +295,11 @@ impl Worker<'_> {
             },
             self.pool.submitter(),
         ));
-        let mut heart: JoinHandle<Ending> =
-            tokio::spawn(heartbeat_loop(self.client.clone(), s.worker_id, s.heartbeat));
+        let mut heart: JoinHandle<Ending> = tokio::spawn(heartbeat_loop(
+            self.client.clone(),
+            s.worker_id,
+            s.heartbeat,
+        ));
         let (mut leaser_done, mut heart_done) = (false, false);
         let ending = loop {
             let flush_at = s.oldest.map(|t| t + self.config.flush_interval());
@@ -319,10 +319,10 @@ impl Worker<'_> {
                     let Some(d) = d else { break Ending::Leave(Ok(())) };
                     self.accept(&mut s, d);
                     let idle = shared.in_flight.load(Ordering::Acquire) == 0;
-                    if s.batch.len() >= self.config.report_batch_max || (idle && !s.batch.is_empty()) {
-                        if let Err(e) = self.flush(&mut s, None).await {
-                            break e;
-                        }
+                    let due = s.batch.len() >= self.config.report_batch_max
+                        || (idle && !s.batch.is_empty());
+                    if due && let Err(e) = self.flush(&mut s, None).await {
+                        break e;
                     }
                 }
                 () = sleep_until_opt(flush_at) => {
@@ -442,7 +442,12 @@ impl Worker<'_> {
                     for why in &r.rejected {
                         warn!(worker_id = s.worker_id, "result rejected: {why}");
                     }
-                    debug!(results = n, accepted = r.accepted, duplicates = r.duplicates, "reported");
+                    debug!(
+                        results = n,
+                        accepted = r.accepted,
+                        duplicates = r.duplicates,
+                        "reported"
+                    );
                     return Ok(());
                 }
                 Err(status) => status,
@@ -460,7 +465,10 @@ impl Worker<'_> {
                     if let Some(d) = deadline {
                         if Instant::now() + delay > d {
                             lose(&shared);
-                            warn!(results = n, "coordinator unreachable while leaving; results dropped (their leases expire)");
+                            warn!(
+                                results = n,
+                                "coordinator unreachable while leaving; results dropped (their leases expire)"
+                            );
                             return Err(Ending::Reset("report deadline passed".into()));
                         }
                         tokio::time::sleep(delay).await;
@@ -492,17 +500,28 @@ impl Worker<'_> {
             let mut req = Request::new(v1::DrainRequest {
                 worker_id: s.worker_id,
             });
-            req.set_timeout(CALL_TIMEOUT.min(deadline.saturating_duration_since(Instant::now())).max(Duration::from_millis(10)));
+            req.set_timeout(
+                CALL_TIMEOUT
+                    .min(deadline.saturating_duration_since(Instant::now()))
+                    .max(Duration::from_millis(10)),
+            );
             let mut client = self.client.clone();
             match client.drain(req).await {
                 Ok(r) => {
-                    info!(worker_id = s.worker_id, returned_leases = r.into_inner().returned_leases, "drained");
+                    info!(
+                        worker_id = s.worker_id,
+                        returned_leases = r.into_inner().returned_leases,
+                        "drained"
+                    );
                     return;
                 }
                 Err(st) if is_transient(st.code()) => {
                     let delay = backoff.next_delay();
                     if Instant::now() + delay > deadline {
-                        warn!("could not drain ({}); the coordinator will expire this worker's leases", st.message());
+                        warn!(
+                            "could not drain ({}); the coordinator will expire this worker's leases",
+                            st.message()
+                        );
                         return;
                     }
                     tokio::time::sleep(delay).await;
@@ -576,14 +595,14 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                 for job in &jobs {
                     // A task that cannot be decoded fails as a result; a decodable one
                     // of another version is not run at all.
-                    if let Ok(mine) = expected_sim_version(job) {
-                        if mine != job.sim_version {
-                            error!(key = ?job.key, "leased a job of sim_version {:?}, this worker runs {mine:?}: not running it; leaving", job.sim_version);
-                            return Ending::Leave(Err(Error::SimVersionMismatch {
-                                job: job.sim_version.clone(),
-                                worker: mine,
-                            }));
-                        }
+                    if let Ok(mine) = expected_sim_version(job)
+                        && mine != job.sim_version
+                    {
+                        error!(key = ?job.key, "leased a job of sim_version {:?}, this worker runs {mine:?}: not running it; leaving", job.sim_version);
+                        return Ending::Leave(Err(Error::SimVersionMismatch {
+                            job: job.sim_version.clone(),
+                            worker: mine,
+                        }));
                     }
                 }
                 shared
@@ -595,7 +614,10 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
             Err(status) => match status.code() {
                 Code::NotFound => return Ending::Lost(format!("Lease: {}", status.message())),
                 Code::FailedPrecondition => {
-                    error!("the coordinator refused this worker's leases: {}", status.message());
+                    error!(
+                        "the coordinator refused this worker's leases: {}",
+                        status.message()
+                    );
                     return Ending::Leave(Err(Error::Refused {
                         call: "Lease",
                         message: status.message().to_string(),
@@ -603,7 +625,7 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                 }
                 c if is_transient(c) => {
                     let delay = backoff.next_delay();
-                    if backoff.attempts() == 1 || backoff.attempts() % 10 == 0 {
+                    if backoff.attempts() == 1 || backoff.attempts().is_multiple_of(10) {
                         warn!(code = ?c, "lease failed ({}); retrying in {delay:?}", status.message());
                     }
                     tokio::time::sleep(delay).await;
@@ -675,4 +697,3 @@ fn is_fatal_at_register(c: Code) -> bool {
             | Code::Unimplemented
     )
 }
-

@@ -16,7 +16,10 @@ fn run_args(args: &[&str]) -> (Option<i32>, String) {
         .env_remove("FLAPFARM_COORDINATOR")
         .output()
         .expect("run flapfarm-worker");
-    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    (
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
 }
 
 #[test]
@@ -44,7 +47,14 @@ async fn wait_exit(child: &mut tokio::process::Child) -> Option<i32> {
 
 fn spawn_worker(url: &str) -> tokio::process::Child {
     tokio::process::Command::new(BIN)
-        .args(["--coordinator", url, "--capacity", "2", "--name", "cli-test"])
+        .args([
+            "--coordinator",
+            url,
+            "--capacity",
+            "2",
+            "--name",
+            "cli-test",
+        ])
         .env("RUST_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -67,10 +77,11 @@ async fn sigterm_drains_and_exits_0() {
         .expect("kill");
     assert!(status.success());
     assert_eq!(wait_exit(&mut child).await, Some(0));
-    let s = fake.lock();
-    assert_eq!(s.registrations[0].name, "cli-test");
-    assert_eq!(s.drains().len(), 1);
-    drop(s);
+    {
+        let s = fake.lock();
+        assert_eq!(s.registrations[0].name, "cli-test");
+        assert_eq!(s.drains().len(), 1);
+    }
     served.shut_down().await;
 }
 

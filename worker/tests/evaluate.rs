@@ -73,7 +73,10 @@ fn a_wing_task_gives_the_simulators_figures_bit_for_bit() {
     };
     let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
     assert_eq!(o.mean_lift_n.to_bits(), direct.mean_lift_n.to_bits());
-    assert_eq!(o.lift_cycle_sd_n.to_bits(), direct.lift_cycle_sd_n.to_bits());
+    assert_eq!(
+        o.lift_cycle_sd_n.to_bits(),
+        direct.lift_cycle_sd_n.to_bits()
+    );
     assert_eq!(o.mean_power_w.to_bits(), direct.mean_power_w.to_bits());
     assert_eq!(o.peak_torque_nm.to_bits(), direct.peak_torque_nm.to_bits());
     assert_eq!(o.peak_twist_rad.to_bits(), direct.peak_twist_rad.to_bits());
@@ -134,7 +137,10 @@ fn malformed_tasks_are_failures_naming_the_problem() {
     let w = ev_a();
     let ok_opts = serde_json::to_string(&SimOptions::default()).expect("serialise");
     let cases: Vec<(Job, &str)> = vec![
-        (job(wing_task(&w, "chain", "not json".into())), "options_json"),
+        (
+            job(wing_task(&w, "chain", "not json".into())),
+            "options_json",
+        ),
         (
             job(wing_task(&w, "chain", "{\"warp_factor\": 9}".into())),
             "warp_factor",
@@ -214,7 +220,10 @@ fn malformed_tasks_are_failures_naming_the_problem() {
     ];
     for (j, hint) in &cases {
         let why = failure(j);
-        assert!(why.contains(hint), "failure {why:?} does not mention {hint:?}");
+        assert!(
+            why.contains(hint),
+            "failure {why:?} does not mention {hint:?}"
+        );
     }
 }
 

@@ -103,7 +103,10 @@ async fn zdt1_jobs_are_leased_evaluated_and_reported_in_batches() {
         .count();
     assert!(leases * 10 <= N as usize, "{leases} leases for {N} jobs");
     // Left with a Drain, after the last report, returning nothing.
-    assert!(matches!(s.events.last(), Some(Event::Drain { returned: 0, .. })));
+    assert!(matches!(
+        s.events.last(),
+        Some(Event::Drain { returned: 0, .. })
+    ));
     assert!(s.heartbeats >= 1 || stats.wall_s < 0.1);
     assert_eq!(stats.evaluated, u64::from(N));
     assert_eq!(stats.reported, u64::from(N));
@@ -112,7 +115,8 @@ async fn zdt1_jobs_are_leased_evaluated_and_reported_in_batches() {
     assert_eq!(stats.registrations, 1);
     assert!(stats.utilisation() > 0.0 && stats.utilisation() <= 1.0);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -148,7 +152,8 @@ async fn failed_precondition_at_lease_drains_and_is_an_error() {
     assert_eq!(s.drains().len(), 1, "{:?}", s.events);
     assert!(s.results.is_empty());
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -184,7 +189,8 @@ async fn coordinator_restart_on_the_same_port_makes_the_worker_register_again() 
     assert!(stats.registrations >= 2, "{stats:?}");
     assert_eq!(stats.reported, 1000);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 /// A job evaluating the EV-A wing of the paper with `opts` on the chain engine.
@@ -269,7 +275,8 @@ async fn shutdown_finishes_running_jobs_reports_them_and_drains() {
         assert_eq!(o.peak_torque_nm.to_bits(), direct.peak_torque_nm.to_bits());
     }
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -310,7 +317,8 @@ async fn malformed_jobs_become_failures_and_the_worker_goes_on() {
     let fake = Fake::new(1, jobs);
     let served = serve(fake.clone(), "127.0.0.1:0").await;
     let (stop, handle) = start(config(served.url(), 2));
-    fake.wait_until("four results", |s| s.results.len() == 4).await;
+    fake.wait_until("four results", |s| s.results.len() == 4)
+        .await;
     let _ = stop.send(());
     let stats = finish(handle).await.expect("clean exit");
     let s = fake.lock();
@@ -327,7 +335,8 @@ async fn malformed_jobs_become_failures_and_the_worker_goes_on() {
     assert!(failure(3).contains("options_json"), "{}", failure(3));
     assert_eq!(stats.failed, 3);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -348,5 +357,6 @@ async fn a_job_of_another_sim_version_is_not_run_and_the_worker_leaves() {
     assert_eq!(s.drains(), vec![(1, 3)]);
     assert_eq!(s.queue.len(), 3);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }

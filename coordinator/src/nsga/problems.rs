@@ -7,9 +7,9 @@
 //! front, sampled, for IGD, and the reference point 1.1 in every objective for
 //! hypervolume.
 
-use std::f64::consts::PI;
 use super::sort::non_dominated_ranks;
 use super::{Outcome, ProblemSpec, Sense, VarSpec};
+use std::f64::consts::PI;
 
 /// Something the engine can optimise in-process.
 pub trait Problem {

@@ -216,7 +216,8 @@ impl WorkerService for Fake {
                 s.results.insert(k, res);
                 resp.accepted += 1;
             } else {
-                resp.rejected.push(format!("{k:?} not leased to {}", r.worker_id));
+                resp.rejected
+                    .push(format!("{k:?} not leased to {}", r.worker_id));
                 s.rejected += 1;
             }
         }
