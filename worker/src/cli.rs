@@ -54,7 +54,9 @@ impl WorkerArgs {
 
 /// Run a worker until SIGTERM/SIGINT (then drain) and map the outcome to an exit
 /// code: 0 after a clean exit, 2 for bad arguments, 1 when the coordinator refused
-/// this worker. Expects a tracing subscriber to be installed by the caller.
+/// this worker. Expects a tracing subscriber to be installed by the caller. It builds
+/// its own tokio runtime, so it must not be called from inside one; async callers use
+/// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`shutdown_signal`].
 pub fn main(args: WorkerArgs) -> ExitCode {
     let config = args.to_config();
     if let Err(e) = config.validate() {

@@ -255,7 +255,14 @@ impl Worker<'_> {
                     match self.session(session).await {
                         Ending::Leave(r) => return r,
                         Ending::Lost(why) | Ending::Reset(why) => {
-                            warn!("registration lost ({why}); registering again");
+                            // One short jittered pause, so a coordinator that forgets
+                            // workers at once cannot make us re-register in a hot loop.
+                            let delay = backoff.next_delay();
+                            warn!("registration lost ({why}); registering again in {delay:?}");
+                            tokio::select! {
+                                () = tokio::time::sleep(delay) => {}
+                                () = self.wait_leave() => return Ok(()),
+                            }
                         }
                     }
                 }
