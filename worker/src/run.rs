@@ -255,7 +255,14 @@ impl Worker<'_> {
                     match self.session(session).await {
                         Ending::Leave(r) => return r,
                         Ending::Lost(why) | Ending::Reset(why) => {
-                            warn!("registration lost ({why}); registering again");
+                            // One short jittered pause, so a coordinator that forgets
+                            // workers at once cannot make us re-register in a hot loop.
+                            let delay = backoff.next_delay();
+                            warn!("registration lost ({why}); registering again in {delay:?}");
+                            tokio::select! {
+                                () = tokio::time::sleep(delay) => {}
+                                () = self.wait_leave() => return Ok(()),
+                            }
                         }
                     }
                 }
@@ -268,7 +275,7 @@ impl Worker<'_> {
                 }
                 Err(s) => {
                     let delay = backoff.next_delay();
-                    if backoff.attempts() == 1 || backoff.attempts() % 10 == 0 {
+                    if backoff.attempts() == 1 || backoff.attempts().is_multiple_of(10) {
                         warn!(code = ?s.code(), attempt = backoff.attempts(), "coordinator unreachable ({}); retrying in {delay:?}", s.message());
                     } else {
                         debug!(code = ?s.code(), "register failed: {}", s.message());
@@ -319,10 +326,10 @@ impl Worker<'_> {
                     let Some(d) = d else { break Ending::Leave(Ok(())) };
                     self.accept(&mut s, d);
                     let idle = shared.in_flight.load(Ordering::Acquire) == 0;
-                    if s.batch.len() >= self.config.report_batch_max || (idle && !s.batch.is_empty()) {
-                        if let Err(e) = self.flush(&mut s, None).await {
-                            break e;
-                        }
+                    let due = s.batch.len() >= self.config.report_batch_max
+                        || (idle && !s.batch.is_empty());
+                    if due && let Err(e) = self.flush(&mut s, None).await {
+                        break e;
                     }
                 }
                 () = sleep_until_opt(flush_at) => {
@@ -595,14 +602,14 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                 for job in &jobs {
                     // A task that cannot be decoded fails as a result; a decodable one
                     // of another version is not run at all.
-                    if let Ok(mine) = expected_sim_version(job) {
-                        if mine != job.sim_version {
-                            error!(key = ?job.key, "leased a job of sim_version {:?}, this worker runs {mine:?}: not running it; leaving", job.sim_version);
-                            return Ending::Leave(Err(Error::SimVersionMismatch {
-                                job: job.sim_version.clone(),
-                                worker: mine,
-                            }));
-                        }
+                    if let Ok(mine) = expected_sim_version(job)
+                        && mine != job.sim_version
+                    {
+                        error!(key = ?job.key, "leased a job of sim_version {:?}, this worker runs {mine:?}: not running it; leaving", job.sim_version);
+                        return Ending::Leave(Err(Error::SimVersionMismatch {
+                            job: job.sim_version.clone(),
+                            worker: mine,
+                        }));
                     }
                 }
                 shared
@@ -625,7 +632,7 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                 }
                 c if is_transient(c) => {
                     let delay = backoff.next_delay();
-                    if backoff.attempts() == 1 || backoff.attempts() % 10 == 0 {
+                    if backoff.attempts() == 1 || backoff.attempts().is_multiple_of(10) {
                         warn!(code = ?c, "lease failed ({}); retrying in {delay:?}", status.message());
                     }
                     tokio::time::sleep(delay).await;

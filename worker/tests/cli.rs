@@ -77,10 +77,11 @@ async fn sigterm_drains_and_exits_0() {
         .expect("kill");
     assert!(status.success());
     assert_eq!(wait_exit(&mut child).await, Some(0));
-    let s = fake.lock();
-    assert_eq!(s.registrations[0].name, "cli-test");
-    assert_eq!(s.drains().len(), 1);
-    drop(s);
+    {
+        let s = fake.lock();
+        assert_eq!(s.registrations[0].name, "cli-test");
+        assert_eq!(s.drains().len(), 1);
+    }
     served.shut_down().await;
 }
 

@@ -115,7 +115,8 @@ async fn zdt1_jobs_are_leased_evaluated_and_reported_in_batches() {
     assert_eq!(stats.registrations, 1);
     assert!(stats.utilisation() > 0.0 && stats.utilisation() <= 1.0);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -151,7 +152,8 @@ async fn failed_precondition_at_lease_drains_and_is_an_error() {
     assert_eq!(s.drains().len(), 1, "{:?}", s.events);
     assert!(s.results.is_empty());
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -187,7 +189,8 @@ async fn coordinator_restart_on_the_same_port_makes_the_worker_register_again() 
     assert!(stats.registrations >= 2, "{stats:?}");
     assert_eq!(stats.reported, 1000);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 /// A job evaluating the EV-A wing of the paper with `opts` on the chain engine.
@@ -272,7 +275,8 @@ async fn shutdown_finishes_running_jobs_reports_them_and_drains() {
         assert_eq!(o.peak_torque_nm.to_bits(), direct.peak_torque_nm.to_bits());
     }
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -331,7 +335,8 @@ async fn malformed_jobs_become_failures_and_the_worker_goes_on() {
     assert!(failure(3).contains("options_json"), "{}", failure(3));
     assert_eq!(stats.failed, 3);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -352,5 +357,6 @@ async fn a_job_of_another_sim_version_is_not_run_and_the_worker_leaves() {
     assert_eq!(s.drains(), vec![(1, 3)]);
     assert_eq!(s.queue.len(), 3);
     drop(s);
-    served.shut_down().await;
+    // Dropping the stop handle shuts the fake down.
+    drop(served);
 }
