@@ -126,16 +126,21 @@ fn main() {
     let wings = wing_jobs(n_wing);
     let (mut farm_wall, mut local_wall, mut util) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..REPEATS {
+        // In-process first this time, so neither always runs second.
+        local_wall.push(in_process(&wings, capacity));
         let (wall, stats) = rt.block_on(farm(wings.clone(), capacity));
         farm_wall.push(wall);
         util.push(stats.busy_s / (wall * capacity as f64));
-        local_wall.push(in_process(&wings, capacity));
+        println!(
+            "  run: busy {:.3} s over {} evaluations",
+            stats.busy_s, stats.evaluated
+        );
     }
     let (f, l) = (median(farm_wall), median(local_wall));
     println!(
-        "wing EV-A x{n_wing} (chain, defaults), capacity {capacity}: farm {f:.3} s, in-process {l:.3} s, \
-         overhead {:.1} %, thread utilisation {:.1} % (median run)",
-        (f / l - 1.0) * 100.0,
+        "wing EV-A x{n_wing} (chain, defaults), capacity {capacity}: farm {f:.3} s, in-process {l:.3} s \
+         (farm/in-process {:.2}), thread utilisation {:.1} % (median run)",
+        f / l,
         median(util) * 100.0
     );
     std::thread::sleep(Duration::from_millis(10));
