@@ -1,27 +1,708 @@
-//! The rapier3d reference engine — not implemented in this build.
+//! The rapier3d reference engine: the same wing model as [`super::chain`], built from
+//! rapier3d 0.36.1 multibody joints (reduced coordinates), with the quasi-steady loads of
+//! [`crate::aero`] applied as external forces every step. It exists to cross-validate the
+//! chain engine and to carry later models (several wings, more DOFs) that the
+//! special-purpose chain cannot. RAPIER-NOTES.md lists the API traps this follows.
 //!
-//! The design (DESIGN.md, RAPIER-NOTES.md) calls for a second engine on rapier3d 0.36.1
-//! multibody joints, with the quasi-steady loads of [`crate::aero`] applied as external
-//! forces each step, to cross-validate the chain engine. It has not been written yet, so
-//! selecting it is a clear error rather than a silent fallback to the chain engine: a
-//! campaign that asks for `rapier` must not receive chain results labelled as rapier.
+//! # Multibody
+//!
+//! A fixed base body; a **stroke link** joined to it by a *kinematic* revolute about z
+//! (rapier never changes a kinematic DOF's velocity); then per blade, joined at the
+//! outboard spar end of its inboard neighbour (blade 0 at `root_offset_m` along the
+//! stroke link's x):
+//!
+//! * twist and bend elastic: revolute about the parent's span axis (x) to a **gimbal
+//!   link**, then revolute about the twisted frame's z (chord axis) to the blade
+//!   (rapier's multibody joints cannot have two free angular DOFs; trap 3);
+//! * one of them elastic: that revolute alone; both rigid: a fixed joint.
+//!
+//! Blade body frame = the blade frame of [`super`] (x span, y normal, z up, origin on the
+//! spar at the inboard edge), so joint coordinates are the chain engine's q. Gimbal and
+//! stroke links carry 1e-9 kg and 1e-13 kg·m² (rapier inverts body inertias; zero would be
+//! a division by zero), ~1e-5 of the lightest blade, part of no reported quantity.
+//!
+//! # Forces and integration
+//!
+//! One rapier step per time step (`dt` = the period divided by a whole number of steps,
+//! as in chain), one solver iteration, no colliders, gravity off in rapier (applied here
+//! to the blade's true mass, since the rapier body also carries added mass). rapier
+//! integrates semi-implicitly (velocities, then positions with the new velocities).
+//!
+//! * **Stroke, prescribed exactly.** Before every step the stroke coordinate is reset to
+//!   φ(t) and its velocity to φ̇(t) (f32 round-off only). A kinematic DOF's acceleration
+//!   does not enter rapier's equations, so its inertial effect −J_qᵀ M_b (J_φ φ̈) is
+//!   applied as an external force −m_b φ̈ ẑ × c_b and torque −I_b φ̈ ẑ on each blade
+//!   (the same term chain puts in as M_qφ φ̈).
+//! * **Springs and dampers**: rapier's implicit multibody joint springs
+//!   (`MultibodyJoint::set_spring`, backward Euler, h²k on the mass-matrix diagonal) and
+//!   per-DOF dampers (`damping_mut`, h·c; rapier's default 0.1 N·m·s/rad overwritten,
+//!   trap 4). Chain uses θ = 0 (symplectic) for soft twist springs and θ = 1 otherwise;
+//!   here every spring is θ = 1 — a first-order difference that vanishes as dt → 0
+//!   (measured in `tests/physics_rapier.rs` and BENCHMARKS.md).
+//! * **Aerodynamics**: [`crate::aero::blade_load`] on each blade from its pose and its
+//!   velocity `J(link)·q̇` (not the rigid body's stale velocity, trap 2), applied as force
+//!   and torque about the blade's centre of mass; forces and torques reset every step
+//!   (trap 1). Explicit in time (chain makes the normal aerodynamic damping implicit).
+//! * **Added mass** (π/4)ρc² per span, at the same two Gauss stations as chain. rapier
+//!   body masses are isotropic, so each station is given to the body as an *isotropic*
+//!   point mass (implicit, stable however light the membrane), and the part that a flat
+//!   plate does not have — the in-plane components — is taken back explicitly:
+//!   +m_st (a_p − (n̂·a_p) n̂) at the station, with a_p the station's acceleration over the
+//!   previous step. That correction has a gain m_a/(m + m_a) < 1 on its own error, so it
+//!   is stable; twist and bend move the stations only along n̂, so it hardly feeds back.
+//! * **Pitch end-stops** ([`super::stop`], the same [`PitchStop::engage`] linearisation
+//!   as chain: engaged from the state at the start of the step, stiffness and damping
+//!   implicit). rapier has no one-sided spring on a *sum* of joint coordinates, so after
+//!   rapier's step the engaged stops are solved as a small implicit correction with
+//!   rapier's own factored step matrix A = M + hC + h²K (`inv_augmented_mass`):
+//!   v⁺ = v_free + A⁻¹ Σ_e J_e μ_e, with μ from the E×E system
+//!   μ_e + d_e J_eᵀ A⁻¹ J μ = −h f_e − d_e J_eᵀ v_free (d_e = h²k + hc, f_e the stop
+//!   force), and the positions moved by h·Δv. This is chain's system, split.
+//!
+//! # Read-back (same definitions as chain, from Newton–Euler on the true wing)
+//!
+//! With a = Δv/h over the step for every blade's centre of mass and stations:
+//! lift = Σ_b [F_aero,z + Σ_st F_am,z − m_b a_b,z]; drive torque
+//! τ = ẑ·Σ_b [c × m a + I α + ω × Iω − M_aero − c × m g − Σ_st p × F_am], with
+//! F_am = −m_st (n̂·a_p) n̂ the added-mass force at the station's actual acceleration.
+//! The recorder ([`super::record`]) then makes the [`SimResult`] exactly as for chain.
+//!
+//! rapier3d here is f32 (the crate's default build): positions carry ~1e-8 m, joint
+//! angles ~1e-7 rad of round-off; results are deterministic (same build, same machine).
 
-use super::{Engine, SimOptions, SimResult};
+use rapier3d::prelude::{
+    FixedJointBuilder, GenericJoint, MassProperties, MultibodyJointHandle, PhysicsWorld,
+    RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle, Vector,
+};
+
+use super::record::{Recorder, Sample};
+use super::{Engine, EngineKind, SimOptions, SimResult};
+use crate::aero::{self, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot};
 use crate::error::{Error, Result};
 use crate::model::Wing;
 
-/// The rapier3d multibody engine (not available yet: [`Engine::simulate`] returns
-/// [`Error::Invalid`] for the `engine` field).
+/// The rapier3d multibody engine (see the module docs).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RapierEngine;
+
+type V3 = [f64; 3];
+
+/// Mass of the massless connector links (stroke link, gimbals), kg.
+const CONNECTOR_MASS_KG: f32 = 1e-9;
+/// Principal inertia of the connector links, kg·m².
+const CONNECTOR_INERTIA_KG_M2: f32 = 1e-13;
+
+#[inline]
+fn v3(v: Vector) -> V3 {
+    [f64::from(v.x), f64::from(v.y), f64::from(v.z)]
+}
+#[inline]
+fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+#[inline]
+fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+#[inline]
+fn scale(s: f64, a: V3) -> V3 {
+    [s * a[0], s * a[1], s * a[2]]
+}
+#[inline]
+fn to_f32(a: V3) -> Vector {
+    Vector::new(a[0] as f32, a[1] as f32, a[2] as f32)
+}
+
+/// One blade's rapier handles and constant properties.
+#[derive(Debug, Clone)]
+struct BladeBody {
+    body: RigidBodyHandle,
+    /// Multibody link id of the blade body.
+    link: usize,
+    /// (link id, generalised index) of the twist and bend DOFs.
+    twist: Option<(usize, usize)>,
+    bend: Option<(usize, usize)>,
+    /// True mass, kg, and principal inertia about the centre of mass (blade frame).
+    mass_kg: f64,
+    inertia_kg_m2: V3,
+    /// The rapier body's mass and inertia (added-mass point masses included).
+    rb_mass_kg: f64,
+    rb_inertia_kg_m2: V3,
+    /// Centre of mass in the blade frame, m.
+    local_com_m: V3,
+    /// Added-mass stations in the blade frame, m, each carrying `station_mass_kg`.
+    stations_m: [V3; 2],
+    station_mass_kg: f64,
+}
+
+/// World-frame state of one blade at one instant (f64).
+#[derive(Debug, Clone, Copy, Default)]
+struct BladeState {
+    /// Rotation matrix columns: span (x), normal (y), up (z) axes.
+    axes: [V3; 3],
+    origin_m: V3,
+    com_m: V3,
+    com_velocity_m_per_s: V3,
+    angular_velocity_rad_per_s: V3,
+    stations_m: [V3; 2],
+    station_velocity_m_per_s: [V3; 2],
+}
+
+/// A built multibody wing.
+struct Model {
+    world: PhysicsWorld,
+    handle: MultibodyJointHandle,
+    stroke_link: usize,
+    stroke_dof: usize,
+    ndofs: usize,
+    blades: Vec<BladeBody>,
+}
+
+fn connector() -> RigidBodyBuilder {
+    RigidBodyBuilder::dynamic()
+        .can_sleep(false)
+        .additional_mass_properties(MassProperties::new(
+            Vector::ZERO,
+            CONNECTOR_MASS_KG,
+            Vector::splat(CONNECTOR_INERTIA_KG_M2),
+        ))
+}
+
+fn unbuilt(what: &str) -> Error {
+    Error::Unstable(format!("rapier3d refused to build the multibody ({what})"))
+}
+
+impl Model {
+    fn new(wing: &Wing, opts: &SimOptions, dt_s: f64) -> Result<Self> {
+        let mut world = PhysicsWorld::new();
+        world.gravity = Vector::ZERO;
+        world.integration_parameters.dt = dt_s as f32;
+        world.integration_parameters.num_solver_iterations = 1;
+        world.integration_parameters.num_internal_pgs_iterations = 1;
+        world.integration_parameters.max_ccd_substeps = 0;
+        let base = world.bodies.insert(RigidBodyBuilder::fixed());
+        let stroke = world.bodies.insert(connector());
+        let root_joint = world
+            .multibody_joints
+            .insert_kinematic(base, stroke, RevoluteJointBuilder::new(Vector::Z), true)
+            .ok_or_else(|| unbuilt("stroke joint"))?;
+        let mut parent = stroke;
+        let mut anchor = Vector::new(wing.root_offset_m as f32, 0.0, 0.0);
+        // (body, joint handle, has twist, has bend, twist via gimbal)
+        let mut pending = Vec::with_capacity(wing.blades.len());
+        for blade in &wing.blades {
+            let (m, l, c) = (blade.mass_kg, blade.span_m, blade.chord_m);
+            let inertia = [m * c * c / 12.0, m * (l * l + c * c) / 12.0, m * l * l / 12.0];
+            let mid_chord = (blade.pitch_axis_chords - 0.5) * c;
+            let com = [l / 2.0, 0.0, mid_chord];
+            let ms = added_mass_per_span_kg_per_m(&opts.aero, c) * l / 2.0;
+            let [s0, s1] = aero::gauss_stations_m(l);
+            let d = s1 - l / 2.0;
+            let rb_inertia = [
+                inertia[0],
+                inertia[1] + 2.0 * ms * d * d,
+                inertia[2] + 2.0 * ms * d * d,
+            ];
+            let rb_mass = m + 2.0 * ms;
+            let body = world.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .can_sleep(false)
+                    .additional_mass_properties(MassProperties::new(
+                        to_f32(com),
+                        rb_mass as f32,
+                        to_f32(rb_inertia),
+                    )),
+            );
+            let joints = &mut world.multibody_joints;
+            let insert = |joints: &mut rapier3d::prelude::MultibodyJointSet,
+                          a: RigidBodyHandle,
+                          b: RigidBodyHandle,
+                          j: GenericJoint| {
+                joints.insert(a, b, j, true).ok_or_else(|| unbuilt("blade joint"))
+            };
+            match (blade.twist.is_some(), blade.bend.is_some()) {
+                (true, true) => {
+                    let gimbal = world.bodies.insert(connector());
+                    let tw = RevoluteJointBuilder::new(Vector::X).local_anchor1(anchor);
+                    insert(joints, parent, gimbal, tw.build().into())?;
+                    let bd = RevoluteJointBuilder::new(Vector::Z);
+                    insert(joints, gimbal, body, bd.build().into())?
+                }
+                (true, false) => {
+                    let tw = RevoluteJointBuilder::new(Vector::X).local_anchor1(anchor);
+                    insert(joints, parent, body, tw.build().into())?
+                }
+                (false, true) => {
+                    let bd = RevoluteJointBuilder::new(Vector::Z).local_anchor1(anchor);
+                    insert(joints, parent, body, bd.build().into())?
+                }
+                (false, false) => {
+                    let fx = FixedJointBuilder::new().local_anchor1(anchor);
+                    insert(joints, parent, body, fx.build().into())?
+                }
+            };
+            pending.push(BladeBody {
+                body,
+                link: 0,
+                twist: None,
+                bend: None,
+                mass_kg: m,
+                inertia_kg_m2: inertia,
+                rb_mass_kg: rb_mass,
+                rb_inertia_kg_m2: rb_inertia,
+                local_com_m: com,
+                stations_m: [[s0, 0.0, mid_chord], [s1, 0.0, mid_chord]],
+                station_mass_kg: ms,
+            });
+            parent = body;
+            anchor = Vector::new(l as f32, 0.0, 0.0);
+        }
+        // A fixed-root multibody starts with 6 root DOFs: a dt = 0 step settles it (trap 5).
+        world.integration_parameters.dt = 0.0;
+        world.step();
+        world.integration_parameters.dt = dt_s as f32;
+
+        let (mb, stroke_link) = world
+            .multibody_joints
+            .get_mut(root_joint)
+            .ok_or_else(|| unbuilt("stroke link"))?;
+        let stroke_dof = mb
+            .link(stroke_link)
+            .ok_or_else(|| unbuilt("stroke link id"))?
+            .assembly_id();
+        let ndofs = mb.ndofs();
+        mb.damping_mut().fill(0.0);
+        for (blade, body) in wing.blades.iter().zip(pending.iter_mut()) {
+            let rb_link = world
+                .multibody_joints
+                .rigid_body_link(body.body)
+                .ok_or_else(|| unbuilt("blade link"))?
+                .id;
+            let (mb, _) = world
+                .multibody_joints
+                .get_mut(root_joint)
+                .ok_or_else(|| unbuilt("multibody"))?;
+            body.link = rb_link;
+            let own = mb.link(rb_link).ok_or_else(|| unbuilt("blade link id"))?;
+            let own_dof = own.assembly_id();
+            let parent_link = own.parent_id();
+            match (blade.twist, blade.bend) {
+                (Some(_), Some(_)) => {
+                    let g = parent_link.ok_or_else(|| unbuilt("gimbal"))?;
+                    let g_dof = mb.link(g).ok_or_else(|| unbuilt("gimbal id"))?.assembly_id();
+                    body.twist = Some((g, g_dof));
+                    body.bend = Some((rb_link, own_dof));
+                }
+                (Some(_), None) => body.twist = Some((rb_link, own_dof)),
+                (None, Some(_)) => body.bend = Some((rb_link, own_dof)),
+                (None, None) => {}
+            }
+            for (dof, spring) in [(body.twist, blade.twist), (body.bend, blade.bend)] {
+                if let (Some((link, idx)), Some(s)) = (dof, spring) {
+                    mb.damping_mut()[idx] = s.damping_nms_per_rad as f32;
+                    mb.link_mut(link)
+                        .ok_or_else(|| unbuilt("spring link"))?
+                        .joint
+                        .set_spring(3, s.stiffness_nm_per_rad as f32, 0.0);
+                }
+            }
+        }
+        Ok(Model {
+            world,
+            handle: root_joint,
+            stroke_link,
+            stroke_dof,
+            ndofs,
+            blades: pending,
+        })
+    }
+
+    /// World-frame state of every blade, from the current link poses and `J·q̇`.
+    fn blade_states(&mut self, out: &mut [BladeState]) -> Result<()> {
+        let (mb, _) = self
+            .world
+            .multibody_joints
+            .get_mut(self.handle)
+            .ok_or_else(|| unbuilt("multibody"))?;
+        let qd = mb.generalized_velocity();
+        for (b, st) in self.blades.iter().zip(out.iter_mut()) {
+            let pose = mb
+                .link(b.link)
+                .ok_or_else(|| unbuilt("blade link"))?
+                .local_to_world();
+            let rot = pose.rotation;
+            st.axes = [
+                v3(rot * Vector::X),
+                v3(rot * Vector::Y),
+                v3(rot * Vector::Z),
+            ];
+            st.origin_m = v3(pose.translation);
+            let local = |p: V3| -> V3 {
+                add(
+                    st.origin_m,
+                    add(
+                        add(scale(p[0], st.axes[0]), scale(p[1], st.axes[1])),
+                        scale(p[2], st.axes[2]),
+                    ),
+                )
+            };
+            st.com_m = local(b.local_com_m);
+            let j = mb.body_jacobian(b.link);
+            let mut vel = [0.0f64; 6];
+            for (r, v) in vel.iter_mut().enumerate() {
+                let mut s = 0.0f32;
+                for c in 0..qd.len() {
+                    s += j[(r, c)] * qd[c];
+                }
+                *v = f64::from(s);
+            }
+            st.com_velocity_m_per_s = [vel[0], vel[1], vel[2]];
+            st.angular_velocity_rad_per_s = [vel[3], vel[4], vel[5]];
+            for k in 0..2 {
+                let p = local(b.stations_m[k]);
+                st.stations_m[k] = p;
+                st.station_velocity_m_per_s[k] = add(
+                    st.com_velocity_m_per_s,
+                    cross(st.angular_velocity_rad_per_s, sub(p, st.com_m)),
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// I·w for a body with principal inertia `inertia` in the frame whose columns are `axes`.
+#[inline]
+fn world_inertia_mul(axes: &[V3; 3], inertia: V3, w: V3) -> V3 {
+    let mut out = [0.0; 3];
+    for k in 0..3 {
+        out = add(out, scale(inertia[k] * dot(axes[k], w), axes[k]));
+    }
+    out
+}
+
+/// An engaged pitch end-stop: J (1 on the listed generalised indices), d = h²k + hc and
+/// the stop force f = k(angle − ±limit) at the start of the step.
+#[derive(Debug, Clone)]
+struct Engaged {
+    dofs: Vec<usize>,
+    diag: f64,
+    force: f64,
+}
+
+/// Solve the small dense system `a x = b` (row-major n×n) by Gaussian elimination with
+/// partial pivoting, in place. Returns false if singular.
+fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> bool {
+    for col in 0..n {
+        let mut piv = col;
+        for r in col + 1..n {
+            if a[r * n + col].abs() > a[piv * n + col].abs() {
+                piv = r;
+            }
+        }
+        if !(a[piv * n + col].abs() > 0.0) {
+            return false;
+        }
+        if piv != col {
+            for k in 0..n {
+                a.swap(col * n + k, piv * n + k);
+            }
+            b.swap(col, piv);
+        }
+        let d = a[col * n + col];
+        for r in col + 1..n {
+            let f = a[r * n + col] / d;
+            if f != 0.0 {
+                for k in col..n {
+                    a[r * n + k] -= f * a[col * n + k];
+                }
+                b[r] -= f * b[col];
+            }
+        }
+    }
+    for r in (0..n).rev() {
+        let mut s = b[r];
+        for k in r + 1..n {
+            s -= a[r * n + k] * b[k];
+        }
+        b[r] = s / a[r * n + r];
+    }
+    true
+}
 
 impl Engine for RapierEngine {
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
         wing.validate()?;
-        opts.validate()?;
-        Err(Error::invalid(
-            "engine",
-            "the rapier3d reference engine is not implemented in this build; use \"chain\"",
-        ))
+        let steps_per_cycle = opts.validate()?;
+        let h = opts.effective_dt_s(steps_per_cycle);
+        let mut model = Model::new(wing, opts, h)?;
+        let nb = wing.blades.len();
+        let nq = model
+            .blades
+            .iter()
+            .map(|b| usize::from(b.twist.is_some()) + usize::from(b.bend.is_some()))
+            .sum::<usize>();
+        let mut recorder = Recorder::new(
+            steps_per_cycle,
+            opts.warmup_cycles,
+            opts.cycles,
+            h,
+            nq,
+            opts.record_series,
+        );
+        let g = opts.gravity_m_per_s2;
+        let stop = opts.pitch_stop;
+        let mut now = vec![BladeState::default(); nb];
+        let mut next = vec![BladeState::default(); nb];
+        // Station accelerations over the previous step (for the in-plane added-mass
+        // correction), world frame.
+        let mut station_acc = vec![[[0.0f64; 3]; 2]; nb];
+        let mut loads = vec![aero::AeroLoad::default(); nb];
+        let mut engaged: Vec<Engaged> = Vec::new();
+        let mut disp = vec![0.0f32; model.ndofs];
+        let mut q = vec![0.0f64; model.ndofs];
+        let mut qd = vec![0.0f64; model.ndofs];
+        for step in 0..recorder.total_steps() {
+            let t = step as f64 * h;
+            let st = opts.stroke.state(t);
+            let phi_acc = st.accel_rad_per_s2;
+            // 1. Prescribe the stroke exactly: reset its coordinate and velocity.
+            let stroke_error;
+            {
+                let (mb, _) = model
+                    .world
+                    .multibody_joints
+                    .get_mut(model.handle)
+                    .ok_or_else(|| unbuilt("multibody"))?;
+                let coord = mb
+                    .link(model.stroke_link)
+                    .ok_or_else(|| unbuilt("stroke link"))?
+                    .joint()
+                    .coords()[3];
+                disp.fill(0.0);
+                disp[model.stroke_dof] = (st.angle_rad - f64::from(coord)) as f32;
+                mb.apply_displacements(&disp);
+                let reset = mb
+                    .link(model.stroke_link)
+                    .ok_or_else(|| unbuilt("stroke link"))?
+                    .joint()
+                    .coords()[3];
+                stroke_error = (f64::from(reset) - st.angle_rad).abs();
+                mb.generalized_velocity_mut()[model.stroke_dof] = st.rate_rad_per_s as f32;
+                mb.forward_kinematics(&model.world.bodies, false);
+                mb.update_rigid_bodies(&mut model.world.bodies, true);
+                for b in &model.blades {
+                    for (dof, _) in [(b.twist, ()), (b.bend, ())] {
+                        if let Some((link, idx)) = dof {
+                            q[idx] = f64::from(
+                                mb.link(link)
+                                    .ok_or_else(|| unbuilt("joint link"))?
+                                    .joint()
+                                    .coords()[3],
+                            );
+                            qd[idx] = f64::from(mb.generalized_velocity()[idx]);
+                        }
+                    }
+                }
+            }
+            model.blade_states(&mut now)?;
+            // 2. Pitch end-stops engaged this step (chain's rule, state at step start).
+            engaged.clear();
+            let mut pitch = 0.0;
+            let mut rate = 0.0;
+            let mut chain_twists: Vec<usize> = Vec::new();
+            let mut max_pitch: f64 = 0.0;
+            let mut max_joint_twist: f64 = 0.0;
+            let mut max_bend: f64 = 0.0;
+            for b in &model.blades {
+                if let Some((_, i)) = b.bend {
+                    max_bend = max_bend.max(q[i].abs());
+                }
+                if let Some((_, i)) = b.twist {
+                    max_joint_twist = max_joint_twist.max(q[i].abs());
+                    pitch += q[i];
+                    rate += qd[i];
+                    chain_twists.push(i);
+                    if let Some((diag, force)) =
+                        stop.engage(q[i], qd[i], stop.joint_angle_rad, h)
+                    {
+                        engaged.push(Engaged {
+                            dofs: vec![i],
+                            diag,
+                            force,
+                        });
+                    }
+                    if let Some((diag, force)) =
+                        stop.engage(pitch, rate, stop.pitch_angle_rad, h)
+                    {
+                        engaged.push(Engaged {
+                            dofs: chain_twists.clone(),
+                            diag,
+                            force,
+                        });
+                    }
+                }
+                max_pitch = max_pitch.max(pitch.abs());
+            }
+            let tip_pitch = pitch;
+            // 3. External forces: aerodynamics, gravity on the true mass, the stroke
+            // acceleration's inertial term, and the in-plane added-mass correction.
+            for (k, (b, s)) in model.blades.iter().zip(&now).enumerate() {
+                let blade = &wing.blades[k];
+                let kin = BladeKinematics {
+                    origin_m: s.origin_m,
+                    span_axis: s.axes[0],
+                    chord_axis: scale(-1.0, s.axes[2]),
+                    normal: s.axes[1],
+                    origin_velocity_m_per_s: add(
+                        s.com_velocity_m_per_s,
+                        cross(s.angular_velocity_rad_per_s, sub(s.origin_m, s.com_m)),
+                    ),
+                    angular_velocity_rad_per_s: s.angular_velocity_rad_per_s,
+                };
+                let load = aero::blade_load(&opts.aero, blade, &kin);
+                loads[k] = load;
+                let mut force = load.force_n;
+                let mut torque = sub(load.moment_origin_nm, cross(s.com_m, load.force_n));
+                force[2] -= b.mass_kg * g;
+                let zc = [-s.com_m[1] * phi_acc, s.com_m[0] * phi_acc, 0.0];
+                force = sub(force, scale(b.rb_mass_kg, zc));
+                torque = sub(
+                    torque,
+                    world_inertia_mul(&s.axes, b.rb_inertia_kg_m2, [0.0, 0.0, phi_acc]),
+                );
+                let n = s.axes[1];
+                for st_i in 0..2 {
+                    let a = station_acc[k][st_i];
+                    let inplane = sub(a, scale(dot(n, a), n));
+                    let f = scale(b.station_mass_kg, inplane);
+                    force = add(force, f);
+                    torque = add(torque, cross(sub(s.stations_m[st_i], s.com_m), f));
+                }
+                let rb = &mut model.world.bodies[b.body];
+                rb.reset_forces(false);
+                rb.reset_torques(false);
+                rb.add_force(to_f32(force), false);
+                rb.add_torque(to_f32(torque), false);
+            }
+            // 4. rapier's step.
+            model.world.step();
+            // 5. Engaged end-stops: implicit correction with rapier's step matrix.
+            if !engaged.is_empty() {
+                let (mb, _) = model
+                    .world
+                    .multibody_joints
+                    .get_mut(model.handle)
+                    .ok_or_else(|| unbuilt("multibody"))?;
+                let lu = mb.inv_augmented_mass();
+                let n = lu.p().len();
+                if n + 1 != model.ndofs {
+                    return Err(unbuilt("step matrix size"));
+                }
+                let ne = engaged.len();
+                // W = A⁻¹ J, generalised index i ↔ matrix row i − 1 (the kinematic stroke
+                // DOF, index 0, is not in A).
+                let mut w = Vec::with_capacity(ne);
+                for e in &engaged {
+                    let mut col = nalgebra::DVector::<f32>::zeros(n);
+                    for &i in &e.dofs {
+                        col[i - 1] = 1.0;
+                    }
+                    lu.solve_mut(&mut col);
+                    w.push(col);
+                }
+                let vfree = mb.generalized_velocity();
+                let mut s = vec![0.0f64; ne * ne];
+                let mut r = vec![0.0f64; ne];
+                for (a, ea) in engaged.iter().enumerate() {
+                    let jv: f64 = ea.dofs.iter().map(|&i| f64::from(vfree[i])).sum();
+                    r[a] = -h * ea.force - ea.diag * jv;
+                    for (c, wc) in w.iter().enumerate() {
+                        let jw: f64 = ea.dofs.iter().map(|&i| f64::from(wc[i - 1])).sum();
+                        s[a * ne + c] = ea.diag * jw + if a == c { 1.0 } else { 0.0 };
+                    }
+                }
+                if !solve_dense(&mut s, &mut r, ne) {
+                    return Err(Error::Unstable(format!(
+                        "singular end-stop system at t = {t:.4} s"
+                    )));
+                }
+                let mut dv = vec![0.0f32; model.ndofs];
+                for (c, wc) in w.iter().enumerate() {
+                    for i in 0..n {
+                        dv[i + 1] += (r[c] * f64::from(wc[i])) as f32;
+                    }
+                }
+                {
+                    let mut v = mb.generalized_velocity_mut();
+                    for i in 1..model.ndofs {
+                        v[i] += dv[i];
+                    }
+                }
+                for x in &mut dv {
+                    *x *= h as f32;
+                }
+                mb.apply_displacements(&dv);
+                mb.forward_kinematics(&model.world.bodies, false);
+                mb.update_rigid_bodies(&mut model.world.bodies, true);
+            }
+            // 6. Read-back from the new state.
+            model.blade_states(&mut next)?;
+            let mut lift = 0.0;
+            let mut torque_z = 0.0;
+            for (k, b) in model.blades.iter().enumerate() {
+                let (s0, s1) = (&now[k], &next[k]);
+                let a = scale(1.0 / h, sub(s1.com_velocity_m_per_s, s0.com_velocity_m_per_s));
+                let alpha = scale(
+                    1.0 / h,
+                    sub(
+                        s1.angular_velocity_rad_per_s,
+                        s0.angular_velocity_rad_per_s,
+                    ),
+                );
+                let w = s0.angular_velocity_rad_per_s;
+                let ia = world_inertia_mul(&s0.axes, b.inertia_kg_m2, alpha);
+                let iw = world_inertia_mul(&s0.axes, b.inertia_kg_m2, w);
+                let ma = scale(b.mass_kg, a);
+                let mut tz = cross(s0.com_m, ma)[2] + ia[2] + cross(w, iw)[2]
+                    - loads[k].moment_origin_nm[2]
+                    - cross(s0.com_m, [0.0, 0.0, -b.mass_kg * g])[2];
+                let mut fz = loads[k].force_n[2] - ma[2];
+                let n = s0.axes[1];
+                for st_i in 0..2 {
+                    let ap = scale(
+                        1.0 / h,
+                        sub(
+                            s1.station_velocity_m_per_s[st_i],
+                            s0.station_velocity_m_per_s[st_i],
+                        ),
+                    );
+                    station_acc[k][st_i] = ap;
+                    let fam = scale(-b.station_mass_kg * dot(n, ap), n);
+                    fz += fam[2];
+                    tz -= cross(s0.stations_m[st_i], fam)[2];
+                }
+                lift += fz;
+                torque_z += tz;
+            }
+            if q.iter().any(|x| x.abs() > 1e3) {
+                return Err(Error::Unstable(format!(
+                    "joint angle beyond 1000 rad at t = {t:.4} s"
+                )));
+            }
+            recorder.push(&Sample {
+                t_s: t,
+                stroke_rad: st.angle_rad,
+                stroke_rate_rad_per_s: st.rate_rad_per_s,
+                lift_n: lift,
+                torque_nm: torque_z,
+                max_pitch_rad: max_pitch,
+                tip_pitch_rad: tip_pitch,
+                max_joint_twist_rad: max_joint_twist,
+                max_bend_rad: max_bend,
+                stroke_error_rad: stroke_error,
+            })?;
+        }
+        Ok(recorder.finish(EngineKind::Rapier))
     }
 }
