@@ -1,5 +1,6 @@
-//! Evaluations per second per core of the chain engine for B = 1…6 and 10 blades, and
-//! its time-step convergence (printed before the timings).
+//! Evaluations per second per core of the chain and rapier3d engines for B = 1…6 and 10
+//! blades, and their time-step convergence (printed before the timings). The rapier
+//! group also times the 5-blade wing with twist joints only (5 links instead of 10).
 //!
 //! `cargo bench -p wing --bench sim`
 
@@ -34,16 +35,27 @@ fn bench_wing(b: usize) -> Wing {
     }
 }
 
-fn convergence() {
+/// [`bench_wing`] with every bend joint rigid: B DOFs, no gimbal links in rapier.
+fn twist_only_wing(b: usize) -> Wing {
+    let mut w = bench_wing(b);
+    w.label = format!("bench-twist-{b}");
+    for blade in &mut w.blades {
+        blade.bend = None;
+    }
+    w
+}
+
+fn convergence_of(engine: EngineKind) {
     println!(
-        "time-step convergence, chain engine, 5-blade bench wing (mean lift N, power W, peak torque N·m):"
+        "time-step convergence, {} engine, 5-blade bench wing (mean lift N, power W, peak torque N·m):",
+        engine.name()
     );
     for dt_ms in [2.0, 1.0, 0.5, 0.25, 0.125] {
         let opts = SimOptions {
             dt_s: dt_ms / 1000.0,
             ..SimOptions::default()
         };
-        match simulate(EngineKind::Chain, &bench_wing(5), &opts) {
+        match simulate(engine, &bench_wing(5), &opts) {
             Ok(r) => println!(
                 "  dt {dt_ms} ms: lift {:.6}  power {:.6}  torque {:.6}",
                 r.mean_lift_n, r.mean_power_w, r.peak_torque_nm
@@ -54,7 +66,7 @@ fn convergence() {
 }
 
 fn chain(c: &mut Criterion) {
-    convergence();
+    convergence_of(EngineKind::Chain);
     let opts = SimOptions::default();
     let mut group = c.benchmark_group("chain_2s_eval");
     for b in [1usize, 2, 3, 4, 5, 6, 10] {
@@ -66,5 +78,23 @@ fn chain(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, chain);
+fn rapier(c: &mut Criterion) {
+    convergence_of(EngineKind::Rapier);
+    let opts = SimOptions::default();
+    let mut group = c.benchmark_group("rapier_2s_eval");
+    group.sample_size(10);
+    for b in [1usize, 2, 3, 4, 5, 6, 10] {
+        let wing = bench_wing(b);
+        group.bench_with_input(BenchmarkId::from_parameter(b), &wing, |bench, w| {
+            bench.iter(|| simulate(EngineKind::Rapier, black_box(w), &opts))
+        });
+    }
+    let wing = twist_only_wing(5);
+    group.bench_with_input(BenchmarkId::new("twist_only", 5), &wing, |bench, w| {
+        bench.iter(|| simulate(EngineKind::Rapier, black_box(w), &opts))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, chain, rapier);
 criterion_main!(benches);

@@ -133,6 +133,9 @@ struct BladeBody {
     /// Added-mass stations in the blade frame, m, each carrying `station_mass_kg`.
     stations_m: [V3; 2],
     station_mass_kg: f64,
+    /// Stiffness of a twist spring integrated explicitly (θ = 0, chain's criterion),
+    /// N·m/rad; 0 when the twist is rigid or its spring is rapier's implicit one.
+    explicit_twist_nm_per_rad: f64,
 }
 
 /// World-frame state of one blade at one instant (f64).
@@ -253,6 +256,12 @@ impl Model {
                 local_com_m: com,
                 stations_m: [[s0, 0.0, mid_chord], [s1, 0.0, mid_chord]],
                 station_mass_kg: ms,
+                explicit_twist_nm_per_rad: match blade.twist {
+                    Some(sp) if explicit_twist(sp.stiffness_nm_per_rad, blade, opts, dt_s) => {
+                        sp.stiffness_nm_per_rad
+                    }
+                    _ => 0.0,
+                },
             });
             parent = body;
             anchor = Vector::new(l as f32, 0.0, 0.0);
@@ -300,6 +309,9 @@ impl Model {
             for (dof, spring) in [(body.twist, blade.twist), (body.bend, blade.bend)] {
                 if let (Some((link, idx)), Some(s)) = (dof, spring) {
                     mb.damping_mut()[idx] = s.damping_nms_per_rad as f32;
+                    if Some((link, idx)) == body.twist && body.explicit_twist_nm_per_rad > 0.0 {
+                        continue;
+                    }
                     mb.link_mut(link)
                         .ok_or_else(|| unbuilt("spring link"))?
                         .joint
@@ -369,6 +381,18 @@ impl Model {
         }
         Ok(())
     }
+}
+
+/// Chain's per-spring implicitness rule: a twist spring whose blade alone (pitch inertia
+/// about the spar, added mass included) has h²k/I < 0.1 is integrated explicitly
+/// (symplectic Euler, no numerical damping of the pitching); every other spring by
+/// rapier's backward-Euler joint spring.
+fn explicit_twist(k: f64, blade: &crate::model::Blade, opts: &SimOptions, h: f64) -> bool {
+    let (c, x0) = (blade.chord_m, blade.pitch_axis_chords);
+    let arm = c * (0.5 - x0);
+    let inertia = blade.mass_kg * c * c * (1.0 / 3.0 - x0 + x0 * x0)
+        + added_mass_per_span_kg_per_m(&opts.aero, c) * blade.span_m * arm * arm;
+    h * h * k < 0.1 * inertia
 }
 
 /// I·w for a body with principal inertia `inertia` in the frame whose columns are `axes`.
@@ -458,6 +482,7 @@ impl Engine for RapierEngine {
         // correction), world frame.
         let mut station_acc = vec![[[0.0f64; 3]; 2]; nb];
         let mut loads = vec![aero::AeroLoad::default(); nb];
+        let mut wrench = vec![([0.0f64; 3], [0.0f64; 3]); nb];
         let mut engaged: Vec<Engaged> = Vec::new();
         let mut disp = vec![0.0f32; model.ndofs];
         let mut q = vec![0.0f64; model.ndofs];
@@ -579,11 +604,37 @@ impl Engine for RapierEngine {
                     force = add(force, f);
                     torque = add(torque, cross(sub(s.stations_m[st_i], s.com_m), f));
                 }
+                wrench[k] = (force, torque);
+            }
+            // Explicit twist springs: a torque pair about the joint axis (the parent's span
+            // axis; the stroke link's x for blade 0) on the blade and its parent. It is
+            // orthogonal to the blade's bend axis, so it loads the twist DOF only.
+            for k in 0..nb {
+                let kt = model.blades[k].explicit_twist_nm_per_rad;
+                if kt == 0.0 {
+                    continue;
+                }
+                let Some((_, i)) = model.blades[k].twist else {
+                    continue;
+                };
+                let axis = if k == 0 {
+                    let (sn, cs) = st.angle_rad.sin_cos();
+                    [cs, sn, 0.0]
+                } else {
+                    now[k - 1].axes[0]
+                };
+                let tau = scale(-kt * q[i], axis);
+                wrench[k].1 = add(wrench[k].1, tau);
+                if k > 0 {
+                    wrench[k - 1].1 = sub(wrench[k - 1].1, tau);
+                }
+            }
+            for (b, (force, torque)) in model.blades.iter().zip(&wrench) {
                 let rb = &mut model.world.bodies[b.body];
                 rb.reset_forces(false);
                 rb.reset_torques(false);
-                rb.add_force(to_f32(force), false);
-                rb.add_torque(to_f32(torque), false);
+                rb.add_force(to_f32(*force), false);
+                rb.add_torque(to_f32(*torque), false);
             }
             // 4. rapier's step.
             model.world.step();
@@ -595,10 +646,7 @@ impl Engine for RapierEngine {
                     .get_mut(model.handle)
                     .ok_or_else(|| unbuilt("multibody"))?;
                 let lu = mb.inv_augmented_mass();
-                let n = lu.p().len();
-                if n + 1 != model.ndofs {
-                    return Err(unbuilt("step matrix size"));
-                }
+                let n = model.ndofs - 1;
                 let ne = engaged.len();
                 // W = A⁻¹ J, generalised index i ↔ matrix row i − 1 (the kinematic stroke
                 // DOF, index 0, is not in A).
@@ -608,7 +656,11 @@ impl Engine for RapierEngine {
                     for &i in &e.dofs {
                         col[i - 1] = 1.0;
                     }
-                    lu.solve_mut(&mut col);
+                    if !lu.solve_mut(&mut col) {
+                        return Err(Error::Unstable(format!(
+                            "singular step matrix at t = {t:.4} s"
+                        )));
+                    }
                     w.push(col);
                 }
                 let vfree = mb.generalized_velocity();
@@ -646,7 +698,17 @@ impl Engine for RapierEngine {
                 mb.forward_kinematics(&model.world.bodies, false);
                 mb.update_rigid_bodies(&mut model.world.bodies, true);
             }
-            // 6. Read-back from the new state.
+            // 6. Read-back from the new state, with the stroke at its new rate φ̇(t + h)
+            // (rapier leaves a kinematic DOF's velocity as it was set).
+            {
+                let (mb, _) = model
+                    .world
+                    .multibody_joints
+                    .get_mut(model.handle)
+                    .ok_or_else(|| unbuilt("multibody"))?;
+                mb.generalized_velocity_mut()[model.stroke_dof] =
+                    opts.stroke.state(t + h).rate_rad_per_s as f32;
+            }
             model.blade_states(&mut next)?;
             let mut lift = 0.0;
             let mut torque_z = 0.0;
