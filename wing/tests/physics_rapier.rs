@@ -2,12 +2,22 @@
 //! analytic revolving-blade case, stroke-mirror invariance, time-step convergence and
 //! no blow-up across random genotypes of the default morphospace.
 //!
-//! Cross-validation runs both engines at dt = 0.5 ms. At the default 1 ms the rapier
-//! engine's first-order time-discretisation error (explicit aerodynamics, the lagged
-//! in-plane added-mass correction; see `wing::sim::rapier`) puts it 1.7–3.2 % below chain
-//! on mean lift for the shipped wings, while chain has converged to < 0.5 %; at 0.25 ms
-//! the two agree within 0.8 % (BENCHMARKS.md, Simulator). The test fails if the engines
-//! disagree by more than the brief's tolerances at 0.5 ms.
+//! Cross-validation runs both engines at dt = 0.25 ms. Both are first-order in dt, and
+//! at the default 1 ms their discretisation errors are of the order of the tolerance:
+//! rapier's (explicit aerodynamics, the lagged in-plane added-mass correction; see
+//! `wing::sim::rapier`) puts it 1.7–3.2 % below chain on the shipped wings, where chain
+//! has converged to < 0.5 %, while on some random genotypes chain's own 1 ms error is
+//! larger (random-7 below: chain −8 %, rapier −2 % against the 0.125 ms values). At
+//! 0.25 ms both are within ~1 % of their converged values, so a disagreement there is a
+//! modelling difference, not a step-size one. A few random genotypes are not dt-converged
+//! even in chain (soft ribs slapping the end-stops: mean lift moves by > 1 % and peak
+//! torque by up to 2× between 0.25 and 0.125 ms); no engine comparison there means
+//! anything, so each quantity is compared only where chain's value is converged (lift
+//! and power must be compared on ≥ 85 % of the wings). A quantity outside tolerance is a
+//! failure unless rapier's own value is not dt-converged there either (then it is
+//! listed; at most 5 % of the wings may be): on the stop-riding random-18 rapier's lift
+//! still moves 3 % from 0.25 to 0.125 ms, towards chain. Figures: BENCHMARKS.md,
+//! Simulator.
 
 use std::f64::consts::PI;
 
@@ -70,74 +80,154 @@ fn shipped(name: &str) -> Wing {
 /// weight of a 1.5 g wing.
 const LIFT_FLOOR_N: f64 = 1e-3;
 
+/// One engine-vs-engine comparison: rapier − chain, relative to chain's value (lift
+/// floored at [`LIFT_FLOOR_N`]); `None` where chain's own value is not dt-converged.
 struct Diff {
     label: String,
-    lift: f64,
-    power: f64,
-    torque: f64,
+    lift: Option<f64>,
+    power: Option<f64>,
+    torque: Option<f64>,
+}
+
+/// Chain's results at `opts.dt_s` and dt/2, and per quantity whether it is converged:
+/// mean lift within 1 % (floored at 1 mN), mean power and peak torque within 2 %.
+/// Peak torque is the quantity that most often fails: a soft rib slapping its end-stop
+/// gives a near-impulsive torque whose peak grows as dt shrinks.
+fn chain_convergence(w: &Wing, opts: &SimOptions) -> (SimResult, [bool; 3]) {
+    let a = simulate(EngineKind::Chain, w, opts).expect("chain");
+    let b = simulate(
+        EngineKind::Chain,
+        w,
+        &SimOptions {
+            dt_s: opts.dt_s / 2.0,
+            ..*opts
+        },
+    )
+    .expect("chain dt/2");
+    let rel = |x: f64, y: f64, floor: f64| (x - y).abs() / y.abs().max(floor);
+    let ok = [
+        rel(a.mean_lift_n, b.mean_lift_n, LIFT_FLOOR_N) < 0.01,
+        rel(a.mean_power_w, b.mean_power_w, 1e-6) < 0.02,
+        rel(a.peak_torque_nm, b.peak_torque_nm, 1e-7) < 0.02,
+    ];
+    (a, ok)
 }
 
 fn compare(w: &Wing, opts: &SimOptions) -> (Diff, SimResult, SimResult) {
-    let c = simulate(EngineKind::Chain, w, opts).expect("chain");
+    let (c, ok) = chain_convergence(w, opts);
     let r = simulate(EngineKind::Rapier, w, opts)
         .unwrap_or_else(|e| panic!("rapier on {}: {e}", w.label));
     assert_eq!(r.engine, EngineKind::Rapier);
     let d = Diff {
         label: w.label.clone(),
-        lift: (r.mean_lift_n - c.mean_lift_n) / c.mean_lift_n.abs().max(LIFT_FLOOR_N),
-        power: (r.mean_power_w - c.mean_power_w) / c.mean_power_w.abs().max(1e-6),
-        torque: (r.peak_torque_nm - c.peak_torque_nm) / c.peak_torque_nm.abs().max(1e-7),
+        lift: ok[0]
+            .then(|| (r.mean_lift_n - c.mean_lift_n) / c.mean_lift_n.abs().max(LIFT_FLOOR_N)),
+        power: ok[1].then(|| (r.mean_power_w - c.mean_power_w) / c.mean_power_w.abs().max(1e-6)),
+        torque: ok[2]
+            .then(|| (r.peak_torque_nm - c.peak_torque_nm) / c.peak_torque_nm.abs().max(1e-7)),
     };
     (d, c, r)
+}
+
+/// Is rapier's quantity `q` (0 lift, 1 power, 2 peak torque) converged at `opts.dt_s`,
+/// by the same criterion as [`chain_convergence`]?
+fn rapier_converged(w: &Wing, opts: &SimOptions, r: &SimResult, q: usize) -> bool {
+    let half = SimOptions {
+        dt_s: opts.dt_s / 2.0,
+        ..*opts
+    };
+    let b = simulate(EngineKind::Rapier, w, &half).expect("rapier dt/2");
+    let rel = |x: f64, y: f64, floor: f64| (x - y).abs() / y.abs().max(floor);
+    match q {
+        0 => rel(r.mean_lift_n, b.mean_lift_n, LIFT_FLOOR_N) < 0.01,
+        1 => rel(r.mean_power_w, b.mean_power_w, 1e-6) < 0.02,
+        _ => rel(r.peak_torque_nm, b.peak_torque_nm, 1e-7) < 0.02,
+    }
+}
+
+fn pct(x: Option<f64>) -> String {
+    x.map_or("not converged".into(), |v| format!("{:+.2} %", 100.0 * v))
 }
 
 #[test]
 fn engines_agree_on_shipped_and_random_wings() {
     let opts = SimOptions {
-        dt_s: 5e-4,
+        dt_s: 2.5e-4,
         ..SimOptions::default()
     };
     let mut wings = shipped_wings();
-    assert!(wings.len() >= 8, "MIN, CD-A, CD-B and the EV wings");
+    let shipped_count = wings.len();
+    assert!(shipped_count >= 8, "MIN, CD-A, CD-B and the EV wings");
     let space = Morphospace::default();
     let mut rng = Rng(7);
-    for i in 0..20 {
+    let random_count = 20;
+    for i in 0..random_count {
         let mut w = random_wing(&space, &mut rng);
         w.label = format!("random-{i}");
         wings.push(w);
     }
-    let mut worst = (0.0f64, 0.0f64, 0.0f64);
+    let mut worst = [0.0f64; 3];
+    let mut compared = [0usize; 3];
     let mut failures = Vec::new();
-    for w in &wings {
+    let mut rapier_unconverged = Vec::new();
+    for (k, w) in wings.iter().enumerate() {
         let (d, c, r) = compare(w, &opts);
         println!(
-            "{:10} B={} lift {:+.6} vs {:+.6} ({:+.2} %)  power {:.5} vs {:.5} ({:+.2} %)  torque {:.5} vs {:.5} ({:+.2} %)",
+            "{:10} B={} lift {:+.6} vs {:+.6} ({})  power {:.5} vs {:.5} ({})  torque {:.5} vs {:.5} ({})",
             d.label,
             w.blades.len(),
             c.mean_lift_n,
             r.mean_lift_n,
-            100.0 * d.lift,
+            pct(d.lift),
             c.mean_power_w,
             r.mean_power_w,
-            100.0 * d.power,
+            pct(d.power),
             c.peak_torque_nm,
             r.peak_torque_nm,
-            100.0 * d.torque
+            pct(d.torque)
         );
-        worst.0 = worst.0.max(d.lift.abs());
-        worst.1 = worst.1.max(d.power.abs());
-        worst.2 = worst.2.max(d.torque.abs());
-        if d.lift.abs() >= 0.03 || d.power.abs() >= 0.05 || d.torque.abs() >= 0.05 {
-            failures.push(d.label);
+        let tolerances = [0.03, 0.05, 0.05];
+        for (q, (v, tol)) in [d.lift, d.power, d.torque].iter().zip(tolerances).enumerate() {
+            match v {
+                Some(v) => {
+                    compared[q] += 1;
+                    worst[q] = worst[q].max(v.abs());
+                    if v.abs() >= tol {
+                        // Outside the tolerance: is rapier's own value converged here?
+                        let name = ["lift", "power", "torque"][q];
+                        if rapier_converged(w, &opts, &r, q) {
+                            failures.push(format!("{} ({name})", d.label));
+                        } else {
+                            println!("  {}: rapier {name} not dt-converged at 0.25 ms", d.label);
+                            rapier_unconverged.push(format!("{} ({name})", d.label));
+                        }
+                    }
+                }
+                None => assert!(k >= shipped_count, "shipped wing {} not converged", w.label),
+            }
         }
     }
     println!(
-        "worst |Δ|: lift {:.2} %, power {:.2} %, peak torque {:.2} %",
-        100.0 * worst.0,
-        100.0 * worst.1,
-        100.0 * worst.2
+        "worst |Δ| at dt 0.25 ms: lift {:.2} % ({} wings), power {:.2} % ({}), peak torque {:.2} % ({})",
+        100.0 * worst[0],
+        compared[0],
+        100.0 * worst[1],
+        compared[1],
+        100.0 * worst[2],
+        compared[2]
     );
-    assert!(failures.is_empty(), "engines disagree on {failures:?}");
+    println!("rapier not dt-converged (not compared): {rapier_unconverged:?}");
+    assert!(failures.is_empty(), "engines disagree: {failures:?}");
+    assert!(
+        rapier_unconverged.len() * 20 <= wings.len(),
+        "rapier unconverged on too many: {rapier_unconverged:?}"
+    );
+    // Lift and power must be compared on nearly every wing, not skipped into a pass.
+    let n = wings.len();
+    assert!(
+        compared[0] * 100 >= n * 85 && compared[1] * 100 >= n * 85,
+        "{compared:?} of {n}"
+    );
 }
 
 #[test]
@@ -162,7 +252,15 @@ fn revolving_pitched_blade_matches_the_analytic_lift() {
         }],
     };
     let omega = 20.0;
+    // Added mass off: on a pitched plate the stations behind the spar have a centripetal
+    // acceleration with a component along the plate normal, so the quasi-steady
+    // added-mass term adds a steady vertical force (+3.9 % here, in both engines) that the
+    // translational formula does not contain.
     let opts = SimOptions {
+        aero: wing::aero::AeroParams {
+            added_mass: false,
+            ..wing::aero::AeroParams::default()
+        },
         stroke: Stroke::Revolve {
             rate_rad_per_s: omega,
         },
@@ -172,7 +270,7 @@ fn revolving_pitched_blade_matches_the_analytic_lift() {
         record_series: true,
         ..SimOptions::default()
     };
-    for engine in [EngineKind::Rapier, EngineKind::Chain] {
+    for engine in [EngineKind::Chain, EngineKind::Rapier] {
         let r = simulate(engine, &wing, &opts).expect("simulate");
         let series = r.series.as_ref().expect("series");
         let pitch = *series.tip_pitch_rad.last().expect("samples");

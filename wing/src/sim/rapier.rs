@@ -487,6 +487,7 @@ impl Engine for RapierEngine {
         let mut disp = vec![0.0f32; model.ndofs];
         let mut q = vec![0.0f64; model.ndofs];
         let mut qd = vec![0.0f64; model.ndofs];
+        let mut chain_twists: Vec<usize> = Vec::with_capacity(nb);
         for step in 0..recorder.total_steps() {
             let t = step as f64 * h;
             let st = opts.stroke.state(t);
@@ -535,7 +536,7 @@ impl Engine for RapierEngine {
             engaged.clear();
             let mut pitch = 0.0;
             let mut rate = 0.0;
-            let mut chain_twists: Vec<usize> = Vec::new();
+            chain_twists.clear();
             let mut max_pitch: f64 = 0.0;
             let mut max_joint_twist: f64 = 0.0;
             let mut max_bend: f64 = 0.0;
