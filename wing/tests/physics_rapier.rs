@@ -187,7 +187,11 @@ fn engines_agree_on_shipped_and_random_wings() {
             pct(d.torque)
         );
         let tolerances = [0.03, 0.05, 0.05];
-        for (q, (v, tol)) in [d.lift, d.power, d.torque].iter().zip(tolerances).enumerate() {
+        for (q, (v, tol)) in [d.lift, d.power, d.torque]
+            .iter()
+            .zip(tolerances)
+            .enumerate()
+        {
             match v {
                 Some(v) => {
                     compared[q] += 1;

@@ -5,8 +5,10 @@
 //! * [`chain`] — the default: reduced coordinates for the serial blade chain, the root
 //!   angle prescribed exactly, spatial-vector RNEA + composite-rigid-body mass matrix,
 //!   implicit springs, dampers and added mass.
-//! * [`rapier`] — the general reference on rapier3d multibody joints. **Not implemented
-//!   yet**: selecting it returns an error naming the engine (never chain results).
+//! * [`rapier`] — the general reference on rapier3d multibody joints (kinematic stroke
+//!   joint, implicit joint springs, aerodynamics as external forces; ~15× slower than
+//!   chain). It agrees with chain within 3 % on mean lift and 5 % on power and peak torque
+//!   where both are converged in dt (`tests/physics_rapier.rs`).
 //! * [`stop`] — the skin's pitch end-stops ([`PitchStop`]), which keep soft ribs from
 //!   tumbling at stroke reversal.
 //! * [`record`] — the per-step recorder both engines feed, which turns the time history
@@ -19,7 +21,7 @@
 //! twist DOF about the parent's span axis, then a bend DOF about the twisted frame's chord
 //! axis (z of the blade frame); each is a spring-damper at rest angle 0 or rigid; twist
 //! joints and each blade's pitch relative to the root are also held by the skin's
-//! end-stops ([`stop`]; chain engine). Blade frame: origin on the spar at the inboard
+//! end-stops ([`stop`]; both engines). Blade frame: origin on the spar at the inboard
 //! edge, x along the span, y the plate normal, z up (the chord hangs along −z from
 //! `+x̂0·c` to `−(1−x̂0)c`). A blade is a thin flat rectangle of its mass: centre of mass
 //! at mid-span, mid-chord; inertia about it I_xx = m c²/12, I_yy = m (L² + c²)/12,
@@ -110,7 +112,7 @@ pub struct SimOptions {
     pub aero: AeroParams,
     /// Gravity magnitude in m/s², acting along −z, in [0, 100]. Default 9.81.
     pub gravity_m_per_s2: f64,
-    /// The skin's pitch end-stops (chain engine). Default [`PitchStop::default`].
+    /// The skin's pitch end-stops (both engines). Default [`PitchStop::default`].
     pub pitch_stop: PitchStop,
 }
 

@@ -195,7 +195,11 @@ impl Model {
         let mut pending = Vec::with_capacity(wing.blades.len());
         for blade in &wing.blades {
             let (m, l, c) = (blade.mass_kg, blade.span_m, blade.chord_m);
-            let inertia = [m * c * c / 12.0, m * (l * l + c * c) / 12.0, m * l * l / 12.0];
+            let inertia = [
+                m * c * c / 12.0,
+                m * (l * l + c * c) / 12.0,
+                m * l * l / 12.0,
+            ];
             let mid_chord = (blade.pitch_axis_chords - 0.5) * c;
             let com = [l / 2.0, 0.0, mid_chord];
             let ms = added_mass_per_span_kg_per_m(&opts.aero, c) * l / 2.0;
@@ -221,7 +225,9 @@ impl Model {
                           a: RigidBodyHandle,
                           b: RigidBodyHandle,
                           j: GenericJoint| {
-                joints.insert(a, b, j, true).ok_or_else(|| unbuilt("blade joint"))
+                joints
+                    .insert(a, b, j, true)
+                    .ok_or_else(|| unbuilt("blade joint"))
             };
             match (blade.twist.is_some(), blade.bend.is_some()) {
                 (true, true) => {
@@ -298,7 +304,10 @@ impl Model {
             match (blade.twist, blade.bend) {
                 (Some(_), Some(_)) => {
                     let g = parent_link.ok_or_else(|| unbuilt("gimbal"))?;
-                    let g_dof = mb.link(g).ok_or_else(|| unbuilt("gimbal id"))?.assembly_id();
+                    let g_dof = mb
+                        .link(g)
+                        .ok_or_else(|| unbuilt("gimbal id"))?
+                        .assembly_id();
                     body.twist = Some((g, g_dof));
                     body.bend = Some((rb_link, own_dof));
                 }
@@ -424,7 +433,7 @@ fn solve_dense(a: &mut [f64], b: &mut [f64], n: usize) -> bool {
                 piv = r;
             }
         }
-        if !(a[piv * n + col].abs() > 0.0) {
+        if a[piv * n + col] == 0.0 || !a[piv * n + col].is_finite() {
             return false;
         }
         if piv != col {
@@ -516,7 +525,6 @@ impl Engine for RapierEngine {
                 stroke_error = (f64::from(reset) - st.angle_rad).abs();
                 mb.generalized_velocity_mut()[model.stroke_dof] = st.rate_rad_per_s as f32;
                 mb.forward_kinematics(&model.world.bodies, false);
-                mb.update_rigid_bodies(&mut model.world.bodies, true);
                 for b in &model.blades {
                     for (dof, _) in [(b.twist, ()), (b.bend, ())] {
                         if let Some((link, idx)) = dof {
@@ -549,18 +557,14 @@ impl Engine for RapierEngine {
                     pitch += q[i];
                     rate += qd[i];
                     chain_twists.push(i);
-                    if let Some((diag, force)) =
-                        stop.engage(q[i], qd[i], stop.joint_angle_rad, h)
-                    {
+                    if let Some((diag, force)) = stop.engage(q[i], qd[i], stop.joint_angle_rad, h) {
                         engaged.push(Engaged {
                             dofs: vec![i],
                             diag,
                             force,
                         });
                     }
-                    if let Some((diag, force)) =
-                        stop.engage(pitch, rate, stop.pitch_angle_rad, h)
-                    {
+                    if let Some((diag, force)) = stop.engage(pitch, rate, stop.pitch_angle_rad, h) {
                         engaged.push(Engaged {
                             dofs: chain_twists.clone(),
                             diag,
@@ -598,12 +602,11 @@ impl Engine for RapierEngine {
                     world_inertia_mul(&s.axes, b.rb_inertia_kg_m2, [0.0, 0.0, phi_acc]),
                 );
                 let n = s.axes[1];
-                for st_i in 0..2 {
-                    let a = station_acc[k][st_i];
-                    let inplane = sub(a, scale(dot(n, a), n));
+                for (a, p) in station_acc[k].iter().zip(&s.stations_m) {
+                    let inplane = sub(*a, scale(dot(n, *a), n));
                     let f = scale(b.station_mass_kg, inplane);
                     force = add(force, f);
-                    torque = add(torque, cross(sub(s.stations_m[st_i], s.com_m), f));
+                    torque = add(torque, cross(sub(*p, s.com_m), f));
                 }
                 wrench[k] = (force, torque);
             }
@@ -697,7 +700,6 @@ impl Engine for RapierEngine {
                 }
                 mb.apply_displacements(&dv);
                 mb.forward_kinematics(&model.world.bodies, false);
-                mb.update_rigid_bodies(&mut model.world.bodies, true);
             }
             // 6. Read-back from the new state, with the stroke at its new rate φ̇(t + h)
             // (rapier leaves a kinematic DOF's velocity as it was set).
@@ -715,13 +717,13 @@ impl Engine for RapierEngine {
             let mut torque_z = 0.0;
             for (k, b) in model.blades.iter().enumerate() {
                 let (s0, s1) = (&now[k], &next[k]);
-                let a = scale(1.0 / h, sub(s1.com_velocity_m_per_s, s0.com_velocity_m_per_s));
+                let a = scale(
+                    1.0 / h,
+                    sub(s1.com_velocity_m_per_s, s0.com_velocity_m_per_s),
+                );
                 let alpha = scale(
                     1.0 / h,
-                    sub(
-                        s1.angular_velocity_rad_per_s,
-                        s0.angular_velocity_rad_per_s,
-                    ),
+                    sub(s1.angular_velocity_rad_per_s, s0.angular_velocity_rad_per_s),
                 );
                 let w = s0.angular_velocity_rad_per_s;
                 let ia = world_inertia_mul(&s0.axes, b.inertia_kg_m2, alpha);
@@ -732,7 +734,7 @@ impl Engine for RapierEngine {
                     - cross(s0.com_m, [0.0, 0.0, -b.mass_kg * g])[2];
                 let mut fz = loads[k].force_n[2] - ma[2];
                 let n = s0.axes[1];
-                for st_i in 0..2 {
+                for (st_i, acc) in station_acc[k].iter_mut().enumerate() {
                     let ap = scale(
                         1.0 / h,
                         sub(
@@ -740,7 +742,7 @@ impl Engine for RapierEngine {
                             s0.station_velocity_m_per_s[st_i],
                         ),
                     );
-                    station_acc[k][st_i] = ap;
+                    *acc = ap;
                     let fam = scale(-b.station_mass_kg * dot(n, ap), n);
                     fz += fam[2];
                     tz -= cross(s0.stations_m[st_i], fam)[2];
