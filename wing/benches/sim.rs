@@ -78,8 +78,62 @@ fn chain(c: &mut Criterion) {
     group.finish();
 }
 
+/// On-CPU time of the calling thread, ns (Linux `/proc/thread-self/schedstat`, first
+/// field), or `None` where that file does not exist.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// On-CPU time per evaluation, ms: the median over 3 batches, each of enough
+/// evaluations to take ≥ 0.3 s of wall time (the kernel's per-thread run time is only
+/// brought up to date at scheduler ticks, so one short evaluation cannot be timed
+/// alone). On a loaded machine wall time overstates the cost by the share of the core
+/// the process did not get; this does not.
+fn cpu_ms_per_eval(engine: EngineKind, wing: &Wing) -> Option<f64> {
+    let opts = SimOptions::default();
+    let t = std::time::Instant::now();
+    simulate(engine, wing, &opts).ok()?;
+    let once = t.elapsed().as_secs_f64().max(1e-5);
+    let n = ((0.3 / once).ceil() as usize).max(1);
+    let mut ms = Vec::with_capacity(3);
+    for _ in 0..3 {
+        let t0 = thread_cpu_ns()?;
+        for _ in 0..n {
+            black_box(simulate(engine, black_box(wing), &opts)).ok()?;
+        }
+        let t1 = thread_cpu_ns()?;
+        ms.push((t1 - t0) as f64 / 1e6 / n as f64);
+    }
+    ms.sort_by(f64::total_cmp);
+    ms.get(1).copied()
+}
+
+fn cpu_table() {
+    println!("on-CPU time per 2 s evaluation (median of 3 batches), ms, and evaluations/s/core:");
+    let mut wings: Vec<(String, Wing)> = [1usize, 2, 3, 4, 5, 6, 10]
+        .iter()
+        .map(|&b| (format!("B={b}"), bench_wing(b)))
+        .collect();
+    wings.push(("B=5 twist only".into(), twist_only_wing(5)));
+    for (name, w) in &wings {
+        let c = cpu_ms_per_eval(EngineKind::Chain, w);
+        let r = cpu_ms_per_eval(EngineKind::Rapier, w);
+        match (c, r) {
+            (Some(c), Some(r)) => println!(
+                "  {name}: chain {c:.2} ms ({:.0}/s), rapier {r:.2} ms ({:.1}/s), ratio {:.1}",
+                1e3 / c,
+                1e3 / r,
+                r / c
+            ),
+            _ => println!("  {name}: no per-thread CPU clock on this system"),
+        }
+    }
+}
+
 fn rapier(c: &mut Criterion) {
     convergence_of(EngineKind::Rapier);
+    cpu_table();
     let opts = SimOptions::default();
     let mut group = c.benchmark_group("rapier_2s_eval");
     group.sample_size(10);
