@@ -408,3 +408,48 @@ fn rapier_refuses_bad_input() {
     w.blades[0].chord_m = -1.0;
     assert!(simulate(EngineKind::Rapier, &w, &SimOptions::default()).is_err());
 }
+
+#[test]
+fn rapier_rigid_revolving_plate_torque_matches_drag() {
+    // Fixed joints only (no elastic DOF): a rigid vertical plate revolving steadily has
+    // α = 90°, no lift, and a drag torque ½ ρ Ω² C_D(90°) c ((R₀+L)⁴ − R₀⁴)/4.
+    let wing = Wing {
+        label: String::new(),
+        root_offset_m: 0.01,
+        blades: vec![
+            Blade {
+                span_m: 0.05,
+                chord_m: 0.04,
+                mass_kg: 5e-4,
+                pitch_axis_chords: 0.0,
+                twist: None,
+                bend: None,
+            };
+            2
+        ],
+    };
+    let omega = 15.0;
+    let opts = SimOptions {
+        stroke: Stroke::Revolve {
+            rate_rad_per_s: omega,
+        },
+        warmup_cycles: 1,
+        cycles: 2,
+        ..SimOptions::default()
+    };
+    let r = simulate(EngineKind::Rapier, &wing, &opts).expect("simulate");
+    let (a, b): (f64, f64) = (0.01, 0.11);
+    let expect = 0.5
+        * 1.225
+        * omega
+        * omega
+        * aero::drag_coefficient(PI / 2.0)
+        * 0.04
+        * (b.powi(4) - a.powi(4))
+        / 4.0;
+    println!("rigid plate: torque {} vs {expect} N·m", r.peak_torque_nm);
+    assert!((r.peak_torque_nm - expect).abs() < 0.03 * expect);
+    assert!(r.mean_lift_n.abs() < 1e-6, "lift {}", r.mean_lift_n);
+    assert!((r.mean_power_w - expect * omega).abs() < 0.03 * expect * omega);
+    assert_eq!(r.diagnostics.dofs, 0);
+}

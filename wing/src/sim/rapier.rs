@@ -69,6 +69,19 @@
 //!
 //! rapier3d here is f32 (the crate's default build): positions carry ~1e-8 m, joint
 //! angles ~1e-7 rad of round-off; results are deterministic (same build, same machine).
+//!
+//! # Agreement with chain, and cost (measured; BENCHMARKS.md, Simulator)
+//!
+//! Both engines are first order in dt. At dt = 0.25 ms they agree within 0.9 % on every
+//! shipped wing (lift, power, peak torque; `tests/physics_rapier.rs`). At the default
+//! 1 ms rapier's mean lift is 1.7–3.2 % below chain's on the shipped wings, its own
+//! discretisation error (the terms explicit here and implicit in chain: the aerodynamic
+//! normal and rotational damping). On a wing that rides its pitch stop every reversal
+//! (random-18 of the test) rapier's lift converges more slowly than chain's, probably
+//! because the end-stop correction uses rapier's plain step matrix while rapier's own
+//! solve used the gyroscopically augmented one, which rapier 0.36.1 does not expose.
+//! Cost: ~14× chain's CPU time for the all-elastic 5-blade bench wing (12 links), ~9×
+//! with twist joints only; rapier's dense per-link mass-matrix assembly is half of it.
 
 use rapier3d::prelude::{
     FixedJointBuilder, GenericJoint, MassProperties, MultibodyJointHandle, PhysicsWorld,
