@@ -50,7 +50,7 @@
 //!   +m_st (a_p − (n̂·a_p) n̂) at the station, with a_p the station's acceleration over the
 //!   previous step. That correction has a gain m_a/(m + m_a) < 1 on its own error, so it
 //!   is stable; twist and bend move the stations only along n̂, so it hardly feeds back.
-//! * **Pitch end-stops** ([`super::stop`], the same [`PitchStop::engage`] linearisation
+//! * **Pitch end-stops** ([`super::stop`], the same [`super::PitchStop::engage`] linearisation
 //!   as chain: engaged from the state at the start of the step, stiffness and damping
 //!   implicit). rapier has no one-sided spring on a *sum* of joint coordinates, so after
 //!   rapier's step the engaged stops are solved as a small implicit correction with
