@@ -371,7 +371,7 @@ fn rapier_random_genotypes_stay_finite() {
         cycles: 4,
         ..SimOptions::default()
     };
-    let n = 300;
+    let n = 1000;
     let mut worst_pitch: f64 = 0.0;
     for i in 0..n {
         let w = random_wing(&space, &mut rng);
