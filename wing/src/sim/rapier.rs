@@ -75,8 +75,9 @@
 //! Both engines are first order in dt. At dt = 0.25 ms they agree within 0.9 % on every
 //! shipped wing (lift, power, peak torque; `tests/physics_rapier.rs`). At the default
 //! 1 ms rapier's mean lift is 1.7–3.2 % below chain's on the shipped wings, its own
-//! discretisation error (the terms explicit here and implicit in chain: the aerodynamic
-//! normal and rotational damping). On a wing that rides its pitch stop every reversal
+//! discretisation error (not the added mass, rotational force, rotational damping or
+//! end-stops, each tested; not isolated: the explicit aerodynamic normal damping and
+//! rapier's linearly implicit gyroscopic terms). On a wing that rides its pitch stop every reversal
 //! (random-18 of the test) rapier's lift converges more slowly than chain's, probably
 //! because the end-stop correction uses rapier's plain step matrix while rapier's own
 //! solve used the gyroscopically augmented one, which rapier 0.36.1 does not expose.
