@@ -310,10 +310,39 @@ async fn farm_gives_the_in_process_front_and_one_evaluation_per_job() {
     // Clones of parents come from the cache, not from a worker.
     let cached = count(
         &coord.url,
-        &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND attempt = 0"),
+        &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND worker_id IS NULL"),
     )
     .await;
     assert_eq!(total as i64 + cached, 240);
+
+    // The same design under the same simulator is evaluated once: the same campaign
+    // under another name comes entirely from the cache, with no worker running.
+    let again = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.replace("farm-zdt1", "farm-zdt1-again"),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .campaign_id;
+    let mut watch = c
+        .watch_campaign(v1::WatchCampaignRequest { campaign_id: again })
+        .await
+        .unwrap()
+        .into_inner();
+    while watch.message().await.unwrap().is_some() {}
+    assert_eq!(farm_front(&coord.url, again).await, expected);
+    assert_eq!(
+        count(
+            &coord.url,
+            &format!(
+                "SELECT COUNT(*) FROM evaluations WHERE campaign_id = {again} AND worker_id IS NULL"
+            )
+        )
+        .await,
+        240,
+        "every evaluation of the second campaign is a cache hit"
+    );
     coord.stop().await;
 }
 

@@ -330,8 +330,9 @@ impl Driver {
                     generation,
                     index: r.index,
                 };
+                // No worker ran it: the row says where it came from.
                 row.worker = None;
-                row.attempt = 0;
+                row.attempt = 1;
                 row.wall_time_ms = 0.0;
                 row.diagnostics = Some(json!({
                     "cached_from": {

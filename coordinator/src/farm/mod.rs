@@ -442,7 +442,7 @@ impl Farm {
             if !unbuildable.is_empty() {
                 let rows: Vec<EvaluationRow> = unbuildable
                     .iter()
-                    .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 0))
+                    .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 1))
                     .collect::<Result<_>>()?;
                 self.inner.writer.write(rows).await?;
                 for (k, ev) in unbuildable {

@@ -115,39 +115,110 @@ impl Store {
         let op = "recording a generation's individuals";
         let gen_sql = "INSERT INTO generations (campaign_id, generation, population_size) \
                        VALUES ($1, $2, $3) ON CONFLICT (campaign_id, generation) DO NOTHING";
-        let ind_sql = "INSERT INTO individuals (campaign_id, generation, idx, genotype_json, \
-                       genotype_hash, wing_json, blades, span_m, c_ms) \
-                       VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9) \
-                       ON CONFLICT (campaign_id, generation, idx) DO NOTHING";
-        with_pool!(self, pool => {
-            let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
-            sqlx::query(gen_sql)
-                .bind(campaign.0)
-                .bind(i64::from(generation))
-                .bind(individuals.len() as i64)
-                .execute(&mut *tx)
-                .await
-                .map_err(|e| db_err(op, e))?;
-            let mut inserted = 0;
-            for ind in individuals {
-                let done = sqlx::query(ind_sql)
+        // JSON columns serialised once, here.
+        let encoded: Vec<(String, Option<String>)> = individuals
+            .iter()
+            .map(|i| {
+                (
+                    i.genotype.to_string(),
+                    i.wing.as_ref().map(|w| w.to_string()),
+                )
+            })
+            .collect();
+        match &self.pool {
+            super::Pool::Sqlite(pool) => {
+                let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+                sqlx::query(gen_sql)
                     .bind(campaign.0)
                     .bind(i64::from(generation))
-                    .bind(i64::from(ind.index))
-                    .bind(Json(&ind.genotype))
-                    .bind(&ind.genotype_hash)
-                    .bind(ind.wing.as_ref().map(Json))
-                    .bind(ind.blades.map(i64::from))
-                    .bind(ind.span_m)
-                    .bind(ind.c_ms)
+                    .bind(individuals.len() as i64)
                     .execute(&mut *tx)
                     .await
                     .map_err(|e| db_err(op, e))?;
-                inserted += done.rows_affected();
+                let mut inserted = 0;
+                // Multi-row statements (9 binds a row, under SQLite's 32,766-bind limit):
+                // one round trip to the database thread per 1000 individuals, not per row.
+                for (chunk, enc) in individuals.chunks(1000).zip(encoded.chunks(1000)) {
+                    let mut sql = String::from(
+                        "INSERT INTO individuals (campaign_id, generation, idx, genotype_json, \
+                         genotype_hash, wing_json, blades, span_m, c_ms) VALUES ",
+                    );
+                    for r in 0..chunk.len() {
+                        if r > 0 {
+                            sql.push(',');
+                        }
+                        sql.push_str("(?,?,?,?,?,?,?,?,?)");
+                    }
+                    sql.push_str(" ON CONFLICT (campaign_id, generation, idx) DO NOTHING");
+                    let mut q = sqlx::query(AssertSqlSafe(sql));
+                    for (ind, (genotype, wing)) in chunk.iter().zip(enc) {
+                        q = q
+                            .bind(campaign.0)
+                            .bind(i64::from(generation))
+                            .bind(i64::from(ind.index))
+                            .bind(genotype.as_str())
+                            .bind(&ind.genotype_hash)
+                            .bind(wing.as_deref())
+                            .bind(ind.blades.map(i64::from))
+                            .bind(ind.span_m)
+                            .bind(ind.c_ms);
+                    }
+                    inserted += q
+                        .execute(&mut *tx)
+                        .await
+                        .map_err(|e| db_err(op, e))?
+                        .rows_affected();
+                }
+                tx.commit().await.map_err(|e| db_err(op, e))?;
+                Ok(inserted)
             }
-            tx.commit().await.map_err(|e| db_err(op, e))?;
-            Ok(inserted)
-        })
+            super::Pool::Postgres(pool) => {
+                let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+                sqlx::query(gen_sql)
+                    .bind(campaign.0)
+                    .bind(i64::from(generation))
+                    .bind(individuals.len() as i64)
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                let ind_sql = "INSERT INTO individuals (campaign_id, generation, idx, genotype_json, \
+                    genotype_hash, wing_json, blades, span_m, c_ms) \
+                    SELECT $1, $2, i, g::jsonb, h, w::jsonb, b, s, c \
+                    FROM UNNEST($3::bigint[], $4::text[], $5::text[], $6::text[], $7::bigint[], \
+                    $8::float8[], $9::float8[]) AS u(i, g, h, w, b, s, c) \
+                    ON CONFLICT (campaign_id, generation, idx) DO NOTHING";
+                let done = sqlx::query(ind_sql)
+                    .bind(campaign.0)
+                    .bind(i64::from(generation))
+                    .bind(
+                        individuals
+                            .iter()
+                            .map(|i| i64::from(i.index))
+                            .collect::<Vec<_>>(),
+                    )
+                    .bind(encoded.iter().map(|e| e.0.as_str()).collect::<Vec<_>>())
+                    .bind(
+                        individuals
+                            .iter()
+                            .map(|i| i.genotype_hash.as_str())
+                            .collect::<Vec<_>>(),
+                    )
+                    .bind(encoded.iter().map(|e| e.1.as_deref()).collect::<Vec<_>>())
+                    .bind(
+                        individuals
+                            .iter()
+                            .map(|i| i.blades.map(i64::from))
+                            .collect::<Vec<_>>(),
+                    )
+                    .bind(individuals.iter().map(|i| i.span_m).collect::<Vec<_>>())
+                    .bind(individuals.iter().map(|i| i.c_ms).collect::<Vec<_>>())
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                tx.commit().await.map_err(|e| db_err(op, e))?;
+                Ok(done.rows_affected())
+            }
+        }
     }
 
     /// The individuals of a generation, by index.
