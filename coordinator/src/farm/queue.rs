@@ -303,12 +303,17 @@ impl Queue {
         max: usize,
         now: Instant,
     ) -> Result<Option<Vec<v1::Job>>, String> {
+        let workers = self.workers.len();
         let Some(session) = self.workers.get_mut(&id) else {
             return Ok(None);
         };
         session.last_seen = now;
         let sim_version = session.sim_version.clone();
-        let max = max.clamp(1, self.config.max_lease_batch);
+        // A fair share: never more than the pending jobs divided among the connected
+        // workers (rounded up), so the end of a generation is spread over every worker
+        // instead of waiting on the one that leased the last big batch.
+        let share = self.pending.len().div_ceil(workers.max(1));
+        let max = max.min(share.max(1)).clamp(1, self.config.max_lease_batch);
         let deadline = now + self.config.lease_timeout;
         let mut out = Vec::new();
         let mut skipped = Vec::new();
@@ -546,8 +551,11 @@ mod tests {
             [0, 1, 2]
         );
         assert!(a.iter().all(|j| j.attempt == 1));
+        // Two pending, two workers: a fair share is one each.
         let b = q.lease(WorkerId(2), 10, now).unwrap().unwrap();
-        assert_eq!(b.len(), 2);
+        assert_eq!(b.len(), 1);
+        let c = q.lease(WorkerId(2), 10, now).unwrap().unwrap();
+        assert_eq!(c.len(), 1);
         assert_eq!(q.pending_len(), 0);
         assert_eq!(q.leased_len(), 5);
         assert!(q.lease(WorkerId(9), 1, now).unwrap().is_none());
@@ -589,8 +597,9 @@ mod tests {
     #[test]
     fn silent_worker_loses_its_leases_and_heartbeats_keep_them() {
         let (mut q, now) = queue(4, 100);
-        q.lease(WorkerId(1), 2, now).unwrap();
-        q.lease(WorkerId(2), 2, now).unwrap();
+        assert_eq!(q.lease(WorkerId(1), 2, now).unwrap().unwrap().len(), 2);
+        assert_eq!(q.lease(WorkerId(2), 2, now).unwrap().unwrap().len(), 1);
+        assert_eq!(q.lease(WorkerId(2), 2, now).unwrap().unwrap().len(), 1);
         let later = now + Duration::from_millis(80);
         assert_eq!(q.heartbeat(WorkerId(2), later), Some(false));
         let (gone, exhausted) = q.expire(now + Duration::from_millis(150));
@@ -637,10 +646,22 @@ mod tests {
     }
 
     #[test]
+    fn a_lease_is_at_most_a_fair_share_of_the_pending_jobs() {
+        let (mut q, now) = queue(100, 1000);
+        q.register(WorkerId(3), Queue::session(SIM, 1, "c"), now);
+        q.register(WorkerId(4), Queue::session(SIM, 1, "d"), now);
+        assert_eq!(q.lease(WorkerId(1), 1000, now).unwrap().unwrap().len(), 25);
+        assert_eq!(q.lease(WorkerId(2), 1000, now).unwrap().unwrap().len(), 19);
+        assert_eq!(q.lease(WorkerId(3), 5, now).unwrap().unwrap().len(), 5);
+    }
+
+    #[test]
     fn drain_returns_leases_without_counting_them_lost() {
         let (mut q, now) = queue(3, 1000);
+        q.drop_session(WorkerId(2));
         q.lease(WorkerId(1), 3, now).unwrap();
         assert_eq!(q.drop_session(WorkerId(1)), 3);
+        q.register(WorkerId(2), Queue::session(SIM, 1, "b"), now);
         let got = q.lease(WorkerId(2), 3, now).unwrap().unwrap();
         assert_eq!(got.len(), 3);
     }

@@ -10,7 +10,6 @@ use flapfarm_proto::v1::campaign_service_server::CampaignServiceServer;
 use flapfarm_proto::v1::query_service_server::QueryServiceServer;
 use flapfarm_proto::v1::worker_service_server::WorkerServiceServer;
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 
 use super::Farm;
 use super::service::{CampaignSvc, QuerySvc, WorkerSvc};
@@ -81,7 +80,12 @@ pub async fn serve(
                 .max_decoding_message_size(n)
                 .max_encoding_message_size(n),
         )
-        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown)
+        // TCP_NODELAY: a lease or report is one small write; without it Nagle's algorithm
+        // and the peer's delayed ACK stall every exchange by ~40 ms.
+        .serve_with_incoming_shutdown(
+            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
+            shutdown,
+        )
         .await
         .map_err(|e| Error::Precondition {
             reason: format!("the gRPC server stopped: {e}"),

@@ -297,9 +297,12 @@ impl Store {
                 placeholders.push_str(&format!("${}", i + 2));
             }
             let sql = format!(
-                "{}, i.genotype_hash AS cache_key FROM individuals i JOIN evaluations e \
-                 ON e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx \
-                 WHERE e.sim_version = $1 AND e.status = 'ok' AND i.genotype_hash IN ({placeholders}) \
+                // CROSS JOIN makes SQLite drive the join from the genotype-hash index
+                // (a few probes) rather than from evaluations_by_sim_version (a scan of
+                // every evaluation of that simulator); PostgreSQL plans it as it likes.
+                "{}, i.genotype_hash AS cache_key FROM individuals i CROSS JOIN evaluations e \
+                 WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx \
+                 AND e.sim_version = $1 AND e.status = 'ok' AND i.genotype_hash IN ({placeholders}) \
                  ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
                 self.evaluation_select("e.")
             );
