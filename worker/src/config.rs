@@ -22,7 +22,7 @@ pub struct WorkerConfig {
     pub lease_wait_ms: u32,
     /// Work per lease per evaluation thread to aim for, ms: a lease asks for
     /// `clamp(capacity × lease_target_ms / mean_job_ms, capacity, max_lease_jobs)` jobs
-    /// (`capacity × 4` before any job was timed). Default 50.
+    /// (`capacity × 4` before any job was timed). Default 10: small enough that the end of a generation is spread over every worker, large enough that a lease round trip (~0.3 ms on a LAN) is a few per cent of it.
     pub lease_target_ms: f64,
     /// Upper bound on jobs per lease, ≥ 1. Default 2000.
     pub max_lease_jobs: u32,
@@ -48,7 +48,7 @@ impl Default for WorkerConfig {
             name: String::new(),
             hostname: local_hostname(),
             lease_wait_ms: 1000,
-            lease_target_ms: 50.0,
+            lease_target_ms: 10.0,
             max_lease_jobs: 2000,
             report_batch_max: 2000,
             report_flush_ms: 20,

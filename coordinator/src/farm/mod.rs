@@ -405,9 +405,11 @@ impl Farm {
             if *cancel.borrow() || *stopping.borrow() {
                 return Ok(None);
             }
+            let t0 = Instant::now();
             let Some(todo) = driver.begin_generation().await? else {
                 break;
             };
+            let t_begin = t0.elapsed();
             let generation = match todo.first() {
                 Some(p) => u32::try_from(p.key.generation)
                     .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
@@ -453,6 +455,7 @@ impl Farm {
                 lock(&self.inner.queue).enqueue(jobs);
                 self.inner.work.notify_waiters();
             }
+            let t_enqueued = t0.elapsed();
             while driver.remaining() > 0 {
                 tokio::select! {
                     m = results.recv() => {
@@ -465,7 +468,17 @@ impl Farm {
                     _ = stopping.changed() => return Ok(None),
                 }
             }
+            let t_told = t0.elapsed();
             let progress = driver.end_generation().await?;
+            tracing::debug!(
+                campaign = %id,
+                generation,
+                begin_ms = t_begin.as_secs_f64() * 1e3,
+                enqueue_ms = (t_enqueued - t_begin).as_secs_f64() * 1e3,
+                evaluate_ms = (t_told - t_enqueued).as_secs_f64() * 1e3,
+                end_ms = (t0.elapsed() - t_told).as_secs_f64() * 1e3,
+                "generation done"
+            );
             if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
                 a.latest = Some(progress.clone());
                 let _ = a.events.send(Event::Progress(progress));
