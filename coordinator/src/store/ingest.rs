@@ -319,8 +319,8 @@ impl Store {
                     let key: String = r
                         .try_get("cache_key")
                         .map_err(|e| db_err("decoding a cache hit", e))?;
-                    if !out.contains_key(&key) {
-                        out.insert(key, evaluation_from_row(r)?);
+                    if let std::collections::hash_map::Entry::Vacant(v) = out.entry(key) {
+                        v.insert(evaluation_from_row(r)?);
                     }
                 }
             });
