@@ -1,0 +1,516 @@
+//! Bad input over real gRPC: every malformed or misdirected request gets a clear status
+//! naming what is wrong, the coordinator keeps serving, and nothing is stored wrongly.
+//!
+//! Each test starts its own coordinator with no workers; where jobs are needed, the test
+//! itself plays the worker (register, lease) with the generated client.
+
+use flapfarm_proto::PROTOCOL_VERSION;
+use flapfarm_proto::v1;
+use flapfarm_tests::campaigns;
+use flapfarm_tests::farm::Farm;
+use flapfarm_tests::rpc::{Clients, reflection_services};
+use flapfarm_tests::store;
+use flapfarm_tests::zdt::zdt1;
+use tonic::Code;
+use tonic_health::pb::health_check_response::ServingStatus;
+
+fn lone_coordinator() -> Farm {
+    Farm::start(0, None, None).expect("coordinator")
+}
+
+/// Assert `result` is an error with `code` whose message mentions every one of `words`.
+#[track_caller]
+fn assert_status<T: std::fmt::Debug>(result: Result<T, tonic::Status>, code: Code, words: &[&str]) {
+    match result {
+        Ok(v) => panic!("expected {code:?}, got Ok({v:?})"),
+        Err(s) => {
+            assert_eq!(s.code(), code, "wrong code for {s:?}");
+            for w in words {
+                assert!(
+                    s.message().contains(w),
+                    "the {code:?} message {:?} does not name {w:?}",
+                    s.message()
+                );
+            }
+        }
+    }
+}
+
+async fn register(clients: &mut Clients, sim_version: &str, name: &str) -> v1::RegisterResponse {
+    clients
+        .workers
+        .register(v1::RegisterRequest {
+            protocol_version: PROTOCOL_VERSION,
+            sim_version: sim_version.into(),
+            capacity: 2,
+            hostname: "localhost".into(),
+            name: name.into(),
+        })
+        .await
+        .expect("register")
+        .into_inner()
+}
+
+async fn lease(clients: &mut Clients, worker_id: i64, max_jobs: u32) -> v1::LeaseResponse {
+    clients
+        .workers
+        .lease(v1::LeaseRequest {
+            worker_id,
+            max_jobs,
+            wait_ms: 10_000,
+        })
+        .await
+        .expect("lease")
+        .into_inner()
+}
+
+/// The ZDT1 result of a leased job, as a worker would report it.
+fn result_of(job: &v1::Job) -> v1::JobResult {
+    let x = match &job.task {
+        Some(v1::job::Task::TestProblem(t)) => t.x.clone(),
+        other => panic!("not a test-problem job: {other:?}"),
+    };
+    let f = zdt1(&x).expect("non-empty x");
+    v1::JobResult {
+        key: job.key,
+        attempt: job.attempt,
+        wall_time_ms: 0.01,
+        outcome: Some(v1::job_result::Outcome::Objectives(v1::Objectives {
+            values: f.to_vec(),
+        })),
+    }
+}
+
+fn key_sql(k: &v1::JobKey) -> String {
+    format!(
+        "campaign_id = {} AND generation = {} AND idx = {}",
+        k.campaign_id, k.generation, k.index
+    )
+}
+
+async fn submit_small(clients: &mut Clients) -> v1::Campaign {
+    clients
+        .submit(&campaigns::zdt1("bad-input", 3, 8, 3))
+        .await
+        .expect("submit a valid campaign")
+}
+
+#[tokio::test]
+async fn health_is_serving_and_reflection_lists_the_services() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    assert_eq!(
+        clients.health().await.expect("health"),
+        ServingStatus::Serving
+    );
+    let services = reflection_services(clients.channel.clone())
+        .await
+        .expect("reflection");
+    for s in [
+        "flapfarm.v1.WorkerService",
+        "flapfarm.v1.CampaignService",
+        "flapfarm.v1.QueryService",
+    ] {
+        assert!(
+            services.iter().any(|x| x == s),
+            "{s} missing from {services:?}"
+        );
+    }
+}
+
+#[tokio::test]
+async fn bad_configs_are_invalid_argument_naming_the_field() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let good = campaigns::zdt1("bad-config", 1, 8, 3);
+    let cases: [(String, &[&str]); 4] = [
+        ("name = \"x\"\nseed = [unclosed".into(), &["TOML"]),
+        (
+            good.replace("generations = 3", "generations = 3\nflavour = 2"),
+            &["flavour"],
+        ),
+        (
+            good.replace("population_size = 8", "population_size = 2"),
+            &["population_size"],
+        ),
+        (
+            good.replace("name = \"zdt1\"", "name = \"zdt99\""),
+            &["zdt99"],
+        ),
+    ];
+    for (config, words) in cases {
+        let r = clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config.clone(),
+            })
+            .await;
+        match r {
+            Err(s) if s.code() == Code::InvalidArgument => {
+                let msg = s.message().to_lowercase();
+                assert!(
+                    words.iter().any(|w| msg.contains(&w.to_lowercase())),
+                    "message {:?} names none of {words:?} for config:\n{config}",
+                    s.message()
+                );
+            }
+            other => panic!("expected INVALID_ARGUMENT for:\n{config}\ngot {other:?}"),
+        }
+    }
+    // Nothing was stored for any of them.
+    let n = store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count");
+    assert_eq!(n, 0, "a refused config left a campaign behind");
+    assert_eq!(
+        clients.health().await.expect("health"),
+        ServingStatus::Serving
+    );
+}
+
+#[tokio::test]
+async fn unknown_campaign_ids_are_not_found() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let id = 987_654;
+    let c = &mut clients.campaigns;
+    assert_status(
+        c.get_campaign(v1::GetCampaignRequest { campaign_id: id })
+            .await,
+        Code::NotFound,
+        &["987654"],
+    );
+    assert_status(
+        c.get_front(v1::GetFrontRequest {
+            campaign_id: id,
+            generation: None,
+        })
+        .await,
+        Code::NotFound,
+        &["987654"],
+    );
+    assert_status(
+        c.cancel_campaign(v1::CancelCampaignRequest { campaign_id: id })
+            .await,
+        Code::NotFound,
+        &["987654"],
+    );
+    let watch = c
+        .watch_campaign(v1::WatchCampaignRequest { campaign_id: id })
+        .await;
+    match watch {
+        Err(s) => assert_eq!(s.code(), Code::NotFound, "{s:?}"),
+        Ok(r) => {
+            // A server may fail the stream's first message instead of the call.
+            let mut stream = r.into_inner();
+            let first = stream.message().await;
+            match first {
+                Err(s) => assert_eq!(s.code(), Code::NotFound, "{s:?}"),
+                Ok(m) => panic!("WatchCampaign of an unknown id streamed {m:?}"),
+            }
+        }
+    }
+}
+
+#[tokio::test]
+async fn an_oversized_request_is_refused_cleanly_and_the_server_stays_up() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    // 32 MiB: past tonic's 4 MiB default and any sane configured limit.
+    let huge = format!("name = \"big\"\n# {}\n", "x".repeat(32 << 20));
+    let r = clients
+        .campaigns
+        .submit_campaign(v1::SubmitCampaignRequest { config_toml: huge })
+        .await;
+    match r {
+        Err(s) => assert!(
+            matches!(
+                s.code(),
+                Code::OutOfRange | Code::ResourceExhausted | Code::InvalidArgument
+            ),
+            "oversized request answered {s:?}"
+        ),
+        Ok(c) => panic!(
+            "a 32 MiB config was accepted: campaign {}",
+            c.get_ref().campaign_id
+        ),
+    }
+    assert_eq!(
+        clients.health().await.expect("health after"),
+        ServingStatus::Serving
+    );
+    // And a normal request still works on a fresh connection.
+    let mut again = farm.clients().await.expect("reconnect");
+    submit_small(&mut again).await;
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count"),
+        1
+    );
+}
+
+#[tokio::test]
+async fn malformed_worker_requests_are_invalid_argument_naming_the_field() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let campaign = submit_small(&mut clients).await;
+    let me = register(&mut clients, &campaign.sim_version, "malformed").await;
+    let w = &mut clients.workers;
+    assert_status(
+        w.lease(v1::LeaseRequest {
+            worker_id: me.worker_id,
+            max_jobs: 0,
+            wait_ms: 0,
+        })
+        .await,
+        Code::InvalidArgument,
+        &["max_jobs"],
+    );
+    assert_status(
+        w.register(v1::RegisterRequest {
+            protocol_version: PROTOCOL_VERSION,
+            sim_version: campaign.sim_version.clone(),
+            capacity: 0,
+            hostname: "h".into(),
+            name: "zero".into(),
+        })
+        .await,
+        Code::InvalidArgument,
+        &["capacity"],
+    );
+    assert_status(
+        w.report(v1::ReportRequest {
+            worker_id: me.worker_id,
+            results: vec![v1::JobResult {
+                key: None,
+                attempt: 1,
+                wall_time_ms: 1.0,
+                outcome: Some(v1::job_result::Outcome::Objectives(v1::Objectives {
+                    values: vec![0.5, 0.5],
+                })),
+            }],
+        })
+        .await,
+        Code::InvalidArgument,
+        &["key"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM evaluations").expect("count"),
+        0
+    );
+}
+
+#[tokio::test]
+async fn a_wrong_protocol_is_failed_precondition_and_unknown_workers_not_found() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let w = &mut clients.workers;
+    assert_status(
+        w.register(v1::RegisterRequest {
+            protocol_version: PROTOCOL_VERSION + 41,
+            sim_version: "whatever".into(),
+            capacity: 1,
+            hostname: "h".into(),
+            name: "future".into(),
+        })
+        .await,
+        Code::FailedPrecondition,
+        &[&(PROTOCOL_VERSION + 41).to_string()],
+    );
+    let ghost = 424_242;
+    assert_status(
+        w.lease(v1::LeaseRequest {
+            worker_id: ghost,
+            max_jobs: 1,
+            wait_ms: 0,
+        })
+        .await,
+        Code::NotFound,
+        &["424242"],
+    );
+    assert_status(
+        w.heartbeat(v1::HeartbeatRequest { worker_id: ghost }).await,
+        Code::NotFound,
+        &["424242"],
+    );
+    assert_status(
+        w.report(v1::ReportRequest {
+            worker_id: ghost,
+            results: vec![],
+        })
+        .await,
+        Code::NotFound,
+        &["424242"],
+    );
+    assert_status(
+        w.drain(v1::DrainRequest { worker_id: ghost }).await,
+        Code::NotFound,
+        &["424242"],
+    );
+}
+
+#[tokio::test]
+async fn results_for_jobs_not_leased_to_the_reporter_are_rejected_and_not_stored() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let campaign = submit_small(&mut clients).await;
+    let a = register(&mut clients, &campaign.sim_version, "holder").await;
+    let b = register(&mut clients, &campaign.sim_version, "intruder").await;
+    assert_ne!(a.worker_id, b.worker_id);
+    let leased = lease(&mut clients, a.worker_id, 3).await;
+    assert!(!leased.jobs.is_empty(), "no jobs leased");
+    let results: Vec<v1::JobResult> = leased.jobs.iter().map(result_of).collect();
+
+    // B reports A's jobs: all rejected, nothing stored.
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: b.worker_id,
+            results: results.clone(),
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!(r.accepted, 0, "{r:?}");
+    assert_eq!(r.rejected.len(), results.len(), "{r:?}");
+    for res in &results {
+        let k = res.key.as_ref().expect("key");
+        let n = store::scalar(
+            &farm.db,
+            &format!("SELECT COUNT(*) FROM evaluations WHERE {}", key_sql(k)),
+        )
+        .expect("count");
+        assert_eq!(n, 0, "an intruder's result was stored for {k:?}");
+    }
+
+    // A stale attempt and a job that does not exist: rejected too.
+    let mut stale = results[0].clone();
+    stale.attempt += 1;
+    let mut unknown = results[0].clone();
+    if let Some(k) = unknown.key.as_mut() {
+        k.generation = 999;
+    }
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: a.worker_id,
+            results: vec![stale, unknown],
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!((r.accepted, r.rejected.len()), (0, 2), "{r:?}");
+
+    // The holder's report is accepted, a repeat is a duplicate, and the intruder's
+    // late copy changes nothing.
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: a.worker_id,
+            results: results.clone(),
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!(r.accepted as usize, results.len(), "{r:?}");
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: a.worker_id,
+            results: results.clone(),
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!(
+        (r.accepted, r.duplicates as usize),
+        (0, results.len()),
+        "{r:?}"
+    );
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: b.worker_id,
+            results: results.clone(),
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!(r.accepted, 0, "{r:?}");
+    for res in &results {
+        let k = res.key.as_ref().expect("key");
+        let rows = store::query(
+            &farm.db,
+            &format!(
+                "SELECT worker_id, status, objectives_json FROM evaluations WHERE {}",
+                key_sql(k)
+            ),
+        )
+        .expect("rows");
+        assert_eq!(rows.len(), 1, "{k:?}: {rows:?}");
+        assert_eq!(rows[0]["status"], "ok");
+        assert_eq!(
+            rows[0]["worker_id"], a.worker_id,
+            "{k:?}: stored for the wrong worker"
+        );
+        let stored: Vec<f64> = rows[0]["objectives_json"]
+            .as_array()
+            .map(|a| a.iter().filter_map(serde_json::Value::as_f64).collect())
+            .unwrap_or_default();
+        let sent = match &res.outcome {
+            Some(v1::job_result::Outcome::Objectives(o)) => o.values.clone(),
+            _ => Vec::new(),
+        };
+        assert_eq!(stored, sent, "{k:?}");
+    }
+    assert_eq!(
+        clients.health().await.expect("health"),
+        ServingStatus::Serving
+    );
+}
+
+#[tokio::test]
+async fn the_query_service_is_read_only() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    submit_small(&mut clients).await;
+    let ok = clients
+        .query
+        .query(v1::QueryRequest {
+            sql: "SELECT COUNT(*) AS n FROM campaigns".into(),
+            max_rows: 10,
+        })
+        .await
+        .expect("select")
+        .into_inner();
+    assert_eq!(ok.columns, vec!["n".to_string()]);
+    assert_eq!(
+        ok.rows[0].values[0].kind,
+        Some(v1::value::Kind::Integer(1)),
+        "{ok:?}"
+    );
+    assert_status(
+        clients
+            .query
+            .query(v1::QueryRequest {
+                sql: "DELETE FROM campaigns".into(),
+                max_rows: 10,
+            })
+            .await,
+        Code::PermissionDenied,
+        &[],
+    );
+    assert_status(
+        clients
+            .query
+            .query(v1::QueryRequest {
+                sql: "SELEC nonsense".into(),
+                max_rows: 10,
+            })
+            .await,
+        Code::InvalidArgument,
+        &[],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count"),
+        1,
+        "the DELETE went through"
+    );
+}
