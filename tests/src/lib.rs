@@ -13,6 +13,8 @@
 //!   key, the stored front;
 //! - [`farm`]: a coordinator, its store and N workers for one test, and the
 //!   in-process baseline (`flapfarm run --in-process`);
+//! - [`load`]: simulated workers (tokio tasks with their own channels) and a monitor
+//!   of the coordinator's memory and health, for load tests;
 //! - [`campaigns`]: the campaign configs the tests run;
 //! - [`zdt`]: ZDT1 computed here, independently of the coordinator, for simulated
 //!   workers.
@@ -24,6 +26,7 @@ use std::path::PathBuf;
 
 pub mod campaigns;
 pub mod farm;
+pub mod load;
 pub mod process;
 pub mod rpc;
 pub mod store;

@@ -11,7 +11,6 @@
 
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::net::SocketAddr;
-use std::path::PathBuf;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -343,22 +342,24 @@ enum StartError {
     Other(Error),
 }
 
-/// The worker program: `$FLAPFARM_WORKER_BIN` if set, else the `flapfarm-worker`
-/// binary beside the tests.
-pub fn worker_binary() -> PathBuf {
-    std::env::var_os("FLAPFARM_WORKER_BIN")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| binary("flapfarm-worker"))
+/// The worker command: `$FLAPFARM_WORKER_BIN` if set (a worker executable, e.g.
+/// `target/debug/flapfarm-worker`), else `flapfarm worker` (what `flapfarm run` starts).
+pub fn worker_command() -> Command {
+    match std::env::var_os("FLAPFARM_WORKER_BIN") {
+        Some(bin) => Command::new(bin),
+        None => {
+            let mut c = Command::new(binary("flapfarm"));
+            c.arg("worker");
+            c
+        }
+    }
 }
 
 /// Start a worker process dialling `coordinator_url`
-/// (`flapfarm-worker --coordinator URL [--capacity N] --name NAME`), stdout discarded.
+/// (`flapfarm worker --coordinator URL [--capacity N] --name NAME`), stdout discarded.
 pub fn start_worker(coordinator_url: &str, capacity: Option<u32>, name: &str) -> Result<Proc> {
-    let mut cmd = Command::new(worker_binary());
-    cmd.arg("--coordinator")
-        .arg(coordinator_url)
-        .arg("--name")
-        .arg(name);
+    let mut cmd = worker_command();
+    cmd.arg("--coordinator").arg(coordinator_url).arg("--name").arg(name);
     if let Some(c) = capacity {
         cmd.arg("--capacity").arg(c.to_string());
     }

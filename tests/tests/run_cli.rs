@@ -1,0 +1,133 @@
+//! `flapfarm run CONFIG --workers 2` end to end: one command starts a coordinator on an
+//! embedded SQLite store and two local worker processes, runs the campaign to the end,
+//! exits 0, writes the front, leaves the store consistent and leaves no process behind.
+//! Its front equals the in-process run's, bit for bit.
+
+use std::process::Command;
+use std::time::Duration;
+
+use flapfarm_tests::campaigns::{self, expected_evaluations};
+use flapfarm_tests::farm::{run_in_process, write_config};
+use flapfarm_tests::rpc::FrontBits;
+use flapfarm_tests::{binary, store};
+use serde_json::Value;
+
+/// Processes (other than this test) whose environment holds `tag`.
+fn processes_tagged(tag: &str) -> Vec<u32> {
+    let me = std::process::id();
+    let needle = format!("FLAPFARM_E2E_TAG={tag}");
+    let Ok(dir) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    dir.filter_map(|e| e.ok())
+        .filter_map(|e| e.file_name().to_str().and_then(|s| s.parse::<u32>().ok()))
+        .filter(|pid| *pid != me)
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/environ"))
+                .map(|env| {
+                    env.split(|b| *b == 0)
+                        .any(|kv| kv == needle.as_bytes())
+                })
+                .unwrap_or(false)
+        })
+        .collect()
+}
+
+fn front_file(path: &std::path::Path) -> FrontBits {
+    let text = std::fs::read_to_string(path).expect("front.json written");
+    let doc: Value = serde_json::from_str(&text).expect("front.json is JSON");
+    let floats = |v: &Value| -> Vec<f64> {
+        v.as_array()
+            .map(|a| a.iter().filter_map(Value::as_f64).collect())
+            .unwrap_or_default()
+    };
+    let members = doc["front"].as_array().expect("a front array").iter().map(|m| {
+        (
+            m["generation"].as_u64().unwrap_or(u64::MAX) as u32,
+            m["index"].as_u64().unwrap_or(u64::MAX) as u32,
+            floats(&m["genes"]),
+            floats(&m["objectives"]),
+        )
+    });
+    FrontBits::new(members)
+}
+
+#[test]
+fn flapfarm_run_with_two_workers_finishes_and_matches_in_process() {
+    let (pop, gens) = (20, 10);
+    let config = campaigns::zdt1("e2e-run-cli", 9, pop, gens);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = write_config(dir.path(), &config).expect("config");
+    let db = store::db_arg(&dir.path().join("run.db"));
+    let out_dir = dir.path().join("out");
+    let tag = format!("{}-{}", std::process::id(), dir.path().display());
+    let mut child = Command::new(binary("flapfarm"))
+        .arg("run")
+        .arg(&path)
+        .args(["--workers", "2", "--json", "--db", &db, "--out"])
+        .arg(&out_dir)
+        .env("FLAPFARM_E2E_TAG", &tag)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("spawn flapfarm run");
+    // Bounded: a hung run fails the test instead of hanging CI.
+    let deadline = std::time::Instant::now() + Duration::from_secs(180);
+    while child.try_wait().expect("try_wait").is_none() {
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            for pid in processes_tagged(&tag) {
+                let _ = Command::new("kill").arg("-KILL").arg(pid.to_string()).status();
+            }
+            panic!("flapfarm run did not finish in 180 s");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let output = child.wait_with_output().expect("output");
+    assert!(
+        output.status.success(),
+        "flapfarm run failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary: Value = serde_json::from_str(String::from_utf8_lossy(&output.stdout).trim())
+        .expect("one JSON summary line");
+    assert_eq!(summary["evaluations"], expected_evaluations(pop, gens));
+
+    // No coordinator or worker outlives the command.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    loop {
+        let left = processes_tagged(&tag);
+        if left.is_empty() {
+            break;
+        }
+        if std::time::Instant::now() > deadline {
+            for pid in &left {
+                let _ = Command::new("kill").arg("-KILL").arg(pid.to_string()).status();
+            }
+            panic!("processes left behind by flapfarm run: {left:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+
+    let id = store::only_campaign(&db).expect("one campaign");
+    let counts = store::job_counts(&db, id).expect("counts");
+    assert!(counts.exactly_once(expected_evaluations(pop, gens)), "{counts:?}");
+    assert_eq!(counts.generations_done, i64::from(gens));
+    // Two worker processes registered and did the work.
+    let workers = store::scalar(&db, "SELECT COUNT(*) FROM workers").expect("workers");
+    assert_eq!(workers, 2, "flapfarm run --workers 2 registered {workers} worker(s)");
+    let attributed = store::scalar(
+        &db,
+        &format!(
+            "SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND worker_id IS NOT NULL"
+        ),
+    )
+    .expect("count");
+    assert!(attributed > 0, "no evaluation names the worker that made it");
+
+    let written = front_file(&out_dir.join("front.json"));
+    assert!(out_dir.join("front.csv").exists(), "front.csv not written");
+    assert_eq!(written, store::front(&db, id).expect("stored front"), "front.json vs store");
+    let inproc = run_in_process(&config, 2).expect("in-process run");
+    assert_eq!(written, inproc.front, "farm run vs in-process run");
+}
