@@ -78,7 +78,12 @@ fn engine_alone(pop: u32, gens: u32, seed: u64) -> Result<f64> {
     let started = Instant::now();
     let out = Command::new(binary("flapfarm"))
         .args(["optimize", "--problem", "zdt1", "--json"])
-        .args(["--pop", &pop.to_string(), "--generations", &gens.to_string()])
+        .args([
+            "--pop",
+            &pop.to_string(),
+            "--generations",
+            &gens.to_string(),
+        ])
         .args(["--seed", &seed.to_string()])
         .output()
         .map_err(|source| Error::Io {
@@ -119,7 +124,9 @@ async fn zdt1_section(repeats: usize) -> Result<()> {
         engine_s.push(engine);
     }
     let (f, i, e) = (median(farm_s), median(inproc_s), median(engine_s));
-    println!("\n### ZDT1, population {pop}, {gens} generations ({evals} evaluations), {repeats} runs\n");
+    println!(
+        "\n### ZDT1, population {pop}, {gens} generations ({evals} evaluations), {repeats} runs\n"
+    );
     println!("| path | median wall s | evaluations/s | time ÷ in-process |");
     println!("| --- | ---: | ---: | ---: |");
     println!(

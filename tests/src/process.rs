@@ -359,7 +359,10 @@ pub fn worker_command() -> Command {
 /// (`flapfarm worker --coordinator URL [--capacity N] --name NAME`), stdout discarded.
 pub fn start_worker(coordinator_url: &str, capacity: Option<u32>, name: &str) -> Result<Proc> {
     let mut cmd = worker_command();
-    cmd.arg("--coordinator").arg(coordinator_url).arg("--name").arg(name);
+    cmd.arg("--coordinator")
+        .arg(coordinator_url)
+        .arg("--name")
+        .arg(name);
     if let Some(c) = capacity {
         cmd.arg("--capacity").arg(c.to_string());
     }

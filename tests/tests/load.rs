@@ -61,7 +61,14 @@ async fn run_load(connections: usize, seconds: f64) {
         wait_ms: 1000,
     };
     let tasks: Vec<_> = (0..connections)
-        .map(|i| tokio::spawn(sim_worker(i, config.clone(), stop.clone(), counters.clone())))
+        .map(|i| {
+            tokio::spawn(sim_worker(
+                i,
+                config.clone(),
+                stop.clone(),
+                counters.clone(),
+            ))
+        })
         .collect();
 
     // Campaigns back to back until the time is up, then let the last ones finish.
@@ -84,7 +91,12 @@ async fn run_load(connections: usize, seconds: f64) {
         running = still;
         while Instant::now() < deadline && running.len() < IN_FLIGHT {
             let c = clients
-                .submit(&campaigns::zdt1(&format!("load-{submitted}"), submitted, POP, GENS))
+                .submit(&campaigns::zdt1(
+                    &format!("load-{submitted}"),
+                    submitted,
+                    POP,
+                    GENS,
+                ))
                 .await
                 .expect("submit");
             submitted += 1;
@@ -148,7 +160,12 @@ async fn run_load(connections: usize, seconds: f64) {
     );
     assert_eq!(get(&counters.registered), connections as u64);
     assert_eq!(get(&counters.rejected), 0, "results rejected under load");
-    assert_eq!(get(&counters.errors), 0, "calls failed under load\n{}", farm.logs());
+    assert_eq!(
+        get(&counters.errors),
+        0,
+        "calls failed under load\n{}",
+        farm.logs()
+    );
     // Each stored evaluation was accepted once from a worker, or copied from the cache.
     assert!(get(&counters.accepted) <= total as u64);
     assert!(get(&counters.accepted) > 0);

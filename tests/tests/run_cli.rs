@@ -24,10 +24,7 @@ fn processes_tagged(tag: &str) -> Vec<u32> {
         .filter(|pid| *pid != me)
         .filter(|pid| {
             std::fs::read(format!("/proc/{pid}/environ"))
-                .map(|env| {
-                    env.split(|b| *b == 0)
-                        .any(|kv| kv == needle.as_bytes())
-                })
+                .map(|env| env.split(|b| *b == 0).any(|kv| kv == needle.as_bytes()))
                 .unwrap_or(false)
         })
         .collect()
@@ -41,14 +38,18 @@ fn front_file(path: &std::path::Path) -> FrontBits {
             .map(|a| a.iter().filter_map(Value::as_f64).collect())
             .unwrap_or_default()
     };
-    let members = doc["front"].as_array().expect("a front array").iter().map(|m| {
-        (
-            m["generation"].as_u64().unwrap_or(u64::MAX) as u32,
-            m["index"].as_u64().unwrap_or(u64::MAX) as u32,
-            floats(&m["genes"]),
-            floats(&m["objectives"]),
-        )
-    });
+    let members = doc["front"]
+        .as_array()
+        .expect("a front array")
+        .iter()
+        .map(|m| {
+            (
+                m["generation"].as_u64().unwrap_or(u64::MAX) as u32,
+                m["index"].as_u64().unwrap_or(u64::MAX) as u32,
+                floats(&m["genes"]),
+                floats(&m["objectives"]),
+            )
+        });
     FrontBits::new(members)
 }
 
@@ -77,7 +78,10 @@ fn flapfarm_run_with_two_workers_finishes_and_matches_in_process() {
         if std::time::Instant::now() > deadline {
             let _ = child.kill();
             for pid in processes_tagged(&tag) {
-                let _ = Command::new("kill").arg("-KILL").arg(pid.to_string()).status();
+                let _ = Command::new("kill")
+                    .arg("-KILL")
+                    .arg(pid.to_string())
+                    .status();
             }
             panic!("flapfarm run did not finish in 180 s");
         }
@@ -102,7 +106,10 @@ fn flapfarm_run_with_two_workers_finishes_and_matches_in_process() {
         }
         if std::time::Instant::now() > deadline {
             for pid in &left {
-                let _ = Command::new("kill").arg("-KILL").arg(pid.to_string()).status();
+                let _ = Command::new("kill")
+                    .arg("-KILL")
+                    .arg(pid.to_string())
+                    .status();
             }
             panic!("processes left behind by flapfarm run: {left:?}");
         }
@@ -111,11 +118,17 @@ fn flapfarm_run_with_two_workers_finishes_and_matches_in_process() {
 
     let id = store::only_campaign(&db).expect("one campaign");
     let counts = store::job_counts(&db, id).expect("counts");
-    assert!(counts.exactly_once(expected_evaluations(pop, gens)), "{counts:?}");
+    assert!(
+        counts.exactly_once(expected_evaluations(pop, gens)),
+        "{counts:?}"
+    );
     assert_eq!(counts.generations_done, i64::from(gens));
     // Two worker processes registered and did the work.
     let workers = store::scalar(&db, "SELECT COUNT(*) FROM workers").expect("workers");
-    assert_eq!(workers, 2, "flapfarm run --workers 2 registered {workers} worker(s)");
+    assert_eq!(
+        workers, 2,
+        "flapfarm run --workers 2 registered {workers} worker(s)"
+    );
     let attributed = store::scalar(
         &db,
         &format!(
@@ -123,11 +136,18 @@ fn flapfarm_run_with_two_workers_finishes_and_matches_in_process() {
         ),
     )
     .expect("count");
-    assert!(attributed > 0, "no evaluation names the worker that made it");
+    assert!(
+        attributed > 0,
+        "no evaluation names the worker that made it"
+    );
 
     let written = front_file(&out_dir.join("front.json"));
     assert!(out_dir.join("front.csv").exists(), "front.csv not written");
-    assert_eq!(written, store::front(&db, id).expect("stored front"), "front.json vs store");
+    assert_eq!(
+        written,
+        store::front(&db, id).expect("stored front"),
+        "front.json vs store"
+    );
     let inproc = run_in_process(&config, 2).expect("in-process run");
     assert_eq!(written, inproc.front, "farm run vs in-process run");
 }
