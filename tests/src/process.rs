@@ -342,21 +342,24 @@ enum StartError {
     Other(Error),
 }
 
-/// The worker command: `$FLAPFARM_WORKER_BIN` if set (a worker executable, e.g.
-/// `target/debug/flapfarm-worker`), else `flapfarm worker` (what `flapfarm run` starts).
+/// The worker command: `$FLAPFARM_WORKER_BIN` if set, else the `flapfarm-worker`
+/// binary beside the tests if it was built, else `flapfarm worker` (the same program
+/// as a subcommand).
 pub fn worker_command() -> Command {
-    match std::env::var_os("FLAPFARM_WORKER_BIN") {
-        Some(bin) => Command::new(bin),
-        None => {
-            let mut c = Command::new(binary("flapfarm"));
-            c.arg("worker");
-            c
-        }
+    if let Some(bin) = std::env::var_os("FLAPFARM_WORKER_BIN") {
+        return Command::new(bin);
     }
+    let bin = binary("flapfarm-worker");
+    if bin.exists() {
+        return Command::new(bin);
+    }
+    let mut c = Command::new(binary("flapfarm"));
+    c.arg("worker");
+    c
 }
 
 /// Start a worker process dialling `coordinator_url`
-/// (`flapfarm worker --coordinator URL [--capacity N] --name NAME`), stdout discarded.
+/// (`flapfarm-worker --coordinator URL [--capacity N] --name NAME`), stdout discarded.
 pub fn start_worker(coordinator_url: &str, capacity: Option<u32>, name: &str) -> Result<Proc> {
     let mut cmd = worker_command();
     cmd.arg("--coordinator")

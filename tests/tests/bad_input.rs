@@ -501,7 +501,7 @@ async fn the_query_service_is_read_only() {
         clients
             .query
             .query(v1::QueryRequest {
-                sql: "SELEC nonsense".into(),
+                sql: "SELECT FROM WHERE nonsense".into(),
                 max_rows: 10,
             })
             .await,
