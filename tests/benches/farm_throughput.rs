@@ -8,9 +8,12 @@
 //!    worker processes) and the engine alone (`flapfarm optimize`, no store); the
 //!    farm's overhead is the ratio of their times. Bar (issue #5): ≥ 20,000
 //!    evaluations/s through the farm.
-//! 2. A wing campaign (`examples/paper.toml` with population 64, 4 generations) on 2
+//! 2. A wing campaign (`examples/paper.toml` with population
+//!    `FLAPFARM_BENCH_WING_POP` (100) and `FLAPFARM_BENCH_WING_GENERATIONS` (10)) on 2
 //!    workers of capacity 1: worker utilisation = Σ simulation wall time / (campaign
-//!    wall time × 2). Bar: > 90 %.
+//!    wall time, submit to finish, × 2). Bar: > 90 %.
+//!
+//! `FLAPFARM_BENCH_ONLY=zdt1` or `=wing` runs one section.
 //!
 //! Each measurement is repeated `FLAPFARM_BENCH_REPEATS` times (default 3); medians
 //! are printed as a Markdown table. The binaries must be built first:
@@ -152,9 +155,11 @@ async fn zdt1_section(repeats: usize) -> Result<()> {
 }
 
 async fn wing_section(repeats: usize) -> Result<()> {
-    let (pop, gens) = (env_or("FLAPFARM_BENCH_WING_POP", 64u32), 4u32);
+    let pop = env_or("FLAPFARM_BENCH_WING_POP", 100u32);
+    let gens = env_or("FLAPFARM_BENCH_WING_GENERATIONS", 10u32);
     let config = campaigns::paper_shrunk("bench-wing", pop, gens)?;
     let (mut utils, mut walls, mut sims) = (vec![], vec![], vec![]);
+    let (mut utils_in, mut walls_in) = (vec![], vec![]);
     for r in 0..repeats {
         let (wall, stored, _cpu, farm) = farm_run(&config, 2, Some(1)).await?;
         let id = store::only_campaign(&farm.db)?;
@@ -176,6 +181,24 @@ async fn wing_section(repeats: usize) -> Result<()> {
             busy_ms / 1e3,
             util * 100.0
         );
+        drop(farm);
+        // The same campaign in-process on 2 threads: its utilisation, the same way.
+        let inproc = run_in_process(&config, 2)?;
+        let busy_in = store::query(
+            &inproc.db,
+            "SELECT COALESCE(SUM(wall_time_ms), 0) AS busy_ms FROM evaluations",
+        )?[0]["busy_ms"]
+            .as_f64()
+            .unwrap_or(0.0);
+        let util_in = busy_in / 1e3 / (inproc.seconds * 2.0);
+        eprintln!(
+            "wing repeat {r}: in-process wall {:.3} s, busy {:.3} s, utilisation {:.1} %",
+            inproc.seconds,
+            busy_in / 1e3,
+            util_in * 100.0
+        );
+        utils_in.push(util_in);
+        walls_in.push(inproc.seconds);
         utils.push(util);
         walls.push(wall);
         sims.push(if n > 0 { busy_ms / n as f64 } else { 0.0 });
@@ -183,13 +206,18 @@ async fn wing_section(repeats: usize) -> Result<()> {
     println!(
         "\n### Wing campaign (examples/paper.toml, population {pop}, {gens} generations), 2 workers × capacity 1, {repeats} runs\n"
     );
-    println!("| median wall s | median simulation ms | worker utilisation (busy ÷ wall) |");
-    println!("| ---: | ---: | ---: |");
+    println!("| path | median wall s | median simulation ms | utilisation (busy ÷ wall × 2) |");
+    println!("| --- | ---: | ---: | ---: |");
     println!(
-        "| {:.3} | {:.2} | {:.1} % |",
+        "| farm: 2 worker processes × capacity 1 | {:.3} | {:.2} | {:.1} % |",
         median(walls),
         median(sims),
         median(utils) * 100.0
+    );
+    println!(
+        "| in-process, 2 threads (process start included) | {:.3} | | {:.1} % |",
+        median(walls_in),
+        median(utils_in) * 100.0
     );
     Ok(())
 }
@@ -216,9 +244,15 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     };
-    let result = rt.block_on(async {
-        zdt1_section(repeats).await?;
-        wing_section(repeats).await
+    let result: Result<()> = rt.block_on(async {
+        let only = std::env::var("FLAPFARM_BENCH_ONLY").unwrap_or_default();
+        if only.is_empty() || only == "zdt1" {
+            zdt1_section(repeats).await?;
+        }
+        if only.is_empty() || only == "wing" {
+            wing_section(repeats).await?;
+        }
+        Ok(())
     });
     match result {
         Ok(()) => ExitCode::SUCCESS,
