@@ -18,7 +18,12 @@ pub struct WorkerArgs {
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..=4096))]
     pub capacity: Option<u32>,
     /// A name for this worker, shown to the operator (e.g. the pod name).
-    #[arg(long, env = "FLAPFARM_WORKER_NAME", value_name = "S", default_value = "")]
+    #[arg(
+        long,
+        env = "FLAPFARM_WORKER_NAME",
+        value_name = "S",
+        default_value = ""
+    )]
     pub name: String,
     /// Long-poll wait of a lease request, ms (at most 30000).
     #[arg(long, value_name = "MS", default_value_t = 1000, value_parser = clap::value_parser!(u32).range(0..=30000))]
@@ -49,7 +54,9 @@ impl WorkerArgs {
 
 /// Run a worker until SIGTERM/SIGINT (then drain) and map the outcome to an exit
 /// code: 0 after a clean exit, 2 for bad arguments, 1 when the coordinator refused
-/// this worker. Expects a tracing subscriber to be installed by the caller.
+/// this worker. Expects a tracing subscriber to be installed by the caller. It builds
+/// its own tokio runtime, so it must not be called from inside one; async callers use
+/// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`shutdown_signal`].
 pub fn main(args: WorkerArgs) -> ExitCode {
     let config = args.to_config();
     if let Err(e) = config.validate() {

@@ -330,8 +330,9 @@ impl Driver {
                     generation,
                     index: r.index,
                 };
+                // No worker ran it: the row says where it came from.
                 row.worker = None;
-                row.attempt = 0;
+                row.attempt = 1;
                 row.wall_time_ms = 0.0;
                 row.diagnostics = Some(json!({
                     "cached_from": {
@@ -434,6 +435,15 @@ impl Driver {
                 },
             )
             .await?;
+        // Only the surviving population can be on a later front: forget the rest, so
+        // memory stays O(population) however long the campaign runs.
+        let alive: std::collections::HashSet<Vec<u64>> = self
+            .engine
+            .population()
+            .iter()
+            .map(|i| bits(&i.genes))
+            .collect();
+        self.keys.retain(|k, _| alive.contains(k));
         let secs = open.started.elapsed().as_secs_f64();
         let n = self.computed - open.computed_before;
         Ok(Progress {
