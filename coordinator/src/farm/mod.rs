@@ -452,6 +452,10 @@ impl Farm {
                 }
             }
             if !jobs.is_empty() {
+                // Longest first (LPT): the generation's tail is then made of its cheapest
+                // jobs, so the workers finish together. Results are told by key, so the
+                // order changes nothing but the wall time.
+                jobs.sort_by_key(|(key, job)| (std::cmp::Reverse(expected_cost(job)), key.index));
                 lock(&self.inner.queue).enqueue(jobs);
                 self.inner.work.notify_waiters();
             }
@@ -783,6 +787,23 @@ impl Farm {
         }
         let live: Vec<WorkerId> = lock(&self.inner.queue).workers().keys().copied().collect();
         Ok(live)
+    }
+}
+
+/// Relative cost of a job for scheduling: the simulated wing's elastic degrees of
+/// freedom (the chain engine's step is linear in them), 1 for a test problem.
+fn expected_cost(job: &v1::Job) -> usize {
+    match &job.task {
+        Some(v1::job::Task::Wing(t)) => t.wing.as_ref().map_or(1, |w| {
+            w.blades
+                .iter()
+                .map(|b| {
+                    1 + usize::from(b.twist.as_ref().is_some_and(|d| d.spring.is_some()))
+                        + usize::from(b.bend.as_ref().is_some_and(|d| d.spring.is_some()))
+                })
+                .sum()
+        }),
+        _ => 1,
     }
 }
 
