@@ -5,6 +5,9 @@
 //! the front. An objective whose range is zero contributes nothing. Fronts of one or two
 //! points are all boundary. Larger is better (less crowded).
 
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
 /// Crowding distances of the points `members` (indices into the row-major, `m`-column
 /// `objectives`), in the order of `members`.
 pub fn crowding_distances(objectives: &[f64], m: usize, members: &[usize]) -> Vec<f64> {
@@ -85,15 +88,20 @@ pub fn truncate_by_crowding(
     };
     let mut dist: Vec<f64> = (0..k).map(|p| distance(p, &prev, &next)).collect();
     let mut alive = vec![true; k];
+    // The next victim is the alive member smallest in (distance, tie key, position): a
+    // min-heap with lazy deletion, an entry being current while its member is alive and
+    // its distance key is the member's distance now (each update pushes a fresh entry).
+    // O(k log k) over the whole truncation instead of a scan of all members per removal.
+    let mut heap: BinaryHeap<Reverse<(u64, u64, usize)>> = (0..k)
+        .map(|p| Reverse((total_order_key(dist[p]), tie_keys[p], p)))
+        .collect();
     for _ in keep..k {
-        let victim = (0..k)
-            .filter(|&p| alive[p])
-            .min_by(|&a, &b| {
-                dist[a]
-                    .total_cmp(&dist[b])
-                    .then(tie_keys[a].cmp(&tie_keys[b]))
-            })
-            .expect("more members alive than kept");
+        let victim = loop {
+            let Reverse((d, _, p)) = heap.pop().expect("every alive member has an entry");
+            if alive[p] && d == total_order_key(dist[p]) {
+                break p;
+            }
+        };
         alive[victim] = false;
         let mut touched = Vec::with_capacity(2 * m);
         for j in 0..m {
@@ -109,12 +117,19 @@ pub fn truncate_by_crowding(
         }
         for p in touched {
             dist[p] = distance(p, &prev, &next);
+            heap.push(Reverse((total_order_key(dist[p]), tie_keys[p], p)));
         }
     }
     (0..k)
         .filter(|&p| alive[p])
         .map(|p| (members[p], dist[p]))
         .collect()
+}
+
+/// A `u64` whose unsigned order is exactly `f64::total_cmp`'s.
+fn total_order_key(x: f64) -> u64 {
+    let b = x.to_bits();
+    if b >> 63 == 1 { !b } else { b | (1 << 63) }
 }
 
 #[cfg(test)]
@@ -160,5 +175,105 @@ mod tests {
         assert_eq!(ids, vec![0, 3, 4]);
         assert!(kept[0].1.is_infinite() && kept[2].1.is_infinite());
         assert!((kept[1].1 - 2.0).abs() < 1e-12);
+    }
+
+    /// The truncation as first written (commit 6f5900b): a scan of all alive members
+    /// for each victim.
+    fn truncate_by_scan(
+        objectives: &[f64],
+        m: usize,
+        members: &[usize],
+        keep: usize,
+        tie_keys: &[u64],
+    ) -> Vec<(usize, f64)> {
+        let k = members.len();
+        if keep >= k {
+            return members
+                .iter()
+                .copied()
+                .zip(crowding_distances(objectives, m, members))
+                .collect();
+        }
+        const NONE: usize = usize::MAX;
+        let val = |p: usize, j: usize| objectives[members[p] * m + j];
+        // prev[j * k + p], next[j * k + p]: neighbours of p in objective j's order.
+        let mut prev = vec![NONE; m * k];
+        let mut next = vec![NONE; m * k];
+        let mut range = vec![0.0; m];
+        let mut order: Vec<usize> = (0..k).collect();
+        for j in 0..m {
+            order.sort_by(|&a, &b| val(a, j).total_cmp(&val(b, j)).then(a.cmp(&b)));
+            for w in order.windows(2) {
+                next[j * k + w[0]] = w[1];
+                prev[j * k + w[1]] = w[0];
+            }
+            range[j] = val(order[k - 1], j) - val(order[0], j);
+        }
+        let distance = |p: usize, prev: &[usize], next: &[usize]| -> f64 {
+            let mut d = 0.0;
+            for j in 0..m {
+                let (a, b) = (prev[j * k + p], next[j * k + p]);
+                if a == NONE || b == NONE {
+                    return f64::INFINITY;
+                }
+                if range[j] > 0.0 && range[j].is_finite() {
+                    d += (val(b, j) - val(a, j)) / range[j];
+                }
+            }
+            d
+        };
+        let mut dist: Vec<f64> = (0..k).map(|p| distance(p, &prev, &next)).collect();
+        let mut alive = vec![true; k];
+        for _ in keep..k {
+            let victim = (0..k)
+                .filter(|&p| alive[p])
+                .min_by(|&a, &b| {
+                    dist[a]
+                        .total_cmp(&dist[b])
+                        .then(tie_keys[a].cmp(&tie_keys[b]))
+                })
+                .expect("more members alive than kept");
+            alive[victim] = false;
+            let mut touched = Vec::with_capacity(2 * m);
+            for j in 0..m {
+                let (a, b) = (prev[j * k + victim], next[j * k + victim]);
+                if a != NONE {
+                    next[j * k + a] = b;
+                    touched.push(a);
+                }
+                if b != NONE {
+                    prev[j * k + b] = a;
+                    touched.push(b);
+                }
+            }
+            for p in touched {
+                dist[p] = distance(p, &prev, &next);
+            }
+        }
+        (0..k)
+            .filter(|&p| alive[p])
+            .map(|p| (members[p], dist[p]))
+            .collect()
+    }
+
+    #[test]
+    fn heap_truncation_matches_a_full_rescan() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha12Rng::seed_from_u64(11);
+        for case in 0..200 {
+            let m = 2 + case % 2;
+            let k = 3 + case % 40;
+            // Coarse values so equal distances (and, with few keys, equal tie keys) occur.
+            let obj: Vec<f64> = (0..k * m)
+                .map(|_| f64::from(rng.random_range(0..8u32)))
+                .collect();
+            let keys: Vec<u64> = (0..k).map(|_| rng.random_range(0..3u64)).collect();
+            let members: Vec<usize> = (0..k).collect();
+            let keep = rng.random_range(1..k);
+            // Same members, same final distances, bit for bit.
+            let fast = truncate_by_crowding(&obj, m, &members, keep, &keys);
+            let slow = truncate_by_scan(&obj, m, &members, keep, &keys);
+            assert_eq!(fast, slow, "case {case}");
+        }
     }
 }

@@ -6,7 +6,7 @@ use serde::Serialize;
 use super::engine::{Engine, Individual};
 use super::indicators::{hypervolume, igd};
 use super::problems::Problem;
-use super::{Config, Sense};
+use super::{Config, Key, Outcome, Sense};
 use crate::Result;
 
 /// What to measure during a run.
@@ -96,15 +96,22 @@ pub fn run_with(
         Ok((hv, d))
     };
     let mut history = Vec::new();
-    while let Some(batch) = engine.ask() {
-        for (key, genes) in batch.designs {
-            let outcome = problem.evaluate(&genes);
-            engine.tell(key, outcome)?;
+    while !engine.is_finished() {
+        // Evaluate the generation from the borrowed genotypes, then tell (no copy of the
+        // batch as `ask` would make).
+        let generation = engine.generation();
+        let outcomes: Vec<Outcome> = engine
+            .batch_genes()
+            .iter()
+            .map(|genes| problem.evaluate(genes))
+            .collect();
+        for (i, outcome) in outcomes.into_iter().enumerate() {
+            engine.tell(Key::new(generation, i as u32), outcome)?;
         }
         if options.per_generation || engine.is_finished() {
             let (hv, d) = indicators(&engine)?;
             history.push(GenerationStats {
-                generation: batch.generation,
+                generation,
                 evaluations: engine.evaluations(),
                 hypervolume: hv,
                 igd: d,

@@ -25,6 +25,7 @@
 //! seed), and [`Engine::from_state`] on a snapshot continues bit-identically.
 
 use std::collections::HashSet;
+use std::hash::{BuildHasherDefault, Hasher};
 
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
@@ -111,7 +112,8 @@ pub struct Engine {
     crowding: Vec<f64>,
     /// Genotypes of the generation in evaluation (empty when finished).
     batch: Vec<Vec<f64>>,
-    /// Results told so far for `batch`, by index.
+    /// Results told so far for `batch`, by index; their `genes` stay empty until the
+    /// generation completes and the genotypes are moved over from `batch` (no copy).
     told: Vec<Option<Individual>>,
     remaining: usize,
 }
@@ -237,6 +239,12 @@ impl Engine {
         })
     }
 
+    /// The genotypes of the generation in evaluation, by index (what [`Engine::ask`]
+    /// gives, borrowed instead of copied); empty when the run is finished.
+    pub fn batch_genes(&self) -> &[Vec<f64>] {
+        if self.is_finished() { &[] } else { &self.batch }
+    }
+
     /// The keys of the current generation not yet told.
     pub fn pending(&self) -> Vec<Key> {
         let g = self.generation();
@@ -271,7 +279,7 @@ impl Engine {
                 index: key.index,
             });
         }
-        let ind = self.individual(idx, outcome)?;
+        let ind = self.individual(outcome)?;
         self.told[idx] = Some(ind);
         self.remaining -= 1;
         if self.remaining > 0 {
@@ -284,8 +292,9 @@ impl Engine {
         Ok(Told::GenerationComplete { generation })
     }
 
-    fn individual(&self, idx: usize, outcome: Outcome) -> Result<Individual> {
-        let genes = self.batch[idx].clone();
+    /// The result for `batch[idx]`, genes left empty (see `told`).
+    fn individual(&self, outcome: Outcome) -> Result<Individual> {
+        let genes = Vec::new();
         let spec = &self.state.problem;
         match outcome {
             Outcome::Failed { .. } => Ok(Individual {
@@ -380,10 +389,15 @@ impl Engine {
     }
 
     fn complete_generation(&mut self) {
+        let batch = std::mem::take(&mut self.batch);
         let offspring: Vec<Individual> = self
             .told
             .drain(..)
-            .map(|o| o.expect("every result is present when none remain"))
+            .zip(batch)
+            .map(|(o, genes)| Individual {
+                genes,
+                ..o.expect("every result is present when none remain")
+            })
             .collect();
         let g = self.generation();
         let n = self.state.config.population_size;
@@ -442,7 +456,7 @@ impl Engine {
         let n = self.state.config.population_size;
         let vars = self.state.problem.vars.clone();
         let eliminate = self.state.config.eliminate_duplicates;
-        let mut seen: HashSet<u128> = self
+        let mut seen: HashSet<u128, BuildHasherDefault<FingerprintHasher>> = self
             .state
             .population
             .iter()
@@ -550,6 +564,29 @@ fn bits(genes: &[f64]) -> u128 {
         b = (b.rotate_left(17) ^ x).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
     }
     (u128::from(a) << 64) | u128::from(b ^ (b >> 31))
+}
+
+/// A hasher for [`bits`] fingerprints, which are already well mixed: it folds the 128 bits
+/// to 64 instead of running SipHash over them (the set is only asked "seen before?", so
+/// its iteration order, the one thing a hasher could change, is never used).
+#[derive(Default)]
+struct FingerprintHasher(u64);
+
+impl Hasher for FingerprintHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        // Only `write_u128` is used; any other input is folded in FNV-1a style.
+        for &b in bytes {
+            self.0 = (self.0 ^ u64::from(b)).wrapping_mul(0x0100_0000_01B3);
+        }
+    }
+
+    fn write_u128(&mut self, x: u128) {
+        self.0 ^= (x as u64) ^ ((x >> 64) as u64);
+    }
 }
 
 /// The members of each rank, ranks ascending, members ascending.

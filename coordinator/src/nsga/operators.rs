@@ -51,14 +51,122 @@ fn uniform<R: Rng + ?Sized>(rng: &mut R) -> f64 {
     rng.random::<f64>()
 }
 
-/// The spread factor βq of bounded SBX for a child on the side whose bound gives `beta`.
-fn betaq(beta: f64, eta: f64, u: f64) -> f64 {
-    let alpha = 2.0 - beta.powf(-(eta + 1.0));
-    if u <= 1.0 / alpha {
-        (u * alpha).powf(1.0 / (eta + 1.0))
-    } else {
-        (1.0 / (2.0 - u * alpha)).powf(1.0 / (eta + 1.0))
+/// The two powers SBX and PM take for a fixed distribution index η: `x^(η+1)` and
+/// `x^(1/(η+1))`, prepared once per operator call instead of once per variable.
+///
+/// The defaults (SBX η = 15, PM η = 20) make `η+1` an integer, and SBX's 16 a power of
+/// two, so the general `powf` (28 % of a whole ZDT1 run, `perf record`) is replaced where
+/// an exact identity allows it:
+/// - `x^(η+1)` with an integer `η+1 ≤ 64` is binary exponentiation (at most 11
+///   multiplications, a few ulp from the correctly rounded value);
+/// - `x^(1/(η+1))` with `η+1 = 2^s`, `s ≤ 6`, is `s` nested square roots (each correctly
+///   rounded, so within an ulp or two);
+/// - anything else is `powf`, as before.
+///
+/// The values are those of the same formulas (Deb & Agrawal 1995; Deb & Goyal 1996), only
+/// rounded differently in the last bits, so a run's results change bit-wise but not in
+/// distribution. Negative or NaN inputs behave as with `powf` for an integer exponent
+/// (`(-x)^n` keeps its sign by parity; a root of a negative number is NaN).
+#[derive(Debug, Clone, Copy)]
+struct PowerLaw {
+    /// `η + 1`.
+    exponent: f64,
+    /// `1 / (η + 1)`.
+    inverse: f64,
+    /// `η + 1` when it is an integer in `1..=64`.
+    integer: Option<u32>,
+    /// `s` when `η + 1 = 2^s` with `1 ≤ s ≤ 6`.
+    sqrt_steps: Option<u32>,
+}
+
+impl PowerLaw {
+    fn new(eta: f64) -> PowerLaw {
+        let exponent = eta + 1.0;
+        let integer = (exponent.fract() == 0.0 && (1.0..=64.0).contains(&exponent))
+            .then_some(exponent as u32);
+        let sqrt_steps = integer
+            .filter(|n| n.is_power_of_two() && *n >= 2)
+            .map(u32::trailing_zeros);
+        PowerLaw {
+            exponent,
+            inverse: 1.0 / exponent,
+            integer,
+            sqrt_steps,
+        }
     }
+
+    /// `x^(η+1)`.
+    #[inline]
+    fn pow(&self, x: f64) -> f64 {
+        match self.integer {
+            Some(n) => powu(x, n),
+            None => x.powf(self.exponent),
+        }
+    }
+
+    /// `(a^(1/(η+1)), b^(1/(η+1)))`, the two square-root chains interleaved so they
+    /// overlap in the pipeline (SBX needs one root per child).
+    #[inline]
+    fn root2(&self, a: f64, b: f64) -> (f64, f64) {
+        match self.sqrt_steps {
+            Some(s) => {
+                let (mut a, mut b) = (a, b);
+                for _ in 0..s {
+                    a = a.sqrt();
+                    b = b.sqrt();
+                }
+                (a, b)
+            }
+            None => (a.powf(self.inverse), b.powf(self.inverse)),
+        }
+    }
+
+    /// `x^(1/(η+1))`.
+    #[inline]
+    fn root(&self, x: f64) -> f64 {
+        match self.sqrt_steps {
+            Some(s) => {
+                let mut y = x;
+                for _ in 0..s {
+                    y = y.sqrt();
+                }
+                y
+            }
+            None => x.powf(self.inverse),
+        }
+    }
+}
+
+/// `x^n` by binary exponentiation (square-and-multiply, least significant bit first):
+/// written out rather than `f64::powi`, whose precision the standard library leaves to
+/// the platform, so a run is the same function of its seed everywhere.
+#[inline]
+fn powu(x: f64, mut n: u32) -> f64 {
+    let mut base = x;
+    let mut acc = 1.0;
+    while n > 0 {
+        if n & 1 == 1 {
+            acc *= base;
+        }
+        n >>= 1;
+        if n > 0 {
+            base *= base;
+        }
+    }
+    acc
+}
+
+/// What bounded SBX raises to the power `1/(η+1)` to get the spread factor βq of the
+/// child on the side whose bound gives `beta` (`beta ≥ 1`):
+/// `u·α` if `u ≤ 1/α`, else `1/(2 − u·α)`, with `α = 2 − beta^-(η+1)`.
+#[inline]
+fn betaq_base(beta: f64, law: &PowerLaw, u: f64) -> f64 {
+    // beta^-(η+1) as 1 / beta^(η+1): beta ≥ 1, so an overflow gives 0, the right limit.
+    let alpha = 2.0 - 1.0 / law.pow(beta);
+    // `u <= 1/alpha` tested as `u·α <= 1` (α ∈ [1, 2), so the same test, one division
+    // fewer).
+    let ua = u * alpha;
+    if ua <= 1.0 { ua } else { 1.0 / (2.0 - ua) }
 }
 
 /// Simulated binary crossover of two parents; returns two children inside the bounds
@@ -72,6 +180,7 @@ pub fn sbx<R: Rng + ?Sized>(
 ) -> (Vec<f64>, Vec<f64>) {
     let mut c1 = p1.to_vec();
     let mut c2 = p2.to_vec();
+    let law = PowerLaw::new(params.eta);
     if uniform(rng) < params.probability {
         for (j, v) in vars.iter().enumerate() {
             if uniform(rng) >= params.var_probability {
@@ -85,9 +194,10 @@ pub fn sbx<R: Rng + ?Sized>(
             let delta = y2 - y1;
             let u = uniform(rng);
             let b1 = 1.0 + 2.0 * (y1 - v.lo) / delta;
-            let lo_child = 0.5 * ((y1 + y2) - betaq(b1, params.eta, u) * delta);
             let b2 = 1.0 + 2.0 * (v.hi - y2) / delta;
-            let hi_child = 0.5 * ((y1 + y2) + betaq(b2, params.eta, u) * delta);
+            let (q1, q2) = law.root2(betaq_base(b1, &law, u), betaq_base(b2, &law, u));
+            let lo_child = 0.5 * ((y1 + y2) - q1 * delta);
+            let hi_child = 0.5 * ((y1 + y2) + q2 * delta);
             let (mut a, mut b) = if x1 < x2 {
                 (lo_child, hi_child)
             } else {
@@ -105,7 +215,9 @@ pub fn sbx<R: Rng + ?Sized>(
     (c1, c2)
 }
 
-/// Polynomial mutation in place (integer genes rounded afterwards).
+/// Polynomial mutation in place. Each mutated gene is then clamped into its bounds and,
+/// if integer, rounded ([`repair`] of that gene); genes left alone are left as given (the
+/// engine passes SBX's children, already repaired).
 pub fn polynomial_mutation<R: Rng + ?Sized>(
     x: &mut [f64],
     vars: &[VarSpec],
@@ -115,6 +227,7 @@ pub fn polynomial_mutation<R: Rng + ?Sized>(
     if uniform(rng) > params.probability {
         return;
     }
+    let law = PowerLaw::new(params.eta);
     for (j, v) in vars.iter().enumerate() {
         if uniform(rng) >= params.var_probability || v.lo == v.hi {
             continue;
@@ -123,34 +236,38 @@ pub fn polynomial_mutation<R: Rng + ?Sized>(
         let y = x[j];
         let d1 = (y - v.lo) / width;
         let d2 = (v.hi - y) / width;
-        let pow = 1.0 / (params.eta + 1.0);
         let u = uniform(rng);
         let dq = if u <= 0.5 {
-            let val = 2.0 * u + (1.0 - 2.0 * u) * (1.0 - d1).powf(params.eta + 1.0);
-            val.powf(pow) - 1.0
+            let val = 2.0 * u + (1.0 - 2.0 * u) * law.pow(1.0 - d1);
+            law.root(val) - 1.0
         } else {
-            let val = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * (1.0 - d2).powf(params.eta + 1.0);
-            1.0 - val.powf(pow)
+            let val = 2.0 * (1.0 - u) + 2.0 * (u - 0.5) * law.pow(1.0 - d2);
+            1.0 - law.root(val)
         };
-        x[j] = y + dq * width;
+        x[j] = repair_one(y + dq * width, v);
     }
-    repair(x, vars);
 }
 
 /// Clamp every gene into its bounds and round integer genes (half away from zero, then
 /// clamped again so a rounded end value never leaves the range).
 pub fn repair(x: &mut [f64], vars: &[VarSpec]) {
     for (g, v) in x.iter_mut().zip(vars) {
-        let mut y = if g.is_nan() {
-            v.lo
-        } else {
-            g.clamp(v.lo, v.hi)
-        };
-        if v.integer {
-            y = y.round().clamp(v.lo.ceil(), v.hi.floor());
-        }
-        *g = y;
+        *g = repair_one(*g, v);
     }
+}
+
+/// [`repair`] of one gene: NaN goes to the lower bound.
+#[inline]
+fn repair_one(g: f64, v: &VarSpec) -> f64 {
+    let mut y = if g.is_nan() {
+        v.lo
+    } else {
+        g.clamp(v.lo, v.hi)
+    };
+    if v.integer {
+        y = y.round().clamp(v.lo.ceil(), v.hi.floor());
+    }
+    y
 }
 
 /// A uniformly random genotype (integer genes uniform over their integers).
@@ -217,4 +334,56 @@ pub fn tournament_a_wins<R: Rng + ?Sized>(
         return a.crowding > b.crowding;
     }
     rng.random_bool(0.5)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Relative error of `got` against `want` in units of `want`'s ulp.
+    fn ulps(got: f64, want: f64) -> f64 {
+        if got == want {
+            return 0.0;
+        }
+        let ulp = f64::from_bits(want.abs().to_bits() + 1) - want.abs();
+        (got - want).abs() / ulp
+    }
+
+    #[test]
+    fn power_law_agrees_with_powf() {
+        // SBX's default (16 = 2^4, square roots), PM's (21, binary exponentiation), and
+        // exponents that fall back to powf (non-integer, above 64).
+        for eta in [15.0, 20.0, 1.0, 2.0, 0.5, 7.3, 63.0, 100.0] {
+            let law = PowerLaw::new(eta);
+            for i in 0..=1000 {
+                let x = i as f64 / 1000.0;
+                let beta = 1.0 + 50.0 * x;
+                assert!(
+                    ulps(law.pow(x), x.powf(eta + 1.0)) <= 16.0,
+                    "pow eta {eta} x {x}"
+                );
+                assert!(
+                    ulps(law.pow(beta), beta.powf(eta + 1.0)) <= 16.0,
+                    "pow eta {eta} beta {beta}"
+                );
+                let want = x.powf(1.0 / (eta + 1.0));
+                assert!(ulps(law.root(x), want) <= 2.0, "root eta {eta} x {x}");
+                let (r1, r2) = law.root2(x, 1.0 - x);
+                assert_eq!(r1, law.root(x));
+                assert_eq!(r2, law.root(1.0 - x));
+            }
+        }
+        // Which path each takes.
+        assert_eq!(PowerLaw::new(15.0).sqrt_steps, Some(4));
+        assert_eq!(PowerLaw::new(20.0).integer, Some(21));
+        assert_eq!(PowerLaw::new(20.0).sqrt_steps, None);
+        assert_eq!(PowerLaw::new(0.5).integer, None);
+        assert_eq!(PowerLaw::new(100.0).integer, None);
+        // Limits: a huge beta gives beta^-(eta+1) = 0 (alpha = 2), roots of 0 are 0, and a
+        // negative base keeps powf's semantics.
+        assert_eq!(1.0 / PowerLaw::new(15.0).pow(1e30), 0.0);
+        assert_eq!(PowerLaw::new(15.0).root(0.0), 0.0);
+        assert!(PowerLaw::new(15.0).root(-0.5).is_nan());
+        assert_eq!(PowerLaw::new(20.0).pow(-0.5), (-0.5f64).powf(21.0));
+    }
 }

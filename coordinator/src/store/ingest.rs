@@ -8,7 +8,7 @@
 //! twice (a retried RPC, a worker that was presumed lost) is a no-op and counted as a
 //! duplicate, never a second row and never an error.
 
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use serde_json::Value;
 use sqlx::types::Json;
@@ -67,25 +67,63 @@ const PG_INSERT: &str = "INSERT INTO evaluations (campaign_id, generation, idx, 
     AS u(c, g, i, s, err, obj, l, lsd, p, t, tw, d, w, a, wt, sv) \
     ON CONFLICT (campaign_id, generation, idx) DO NOTHING";
 
-/// A row's JSON columns, serialised once.
+/// A row's text columns, ready to bind: the JSON serialised once, and every text as an
+/// `Arc<str>`, which sqlx-sqlite 0.9 binds by moving the `Arc` in (a `&str` bind is
+/// copied into a fresh `Arc<String>`, two allocations per value: 16 % of the SQLite
+/// ingest benchmark's time was malloc/free).
 struct Encoded<'a> {
     row: &'a EvaluationRow,
-    objectives: Option<String>,
-    diagnostics: Option<String>,
+    status: Arc<str>,
+    objectives: Option<Arc<str>>,
+    diagnostics: Option<Arc<str>>,
+    sim_version: Arc<str>,
 }
 
-fn encode(row: &EvaluationRow) -> Encoded<'_> {
+/// Shared `Arc<str>`s for the values that repeat across a batch (status, simulator
+/// version), so each is allocated once per batch, not once per row.
+#[derive(Default)]
+struct Interner {
+    ok: Option<Arc<str>>,
+    failed: Option<Arc<str>>,
+    sim_version: Option<Arc<str>>,
+}
+
+impl Interner {
+    fn status(&mut self, status: EvalStatus) -> Arc<str> {
+        let slot = match status {
+            EvalStatus::Ok => &mut self.ok,
+            EvalStatus::Failed => &mut self.failed,
+        };
+        slot.get_or_insert_with(|| Arc::from(status.as_str()))
+            .clone()
+    }
+
+    fn sim_version(&mut self, v: &str) -> Arc<str> {
+        match &self.sim_version {
+            Some(a) if &**a == v => a.clone(),
+            _ => {
+                let a: Arc<str> = Arc::from(v);
+                self.sim_version = Some(a.clone());
+                a
+            }
+        }
+    }
+}
+
+fn encode<'a>(row: &'a EvaluationRow, interner: &mut Interner) -> Encoded<'a> {
     Encoded {
         row,
+        status: interner.status(row.status),
         // Serialising `Vec<f64>` and `Value` cannot fail (no non-string map keys).
         objectives: row
             .objectives
             .as_ref()
-            .map(|o| serde_json::to_string(o).expect("a Vec<f64> always serialises")),
+            .map(|o| Arc::from(serde_json::to_string(o).expect("a Vec<f64> always serialises"))),
         diagnostics: row
             .diagnostics
             .as_ref()
-            .map(|d| serde_json::to_string(d).expect("a JSON value always serialises")),
+            .map(|d| Arc::from(serde_json::to_string(d).expect("a JSON value always serialises"))),
+        sim_version: interner.sim_version(&row.sim_version),
     }
 }
 
@@ -101,7 +139,8 @@ impl Store {
         if rows.is_empty() {
             return Ok(IngestReport::default());
         }
-        let encoded: Vec<Encoded<'_>> = rows.iter().map(encode).collect();
+        let mut interner = Interner::default();
+        let encoded: Vec<Encoded<'_>> = rows.iter().map(|r| encode(r, &mut interner)).collect();
         let op = "ingesting evaluations";
         let inserted = match &self.pool {
             super::Pool::Sqlite(pool) => {
@@ -120,19 +159,19 @@ impl Store {
                             .bind(r.key.campaign.0)
                             .bind(i64::from(r.key.generation))
                             .bind(i64::from(r.key.index))
-                            .bind(r.status.as_str())
+                            .bind(e.status.clone())
                             .bind(r.error.as_deref())
-                            .bind(e.objectives.as_deref())
+                            .bind(e.objectives.clone())
                             .bind(r.lift_mean_n)
                             .bind(r.lift_cycle_sd_n)
                             .bind(r.power_mean_w)
                             .bind(r.peak_torque_nm)
                             .bind(r.peak_twist_rad)
-                            .bind(e.diagnostics.as_deref())
+                            .bind(e.diagnostics.clone())
                             .bind(r.worker.map(|w| w.0))
                             .bind(i64::from(r.attempt))
                             .bind(r.wall_time_ms)
-                            .bind(r.sim_version.as_str());
+                            .bind(e.sim_version.clone());
                     }
                     inserted += q
                         .execute(&mut *tx)

@@ -429,10 +429,16 @@ impl EvaluationRow {
             ("peak_torque_nm", self.peak_torque_nm),
             ("peak_twist_rad", self.peak_twist_rad),
         ] {
-            finite_opt(&field(name), v)?;
+            // The field's name is formatted only for an error: this runs for every
+            // ingested row (a `format!` per field was ~7 % of the ingest benchmark).
+            if v.is_some_and(|x| !x.is_finite()) {
+                finite_opt(&field(name), v)?;
+            }
         }
         for v in self.objectives.iter().flatten() {
-            finite(&field("objectives"), *v)?;
+            if !v.is_finite() {
+                finite(&field("objectives"), *v)?;
+            }
         }
         if !(self.wall_time_ms.is_finite() && self.wall_time_ms >= 0.0) {
             return Err(Error::invalid(
