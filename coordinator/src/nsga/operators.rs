@@ -57,8 +57,9 @@ fn uniform<R: Rng + ?Sized>(rng: &mut R) -> f64 {
 /// The defaults (SBX η = 15, PM η = 20) make `η+1` an integer, and SBX's 16 a power of
 /// two, so the general `powf` (28 % of a whole ZDT1 run, `perf record`) is replaced where
 /// an exact identity allows it:
-/// - `x^(η+1)` with an integer `η+1 ≤ 64` is binary exponentiation (at most 11
-///   multiplications, a few ulp from the correctly rounded value);
+/// - `x^(η+1)` with an integer `n = η+1 ≤ 64` is binary exponentiation (at most 11
+///   multiplications; each squaring doubles the relative error, so it stays within
+///   about `n` ulp: 16 ulp at SBX's 16, 1.4e-14 relative at 64);
 /// - `x^(1/(η+1))` with `η+1 = 2^s`, `s ≤ 6`, is `s` nested square roots (each correctly
 ///   rounded, so within an ulp or two);
 /// - anything else is `powf`, as before.
@@ -355,15 +356,17 @@ mod tests {
         // exponents that fall back to powf (non-integer, above 64).
         for eta in [15.0, 20.0, 1.0, 2.0, 0.5, 7.3, 63.0, 100.0] {
             let law = PowerLaw::new(eta);
+            // Binary exponentiation's error bound (see `PowerLaw`), powf's within 1 ulp.
+            let tol = eta + 3.0;
             for i in 0..=1000 {
                 let x = i as f64 / 1000.0;
                 let beta = 1.0 + 50.0 * x;
                 assert!(
-                    ulps(law.pow(x), x.powf(eta + 1.0)) <= 16.0,
+                    ulps(law.pow(x), x.powf(eta + 1.0)) <= tol,
                     "pow eta {eta} x {x}"
                 );
                 assert!(
-                    ulps(law.pow(beta), beta.powf(eta + 1.0)) <= 16.0,
+                    ulps(law.pow(beta), beta.powf(eta + 1.0)) <= tol,
                     "pow eta {eta} beta {beta}"
                 );
                 let want = x.powf(1.0 / (eta + 1.0));
