@@ -110,34 +110,4 @@ impl Problem for TestProblem {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn optimal_points_lie_on_the_analytic_fronts() {
-        // ZDT1: x = (a, 0, ..., 0) gives (a, 1 - sqrt a).
-        let mut x = vec![0.0; 30];
-        x[0] = 0.25;
-        assert_eq!(TestProblem::Zdt1.objectives(&x), vec![0.25, 0.5]);
-        // ZDT4: the optimum has x_i = 0 for i > 0 (g = 1).
-        let mut x = vec![0.0; 10];
-        x[0] = 0.64;
-        let f = TestProblem::Zdt4.objectives(&x);
-        assert!((f[1] - 0.2).abs() < 1e-12);
-        // DTLZ2: x_i = 0.5 for i >= 2 puts the point on the unit sphere.
-        let mut x = vec![0.5; 12];
-        x[0] = 0.3;
-        x[1] = 0.8;
-        let f = TestProblem::Dtlz2.objectives(&x);
-        assert!((f.iter().map(|v| v * v).sum::<f64>() - 1.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn names_round_trip_and_unknown_is_an_error() {
-        for p in TestProblem::ALL {
-            assert_eq!(p.name().parse::<TestProblem>().unwrap(), p);
-        }
-        assert!("zdt5".parse::<TestProblem>().is_err());
-    }
-}
+// The problems' definitions are tested where they live, in `worker::problems`.
