@@ -279,7 +279,8 @@ impl Driver {
             .iter()
             .map(|(key, genes)| self.individual_row(key.index, genes))
             .collect();
-        self.store
+        let inserted = self
+            .store
             .insert_generation_individuals(self.campaign, generation, &rows)
             .await?;
         for (key, genes) in &batch.designs {
@@ -290,12 +291,17 @@ impl Driver {
         }
 
         // Results already stored (a resume mid-generation) are told, not recomputed.
+        // An evaluation references its individual, so when every individual was new
+        // there is nothing stored to look for.
         let mut done = vec![false; batch.designs.len()];
-        for stored in self
-            .store
-            .evaluations_for_generation(self.campaign, generation)
-            .await?
-        {
+        let stored = if inserted == rows.len() as u64 {
+            Vec::new()
+        } else {
+            self.store
+                .evaluations_for_generation(self.campaign, generation)
+                .await?
+        };
+        for stored in stored {
             let idx = stored.row.key.index as usize;
             if idx < done.len() && !done[idx] {
                 done[idx] = true;

@@ -292,7 +292,7 @@ impl Store {
              WHERE campaign_id = $5 AND generation = $6"
         );
         let insert = "INSERT INTO fronts (campaign_id, generation, member_generation, member_idx) \
-                      VALUES ($1, $2, $3, $4) ON CONFLICT DO NOTHING";
+                      VALUES ";
         with_pool!(self, pool => {
             let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
             let done = sqlx::query(AssertSqlSafe(update))
@@ -316,15 +316,27 @@ impl Store {
                 .execute(&mut *tx)
                 .await
                 .map_err(|e| db_err(op, e))?;
-            for m in &summary.front {
-                sqlx::query(insert)
-                    .bind(campaign.0)
-                    .bind(i64::from(generation))
-                    .bind(i64::from(m.generation))
-                    .bind(i64::from(m.index))
-                    .execute(&mut *tx)
-                    .await
-                    .map_err(|e| db_err(op, e))?;
+            // One multi-row statement per 1000 members (4 binds a row, far under both
+            // backends' bind limits), not a round trip per member.
+            for chunk in summary.front.chunks(1000) {
+                let mut sql = String::from(insert);
+                for r in 0..chunk.len() {
+                    if r > 0 {
+                        sql.push(',');
+                    }
+                    let b = 4 * r;
+                    sql.push_str(&format!("(${}, ${}, ${}, ${})", b + 1, b + 2, b + 3, b + 4));
+                }
+                sql.push_str(" ON CONFLICT DO NOTHING");
+                let mut q = sqlx::query(AssertSqlSafe(sql));
+                for m in chunk {
+                    q = q
+                        .bind(campaign.0)
+                        .bind(i64::from(generation))
+                        .bind(i64::from(m.generation))
+                        .bind(i64::from(m.index));
+                }
+                q.execute(&mut *tx).await.map_err(|e| db_err(op, e))?;
             }
             tx.commit().await.map_err(|e| db_err(op, e))?;
             Ok(())
