@@ -10,6 +10,8 @@
 //!   force/torque sensor ([`netft`] over UDP, or [`daq`] voltages with the ATI matrix).
 //! * [`safety`] — the per-sample guard every rig runs inside [`Rig::measure`]: force
 //!   limit, saturation, garbage, sensor timeout.
+//! * [`sensor`] — the [`sensor::ForceSensor`] trait the hardware rig reads, shared by the
+//!   Net F/T and DAQ drivers.
 //!
 //! # A run
 //!
@@ -29,6 +31,7 @@ pub mod emulated;
 pub mod hardware;
 pub mod netft;
 pub mod safety;
+pub mod sensor;
 pub mod serial;
 
 use serde::{Deserialize, Serialize};
