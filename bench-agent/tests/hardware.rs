@@ -184,6 +184,8 @@ fn an_absent_controller_is_a_clear_error() {
         }),
         guard: GuardConfig::default(),
     });
-    let e = open_with_limits(&cfg, RigLimits::default()).unwrap_err();
+    let Err(e) = open_with_limits(&cfg, RigLimits::default()) else {
+        panic!("a rig opened on a device that does not exist");
+    };
     assert!(e.to_string().contains("/nonexistent/ttyACM0"), "{e}");
 }

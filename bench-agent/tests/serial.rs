@@ -60,7 +60,9 @@ fn round_trip_waveform_arm_start_stream_stop() {
     let mut angles = Vec::new();
     let mut times = Vec::new();
     let t_end = Instant::now() + Duration::from_millis(300);
+    let deadline = Instant::now() + Duration::from_secs(10);
     while Instant::now() < t_end || angles.len() < 300 {
+        assert!(Instant::now() < deadline, "only {} positions streamed", angles.len());
         for e in c.poll().unwrap() {
             if let ControllerEvent::Position {
                 t0_s,
@@ -193,7 +195,7 @@ fn the_watchdog_stops_the_actuator_when_the_agent_stops_heartbeating() {
     let emu = emulator();
     let mut c = Controller::open(&config(&emu)).unwrap();
     c.set_waveform(Waveform::from_stroke(&Stroke::default()).unwrap()).unwrap();
-    c.arm(100).unwrap();
+    c.arm(250).unwrap();
     c.start(0).unwrap();
     // Alive: heartbeats from poll keep it running for several watchdog periods.
     let alive_until = Instant::now() + Duration::from_millis(400);

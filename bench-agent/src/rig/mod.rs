@@ -113,25 +113,13 @@ impl RigLimits {
         self.validate()?;
         wing.validate()?;
         plan.validate()?;
-        let (f, a) = match plan.stroke {
-            Stroke::Sinusoid {
-                frequency_hz,
-                amplitude_rad,
-                ..
-            }
-            | Stroke::Triangle {
-                frequency_hz,
-                amplitude_rad,
-                ..
-            } => (frequency_hz, amplitude_rad.abs()),
-            Stroke::Revolve { .. } => {
-                return Err(Error::Limit {
-                    limit: "max_amplitude_rad",
-                    reason: "a revolving stroke is unbounded in angle; the rig's actuator \
-                             only oscillates (use a sinusoid or a triangle)"
-                        .into(),
-                });
-            }
+        let Some((a, f)) = amplitude_frequency(&plan.stroke) else {
+            return Err(Error::Limit {
+                limit: "max_amplitude_rad",
+                reason: "a revolving stroke is unbounded in angle; the rig's actuator \
+                         only oscillates (use a sinusoid or a triangle)"
+                    .into(),
+            });
         };
         if a > self.max_amplitude_rad {
             return Err(Error::Limit {

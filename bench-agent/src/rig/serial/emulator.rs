@@ -376,7 +376,7 @@ impl Firmware {
         let t = self.sample_time_s(k);
         let dt = 1.0 / self.cfg.position_rate_hz;
         let state = self.state();
-        let (cmd, rate) = match (&self.stroke, state) {
+        let (cmd, rate) = match (self.stroke, state) {
             (Some(s), ControllerState::Running) => {
                 let u = t - self.run_start_s;
                 let done = (u / s.period_s()).floor().max(0.0) as u32;
