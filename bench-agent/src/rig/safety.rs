@@ -218,6 +218,6 @@ mod tests {
         assert!(g.garbage("x").is_ok());
         assert!(g.garbage("x").is_ok());
         let e = g.garbage("bad crc").unwrap_err();
-        assert!(e.to_string().contains("bad crc") && e.to_string().contains("4 bad"));
+        assert!(e.to_string().contains("bad crc") && e.to_string().contains("5 bad"));
     }
 }
