@@ -121,7 +121,11 @@ fn lift_is_a_bounded_explainable_distance_from_the_simulator() {
     let reality = r.reality(&w, &plan).unwrap();
     assert!(reality.tip_loss_factor > 0.7 && reality.tip_loss_factor < 0.99);
     assert!(reality.wake_capture_mean_n > 0.0);
-    let expected = reality.tip_loss_factor * l_s + reality.wake_capture_mean_n;
+    // With no tolerances and no lag the reality model simulates the commanded wing and
+    // stroke (its own time step and cycle count, so within a percent of L_S).
+    let l_qs = reality.sim.mean_lift_n;
+    assert!((l_qs - l_s).abs() < 0.01 * l_s, "reality's L_qs {l_qs} vs L_S {l_s}");
+    let expected = reality.tip_loss_factor * l_qs + reality.wake_capture_mean_n;
     assert!((reality.expected_mean_lift_n() - expected).abs() < 1e-12);
     let rec = measure(&mut rig(deterministic), &w, &plan).unwrap();
     let m = reduce(&rec, &plan.stroke, &ReduceConfig::default()).unwrap();

@@ -235,7 +235,9 @@ fn segmentation_count_is_exact_for_a_jittered_noisy_sinusoid() {
         // 23 cycles whose periods jitter ±5 % around 0.2 s, plus position noise.
         let periods: Vec<f64> = (0..23).map(|_| 0.2 * (0.95 + 0.1 * rng.random::<f64>())).collect();
         let total: f64 = periods.iter().sum();
-        let n = (total * FS) as usize;
+        // End 20 ms before the last cycle ends, clear of the next rising crossing
+        // (which the phase offset puts a fraction of a ms before `total`).
+        let n = ((total - 0.02) * FS) as usize;
         let mut t = Vec::with_capacity(n);
         let mut x = Vec::with_capacity(n);
         let (mut k, mut start) = (0usize, 0.0);
