@@ -223,7 +223,10 @@ fn write_new(path: &Path, bytes: &[u8]) -> Result<()> {
     drop(f);
     if path.exists() {
         let _ = fs::remove_file(&tmp);
-        return Err(archive_err(path, "already exists; archives are never overwritten"));
+        return Err(archive_err(
+            path,
+            "already exists; archives are never overwritten",
+        ));
     }
     fs::rename(&tmp, path).map_err(|e| Error::io(ctx("renaming into", path), e))?;
     if let Ok(d) = fs::File::open(dir) {

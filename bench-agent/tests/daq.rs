@@ -54,7 +54,8 @@ fn expected() -> [f64; 6] {
     let fz = 30.0 * v[2] + 0.1 * (-2.0 * v[0] - v[1] + v[3] + 2.0 * v[4] + 3.0 * v[5]);
     let tx = 1e-3 * (40.0 * v[3] + 0.1 * (-3.0 * v[0] - 2.0 * v[1] - v[2] + v[4] + 2.0 * v[5]));
     let ty = 1e-3 * (50.0 * v[4] + 0.1 * (-4.0 * v[0] - 3.0 * v[1] - 2.0 * v[2] - v[3] + v[5]));
-    let tz = 1e-3 * (60.0 * v[5] + 0.1 * (-5.0 * v[0] - 4.0 * v[1] - 3.0 * v[2] - 2.0 * v[3] - v[4]));
+    let tz =
+        1e-3 * (60.0 * v[5] + 0.1 * (-5.0 * v[0] - 4.0 * v[1] - 3.0 * v[2] - 2.0 * v[3] - v[4]));
     [fx, fy, fz, tx, ty, tz]
 }
 
@@ -63,14 +64,22 @@ fn the_cal_file_parses_and_volts_map_to_ft() {
     let cal = Calibration::parse(Path::new("FT99999.cal"), &cal_xml()).unwrap();
     assert_eq!(cal.serial.as_deref(), Some("FT99999"));
     assert_eq!(cal.matrix[2][2], 30.0, "UserAxis, not Axis");
-    assert!((cal.matrix[3][3] - 0.040).abs() < 1e-15, "N-mm converted to N·m");
+    assert!(
+        (cal.matrix[3][3] - 0.040).abs() < 1e-15,
+        "N-mm converted to N·m"
+    );
     let range = cal.range.unwrap();
     assert_eq!(range[2], 12.0);
     assert!((range[5] - 0.12).abs() < 1e-15);
     let ft = cal.apply(&VOLTS);
     let want = expected();
     for c in 0..6 {
-        assert!((ft[c] - want[c]).abs() < 1e-12, "channel {c}: {} vs {}", ft[c], want[c]);
+        assert!(
+            (ft[c] - want[c]).abs() < 1e-12,
+            "channel {c}: {} vs {}",
+            ft[c],
+            want[c]
+        );
     }
 }
 
@@ -79,15 +88,38 @@ fn malformed_cal_files_are_refused_with_the_reason() {
     let p = Path::new("bad.cal");
     let missing = cal_xml().replace("<UserAxis Name=\"Tz\"", "<Other Name=\"Tz\"");
     let e = Calibration::parse(p, &missing).unwrap_err();
-    assert!(e.to_string().contains("Tz") && e.to_string().contains("bad.cal"), "{e}");
+    assert!(
+        e.to_string().contains("Tz") && e.to_string().contains("bad.cal"),
+        "{e}"
+    );
     let short = cal_xml().replacen("10.000", "", 1);
-    assert!(Calibration::parse(p, &short).unwrap_err().to_string().contains("5 values"));
+    assert!(
+        Calibration::parse(p, &short)
+            .unwrap_err()
+            .to_string()
+            .contains("5 values")
+    );
     let nan = cal_xml().replacen("10.000", "ten", 1);
-    assert!(Calibration::parse(p, &nan).unwrap_err().to_string().contains("\"ten\""));
+    assert!(
+        Calibration::parse(p, &nan)
+            .unwrap_err()
+            .to_string()
+            .contains("\"ten\"")
+    );
     let units = cal_xml().replace("ForceUnits=\"N\"", "ForceUnits=\"furlong\"");
-    assert!(Calibration::parse(p, &units).unwrap_err().to_string().contains("furlong"));
+    assert!(
+        Calibration::parse(p, &units)
+            .unwrap_err()
+            .to_string()
+            .contains("furlong")
+    );
     assert!(Calibration::parse(p, "<notxml").is_err());
-    assert!(Calibration::parse(p, "<Sensor/>").unwrap_err().to_string().contains("FTSensor"));
+    assert!(
+        Calibration::parse(p, "<Sensor/>")
+            .unwrap_err()
+            .to_string()
+            .contains("FTSensor")
+    );
     let e = Calibration::load(Path::new("/nonexistent/x.cal")).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/x.cal"));
 }
@@ -101,7 +133,10 @@ fn bridge_datagrams_round_trip_and_malformed_ones_are_refused() {
     assert_eq!(first, 7);
     assert_eq!(s[0], [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
     assert!(decode_daq_packet(&b[..50]).is_err());
-    assert!(decode_daq_packet(&[0, 0, 0, 1, 0, 0]).is_err(), "zero samples");
+    assert!(
+        decode_daq_packet(&[0, 0, 0, 1, 0, 0]).is_err(),
+        "zero samples"
+    );
 }
 
 #[test]
@@ -131,14 +166,20 @@ fn the_daq_stream_gives_calibrated_samples_and_flags_saturation() {
     let (mut good, mut saturated_at) = (0u64, None);
     let deadline = Instant::now() + Duration::from_secs(20);
     while saturated_at.is_none() {
-        assert!(Instant::now() < deadline, "no saturation after {good} samples");
+        assert!(
+            Instant::now() < deadline,
+            "no saturation after {good} samples"
+        );
         match daq.next(Duration::from_millis(5)).unwrap() {
             SensorRead::Sample(s) if s.saturated => saturated_at = Some(s.index),
             SensorRead::Sample(s) => {
                 good += 1;
                 for c in 0..6 {
                     // f32 volts on the wire: relative error ~1e-7.
-                    assert!((s.ft[c] - want[c]).abs() < 1e-5 * want[c].abs().max(1e-3), "channel {c}");
+                    assert!(
+                        (s.ft[c] - want[c]).abs() < 1e-5 * want[c].abs().max(1e-3),
+                        "channel {c}"
+                    );
                 }
             }
             SensorRead::Garbage(g) => panic!("garbage {g}"),

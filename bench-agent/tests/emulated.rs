@@ -12,7 +12,10 @@ use wing::Wing;
 use wing::sim::{EngineKind, SimOptions};
 
 fn wing(name: &str) -> Wing {
-    let path = format!("{}/../examples/wings/{name}.json", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/../examples/wings/{name}.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
     Wing::from_json(&std::fs::read_to_string(&path).expect("example wing")).expect("valid wing")
 }
 
@@ -28,7 +31,11 @@ fn rig(cfg: EmulatedConfig) -> EmulatedRig {
     EmulatedRig::new(cfg, RigLimits::default()).expect("rig")
 }
 
-fn measure(rig: &mut EmulatedRig, w: &Wing, plan: &MeasurePlan) -> bench_agent::Result<bench_agent::rig::Recording> {
+fn measure(
+    rig: &mut EmulatedRig,
+    w: &Wing,
+    plan: &MeasurePlan,
+) -> bench_agent::Result<bench_agent::rig::Recording> {
     rig.measure(w, plan, &AbortFlag::new(), &mut |_| {})
 }
 
@@ -37,7 +44,9 @@ fn sim_lift(w: &Wing, plan: &MeasurePlan) -> f64 {
         stroke: plan.stroke,
         ..SimOptions::default()
     };
-    wing::sim::simulate(EngineKind::Chain, w, &opts).unwrap().mean_lift_n
+    wing::sim::simulate(EngineKind::Chain, w, &opts)
+        .unwrap()
+        .mean_lift_n
 }
 
 #[test]
@@ -52,7 +61,10 @@ fn results_are_labelled_emulated_and_reproducible_per_seed() {
     let ra = measure(&mut a, &w, &plan).unwrap();
     let rb = measure(&mut b, &w, &plan).unwrap();
     assert!(ra.emulated && a.info().emulated);
-    assert_eq!(ra, rb, "same seed, same build, same run index: identical raw data");
+    assert_eq!(
+        ra, rb,
+        "same seed, same build, same run index: identical raw data"
+    );
     let m = reduce(&ra, &plan.stroke, &ReduceConfig::default()).unwrap();
     assert!(m.emulated);
     assert_eq!(m.cycles, 5);
@@ -124,7 +136,10 @@ fn lift_is_a_bounded_explainable_distance_from_the_simulator() {
     // With no tolerances and no lag the reality model simulates the commanded wing and
     // stroke (its own time step and cycle count, so within a percent of L_S).
     let l_qs = reality.sim.mean_lift_n;
-    assert!((l_qs - l_s).abs() < 0.01 * l_s, "reality's L_qs {l_qs} vs L_S {l_s}");
+    assert!(
+        (l_qs - l_s).abs() < 0.01 * l_s,
+        "reality's L_qs {l_qs} vs L_S {l_s}"
+    );
     let expected = reality.tip_loss_factor * l_qs + reality.wake_capture_mean_n;
     assert!((reality.expected_mean_lift_n() - expected).abs() < 1e-12);
     let rec = measure(&mut rig(deterministic), &w, &plan).unwrap();
@@ -172,15 +187,15 @@ fn a_rigid_plate_lifts_nothing_on_the_emulated_rig_either() {
 }
 
 fn fault_run(faults: Faults) -> (Error, EmulatedRig, Vec<RigEvent>) {
-    let mut r = rig(EmulatedConfig {
-        faults,
-        ..fast(1)
-    });
+    let mut r = rig(EmulatedConfig { faults, ..fast(1) });
     let mut events = Vec::new();
     let e = r
-        .measure(&wing("cd-b"), &MeasurePlan::default(), &AbortFlag::new(), &mut |ev| {
-            events.push(ev)
-        })
+        .measure(
+            &wing("cd-b"),
+            &MeasurePlan::default(),
+            &AbortFlag::new(),
+            &mut |ev| events.push(ev),
+        )
         .unwrap_err();
     assert!(!r.actuator_running(), "actuator stopped after {e}");
     assert!(r.actuator_stops() >= 1, "stop issued after {e}");
@@ -194,14 +209,19 @@ fn sensor_loss_mid_run_aborts_and_stops_the_actuator() {
         ..Faults::default()
     });
     match e {
-        Error::SensorLost { at_s, timeout_s, .. } => {
+        Error::SensorLost {
+            at_s, timeout_s, ..
+        } => {
             assert!((at_s - 1.1).abs() < 2e-3, "declared at {at_s}");
             assert_eq!(timeout_s, 0.1);
         }
         other => panic!("expected SensorLost, got {other}"),
     }
     assert!(events.contains(&RigEvent::Settling));
-    assert!(!events.contains(&RigEvent::Stopped), "the run never finished");
+    assert!(
+        !events.contains(&RigEvent::Stopped),
+        "the run never finished"
+    );
 }
 
 #[test]
@@ -256,7 +276,10 @@ fn abort_from_another_thread_stops_a_real_time_run() {
     let took = t0.elapsed();
     assert!(matches!(e, Error::Aborted), "{e}");
     assert!(took < Duration::from_millis(800), "aborted after {took:?}");
-    assert!(took >= Duration::from_millis(290), "ran in real time: {took:?}");
+    assert!(
+        took >= Duration::from_millis(290),
+        "ran in real time: {took:?}"
+    );
     assert!(!r.actuator_running());
 }
 
@@ -315,8 +338,10 @@ fn the_config_parses_from_toml_like_json_and_rejects_unknown_fields() {
     let r = bench_agent::rig::open(&cfg).unwrap();
     assert!(r.info().emulated);
     assert!(serde_json::from_str::<RigConfig>(r#"{"kind":"emulated","colour":1}"#).is_err());
-    let bad: RigConfig =
-        serde_json::from_str(r#"{"kind":"emulated","sample_rate_hz":5}"#).unwrap();
-    let e = bench_agent::rig::open(&bad).err().expect("refused").to_string();
+    let bad: RigConfig = serde_json::from_str(r#"{"kind":"emulated","sample_rate_hz":5}"#).unwrap();
+    let e = bench_agent::rig::open(&bad)
+        .err()
+        .expect("refused")
+        .to_string();
     assert!(e.contains("sample_rate_hz"), "{e}");
 }

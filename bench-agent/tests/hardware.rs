@@ -12,10 +12,10 @@ use bench_agent::rig::hardware::{HardwareConfig, SensorConfig};
 use bench_agent::rig::netft::NetFtConfig;
 use bench_agent::rig::netft::emulator::{NetFtEmulator, StreamFaults};
 use bench_agent::rig::safety::GuardConfig;
+use bench_agent::rig::serial::SerialConfig;
 use bench_agent::rig::serial::emulator::{EmulatorConfig, FirmwareEmulator};
 use bench_agent::rig::serial::frame::encode_frame;
 use bench_agent::rig::serial::message::{ControllerState, FaultCode, Message};
-use bench_agent::rig::serial::SerialConfig;
 use bench_agent::rig::{AbortFlag, MeasurePlan, RigConfig, RigEvent, RigLimits, open_with_limits};
 use bench_agent::signal::{ReduceConfig, reduce};
 use wing::Wing;
@@ -90,7 +90,10 @@ fn a_measurement_through_the_real_drivers_recovers_the_known_lift() {
     assert_eq!(rec.post_tare_samples, 200);
     assert_eq!(rec.len(), 200 + (5.25 * 200.0) as usize + 200);
     assert_eq!(events.first(), Some(&RigEvent::Taring));
-    assert!(events.contains(&RigEvent::Cycle { done: 3, of: 3 }), "{events:?}");
+    assert!(
+        events.contains(&RigEvent::Cycle { done: 3, of: 3 }),
+        "{events:?}"
+    );
     assert!(events.contains(&RigEvent::Stopped));
 
     let m = reduce(&rec, &p.stroke, &ReduceConfig::default()).unwrap();
@@ -103,7 +106,10 @@ fn a_measurement_through_the_real_drivers_recovers_the_known_lift() {
         "lift {} N, known {want} N",
         m.lift_mean_n
     );
-    assert!((m.bias_ft[2] - BIAS_N).abs() < 2.0 / CPF, "tare found the bias");
+    assert!(
+        (m.bias_ft[2] - BIAS_N).abs() < 2.0 / CPF,
+        "tare found the bias"
+    );
     assert!((m.frequency_hz - 5.0).abs() < 0.1, "{}", m.frequency_hz);
     assert!(
         (m.stroke_amplitude_rad - a).abs() < 0.02,
@@ -143,8 +149,13 @@ fn a_controller_fault_mid_run_aborts_with_its_reason() {
             while probe.state().state != ControllerState::Running {
                 std::thread::sleep(Duration::from_millis(5));
             }
-            b.fw.inject(&encode_frame(&Message::Fault { code: FaultCode::Drive }.encode(200)))
-                .unwrap();
+            b.fw.inject(&encode_frame(
+                &Message::Fault {
+                    code: FaultCode::Drive,
+                }
+                .encode(200),
+            ))
+            .unwrap();
         });
         let e = rig
             .measure(&wing(), &plan(), &AbortFlag::new(), &mut |_| {})
@@ -167,9 +178,23 @@ fn a_job_beyond_the_limits_never_moves_the_actuator() {
         },
         ..plan()
     };
-    let e = rig.measure(&wing(), &p, &AbortFlag::new(), &mut |_| {}).unwrap_err();
-    assert!(matches!(e, Error::Limit { limit: "max_amplitude_rad", .. }), "{e}");
-    assert!(b.fw.state().waveform.is_none(), "nothing was sent to the firmware");
+    let e = rig
+        .measure(&wing(), &p, &AbortFlag::new(), &mut |_| {})
+        .unwrap_err();
+    assert!(
+        matches!(
+            e,
+            Error::Limit {
+                limit: "max_amplitude_rad",
+                ..
+            }
+        ),
+        "{e}"
+    );
+    assert!(
+        b.fw.state().waveform.is_none(),
+        "nothing was sent to the firmware"
+    );
 }
 
 #[test]

@@ -15,7 +15,14 @@ const CPF: f64 = 1_000_000.0; // counts per N (the Nano17's Net F/T default orde
 const CPT: f64 = 1_000_000_000.0 / 1000.0; // counts per N·m
 
 fn load(t: f64) -> [f64; 6] {
-    [0.1, -0.2, 0.5 + 0.1 * (10.0 * t).sin(), 0.001, -0.002, 0.003]
+    [
+        0.1,
+        -0.2,
+        0.5 + 0.1 * (10.0 * t).sin(),
+        0.001,
+        -0.002,
+        0.003,
+    ]
 }
 
 fn box_with(faults: StreamFaults) -> (NetFtEmulator, NetFt) {
@@ -31,7 +38,14 @@ fn box_with(faults: StreamFaults) -> (NetFtEmulator, NetFt) {
 }
 
 /// Read samples through a guard until `n` valid ones or an error; garbage is counted.
-fn run(drv: &mut NetFt, n: usize) -> (Vec<bench_agent::rig::sensor::SensorSample>, Guard, Result<(), Error>) {
+fn run(
+    drv: &mut NetFt,
+    n: usize,
+) -> (
+    Vec<bench_agent::rig::sensor::SensorSample>,
+    Guard,
+    Result<(), Error>,
+) {
     let t0 = Instant::now();
     let mut guard = Guard::new(GuardConfig::default(), 10.0, 0.0);
     let mut got = Vec::new();
@@ -58,7 +72,10 @@ fn run(drv: &mut NetFt, n: usize) -> (Vec<bench_agent::rig::sensor::SensorSample
 #[test]
 fn rdt_request_and_record_layout() {
     assert_eq!(rdt_request(0x0002, 0), [0x12, 0x34, 0x00, 0x02, 0, 0, 0, 0]);
-    assert_eq!(parse_rdt_request(&[0x12, 0x34, 0x00, 0x00, 0, 0, 0, 5]), Some((0, 5)));
+    assert_eq!(
+        parse_rdt_request(&[0x12, 0x34, 0x00, 0x00, 0, 0, 0, 5]),
+        Some((0, 5))
+    );
     assert_eq!(parse_rdt_request(&[0x12, 0x35, 0, 2, 0, 0, 0, 0]), None);
     let r = RdtRecord {
         rdt_sequence: 1,
@@ -81,13 +98,21 @@ fn streams_calibrated_samples_in_sequence() {
     let (got, guard, res) = run(&mut drv, 200);
     res.unwrap();
     assert_eq!(guard.garbage_count(), 0);
-    assert!(got.windows(2).all(|w| w[1].index > w[0].index), "indices increase");
+    assert!(
+        got.windows(2).all(|w| w[1].index > w[0].index),
+        "indices increase"
+    );
     for s in &got {
         let t = (s.index - 1) as f64 / 1000.0; // the emulator's rdt_sequence starts at 1
         let want = load(t);
         for c in 0..6 {
             let tol = if c < 3 { 1.0 / CPF } else { 1.0 / CPT };
-            assert!((s.ft[c] - want[c]).abs() <= tol, "channel {c}: {} vs {}", s.ft[c], want[c]);
+            assert!(
+                (s.ft[c] - want[c]).abs() <= tol,
+                "channel {c}: {} vs {}",
+                s.ft[c],
+                want[c]
+            );
         }
         assert!(!s.saturated);
     }
@@ -110,7 +135,11 @@ fn garbage_datagrams_are_counted_and_a_flood_aborts() {
     let (got, guard, res) = run(&mut drv, 100);
     res.unwrap();
     assert_eq!(got.len(), 100);
-    assert!(guard.garbage_count() >= 9, "one garbage datagram per 10 records: {}", guard.garbage_count());
+    assert!(
+        guard.garbage_count() >= 9,
+        "one garbage datagram per 10 records: {}",
+        guard.garbage_count()
+    );
     assert!(emu.stats().garbage_sent >= guard.garbage_count());
 
     // Garbage only: the guard's run-of-garbage limit aborts.
@@ -190,5 +219,10 @@ fn bad_config_names_the_field() {
         counts_per_torque: CPT,
         sample_rate_hz: 1000.0,
     };
-    assert!(NetFt::open(&cfg).unwrap_err().to_string().contains("rig.sensor.addr"));
+    assert!(
+        NetFt::open(&cfg)
+            .unwrap_err()
+            .to_string()
+            .contains("rig.sensor.addr")
+    );
 }

@@ -7,12 +7,12 @@ use std::fs::File;
 use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
+use bench_agent::Error;
 use bench_agent::rig::serial::emulator::{EmulatorConfig, FirmwareEmulator};
 use bench_agent::rig::serial::frame::{Decoder, cobs_encode, crc16, encode_frame};
 use bench_agent::rig::serial::message::{ControllerState, FaultCode, Message, Waveform};
 use bench_agent::rig::serial::port::open_raw;
 use bench_agent::rig::serial::{Controller, ControllerEvent, SerialConfig};
-use bench_agent::Error;
 use wing::stroke::Stroke;
 
 fn emulator() -> FirmwareEmulator {
@@ -25,10 +25,18 @@ fn config(emu: &FirmwareEmulator) -> SerialConfig {
 
 /// Poll until `cond` holds on the emulator's state (bounded, so a broken emulator fails
 /// the test instead of hanging it; no timing is asserted).
-fn wait_until(emu: &FirmwareEmulator, what: &str, cond: impl Fn(&bench_agent::rig::serial::emulator::EmulatorState) -> bool) {
+fn wait_until(
+    emu: &FirmwareEmulator,
+    what: &str,
+    cond: impl Fn(&bench_agent::rig::serial::emulator::EmulatorState) -> bool,
+) {
     let deadline = Instant::now() + Duration::from_secs(10);
     while !cond(&emu.state()) {
-        assert!(Instant::now() < deadline, "timed out waiting for {what}: {:?}", emu.state());
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for {what}: {:?}",
+            emu.state()
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -48,10 +56,17 @@ fn round_trip_waveform_arm_start_stream_stop() {
     };
     let wf = Waveform::from_stroke(&stroke).unwrap();
     c.set_waveform(wf).unwrap();
-    assert_eq!(emu.state().waveform, Some(wf), "the firmware holds the waveform sent");
+    assert_eq!(
+        emu.state().waveform,
+        Some(wf),
+        "the firmware holds the waveform sent"
+    );
     // START before ARM is refused by the firmware, and the driver says so.
     let e = c.start(0).unwrap_err();
-    assert!(matches!(e, Error::Controller(_)) && e.to_string().contains("refused"), "{e}");
+    assert!(
+        matches!(e, Error::Controller(_)) && e.to_string().contains("refused"),
+        "{e}"
+    );
     c.arm(250).unwrap();
     c.start(0).unwrap();
     assert_eq!(c.status().unwrap().state, ControllerState::Running);
@@ -62,7 +77,11 @@ fn round_trip_waveform_arm_start_stream_stop() {
     let t_end = Instant::now() + Duration::from_millis(300);
     let deadline = Instant::now() + Duration::from_secs(10);
     while Instant::now() < t_end || angles.len() < 300 {
-        assert!(Instant::now() < deadline, "only {} positions streamed", angles.len());
+        assert!(
+            Instant::now() < deadline,
+            "only {} positions streamed",
+            angles.len()
+        );
         for e in c.poll().unwrap() {
             if let ControllerEvent::Position {
                 t0_s,
@@ -79,8 +98,13 @@ fn round_trip_waveform_arm_start_stream_stop() {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    assert!(times.windows(2).all(|w| w[1] > w[0]), "controller time increases");
-    let (lo, hi) = angles.iter().fold((f64::MAX, f64::MIN), |(l, h), &a| (l.min(a), h.max(a)));
+    assert!(
+        times.windows(2).all(|w| w[1] > w[0]),
+        "controller time increases"
+    );
+    let (lo, hi) = angles
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(l, h), &a| (l.min(a), h.max(a)));
     assert!(
         (hi - 0.5).abs() < 0.02 && (lo + 0.5).abs() < 0.02,
         "the streamed position follows ±0.5 rad: [{lo}, {hi}]"
@@ -104,7 +128,10 @@ fn read_messages(f: &mut File, want: impl Fn(&Message) -> bool) -> Message {
     let mut buf = [0u8; 512];
     let deadline = Instant::now() + Duration::from_secs(10);
     loop {
-        assert!(Instant::now() < deadline, "no matching message from the firmware");
+        assert!(
+            Instant::now() < deadline,
+            "no matching message from the firmware"
+        );
         let n = f.read(&mut buf).unwrap();
         let mut found = None;
         dec.feed(&buf[..n], &mut |r| {
@@ -144,7 +171,8 @@ fn malformed_frames_to_the_firmware_are_rejected_and_counted() {
     for f in [&bad_crc[..], &bad_cobs, &unknown, &oversize, &bad_body] {
         host.write_all(f).unwrap();
     }
-    host.write_all(&encode_frame(&Message::GetStatus.encode(9))).unwrap();
+    host.write_all(&encode_frame(&Message::GetStatus.encode(9)))
+        .unwrap();
     let m = read_messages(&mut host, |m| matches!(m, Message::Status { .. }));
     let Message::Status {
         state,
@@ -158,7 +186,13 @@ fn malformed_frames_to_the_firmware_are_rejected_and_counted() {
     assert_eq!(rx_bad_frames, 5, "every malformed frame counted");
     let bad = emu.state().rx_bad;
     assert_eq!(
-        (bad.bad_crc, bad.bad_cobs, bad.unknown_type, bad.oversize, bad.bad_body),
+        (
+            bad.bad_crc,
+            bad.bad_cobs,
+            bad.unknown_type,
+            bad.oversize,
+            bad.bad_body
+        ),
         (1, 1, 1, 1, 1),
         "{bad:?}"
     );
@@ -168,7 +202,12 @@ fn malformed_frames_to_the_firmware_are_rejected_and_counted() {
 fn malformed_frames_from_the_firmware_are_rejected_and_counted_by_the_driver() {
     let emu = emulator();
     let mut c = Controller::open(&config(&emu)).unwrap();
-    let mut bad_crc = encode_frame(&Message::Fault { code: FaultCode::Drive }.encode(1));
+    let mut bad_crc = encode_frame(
+        &Message::Fault {
+            code: FaultCode::Drive,
+        }
+        .encode(1),
+    );
     bad_crc[3] ^= 0x20;
     emu.inject(&bad_crc).unwrap();
     emu.inject(&[0x07, 0x33, 0x00]).unwrap(); // bad COBS
@@ -181,12 +220,19 @@ fn malformed_frames_from_the_firmware_are_rejected_and_counted_by_the_driver() {
     while c.bad_frames().total() < 4 {
         assert!(Instant::now() < deadline, "counts: {:?}", c.bad_frames());
         for e in c.poll().unwrap() {
-            assert!(!matches!(e, ControllerEvent::Fault(_)), "a corrupt frame became {e:?}");
+            assert!(
+                !matches!(e, ControllerEvent::Fault(_)),
+                "a corrupt frame became {e:?}"
+            );
         }
         std::thread::sleep(Duration::from_millis(5));
     }
     let b = c.bad_frames();
-    assert_eq!((b.bad_crc, b.bad_cobs, b.unknown_type, b.oversize), (1, 1, 1, 1), "{b:?}");
+    assert_eq!(
+        (b.bad_crc, b.bad_cobs, b.unknown_type, b.oversize),
+        (1, 1, 1, 1),
+        "{b:?}"
+    );
     assert_eq!(c.status().unwrap().state, ControllerState::Idle);
 }
 
@@ -194,7 +240,8 @@ fn malformed_frames_from_the_firmware_are_rejected_and_counted_by_the_driver() {
 fn the_watchdog_stops_the_actuator_when_the_agent_stops_heartbeating() {
     let emu = emulator();
     let mut c = Controller::open(&config(&emu)).unwrap();
-    c.set_waveform(Waveform::from_stroke(&Stroke::default()).unwrap()).unwrap();
+    c.set_waveform(Waveform::from_stroke(&Stroke::default()).unwrap())
+        .unwrap();
     c.arm(250).unwrap();
     c.start(0).unwrap();
     // Alive: heartbeats from poll keep it running for several watchdog periods.
@@ -203,7 +250,11 @@ fn the_watchdog_stops_the_actuator_when_the_agent_stops_heartbeating() {
         c.poll().unwrap();
         std::thread::sleep(Duration::from_millis(10));
     }
-    assert_eq!(emu.state().state, ControllerState::Running, "heartbeats keep it running");
+    assert_eq!(
+        emu.state().state,
+        ControllerState::Running,
+        "heartbeats keep it running"
+    );
     assert_eq!(emu.state().watchdog_trips, 0);
     // The agent hangs: no more polls, so no heartbeat.
     wait_until(&emu, "the watchdog", |s| s.state == ControllerState::Fault);
@@ -222,11 +273,14 @@ fn the_watchdog_stops_the_actuator_when_the_agent_stops_heartbeating() {
     assert_eq!(c.status().unwrap().state, ControllerState::Idle);
 
     // An agent shutting down cleanly: dropping the driver sends STOP.
-    c.set_waveform(Waveform::from_stroke(&Stroke::default()).unwrap()).unwrap();
+    c.set_waveform(Waveform::from_stroke(&Stroke::default()).unwrap())
+        .unwrap();
     c.arm(100).unwrap();
     c.start(0).unwrap();
     drop(c);
-    wait_until(&emu, "the STOP sent on drop", |s| s.state == ControllerState::Idle);
+    wait_until(&emu, "the STOP sent on drop", |s| {
+        s.state == ControllerState::Idle
+    });
 }
 
 #[test]
@@ -237,7 +291,12 @@ fn config_is_validated_with_the_field_named() {
     assert!(e.to_string().contains("heartbeat_ms"), "{e}");
     let mut cfg = SerialConfig::new("/dev/null");
     cfg.watchdog_ms = 60; // < 2 × heartbeat
-    assert!(cfg.validate().unwrap_err().to_string().contains("watchdog_ms"));
+    assert!(
+        cfg.validate()
+            .unwrap_err()
+            .to_string()
+            .contains("watchdog_ms")
+    );
     let e = Controller::open(&SerialConfig::new("/nonexistent/ttyACM9")).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/ttyACM9"), "{e}");
 }

@@ -115,9 +115,17 @@ fn known_lift_with_noise_bias_and_drift_is_recovered() {
         );
         assert!(m.lift_sd_n < 5e-4, "cycle sd {}", m.lift_sd_n);
         // The bias is the no-load mean: 0.3 N on Fz plus the drift over the tare window.
-        assert!((m.bias_ft[2] - (0.3 + 1e-3 * 0.25)).abs() < 2e-3, "{:?}", m.bias_ft);
+        assert!(
+            (m.bias_ft[2] - (0.3 + 1e-3 * 0.25)).abs() < 2e-3,
+            "{:?}",
+            m.bias_ft
+        );
         assert!((m.bias_ft[0] - 0.1).abs() < 2e-3);
-        assert!((m.bias_drift_per_s[2] - 1e-3).abs() < 5e-4, "{:?}", m.bias_drift_per_s);
+        assert!(
+            (m.bias_drift_per_s[2] - 1e-3).abs() < 5e-4,
+            "{:?}",
+            m.bias_drift_per_s
+        );
         let p = m.drive_power_mean_w.expect("drive measured");
         assert!((p - 0.25).abs() < 2e-3, "drive power {p}");
         assert!((m.stroke_amplitude_rad - AMP).abs() < 2e-3);
@@ -147,7 +155,10 @@ fn without_drift_correction_the_drift_leaks_into_the_mean() {
     assert!((on.lift_mean_n - 0.02).abs() < 3e-4, "{}", on.lift_mean_n);
     // The measured cycles sit 1.1–2.1 s after the tare window's middle: 5 mN/s × ~1.6 s.
     let err_off = off.lift_mean_n - 0.02;
-    assert!(err_off > 5e-3 && err_off < 1.1e-2, "uncorrected error {err_off}");
+    assert!(
+        err_off > 5e-3 && err_off < 1.1e-2,
+        "uncorrected error {err_off}"
+    );
     // A recording without a post-run window cannot be drift-corrected.
     let rec = synth(
         &Synth {
@@ -194,7 +205,10 @@ fn amplitude_in_middle(y: &[f64]) -> f64 {
 fn filter_has_unit_dc_gain_half_amplitude_at_cutoff_and_no_lag() {
     let f = Butterworth::lowpass(4, 60.0, FS).unwrap();
     let dc = f.filtfilt(&vec![3.25; 5000]).unwrap();
-    assert!(dc.iter().all(|v| (v - 3.25).abs() < 1e-9), "DC gain 1, no edge droop");
+    assert!(
+        dc.iter().all(|v| (v - 3.25).abs() < 1e-9),
+        "DC gain 1, no edge droop"
+    );
 
     let n = 20_000;
     let sine = |fr: f64, ph: f64| -> Vec<f64> {
@@ -204,9 +218,15 @@ fn filter_has_unit_dc_gain_half_amplitude_at_cutoff_and_no_lag() {
     };
     let at_cut = f.filtfilt(&sine(60.0, 0.3)).unwrap();
     let a = amplitude_in_middle(&at_cut);
-    assert!((a - 0.5).abs() < 0.01, "amplitude at cutoff {a}, want 0.5 (−6 dB)");
+    assert!(
+        (a - 0.5).abs() < 0.01,
+        "amplitude at cutoff {a}, want 0.5 (−6 dB)"
+    );
     let above = f.filtfilt(&sine(240.0, 0.0)).unwrap();
-    assert!(amplitude_in_middle(&above) < 1e-4, "two octaves above: strongly attenuated");
+    assert!(
+        amplitude_in_middle(&above) < 1e-4,
+        "two octaves above: strongly attenuated"
+    );
 
     // Zero phase: a 10 Hz sine comes out in phase, with the analytic gain.
     let x = sine(10.0, 0.7);
@@ -217,7 +237,10 @@ fn filter_has_unit_dc_gain_half_amplitude_at_cutoff_and_no_lag() {
         .zip(&y[2000..18_000])
         .map(|(x, y)| (g * x - y).abs())
         .fold(0.0f64, f64::max);
-    assert!(worst < 1e-6, "output = gain × input sample by sample (worst {worst})");
+    assert!(
+        worst < 1e-6,
+        "output = gain × input sample by sample (worst {worst})"
+    );
     // A causal single pass of the same filter lags visibly.
     let causal = f.filter(&x);
     let worst_causal = x[2000..18_000]
@@ -225,7 +248,10 @@ fn filter_has_unit_dc_gain_half_amplitude_at_cutoff_and_no_lag() {
         .zip(&causal[2000..18_000])
         .map(|(x, y)| (x - y).abs())
         .fold(0.0f64, f64::max);
-    assert!(worst_causal > 0.05, "single pass has phase lag ({worst_causal})");
+    assert!(
+        worst_causal > 0.05,
+        "single pass has phase lag ({worst_causal})"
+    );
 }
 
 #[test]
@@ -233,7 +259,9 @@ fn segmentation_count_is_exact_for_a_jittered_noisy_sinusoid() {
     let mut rng = ChaCha12Rng::seed_from_u64(11);
     for trial in 0..5 {
         // 23 cycles whose periods jitter ±5 % around 0.2 s, plus position noise.
-        let periods: Vec<f64> = (0..23).map(|_| 0.2 * (0.95 + 0.1 * rng.random::<f64>())).collect();
+        let periods: Vec<f64> = (0..23)
+            .map(|_| 0.2 * (0.95 + 0.1 * rng.random::<f64>()))
+            .collect();
         let total: f64 = periods.iter().sum();
         // End 20 ms before the last cycle ends, clear of the next rising crossing
         // (which the phase offset puts a fraction of a ms before `total`).
@@ -258,7 +286,11 @@ fn segmentation_count_is_exact_for_a_jittered_noisy_sinusoid() {
         assert_eq!(c.len(), 21, "trial {trial}");
         let mut start = periods[0];
         for (cy, p) in c.iter().zip(&periods[1..]) {
-            assert!((cy.start_s - start).abs() < 2e-3, "start {} vs {start}", cy.start_s);
+            assert!(
+                (cy.start_s - start).abs() < 2e-3,
+                "start {} vs {start}",
+                cy.start_s
+            );
             assert!((cy.period_s() - p).abs() < 3e-3);
             start += p;
         }
@@ -275,7 +307,9 @@ fn degenerate_recordings_are_refused_with_clear_errors() {
     };
 
     let mut short = good.clone();
-    short.t_s.truncate(good.tare_samples + good.settle_samples + 10);
+    short
+        .t_s
+        .truncate(good.tare_samples + good.settle_samples + 10);
     short.stroke_rad.truncate(short.t_s.len());
     short.ft.truncate(short.t_s.len());
     short.drive_current_a = None;

@@ -278,7 +278,9 @@ impl HardwareRig {
             }
             let (t0, a0) = positions[j];
             let a = match positions.get(j + 1) {
-                Some(&(t1, a1)) if c > t0 && t1 > t0 => a0 + (a1 - a0) * ((c - t0) / (t1 - t0)).min(1.0),
+                Some(&(t1, a1)) if c > t0 && t1 > t0 => {
+                    a0 + (a1 - a0) * ((c - t0) / (t1 - t0)).min(1.0)
+                }
                 _ => a0,
             };
             stroke_rad.push(a);

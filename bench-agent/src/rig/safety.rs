@@ -187,7 +187,10 @@ mod tests {
     #[test]
     fn decides_in_documented_order() {
         let mut g = Guard::new(GuardConfig::default(), 5.0, 0.0);
-        assert!(g.sample(0.001, &[0.0, 0.0, 1.0, 0.0, 0.0, 0.0], false).unwrap());
+        assert!(
+            g.sample(0.001, &[0.0, 0.0, 1.0, 0.0, 0.0, 0.0], false)
+                .unwrap()
+        );
         assert!(!g.sample(0.002, &[f64::NAN; 6], false).unwrap());
         assert_eq!(g.garbage_count(), 1);
         let e = g

@@ -204,7 +204,10 @@ mod tests {
         for order in 1..=6 {
             let f = Butterworth::lowpass(order, 60.0, 10_000.0).unwrap();
             assert!((f.zero_phase_gain(0.0) - 1.0).abs() < 1e-12);
-            assert!((f.zero_phase_gain(60.0) - 0.5).abs() < 1e-9, "order {order}");
+            assert!(
+                (f.zero_phase_gain(60.0) - 0.5).abs() < 1e-9,
+                "order {order}"
+            );
             assert!(f.zero_phase_gain(600.0) < 1e-2f64.powi(order as i32) * 1.2);
         }
         assert!(Butterworth::lowpass(0, 60.0, 1e4).is_err());

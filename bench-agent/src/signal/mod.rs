@@ -82,7 +82,10 @@ impl ReduceConfig {
         if self.lift_channel > 2 {
             return Err(Error::config(
                 "reduce.lift_channel",
-                format!("{} is not a force channel (0 = Fx, 1 = Fy, 2 = Fz)", self.lift_channel),
+                format!(
+                    "{} is not a force channel (0 = Fx, 1 = Fy, 2 = Fz)",
+                    self.lift_channel
+                ),
             ));
         }
         if self.lift_sign != 1.0 && self.lift_sign != -1.0 {

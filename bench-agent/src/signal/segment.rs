@@ -120,9 +120,16 @@ mod tests {
     fn sinusoid_has_one_cycle_per_period() {
         let fs = 1000.0;
         let t: Vec<f64> = (0..1000).map(|i| i as f64 / fs).collect();
-        let x: Vec<f64> = t.iter().map(|t| 0.5 * (TAU * 5.0 * t + 0.3).sin()).collect();
+        let x: Vec<f64> = t
+            .iter()
+            .map(|t| 0.5 * (TAU * 5.0 * t + 0.3).sin())
+            .collect();
         let c = oscillating(&t, &x).unwrap();
-        assert_eq!(c.len(), 4, "5 periods in 1 s give 5 crossings, 4 complete cycles");
+        assert_eq!(
+            c.len(),
+            4,
+            "5 periods in 1 s give 5 crossings, 4 complete cycles"
+        );
         for cy in &c {
             assert!((cy.period_s() - 0.2).abs() < 1e-5);
         }

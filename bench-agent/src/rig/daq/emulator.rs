@@ -26,7 +26,9 @@ impl DaqEmulator {
             };
             encode_daq_packet(k as u32, &[v])
         });
-        Ok(DaqEmulator(StreamEmulator::spawn(rate_hz, faults, volts, packet)?))
+        Ok(DaqEmulator(StreamEmulator::spawn(
+            rate_hz, faults, volts, packet,
+        )?))
     }
 
     /// See [`StreamEmulator::addr`].

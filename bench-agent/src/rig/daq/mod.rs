@@ -23,11 +23,11 @@ use std::net::{SocketAddr, UdpSocket};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use super::FT_CHANNELS;
 use super::netft::{connect_udp, recv_within, resolve};
 use super::sensor::{
     CMD_START_REALTIME, CMD_STOP, ForceSensor, SensorRead, SensorSample, SeqUnwrap, rdt_request,
 };
-use super::FT_CHANNELS;
 use crate::error::{Error, Result};
 
 /// A DAQ voltage stream.
@@ -135,7 +135,9 @@ impl Calibration {
         for ax in cal.children().filter(|n| n.has_tag_name("UserAxis")) {
             let name = ax.attribute("Name").unwrap_or("");
             let Some(row) = FT_CHANNELS.iter().position(|c| *c == name) else {
-                return Err(err(format!("<UserAxis Name={name:?}> is not one of Fx..Tz")));
+                return Err(err(format!(
+                    "<UserAxis Name={name:?}> is not one of Fx..Tz"
+                )));
             };
             if seen[row] {
                 return Err(err(format!("<UserAxis Name={name:?}> appears twice")));
@@ -171,7 +173,10 @@ impl Calibration {
             }
         }
         if let Some(missing) = seen.iter().position(|s| !s) {
-            return Err(err(format!("no <UserAxis Name=\"{}\">", FT_CHANNELS[missing])));
+            return Err(err(format!(
+                "no <UserAxis Name=\"{}\">",
+                FT_CHANNELS[missing]
+            )));
         }
         let range = range
             .iter()
@@ -218,7 +223,10 @@ pub fn encode_daq_packet(first_index: u32, volts: &[[f32; 6]]) -> Vec<u8> {
 /// Decode a DAQ bridge datagram: `(first_index, samples)`, or why it is malformed.
 pub fn decode_daq_packet(b: &[u8]) -> std::result::Result<(u32, Vec<[f64; 6]>), String> {
     if b.len() < DAQ_HEADER_LEN {
-        return Err(format!("{}-byte datagram, shorter than the 6-byte header", b.len()));
+        return Err(format!(
+            "{}-byte datagram, shorter than the 6-byte header",
+            b.len()
+        ));
     }
     let first = u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
     let n = usize::from(u16::from_be_bytes([b[4], b[5]]));
@@ -278,7 +286,15 @@ impl Daq {
         self.sock
             .send(&rdt_request(command, 0))
             .map(|_| ())
-            .map_err(|e| Error::io(format!("sending command 0x{command:04x} to the DAQ bridge {}", self.peer), e))
+            .map_err(|e| {
+                Error::io(
+                    format!(
+                        "sending command 0x{command:04x} to the DAQ bridge {}",
+                        self.peer
+                    ),
+                    e,
+                )
+            })
     }
 }
 
@@ -312,11 +328,18 @@ impl ForceSensor for Daq {
         };
         let (first, samples) = match decode_daq_packet(&self.buf[..n]) {
             Ok(p) => p,
-            Err(why) => return Ok(SensorRead::Garbage(format!("DAQ bridge {}: {why}", self.peer))),
+            Err(why) => {
+                return Ok(SensorRead::Garbage(format!(
+                    "DAQ bridge {}: {why}",
+                    self.peer
+                )));
+            }
         };
         let first = self.seq.index(first);
         for (k, v) in samples.iter().enumerate() {
-            let saturated = v.iter().any(|x| x.is_finite() && x.abs() >= self.cfg.gauge_range_v);
+            let saturated = v
+                .iter()
+                .any(|x| x.is_finite() && x.abs() >= self.cfg.gauge_range_v);
             self.queue.push_back(SensorSample {
                 index: first + k as u64,
                 ft: self.cal.apply(v),

@@ -47,8 +47,8 @@ use std::time::{Duration, Instant};
 use super::safety::{Guard, GuardConfig};
 use super::{AbortFlag, MeasurePlan, Recording, Rig, RigEvent, RigInfo, RigLimits};
 use crate::error::{Error, Result};
-pub use reality::{Reality, RealityModel};
 use reality::normal;
+pub use reality::{Reality, RealityModel};
 use wing::Wing;
 use wing::sim::EngineKind;
 
@@ -299,7 +299,13 @@ impl EmulatedRig {
     /// [`Rig::measure`] uses): for tests and for explaining a result.
     pub fn reality(&self, wing: &Wing, plan: &MeasurePlan) -> Result<Reality> {
         let mut rng = stream(&[self.cfg.seed, plan.build_seed, PURPOSE_BUILD]);
-        Reality::evaluate(wing, &plan.stroke, &self.cfg.model, self.cfg.engine, &mut rng)
+        Reality::evaluate(
+            wing,
+            &plan.stroke,
+            &self.cfg.model,
+            self.cfg.engine,
+            &mut rng,
+        )
     }
 
     fn run(
@@ -437,8 +443,9 @@ impl EmulatedRig {
                 -reality.r2_m * cp * lift,
                 torque,
             ];
-            let mut ft: [f64; 6] =
-                std::array::from_fn(|c| load[c] + bias[c] + drift[c] * t + sd_noise[c] * normal(&mut rng));
+            let mut ft: [f64; 6] = std::array::from_fn(|c| {
+                load[c] + bias[c] + drift[c] * t + sd_noise[c] * normal(&mut rng)
+            });
             let position = phi + s.position_noise_sd_rad * normal(&mut rng);
             let current = torque / s.torque_constant_nm_per_a;
             let voltage = s.resistance_ohm * current + s.torque_constant_nm_per_a * phi_dot;

@@ -254,14 +254,11 @@ impl Reality {
             ..SimOptions::default()
         };
         let sim = wing::sim::simulate(engine, &built, &opts)?;
-        let series = sim
-            .series
-            .as_ref()
-            .ok_or_else(|| {
-                Error::Wing(wing::Error::Unstable(
-                    "the simulator returned no time series".into(),
-                ))
-            })?;
+        let series = sim.series.as_ref().ok_or_else(|| {
+            Error::Wing(wing::Error::Unstable(
+                "the simulator returned no time series".into(),
+            ))
+        })?;
         let n = series.lift_n.len().max(1);
         let eta = tip_loss_factor(&built, model.tip_loss_decay);
         let rms = (series.lift_n.iter().map(|l| l * l).sum::<f64>() / n as f64).sqrt();

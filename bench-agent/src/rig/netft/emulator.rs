@@ -63,19 +63,32 @@ pub struct StreamEmulator {
 
 impl std::fmt::Debug for StreamEmulator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("StreamEmulator").field("addr", &self.addr).finish_non_exhaustive()
+        f.debug_struct("StreamEmulator")
+            .field("addr", &self.addr)
+            .finish_non_exhaustive()
     }
 }
 
 impl StreamEmulator {
     /// Bind and start. `rate_hz` samples per second, each datagram made by `packet` from
     /// the load `load` at that sample's time.
-    pub fn spawn(rate_hz: f64, faults: StreamFaults, mut load: LoadFn, mut packet: PacketFn) -> Result<Self> {
+    pub fn spawn(
+        rate_hz: f64,
+        faults: StreamFaults,
+        mut load: LoadFn,
+        mut packet: PacketFn,
+    ) -> Result<Self> {
         if !(rate_hz.is_finite() && (1.0..=20_000.0).contains(&rate_hz)) {
-            return Err(Error::config("emulator.rate_hz", format!("{rate_hz} is outside [1, 20000]")));
+            return Err(Error::config(
+                "emulator.rate_hz",
+                format!("{rate_hz} is outside [1, 20000]"),
+            ));
         }
-        let sock = UdpSocket::bind("127.0.0.1:0").map_err(|e| Error::io("binding the sensor emulator", e))?;
-        let addr = sock.local_addr().map_err(|e| Error::io("sensor emulator address", e))?;
+        let sock = UdpSocket::bind("127.0.0.1:0")
+            .map_err(|e| Error::io("binding the sensor emulator", e))?;
+        let addr = sock
+            .local_addr()
+            .map_err(|e| Error::io("sensor emulator address", e))?;
         sock.set_read_timeout(Some(Duration::from_micros(500)))
             .map_err(|e| Error::io("sensor emulator timeout", e))?;
         let shutdown = Arc::new(AtomicBool::new(false));
@@ -90,7 +103,9 @@ impl StreamEmulator {
                 let mut k: u64 = 0;
                 let mut bias = [0.0; 6];
                 let mut last = [0.0; 6];
-                let st = |f: &dyn Fn(&mut StreamStats)| f(&mut stats2.lock().unwrap_or_else(|p| p.into_inner()));
+                let st = |f: &dyn Fn(&mut StreamStats)| {
+                    f(&mut stats2.lock().unwrap_or_else(|p| p.into_inner()))
+                };
                 while !stop2.load(Ordering::SeqCst) {
                     if let Ok((n, from)) = sock.recv_from(&mut buf) {
                         match parse_rdt_request(&buf[..n]) {
@@ -130,7 +145,9 @@ impl StreamEmulator {
                         if sock.send_to(&p, to).is_ok() {
                             st(&|s| s.sent += 1);
                         }
-                        if faults.garbage_every.is_some_and(|g| g > 0 && (k + 1) % g == 0)
+                        if faults
+                            .garbage_every
+                            .is_some_and(|g| g > 0 && (k + 1) % g == 0)
                             && sock.send_to(&[0xA5; 13], to).is_ok()
                         {
                             st(&|s| s.garbage_sent += 1);
@@ -189,8 +206,14 @@ impl NetFtEmulator {
     ) -> Result<Self> {
         let packet: PacketFn = Box::new(move |k, ft, status| {
             let counts = std::array::from_fn(|c| {
-                let cpu = if c < 3 { counts_per_force } else { counts_per_torque };
-                (ft[c] * cpu).round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+                let cpu = if c < 3 {
+                    counts_per_force
+                } else {
+                    counts_per_torque
+                };
+                (ft[c] * cpu)
+                    .round()
+                    .clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
             });
             let r = RdtRecord {
                 rdt_sequence: (k + 1) as u32,
@@ -201,7 +224,9 @@ impl NetFtEmulator {
             let b: [u8; RDT_RECORD_LEN] = r.encode();
             b.to_vec()
         });
-        Ok(NetFtEmulator(StreamEmulator::spawn(rate_hz, faults, load, packet)?))
+        Ok(NetFtEmulator(StreamEmulator::spawn(
+            rate_hz, faults, load, packet,
+        )?))
     }
 
     /// See [`StreamEmulator::addr`].

@@ -135,7 +135,11 @@ pub(crate) fn connect_udp(peer: SocketAddr) -> Result<UdpSocket> {
 }
 
 /// Receive one datagram within `timeout` into `buf`: `Ok(None)` on timeout.
-pub(crate) fn recv_within(sock: &UdpSocket, buf: &mut [u8], timeout: Duration) -> Result<Option<usize>> {
+pub(crate) fn recv_within(
+    sock: &UdpSocket,
+    buf: &mut [u8],
+    timeout: Duration,
+) -> Result<Option<usize>> {
     sock.set_read_timeout(Some(timeout.max(Duration::from_micros(100))))
         .map_err(|e| Error::io("setting the UDP read timeout", e))?;
     match sock.recv(buf) {
@@ -143,7 +147,9 @@ pub(crate) fn recv_within(sock: &UdpSocket, buf: &mut [u8], timeout: Duration) -
         Err(e)
             if matches!(
                 e.kind(),
-                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut | std::io::ErrorKind::Interrupted
+                std::io::ErrorKind::WouldBlock
+                    | std::io::ErrorKind::TimedOut
+                    | std::io::ErrorKind::Interrupted
             ) =>
         {
             Ok(None)
@@ -182,7 +188,12 @@ impl NetFt {
         self.sock
             .send(&rdt_request(command, 0))
             .map(|_| ())
-            .map_err(|e| Error::io(format!("sending RDT command 0x{command:04x} to {}", self.peer), e))
+            .map_err(|e| {
+                Error::io(
+                    format!("sending RDT command 0x{command:04x} to {}", self.peer),
+                    e,
+                )
+            })
     }
 
     /// Convert a record to a calibrated sample.

@@ -88,7 +88,9 @@ pub struct Controller {
 
 impl std::fmt::Debug for Controller {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Controller").field("port", &self.port).finish_non_exhaustive()
+        f.debug_struct("Controller")
+            .field("port", &self.port)
+            .finish_non_exhaustive()
     }
 }
 
@@ -115,13 +117,11 @@ impl Controller {
                         Ok(0) => continue, // VTIME elapsed with nothing to read
                         Ok(n) => {
                             let now = Instant::now();
-                            dec.feed(&buf[..n], &mut |r| {
-                                match r.and_then(Message::decode) {
-                                    Ok((_, m)) => {
-                                        let _ = tx.send(Rx::Msg(m, now));
-                                    }
-                                    Err(e) => bad2.lock().unwrap_or_else(|p| p.into_inner()).add(e),
+                            dec.feed(&buf[..n], &mut |r| match r.and_then(Message::decode) {
+                                Ok((_, m)) => {
+                                    let _ = tx.send(Rx::Msg(m, now));
                                 }
+                                Err(e) => bad2.lock().unwrap_or_else(|p| p.into_inner()).add(e),
                             });
                         }
                         Err(e) if e.kind() == ErrorKind::Interrupted => continue,
@@ -225,7 +225,11 @@ impl Controller {
     }
 
     /// Wait until `want` picks a message (others are queued as events), or time out.
-    fn wait_for<T>(&mut self, what: &str, mut want: impl FnMut(&Message) -> Option<T>) -> Result<T> {
+    fn wait_for<T>(
+        &mut self,
+        what: &str,
+        mut want: impl FnMut(&Message) -> Option<T>,
+    ) -> Result<T> {
         let deadline = Instant::now() + self.timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -240,7 +244,10 @@ impl Controller {
                     }
                 }
                 Ok(Rx::Closed(why)) => {
-                    return Err(Error::ControllerTimeout(format!("{} closed: {why}", self.port)));
+                    return Err(Error::ControllerTimeout(format!(
+                        "{} closed: {why}",
+                        self.port
+                    )));
                 }
                 Err(RecvTimeoutError::Timeout) => {
                     return Err(Error::ControllerTimeout(format!(
@@ -250,7 +257,10 @@ impl Controller {
                     )));
                 }
                 Err(RecvTimeoutError::Disconnected) => {
-                    return Err(Error::ControllerTimeout(format!("{} reader stopped", self.port)));
+                    return Err(Error::ControllerTimeout(format!(
+                        "{} reader stopped",
+                        self.port
+                    )));
                 }
             }
         }
@@ -351,11 +361,17 @@ impl Controller {
                     }
                 }
                 Ok(Rx::Closed(why)) => {
-                    return Err(Error::ControllerTimeout(format!("{} closed: {why}", self.port)));
+                    return Err(Error::ControllerTimeout(format!(
+                        "{} closed: {why}",
+                        self.port
+                    )));
                 }
                 Err(TryRecvError::Empty) => break,
                 Err(TryRecvError::Disconnected) => {
-                    return Err(Error::ControllerTimeout(format!("{} reader stopped", self.port)));
+                    return Err(Error::ControllerTimeout(format!(
+                        "{} reader stopped",
+                        self.port
+                    )));
                 }
             }
         }

@@ -86,7 +86,10 @@ pub struct EmulatorState {
 impl EmulatorState {
     /// Is the actuator powered and moving or holding (Armed or Running)?
     pub fn actuator_powered(&self) -> bool {
-        matches!(self.state, ControllerState::Armed | ControllerState::Running)
+        matches!(
+            self.state,
+            ControllerState::Armed | ControllerState::Running
+        )
     }
 }
 
@@ -110,7 +113,9 @@ pub struct FirmwareEmulator {
 
 impl std::fmt::Debug for FirmwareEmulator {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("FirmwareEmulator").field("port", &self.port).finish_non_exhaustive()
+        f.debug_struct("FirmwareEmulator")
+            .field("port", &self.port)
+            .finish_non_exhaustive()
     }
 }
 
@@ -125,7 +130,10 @@ impl FirmwareEmulator {
             ));
         }
         if !(1..=MAX_POSITION_SAMPLES).contains(&cfg.batch) {
-            return Err(Error::config("emulator.batch", format!("{} is outside [1, 32]", cfg.batch)));
+            return Err(Error::config(
+                "emulator.batch",
+                format!("{} is outside [1, 32]", cfg.batch),
+            ));
         }
         if !(cfg.lag_s.is_finite() && cfg.lag_s >= 0.0) {
             return Err(Error::config("emulator.lag_s", "must be finite and >= 0"));
@@ -334,7 +342,13 @@ impl Firmware {
             Message::Arm { watchdog_ms } => {
                 if state == ControllerState::Idle && self.stroke.is_some() {
                     self.watchdog = Duration::from_millis(u64::from(watchdog_ms.clamp(20, 2000)));
-                    self.send(&Message::Ack { acked_seq: seq, code: AckCode::Ok }, seq);
+                    self.send(
+                        &Message::Ack {
+                            acked_seq: seq,
+                            code: AckCode::Ok,
+                        },
+                        seq,
+                    );
                     self.set_state(ControllerState::Armed, FaultCode::None);
                     return;
                 }
@@ -345,7 +359,13 @@ impl Firmware {
                     self.run_start_s = self.sample_time_s(self.next_sample);
                     self.run_cycles = cycles;
                     lock(&self.shared.state).cycles_done = 0;
-                    self.send(&Message::Ack { acked_seq: seq, code: AckCode::Ok }, seq);
+                    self.send(
+                        &Message::Ack {
+                            acked_seq: seq,
+                            code: AckCode::Ok,
+                        },
+                        seq,
+                    );
                     self.set_state(ControllerState::Running, FaultCode::None);
                     return;
                 }
@@ -353,7 +373,13 @@ impl Firmware {
             }
             Message::Stop => {
                 lock(&self.shared.state).stops += 1;
-                self.send(&Message::Ack { acked_seq: seq, code: AckCode::Ok }, seq);
+                self.send(
+                    &Message::Ack {
+                        acked_seq: seq,
+                        code: AckCode::Ok,
+                    },
+                    seq,
+                );
                 self.set_state(ControllerState::Idle, FaultCode::None);
                 return;
             }
@@ -364,7 +390,13 @@ impl Firmware {
             | Message::Position { .. }
             | Message::Fault { .. } => AckCode::BadArgument,
         };
-        self.send(&Message::Ack { acked_seq: seq, code }, seq);
+        self.send(
+            &Message::Ack {
+                acked_seq: seq,
+                code,
+            },
+            seq,
+        );
     }
 
     fn sample_time_s(&self, k: u64) -> f64 {
@@ -402,7 +434,10 @@ impl Firmware {
             st.commanded_rate_rad_per_s = rate;
             a
         };
-        if !matches!(self.state(), ControllerState::Armed | ControllerState::Running) {
+        if !matches!(
+            self.state(),
+            ControllerState::Armed | ControllerState::Running
+        ) {
             // Position is streamed while the actuator is powered only.
             self.batch.clear();
             return;
@@ -449,12 +484,19 @@ impl Firmware {
                 self.handle(seq, m);
             }
             // The watchdog.
-            if matches!(self.state(), ControllerState::Armed | ControllerState::Running)
-                && self.last_valid.elapsed() > self.watchdog
+            if matches!(
+                self.state(),
+                ControllerState::Armed | ControllerState::Running
+            ) && self.last_valid.elapsed() > self.watchdog
             {
                 lock(&self.shared.state).watchdog_trips += 1;
                 self.out_seq = self.out_seq.wrapping_add(1);
-                self.send(&Message::Fault { code: FaultCode::Watchdog }, self.out_seq);
+                self.send(
+                    &Message::Fault {
+                        code: FaultCode::Watchdog,
+                    },
+                    self.out_seq,
+                );
                 self.set_state(ControllerState::Fault, FaultCode::Watchdog);
             }
             // The actuator and the position stream, on the sample grid.

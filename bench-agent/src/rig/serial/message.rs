@@ -316,7 +316,13 @@ impl Message {
         let f32_at = |i: usize| f32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
         let u32_at = |i: usize| u32::from_le_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
         let u16_at = |i: usize| u16::from_le_bytes([b[i], b[i + 1]]);
-        let want = |n: usize| if b.len() == n { Ok(()) } else { Err(FrameError::BadBody) };
+        let want = |n: usize| {
+            if b.len() == n {
+                Ok(())
+            } else {
+                Err(FrameError::BadBody)
+            }
+        };
         let msg = match ty {
             0x01 => {
                 want(17)?;
@@ -344,9 +350,7 @@ impl Message {
             }
             0x05 => {
                 want(4)?;
-                Message::Heartbeat {
-                    counter: u32_at(0),
-                }
+                Message::Heartbeat { counter: u32_at(0) }
             }
             0x06 => {
                 want(0)?;

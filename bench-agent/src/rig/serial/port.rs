@@ -40,7 +40,12 @@ pub fn open_raw(path: &Path, baud: u32) -> Result<File> {
         .write(true)
         .custom_flags(rustix::fs::OFlags::NOCTTY.bits() as i32)
         .open(path)
-        .map_err(|e| Error::io(format!("opening the rig controller's port {}", path.display()), e))?;
+        .map_err(|e| {
+            Error::io(
+                format!("opening the rig controller's port {}", path.display()),
+                e,
+            )
+        })?;
     set_raw(&f, Some(baud), &path.display().to_string())?;
     Ok(f)
 }
