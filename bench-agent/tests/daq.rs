@@ -73,13 +73,8 @@ fn the_cal_file_parses_and_volts_map_to_ft() {
     assert!((range[5] - 0.12).abs() < 1e-15);
     let ft = cal.apply(&VOLTS);
     let want = expected();
-    for c in 0..6 {
-        assert!(
-            (ft[c] - want[c]).abs() < 1e-12,
-            "channel {c}: {} vs {}",
-            ft[c],
-            want[c]
-        );
+    for (c, (g, w)) in ft.iter().zip(&want).enumerate() {
+        assert!((g - w).abs() < 1e-12, "channel {c}: {g} vs {w}");
     }
 }
 
@@ -174,12 +169,9 @@ fn the_daq_stream_gives_calibrated_samples_and_flags_saturation() {
             SensorRead::Sample(s) if s.saturated => saturated_at = Some(s.index),
             SensorRead::Sample(s) => {
                 good += 1;
-                for c in 0..6 {
+                for (c, (g, w)) in s.ft.iter().zip(&want).enumerate() {
                     // f32 volts on the wire: relative error ~1e-7.
-                    assert!(
-                        (s.ft[c] - want[c]).abs() < 1e-5 * want[c].abs().max(1e-3),
-                        "channel {c}"
-                    );
+                    assert!((g - w).abs() < 1e-5 * w.abs().max(1e-3), "channel {c}");
                 }
             }
             SensorRead::Garbage(g) => panic!("garbage {g}"),

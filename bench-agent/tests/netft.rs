@@ -105,14 +105,9 @@ fn streams_calibrated_samples_in_sequence() {
     for s in &got {
         let t = (s.index - 1) as f64 / 1000.0; // the emulator's rdt_sequence starts at 1
         let want = load(t);
-        for c in 0..6 {
+        for (c, (g, w)) in s.ft.iter().zip(&want).enumerate() {
             let tol = if c < 3 { 1.0 / CPF } else { 1.0 / CPT };
-            assert!(
-                (s.ft[c] - want[c]).abs() <= tol,
-                "channel {c}: {} vs {}",
-                s.ft[c],
-                want[c]
-            );
+            assert!((g - w).abs() <= tol, "channel {c}: {g} vs {w}");
         }
         assert!(!s.saturated);
     }

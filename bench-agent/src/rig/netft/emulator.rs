@@ -147,7 +147,7 @@ impl StreamEmulator {
                         }
                         if faults
                             .garbage_every
-                            .is_some_and(|g| g > 0 && (k + 1) % g == 0)
+                            .is_some_and(|g| g > 0 && (k + 1).is_multiple_of(g))
                             && sock.send_to(&[0xA5; 13], to).is_ok()
                         {
                             st(&|s| s.garbage_sent += 1);

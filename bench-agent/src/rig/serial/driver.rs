@@ -191,7 +191,7 @@ impl Controller {
         Ok(())
     }
 
-    fn to_event(&mut self, m: Message, at: Instant) -> Option<ControllerEvent> {
+    fn event_of(&mut self, m: Message, at: Instant) -> Option<ControllerEvent> {
         Some(match m {
             Message::Position {
                 t0_us,
@@ -239,7 +239,7 @@ impl Controller {
                     if let Some(t) = want(&m) {
                         return Ok(t);
                     }
-                    if let Some(e) = self.to_event(m, at) {
+                    if let Some(e) = self.event_of(m, at) {
                         self.pending.push_back(e);
                     }
                 }
@@ -356,7 +356,7 @@ impl Controller {
             match self.rx.try_recv() {
                 Ok(Rx::Msg(m, at)) => {
                     self.last_rx = at;
-                    if let Some(e) = self.to_event(m, at) {
+                    if let Some(e) = self.event_of(m, at) {
                         self.pending.push_back(e);
                     }
                 }

@@ -191,6 +191,9 @@ pub fn check_crc(decoded: &[u8]) -> Result<&[u8], FrameError> {
     Ok(payload)
 }
 
+/// One decoded frame: its CRC-checked payload, or why it was dropped.
+pub type FrameResult<'a> = Result<&'a [u8], FrameError>;
+
 /// Streaming frame decoder: feed it bytes as they arrive, get payloads or errors.
 #[derive(Debug, Default)]
 pub struct Decoder {
@@ -207,7 +210,7 @@ impl Decoder {
     /// Feed `bytes`; `out` is called once per completed frame with its CRC-checked
     /// payload or the reason it was dropped. Empty frames (two delimiters in a row, used
     /// to resynchronise) are ignored silently.
-    pub fn feed(&mut self, bytes: &[u8], out: &mut dyn FnMut(Result<&[u8], FrameError>)) {
+    pub fn feed(&mut self, bytes: &[u8], out: &mut dyn FnMut(FrameResult<'_>)) {
         for &b in bytes {
             if b != 0 {
                 if self.buf.len() >= MAX_ENCODED {
