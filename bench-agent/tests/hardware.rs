@@ -8,7 +8,9 @@
 use std::time::Duration;
 
 use bench_agent::Error;
-use bench_agent::rig::hardware::{HardwareConfig, SensorConfig};
+use bench_agent::rig::daq::DaqConfig;
+use bench_agent::rig::daq::emulator::DaqEmulator;
+use bench_agent::rig::hardware::{HardwareConfig, HardwareRig, SensorConfig};
 use bench_agent::rig::netft::NetFtConfig;
 use bench_agent::rig::netft::emulator::{NetFtEmulator, StreamFaults};
 use bench_agent::rig::safety::GuardConfig;
@@ -16,7 +18,9 @@ use bench_agent::rig::serial::SerialConfig;
 use bench_agent::rig::serial::emulator::{EmulatorConfig, FirmwareEmulator};
 use bench_agent::rig::serial::frame::encode_frame;
 use bench_agent::rig::serial::message::{ControllerState, FaultCode, Message};
-use bench_agent::rig::{AbortFlag, MeasurePlan, RigConfig, RigEvent, RigLimits, open_with_limits};
+use bench_agent::rig::{
+    AbortFlag, MeasurePlan, Rig, RigConfig, RigEvent, RigLimits, open_with_limits,
+};
 use bench_agent::signal::{ReduceConfig, reduce};
 use wing::Wing;
 use wing::stroke::Stroke;
@@ -98,8 +102,8 @@ fn a_measurement_through_the_real_drivers_recovers_the_known_lift() {
 
     let m = reduce(&rec, &p.stroke, &ReduceConfig::default()).unwrap();
     // Known answer: mean of K (Aω cos ωt)² over whole cycles = K (Aω)² / 2.
-    let (a, w) = (40f64.to_radians(), 2.0 * std::f64::consts::PI * 5.0);
-    let want = K * (a * w).powi(2) / 2.0;
+    let want = known_lift_n();
+    let a = 40f64.to_radians();
     assert_eq!(m.cycles, 3);
     assert!(
         (m.lift_mean_n - want).abs() < 0.03 * want,
@@ -213,4 +217,108 @@ fn an_absent_controller_is_a_clear_error() {
         panic!("a rig opened on a device that does not exist");
     };
     assert!(e.to_string().contains("/nonexistent/ttyACM0"), "{e}");
+}
+
+/// The known lift of [`K`] for the default stroke, N.
+fn known_lift_n() -> f64 {
+    let (a, w) = (40f64.to_radians(), 2.0 * std::f64::consts::PI * 5.0);
+    K * (a * w).powi(2) / 2.0
+}
+
+#[test]
+fn lost_sensor_packets_are_bridged_counted_and_the_lift_still_recovered() {
+    let b = bench(StreamFaults {
+        drop_every: Some(50),
+        ..StreamFaults::default()
+    });
+    let RigConfig::Hardware(hw) = &b.cfg else {
+        unreachable!()
+    };
+    let mut rig = HardwareRig::open(hw, RigLimits::default()).unwrap();
+    let p = plan();
+    let rec = rig
+        .measure(&wing(), &p, &AbortFlag::new(), &mut |_| {})
+        .unwrap();
+    assert!(
+        rig.last_run_lost_samples() >= 20,
+        "one record in 50 of ~1450 lost: {}",
+        rig.last_run_lost_samples()
+    );
+    let m = reduce(&rec, &p.stroke, &ReduceConfig::default()).unwrap();
+    let want = known_lift_n();
+    assert!(
+        (m.lift_mean_n - want).abs() < 0.03 * want,
+        "{} vs {want}",
+        m.lift_mean_n
+    );
+}
+
+#[test]
+fn the_hardware_rig_with_a_daq_sensor_recovers_the_known_lift() {
+    // A diagonal calibration, 2 N/V on forces, 0.1 N·m/V on torques (N-mm in the file).
+    let dir = tempfile::tempdir().unwrap();
+    let cal = dir.path().join("FT00001.cal");
+    let mut rows = String::new();
+    for (r, name) in ["Fx", "Fy", "Fz", "Tx", "Ty", "Tz"].iter().enumerate() {
+        let g = if r < 3 { 2.0 } else { 100.0 };
+        let vals: Vec<String> = (0..6)
+            .map(|c| if c == r { format!("{g}") } else { "0".into() })
+            .collect();
+        rows.push_str(&format!(
+            "<UserAxis Name=\"{name}\" values=\"{}\"/>\n",
+            vals.join(" ")
+        ));
+    }
+    std::fs::write(
+        &cal,
+        format!(
+            "<FTSensor Serial=\"FT00001\"><Calibration ForceUnits=\"N\" TorqueUnits=\"N-mm\">\n{rows}</Calibration></FTSensor>"
+        ),
+    )
+    .unwrap();
+    let fw = FirmwareEmulator::spawn(EmulatorConfig::default()).unwrap();
+    let probe = fw.probe();
+    // Gauge volts for the load Fz = BIAS + K φ̇²: v = F / 2 on the force gauges.
+    let daq = DaqEmulator::spawn(
+        2000.0,
+        StreamFaults::default(),
+        Box::new(move |_| {
+            let r = probe.state().commanded_rate_rad_per_s;
+            [0.0, 0.0, (BIAS_N + K * r * r) / 2.0, 0.0, 0.0, 0.0]
+        }),
+    )
+    .unwrap();
+    let cfg = RigConfig::Hardware(HardwareConfig {
+        controller: SerialConfig::new(fw.port().to_str().unwrap()),
+        sensor: SensorConfig::Daq(DaqConfig {
+            addr: daq.addr().to_string(),
+            calibration_path: cal,
+            sample_rate_hz: 2000.0,
+            gauge_range_v: 10.0,
+        }),
+        guard: GuardConfig {
+            timeout_s: 0.5,
+            ..GuardConfig::default()
+        },
+    });
+    let mut rig = open_with_limits(&cfg, RigLimits::default()).unwrap();
+    assert!(rig.info().name.contains("FT00001"), "{}", rig.info().name);
+    let p = plan();
+    let rec = rig
+        .measure(&wing(), &p, &AbortFlag::new(), &mut |_| {})
+        .unwrap();
+    assert_eq!(rec.sample_rate_hz, 2000.0);
+    let m = reduce(&rec, &p.stroke, &ReduceConfig::default()).unwrap();
+    let want = known_lift_n();
+    assert!(
+        (m.lift_mean_n - want).abs() < 0.03 * want,
+        "{} vs {want}",
+        m.lift_mean_n
+    );
+    assert!(
+        (m.bias_ft[2] - BIAS_N).abs() < 1e-6,
+        "bias {}",
+        m.bias_ft[2]
+    );
+    assert!(!fw.state().actuator_powered());
 }

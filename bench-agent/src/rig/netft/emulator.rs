@@ -5,7 +5,7 @@
 //! so a test can couple them to, e.g., the firmware emulator's stroke.
 //!
 //! Faults for tests ([`StreamFaults`]): go silent at a time, set a status word from a
-//! time, and send a garbage datagram after every n-th record.
+//! time, send a garbage datagram after every n-th record, drop every n-th record.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -30,6 +30,8 @@ pub struct StreamFaults {
     pub status_after_s: Option<(f64, u32)>,
     /// After every n-th record, also send a malformed datagram.
     pub garbage_every: Option<u64>,
+    /// Skip (never send) every n-th record: lost packets.
+    pub drop_every: Option<u64>,
 }
 
 /// What the emulator has done (for tests).
@@ -142,7 +144,10 @@ impl StreamEmulator {
                             _ => 0,
                         };
                         let p = packet(k, ft, status);
-                        if sock.send_to(&p, to).is_ok() {
+                        let dropped = faults
+                            .drop_every
+                            .is_some_and(|d| d > 0 && (k + 1).is_multiple_of(d));
+                        if !dropped && sock.send_to(&p, to).is_ok() {
                             st(&|s| s.sent += 1);
                         }
                         if faults
