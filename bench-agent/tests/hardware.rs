@@ -143,6 +143,23 @@ fn a_sensor_lost_mid_run_aborts_and_stops_the_actuator() {
 }
 
 #[test]
+fn a_jump_in_the_sensor_sequence_beyond_the_timeout_aborts() {
+    let b = bench(StreamFaults {
+        seq_jump: Some((0.4, 2000)), // 2 s of samples "lost" at once; timeout 0.5 s
+        ..StreamFaults::default()
+    });
+    let mut rig = open_with_limits(&b.cfg, RigLimits::default()).unwrap();
+    let e = rig
+        .measure(&wing(), &plan(), &AbortFlag::new(), &mut |_| {})
+        .unwrap_err();
+    assert!(
+        matches!(e, Error::SensorLost { silent_s, .. } if silent_s > 1.9),
+        "{e}"
+    );
+    assert!(!b.fw.state().actuator_powered());
+}
+
+#[test]
 fn a_controller_fault_mid_run_aborts_with_its_reason() {
     let b = bench(StreamFaults::default());
     let mut rig = open_with_limits(&b.cfg, RigLimits::default()).unwrap();

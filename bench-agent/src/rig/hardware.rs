@@ -219,6 +219,16 @@ impl HardwareRig {
                     }
                     let rel = (s.index - first) as usize;
                     let missing = rel.saturating_sub(ft.len());
+                    let gap_s = missing as f64 / fs;
+                    if gap_s > self.cfg.guard.timeout_s {
+                        // A jump in the sensor's sequence: the samples in between are
+                        // gone, however promptly the next one arrived.
+                        return Err(Error::SensorLost {
+                            silent_s: gap_s,
+                            timeout_s: self.cfg.guard.timeout_s,
+                            at_s: now,
+                        });
+                    }
                     if missing > 0 {
                         self.lost += missing as u64;
                         let prev = ft.last().copied().unwrap_or(s.ft);

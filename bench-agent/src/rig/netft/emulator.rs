@@ -5,7 +5,8 @@
 //! so a test can couple them to, e.g., the firmware emulator's stroke.
 //!
 //! Faults for tests ([`StreamFaults`]): go silent at a time, set a status word from a
-//! time, send a garbage datagram after every n-th record, drop every n-th record.
+//! time, send a garbage datagram after every n-th record, drop every n-th record, jump
+//! the sequence number.
 
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -32,6 +33,9 @@ pub struct StreamFaults {
     pub garbage_every: Option<u64>,
     /// Skip (never send) every n-th record: lost packets.
     pub drop_every: Option<u64>,
+    /// From this time on, add this to every sample's sequence number (a jump, as if
+    /// that many samples were lost at once).
+    pub seq_jump: Option<(f64, u64)>,
 }
 
 /// What the emulator has done (for tests).
@@ -143,7 +147,11 @@ impl StreamEmulator {
                             Some((s, word)) if t >= s => word,
                             _ => 0,
                         };
-                        let p = packet(k, ft, status);
+                        let seq = match faults.seq_jump {
+                            Some((s, jump)) if t >= s => k + jump,
+                            _ => k,
+                        };
+                        let p = packet(seq, ft, status);
                         let dropped = faults
                             .drop_every
                             .is_some_and(|d| d > 0 && (k + 1).is_multiple_of(d));
