@@ -300,3 +300,59 @@ fn config_is_validated_with_the_field_named() {
     let e = Controller::open(&SerialConfig::new("/nonexistent/ttyACM9")).unwrap_err();
     assert!(e.to_string().contains("/nonexistent/ttyACM9"), "{e}");
 }
+
+/// Set in the child process of [`a_killed_agent_process_is_stopped_by_the_watchdog`]: the
+/// pty the child drives as the agent.
+const CHILD_PORT_ENV: &str = "FLAPFARM_TEST_CHILD_AGENT_PORT";
+
+/// Kills the child agent if the test fails before it does.
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[test]
+fn a_killed_agent_process_is_stopped_by_the_watchdog() {
+    if let Ok(port) = std::env::var(CHILD_PORT_ENV) {
+        // The child: an agent running a stroke and heartbeating until it is killed
+        // (bounded, so a parent that died first cannot leave it running).
+        let mut c = Controller::open(&SerialConfig::new(port)).unwrap();
+        c.set_waveform(Waveform::from_stroke(&Stroke::default()).unwrap())
+            .unwrap();
+        c.arm(250).unwrap();
+        c.start(0).unwrap();
+        let until = Instant::now() + Duration::from_secs(60);
+        while Instant::now() < until {
+            c.poll().unwrap();
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        return;
+    }
+    let emu = emulator();
+    let child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args([
+            "--exact",
+            "a_killed_agent_process_is_stopped_by_the_watchdog",
+        ])
+        .env(CHILD_PORT_ENV, emu.port())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut child = KillOnDrop(child);
+    wait_until(&emu, "the child agent running the stroke", |s| {
+        s.state == ControllerState::Running && s.heartbeats > 0
+    });
+    // SIGKILL: no destructor runs, no STOP is sent; only the watchdog can stop it.
+    child.0.kill().unwrap();
+    child.0.wait().unwrap();
+    wait_until(&emu, "the watchdog", |s| s.state == ControllerState::Fault);
+    let s = emu.state();
+    assert_eq!(s.fault, FaultCode::Watchdog);
+    assert_eq!(s.stops, 0, "no STOP came from the killed agent");
+    assert!(!s.actuator_powered());
+}
