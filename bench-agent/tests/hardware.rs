@@ -51,7 +51,10 @@ fn bench(faults: StreamFaults) -> Bench {
     });
     let bx = NetFtEmulator::spawn(1000.0, CPF, CPT, faults, load).unwrap();
     let cfg = RigConfig::Hardware(HardwareConfig {
-        controller: SerialConfig::new(fw.port().to_str().unwrap()),
+        controller: SerialConfig {
+            timeout_ms: 3000,
+            ..SerialConfig::new(fw.port().to_str().unwrap())
+        },
         sensor: SensorConfig::NetFt(NetFtConfig {
             addr: bx.addr().to_string(),
             counts_per_force: CPF,

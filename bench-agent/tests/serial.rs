@@ -20,7 +20,11 @@ fn emulator() -> FirmwareEmulator {
 }
 
 fn config(emu: &FirmwareEmulator) -> SerialConfig {
-    SerialConfig::new(emu.port().to_str().expect("utf-8 pty path"))
+    SerialConfig {
+        // A loaded, shared test machine: be patient for ACKs (nothing here is timed).
+        timeout_ms: 3000,
+        ..SerialConfig::new(emu.port().to_str().expect("utf-8 pty path"))
+    }
 }
 
 /// Poll until `cond` holds on the emulator's state (bounded, so a broken emulator fails
