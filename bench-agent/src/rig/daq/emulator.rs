@@ -1,7 +1,6 @@
 //! A DAQ bridge on a loopback UDP socket, for tests: the generic [`StreamEmulator`]
-//! sending one
-//! bridge datagram (one sample of six gauge voltages) per sample. The caller's function
-//! gives the six voltages at each time (e.g. the inverse calibration of a known load).
+//! sending one bridge datagram (one sample of six gauge voltages) per sample. The
+//! caller's function gives the six voltages at each time (e.g. the inverse calibration of a known load).
 
 use std::net::SocketAddr;
 
