@@ -1,6 +1,7 @@
 //! A DAQ bridge on a loopback UDP socket, for tests: the generic [`StreamEmulator`]
 //! sending one bridge datagram (one sample of six gauge voltages) per sample. The
-//! caller's function gives the six voltages at each time (e.g. the inverse calibration of a known load).
+//! caller's function gives the six voltages at each time (e.g. the inverse calibration
+//! of a known load).
 
 use std::net::SocketAddr;
 
