@@ -3,8 +3,9 @@
 //! What the users of flapfarm exist for: how the gap between simulation and reality
 //! changes with design complexity (the paper's Fig. 4 and Table II). The analysis works
 //! on plain rows ([`transfers::TransferRecord`]), read from a CSV by `flapfarm gap` or
-//! from the store by `flapfarm report`, so it has no I/O of its own besides the figure
-//! and table writers.
+//! from the store by `flapfarm report` ([`report`], [`campaign`]: the only modules that
+//! read the store), so the numeric modules have no I/O besides the figure and table
+//! writers.
 //!
 //! # Layout
 //!
@@ -17,15 +18,21 @@
 //! | [`planform`] | top-view thumbnails of transferred wings |
 //! | [`tables`] | Table II as Markdown and CSV |
 //! | [`output`] | writing an analysis to a directory (figures, tables, gap.md, gap.json) |
+//! | [`select`] | transfer selection: k designs of a front spread over C_MS and lift |
+//! | [`campaign`] | a stored campaign for analysis: config, front candidates, hand designs |
+//! | [`report`] | `flapfarm report`: every figure and table of a campaign, from the store |
 //!
 //! [`analyse`] runs everything numeric and returns a [`GapAnalysis`]; the formulas and
 //! the order-selection rule are in `docs/analysis.md`.
 
+pub mod campaign;
 pub mod fit;
 pub mod output;
 pub mod planform;
 pub mod plots;
 pub mod region;
+pub mod report;
+pub mod select;
 pub mod tables;
 pub mod transfers;
 

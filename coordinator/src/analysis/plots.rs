@@ -9,7 +9,8 @@
 //! * [`fig4`]: STR vs C_MS with the labelled points, the chosen fit, the neighbour bound
 //!   region, the linear-decay prediction and the zone where reality beats simulation;
 //! * [`front`]: a non-dominated front, lift vs a cost (power or torque), coloured by C_MS
-//!   (the paper's Fig. 1c);
+//!   (the paper's Fig. 1c); [`front_marked`] also rings and labels chosen designs (the
+//!   transferred ones);
 //! * [`hypervolume`]: hypervolume per generation.
 
 use std::path::{Path, PathBuf};
@@ -83,10 +84,24 @@ pub(crate) use render_both;
 
 /// Draw Fig. 4 of `a` to `<stem>.svg` and `<stem>.png`.
 pub fn fig4(a: &GapAnalysis, stem: &Path) -> Result<(PathBuf, PathBuf)> {
-    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_fig4, a)
+    fig4_labelled(a, "transfer", stem)
 }
 
-fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis) -> Result<()> {
+/// Fig. 4 with `points_legend` as the transfers' legend entry (e.g. `"transfer
+/// (emulated rig)"`, so emulated results are never passed off as measured).
+pub fn fig4_labelled(
+    a: &GapAnalysis,
+    points_legend: &str,
+    stem: &Path,
+) -> Result<(PathBuf, PathBuf)> {
+    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_fig4, a, points_legend)
+}
+
+fn draw_fig4<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    a: &GapAnalysis,
+    points_legend: &str,
+) -> Result<()> {
     root.fill(&WHITE).map_err(fig_err)?;
     let (lo, hi) = a.c_ms_range;
     let x0 = (lo - 0.05).min(0.0);
@@ -180,7 +195,7 @@ fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis)
                 .map(|t| Circle::new((t.c_ms, t.str_gap), 7, BLACK.filled())),
         )
         .map_err(fig_err)?
-        .label("transfer")
+        .label(points_legend)
         .legend(|(x, y)| Circle::new((x + 15, y), 7, BLACK.filled()));
     // Labels: greedy placement in pixels, first of eight offsets around the point whose
     // box hits no other point nor an already placed label.
@@ -244,6 +259,35 @@ fn draw_fig4<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, a: &GapAnalysis)
 /// `cost_label` is the y-axis title with its unit, e.g. `"mean drive power (W)"`.
 /// Errors on an empty front or a non-finite value.
 pub fn front(points: &[FrontPoint], cost_label: &str, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+    front_marked(
+        &FrontFigure {
+            points,
+            cost_label,
+            marked: &[],
+            marked_legend: "",
+        },
+        stem,
+    )
+}
+
+/// A front figure with some designs marked and labelled (the paper's Fig. 1c with the
+/// transferred designs ringed).
+#[derive(Debug, Clone, Copy)]
+pub struct FrontFigure<'a> {
+    /// The front.
+    pub points: &'a [FrontPoint],
+    /// The y-axis title with its unit, e.g. `"mean drive power (W)"`.
+    pub cost_label: &'a str,
+    /// Designs to ring and label: (index into `points`, label).
+    pub marked: &'a [(usize, String)],
+    /// Legend entry of the ringed designs, e.g. `"transferred (emulated rig)"`.
+    pub marked_legend: &'a str,
+}
+
+/// Draw `f` to `<stem>.svg` and `<stem>.png`. Errors on an empty front, a non-finite
+/// value, or a mark outside the front.
+pub fn front_marked(f: &FrontFigure<'_>, stem: &Path) -> Result<(PathBuf, PathBuf)> {
+    let points = f.points;
     if points.is_empty() {
         return Err(Error::invalid("front", "no points to plot"));
     }
@@ -253,7 +297,13 @@ pub fn front(points: &[FrontPoint], cost_label: &str, stem: &Path) -> Result<(Pa
     {
         return Err(Error::invalid("front", "a point holds a non-finite value"));
     }
-    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_front, points, cost_label)
+    if let Some((i, _)) = f.marked.iter().find(|(i, _)| *i >= points.len()) {
+        return Err(Error::invalid(
+            "front",
+            format!("mark {i} is outside the front of {} points", points.len()),
+        ));
+    }
+    render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_front, f)
 }
 
 fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
@@ -262,11 +312,51 @@ fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
+/// Place `labels` next to pixel positions `px` greedily: the first of eight offsets
+/// whose box hits no point (`avoid`, ±8 px) nor an already placed label. Returns each
+/// label's top-left offset from its point, in pixels.
+fn place_labels(
+    px: &[(i32, i32)],
+    labels: &[String],
+    avoid: &[(i32, i32)],
+    h: i32,
+) -> Vec<(i32, i32)> {
+    let mut boxes: Vec<(i32, i32, i32, i32)> = avoid
+        .iter()
+        .map(|(x, y)| (x - 8, y - 8, x + 8, y + 8))
+        .collect();
+    let hit = |b: &(i32, i32, i32, i32), o: &(i32, i32, i32, i32)| {
+        b.0 < o.2 && o.0 < b.2 && b.1 < o.3 && o.1 < b.3
+    };
+    let mut out = Vec::with_capacity(px.len());
+    for ((x, y), l) in px.iter().zip(labels) {
+        let w = (l.chars().count() as f64 * 0.62 * h as f64) as i32;
+        let offsets = [
+            (12, -h - 8),
+            (12, 8),
+            (-w - 12, -h - 8),
+            (-w - 12, 8),
+            (14, -h / 2),
+            (-w - 14, -h / 2),
+            (-w / 2, -h - 16),
+            (-w / 2, 16),
+        ];
+        let pick = offsets
+            .iter()
+            .map(|(dx, dy)| (x + dx, y + dy, x + dx + w, y + dy + h))
+            .find(|b| !boxes.iter().any(|o| hit(b, o)))
+            .unwrap_or((x + 12, y - h - 8, x + 12 + w, y - 8));
+        boxes.push(pick);
+        out.push((pick.0 - x, pick.1 - y));
+    }
+    out
+}
+
 fn draw_front<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
-    points: &[FrontPoint],
-    cost_label: &str,
+    f: &FrontFigure<'_>,
 ) -> Result<()> {
+    let points = f.points;
     root.fill(&WHITE).map_err(fig_err)?;
     let (main, bar) = root.split_horizontally(WIDTH_PX - 190);
     let (x0, x1) = span(points.iter().map(|p| p.lift_g));
@@ -284,7 +374,7 @@ fn draw_front<DB: DrawingBackend>(
     chart
         .configure_mesh()
         .x_desc("mean lift L_S (g)")
-        .y_desc(cost_label)
+        .y_desc(f.cost_label)
         .axis_desc_style((FONT, AXIS_PX))
         .label_style((FONT, TICK_PX))
         .x_labels(6)
@@ -300,13 +390,56 @@ fn draw_front<DB: DrawingBackend>(
                 .map(|p| Circle::new((p.lift_g, p.cost), 8, colour(p.c_ms).filled())),
         )
         .map_err(fig_err)?;
-    chart
+    let outline = chart
         .draw_series(
             points
                 .iter()
                 .map(|p| Circle::new((p.lift_g, p.cost), 8, BLACK.mix(0.6).stroke_width(1))),
         )
         .map_err(fig_err)?;
+    if !f.marked.is_empty() {
+        let mid = ViridisRGB::get_color_normalized(0.5, 0.0, 1.0);
+        outline
+            .label("simulated front design")
+            .legend(move |(x, y)| Circle::new((x + 15, y), 8, mid.filled()));
+        chart
+            .draw_series(f.marked.iter().map(|(i, _)| {
+                let p = points[*i];
+                Circle::new((p.lift_g, p.cost), 14, BLACK.stroke_width(3))
+            }))
+            .map_err(fig_err)?
+            .label(f.marked_legend)
+            .legend(|(x, y)| Circle::new((x + 15, y), 13, BLACK.stroke_width(3)));
+        let px: Vec<(i32, i32)> = f
+            .marked
+            .iter()
+            .map(|(i, _)| chart.backend_coord(&(points[*i].lift_g, points[*i].cost)))
+            .collect();
+        let avoid: Vec<(i32, i32)> = points
+            .iter()
+            .map(|p| chart.backend_coord(&(p.lift_g, p.cost)))
+            .collect();
+        let labels: Vec<String> = f.marked.iter().map(|(_, l)| l.clone()).collect();
+        let offsets = place_labels(&px, &labels, &avoid, POINT_LABEL_PX as i32);
+        let style = TextStyle::from((FONT, POINT_LABEL_PX).into_font()).color(&BLACK);
+        for (((i, l), _), off) in f.marked.iter().zip(&px).zip(offsets) {
+            let p = points[*i];
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((p.lift_g, p.cost)) + Text::new(l.clone(), off, style.clone()),
+                ))
+                .map_err(fig_err)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font((FONT, LEGEND_PX))
+            .background_style(WHITE.mix(0.9))
+            .border_style(BLACK.mix(0.4))
+            .margin(12)
+            .draw()
+            .map_err(fig_err)?;
+    }
     // Colour bar.
     let mut cb = ChartBuilder::on(&bar)
         .margin_top(24)

@@ -30,6 +30,9 @@ pub struct Table2Row {
     pub lift_real_sd_g: Option<f64>,
     /// STR (–).
     pub str_gap: f64,
+    /// Where L_R was measured (e.g. `emulated`, or a rig name), when the table says so;
+    /// `None` for the CSV-driven `flapfarm gap` (no such column then).
+    pub measured_on: Option<String>,
 }
 
 /// Rows of Table II in C_MS order; `planform(label)` gives each thumbnail's file.
@@ -47,6 +50,7 @@ pub fn table2(transfers: &[Transfer], planform: impl Fn(&str) -> Option<String>)
             lift_real_g: t.record.lift_real_g,
             lift_real_sd_g: t.record.lift_real_sd_g,
             str_gap: t.str_gap,
+            measured_on: None,
         })
         .collect();
     rows.sort_by(|a, b| a.c_ms.total_cmp(&b.c_ms));
@@ -60,12 +64,20 @@ fn real(r: &Table2Row) -> String {
     }
 }
 
-/// Table II as a Markdown table.
+/// Table II as a Markdown table (with a "measured on" column when any row names one).
 pub fn markdown(rows: &[Table2Row]) -> String {
-    let mut s = String::from(
-        "| design | origin | planform | C_MS | B | S (mm) | L_S (g) | L_R (g) | STR |\n\
-         | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |\n",
-    );
+    let on = rows.iter().any(|r| r.measured_on.is_some());
+    let mut s = if on {
+        String::from(
+            "| design | origin | planform | C_MS | B | S (mm) | L_S (g) | L_R (g) | STR | measured on |\n\
+             | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n",
+        )
+    } else {
+        String::from(
+            "| design | origin | planform | C_MS | B | S (mm) | L_S (g) | L_R (g) | STR |\n\
+             | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |\n",
+        )
+    };
     for r in rows {
         let pf = r
             .planform
@@ -73,7 +85,7 @@ pub fn markdown(rows: &[Table2Row]) -> String {
             .map(|p| format!("![{}]({})", r.label, p))
             .unwrap_or_default();
         s.push_str(&format!(
-            "| {} | {} | {} | {:.2} | {} | {:.0} | {:.1} | {} | {:+.2} |\n",
+            "| {} | {} | {} | {:.2} | {} | {:.0} | {:.1} | {} | {:+.2} |",
             r.label,
             r.origin,
             pf,
@@ -84,6 +96,10 @@ pub fn markdown(rows: &[Table2Row]) -> String {
             real(r),
             r.str_gap
         ));
+        if on {
+            s.push_str(&format!(" {} |", r.measured_on.as_deref().unwrap_or("")));
+        }
+        s.push('\n');
     }
     s
 }
@@ -91,8 +107,9 @@ pub fn markdown(rows: &[Table2Row]) -> String {
 /// Table II as CSV (full precision for C_MS and STR).
 pub fn csv(rows: &[Table2Row]) -> Result<String> {
     let err = |e: csv::Error| Error::invalid("table2 CSV", e.to_string());
+    let on = rows.iter().any(|r| r.measured_on.is_some());
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record([
+    let mut header = vec![
         "label",
         "origin",
         "planform",
@@ -103,10 +120,13 @@ pub fn csv(rows: &[Table2Row]) -> Result<String> {
         "lift_real_g",
         "lift_real_sd_g",
         "str",
-    ])
-    .map_err(err)?;
+    ];
+    if on {
+        header.push("measured_on");
+    }
+    w.write_record(header).map_err(err)?;
     for r in rows {
-        w.write_record([
+        let mut rec = vec![
             r.label.clone(),
             r.origin.clone(),
             r.planform.clone().unwrap_or_default(),
@@ -117,8 +137,11 @@ pub fn csv(rows: &[Table2Row]) -> Result<String> {
             r.lift_real_g.to_string(),
             r.lift_real_sd_g.map(|v| v.to_string()).unwrap_or_default(),
             format!("{:.6}", r.str_gap),
-        ])
-        .map_err(err)?;
+        ];
+        if on {
+            rec.push(r.measured_on.clone().unwrap_or_default());
+        }
+        w.write_record(rec).map_err(err)?;
     }
     let bytes = w
         .into_inner()

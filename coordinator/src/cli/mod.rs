@@ -10,8 +10,10 @@ pub mod coordinator;
 pub mod gap;
 pub mod optimize;
 pub mod query;
+pub mod report;
 pub mod run;
 pub mod sim;
+pub mod transfer;
 pub mod wing;
 
 /// flapfarm: evolve flapping-wing morphologies in simulation, measure them on a force
@@ -45,6 +47,11 @@ pub enum Command {
     Optimize(optimize::Args),
     /// Run a read-only SQL query against the store.
     Query(query::Args),
+    /// Every figure and table of a campaign and its transfers, from the store.
+    Report(report::Args),
+    /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
+    #[command(subcommand)]
+    Transfer(transfer::Command),
 }
 
 /// Run a parsed command line.
@@ -58,6 +65,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Gap(a) => gap::run(a),
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
+        Command::Report(a) => report::run(a),
+        Command::Transfer(c) => transfer::run(c),
     }
 }
 

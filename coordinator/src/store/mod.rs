@@ -12,6 +12,7 @@
 //! | `campaigns` | campaigns, generations, individuals, fronts, engine state |
 //! | `ingest` | batched, idempotent evaluation ingest; evaluation reads; the cache |
 //! | `bench` | workers, transfers (bench jobs), the event log |
+//! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
 //!
 //! # Backends
@@ -44,10 +45,12 @@ mod campaigns;
 mod farm;
 mod ingest;
 pub mod readonly;
+mod report;
 pub mod types;
 
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
 pub use readonly::{Cell, QueryResult};
+pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};
 pub use types::*;
 
 /// Migrations for SQLite, embedded at build time.
