@@ -6,6 +6,7 @@
 //! domain, whose failures are typed [`ConvertError`]s that servers map to
 //! `INVALID_ARGUMENT`).
 
+pub mod bench;
 pub mod convert;
 
 /// The generated `flapfarm.v1` package.
