@@ -9,8 +9,9 @@
 //!
 //! Transfer labels: evolved transfers are labelled `EV-A`, `EV-B`, … in ascending C_MS
 //! of their source designs (ties by generation, index) — the paper's naming and the
-//! same labels [`super::select`] gives when the transferred designs are its picks; a
-//! hand design keeps its wing's label. When a design was measured more than once, the
+//! same labels [`super::select`] gives when the transferred designs are its picks (the
+//! label a bench-agent stored is kept beside it as `submitted_label`); a hand design
+//! keeps the label it was submitted with, else its wing's. When a design was measured more than once, the
 //! latest measurement enters the analysis. Emulated results are labelled "emulated" in
 //! Table II and in every caption.
 
@@ -41,6 +42,21 @@ pub struct ReportOptions {
     pub k: usize,
     /// Highest polynomial order of the gap fit.
     pub max_order: usize,
+    /// Hand-design transfers (stored with no campaign) to include beside the
+    /// campaign's own.
+    pub hand: HandTransfers,
+}
+
+/// Which campaign-less (hand-design) transfers a report includes.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum HandTransfers {
+    /// None (default).
+    #[default]
+    None,
+    /// Every transfer of no campaign in the store.
+    All,
+    /// These transfer ids (each must be a transfer of no campaign).
+    Ids(Vec<i64>),
 }
 
 impl Default for ReportOptions {
@@ -48,6 +64,7 @@ impl Default for ReportOptions {
         ReportOptions {
             k: 13,
             max_order: 4,
+            hand: HandTransfers::None,
         }
     }
 }
@@ -174,9 +191,9 @@ fn label_transfers(rows: Vec<TransferGapRow>, front: &[LatestFrontRow]) -> Vec<R
                 Some(s) => (label_of[&s].clone(), "evolved"),
                 None => {
                     let l = r
-                        .design_wing
-                        .get("label")
-                        .and_then(|v| v.as_str())
+                        .submitted_label
+                        .as_deref()
+                        .or_else(|| r.design_wing.get("label").and_then(|v| v.as_str()))
                         .filter(|s| !s.trim().is_empty())
                         .map(str::to_string)
                         .unwrap_or_else(|| format!("HAND-{}", r.transfer_id));
@@ -257,7 +274,27 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
             Err(e) => (None, Some(e.to_string())),
         },
     };
-    let transfers = label_transfers(store.campaign_transfers(id).await?, &front);
+    let mut rows = store.campaign_transfers(Some(id)).await?;
+    match &opts.hand {
+        HandTransfers::None => {}
+        HandTransfers::All => rows.extend(store.campaign_transfers(None).await?),
+        HandTransfers::Ids(ids) => {
+            let hand = store.campaign_transfers(None).await?;
+            for want in ids {
+                let row = hand.iter().find(|r| r.transfer_id == *want).ok_or_else(|| {
+                    Error::invalid(
+                        "hand transfer",
+                        format!("transfer {want} is not a hand-design transfer (one of no campaign) in the store"),
+                    )
+                })?;
+                if !rows.iter().any(|r| r.transfer_id == *want) {
+                    rows.push(row.clone());
+                }
+            }
+        }
+    }
+    rows.sort_by_key(|r| r.transfer_id);
+    let transfers = label_transfers(rows, &front);
     let any_emulated = transfers
         .iter()
         .any(|t| t.analysed && t.row.emulated == Some(true));

@@ -26,6 +26,92 @@ pub struct CampaignConfig {
     /// Run limits. Defaults: see [`Limits`].
     #[serde(default)]
     pub limits: Limits,
+    /// Transfers to the emulated rig after the campaign (`flapfarm run` only); absent =
+    /// none. See [`TransfersConfig`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transfers: Option<TransfersConfig>,
+}
+
+/// `[transfers]`: after the campaign, `flapfarm run` starts a bench-agent with the
+/// emulated rig and its auto-operator, submits `k` designs of the final front (spread
+/// over C_MS and lift) and the hand designs, waits for the results to reach the store
+/// and writes `out/<name>/report.md`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransfersConfig {
+    /// Evolved designs to pick from the final front, 1 to 200. Default 13 (the paper's).
+    #[serde(default = "default_transfer_k")]
+    pub k: usize,
+    /// The rig: only `"emulated"` (a model of the force rig; its results are labelled
+    /// emulated everywhere). A physical rig is driven through its own bench-agent with
+    /// `flapfarm transfer submit`. Default `"emulated"`.
+    #[serde(default = "default_transfer_rig")]
+    pub rig: String,
+    /// Cycles measured per design, 1 to 10 000. Default: the campaign's `sim.cycles`.
+    #[serde(default)]
+    pub cycles: Option<u32>,
+    /// Hand-made designs to transfer too: wing JSON paths, relative to the config
+    /// file (e.g. `"wings/min.json"` beside `examples/paper.toml`). Default none.
+    #[serde(default)]
+    pub hand: Vec<String>,
+    /// Give up waiting for the results after this many seconds, > 0. Default 600.
+    #[serde(default = "default_transfer_timeout_s")]
+    pub timeout_s: f64,
+}
+
+fn default_transfer_k() -> usize {
+    13
+}
+
+fn default_transfer_rig() -> String {
+    "emulated".to_string()
+}
+
+fn default_transfer_timeout_s() -> f64 {
+    600.0
+}
+
+impl TransfersConfig {
+    /// Check the section; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=200).contains(&self.k) {
+            return Err(Error::invalid(
+                "transfers.k",
+                format!("{} must be 1 to 200", self.k),
+            ));
+        }
+        if self.rig != "emulated" {
+            return Err(Error::invalid(
+                "transfers.rig",
+                format!(
+                    "{:?}: `flapfarm run` drives only the \"emulated\" rig; submit to a physical \
+                     rig's bench-agent with `flapfarm transfer submit`",
+                    self.rig
+                ),
+            ));
+        }
+        if let Some(c) = self.cycles
+            && !(1..=10_000).contains(&c)
+        {
+            return Err(Error::invalid(
+                "transfers.cycles",
+                format!("{c} must be 1 to 10000"),
+            ));
+        }
+        if !(self.timeout_s.is_finite() && self.timeout_s > 0.0) {
+            return Err(Error::invalid(
+                "transfers.timeout_s",
+                format!("{} must be a positive number of seconds", self.timeout_s),
+            ));
+        }
+        if let Some(h) = self.hand.iter().find(|h| h.trim().is_empty()) {
+            return Err(Error::invalid(
+                "transfers.hand",
+                format!("{h:?} is not a wing JSON path"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The problem a campaign optimises.
@@ -206,6 +292,15 @@ impl CampaignConfig {
             }
             ProblemConfig::Wing(w) => w.validate()?,
         }
+        if let Some(t) = &self.transfers {
+            if matches!(self.problem, ProblemConfig::Test { .. }) {
+                return Err(Error::invalid(
+                    "transfers",
+                    "a test-problem campaign has no wings to transfer",
+                ));
+            }
+            t.validate()?;
+        }
         Ok(())
     }
 }
@@ -312,6 +407,35 @@ generations = 2
         );
         assert_eq!(w.engine, EngineKind::Chain);
         assert_eq!(w.reference_point(), vec![0.0, 1.0]);
+    }
+
+    #[test]
+    fn transfers_section() {
+        let c = CampaignConfig::from_toml(MINIMAL).expect("valid");
+        assert_eq!(c.transfers, None);
+        let c = CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n")).expect("valid");
+        let t = c.transfers.expect("a section");
+        assert_eq!((t.k, t.rig.as_str(), t.cycles), (13, "emulated", None));
+        let with = |extra: &str| CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n{extra}\n"));
+        let c = with("k = 5\ncycles = 3\nhand = [\"wings/min.json\"]").expect("valid");
+        let t = c.transfers.expect("a section");
+        assert_eq!((t.k, t.cycles, t.hand.len()), (5, Some(3), 1));
+        for (extra, field) in [
+            ("k = 0", "transfers.k"),
+            ("rig = \"bench-1\"", "transfers.rig"),
+            ("cycles = 0", "transfers.cycles"),
+            ("timeout_s = -1.0", "transfers.timeout_s"),
+            ("colour = 1", "colour"),
+        ] {
+            let e = with(extra).expect_err(extra).to_string();
+            assert!(e.contains(field), "{extra}: {e}");
+        }
+        let e = CampaignConfig::from_toml(
+            "name = \"x\"\n[problem]\ntype = \"test\"\nname = \"zdt1\"\n[transfers]\n",
+        )
+        .expect_err("test problem")
+        .to_string();
+        assert!(e.contains("transfers"), "{e}");
     }
 
     #[test]

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use crate::analysis::campaign::StoredCampaign;
-use crate::analysis::report::{self, ReportOptions};
+use crate::analysis::report::{self, HandTransfers, ReportOptions};
 use crate::store::{CampaignId, Store};
 
 /// Arguments of `flapfarm report`.
@@ -34,6 +34,13 @@ pub struct Args {
     /// Highest polynomial order considered by the gap fit.
     #[arg(long, default_value_t = 4)]
     pub max_order: usize,
+    /// Also analyse this hand-design transfer (a transfer of no campaign, e.g. one
+    /// submitted with `flapfarm transfer submit --hand`); repeatable.
+    #[arg(long = "hand-transfer", value_name = "TRANSFER_ID")]
+    pub hand_transfer: Vec<i64>,
+    /// Also analyse every hand-design transfer in the store.
+    #[arg(long, conflicts_with = "hand_transfer")]
+    pub all_hand_transfers: bool,
     /// Print report.json on stdout instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -64,6 +71,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let opts = ReportOptions {
         k: args.k,
         max_order: args.max_order,
+        hand: if args.all_hand_transfers {
+            HandTransfers::All
+        } else if args.hand_transfer.is_empty() {
+            HandTransfers::None
+        } else {
+            HandTransfers::Ids(args.hand_transfer.clone())
+        },
     };
     let (r, files) = rt.block_on(async {
         let store = Store::open_read_only(&args.db).await?;

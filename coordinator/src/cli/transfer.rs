@@ -5,6 +5,16 @@
 //!   spread over C_MS and predicted lift (see [`crate::analysis::select`]), plus any
 //!   hand designs, simulated with the campaign's own engine and options.
 //!
+//! * `flapfarm transfer submit --campaign ID [-k 13] [--hand WING.json ...] --agent
+//!   http://HOST:PORT [--cycles N] [--wait] [--json]` submits the same picks as bench
+//!   jobs (`BenchService.SubmitJob`) to a bench-agent: evolved picks by campaign
+//!   reference (the agent reads wing and L_S from the coordinator), hand designs as
+//!   explicit wings with their L_S. Every job carries a `client_key` derived from
+//!   (campaign, generation, index) — or (campaign, label, wing) for a hand design — so
+//!   submitting again returns the jobs already created instead of adding new ones.
+//!   The stroke is the campaign's simulated stroke, so L_R and L_S are comparable.
+//!   `--wait` follows every job (`WatchJob`) until it is terminal.
+//!
 //! The store is opened read-only.
 
 use std::fmt::Write as _;
@@ -12,6 +22,9 @@ use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context as _;
+use flapfarm_proto::v1;
+use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use serde::Serialize;
 
 use crate::analysis::campaign::{self, CampaignSelection, HandDesign, StoredCampaign};
@@ -23,6 +36,8 @@ use crate::store::{CampaignId, LatestFrontRow, Store};
 pub enum Command {
     /// Print the designs of a campaign's final front picked for transfer.
     Select(SelectArgs),
+    /// Submit the picks as bench jobs to a bench-agent (idempotent).
+    Submit(SubmitArgs),
 }
 
 /// Which designs: shared by `select` and `submit`.
@@ -49,6 +64,30 @@ pub struct SelectArgs {
     #[command(flatten)]
     pub which: Which,
     /// Print the selection as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Arguments of `flapfarm transfer submit`.
+#[derive(Debug, clap::Args)]
+pub struct SubmitArgs {
+    /// Which designs.
+    #[command(flatten)]
+    pub which: Which,
+    /// The bench-agent's gRPC address, e.g. http://127.0.0.1:50061.
+    #[arg(long)]
+    pub agent: String,
+    /// Cycles the rig measures per job; default: the campaign's simulated cycles.
+    #[arg(long)]
+    pub cycles: Option<u32>,
+    /// Follow every job until it is terminal (reported, failed, cancelled,
+    /// interrupted) and print the outcome.
+    #[arg(long)]
+    pub wait: bool,
+    /// Give up waiting after this many seconds.
+    #[arg(long, default_value_t = 3600.0)]
+    pub timeout_s: f64,
+    /// Print the submitted jobs as one JSON object.
     #[arg(long)]
     pub json: bool,
 }
@@ -155,11 +194,275 @@ pub fn render(p: &Picked) -> String {
     s
 }
 
+/// One submitted bench job.
+#[derive(Debug, Clone, Serialize)]
+pub struct Submitted {
+    /// The design's label.
+    pub label: String,
+    /// (generation, index) of an evolved design; `None` for a hand design.
+    pub source: Option<(u32, u32)>,
+    /// The idempotency key it was submitted with.
+    pub client_key: String,
+    /// The agent's job id.
+    pub job_id: i64,
+    /// The job's state (as the agent answered, or after `--wait`).
+    pub state: String,
+    /// Why it failed, was cancelled or interrupted.
+    pub reason: String,
+    /// The coordinator's transfer id, once reported.
+    pub transfer_id: Option<i64>,
+}
+
+/// The client key of an evolved design: stable per (campaign, generation, index).
+pub fn client_key(campaign: i64, generation: u32, index: u32) -> String {
+    format!("flapfarm/campaign-{campaign}/g{generation}/i{index}")
+}
+
+/// The client key of a hand design: stable per (campaign, label, wing JSON).
+pub fn hand_client_key(campaign: i64, label: &str, wing_json: &str) -> String {
+    // FNV-1a 64 of the wing JSON: a changed wing is a new job.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in wing_json.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("flapfarm/campaign-{campaign}/hand/{label}/{h:016x}")
+}
+
+fn state_name(state: i32) -> String {
+    v1::JobState::try_from(state)
+        .map(|s| {
+            s.as_str_name()
+                .trim_start_matches("JOB_STATE_")
+                .to_ascii_lowercase()
+        })
+        .unwrap_or_else(|_| format!("state-{state}"))
+}
+
+fn is_terminal(state: i32) -> bool {
+    matches!(
+        v1::JobState::try_from(state),
+        Ok(v1::JobState::Reported
+            | v1::JobState::Failed
+            | v1::JobState::Cancelled
+            | v1::JobState::Interrupted)
+    )
+}
+
+fn submitted_of(label: &str, source: Option<(u32, u32)>, key: &str, j: &v1::BenchJob) -> Submitted {
+    Submitted {
+        label: label.to_string(),
+        source,
+        client_key: key.to_string(),
+        job_id: j.job_id,
+        state: state_name(j.state),
+        reason: j.reason.clone(),
+        transfer_id: (j.transfer_id > 0).then_some(j.transfer_id),
+    }
+}
+
+/// Connect to the bench-agent at `agent` (`http://HOST:PORT`).
+pub async fn connect(agent: &str) -> anyhow::Result<BenchServiceClient<tonic::transport::Channel>> {
+    let endpoint = tonic::transport::Endpoint::from_shared(agent.to_string())
+        .with_context(|| format!("{agent} is not a gRPC address (expected http://HOST:PORT)"))?
+        .connect_timeout(std::time::Duration::from_secs(10));
+    let channel = endpoint
+        .connect()
+        .await
+        .with_context(|| format!("cannot reach the bench-agent at {agent}"))?;
+    Ok(BenchServiceClient::new(channel))
+}
+
+/// Submit `picked` (of campaign `campaign`) to the agent; `stroke` and `cycles` go with
+/// every job. Returns the jobs in submission order (evolved picks in label order, then
+/// hand designs).
+pub async fn submit(
+    client: &mut BenchServiceClient<tonic::transport::Channel>,
+    campaign: i64,
+    picked: &Picked,
+    stroke: Option<v1::StrokeSpec>,
+    cycles: u32,
+) -> anyhow::Result<Vec<Submitted>> {
+    let mut out = Vec::new();
+    for p in &picked.selection.selection.picks {
+        let (g, i) = (p.design.generation, p.design.index);
+        let key = client_key(campaign, g, i);
+        let req = v1::SubmitJobRequest {
+            design: Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
+                campaign_id: campaign,
+                generation: g,
+                index: i,
+            })),
+            sim_lift_n: None,
+            label: p.label.clone(),
+            stroke,
+            cycles,
+            client_key: key.clone(),
+        };
+        let job = client
+            .submit_job(req)
+            .await
+            .map_err(|s| anyhow::anyhow!("the bench-agent refused {} ({g}/{i}): {}", p.label, s.message()))?
+            .into_inner();
+        out.push(submitted_of(&p.label, Some((g, i)), &key, &job));
+    }
+    for h in &picked.hand {
+        let wing_json = serde_json::to_string(&h.wing)?;
+        let key = hand_client_key(campaign, &h.label, &wing_json);
+        let req = v1::SubmitJobRequest {
+            design: Some(v1::submit_job_request::Design::WingJson(wing_json)),
+            sim_lift_n: Some(h.lift_n),
+            label: h.label.clone(),
+            stroke,
+            cycles,
+            client_key: key.clone(),
+        };
+        let job = client
+            .submit_job(req)
+            .await
+            .map_err(|s| anyhow::anyhow!("the bench-agent refused hand design {}: {}", h.label, s.message()))?
+            .into_inner();
+        out.push(submitted_of(&h.label, None, &key, &job));
+    }
+    Ok(out)
+}
+
+/// Follow every job of `jobs` (`WatchJob`) until it is terminal, updating its state,
+/// reason and transfer id; errors after `timeout`.
+pub async fn wait(
+    client: &mut BenchServiceClient<tonic::transport::Channel>,
+    jobs: &mut [Submitted],
+    timeout: std::time::Duration,
+) -> anyhow::Result<()> {
+    let deadline = tokio::time::Instant::now() + timeout;
+    for j in jobs.iter_mut() {
+        let follow = async {
+            let mut stream = client
+                .watch_job(v1::WatchJobRequest { job_id: j.job_id })
+                .await
+                .map_err(|s| anyhow::anyhow!("cannot watch job {}: {}", j.job_id, s.message()))?
+                .into_inner();
+            let mut last = None;
+            while let Some(b) = stream
+                .message()
+                .await
+                .map_err(|s| anyhow::anyhow!("watching job {}: {}", j.job_id, s.message()))?
+            {
+                let done = is_terminal(b.state);
+                last = Some(b);
+                if done {
+                    break;
+                }
+            }
+            anyhow::Ok(last)
+        };
+        let last = tokio::time::timeout_at(deadline, follow)
+            .await
+            .map_err(|_| {
+                anyhow::anyhow!(
+                    "gave up after {:.0} s waiting for job {} ({})",
+                    timeout.as_secs_f64(),
+                    j.job_id,
+                    j.label
+                )
+            })??;
+        if let Some(b) = last {
+            let (label, source, key) = (j.label.clone(), j.source, j.client_key.clone());
+            *j = submitted_of(&label, source, &key, &b);
+        }
+    }
+    Ok(())
+}
+
+/// The campaign's stroke and cycles, as the rig should measure.
+pub fn measure_plan(
+    problem: &crate::campaign::WingProblem,
+    cycles: Option<u32>,
+) -> anyhow::Result<(Option<v1::StrokeSpec>, u32)> {
+    let stroke = flapfarm_proto::bench::stroke_to_spec(&problem.sim.stroke).ok_or_else(|| {
+        anyhow::anyhow!("the campaign's stroke (a revolve) cannot be driven by a flapping rig")
+    })?;
+    Ok((Some(stroke), cycles.unwrap_or(problem.sim.cycles)))
+}
+
+/// Render submitted jobs as text.
+pub fn render_submitted(jobs: &[Submitted]) -> String {
+    let mut s = format!(
+        "{:<8} {:>10} {:>7} {:<12} {:>9}  {}\n",
+        "label", "design", "job", "state", "transfer", "reason"
+    );
+    for j in jobs {
+        let _ = writeln!(
+            s,
+            "{:<8} {:>10} {:>7} {:<12} {:>9}  {}",
+            j.label,
+            j.source
+                .map_or("hand".to_string(), |(g, i)| format!("{g}/{i}")),
+            j.job_id,
+            j.state,
+            j.transfer_id.map_or("-".to_string(), |t| t.to_string()),
+            j.reason
+        );
+    }
+    s
+}
+
 /// Run `flapfarm transfer ...`.
 pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
     match cmd {
         Command::Select(a) => select(a),
+        Command::Submit(a) => submit_cmd(a),
     }
+}
+
+fn submit_cmd(args: SubmitArgs) -> anyhow::Result<ExitCode> {
+    if args.which.k == 0 {
+        anyhow::bail!("-k must be at least 1");
+    }
+    if args.cycles == Some(0) {
+        anyhow::bail!("--cycles must be at least 1");
+    }
+    if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
+        anyhow::bail!("--timeout-s must be a positive number of seconds");
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let jobs = rt.block_on(async {
+        let store = Store::open_read_only(&args.which.db).await?;
+        let picked = pick(&store, &args.which).await;
+        let sc = StoredCampaign::load(&store, CampaignId(args.which.campaign)).await;
+        store.close().await;
+        let (picked, sc) = (picked?, sc?);
+        let (stroke, cycles) = measure_plan(sc.wing()?, args.cycles)?;
+        let mut client = connect(&args.agent).await?;
+        let mut jobs = submit(&mut client, args.which.campaign, &picked, stroke, cycles).await?;
+        if args.wait {
+            wait(
+                &mut client,
+                &mut jobs,
+                std::time::Duration::from_secs_f64(args.timeout_s),
+            )
+            .await?;
+        }
+        anyhow::Ok(jobs)
+    })?;
+    let mut out = std::io::stdout().lock();
+    if args.json {
+        writeln!(
+            out,
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "campaign_id": args.which.campaign,
+                "agent": args.agent,
+                "jobs": jobs,
+            }))?
+        )?;
+    } else {
+        write!(out, "{}", render_submitted(&jobs))?;
+    }
+    out.flush()?;
+    Ok(ExitCode::SUCCESS)
 }
 
 fn select(args: SelectArgs) -> anyhow::Result<ExitCode> {

@@ -107,6 +107,8 @@ pub struct TransferGapRow {
     pub c_ms: Option<f64>,
     /// Why it failed or was cancelled.
     pub reason: Option<String>,
+    /// The label it was submitted with (`transfers.label`, set by a bench-agent).
+    pub submitted_label: Option<String>,
     /// The wing that was built (`transfers.design_wing_json`).
     #[serde(skip)]
     pub design_wing: Value,
@@ -241,18 +243,23 @@ impl Store {
     }
 
     /// The `transfer_gap` view's rows of `campaign` (every status), by transfer id, with
-    /// the built wing and B, S of the source individual.
-    pub async fn campaign_transfers(&self, campaign: CampaignId) -> Result<Vec<TransferGapRow>> {
+    /// the built wing and B, S of the source individual; `None` gives the transfers of
+    /// no campaign (hand designs).
+    pub async fn campaign_transfers(
+        &self,
+        campaign: Option<CampaignId>,
+    ) -> Result<Vec<TransferGapRow>> {
         let sql = "SELECT g.transfer_id, g.generation, g.idx, g.rig, g.status, g.emulated, \
-                   g.l_s_n, g.l_r_n, g.l_r_sd_n, g.l_max_n, g.str, g.c_ms, t.reason, \
+                   g.l_s_n, g.l_r_n, g.l_r_sd_n, g.l_max_n, g.str, g.c_ms, t.reason, t.label, \
                    t.design_wing_json, i.blades, i.span_m \
                    FROM transfer_gap g JOIN transfers t ON t.transfer_id = g.transfer_id \
                    LEFT JOIN individuals i ON i.campaign_id = g.campaign_id \
                    AND i.generation = g.generation AND i.idx = g.idx \
-                   WHERE g.campaign_id = $1 ORDER BY g.transfer_id";
+                   WHERE ($1 IS NULL AND g.campaign_id IS NULL) OR g.campaign_id = $1 \
+                   ORDER BY g.transfer_id";
         with_pool!(self, pool => {
             let rows = sqlx::query(sql)
-                .bind(campaign.0)
+                .bind(campaign.map(|c| c.0))
                 .fetch_all(pool)
                 .await
                 .map_err(|e| db_err("reading the campaign's transfers", e))?;
@@ -296,6 +303,7 @@ impl Store {
                         str_gap: r.try_get("str").map_err(dec)?,
                         c_ms: r.try_get("c_ms").map_err(dec)?,
                         reason: r.try_get("reason").map_err(dec)?,
+                        submitted_label: r.try_get("label").map_err(dec)?,
                         design_wing,
                         blades,
                         span_m,
