@@ -32,22 +32,34 @@ pub struct CampaignConfig {
     pub transfers: Option<TransfersConfig>,
 }
 
-/// `[transfers]`: after the campaign, `flapfarm run` starts a bench-agent with the
-/// emulated rig and its auto-operator, submits `k` designs of the final front (spread
-/// over C_MS and lift) and the hand designs, waits for the results to reach the store
-/// and writes `out/<name>/report.md`.
+/// `[transfers]`: after the campaign, `flapfarm run` takes `k` designs of the final
+/// front (spread over C_MS and lift, [`crate::analysis::select`]) and the hand designs
+/// to a bench-agent — one it spawns with the emulated rig and its auto-operator
+/// (`agent = "spawn"`), or a running one (`agent = "http://HOST:PORT"`) — follows every
+/// job until it is reported or failed, and writes the campaign report
+/// (`report.md`) into the run's output directory. See `docs/campaign.md`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TransfersConfig {
     /// Evolved designs to pick from the final front, 1 to 200. Default 13 (the paper's).
     #[serde(default = "default_transfer_k")]
     pub k: usize,
-    /// The rig: only `"emulated"` (a model of the force rig; its results are labelled
-    /// emulated everywhere). A physical rig is driven through its own bench-agent with
-    /// `flapfarm transfer submit`. Default `"emulated"`.
-    #[serde(default = "default_transfer_rig")]
-    pub rig: String,
-    /// Cycles measured per design, 1 to 10 000. Default: the campaign's `sim.cycles`.
+    /// The bench-agent: `"spawn"` starts `flapfarm-bench-agent` (found next to the
+    /// `flapfarm` binary) with the emulated rig, its state under the run's output
+    /// directory; `"http://HOST:PORT"` submits to an agent already running (which must
+    /// deliver its results to a coordinator on this run's store). Default `"spawn"`.
+    #[serde(default = "default_transfer_agent")]
+    pub agent: String,
+    /// Seed of the spawned emulated rig's random draws (sensor bias, noise, build
+    /// scatter). Default 1. Only with `agent = "spawn"`.
+    #[serde(default = "default_rig_seed")]
+    pub rig_seed: u64,
+    /// Wall-clock seconds per rig second of the spawned emulated rig, 0 to 100: 0 = as
+    /// fast as possible, 1 = real time. Default 0. Only with `agent = "spawn"`.
+    #[serde(default)]
+    pub rig_time_scale: f64,
+    /// Cycles measured per design, 1 to 1000 (the rig's default `max_cycles`).
+    /// Default: the campaign's `sim.cycles`.
     #[serde(default)]
     pub cycles: Option<u32>,
     /// Hand-made designs to transfer too: wing JSON paths, relative to the config
@@ -59,12 +71,19 @@ pub struct TransfersConfig {
     pub timeout_s: f64,
 }
 
+/// The `agent` value that makes `flapfarm run` spawn its own emulated bench-agent.
+pub const SPAWN_AGENT: &str = "spawn";
+
 fn default_transfer_k() -> usize {
     13
 }
 
-fn default_transfer_rig() -> String {
-    "emulated".to_string()
+fn default_transfer_agent() -> String {
+    SPAWN_AGENT.to_string()
+}
+
+fn default_rig_seed() -> u64 {
+    1
 }
 
 fn default_transfer_timeout_s() -> f64 {
@@ -72,6 +91,11 @@ fn default_transfer_timeout_s() -> f64 {
 }
 
 impl TransfersConfig {
+    /// Whether `flapfarm run` spawns the agent (`agent = "spawn"`).
+    pub fn spawns_agent(&self) -> bool {
+        self.agent == SPAWN_AGENT
+    }
+
     /// Check the section; the error names the field.
     pub fn validate(&self) -> Result<()> {
         if !(1..=200).contains(&self.k) {
@@ -80,22 +104,31 @@ impl TransfersConfig {
                 format!("{} must be 1 to 200", self.k),
             ));
         }
-        if self.rig != "emulated" {
+        if !(self.spawns_agent()
+            || self.agent.starts_with("http://")
+            || self.agent.starts_with("https://"))
+        {
             return Err(Error::invalid(
-                "transfers.rig",
+                "transfers.agent",
                 format!(
-                    "{:?}: `flapfarm run` drives only the \"emulated\" rig; submit to a physical \
-                     rig's bench-agent with `flapfarm transfer submit`",
-                    self.rig
+                    "{:?} must be \"spawn\" (an emulated bench-agent started by `flapfarm run`) \
+                     or a URL like \"http://127.0.0.1:7070\"",
+                    self.agent
                 ),
             ));
         }
+        if !(self.rig_time_scale.is_finite() && (0.0..=100.0).contains(&self.rig_time_scale)) {
+            return Err(Error::invalid(
+                "transfers.rig_time_scale",
+                format!("{} must be 0 to 100", self.rig_time_scale),
+            ));
+        }
         if let Some(c) = self.cycles
-            && !(1..=10_000).contains(&c)
+            && !(1..=1000).contains(&c)
         {
             return Err(Error::invalid(
                 "transfers.cycles",
-                format!("{c} must be 1 to 10000"),
+                format!("{c} must be 1 to 1000"),
             ));
         }
         if !(self.timeout_s.is_finite() && self.timeout_s > 0.0) {
@@ -415,14 +448,17 @@ generations = 2
         assert_eq!(c.transfers, None);
         let c = CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n")).expect("valid");
         let t = c.transfers.expect("a section");
-        assert_eq!((t.k, t.rig.as_str(), t.cycles), (13, "emulated", None));
+        assert_eq!((t.k, t.agent.as_str(), t.cycles), (13, "spawn", None));
+        assert!(t.spawns_agent());
         let with = |extra: &str| CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n{extra}\n"));
         let c = with("k = 5\ncycles = 3\nhand = [\"wings/min.json\"]").expect("valid");
         let t = c.transfers.expect("a section");
         assert_eq!((t.k, t.cycles, t.hand.len()), (5, Some(3), 1));
         for (extra, field) in [
             ("k = 0", "transfers.k"),
-            ("rig = \"bench-1\"", "transfers.rig"),
+            ("agent = \"bench-1\"", "transfers.agent"),
+            ("rig_time_scale = -1.0", "transfers.rig_time_scale"),
+            ("cycles = 1001", "transfers.cycles"),
             ("cycles = 0", "transfers.cycles"),
             ("timeout_s = -1.0", "transfers.timeout_s"),
             ("colour = 1", "colour"),

@@ -10,6 +10,14 @@
 //! campaign from the store. `--in-process` evaluates on threads of this process
 //! instead, without gRPC (the baseline the farm's overhead is measured against); both
 //! give the same front bit for bit.
+//!
+//! With a `[transfers]` section in the config (farm mode only), once the campaign has
+//! finished the workers are stopped and, while the coordinator still serves, the
+//! transfers step runs ([`super::transfer::after_campaign`]): k designs of the final
+//! front and the hand designs go to a bench-agent (spawned with the emulated rig for
+//! `agent = "spawn"`), each job is followed until reported or failed, and
+//! `DIR/report.md` is written. The spawned agent's binary is checked before the
+//! campaign starts, so a missing `flapfarm-bench-agent` is an error up front.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -20,6 +28,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 
 use super::coordinator::FarmArgs;
+use super::transfer::{AfterCampaign, AfterCampaignOutcome};
 use crate::campaign::runner::{Progress, RunOptions, RunSummary, run_campaign};
 use crate::farm::server::serve;
 use crate::farm::{Event, Farm};
@@ -64,6 +73,30 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(sanitise(&config.name)));
+    let transfers = match &config.transfers {
+        Some(_) if args.in_process => {
+            eprintln!(
+                "note: [transfers] is skipped with --in-process (a bench-agent delivers to a \
+                 coordinator); run without it, or use `flapfarm transfer submit` afterwards"
+            );
+            None
+        }
+        Some(t) => {
+            if t.spawns_agent() {
+                super::transfer::spawn::agent_binary()?;
+            }
+            Some(TransferStep {
+                config: t,
+                config_dir: args
+                    .config
+                    .parent()
+                    .map_or_else(|| PathBuf::from("."), std::path::Path::to_path_buf),
+                out: out.clone(),
+                agent_id: format!("flapfarm-run-{}", sanitise(&config.name)),
+            })
+        }
+        None => None,
+    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -102,16 +135,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 threads: workers,
                 ..RunOptions::default()
             };
-            run_campaign(&store, &text, &opts, show).await
+            run_campaign(&store, &text, &opts, show).await.map(|s| (s, None))
         } else {
-            run_farm(&store, &args, &text, workers, &bar, show).await
+            run_farm(&store, &args, &text, workers, &bar, show, transfers.as_ref()).await
         };
         store.close().await;
         result
     });
     bar.finish_and_clear();
-    let summary = summary?;
+    let (summary, transferred) = summary?;
     write_front(&out, &summary)?;
+    let transferred = transferred.transpose().context("the transfers step failed (the campaign itself is stored; run again to retry)")?;
     if args.json {
         println!(
             "{}",
@@ -124,6 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 "front_size": summary.front.len(),
                 "front_csv": out.join("front.csv"),
                 "db": args.db,
+                "transfers": transferred,
             })
         );
     } else {
@@ -141,6 +176,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             summary.hypervolume
         );
         println!("front written to {}", out.join("front.csv").display());
+        if let Some(t) = &transferred {
+            print_transfers(t, &out);
+        }
         println!(
             "query it: flapfarm query --db {} \"SELECT * FROM latest_front WHERE campaign_id = {}\"",
             args.db, summary.campaign
@@ -149,7 +187,40 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The farm on loopback: a coordinator in this process, `workers` worker processes.
+/// The `[transfers]` step of a farm run.
+struct TransferStep<'a> {
+    config: &'a crate::campaign::config::TransfersConfig,
+    config_dir: PathBuf,
+    out: PathBuf,
+    agent_id: String,
+}
+
+fn print_transfers(t: &AfterCampaignOutcome, out: &std::path::Path) {
+    let reported = t.jobs.iter().filter(|j| j.transfer_id.is_some()).count();
+    println!(
+        "transfers: {} jobs on the bench-agent at {}, {reported} reported",
+        t.jobs.len(),
+        t.agent
+    );
+    for j in t.not_reported() {
+        println!(
+            "  {} ({}) ended {}{}",
+            j.label,
+            j.client_key,
+            j.state,
+            if j.reason.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", j.reason)
+            }
+        );
+    }
+    println!("report written to {}", out.join(&t.report.markdown).display());
+}
+
+/// The farm on loopback: a coordinator in this process, `workers` worker processes;
+/// then, with `transfers`, the transfers step while the coordinator still serves (its
+/// error is returned beside the campaign's summary: the campaign is stored either way).
 async fn run_farm(
     store: &Store,
     args: &Args,
@@ -157,7 +228,8 @@ async fn run_farm(
     workers: usize,
     bar: &ProgressBar,
     show: impl Fn(&Progress),
-) -> crate::Result<RunSummary> {
+    transfers: Option<&TransferStep<'_>>,
+) -> crate::Result<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>)> {
     let farm = Farm::start(store.clone(), args.farm.farm_config(false)).await?;
     let query_store = Store::open_read_only(&args.db).await?;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
@@ -260,9 +332,29 @@ async fn run_farm(
             let _ = c.kill().await;
         }
     }
+    let transferred = match (&result, transfers) {
+        (Ok(summary), Some(t)) => {
+            bar.set_message("transfers: selecting, submitting, measuring");
+            Some(
+                super::transfer::after_campaign(
+                    store,
+                    &AfterCampaign {
+                        campaign: summary.campaign,
+                        config: t.config,
+                        config_dir: &t.config_dir,
+                        coordinator_url: &url,
+                        out: &t.out,
+                        agent_id: &t.agent_id,
+                    },
+                )
+                .await,
+            )
+        }
+        _ => None,
+    };
     let _ = stop_tx.send(());
     let _ = server.await;
-    result
+    result.map(|s| (s, transferred))
 }
 
 fn sanitise(name: &str) -> String {

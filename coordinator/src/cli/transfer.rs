@@ -16,10 +16,14 @@
 //!   `--wait` follows every job (`WatchJob`) until it is terminal.
 //!
 //! The store is opened read-only.
+//!
+//! [`after_campaign`] is the same pipeline as the transfers step of `flapfarm run`
+//! (`[transfers]` in the campaign config): select, submit (to an agent [`spawn`]ed with
+//! the emulated rig, or a running one), follow every job, write the report.
 
 use std::fmt::Write as _;
 use std::io::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context as _;
@@ -29,7 +33,11 @@ use serde::Serialize;
 
 use crate::analysis::campaign::{self, CampaignSelection, HandDesign, StoredCampaign};
 use crate::analysis::campaign::grams_of_newtons;
+use crate::analysis::report::{HandTransfers, ReportFiles, ReportOptions};
+use crate::campaign::config::TransfersConfig;
 use crate::store::{CampaignId, LatestFrontRow, Store};
+
+pub mod spawn;
 
 /// The `transfer` subcommands.
 #[derive(Debug, clap::Subcommand)]
@@ -114,14 +122,14 @@ impl Picked {
     }
 }
 
-/// Pick `which.k` designs of the campaign in `store` and load the hand designs.
-pub async fn pick(store: &Store, which: &Which) -> anyhow::Result<Picked> {
-    let id = CampaignId(which.campaign);
+/// Pick `k` designs of campaign `id` in `store` and load the hand designs (wing JSON
+/// paths), simulated with the campaign's engine and options.
+pub async fn pick(store: &Store, id: CampaignId, k: usize, hand_paths: &[PathBuf]) -> anyhow::Result<Picked> {
     let sc = StoredCampaign::load(store, id).await?;
     let problem = sc.wing()?.clone();
-    let (selection, front) = campaign::selection(store, id, which.k).await?;
+    let (selection, front) = campaign::selection(store, id, k).await?;
     let mut hand = Vec::new();
-    for p in &which.hand {
+    for p in hand_paths {
         hand.push(campaign::hand_design(p, &problem)?);
     }
     Ok(Picked {
@@ -213,12 +221,14 @@ pub struct Submitted {
     pub transfer_id: Option<i64>,
 }
 
-/// The client key of an evolved design: stable per (campaign, generation, index).
+/// The client key of an evolved design: `campaign-C/gG/iI`, stable per (campaign,
+/// generation, index).
 pub fn client_key(campaign: i64, generation: u32, index: u32) -> String {
-    format!("flapfarm/campaign-{campaign}/g{generation}/i{index}")
+    format!("campaign-{campaign}/g{generation}/i{index}")
 }
 
-/// The client key of a hand design: stable per (campaign, label, wing JSON).
+/// The client key of a hand design: `campaign-C/hand/LABEL/HASH`, stable per (campaign,
+/// label, wing JSON).
 pub fn hand_client_key(campaign: i64, label: &str, wing_json: &str) -> String {
     // FNV-1a 64 of the wing JSON: a changed wing is a new job.
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
@@ -226,7 +236,7 @@ pub fn hand_client_key(campaign: i64, label: &str, wing_json: &str) -> String {
         h ^= u64::from(b);
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
-    format!("flapfarm/campaign-{campaign}/hand/{label}/{h:016x}")
+    format!("campaign-{campaign}/hand/{label}/{h:016x}")
 }
 
 fn state_name(state: i32) -> String {
@@ -407,6 +417,109 @@ pub fn render_submitted(jobs: &[Submitted]) -> String {
     s
 }
 
+/// Where [`after_campaign`] works.
+#[derive(Debug, Clone)]
+pub struct AfterCampaign<'a> {
+    /// The campaign that has just finished.
+    pub campaign: CampaignId,
+    /// Its `[transfers]` section.
+    pub config: &'a TransfersConfig,
+    /// The directory the campaign config was read from (`hand` paths are relative to it).
+    pub config_dir: &'a Path,
+    /// The run's coordinator, `http://127.0.0.1:PORT` (a spawned agent delivers there).
+    pub coordinator_url: &'a str,
+    /// The run's output directory: the report goes here, a spawned agent's state under
+    /// `bench-agent/`.
+    pub out: &'a Path,
+    /// The id a spawned agent gets (stable across runs: the coordinator keys delivered
+    /// transfers by (agent id, job id)).
+    pub agent_id: &'a str,
+}
+
+/// What [`after_campaign`] did.
+#[derive(Debug, Clone, Serialize)]
+pub struct AfterCampaignOutcome {
+    /// The agent's URL.
+    pub agent: String,
+    /// Every submitted job, after following it.
+    pub jobs: Vec<Submitted>,
+    /// The report's files, relative to the output directory.
+    pub report: ReportFiles,
+}
+
+impl AfterCampaignOutcome {
+    /// Jobs that did not end reported.
+    pub fn not_reported(&self) -> impl Iterator<Item = &Submitted> {
+        self.jobs.iter().filter(|j| j.transfer_id.is_none())
+    }
+}
+
+/// The transfers step of `flapfarm run`: pick `k` designs of the finished campaign's
+/// front plus the hand designs, submit them (idempotently) to the bench-agent —
+/// spawned with the emulated rig for `agent = "spawn"` — follow every job until it is
+/// terminal (at most `timeout_s`), and write the report into `out`. The report is
+/// written even when waiting fails (timeout, lost agent), then the error is returned.
+pub async fn after_campaign(store: &Store, a: &AfterCampaign<'_>) -> anyhow::Result<AfterCampaignOutcome> {
+    let cfg = a.config;
+    let hand_paths: Vec<PathBuf> = cfg.hand.iter().map(|h| a.config_dir.join(h)).collect();
+    let picked = pick(store, a.campaign, cfg.k, &hand_paths).await?;
+    let sc = StoredCampaign::load(store, a.campaign).await?;
+    let (stroke, cycles) = measure_plan(sc.wing()?, cfg.cycles)?;
+    let spawned = if cfg.spawns_agent() {
+        let binary = spawn::agent_binary()?;
+        Some(
+            spawn::spawn(
+                &binary,
+                &a.out.join("bench-agent"),
+                a.agent_id,
+                a.coordinator_url,
+                cfg,
+            )
+            .await?,
+        )
+    } else {
+        None
+    };
+    let url = spawned.as_ref().map_or(cfg.agent.clone(), |s| s.url.clone());
+    let followed = async {
+        let mut client = connect(&url).await?;
+        let mut jobs = submit(&mut client, a.campaign.0, &picked, stroke, cycles).await?;
+        let waited = wait(
+            &mut client,
+            &mut jobs,
+            std::time::Duration::from_secs_f64(cfg.timeout_s),
+        )
+        .await;
+        anyhow::Ok((jobs, waited))
+    }
+    .await;
+    if let Some(s) = spawned {
+        s.stop().await;
+    }
+    let (jobs, waited) = followed?;
+    let hand_ids: Vec<i64> = jobs
+        .iter()
+        .filter(|j| j.source.is_none())
+        .filter_map(|j| j.transfer_id)
+        .collect();
+    let opts = ReportOptions {
+        k: cfg.k,
+        hand: if hand_ids.is_empty() {
+            HandTransfers::None
+        } else {
+            HandTransfers::Ids(hand_ids)
+        },
+        ..ReportOptions::default()
+    };
+    let (_, report) = super::report::make(store, a.campaign, a.out, &opts).await?;
+    waited?;
+    Ok(AfterCampaignOutcome {
+        agent: url,
+        jobs,
+        report,
+    })
+}
+
 /// Run `flapfarm transfer ...`.
 pub fn run(cmd: Command) -> anyhow::Result<ExitCode> {
     match cmd {
@@ -430,7 +543,7 @@ fn submit_cmd(args: SubmitArgs) -> anyhow::Result<ExitCode> {
         .build()?;
     let jobs = rt.block_on(async {
         let store = Store::open_read_only(&args.which.db).await?;
-        let picked = pick(&store, &args.which).await;
+        let picked = pick(&store, CampaignId(args.which.campaign), args.which.k, &args.which.hand).await;
         let sc = StoredCampaign::load(&store, CampaignId(args.which.campaign)).await;
         store.close().await;
         let (picked, sc) = (picked?, sc?);
@@ -474,7 +587,7 @@ fn select(args: SelectArgs) -> anyhow::Result<ExitCode> {
         .build()?;
     let picked = rt.block_on(async {
         let store = Store::open_read_only(&args.which.db).await?;
-        let r = pick(&store, &args.which).await;
+        let r = pick(&store, CampaignId(args.which.campaign), args.which.k, &args.which.hand).await;
         store.close().await;
         r
     })?;
