@@ -76,14 +76,21 @@ fn picks_spread_better_than_random_and_include_the_extremes() {
             worse += 1;
         }
     }
-    assert_eq!(worse, 500, "every random pick is less spread than the maximin one");
+    assert_eq!(
+        worse, 500,
+        "every random pick is less spread than the maximin one"
+    );
     // The extremes of both axes are among the picks.
     let by = |f: &dyn Fn(&Candidate) -> f64, max: bool| {
         let c = front
             .iter()
             .max_by(|a, b| {
                 let (x, y) = (f(a), f(b));
-                if max { x.total_cmp(&y) } else { y.total_cmp(&x) }
+                if max {
+                    x.total_cmp(&y)
+                } else {
+                    y.total_cmp(&x)
+                }
             })
             .unwrap();
         (c.generation, c.index)

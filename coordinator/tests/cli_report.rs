@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 use coordinator::store::{
-    Cell, CampaignId, EvaluationRow, FrontMember, GenerationSummary, IndividualRow, NewCampaign,
+    CampaignId, Cell, EvaluationRow, FrontMember, GenerationSummary, IndividualRow, NewCampaign,
     NewTransfer, Store, TransferResult,
 };
 use serde_json::{Value, json};
@@ -117,14 +117,28 @@ async fn build(store: &Store, transfers: usize) -> CampaignId {
             e.objectives = Some(vec![lift_n, e.power_mean_w.unwrap()]);
             evals.push(e);
         }
-        store.insert_generation_individuals(c, g, &inds).await.unwrap();
+        store
+            .insert_generation_individuals(c, g, &inds)
+            .await
+            .unwrap();
         store.ingest_evaluations(&evals).await.unwrap();
         let front: Vec<FrontMember> = if g == 0 {
-            (0..6).map(|index| FrontMember { generation: 0, index }).collect()
+            (0..6)
+                .map(|index| FrontMember {
+                    generation: 0,
+                    index,
+                })
+                .collect()
         } else {
             (0..13)
-                .map(|index| FrontMember { generation: 1, index })
-                .chain((0..4).map(|index| FrontMember { generation: 0, index }))
+                .map(|index| FrontMember {
+                    generation: 1,
+                    index,
+                })
+                .chain((0..4).map(|index| FrontMember {
+                    generation: 0,
+                    index,
+                }))
                 .collect()
         };
         store
@@ -182,7 +196,14 @@ fn run_ok(cmd: &mut Command) -> Output {
 fn report(url: &str, c: CampaignId, dir: &Path) -> Value {
     let out = run_ok(
         flapfarm()
-            .args(["report", "--campaign", &c.0.to_string(), "--db", url, "--out"])
+            .args([
+                "report",
+                "--campaign",
+                &c.0.to_string(),
+                "--db",
+                url,
+                "--out",
+            ])
             .arg(dir)
             .arg("--json"),
     );
@@ -365,7 +386,12 @@ async fn too_few_and_no_transfers(url: &str) {
     let dir = tempfile::tempdir().unwrap();
     let v = report(url, c, dir.path());
     assert_eq!(v["transfers"], json!([]));
-    assert!(v["gap_note"].as_str().unwrap().contains("no measured transfers"));
+    assert!(
+        v["gap_note"]
+            .as_str()
+            .unwrap()
+            .contains("no measured transfers")
+    );
     assert!(!dir.path().join("table2.csv").exists());
     let svg = std::fs::read_to_string(dir.path().join("fig1c_front.svg")).unwrap();
     assert!(svg.contains("selected for transfer (k = 13)"));
@@ -418,7 +444,14 @@ async fn bad_requests(url: &str) {
     // A hand design is simulated with the campaign's settings and listed.
     let out = run_ok(
         flapfarm()
-            .args(["transfer", "select", "--campaign", &c.0.to_string(), "--db", url])
+            .args([
+                "transfer",
+                "select",
+                "--campaign",
+                &c.0.to_string(),
+                "--db",
+                url,
+            ])
             .arg("--hand")
             .arg(repo().join("examples/wings/min.json"))
             .arg("--json"),

@@ -74,7 +74,11 @@ async fn run_with_transfers_submits_follows_and_reports() {
         cmd
     };
     let out = output(run()).await;
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: Value = serde_json::from_slice(&out.stdout).unwrap();
     let campaign = v["campaign_id"].as_i64().unwrap();
 
@@ -83,8 +87,17 @@ async fn run_with_transfers_submits_follows_and_reports() {
     let t: toml::Table = toml::from_str(&seen).unwrap();
     assert_eq!(t["auto_operator"].as_bool(), Some(true));
     assert_eq!(t["rig"]["kind"].as_str(), Some("emulated"));
-    assert!(t["coordinator"].as_str().unwrap().starts_with("http://127.0.0.1:"), "{seen}");
-    assert_eq!(t["agent_id"].as_str(), Some("flapfarm-run-paper-lift-power"));
+    assert!(
+        t["coordinator"]
+            .as_str()
+            .unwrap()
+            .starts_with("http://127.0.0.1:"),
+        "{seen}"
+    );
+    assert_eq!(
+        t["agent_id"].as_str(),
+        Some("flapfarm-run-paper-lift-power")
+    );
     assert!(out_dir.join("bench-agent/agent.toml").is_file());
 
     // Three picks of the final front, keyed campaign-C/gG/iI, the campaign's stroke.
@@ -92,7 +105,17 @@ async fn run_with_transfers_submits_follows_and_reports() {
     assert_eq!(reqs.len(), 3, "{reqs:?}");
     let sel_out = {
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_flapfarm"));
-        cmd.args(["transfer", "select", "--campaign", &campaign.to_string(), "-k", "3", "--json", "--db", &db]);
+        cmd.args([
+            "transfer",
+            "select",
+            "--campaign",
+            &campaign.to_string(),
+            "-k",
+            "3",
+            "--json",
+            "--db",
+            &db,
+        ]);
         output(cmd).await
     };
     assert!(sel_out.status.success());
@@ -123,7 +146,11 @@ async fn run_with_transfers_submits_follows_and_reports() {
 
     // Again: the campaign is complete, the same keys go out, the agent has 3 jobs still.
     let again = output(run()).await;
-    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
     assert_eq!(fake.requests.lock().unwrap().len(), 6);
     assert_eq!(fake.jobs.lock().unwrap().len(), 3);
     let sent2: Vec<String> = fake.requests.lock().unwrap()[3..]
@@ -147,7 +174,10 @@ async fn a_missing_agent_binary_is_refused_before_the_campaign() {
     let out = output(cmd).await;
     assert!(!out.status.success());
     let e = String::from_utf8_lossy(&out.stderr);
-    assert!(e.contains("FLAPFARM_BENCH_AGENT") && e.contains("no-such-agent"), "{e}");
+    assert!(
+        e.contains("FLAPFARM_BENCH_AGENT") && e.contains("no-such-agent"),
+        "{e}"
+    );
     assert!(!e.contains("panicked"), "{e}");
     // Nothing ran: the store was not even created.
     assert!(!dir.path().join("store.db").exists());

@@ -71,7 +71,10 @@ async fn build(store: &Store) -> CampaignId {
         e.objectives = Some(vec![lift_n, 2.0 * lift_n]);
         evals.push(e);
     }
-    store.insert_generation_individuals(c, 0, &inds).await.unwrap();
+    store
+        .insert_generation_individuals(c, 0, &inds)
+        .await
+        .unwrap();
     store.ingest_evaluations(&evals).await.unwrap();
     store
         .complete_generation(
@@ -82,7 +85,10 @@ async fn build(store: &Store) -> CampaignId {
                 hypervolume: Some(0.1),
                 igd: None,
                 front: (0..T.len() as u32)
-                    .map(|index| FrontMember { generation: 0, index })
+                    .map(|index| FrontMember {
+                        generation: 0,
+                        index,
+                    })
                     .collect(),
             },
         )
@@ -98,7 +104,11 @@ async fn output(mut cmd: Command) -> Output {
 }
 
 fn ok(out: &Output) -> Value {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     serde_json::from_slice(&out.stdout).unwrap()
 }
 
@@ -107,7 +117,12 @@ fn pick_keys(selection: &Value) -> Vec<(u64, u64)> {
         .as_array()
         .unwrap()
         .iter()
-        .map(|p| (p["generation"].as_u64().unwrap(), p["index"].as_u64().unwrap()))
+        .map(|p| {
+            (
+                p["generation"].as_u64().unwrap(),
+                p["index"].as_u64().unwrap(),
+            )
+        })
         .collect()
 }
 
@@ -118,13 +133,33 @@ async fn select_gives_the_known_maximin_picks() {
     let c = build(&store).await;
     store.close().await;
     let mut cmd = flapfarm();
-    cmd.args(["transfer", "select", "--campaign", &c.0.to_string(), "-k", "5", "--json", "--db", &db.url]);
+    cmd.args([
+        "transfer",
+        "select",
+        "--campaign",
+        &c.0.to_string(),
+        "-k",
+        "5",
+        "--json",
+        "--db",
+        &db.url,
+    ]);
     let v = ok(&output(cmd).await);
     // In label (C_MS) order: t = 0, .3, .5, .78, 1.
     assert_eq!(pick_keys(&v), vec![(0, 0), (0, 3), (0, 4), (0, 6), (0, 8)]);
-    let labels: Vec<&str> = v["picks"].as_array().unwrap().iter().map(|p| p["label"].as_str().unwrap()).collect();
+    let labels: Vec<&str> = v["picks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["label"].as_str().unwrap())
+        .collect();
     assert_eq!(labels, ["EV-A", "EV-B", "EV-C", "EV-D", "EV-E"]);
-    let order: Vec<u64> = v["picks"].as_array().unwrap().iter().map(|p| p["pick_order"].as_u64().unwrap()).collect();
+    let order: Vec<u64> = v["picks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["pick_order"].as_u64().unwrap())
+        .collect();
     assert_eq!(order, [0, 4, 2, 3, 1]);
     // Smallest normalised distance: between t = .3 and .5, 0.2·√2.
     let d = v["min_pairwise_distance"].as_f64().unwrap();
@@ -132,11 +167,30 @@ async fn select_gives_the_known_maximin_picks() {
     assert_eq!(v["front_size"], 9);
     // Reproducible: the same store gives the same picks.
     let mut again = flapfarm();
-    again.args(["transfer", "select", "--campaign", &c.0.to_string(), "-k", "5", "--json", "--db", &db.url]);
+    again.args([
+        "transfer",
+        "select",
+        "--campaign",
+        &c.0.to_string(),
+        "-k",
+        "5",
+        "--json",
+        "--db",
+        &db.url,
+    ]);
     assert_eq!(ok(&output(again).await), v);
     // Text output names every pick.
     let mut text = flapfarm();
-    text.args(["transfer", "select", "--campaign", &c.0.to_string(), "-k", "5", "--db", &db.url]);
+    text.args([
+        "transfer",
+        "select",
+        "--campaign",
+        &c.0.to_string(),
+        "-k",
+        "5",
+        "--db",
+        &db.url,
+    ]);
     let out = output(text).await;
     assert!(out.status.success());
     let s = String::from_utf8_lossy(&out.stdout);
@@ -154,15 +208,27 @@ async fn submit_sends_the_picks_once_with_client_keys_and_follows_them() {
     let (fake, url) = start_fake().await;
     let submit = || {
         let mut cmd = flapfarm();
-        cmd.args(["transfer", "submit", "--campaign", &c.0.to_string(), "-k", "5", "--agent", &url])
-            .args(["--db", &db.url, "--wait", "--json"]);
+        cmd.args([
+            "transfer",
+            "submit",
+            "--campaign",
+            &c.0.to_string(),
+            "-k",
+            "5",
+            "--agent",
+            &url,
+        ])
+        .args(["--db", &db.url, "--wait", "--json"]);
         cmd
     };
     let first = ok(&output(submit()).await);
     let reqs = fake.requests.lock().unwrap().clone();
     assert_eq!(reqs.len(), 5);
     let want = [0u32, 3, 4, 6, 8];
-    for (r, (i, label)) in reqs.iter().zip(want.iter().zip(["EV-A", "EV-B", "EV-C", "EV-D", "EV-E"])) {
+    for (r, (i, label)) in reqs
+        .iter()
+        .zip(want.iter().zip(["EV-A", "EV-B", "EV-C", "EV-D", "EV-E"]))
+    {
         assert_eq!(r.client_key, format!("campaign-{}/g0/i{i}", c.0));
         assert_eq!(r.label, label);
         match &r.design {
@@ -171,7 +237,10 @@ async fn submit_sends_the_picks_once_with_client_keys_and_follows_them() {
             }
             other => panic!("expected a campaign design, got {other:?}"),
         }
-        assert_eq!(r.sim_lift_n, None, "the agent reads L_S of a campaign design itself");
+        assert_eq!(
+            r.sim_lift_n, None,
+            "the agent reads L_S of a campaign design itself"
+        );
         // The campaign's stroke (examples/paper.toml: 5 Hz, ±40°) and its 5 cycles.
         let s = r.stroke.expect("a stroke");
         assert_eq!(s.kind, i32::from(v1::StrokeKind::Sinusoid));
@@ -201,15 +270,29 @@ async fn submit_adds_hand_designs_as_explicit_wings() {
     store.close().await;
     let (fake, url) = start_fake().await;
     let mut cmd = flapfarm();
-    cmd.args(["transfer", "submit", "--campaign", &c.0.to_string(), "-k", "2", "--agent", &url])
-        .args(["--db", &db.url, "--json", "--cycles", "3", "--hand"])
-        .arg(repo().join("examples/wings/min.json"));
+    cmd.args([
+        "transfer",
+        "submit",
+        "--campaign",
+        &c.0.to_string(),
+        "-k",
+        "2",
+        "--agent",
+        &url,
+    ])
+    .args(["--db", &db.url, "--json", "--cycles", "3", "--hand"])
+    .arg(repo().join("examples/wings/min.json"));
     let v = ok(&output(cmd).await);
     let reqs = fake.requests.lock().unwrap().clone();
     assert_eq!(reqs.len(), 3);
     assert!(reqs.iter().all(|r| r.cycles == 3));
     let hand = &reqs[2];
-    assert!(hand.client_key.starts_with(&format!("campaign-{}/hand/", c.0)), "{}", hand.client_key);
+    assert!(
+        hand.client_key
+            .starts_with(&format!("campaign-{}/hand/", c.0)),
+        "{}",
+        hand.client_key
+    );
     let lift = hand.sim_lift_n.expect("L_S of a hand design is sent");
     assert!(lift.is_finite() && lift > 0.0, "{lift}");
     match &hand.design {
@@ -220,7 +303,13 @@ async fn submit_adds_hand_designs_as_explicit_wings() {
         other => panic!("expected an explicit wing, got {other:?}"),
     }
     // Without --wait the states are the agent's answer.
-    assert!(v["jobs"].as_array().unwrap().iter().all(|j| j["state"] == "queued"));
+    assert!(
+        v["jobs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|j| j["state"] == "queued")
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -232,12 +321,25 @@ async fn bad_input_is_one_sentence_and_a_failure_exit() {
     for (args, needle) in [
         (vec!["-k", "0", "--agent", "http://127.0.0.1:9"], "-k"),
         (vec!["--agent", "not a url"], "not a url"),
-        (vec!["--agent", "http://127.0.0.1:9"], "cannot reach the bench-agent"),
-        (vec!["--agent", "http://127.0.0.1:9", "--cycles", "0"], "--cycles"),
+        (
+            vec!["--agent", "http://127.0.0.1:9"],
+            "cannot reach the bench-agent",
+        ),
+        (
+            vec!["--agent", "http://127.0.0.1:9", "--cycles", "0"],
+            "--cycles",
+        ),
     ] {
         let mut cmd = flapfarm();
-        cmd.args(["transfer", "submit", "--campaign", &c.0.to_string(), "--db", &db.url])
-            .args(&args);
+        cmd.args([
+            "transfer",
+            "submit",
+            "--campaign",
+            &c.0.to_string(),
+            "--db",
+            &db.url,
+        ])
+        .args(&args);
         let out = output(cmd).await;
         assert!(!out.status.success(), "{args:?} should fail");
         let e = String::from_utf8_lossy(&out.stderr);

@@ -264,7 +264,10 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
     };
     let wing = sc.wing().ok();
     let (selection, selection_note) = match (wing, front.is_empty()) {
-        (None, _) => (None, Some("not a wing campaign: nothing to transfer".to_string())),
+        (None, _) => (
+            None,
+            Some("not a wing campaign: nothing to transfer".to_string()),
+        ),
         (Some(_), true) => (
             None,
             Some("no generation has completed: there is no front yet".to_string()),
@@ -485,7 +488,10 @@ pub fn write_dir(r: &CampaignReport, dir: &Path, config: &ProblemConfig) -> Resu
                 "ringed: the {} designs selected for transfer (none transferred yet)",
                 v.len()
             );
-            (v, format!("selected for transfer (k = {})", s.selection.k_requested))
+            (
+                v,
+                format!("selected for transfer (k = {})", s.selection.k_requested),
+            )
         } else {
             (Vec::new(), String::new())
         };
@@ -596,11 +602,21 @@ pub fn write_dir(r: &CampaignReport, dir: &Path, config: &ProblemConfig) -> Resu
         table2,
         planforms,
     };
-    let json = serde_json::to_string_pretty(&ReportJson { report: r, files: &files })
-        .map_err(|e| Error::invalid("report.json", e.to_string()))?;
+    let json = serde_json::to_string_pretty(&ReportJson {
+        report: r,
+        files: &files,
+    })
+    .map_err(|e| Error::invalid("report.json", e.to_string()))?;
     std::fs::write(dir.join("report.json"), json)
         .map_err(|e| io_err(&dir.join("report.json"), e))?;
-    let md = markdown(r, &files, &table_md, fig1c_note.as_deref(), &fig1c_marked_what, &hv_label);
+    let md = markdown(
+        r,
+        &files,
+        &table_md,
+        fig1c_note.as_deref(),
+        &fig1c_marked_what,
+        &hv_label,
+    );
     std::fs::write(dir.join("report.md"), md).map_err(|e| io_err(&dir.join("report.md"), e))?;
     Ok(files)
 }
@@ -618,7 +634,11 @@ fn fmt_opt(v: Option<f64>, digits: usize) -> String {
 
 fn duration(s: f64) -> String {
     if s >= 3600.0 {
-        format!("{:.0} h {:02.0} min", (s / 3600.0).floor(), (s % 3600.0) / 60.0)
+        format!(
+            "{:.0} h {:02.0} min",
+            (s / 3600.0).floor(),
+            (s % 3600.0) / 60.0
+        )
     } else if s >= 60.0 {
         format!("{:.0} min {:02.0} s", (s / 60.0).floor(), s % 60.0)
     } else {

@@ -450,7 +450,8 @@ generations = 2
         let t = c.transfers.expect("a section");
         assert_eq!((t.k, t.agent.as_str(), t.cycles), (13, "spawn", None));
         assert!(t.spawns_agent());
-        let with = |extra: &str| CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n{extra}\n"));
+        let with =
+            |extra: &str| CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n{extra}\n"));
         let c = with("k = 5\ncycles = 3\nhand = [\"wings/min.json\"]").expect("valid");
         let t = c.transfers.expect("a section");
         assert_eq!((t.k, t.cycles, t.hand.len()), (5, Some(3), 1));

@@ -135,9 +135,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 threads: workers,
                 ..RunOptions::default()
             };
-            run_campaign(&store, &text, &opts, show).await.map(|s| (s, None))
+            run_campaign(&store, &text, &opts, show)
+                .await
+                .map(|s| (s, None))
         } else {
-            run_farm(&store, &args, &text, workers, &bar, show, transfers.as_ref()).await
+            run_farm(
+                &store,
+                &args,
+                &text,
+                workers,
+                &bar,
+                show,
+                transfers.as_ref(),
+            )
+            .await
         };
         store.close().await;
         result
@@ -145,7 +156,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     bar.finish_and_clear();
     let (summary, transferred) = summary?;
     write_front(&out, &summary)?;
-    let transferred = transferred.transpose().context("the transfers step failed (the campaign itself is stored; run again to retry)")?;
+    let transferred = transferred
+        .transpose()
+        .context("the transfers step failed (the campaign itself is stored; run again to retry)")?;
     if args.json {
         println!(
             "{}",
@@ -215,7 +228,10 @@ fn print_transfers(t: &AfterCampaignOutcome, out: &std::path::Path) {
             }
         );
     }
-    println!("report written to {}", out.join(&t.report.markdown).display());
+    println!(
+        "report written to {}",
+        out.join(&t.report.markdown).display()
+    );
 }
 
 /// The farm on loopback: a coordinator in this process, `workers` worker processes;

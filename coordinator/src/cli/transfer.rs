@@ -31,8 +31,8 @@ use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use serde::Serialize;
 
-use crate::analysis::campaign::{self, CampaignSelection, HandDesign, StoredCampaign};
 use crate::analysis::campaign::grams_of_newtons;
+use crate::analysis::campaign::{self, CampaignSelection, HandDesign, StoredCampaign};
 use crate::analysis::report::{HandTransfers, ReportFiles, ReportOptions};
 use crate::campaign::config::TransfersConfig;
 use crate::store::{CampaignId, LatestFrontRow, Store};
@@ -124,7 +124,12 @@ impl Picked {
 
 /// Pick `k` designs of campaign `id` in `store` and load the hand designs (wing JSON
 /// paths), simulated with the campaign's engine and options.
-pub async fn pick(store: &Store, id: CampaignId, k: usize, hand_paths: &[PathBuf]) -> anyhow::Result<Picked> {
+pub async fn pick(
+    store: &Store,
+    id: CampaignId,
+    k: usize,
+    hand_paths: &[PathBuf],
+) -> anyhow::Result<Picked> {
     let sc = StoredCampaign::load(store, id).await?;
     let problem = sc.wing()?.clone();
     let (selection, front) = campaign::selection(store, id, k).await?;
@@ -298,11 +303,13 @@ pub async fn submit(
         let (g, i) = (p.design.generation, p.design.index);
         let key = client_key(campaign, g, i);
         let req = v1::SubmitJobRequest {
-            design: Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
-                campaign_id: campaign,
-                generation: g,
-                index: i,
-            })),
+            design: Some(v1::submit_job_request::Design::Campaign(
+                v1::CampaignDesign {
+                    campaign_id: campaign,
+                    generation: g,
+                    index: i,
+                },
+            )),
             sim_lift_n: None,
             label: p.label.clone(),
             stroke,
@@ -312,7 +319,13 @@ pub async fn submit(
         let job = client
             .submit_job(req)
             .await
-            .map_err(|s| anyhow::anyhow!("the bench-agent refused {} ({g}/{i}): {}", p.label, s.message()))?
+            .map_err(|s| {
+                anyhow::anyhow!(
+                    "the bench-agent refused {} ({g}/{i}): {}",
+                    p.label,
+                    s.message()
+                )
+            })?
             .into_inner();
         out.push(submitted_of(&p.label, Some((g, i)), &key, &job));
     }
@@ -330,7 +343,13 @@ pub async fn submit(
         let job = client
             .submit_job(req)
             .await
-            .map_err(|s| anyhow::anyhow!("the bench-agent refused hand design {}: {}", h.label, s.message()))?
+            .map_err(|s| {
+                anyhow::anyhow!(
+                    "the bench-agent refused hand design {}: {}",
+                    h.label,
+                    s.message()
+                )
+            })?
             .into_inner();
         out.push(submitted_of(&h.label, None, &key, &job));
     }
@@ -459,7 +478,10 @@ impl AfterCampaignOutcome {
 /// spawned with the emulated rig for `agent = "spawn"` — follow every job until it is
 /// terminal (at most `timeout_s`), and write the report into `out`. The report is
 /// written even when waiting fails (timeout, lost agent), then the error is returned.
-pub async fn after_campaign(store: &Store, a: &AfterCampaign<'_>) -> anyhow::Result<AfterCampaignOutcome> {
+pub async fn after_campaign(
+    store: &Store,
+    a: &AfterCampaign<'_>,
+) -> anyhow::Result<AfterCampaignOutcome> {
     let cfg = a.config;
     let hand_paths: Vec<PathBuf> = cfg.hand.iter().map(|h| a.config_dir.join(h)).collect();
     let picked = pick(store, a.campaign, cfg.k, &hand_paths).await?;
@@ -480,7 +502,9 @@ pub async fn after_campaign(store: &Store, a: &AfterCampaign<'_>) -> anyhow::Res
     } else {
         None
     };
-    let url = spawned.as_ref().map_or(cfg.agent.clone(), |s| s.url.clone());
+    let url = spawned
+        .as_ref()
+        .map_or(cfg.agent.clone(), |s| s.url.clone());
     let followed = async {
         let mut client = connect(&url).await?;
         let mut jobs = submit(&mut client, a.campaign.0, &picked, stroke, cycles).await?;
@@ -543,7 +567,13 @@ fn submit_cmd(args: SubmitArgs) -> anyhow::Result<ExitCode> {
         .build()?;
     let jobs = rt.block_on(async {
         let store = Store::open_read_only(&args.which.db).await?;
-        let picked = pick(&store, CampaignId(args.which.campaign), args.which.k, &args.which.hand).await;
+        let picked = pick(
+            &store,
+            CampaignId(args.which.campaign),
+            args.which.k,
+            &args.which.hand,
+        )
+        .await;
         let sc = StoredCampaign::load(&store, CampaignId(args.which.campaign)).await;
         store.close().await;
         let (picked, sc) = (picked?, sc?);
@@ -587,7 +617,13 @@ fn select(args: SelectArgs) -> anyhow::Result<ExitCode> {
         .build()?;
     let picked = rt.block_on(async {
         let store = Store::open_read_only(&args.which.db).await?;
-        let r = pick(&store, CampaignId(args.which.campaign), args.which.k, &args.which.hand).await;
+        let r = pick(
+            &store,
+            CampaignId(args.which.campaign),
+            args.which.k,
+            &args.which.hand,
+        )
+        .await;
         store.close().await;
         r
     })?;

@@ -134,7 +134,9 @@ impl Store {
             Backend::Sqlite => {
                 "(julianday(MAX(completed_at)) - julianday(MIN(started_at))) * 86400.0"
             }
-            Backend::Postgres => "EXTRACT(EPOCH FROM (MAX(completed_at) - MIN(started_at)))::float8",
+            Backend::Postgres => {
+                "EXTRACT(EPOCH FROM (MAX(completed_at) - MIN(started_at)))::float8"
+            }
         };
         let sql = format!(
             "SELECT \

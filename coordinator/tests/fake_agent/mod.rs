@@ -35,20 +35,25 @@ impl BenchService for FakeAgent {
         self.requests.lock().unwrap().push(r.clone());
         let mut jobs = self.jobs.lock().unwrap();
         let n = jobs.len() as i64;
-        let job = jobs.entry(r.client_key.clone()).or_insert_with(|| v1::BenchJob {
-            job_id: n + 1,
-            agent_id: "fake".into(),
-            state: v1::JobState::Queued.into(),
-            label: r.label.clone(),
-            client_key: r.client_key.clone(),
-            cycles: r.cycles,
-            stroke: r.stroke,
-            ..Default::default()
-        });
+        let job = jobs
+            .entry(r.client_key.clone())
+            .or_insert_with(|| v1::BenchJob {
+                job_id: n + 1,
+                agent_id: "fake".into(),
+                state: v1::JobState::Queued.into(),
+                label: r.label.clone(),
+                client_key: r.client_key.clone(),
+                cycles: r.cycles,
+                stroke: r.stroke,
+                ..Default::default()
+            });
         Ok(Response::new(job.clone()))
     }
 
-    async fn get_job(&self, _: Request<v1::GetJobRequest>) -> Result<Response<v1::BenchJob>, Status> {
+    async fn get_job(
+        &self,
+        _: Request<v1::GetJobRequest>,
+    ) -> Result<Response<v1::BenchJob>, Status> {
         Err(Status::unimplemented("not used by flapfarm transfer"))
     }
 
@@ -133,4 +138,3 @@ pub async fn start_fake() -> (FakeAgent, String) {
     });
     (fake, format!("http://{addr}"))
 }
-

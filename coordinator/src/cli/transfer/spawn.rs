@@ -151,7 +151,10 @@ pub async fn spawn(
     let addr = match addr {
         Ok(Ok(Some(a))) => a,
         Ok(Ok(None)) => {
-            let status = child.wait().await.map_or_else(|e| e.to_string(), |s| s.to_string());
+            let status = child
+                .wait()
+                .await
+                .map_or_else(|e| e.to_string(), |s| s.to_string());
             anyhow::bail!(
                 "the bench-agent ({} serve --config {}) exited before serving ({status}); see its messages above",
                 binary.display(),
@@ -213,14 +216,23 @@ mod tests {
 
     #[test]
     fn generated_config_has_only_the_agents_keys() {
-        let cfg: TransfersConfig = toml::from_str("rig_seed = 9\nrig_time_scale = 0.5").expect("valid");
+        let cfg: TransfersConfig =
+            toml::from_str("rig_seed = 9\nrig_time_scale = 0.5").expect("valid");
         let text = agent_config_toml("run-x", "http://127.0.0.1:5000", &cfg);
         let t: toml::Table = toml::from_str(&text).expect("TOML");
         let mut keys: Vec<&str> = t.keys().map(String::as_str).collect();
         keys.sort_unstable();
         assert_eq!(
             keys,
-            ["agent_id", "archive_dir", "auto_operator", "coordinator", "listen", "rig", "state_db"]
+            [
+                "agent_id",
+                "archive_dir",
+                "auto_operator",
+                "coordinator",
+                "listen",
+                "rig",
+                "state_db"
+            ]
         );
         assert_eq!(t["coordinator"].as_str(), Some("http://127.0.0.1:5000"));
         assert_eq!(t["auto_operator"].as_bool(), Some(true));
