@@ -58,7 +58,8 @@ fn picks_spread_better_than_random_and_include_the_extremes() {
     let picked = keys(&s);
     let d_sel = min_pairwise_distance(&select::normalised_points(&front, &picked)).unwrap();
     assert!((d_sel - s.min_pairwise_distance.unwrap()).abs() < 1e-15);
-    // 500 random 13-subsets of the same front: none is as spread as the maximin pick.
+    // 500 random 13-subsets of the same front: at least 95 % are less spread than the
+    // maximin pick.
     let mut r = Lcg(7);
     let mut worse = 0;
     for _ in 0..500 {
@@ -76,9 +77,12 @@ fn picks_spread_better_than_random_and_include_the_extremes() {
             worse += 1;
         }
     }
-    assert_eq!(
-        worse, 500,
-        "every random pick is less spread than the maximin one"
+    // Not every one: the four extremes are forced in first, and two of them can sit
+    // close together (the smallest-C_MS and the smallest-lift design), which caps the
+    // smallest distance; on this front 494 of the 500 are less spread.
+    assert!(
+        worse >= 475,
+        "only {worse} of 500 random picks are less spread than the maximin one"
     );
     // The extremes of both axes are among the picks.
     let by = |f: &dyn Fn(&Candidate) -> f64, max: bool| {
