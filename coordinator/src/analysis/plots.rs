@@ -379,6 +379,7 @@ fn draw_front<DB: DrawingBackend>(
         .label_style((FONT, TICK_PX))
         .x_labels(6)
         .y_labels(7)
+        .x_label_formatter(&|v| format!("{v:.0}"))
         .light_line_style(WHITE.mix(0.0))
         .bold_line_style(BLACK.mix(0.08))
         .draw()
@@ -523,6 +524,17 @@ fn draw_hv<DB: DrawingBackend>(
             hv.iter()
                 .map(|p| Circle::new((p.0 as f64, p.1), 5, blue.filled())),
         )
+        .map_err(fig_err)?
+        .label("front of each generation")
+        .legend(move |(x, y)| PathElement::new([(x, y), (x + 30, y)], blue.stroke_width(3)));
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .label_font((FONT, LEGEND_PX))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK.mix(0.4))
+        .margin(12)
+        .draw()
         .map_err(fig_err)?;
     Ok(())
 }
