@@ -26,6 +26,125 @@ pub struct CampaignConfig {
     /// Run limits. Defaults: see [`Limits`].
     #[serde(default)]
     pub limits: Limits,
+    /// Transfers to the emulated rig after the campaign (`flapfarm run` only); absent =
+    /// none. See [`TransfersConfig`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transfers: Option<TransfersConfig>,
+}
+
+/// `[transfers]`: after the campaign, `flapfarm run` takes `k` designs of the final
+/// front (spread over C_MS and lift, [`crate::analysis::select`]) and the hand designs
+/// to a bench-agent — one it spawns with the emulated rig and its auto-operator
+/// (`agent = "spawn"`), or a running one (`agent = "http://HOST:PORT"`) — follows every
+/// job until it is reported or failed, and writes the campaign report
+/// (`report.md`) into the run's output directory. See `docs/campaign.md`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TransfersConfig {
+    /// Evolved designs to pick from the final front, 1 to 200. Default 13 (the paper's).
+    #[serde(default = "default_transfer_k")]
+    pub k: usize,
+    /// The bench-agent: `"spawn"` starts `flapfarm-bench-agent` (found next to the
+    /// `flapfarm` binary) with the emulated rig, its state under the run's output
+    /// directory; `"http://HOST:PORT"` submits to an agent already running (which must
+    /// deliver its results to a coordinator on this run's store). Default `"spawn"`.
+    #[serde(default = "default_transfer_agent")]
+    pub agent: String,
+    /// Seed of the spawned emulated rig's random draws (sensor bias, noise, build
+    /// scatter). Default 1. Only with `agent = "spawn"`.
+    #[serde(default = "default_rig_seed")]
+    pub rig_seed: u64,
+    /// Wall-clock seconds per rig second of the spawned emulated rig, 0 to 100: 0 = as
+    /// fast as possible, 1 = real time. Default 0. Only with `agent = "spawn"`.
+    #[serde(default)]
+    pub rig_time_scale: f64,
+    /// Cycles measured per design, 1 to 1000 (the rig's default `max_cycles`).
+    /// Default: the campaign's `sim.cycles`.
+    #[serde(default)]
+    pub cycles: Option<u32>,
+    /// Hand-made designs to transfer too: wing JSON paths, relative to the config
+    /// file (e.g. `"wings/min.json"` beside `examples/paper.toml`). Default none.
+    #[serde(default)]
+    pub hand: Vec<String>,
+    /// Give up waiting for the results after this many seconds, > 0. Default 600.
+    #[serde(default = "default_transfer_timeout_s")]
+    pub timeout_s: f64,
+}
+
+/// The `agent` value that makes `flapfarm run` spawn its own emulated bench-agent.
+pub const SPAWN_AGENT: &str = "spawn";
+
+fn default_transfer_k() -> usize {
+    13
+}
+
+fn default_transfer_agent() -> String {
+    SPAWN_AGENT.to_string()
+}
+
+fn default_rig_seed() -> u64 {
+    1
+}
+
+fn default_transfer_timeout_s() -> f64 {
+    600.0
+}
+
+impl TransfersConfig {
+    /// Whether `flapfarm run` spawns the agent (`agent = "spawn"`).
+    pub fn spawns_agent(&self) -> bool {
+        self.agent == SPAWN_AGENT
+    }
+
+    /// Check the section; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=200).contains(&self.k) {
+            return Err(Error::invalid(
+                "transfers.k",
+                format!("{} must be 1 to 200", self.k),
+            ));
+        }
+        if !(self.spawns_agent()
+            || self.agent.starts_with("http://")
+            || self.agent.starts_with("https://"))
+        {
+            return Err(Error::invalid(
+                "transfers.agent",
+                format!(
+                    "{:?} must be \"spawn\" (an emulated bench-agent started by `flapfarm run`) \
+                     or a URL like \"http://127.0.0.1:7070\"",
+                    self.agent
+                ),
+            ));
+        }
+        if !(self.rig_time_scale.is_finite() && (0.0..=100.0).contains(&self.rig_time_scale)) {
+            return Err(Error::invalid(
+                "transfers.rig_time_scale",
+                format!("{} must be 0 to 100", self.rig_time_scale),
+            ));
+        }
+        if let Some(c) = self.cycles
+            && !(1..=1000).contains(&c)
+        {
+            return Err(Error::invalid(
+                "transfers.cycles",
+                format!("{c} must be 1 to 1000"),
+            ));
+        }
+        if !(self.timeout_s.is_finite() && self.timeout_s > 0.0) {
+            return Err(Error::invalid(
+                "transfers.timeout_s",
+                format!("{} must be a positive number of seconds", self.timeout_s),
+            ));
+        }
+        if let Some(h) = self.hand.iter().find(|h| h.trim().is_empty()) {
+            return Err(Error::invalid(
+                "transfers.hand",
+                format!("{h:?} is not a wing JSON path"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// The problem a campaign optimises.
@@ -206,6 +325,15 @@ impl CampaignConfig {
             }
             ProblemConfig::Wing(w) => w.validate()?,
         }
+        if let Some(t) = &self.transfers {
+            if matches!(self.problem, ProblemConfig::Test { .. }) {
+                return Err(Error::invalid(
+                    "transfers",
+                    "a test-problem campaign has no wings to transfer",
+                ));
+            }
+            t.validate()?;
+        }
         Ok(())
     }
 }
@@ -312,6 +440,39 @@ generations = 2
         );
         assert_eq!(w.engine, EngineKind::Chain);
         assert_eq!(w.reference_point(), vec![0.0, 1.0]);
+    }
+
+    #[test]
+    fn transfers_section() {
+        let c = CampaignConfig::from_toml(MINIMAL).expect("valid");
+        assert_eq!(c.transfers, None);
+        let c = CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n")).expect("valid");
+        let t = c.transfers.expect("a section");
+        assert_eq!((t.k, t.agent.as_str(), t.cycles), (13, "spawn", None));
+        assert!(t.spawns_agent());
+        let with =
+            |extra: &str| CampaignConfig::from_toml(&format!("{MINIMAL}[transfers]\n{extra}\n"));
+        let c = with("k = 5\ncycles = 3\nhand = [\"wings/min.json\"]").expect("valid");
+        let t = c.transfers.expect("a section");
+        assert_eq!((t.k, t.cycles, t.hand.len()), (5, Some(3), 1));
+        for (extra, field) in [
+            ("k = 0", "transfers.k"),
+            ("agent = \"bench-1\"", "transfers.agent"),
+            ("rig_time_scale = -1.0", "transfers.rig_time_scale"),
+            ("cycles = 1001", "transfers.cycles"),
+            ("cycles = 0", "transfers.cycles"),
+            ("timeout_s = -1.0", "transfers.timeout_s"),
+            ("colour = 1", "colour"),
+        ] {
+            let e = with(extra).expect_err(extra).to_string();
+            assert!(e.contains(field), "{extra}: {e}");
+        }
+        let e = CampaignConfig::from_toml(
+            "name = \"x\"\n[problem]\ntype = \"test\"\nname = \"zdt1\"\n[transfers]\n",
+        )
+        .expect_err("test problem")
+        .to_string();
+        assert!(e.contains("transfers"), "{e}");
     }
 
     #[test]
