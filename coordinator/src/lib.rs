@@ -8,11 +8,13 @@
 //! | [`nsga`] | the NSGA-II engine (ask/tell by generation), quality indicators, test problems; no I/O |
 //! | [`store`] | the results store over SQLite and PostgreSQL (sqlx), one API for both |
 //! | [`cli`] | the `flapfarm` command line, one module per subcommand |
+//! | [`config`] | the coordinator's config file: listen, limits, `[security]` |
 //! | [`error`] | the crate's one error type |
 
 pub mod analysis;
 pub mod campaign;
 pub mod cli;
+pub mod config;
 pub mod error;
 pub mod farm;
 pub mod nsga;

@@ -7,7 +7,7 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let cli = coordinator::cli::Cli::parse();
-    coordinator::cli::init_tracing();
+    coordinator::cli::init_tracing(cli.log_format);
     match coordinator::cli::run(cli) {
         Ok(code) => code,
         Err(e) => {

@@ -11,7 +11,7 @@ use crate::{Error, run};
 /// Arguments of a worker process.
 #[derive(Debug, Clone, clap::Args)]
 pub struct WorkerArgs {
-    /// The coordinator to dial, e.g. http://127.0.0.1:50051.
+    /// The coordinator to dial, e.g. http://127.0.0.1:50051 or https://head:50051 (TLS).
     #[arg(long, env = "FLAPFARM_COORDINATOR", value_name = "URL")]
     pub coordinator: String,
     /// Evaluations run at once [default: the available cores].
@@ -34,6 +34,12 @@ pub struct WorkerArgs {
     /// Largest delay between reconnection attempts, ms (at least 100).
     #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(100..))]
     pub backoff_max_ms: u64,
+    /// Serve Prometheus metrics on http://ADDR/metrics (e.g. 0.0.0.0:9101).
+    #[arg(long, env = "FLAPFARM_METRICS_LISTEN", value_name = "ADDR")]
+    pub metrics_listen: Option<String>,
+    /// TLS and bearer-token settings (the token: --token-file or $FLAPFARM_TOKEN).
+    #[command(flatten)]
+    pub security: flapfarm_proto::security::ClientSecurityArgs,
 }
 
 impl WorkerArgs {
@@ -47,6 +53,8 @@ impl WorkerArgs {
             lease_wait_ms: self.lease_wait_ms,
             report_flush_ms: self.report_flush_ms,
             backoff_max_ms: self.backoff_max_ms,
+            security: self.security.clone(),
+            metrics_listen: self.metrics_listen.clone(),
             ..WorkerConfig::default()
         }
     }

@@ -38,6 +38,11 @@ pub struct WorkerConfig {
     /// On leaving (shutdown or drain), how long to keep trying to report and Drain
     /// against an unreachable coordinator before exiting anyway, ms. Default 10000.
     pub drain_timeout_ms: u64,
+    /// TLS files and token file for the coordinator connection. Default: none (plain
+    /// `http://`, token from `$FLAPFARM_TOKEN` if set).
+    pub security: flapfarm_proto::security::ClientSecurityArgs,
+    /// Serve Prometheus metrics on `http://ADDR/metrics`. Default: none.
+    pub metrics_listen: Option<String>,
 }
 
 impl Default for WorkerConfig {
@@ -55,6 +60,8 @@ impl Default for WorkerConfig {
             backoff_initial_ms: 100,
             backoff_max_ms: 5000,
             drain_timeout_ms: 10_000,
+            security: flapfarm_proto::security::ClientSecurityArgs::default(),
+            metrics_listen: None,
         }
     }
 }

@@ -13,7 +13,16 @@
 //!   re-exported by the coordinator;
 //! * [`run`](mod@run) — the process loop ([`run()`], [`WorkerStats`]); [`config`] its
 //!   settings; [`cli`] the command line shared with `flapfarm worker`;
-//! * `pool` — the evaluation threads; `backoff` — retry delays.
+//! * `pool` — the evaluation threads; `backoff` — retry delays; `metrics` — the
+//!   Prometheus counters (`--metrics-listen`).
+//!
+//! # Security
+//!
+//! An `https://` coordinator URL turns TLS on (`--tls-ca`, and `--tls-cert`/`--tls-key`
+//! for mutual TLS); the bearer token (role `worker`) comes from `--token-file` or
+//! `FLAPFARM_TOKEN` and is sent on every call (see `flapfarm_proto::security`).
+//! UNAUTHENTICATED or PERMISSION_DENIED at Register ends the worker (exit code 1): no
+//! retry fixes a wrong token.
 //!
 //! # The loop
 //!
@@ -71,6 +80,7 @@ pub mod cli;
 pub mod config;
 pub mod error;
 pub mod evaluate;
+mod metrics;
 mod pool;
 pub mod problems;
 pub mod run;

@@ -11,6 +11,9 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "flapfarm-worker", version, about)]
 struct Cli {
+    /// Log lines: text or json (one object per line), on stderr.
+    #[arg(long, value_enum, env = "FLAPFARM_LOG_FORMAT", default_value = "text")]
+    log_format: flapfarm_proto::telemetry::LogFormat,
     #[command(flatten)]
     args: worker::cli::WorkerArgs,
 }
@@ -29,12 +32,6 @@ fn main() -> ExitCode {
             };
         }
     };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    flapfarm_proto::telemetry::init_logging(cli.log_format, "info");
     worker::cli::main(cli.args)
 }

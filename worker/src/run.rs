@@ -30,7 +30,9 @@ use std::time::{Duration, Instant};
 use flapfarm_proto::v1::{self, worker_service_client::WorkerServiceClient};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
-use tonic::transport::{Channel, Endpoint};
+use flapfarm_proto::security::{ClientSecurity, TokenInterceptor};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
 use tonic::{Code, Request};
 use tracing::{debug, error, info, warn};
 
@@ -40,7 +42,8 @@ use crate::evaluate::expected_sim_version;
 use crate::pool::{Done, Pool, Shared, Submitter};
 use crate::{Error, Result};
 
-type Client = WorkerServiceClient<Channel>;
+/// The coordinator client: the channel (TLS for `https://`) with the token attached.
+type Client = WorkerServiceClient<InterceptedService<Channel, TokenInterceptor>>;
 
 /// Largest gRPC message the worker sends or accepts, bytes.
 const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
@@ -114,17 +117,30 @@ impl WorkerStats {
 pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Result<WorkerStats> {
     config.validate()?;
     let started = Instant::now();
-    let endpoint = Endpoint::from_shared(config.coordinator_url.clone())
+    // TLS files and the token are read once, here: a missing file is a bad argument.
+    let security = ClientSecurity::load(&config.security, &config.coordinator_url)
+        .map_err(|e| Error::invalid("security", e.to_string()))?;
+    let endpoint = security
+        .endpoint(&config.coordinator_url)
         .map_err(|e| Error::invalid("coordinator", e.to_string()))?
         .connect_timeout(Duration::from_secs(5))
         .tcp_nodelay(true)
         .http2_keep_alive_interval(Duration::from_secs(10))
         .keep_alive_timeout(Duration::from_secs(20));
-    let client = WorkerServiceClient::new(endpoint.connect_lazy())
+    let interceptor = security
+        .interceptor()
+        .map_err(|e| Error::invalid("token", e.to_string()))?;
+    let client = WorkerServiceClient::with_interceptor(endpoint.connect_lazy(), interceptor)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let (done_tx, done_rx) = mpsc::unbounded_channel();
     let pool = Pool::start(config.capacity, done_tx)?;
+    if let Some(addr) = &config.metrics_listen {
+        let (registry, hook) = crate::metrics::registry(pool.shared.clone(), config.capacity);
+        flapfarm_proto::telemetry::spawn_metrics_server(addr, registry, Some(hook))
+            .await
+            .map_err(|e| Error::invalid("metrics_listen", format!("cannot listen on {addr}: {e}")))?;
+    }
     let (leave_tx, leave_rx) = watch::channel(false);
     let watcher = async move {
         shutdown.await;

@@ -19,6 +19,9 @@ pub mod wing;
 #[derive(Debug, Parser)]
 #[command(name = "flapfarm", version, about, long_about = None)]
 pub struct Cli {
+    /// Log lines: text or json (one object per line), on stderr.
+    #[arg(long, global = true, value_enum, env = "FLAPFARM_LOG_FORMAT", default_value = "text")]
+    pub log_format: flapfarm_proto::telemetry::LogFormat,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -62,12 +65,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 /// Logs go to stderr, filtered by `RUST_LOG` (default `warn`), so stdout stays clean for
-/// `--json` output.
-pub fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .try_init();
+/// `--json` output; `--log-format json` (or `FLAPFARM_LOG_FORMAT=json`) writes one JSON
+/// object per line.
+pub fn init_tracing(format: flapfarm_proto::telemetry::LogFormat) {
+    flapfarm_proto::telemetry::init_logging(format, "warn");
 }

@@ -44,6 +44,7 @@ use crate::store::{
 };
 use crate::{Error, Result};
 
+pub mod metrics;
 pub mod queue;
 pub mod server;
 pub mod service;
@@ -138,6 +139,8 @@ struct Inner {
     campaigns: Mutex<HashMap<CampaignId, Active>>,
     names: AtomicU64,
     stopping: watch::Sender<bool>,
+    /// Results stored from Reports since the start (a metric).
+    evaluations_stored: AtomicU64,
 }
 
 /// The farm: shared by the gRPC handlers, cheap to clone.
@@ -157,6 +160,10 @@ pub struct FarmStats {
     pub workers: usize,
     /// Campaigns running here.
     pub campaigns: usize,
+    /// Results stored from workers' Reports since the start.
+    pub evaluations_stored: u64,
+    /// Leases lost to a deadline or a silent worker since the start.
+    pub lease_expiries: u64,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -179,24 +186,36 @@ impl Farm {
                 campaigns: Mutex::new(HashMap::new()),
                 names: AtomicU64::new(0),
                 stopping,
+                evaluations_stored: AtomicU64::new(0),
             }),
         };
         tokio::spawn(sweeper(Arc::downgrade(&farm.inner)));
         if farm.inner.config.resume {
-            for c in farm.inner.store.list_campaigns().await? {
-                if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running) {
-                    match Driver::resume(&farm.inner.store, &c).await {
-                        Ok(d) => {
-                            farm.launch(d);
-                        }
-                        Err(e) => {
-                            tracing::error!(campaign = %c.id, error = %e, "cannot resume campaign")
-                        }
+            farm.resume_unfinished().await?;
+        }
+        Ok(farm)
+    }
+
+    /// Start every pending or running campaign of the store that is not running here
+    /// (what [`Farm::start`] does with [`FarmConfig::resume`]; a server that must
+    /// answer health checks while it resumes starts with `resume = false` and calls
+    /// this, then reports itself ready).
+    pub async fn resume_unfinished(&self) -> Result<()> {
+        for c in self.inner.store.list_campaigns().await? {
+            if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running)
+                && !lock(&self.inner.campaigns).contains_key(&c.id)
+            {
+                match Driver::resume(&self.inner.store, &c).await {
+                    Ok(d) => {
+                        self.launch(d);
+                    }
+                    Err(e) => {
+                        tracing::error!(campaign = %c.id, error = %e, "cannot resume campaign")
                     }
                 }
             }
         }
-        Ok(farm)
+        Ok(())
     }
 
     /// The store.
@@ -225,6 +244,8 @@ impl Farm {
             leased: q.leased_len(),
             workers: q.workers().len(),
             campaigns: lock(&self.inner.campaigns).len(),
+            evaluations_stored: self.inner.evaluations_stored.load(Ordering::Relaxed),
+            lease_expiries: q.lease_expiries(),
         }
     }
 
@@ -698,6 +719,9 @@ impl Farm {
             return Err(e);
         }
         let accepted_n = u32::try_from(told.len()).unwrap_or(u32::MAX);
+        self.inner
+            .evaluations_stored
+            .fetch_add(told.len() as u64, Ordering::Relaxed);
         self.deliver(told);
         Ok(v1::ReportResponse {
             accepted: accepted_n,

@@ -114,6 +114,8 @@ pub struct Queue {
     pending: VecDeque<JobKey>,
     workers: HashMap<WorkerId, Session>,
     campaigns: HashMap<CampaignId, CampaignEntry>,
+    /// Leases lost to a deadline or a silent worker since the start (a metric).
+    lease_expiries: u64,
 }
 
 /// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
@@ -140,7 +142,13 @@ impl Queue {
             pending: VecDeque::new(),
             workers: HashMap::new(),
             campaigns: HashMap::new(),
+            lease_expiries: 0,
         }
+    }
+
+    /// Leases lost to a deadline or a silent worker since the queue was made.
+    pub fn lease_expiries(&self) -> u64 {
+        self.lease_expiries
     }
 
     /// The rules.
@@ -471,6 +479,7 @@ impl Queue {
             }
         }
         lost.sort_unstable();
+        self.lease_expiries += lost.len() as u64;
         let mut exhausted = Vec::new();
         for key in lost.into_iter().rev() {
             let max_attempts = self.config.max_attempts;

@@ -3,8 +3,20 @@
 //! reflection (v1 and v1alpha, so `grpcurl` works without the protos), bounded message
 //! sizes, and a graceful shutdown future. The server takes its listener, so tests bind
 //! `127.0.0.1:0` and read the port back.
+//!
+//! Security is one value, [`ServerConfig::security`]
+//! ([`flapfarm_proto::security::ServerSecurity`]): TLS on the listener and one auth
+//! layer over every service with the coordinator's method → role table
+//! ([`COORDINATOR_ACCESS`]). Readiness: with [`ServerConfig::health`] given (made by
+//! [`not_ready`]), health answers NOT_SERVING (overall and per service) until the
+//! caller calls [`set_ready`] (the store is open and campaigns are resumed), so a load
+//! balancer or Kubernetes sends no traffic early.
 
 use std::future::Future;
+
+use flapfarm_proto::security::{COORDINATOR_ACCESS, ServerSecurity};
+use tonic_health::ServingStatus;
+use tonic_health::server::{HealthReporter, HealthService};
 
 use flapfarm_proto::v1::campaign_service_server::CampaignServiceServer;
 use flapfarm_proto::v1::query_service_server::QueryServiceServer;
@@ -13,6 +25,7 @@ use tokio::net::TcpListener;
 
 use super::Farm;
 use super::service::{CampaignSvc, QuerySvc, WorkerSvc};
+use crate::config::ServerLimits;
 use crate::store::Store;
 use crate::{Error, Result};
 
@@ -25,13 +38,48 @@ pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 16 * 1024 * 1024;
 pub struct ServerConfig {
     /// Largest message accepted or sent, bytes; larger requests get RESOURCE_EXHAUSTED.
     pub max_message_bytes: usize,
+    /// Campaign sizes and streams per client allowed (its `max_message_mib` is not
+    /// read here: `max_message_bytes` is).
+    pub limits: ServerLimits,
+    /// TLS and tokens; default: none (loopback servers inside a command, tests).
+    pub security: ServerSecurity,
+    /// The health statuses to serve (from [`not_ready`]); `None`: SERVING at once.
+    pub health: Option<HealthReporter>,
 }
 
 impl Default for ServerConfig {
     fn default() -> Self {
         ServerConfig {
             max_message_bytes: DEFAULT_MAX_MESSAGE_BYTES,
+            limits: ServerLimits::default(),
+            security: ServerSecurity::open(&COORDINATOR_ACCESS),
+            health: None,
         }
+    }
+}
+
+/// The services health reports on, beside the overall status `""`.
+const SERVICES: [&str; 3] = [
+    <WorkerServiceServer<WorkerSvc> as tonic::server::NamedService>::NAME,
+    <CampaignServiceServer<CampaignSvc> as tonic::server::NamedService>::NAME,
+    <QueryServiceServer<QuerySvc> as tonic::server::NamedService>::NAME,
+];
+
+/// Health statuses that say NOT_SERVING (overall and per service) until [`set_ready`].
+pub async fn not_ready() -> HealthReporter {
+    let health = HealthReporter::new();
+    set_all(&health, ServingStatus::NotServing).await;
+    health
+}
+
+/// Report SERVING, overall and per service.
+pub async fn set_ready(health: &HealthReporter) {
+    set_all(health, ServingStatus::Serving).await;
+}
+
+async fn set_all(health: &HealthReporter, status: ServingStatus) {
+    for name in std::iter::once("").chain(SERVICES) {
+        health.set_service_status(name, status).await;
     }
 }
 
@@ -45,12 +93,16 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<()> {
     let n = config.max_message_bytes;
-    let (health, health_service) = tonic_health::server::health_reporter();
-    health.set_serving::<WorkerServiceServer<WorkerSvc>>().await;
-    health
-        .set_serving::<CampaignServiceServer<CampaignSvc>>()
-        .await;
-    health.set_serving::<QueryServiceServer<QuerySvc>>().await;
+    let health = match config.health.clone() {
+        Some(h) => h,
+        None => {
+            let h = HealthReporter::new();
+            set_ready(&h).await;
+            h
+        }
+    };
+    let health_service =
+        tonic_health::pb::health_server::HealthServer::new(HealthService::from_health_reporter(health));
     let reflection = |b: tonic_reflection::server::Builder<'static>| {
         b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -61,7 +113,13 @@ pub async fn serve(
     let reflection_v1alpha = reflection(tonic_reflection::server::Builder::configure())
         .build_v1alpha()
         .map_err(|e| Error::invalid("reflection", e.to_string()))?;
-    tonic::transport::Server::builder()
+    let campaigns = CampaignSvc::new(farm.clone(), config.limits);
+    config
+        .security
+        .server_builder()
+        .map_err(|e| Error::Precondition {
+            reason: e.to_string(),
+        })?
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
@@ -71,7 +129,7 @@ pub async fn serve(
                 .max_encoding_message_size(n),
         )
         .add_service(
-            CampaignServiceServer::new(CampaignSvc(farm.clone()))
+            CampaignServiceServer::new(campaigns)
                 .max_decoding_message_size(n)
                 .max_encoding_message_size(n),
         )

@@ -1,8 +1,15 @@
 //! The tonic handlers: thin adapters from the wire to [`Farm`] and the [`Store`], with
 //! every failure a gRPC status carrying a sentence (see `From<Error> for Status` in
 //! [`crate::error`]).
+//!
+//! The caller's identity ([`flapfarm_proto::security::Caller`], put in the request by
+//! the server's auth layer) is the `actor` of the `campaign.submitted` and
+//! `campaign.cancelled` events. [`CampaignSvc`] enforces the campaign-size limits and
+//! the number of `WatchCampaign` streams each identity may hold ([`ServerLimits`]).
 
+use std::collections::HashMap;
 use std::pin::Pin;
+use std::sync::{Arc, Mutex};
 
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::campaign_service_server::CampaignService;
@@ -13,6 +20,7 @@ use tonic::{Request, Response, Status};
 
 use super::{Event, Farm};
 use crate::campaign::{CampaignConfig, Evaluator, Progress};
+use crate::config::ServerLimits;
 use crate::store::{CampaignId, CampaignStatus, Cell, Store};
 use crate::{Error, Result};
 
@@ -22,7 +30,63 @@ pub struct WorkerSvc(pub Farm);
 
 /// `flapfarm.v1.CampaignService`.
 #[derive(Clone)]
-pub struct CampaignSvc(pub Farm);
+pub struct CampaignSvc {
+    farm: Farm,
+    limits: ServerLimits,
+    /// Open `WatchCampaign` streams per caller name.
+    watchers: Arc<Mutex<HashMap<String, u32>>>,
+}
+
+impl CampaignSvc {
+    /// The service over `farm`, holding clients to `limits`.
+    pub fn new(farm: Farm, limits: ServerLimits) -> CampaignSvc {
+        CampaignSvc {
+            farm,
+            limits,
+            watchers: Arc::default(),
+        }
+    }
+}
+
+/// One open `WatchCampaign` stream of a caller; released when dropped.
+struct WatchSlot {
+    watchers: Arc<Mutex<HashMap<String, u32>>>,
+    name: String,
+}
+
+impl WatchSlot {
+    fn take(
+        watchers: &Arc<Mutex<HashMap<String, u32>>>,
+        name: &str,
+        max: u32,
+    ) -> Result<WatchSlot, Status> {
+        let mut w = watchers.lock().unwrap_or_else(|p| p.into_inner());
+        let n = w.entry(name.to_string()).or_insert(0);
+        if *n >= max {
+            return Err(Status::resource_exhausted(format!(
+                "{name:?} already holds {n} WatchCampaign streams, the limit \
+                 max_watch_streams_per_client = {max}; close one first"
+            )));
+        }
+        *n += 1;
+        Ok(WatchSlot {
+            watchers: watchers.clone(),
+            name: name.to_string(),
+        })
+    }
+}
+
+impl Drop for WatchSlot {
+    fn drop(&mut self) {
+        let mut w = self.watchers.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(n) = w.get_mut(&self.name) {
+            *n = n.saturating_sub(1);
+            if *n == 0 {
+                w.remove(&self.name);
+            }
+        }
+    }
+}
 
 /// `flapfarm.v1.QueryService`: read-only SQL, on its own read-only connection pool.
 #[derive(Clone)]
@@ -104,13 +168,32 @@ fn unix_ms(iso: &str) -> i64 {
 }
 
 impl CampaignSvc {
+    /// Record `kind` with the caller as actor; the campaign itself is already stored,
+    /// so a failure here is logged, not returned.
+    async fn log(
+        &self,
+        id: CampaignId,
+        caller: &flapfarm_proto::security::Caller,
+        kind: &str,
+        detail: serde_json::Value,
+    ) {
+        if let Err(e) = self
+            .farm
+            .store()
+            .log_event(Some(id), &caller.actor(), kind, &detail)
+            .await
+        {
+            tracing::error!(campaign = %id, kind, error = %e, "cannot record the event");
+        }
+    }
+
     async fn campaign(&self, id: CampaignId) -> Result<v1::Campaign> {
-        let store = self.0.store();
+        let store = self.farm.store();
         let row = store.get_campaign(id).await?;
         let total = CampaignConfig::from_toml(&row.config_toml)
             .map(|c| c.nsga.generations)
             .unwrap_or(0);
-        let (done, evaluations, hv) = match self.0.live_progress(id) {
+        let (done, evaluations, hv) = match self.farm.live_progress(id) {
             Some((Some(p), _)) => (p.generation + 1, p.evaluations, p.hypervolume),
             _ => {
                 let p = store.campaign_progress(id).await?;
@@ -183,8 +266,22 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::SubmitCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let id = self.0.submit(&req.get_ref().config_toml).await?;
-        Ok(Response::new(self.campaign(id).await?))
+        let caller = flapfarm_proto::security::caller(&req);
+        let text = &req.get_ref().config_toml;
+        if let Ok(c) = CampaignConfig::from_toml(text) {
+            self.limits
+                .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
+        }
+        let id = self.farm.submit(text).await?;
+        let campaign = self.campaign(id).await?;
+        self.log(
+            id,
+            &caller,
+            "campaign.submitted",
+            serde_json::json!({ "name": campaign.name, "seed": campaign.seed }),
+        )
+        .await;
+        Ok(Response::new(campaign))
     }
 
     async fn list_campaigns(
@@ -196,7 +293,7 @@ impl CampaignService for CampaignSvc {
             n => n as usize,
         };
         let mut rows = self
-            .0
+            .farm
             .store()
             .list_campaigns()
             .await
@@ -224,16 +321,24 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::WatchCampaignRequest>,
     ) -> Result<Response<Self::WatchCampaignStream>, Status> {
+        let caller = flapfarm_proto::security::caller(&req);
+        let slot = WatchSlot::take(
+            &self.watchers,
+            &caller.name,
+            self.limits.max_watch_streams_per_client,
+        )?;
         let id = CampaignId(req.get_ref().campaign_id);
-        let row = self.0.store().get_campaign(id).await?;
+        let row = self.farm.store().get_campaign(id).await?;
         let lift = CampaignConfig::from_toml(&row.config_toml)
             .ok()
             .and_then(|c| Evaluator::new(&c).ok())
             .is_some_and(|e| matches!(e, Evaluator::Wing { .. }));
         let (tx, rx) = tokio::sync::mpsc::channel(64);
-        match self.0.subscribe(id) {
+        match self.farm.subscribe(id) {
             Some((latest, mut events)) => {
                 tokio::spawn(async move {
+                    // The slot is held while the stream is open.
+                    let _slot = slot;
                     if let Some(p) = latest
                         && tx
                             .send(Ok(progress_message(&p, v1::CampaignStatus::Running, lift)))
@@ -243,7 +348,13 @@ impl CampaignService for CampaignSvc {
                         return;
                     }
                     loop {
-                        match events.recv().await {
+                        // A client that went away releases its slot now, not at the
+                        // next progress message.
+                        let ev = tokio::select! {
+                            ev = events.recv() => ev,
+                            () = tx.closed() => return,
+                        };
+                        match ev {
                             Ok(Event::Progress(p)) => {
                                 let done = p.generation + 1 >= p.generations_total;
                                 let status = if done {
@@ -270,7 +381,7 @@ impl CampaignService for CampaignSvc {
             }
             None => {
                 // Not running here: one message with where it stands, then the end.
-                let p = self.0.store().campaign_progress(id).await?;
+                let p = self.farm.store().campaign_progress(id).await?;
                 let total = CampaignConfig::from_toml(&row.config_toml)
                     .map(|c| c.nsga.generations)
                     .unwrap_or(0);
@@ -297,8 +408,11 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::CancelCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_proto::security::caller(&req);
         let id = CampaignId(req.get_ref().campaign_id);
-        self.0.cancel(id).await?;
+        self.farm.cancel(id).await?;
+        self.log(id, &caller, "campaign.cancelled", serde_json::json!({}))
+            .await;
         Ok(Response::new(self.campaign(id).await?))
     }
 
@@ -307,7 +421,7 @@ impl CampaignService for CampaignSvc {
         req: Request<v1::GetFrontRequest>,
     ) -> Result<Response<v1::Front>, Status> {
         let id = CampaignId(req.get_ref().campaign_id);
-        let store = self.0.store();
+        let store = self.farm.store();
         let row = store.get_campaign(id).await?;
         let names = CampaignConfig::from_toml(&row.config_toml)
             .ok()

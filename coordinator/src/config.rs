@@ -1,0 +1,241 @@
+//! The coordinator's config file (`flapfarm coordinator --config coordinator.toml`):
+//! where to serve, the store, the metrics endpoint, leasing, the limits every client is
+//! held to, and the `[security]` section (TLS, tokens, `insecure`). Every key is
+//! optional; a command-line flag wins over the file, the file over the default.
+//! Unknown keys are refused (a typo must not silently disable a limit).
+//!
+//! ```toml
+//! listen = "0.0.0.0:50051"
+//! metrics_listen = "0.0.0.0:9100"
+//! # db: prefer $FLAPFARM_DB (a Secret) for a postgres:// URL with a password
+//!
+//! [lease]
+//! lease_timeout_ms = 10000
+//! max_attempts = 3
+//!
+//! [limits]
+//! max_message_mib = 16
+//! max_population = 10000
+//! max_generations = 100000
+//! max_jobs_per_campaign = 10000000
+//! max_watch_streams_per_client = 16
+//!
+//! [security]
+//! tls_cert = "/etc/flapfarm/tls/tls.crt"
+//! tls_key = "/etc/flapfarm/tls/tls.key"
+//! tokens_file = "/etc/flapfarm/tokens/tokens.toml"
+//! ```
+
+use std::path::Path;
+
+use flapfarm_proto::security::ServerSecurityConfig;
+use serde::Deserialize;
+
+use crate::{Error, Result};
+
+/// The whole file.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoordinatorConfig {
+    /// Address to serve gRPC on. Default `127.0.0.1:50051`.
+    pub listen: Option<String>,
+    /// The store (SQLite path or postgres:// URL). Default `$FLAPFARM_DB`, else `flapfarm.db`.
+    pub db: Option<String>,
+    /// Address of the Prometheus endpoint (`GET /metrics`). Default: none.
+    pub metrics_listen: Option<String>,
+    /// Leasing.
+    #[serde(default)]
+    pub lease: LeaseSettings,
+    /// What a client may ask for.
+    #[serde(default)]
+    pub limits: ServerLimits,
+    /// TLS, tokens, exposure.
+    #[serde(default)]
+    pub security: ServerSecurityConfig,
+}
+
+/// `[lease]`: the flags `--lease-timeout-ms` and `--max-attempts` win over these.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LeaseSettings {
+    /// A lease not reported or heartbeated in time expires, ms, in [50, 3600000]. Default 10000.
+    pub lease_timeout_ms: Option<u64>,
+    /// Lost leases after which a job is stored failed, in [1, 100]. Default 3.
+    pub max_attempts: Option<u32>,
+}
+
+/// `[limits]`: what one request or client may ask for. Excess: INVALID_ARGUMENT (a
+/// campaign too large) or RESOURCE_EXHAUSTED (a message too large, too many streams),
+/// with the limit named.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ServerLimits {
+    /// Largest gRPC message accepted or sent, MiB, in [1, 1024]. Default 16
+    /// (`--max-message-mib` wins).
+    pub max_message_mib: u64,
+    /// Largest `nsga.population_size` of a submitted campaign. Default 10000.
+    pub max_population: u64,
+    /// Largest `nsga.generations` of a submitted campaign. Default 100000.
+    pub max_generations: u64,
+    /// Largest population × generations (jobs) of a submitted campaign. Default 10^7.
+    pub max_jobs_per_campaign: u64,
+    /// `WatchCampaign` streams one client identity (token name, or `anonymous`) may
+    /// hold open at once. Default 16.
+    pub max_watch_streams_per_client: u32,
+}
+
+impl Default for ServerLimits {
+    fn default() -> Self {
+        ServerLimits {
+            max_message_mib: 16,
+            max_population: 10_000,
+            max_generations: 100_000,
+            max_jobs_per_campaign: 10_000_000,
+            max_watch_streams_per_client: 16,
+        }
+    }
+}
+
+impl ServerLimits {
+    /// Check every field.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=1024).contains(&self.max_message_mib) {
+            return Err(Error::invalid(
+                "limits.max_message_mib",
+                format!("{} is outside [1, 1024]", self.max_message_mib),
+            ));
+        }
+        for (name, v) in [
+            ("limits.max_population", self.max_population),
+            ("limits.max_generations", self.max_generations),
+            ("limits.max_jobs_per_campaign", self.max_jobs_per_campaign),
+            (
+                "limits.max_watch_streams_per_client",
+                u64::from(self.max_watch_streams_per_client),
+            ),
+        ] {
+            if v == 0 {
+                return Err(Error::invalid(name, "must be at least 1"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The largest message, bytes.
+    pub fn max_message_bytes(&self) -> usize {
+        usize::try_from(self.max_message_mib * 1024 * 1024).unwrap_or(usize::MAX)
+    }
+
+    /// Whether a campaign of this size may be submitted; the error names the limit.
+    pub fn check_campaign(&self, population: u64, generations: u64) -> Result<()> {
+        if population > self.max_population {
+            return Err(Error::invalid(
+                "nsga.population_size",
+                format!(
+                    "{population} exceeds this coordinator's limit max_population = {}",
+                    self.max_population
+                ),
+            ));
+        }
+        if generations > self.max_generations {
+            return Err(Error::invalid(
+                "nsga.generations",
+                format!(
+                    "{generations} exceeds this coordinator's limit max_generations = {}",
+                    self.max_generations
+                ),
+            ));
+        }
+        let jobs = population.saturating_mul(generations);
+        if jobs > self.max_jobs_per_campaign {
+            return Err(Error::invalid(
+                "nsga",
+                format!(
+                    "population_size × generations = {jobs} jobs exceeds this coordinator's \
+                     limit max_jobs_per_campaign = {}",
+                    self.max_jobs_per_campaign
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl CoordinatorConfig {
+    /// Parse and check a config file's text.
+    pub fn from_toml(text: &str) -> Result<CoordinatorConfig> {
+        let c: CoordinatorConfig = toml::from_str(text).map_err(|e| {
+            Error::invalid("coordinator config", e.to_string().trim_end().to_string())
+        })?;
+        c.limits.validate()?;
+        if let Some(t) = c.lease.lease_timeout_ms
+            && !(50..=3_600_000).contains(&t)
+        {
+            return Err(Error::invalid(
+                "lease.lease_timeout_ms",
+                format!("{t} is outside [50, 3600000]"),
+            ));
+        }
+        if let Some(a) = c.lease.max_attempts
+            && !(1..=100).contains(&a)
+        {
+            return Err(Error::invalid(
+                "lease.max_attempts",
+                format!("{a} is outside [1, 100]"),
+            ));
+        }
+        Ok(c)
+    }
+
+    /// Read a config file.
+    pub fn load(path: &Path) -> Result<CoordinatorConfig> {
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            Error::invalid(
+                "--config",
+                format!("cannot read {}: {e}", path.display()),
+            )
+        })?;
+        CoordinatorConfig::from_toml(&text).map_err(|e| match e {
+            Error::Invalid { field, reason } => Error::Invalid {
+                field: format!("{field} in {}", path.display()),
+                reason,
+            },
+            other => other,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_all_defaults_and_typos_are_refused() {
+        let c = CoordinatorConfig::from_toml("").unwrap();
+        assert_eq!(c.limits, ServerLimits::default());
+        assert!(!c.security.insecure);
+        let e = CoordinatorConfig::from_toml("[limits]\nmax_populaton = 3\n").unwrap_err();
+        assert!(e.to_string().contains("max_populaton"), "{e}");
+        let e = CoordinatorConfig::from_toml("[limits]\nmax_population = 0\n").unwrap_err();
+        assert!(e.to_string().contains("max_population"), "{e}");
+    }
+
+    #[test]
+    fn campaign_limits_name_the_limit() {
+        let l = ServerLimits {
+            max_population: 100,
+            max_generations: 50,
+            max_jobs_per_campaign: 1000,
+            ..ServerLimits::default()
+        };
+        l.check_campaign(100, 10).unwrap();
+        assert!(l.check_campaign(101, 1).unwrap_err().to_string().contains("max_population"));
+        assert!(l.check_campaign(1, 51).unwrap_err().to_string().contains("max_generations"));
+        assert!(
+            l.check_campaign(100, 11)
+                .unwrap_err()
+                .to_string()
+                .contains("max_jobs_per_campaign")
+        );
+    }
+}
