@@ -1,5 +1,8 @@
 //! Operations shared by every flapfarm process: log set-up (text or JSON lines, filtered
-//! by `RUST_LOG`) and a Prometheus metrics endpoint (`GET /metrics`, OpenMetrics text).
+//! by `RUST_LOG`), a small HTTP endpoint with Prometheus metrics (`GET /metrics`,
+//! OpenMetrics text), liveness (`GET /healthz`) and readiness (`GET /ready`: 200 once
+//! the process said it is [`Readiness::set`] ready, 503 before), and the systemd
+//! notification protocol ([`systemd`]: `READY=1`, the watchdog).
 //! It sits in `flapfarm-proto` for the same reason as [`crate::security`]: the
 //! coordinator, the worker and the bench-agent all depend on this crate and on nothing
 //! of each other.
@@ -8,8 +11,11 @@
 //! passes a hook run before each scrape to copy gauges from its own state (queue depth,
 //! workers connected), so no counter is kept twice.
 
+pub mod systemd;
+
 use std::net::SocketAddr;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use prometheus_client::registry::Registry;
 use tokio::net::TcpListener;
@@ -61,28 +67,67 @@ pub fn render(registry: &Registry, hook: Option<&ScrapeHook>) -> String {
     out
 }
 
-/// Bind `addr` and serve `GET /metrics` on it in a background task until the process
-/// ends; the bound address (for `:0`).
+/// Whether a process is ready for traffic (the coordinator: store open and campaigns
+/// resumed; a worker: registered). Cheap to clone; every clone shares the flag.
+#[derive(Debug, Clone, Default)]
+pub struct Readiness(Arc<AtomicBool>);
+
+impl Readiness {
+    /// Not ready yet.
+    pub fn new() -> Readiness {
+        Readiness::default()
+    }
+
+    /// Say whether the process is ready.
+    pub fn set(&self, ready: bool) {
+        self.0.store(ready, Ordering::Release);
+    }
+
+    /// Whether it is.
+    pub fn is_ready(&self) -> bool {
+        self.0.load(Ordering::Acquire)
+    }
+}
+
+/// Bind `addr` and serve, in a background task until the process ends, `GET /metrics`
+/// (the registry, after `hook`), `GET /healthz` (200 while the process runs) and
+/// `GET /ready` (200 when `readiness` is set, else 503); the bound address (for `:0`).
 pub async fn spawn_metrics_server(
     addr: &str,
     registry: Arc<Registry>,
     hook: Option<ScrapeHook>,
+    readiness: Readiness,
 ) -> std::io::Result<SocketAddr> {
     let listener = TcpListener::bind(addr).await?;
     let bound = listener.local_addr()?;
-    let app = axum::Router::new().route(
-        "/metrics",
-        axum::routing::get(move || {
-            let registry = registry.clone();
-            let hook = hook.clone();
-            async move {
-                (
-                    [(http::header::CONTENT_TYPE, METRICS_CONTENT_TYPE)],
-                    render(&registry, hook.as_ref()),
-                )
-            }
-        }),
-    );
+    let app = axum::Router::new()
+        .route(
+            "/metrics",
+            axum::routing::get(move || {
+                let registry = registry.clone();
+                let hook = hook.clone();
+                async move {
+                    (
+                        [(http::header::CONTENT_TYPE, METRICS_CONTENT_TYPE)],
+                        render(&registry, hook.as_ref()),
+                    )
+                }
+            }),
+        )
+        .route("/healthz", axum::routing::get(|| async { "ok\n" }))
+        .route(
+            "/ready",
+            axum::routing::get(move || {
+                let ready = readiness.is_ready();
+                async move {
+                    if ready {
+                        (http::StatusCode::OK, "ready\n")
+                    } else {
+                        (http::StatusCode::SERVICE_UNAVAILABLE, "not ready\n")
+                    }
+                }
+            }),
+        );
     tokio::spawn(async move {
         if let Err(e) = axum::serve(listener, app).await {
             tracing::error!(error = %e, "the metrics endpoint stopped");

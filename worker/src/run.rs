@@ -31,6 +31,7 @@ use flapfarm_proto::v1::{self, worker_service_client::WorkerServiceClient};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
 use flapfarm_proto::security::{ClientSecurity, TokenInterceptor};
+use flapfarm_proto::telemetry::{self, Readiness};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 use tonic::{Code, Request};
@@ -135,11 +136,15 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
     let (done_tx, done_rx) = mpsc::unbounded_channel();
     let pool = Pool::start(config.capacity, done_tx)?;
+    // Ready (GET /ready answers 200) while registered with the coordinator.
+    let readiness = Readiness::new();
     if let Some(addr) = &config.metrics_listen {
         let (registry, hook) = crate::metrics::registry(pool.shared.clone(), config.capacity);
-        flapfarm_proto::telemetry::spawn_metrics_server(addr, registry, Some(hook))
+        telemetry::spawn_metrics_server(addr, registry, Some(hook), readiness.clone())
             .await
-            .map_err(|e| Error::invalid("metrics_listen", format!("cannot listen on {addr}: {e}")))?;
+            .map_err(|e| {
+                Error::invalid("metrics_listen", format!("cannot listen on {addr}: {e}"))
+            })?;
     }
     let (leave_tx, leave_rx) = watch::channel(false);
     let watcher = async move {
@@ -154,6 +159,7 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
         pool: &pool,
         done_rx,
         leave_rx,
+        readiness,
     };
     let result = tokio::select! {
         r = worker.drive() => r,
@@ -199,6 +205,7 @@ struct Worker<'a> {
     pool: &'a Pool,
     done_rx: mpsc::UnboundedReceiver<Done>,
     leave_rx: watch::Receiver<bool>,
+    readiness: Readiness,
 }
 
 /// One registration's state.
@@ -268,7 +275,10 @@ impl Worker<'_> {
                         batch: Vec::new(),
                         oldest: None,
                     };
-                    match self.session(session).await {
+                    self.readiness.set(true);
+                    let ending = self.session(session).await;
+                    self.readiness.set(false);
+                    match ending {
                         Ending::Leave(r) => return r,
                         Ending::Lost(why) | Ending::Reset(why) => {
                             // One short jittered pause, so a coordinator that forgets

@@ -20,6 +20,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use flapfarm_proto::security::{COORDINATOR_ACCESS, ServerSecurity};
+use flapfarm_proto::telemetry::{self, Readiness};
 
 use crate::config::{CoordinatorConfig, ServerLimits};
 use crate::farm::server::{ServerConfig, not_ready, serve, set_ready};
@@ -167,9 +168,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let store = Store::open(&db).await?;
         let query_store = Store::open_read_only(&db).await?;
         let farm = Farm::start(store.clone(), farm_args.farm_config(false)).await?;
+        let readiness = Readiness::new();
         if let Some(m) = &metrics_listen {
             let (registry, hook) = crate::farm::metrics::registry(&farm);
-            let bound = flapfarm_proto::telemetry::spawn_metrics_server(m, registry, Some(hook))
+            let bound = telemetry::spawn_metrics_server(m, registry, Some(hook), readiness.clone())
                 .await
                 .with_context(|| format!("cannot serve metrics on {m}"))?;
             tracing::info!(%bound, "metrics endpoint");
@@ -182,16 +184,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             health: Some(health.clone()),
         };
         let f = farm.clone();
+        let r = readiness.clone();
         let shutdown = async move {
             terminated().await;
             tracing::info!(
                 "stopping: campaigns stay running in the store and resume at the next start"
             );
+            r.set(false);
+            telemetry::systemd::notify_stopping();
             f.shutdown();
         };
         let server = tokio::spawn(serve(farm.clone(), query_store, listener, config, shutdown));
         farm.resume_unfinished().await?;
         set_ready(&health).await;
+        readiness.set(true);
+        telemetry::systemd::notify_ready();
+        telemetry::systemd::spawn_watchdog();
         println!("flapfarm coordinator listening on {addr}");
         let _ = std::io::stdout().flush();
         tracing::info!(

@@ -1,0 +1,73 @@
+#!/usr/bin/env bash
+# Make the TLS material, role tokens and PostgreSQL password the deploy examples use:
+#
+#   deploy/gen-secrets.sh [DIR] [SERVER_NAME...]
+#
+# DIR defaults to deploy/secrets (compose reads it); SERVER_NAMEs are the names the
+# coordinator's certificate is valid for (default: coordinator flapfarm-coordinator
+# localhost 127.0.0.1). Writes, in DIR:
+#   ca.crt ca.key              a private CA (keep ca.key offline in production)
+#   server.crt server.key      the coordinator's certificate, signed by the CA
+#   client.crt client.key      a client certificate signed by the CA (for mutual TLS)
+#   <role>.token               one random token per role: worker submitter reader operator
+#   tokens.toml                the coordinator's token file (SHA-256 of each token)
+# and, when DIR is deploy/secrets, deploy/.env with POSTGRES_PASSWORD for compose.
+# Existing files are kept: run it again and nothing changes; delete DIR to start over.
+set -euo pipefail
+umask 077
+here="$(cd "$(dirname "$0")" && pwd)"
+dir="${1:-$here/secrets}"
+shift || true
+names=("$@")
+[ ${#names[@]} -gt 0 ] || names=(coordinator flapfarm-coordinator localhost 127.0.0.1)
+mkdir -p "$dir"
+cd "$dir"
+
+san=""
+for n in "${names[@]}"; do
+  if [[ "$n" =~ ^[0-9.]+$ || "$n" == *:* ]]; then san+="IP:$n,"; else san+="DNS:$n,"; fi
+done
+san="${san%,}"
+
+ec=(-newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes)
+if [ ! -f ca.crt ]; then
+  openssl req -x509 "${ec[@]}" -days 3650 -subj "/CN=flapfarm CA" \
+    -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign" \
+    -keyout ca.key -out ca.crt 2>/dev/null
+fi
+leaf() { # name subject extensions
+  [ -f "$1.crt" ] && return 0
+  openssl req "${ec[@]}" -subj "/CN=$2" -keyout "$1.key" -out "$1.csr" 2>/dev/null
+  openssl x509 -req -in "$1.csr" -CA ca.crt -CAkey ca.key -CAcreateserial -days 825 \
+    -extfile <(printf '%s\n' "$3") -out "$1.crt" 2>/dev/null
+  rm -f "$1.csr"
+}
+leaf server "${names[0]}" "basicConstraints=CA:FALSE
+keyUsage=critical,digitalSignature
+extendedKeyUsage=serverAuth
+subjectAltName=$san"
+leaf client "flapfarm-client" "basicConstraints=CA:FALSE
+keyUsage=critical,digitalSignature
+extendedKeyUsage=clientAuth
+subjectAltName=DNS:flapfarm-client"
+
+if [ ! -f tokens.toml ]; then
+  {
+    echo "# Accepted tokens (SHA-256 only). Made by deploy/gen-secrets.sh."
+    for role in worker submitter reader operator; do
+      openssl rand -hex 32 > "$role.token"
+      sha=$(printf %s "$(cat "$role.token")" | sha256sum | cut -d' ' -f1)
+      printf '\n[[token]]\nname = "%s"\nroles = ["%s"]\nsha256 = "%s"\n' "$role" "$role" "$sha"
+    done
+  } > tokens.toml
+fi
+
+# The containers run as uid 10001 and read these through bind mounts: the files are
+# readable, the directory (mode 700) keeps other users of this host out.
+chmod 700 .
+chmod 644 ./*.crt server.key client.key ./*.token tokens.toml
+
+if [ "$dir" = "$here/secrets" ] && [ ! -f "$here/.env" ]; then
+  printf 'POSTGRES_PASSWORD=%s\n' "$(openssl rand -hex 24)" > "$here/.env"
+fi
+echo "secrets in $dir"
