@@ -64,6 +64,7 @@ impl Coordinator {
             listener,
             ServerConfig {
                 max_message_bytes: 1024 * 1024,
+                ..ServerConfig::default()
             },
             async move {
                 let _ = rx.await;

@@ -17,6 +17,8 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+use prometheus_client::metrics::family::Family;
+use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::registry::Registry;
 use tokio::net::TcpListener;
 
@@ -65,6 +67,48 @@ pub fn render(registry: &Registry, hook: Option<&ScrapeHook>) -> String {
         tracing::error!(error = %e, "cannot encode the metrics");
     }
     out
+}
+
+/// A gauge with one series per state, `NAME{state="S"}`: 1 for the current state, 0
+/// for the others (the OpenMetrics *stateset* idiom), e.g. the bench-agent's rig state
+/// (`idle`, `awaiting_build`, `running`, ...). Cheap to clone.
+#[derive(Debug, Clone)]
+pub struct StateGauge {
+    family: Family<Vec<(String, String)>, Gauge>,
+    states: Arc<[String]>,
+}
+
+impl StateGauge {
+    /// Register `name` in `registry` with every state at 0.
+    pub fn register(registry: &mut Registry, name: &str, help: &str, states: &[&str]) -> Self {
+        let family = Family::<Vec<(String, String)>, Gauge>::default();
+        registry.register(name, help, family.clone());
+        let g = StateGauge {
+            family,
+            states: states.iter().map(|s| s.to_string()).collect(),
+        };
+        for s in g.states.iter() {
+            g.family.get_or_create(&g.labels(s)).set(0);
+        }
+        g
+    }
+
+    fn labels(&self, state: &str) -> Vec<(String, String)> {
+        vec![("state".to_string(), state.to_string())]
+    }
+
+    /// Make `state` the current one. An unknown state is refused (`false`), nothing set.
+    pub fn set(&self, state: &str) -> bool {
+        if !self.states.iter().any(|s| s == state) {
+            return false;
+        }
+        for s in self.states.iter() {
+            self.family
+                .get_or_create(&self.labels(s))
+                .set(i64::from(s == state));
+        }
+        true
+    }
 }
 
 /// Whether a process is ready for traffic (the coordinator: store open and campaigns
@@ -135,4 +179,40 @@ pub async fn spawn_metrics_server(
     });
     tracing::info!(%bound, "metrics on http://{bound}/metrics");
     Ok(bound)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_state_gauge_has_exactly_one_state_set() {
+        let mut r = Registry::with_prefix("flapfarm_agent");
+        let g = StateGauge::register(&mut r, "rig_state", "The rig's state", &["idle", "running"]);
+        assert!(g.set("running"));
+        assert!(!g.set("exploded"), "unknown states are refused");
+        let text = render(&r, None);
+        assert!(text.contains("flapfarm_agent_rig_state{state=\"running\"} 1"), "{text}");
+        assert!(text.contains("flapfarm_agent_rig_state{state=\"idle\"} 0"), "{text}");
+        assert!(g.set("idle"));
+        let text = render(&r, None);
+        assert!(text.contains("flapfarm_agent_rig_state{state=\"running\"} 0"), "{text}");
+    }
+
+    #[test]
+    fn hooks_run_before_each_scrape_and_readiness_is_shared() {
+        let mut r = Registry::default();
+        let g: Gauge = Gauge::default();
+        r.register("depth", "Queue depth", g.clone());
+        let hook: ScrapeHook = Arc::new(move || {
+            g.inc();
+        });
+        assert!(render(&r, Some(&hook)).contains("depth 1"));
+        assert!(render(&r, Some(&hook)).contains("depth 2"));
+        let ready = Readiness::new();
+        let clone = ready.clone();
+        assert!(!ready.is_ready());
+        clone.set(true);
+        assert!(ready.is_ready());
+    }
 }

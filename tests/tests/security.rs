@@ -742,14 +742,30 @@ fn free_port() -> u16 {
         .port()
 }
 
-fn scrape(port: u16) -> String {
+/// `GET path` on 127.0.0.1:port: the whole response (status line, headers, body).
+fn http_get(port: u16, path: &str) -> String {
     use std::io::{Read, Write};
     let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).expect("metrics port");
-    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
-        .unwrap();
+    s.write_all(
+        format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
+            .as_bytes(),
+    )
+    .unwrap();
     let mut out = String::new();
     s.read_to_string(&mut out).unwrap();
     out
+}
+
+fn scrape(port: u16) -> String {
+    http_get(port, "/metrics")
+}
+
+fn status_code(response: &str) -> u16 {
+    response
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("not an HTTP response: {response:?}"))
 }
 
 fn metric(text: &str, name: &str) -> f64 {
@@ -856,6 +872,10 @@ async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
     .unwrap();
     assert_eq!(stored, campaigns::expected_evaluations(16, 3));
 
+    // Both are ready: the coordinator serves, the worker is registered.
+    assert_eq!(status_code(&http_get(cport, "/ready")), 200);
+    assert_eq!(status_code(&http_get(wport, "/ready")), 200);
+    assert_eq!(status_code(&http_get(cport, "/healthz")), 200);
     let text = scrape(cport);
     assert!(text.contains("application/openmetrics-text"), "{text}");
     assert_eq!(metric(&text, "flapfarm_evaluations_total"), stored as f64);
@@ -876,6 +896,30 @@ async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
     );
     assert!(metric(&wtext, "flapfarm_worker_busy_seconds_total") > 0.0);
     assert_eq!(metric(&wtext, "flapfarm_worker_reconnects_total"), 0.0);
+}
+
+#[test]
+fn a_worker_is_not_ready_until_it_registers() {
+    // A coordinator port with nobody listening: the worker keeps retrying, alive but
+    // not ready.
+    let closed = free_port();
+    let mport = free_port();
+    let mut cmd = std::process::Command::new(flapfarm_tests::binary("flapfarm-worker"));
+    cmd.args(["--coordinator", &format!("http://127.0.0.1:{closed}"), "--capacity", "1"])
+        .args(["--metrics-listen", &format!("127.0.0.1:{mport}")]);
+    let _worker = Proc::spawn("unregistered-worker", cmd).unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(30);
+    let health = loop {
+        if std::net::TcpStream::connect(("127.0.0.1", mport)).is_ok() {
+            break http_get(mport, "/healthz");
+        }
+        assert!(std::time::Instant::now() < deadline, "metrics endpoint never came up");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(status_code(&health), 200, "{health}");
+    let ready = http_get(mport, "/ready");
+    assert_eq!(status_code(&ready), 503, "{ready}");
+    assert!(ready.contains("not ready"), "{ready}");
 }
 
 /// Every rpc of every `flapfarm.v1` service is in a server's table (deny by default
