@@ -190,10 +190,7 @@ impl CoordinatorConfig {
     /// Read a config file.
     pub fn load(path: &Path) -> Result<CoordinatorConfig> {
         let text = std::fs::read_to_string(path).map_err(|e| {
-            Error::invalid(
-                "--config",
-                format!("cannot read {}: {e}", path.display()),
-            )
+            Error::invalid("--config", format!("cannot read {}: {e}", path.display()))
         })?;
         CoordinatorConfig::from_toml(&text).map_err(|e| match e {
             Error::Invalid { field, reason } => Error::Invalid {
@@ -229,8 +226,18 @@ mod tests {
             ..ServerLimits::default()
         };
         l.check_campaign(100, 10).unwrap();
-        assert!(l.check_campaign(101, 1).unwrap_err().to_string().contains("max_population"));
-        assert!(l.check_campaign(1, 51).unwrap_err().to_string().contains("max_generations"));
+        assert!(
+            l.check_campaign(101, 1)
+                .unwrap_err()
+                .to_string()
+                .contains("max_population")
+        );
+        assert!(
+            l.check_campaign(1, 51)
+                .unwrap_err()
+                .to_string()
+                .contains("max_generations")
+        );
         assert!(
             l.check_campaign(100, 11)
                 .unwrap_err()

@@ -192,11 +192,20 @@ mod tests {
         assert!(g.set("running"));
         assert!(!g.set("exploded"), "unknown states are refused");
         let text = render(&r, None);
-        assert!(text.contains("flapfarm_agent_rig_state{state=\"running\"} 1"), "{text}");
-        assert!(text.contains("flapfarm_agent_rig_state{state=\"idle\"} 0"), "{text}");
+        assert!(
+            text.contains("flapfarm_agent_rig_state{state=\"running\"} 1"),
+            "{text}"
+        );
+        assert!(
+            text.contains("flapfarm_agent_rig_state{state=\"idle\"} 0"),
+            "{text}"
+        );
         assert!(g.set("idle"));
         let text = render(&r, None);
-        assert!(text.contains("flapfarm_agent_rig_state{state=\"running\"} 0"), "{text}");
+        assert!(
+            text.contains("flapfarm_agent_rig_state{state=\"running\"} 0"),
+            "{text}"
+        );
     }
 
     #[test]

@@ -92,10 +92,18 @@ fn host_of(url: &str) -> String {
 }
 
 /// Every clap argument of `cmd` and its subcommands: (env var, long flag, subcommand path).
-fn env_bindings(cmd: &clap::Command, path: &[String], out: &mut Vec<(String, String, Vec<String>)>) {
+fn env_bindings(
+    cmd: &clap::Command,
+    path: &[String],
+    out: &mut Vec<(String, String, Vec<String>)>,
+) {
     for a in cmd.get_arguments() {
         if let (Some(env), Some(long)) = (a.get_env(), a.get_long()) {
-            out.push((env.to_string_lossy().into_owned(), long.to_string(), path.to_vec()));
+            out.push((
+                env.to_string_lossy().into_owned(),
+                long.to_string(),
+                path.to_vec(),
+            ));
         }
     }
     for sub in cmd.get_subcommands() {
@@ -144,7 +152,10 @@ fn parse(argv: &[String], env: &BTreeMap<String, String>) -> Cli {
     for (env_name, long, path) in bindings() {
         let applies = path.is_empty() || path.first() == Some(&sub);
         let flag = format!("--{long}");
-        if applies && let Some(v) = env.get(&env_name) && !args.contains(&flag) {
+        if applies
+            && let Some(v) = env.get(&env_name)
+            && !args.contains(&flag)
+        {
             args.push(flag);
             args.push(v.clone());
         }
@@ -174,7 +185,12 @@ fn image_uid() -> u32 {
         .filter_map(|l| l.trim().strip_prefix("USER "))
         .last()
         .expect("the Dockerfile sets USER");
-    user.split(':').next().unwrap().trim().parse().expect("a numeric USER")
+    user.split(':')
+        .next()
+        .unwrap()
+        .trim()
+        .parse()
+        .expect("a numeric USER")
 }
 
 #[test]
@@ -185,27 +201,51 @@ fn dockerfile_builds_the_three_binaries_and_runs_unprivileged() {
     // The builder is at least the workspace's rust-version.
     let ws: toml::Value = toml::from_str(&read("Cargo.toml")).unwrap();
     let rust = ws["workspace"]["package"]["rust-version"].as_str().unwrap();
-    assert!(stages[0].contains(&format!("rust:{rust}")), "{} vs {rust}", stages[0]);
+    assert!(
+        stages[0].contains(&format!("rust:{rust}")),
+        "{} vs {rust}",
+        stages[0]
+    );
     let uid = image_uid();
     assert_ne!(uid, 0, "the image must not run as root");
     // Each binary is a real [[bin]] of a workspace crate, built and copied.
     let mut bins = BTreeSet::new();
     for krate in ["coordinator", "worker", "bench-agent"] {
         let t: toml::Value = toml::from_str(&read(&format!("{krate}/Cargo.toml"))).unwrap();
-        for b in t.get("bin").and_then(|b| b.as_array()).into_iter().flatten() {
+        for b in t
+            .get("bin")
+            .and_then(|b| b.as_array())
+            .into_iter()
+            .flatten()
+        {
             bins.insert(b["name"].as_str().unwrap().to_string());
         }
     }
     for bin in ["flapfarm", "flapfarm-worker", "flapfarm-bench-agent"] {
-        assert!(bins.contains(bin), "{bin} is not a [[bin]] of the workspace: {bins:?}");
-        assert!(docker.contains(&format!("--bin {bin}")), "{bin} is not built");
-        assert!(docker.contains(&format!("/out/{bin}")), "{bin} is not copied");
+        assert!(
+            bins.contains(bin),
+            "{bin} is not a [[bin]] of the workspace: {bins:?}"
+        );
+        assert!(
+            docker.contains(&format!("--bin {bin}")),
+            "{bin} is not built"
+        );
+        assert!(
+            docker.contains(&format!("/out/{bin}")),
+            "{bin} is not copied"
+        );
     }
     // What it copies exists; it exposes every port the manifests use.
-    for l in docker.lines().filter(|l| l.starts_with("COPY ") && !l.contains("--from")) {
+    for l in docker
+        .lines()
+        .filter(|l| l.starts_with("COPY ") && !l.contains("--from"))
+    {
         let src = l.split_whitespace().nth(1).unwrap();
         if src != "." {
-            assert!(repo().join(src).exists(), "COPY {src}: not in the repository");
+            assert!(
+                repo().join(src).exists(),
+                "COPY {src}: not in the repository"
+            );
         }
     }
     let expose: BTreeSet<u16> = docker
@@ -264,7 +304,9 @@ fn check_compose_secret(doc: &Value, svc: &Value, path: &Path, made: &BTreeSet<S
         "secret {name} not given to the service"
     );
     let file = s(at(doc, &["secrets", &name, "file"]));
-    let file = file.strip_prefix("./secrets/").expect("secrets come from ./secrets/");
+    let file = file
+        .strip_prefix("./secrets/")
+        .expect("secrets come from ./secrets/");
     assert!(made.contains(file), "gen-secrets.sh does not make {file}");
 }
 
@@ -301,7 +343,11 @@ fn compose_services_use_the_real_commands_configs_ports_and_secrets() {
     assert_eq!(s(at(coord, &["build", "context"])), "..");
     assert!(repo().join(&dockerfile).exists(), "{dockerfile}");
     for name in ["coordinator", "worker", "bench-agent"] {
-        assert_eq!(s(at(services, &[name, "image"])), "flapfarm:latest", "{name}");
+        assert_eq!(
+            s(at(services, &[name, "image"])),
+            "flapfarm:latest",
+            "{name}"
+        );
     }
 
     // The coordinator: command, config file mounted from deploy/config, ports, secrets.
@@ -353,7 +399,12 @@ fn compose_services_use_the_real_commands_configs_ports_and_secrets() {
     let agent = at(services, &["bench-agent"]);
     assert_eq!(
         strings(at(agent, &["command"])),
-        ["flapfarm-bench-agent", "serve", "--config", "/etc/flapfarm/agent.toml"]
+        [
+            "flapfarm-bench-agent",
+            "serve",
+            "--config",
+            "/etc/flapfarm/agent.toml"
+        ]
     );
     let agent_env = env_map(agent.get("environment"));
     let known = known_env();
@@ -474,7 +525,10 @@ fn check_secret_file(spec: &Value, container: &Value, path: &Path) {
     let keys = secrets
         .get(&secret)
         .unwrap_or_else(|| panic!("deploy/README.md does not create Secret {secret}"));
-    assert!(keys.contains(&key), "Secret {secret} has no key {key} ({keys:?})");
+    assert!(
+        keys.contains(&key),
+        "Secret {secret} has no key {key} ({keys:?})"
+    );
 }
 
 fn container_port(c: &Value, name: &str) -> u16 {
@@ -494,7 +548,10 @@ fn kubernetes_manifests_use_the_real_commands_configs_ports_and_secrets() {
     let dep = get(&objs, "Deployment", "flapfarm-coordinator");
     assert_eq!(s(at(dep, &["spec", "replicas"])), "1", "one coordinator");
     let spec = at(dep, &["spec", "template", "spec"]);
-    assert_eq!(s(at(spec, &["securityContext", "runAsUser"])), uid.to_string());
+    assert_eq!(
+        s(at(spec, &["securityContext", "runAsUser"])),
+        uid.to_string()
+    );
     assert_eq!(s(at(spec, &["securityContext", "runAsNonRoot"])), "true");
     let c = &list(at(spec, &["containers"]))[0];
     let env = k8s_env(c);
@@ -505,7 +562,9 @@ fn kubernetes_manifests_use_the_real_commands_configs_ports_and_secrets() {
     let db_secret = s(at(&db_ref, &["valueFrom", "secretKeyRef", "name"]));
     let db_key = s(at(&db_ref, &["valueFrom", "secretKeyRef", "key"]));
     assert!(
-        readme_secrets().get(&db_secret).is_some_and(|k| k.contains(&db_key)),
+        readme_secrets()
+            .get(&db_secret)
+            .is_some_and(|k| k.contains(&db_key)),
         "Secret {db_secret}/{db_key} is not created in deploy/README.md"
     );
     let cli = parse(&strings(at(c, &["args"])), &env);
@@ -557,7 +616,10 @@ fn kubernetes_manifests_use_the_real_commands_configs_ports_and_secrets() {
     // Workers dial the Service over TLS with the CA and token from Secrets.
     let dep = get(&objs, "Deployment", "flapfarm-worker");
     let spec = at(dep, &["spec", "template", "spec"]);
-    assert_eq!(s(at(spec, &["securityContext", "runAsUser"])), uid.to_string());
+    assert_eq!(
+        s(at(spec, &["securityContext", "runAsUser"])),
+        uid.to_string()
+    );
     let c = &list(at(spec, &["containers"]))[0];
     let cli = parse(&strings(at(c, &["args"])), &k8s_env(c));
     let w = worker_args(&cli);
@@ -565,7 +627,11 @@ fn kubernetes_manifests_use_the_real_commands_configs_ports_and_secrets() {
     assert_eq!(host_of(&w.coordinator), s(at(svc, &["metadata", "name"])));
     assert_eq!(port_of(&w.coordinator), service_grpc);
     check_secret_file(spec, c, w.security.tls_ca.as_deref().expect("--tls-ca"));
-    check_secret_file(spec, c, w.security.token_file.as_deref().expect("token file"));
+    check_secret_file(
+        spec,
+        c,
+        w.security.token_file.as_deref().expect("token file"),
+    );
     assert_eq!(
         port_of(w.metrics_listen.as_deref().expect("metrics")),
         container_port(c, "metrics")
@@ -618,7 +684,9 @@ fn words(line: &str, vars: &BTreeMap<&str, &str>) -> Vec<String> {
         }
         let mut w = w.replace('"', "");
         for (k, v) in vars {
-            w = w.replace(&format!("${{{k}}}"), v).replace(&format!("${k}"), v);
+            w = w
+                .replace(&format!("${{{k}}}"), v)
+                .replace(&format!("${k}"), v);
         }
         assert!(!w.contains('$'), "unknown variable in {w:?}");
         out.push(w);
@@ -669,7 +737,10 @@ fn slurm_script_is_valid_shell_and_runs_the_real_commands() {
             Command::Worker(a) => {
                 assert_eq!(a.coordinator, vars["URL"]);
                 assert_eq!(a.capacity, Some(1), "one worker per core");
-                assert!(w.iter().any(|x| x == "--ntasks=64"), "one task per core: {w:?}");
+                assert!(
+                    w.iter().any(|x| x == "--ntasks=64"),
+                    "one task per core: {w:?}"
+                );
                 assert!(a.security.tls_ca.is_some() && a.security.token_file.is_some());
                 seen.insert("worker");
             }
@@ -704,7 +775,9 @@ fn unit(text: &str) -> BTreeMap<String, BTreeMap<String, Vec<String>>> {
             section = name.to_string();
             continue;
         }
-        let (k, v) = l.split_once('=').unwrap_or_else(|| panic!("not key=value: {l}"));
+        let (k, v) = l
+            .split_once('=')
+            .unwrap_or_else(|| panic!("not key=value: {l}"));
         out.entry(section.clone())
             .or_default()
             .entry(k.to_string())
@@ -721,7 +794,12 @@ fn systemd_unit_runs_the_agent_with_a_watchdog_and_restart() {
         assert!(u.contains_key(section), "no [{section}]");
     }
     let svc = &u["Service"];
-    let one = |k: &str| svc.get(k).and_then(|v| v.last()).cloned().unwrap_or_default();
+    let one = |k: &str| {
+        svc.get(k)
+            .and_then(|v| v.last())
+            .cloned()
+            .unwrap_or_default()
+    };
     assert_eq!(
         one("ExecStart"),
         "/usr/local/bin/flapfarm-bench-agent serve --config /etc/flapfarm/agent.toml"
@@ -793,7 +871,12 @@ async fn generated_secrets_are_accepted_by_a_real_coordinator() {
         &url,
     )
     .expect("client security from the generated files");
-    let ch = security.endpoint(&url).unwrap().connect().await.expect("TLS");
+    let ch = security
+        .endpoint(&url)
+        .unwrap()
+        .connect()
+        .await
+        .expect("TLS");
     let mut c = CampaignServiceClient::with_interceptor(ch, security.interceptor().unwrap());
     c.list_campaigns(v1::ListCampaignsRequest { limit: 1 })
         .await
@@ -806,7 +889,8 @@ fn the_coordinator_speaks_the_systemd_notify_protocol() {
     let dir = tempfile::tempdir().unwrap();
     let sock_path = dir.path().join("notify.sock");
     let sock = UnixDatagram::bind(&sock_path).unwrap();
-    sock.set_read_timeout(Some(Duration::from_secs(60))).unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(60)))
+        .unwrap();
     let mut options = CoordinatorOptions::new(dir.path().join("db.sqlite").display().to_string());
     options.env = vec![
         ("NOTIFY_SOCKET".into(), sock_path.display().to_string()),

@@ -50,9 +50,8 @@ fn ca(name: &str) -> (CertificateParams, KeyPair, String) {
 
 fn leaf(names: &[&str], issuer: &Issuer<'_, KeyPair>) -> (String, String) {
     let key = KeyPair::generate().expect("leaf key");
-    let params =
-        CertificateParams::new(names.iter().map(|s| s.to_string()).collect::<Vec<_>>())
-            .expect("leaf params");
+    let params = CertificateParams::new(names.iter().map(|s| s.to_string()).collect::<Vec<_>>())
+        .expect("leaf params");
     let cert = params.signed_by(&key, issuer).expect("leaf cert");
     (cert.pem(), key.serialize_pem())
 }
@@ -270,14 +269,9 @@ async fn call_every_rpc(ch: &Channel, tok: Option<&str>) -> Vec<(&'static str, C
     out.push((
         "WorkerService/Drain",
         code(
-            w.drain(with_token(
-                v1::DrainRequest {
-                    worker_id: 987_654,
-                },
-                tok,
-            ))
-            .await
-            .map(drop),
+            w.drain(with_token(v1::DrainRequest { worker_id: 987_654 }, tok))
+                .await
+                .map(drop),
         ),
     ));
     out.push((
@@ -436,7 +430,10 @@ async fn every_role_against_every_service_and_bad_tokens() {
     }
     let mut c = CampaignServiceClient::new(ch.clone());
     let e = c
-        .list_campaigns(with_token(v1::ListCampaignsRequest { limit: 1 }, Some(EXPIRED)))
+        .list_campaigns(with_token(
+            v1::ListCampaignsRequest { limit: 1 },
+            Some(EXPIRED),
+        ))
         .await
         .unwrap_err();
     assert!(
@@ -532,7 +529,9 @@ async fn plaintext_client_to_a_tls_server_is_refused_and_stores_nothing() {
     // TLS with a CA that did not sign the server's certificate: refused too.
     let other = Pki::new();
     assert!(
-        channel(&https(&coord), Some(tls(&other, None))).await.is_err(),
+        channel(&https(&coord), Some(tls(&other, None)))
+            .await
+            .is_err(),
         "a client that does not trust the server's CA must not connect"
     );
     assert_eq!(rows(&db), before);
@@ -642,8 +641,20 @@ fn an_exposed_listen_without_protection_exits_nonzero_unless_insecure() {
 #[test]
 fn a_token_on_the_command_line_is_not_accepted() {
     for (bin, args) in [
-        ("flapfarm", vec!["worker", "--coordinator", "http://127.0.0.1:1", "--token", "x"]),
-        ("flapfarm-worker", vec!["--coordinator", "http://127.0.0.1:1", "--token", "x"]),
+        (
+            "flapfarm",
+            vec![
+                "worker",
+                "--coordinator",
+                "http://127.0.0.1:1",
+                "--token",
+                "x",
+            ],
+        ),
+        (
+            "flapfarm-worker",
+            vec!["--coordinator", "http://127.0.0.1:1", "--token", "x"],
+        ),
         ("flapfarm", vec!["coordinator", "--token", "x"]),
     ] {
         let out = std::process::Command::new(flapfarm_tests::binary(bin))
@@ -713,7 +724,10 @@ async fn limits_refuse_large_campaigns_and_too_many_streams() {
     let _s2 = watch(token("r")).await.expect("second stream");
     let e = watch(token("r")).await.unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted);
-    assert!(e.message().contains("max_watch_streams_per_client"), "{e:?}");
+    assert!(
+        e.message().contains("max_watch_streams_per_client"),
+        "{e:?}"
+    );
     // Another identity has its own allowance.
     let _other = watch(token("root")).await.expect("another client");
     // Closing a stream frees its slot.
@@ -723,10 +737,7 @@ async fn limits_refuse_large_campaigns_and_too_many_streams() {
         match watch(token("r")).await {
             Ok(_) => break,
             Err(e) if e.code() == Code::ResourceExhausted => {
-                assert!(
-                    std::time::Instant::now() < deadline,
-                    "slot never released"
-                );
+                assert!(std::time::Instant::now() < deadline, "slot never released");
                 tokio::time::sleep(Duration::from_millis(50)).await;
             }
             Err(e) => panic!("{e:?}"),
@@ -747,8 +758,7 @@ fn http_get(port: u16, path: &str) -> String {
     use std::io::{Read, Write};
     let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).expect("metrics port");
     s.write_all(
-        format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n")
-            .as_bytes(),
+        format!("GET {path} HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n").as_bytes(),
     )
     .unwrap();
     let mut out = String::new();
@@ -859,7 +869,10 @@ async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
         if got.status == v1::CampaignStatus::Finished as i32 {
             break;
         }
-        assert!(std::time::Instant::now() < deadline, "campaign never finished: {got:?}");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "campaign never finished: {got:?}"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     let stored = store::scalar(
@@ -905,15 +918,23 @@ fn a_worker_is_not_ready_until_it_registers() {
     let closed = free_port();
     let mport = free_port();
     let mut cmd = std::process::Command::new(flapfarm_tests::binary("flapfarm-worker"));
-    cmd.args(["--coordinator", &format!("http://127.0.0.1:{closed}"), "--capacity", "1"])
-        .args(["--metrics-listen", &format!("127.0.0.1:{mport}")]);
+    cmd.args([
+        "--coordinator",
+        &format!("http://127.0.0.1:{closed}"),
+        "--capacity",
+        "1",
+    ])
+    .args(["--metrics-listen", &format!("127.0.0.1:{mport}")]);
     let _worker = Proc::spawn("unregistered-worker", cmd).unwrap();
     let deadline = std::time::Instant::now() + Duration::from_secs(30);
     let health = loop {
         if std::net::TcpStream::connect(("127.0.0.1", mport)).is_ok() {
             break http_get(mport, "/healthz");
         }
-        assert!(std::time::Instant::now() < deadline, "metrics endpoint never came up");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "metrics endpoint never came up"
+        );
         std::thread::sleep(Duration::from_millis(50));
     };
     assert_eq!(status_code(&health), 200, "{health}");
@@ -933,13 +954,10 @@ fn every_rpc_of_the_protos_has_a_role() {
     for file in &set.file {
         for service in &file.service {
             for m in &service.method {
-                let path = format!(
-                    "/{}.{}/{}",
-                    file.package(),
-                    service.name(),
-                    m.name()
-                );
-                let found = COORDINATOR_ACCESS.lookup(&path).or(BENCH_AGENT_ACCESS.lookup(&path));
+                let path = format!("/{}.{}/{}", file.package(), service.name(), m.name());
+                let found = COORDINATOR_ACCESS
+                    .lookup(&path)
+                    .or(BENCH_AGENT_ACCESS.lookup(&path));
                 assert!(
                     matches!(found, Some(Access::Role(_))),
                     "{path} is in no access table"

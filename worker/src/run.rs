@@ -27,11 +27,11 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
+use flapfarm_proto::security::{ClientSecurity, TokenInterceptor};
+use flapfarm_proto::telemetry::{self, Readiness};
 use flapfarm_proto::v1::{self, worker_service_client::WorkerServiceClient};
 use tokio::sync::{mpsc, watch};
 use tokio::task::JoinHandle;
-use flapfarm_proto::security::{ClientSecurity, TokenInterceptor};
-use flapfarm_proto::telemetry::{self, Readiness};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 use tonic::{Code, Request};

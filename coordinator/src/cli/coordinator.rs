@@ -99,9 +99,7 @@ impl FarmArgs {
         FarmArgs {
             lease_timeout_ms: self.lease_timeout_ms.or(file.lease.lease_timeout_ms),
             max_attempts: self.max_attempts.or(file.lease.max_attempts),
-            max_message_mib: self
-                .max_message_mib
-                .or(Some(file.limits.max_message_mib)),
+            max_message_mib: self.max_message_mib.or(Some(file.limits.max_message_mib)),
         }
     }
 }
@@ -145,7 +143,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .clone()
         .or_else(|| file.db.clone())
         .unwrap_or_else(|| DEFAULT_DB.to_string());
-    let metrics_listen = args.metrics_listen.clone().or_else(|| file.metrics_listen.clone());
+    let metrics_listen = args
+        .metrics_listen
+        .clone()
+        .or_else(|| file.metrics_listen.clone());
     let farm_args = args.farm.over(&file);
     let limits = ServerLimits {
         max_message_mib: farm_args.max_message_mib.unwrap_or(16),

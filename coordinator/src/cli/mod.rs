@@ -20,7 +20,13 @@ pub mod wing;
 #[command(name = "flapfarm", version, about, long_about = None)]
 pub struct Cli {
     /// Log lines: text or json (one object per line), on stderr.
-    #[arg(long, global = true, value_enum, env = "FLAPFARM_LOG_FORMAT", default_value = "text")]
+    #[arg(
+        long,
+        global = true,
+        value_enum,
+        env = "FLAPFARM_LOG_FORMAT",
+        default_value = "text"
+    )]
     pub log_format: flapfarm_proto::telemetry::LogFormat,
     /// What to do.
     #[command(subcommand)]

@@ -101,8 +101,9 @@ pub async fn serve(
             h
         }
     };
-    let health_service =
-        tonic_health::pb::health_server::HealthServer::new(HealthService::from_health_reporter(health));
+    let health_service = tonic_health::pb::health_server::HealthServer::new(
+        HealthService::from_health_reporter(health),
+    );
     let reflection = |b: tonic_reflection::server::Builder<'static>| {
         b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)

@@ -209,8 +209,14 @@ mod tests {
         let lease = "/flapfarm.v1.WorkerService/Lease";
         let query = "/flapfarm.v1.QueryService/Query";
         assert_eq!(check(lease, None), Err(Code::Unauthenticated));
-        assert_eq!(check(lease, Some("Basic dzp0dw==")), Err(Code::Unauthenticated));
-        assert_eq!(check(lease, Some("Bearer nope")), Err(Code::Unauthenticated));
+        assert_eq!(
+            check(lease, Some("Basic dzp0dw==")),
+            Err(Code::Unauthenticated)
+        );
+        assert_eq!(
+            check(lease, Some("Bearer nope")),
+            Err(Code::Unauthenticated)
+        );
         assert_eq!(check(lease, Some("Bearer tr")), Err(Code::PermissionDenied));
         assert_eq!(check(query, Some("Bearer to")), Err(Code::Unauthenticated));
         let ok = check(lease, Some("bearer tw")).expect("worker may lease");

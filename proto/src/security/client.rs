@@ -24,10 +24,20 @@ pub struct ClientSecurityArgs {
     #[arg(long, env = "FLAPFARM_TLS_CA", value_name = "FILE")]
     pub tls_ca: Option<PathBuf>,
     /// This client's certificate (PEM), when the server requires mutual TLS.
-    #[arg(long, env = "FLAPFARM_TLS_CERT", value_name = "FILE", requires = "tls_key")]
+    #[arg(
+        long,
+        env = "FLAPFARM_TLS_CERT",
+        value_name = "FILE",
+        requires = "tls_key"
+    )]
     pub tls_cert: Option<PathBuf>,
     /// The private key (PEM) of --tls-cert.
-    #[arg(long, env = "FLAPFARM_TLS_KEY", value_name = "FILE", requires = "tls_cert")]
+    #[arg(
+        long,
+        env = "FLAPFARM_TLS_KEY",
+        value_name = "FILE",
+        requires = "tls_cert"
+    )]
     pub tls_key: Option<PathBuf>,
     /// Verify the server's certificate against this name instead of the URL's host.
     #[arg(long, env = "FLAPFARM_TLS_DOMAIN", value_name = "NAME")]

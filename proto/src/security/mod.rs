@@ -225,9 +225,7 @@ impl ServerSecurity {
     pub fn server_builder(
         &self,
     ) -> Result<
-        tonic::transport::Server<
-            tower_layer::Stack<AuthLayer, tower_layer::Identity>,
-        >,
+        tonic::transport::Server<tower_layer::Stack<AuthLayer, tower_layer::Identity>>,
         SecurityError,
     > {
         let mut builder = tonic::transport::Server::builder();

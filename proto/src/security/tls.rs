@@ -36,9 +36,7 @@ pub fn read_private_key(what: &'static str, path: &Path) -> Result<Vec<u8>, Secu
 }
 
 /// The server's TLS settings from its `[security]` section; `None` if TLS is off.
-pub fn server_tls(
-    config: &ServerSecurityConfig,
-) -> Result<Option<ServerTlsConfig>, SecurityError> {
+pub fn server_tls(config: &ServerSecurityConfig) -> Result<Option<ServerTlsConfig>, SecurityError> {
     let (cert, key) = match (&config.tls_cert, &config.tls_key) {
         (Some(c), Some(k)) => (c, k),
         (None, None) => {

@@ -342,10 +342,7 @@ mod tests {
     #[test]
     fn offsets_shift_the_expiry() {
         let dt: toml::value::Datetime = "2001-09-09T03:46:40+02:00".parse().unwrap();
-        assert_eq!(
-            unix_s(datetime_to_system_time(&dt).unwrap()),
-            1_000_000_000
-        );
+        assert_eq!(unix_s(datetime_to_system_time(&dt).unwrap()), 1_000_000_000);
         let local: toml::value::Datetime = "2001-09-09T03:46:40".parse().unwrap();
         assert!(datetime_to_system_time(&local).is_err());
     }
@@ -353,12 +350,18 @@ mod tests {
     #[test]
     fn bad_files_name_the_field() {
         for (text, needle) in [
-            ("[[token]]\nname = \"a\"\nroles = []\nsha256 = \"00\"\n", "roles"),
+            (
+                "[[token]]\nname = \"a\"\nroles = []\nsha256 = \"00\"\n",
+                "roles",
+            ),
             (
                 "[[token]]\nname = \"a\"\nroles = [\"worker\"]\nsha256 = \"zz\"\n",
                 "sha256",
             ),
-            ("[[token]]\nname = \"a\"\nroles = [\"boss\"]\nsha256 = \"00\"\n", "boss"),
+            (
+                "[[token]]\nname = \"a\"\nroles = [\"boss\"]\nsha256 = \"00\"\n",
+                "boss",
+            ),
             ("[[token]]\nname = \"a\"\nrole = \"worker\"\n", "role"),
         ] {
             let e = TokenStore::parse(text).unwrap_err().to_string();
@@ -368,6 +371,11 @@ mod tests {
             "[[token]]\nname = \"a\"\nroles = [\"worker\"]\nsha256 = \"{ABC_SHA}\"\n\
              [[token]]\nname = \"b\"\nroles = [\"reader\"]\nsha256 = \"{ABC_SHA}\"\n"
         );
-        assert!(TokenStore::parse(&dup).unwrap_err().to_string().contains("twice"));
+        assert!(
+            TokenStore::parse(&dup)
+                .unwrap_err()
+                .to_string()
+                .contains("twice")
+        );
     }
 }
