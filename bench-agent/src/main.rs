@@ -1,18 +1,19 @@
-//! `flapfarm-bench-agent`: the rig-host process (the bench-agent issue builds it).
-//! Today it only reports its version.
+//! `flapfarm-bench-agent`: the process beside the force rig (`serve`), and the
+//! operator's client of it (`jobs`, `show`, `built`, `mounted`, `start`, `abort`, ...).
+//! The work is in the library; see [`bench_agent::cli`].
 
 use clap::Parser;
 
-/// flapfarm bench-agent for the force rig.
-#[derive(Debug, Parser)]
-#[command(name = "flapfarm-bench-agent", version, about)]
-struct Cli {}
-
-fn main() {
-    let _cli = Cli::parse();
-    println!(
-        "flapfarm-bench-agent {} (protocol v{}); the agent is not built yet",
-        env!("CARGO_PKG_VERSION"),
-        flapfarm_proto::PROTOCOL_VERSION
-    );
+#[tokio::main]
+async fn main() {
+    let cli = bench_agent::cli::Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    let code = bench_agent::cli::run(cli).await;
+    std::process::exit(code);
 }

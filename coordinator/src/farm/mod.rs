@@ -12,7 +12,8 @@
 //! | [`queue`] | jobs, leases, attempts, worker sessions: pure state with time passed in |
 //! | [`writer`] | group commit: one writer task stores every reported result before it is acknowledged |
 //! | [`service`] | the tonic handlers of the worker, campaign and query services |
-//! | [`server`] | one gRPC server with the three services, health and reflection, graceful shutdown |
+//! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
+//! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
 //!
 //! # Nothing lost, nothing doubled
 //! - A result is acknowledged to its worker only after it is committed to the store; the
@@ -47,6 +48,7 @@ use crate::{Error, Result};
 pub mod queue;
 pub mod server;
 pub mod service;
+pub mod transfers;
 pub mod writer;
 
 pub use queue::{Queue, QueueConfig, Verdict};

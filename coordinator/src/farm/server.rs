@@ -8,11 +8,13 @@ use std::future::Future;
 
 use flapfarm_proto::v1::campaign_service_server::CampaignServiceServer;
 use flapfarm_proto::v1::query_service_server::QueryServiceServer;
+use flapfarm_proto::v1::transfer_service_server::TransferServiceServer;
 use flapfarm_proto::v1::worker_service_server::WorkerServiceServer;
 use tokio::net::TcpListener;
 
 use super::Farm;
 use super::service::{CampaignSvc, QuerySvc, WorkerSvc};
+use super::transfers::TransferSvc;
 use crate::store::Store;
 use crate::{Error, Result};
 
@@ -51,6 +53,9 @@ pub async fn serve(
         .set_serving::<CampaignServiceServer<CampaignSvc>>()
         .await;
     health.set_serving::<QueryServiceServer<QuerySvc>>().await;
+    health
+        .set_serving::<TransferServiceServer<TransferSvc>>()
+        .await;
     let reflection = |b: tonic_reflection::server::Builder<'static>| {
         b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
@@ -75,6 +80,7 @@ pub async fn serve(
                 .max_decoding_message_size(n)
                 .max_encoding_message_size(n),
         )
+        .add_service(TransferServiceServer::new(TransferSvc(farm.store().clone())))
         .add_service(
             QueryServiceServer::new(QuerySvc(query_store))
                 .max_decoding_message_size(n)

@@ -336,6 +336,79 @@ pub struct TransferResult {
     pub emulated: bool,
 }
 
+/// A measured transfer delivered by a bench-agent, for
+/// [`Store::record_delivered_transfer`](super::Store::record_delivered_transfer).
+/// Idempotent on (`agent_id`, `agent_job_id`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DeliveredTransfer {
+    /// The agent's id (its config's `agent_id`).
+    pub agent_id: String,
+    /// The job's id on that agent.
+    pub agent_job_id: i64,
+    /// The campaign design it came from, if any (must be in the store).
+    pub source: Option<JobKey>,
+    /// The wing as built (JSON).
+    pub design_wing: Value,
+    /// Label shown to the operator.
+    pub label: String,
+    /// L_S: the simulated mean lift, N.
+    pub sim_lift_mean_n: f64,
+    /// C_MS of the design when it has no campaign source (a campaign design's stored
+    /// C_MS is used instead).
+    pub c_ms: Option<f64>,
+    /// The rig's name.
+    pub rig: String,
+    /// The stroke it was measured with (JSON, the wing crate's `Stroke`).
+    pub stroke: Value,
+    /// Cycles measured.
+    pub cycles: u32,
+    /// Each measured cycle's mean lift, N.
+    pub per_cycle_lift_n: Vec<f64>,
+    /// Mean electrical drive power, W, if measured.
+    pub drive_power_mean_w: Option<f64>,
+    /// The measured result (L_R ± sd, artefact, emulated).
+    pub result: TransferResult,
+}
+
+/// A stored transfer as listed (the `transfers` row joined with `transfer_gap`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferListRow {
+    /// Its key.
+    pub id: TransferId,
+    /// The agent that delivered it, if any.
+    pub agent_id: Option<String>,
+    /// The job id on that agent, if any.
+    pub agent_job_id: Option<i64>,
+    /// The campaign design, if any.
+    pub source: Option<JobKey>,
+    /// The campaign, if any (also set without a design key).
+    pub campaign: Option<CampaignId>,
+    /// Rig name.
+    pub rig: String,
+    /// Status.
+    pub status: TransferStatus,
+    /// Emulated rig (once measured).
+    pub emulated: Option<bool>,
+    /// L_S, N.
+    pub sim_lift_mean_n: f64,
+    /// L_R, N.
+    pub lift_mean_n: Option<f64>,
+    /// Per-cycle sd of L_R, N.
+    pub lift_sd_n: Option<f64>,
+    /// C_MS.
+    pub c_ms: Option<f64>,
+    /// STR as the `transfer_gap` view computes it.
+    pub str_gap: Option<f64>,
+    /// Archive path.
+    pub artefact_path: Option<String>,
+    /// Archive SHA-256, hex.
+    pub artefact_sha256: Option<String>,
+    /// Label.
+    pub label: Option<String>,
+    /// Measurement time, ISO-8601 UTC.
+    pub measured_at: Option<String>,
+}
+
 /// A transfer read back.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TransferRow {

@@ -1,0 +1,509 @@
+//! The `flapfarm-bench-agent` command line: `serve` runs the agent; every other
+//! subcommand is the operator's client of a running agent over gRPC (`--agent URL`, or
+//! `FLAPFARM_AGENT`, default `http://127.0.0.1:7070`).
+//!
+//! Exit codes: 0 done, 1 the agent or the request failed (one sentence on stderr),
+//! 2 bad command line (clap's usage message).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Args, Parser, Subcommand};
+use flapfarm_proto::v1;
+use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
+use tokio::net::TcpListener;
+use tonic::transport::Channel;
+
+use crate::agent::Agent;
+use crate::config::AgentConfig;
+use crate::error::Error;
+use crate::jobs::JobState;
+
+/// The line printed on stdout once the agent serves, before the address.
+pub const LISTENING_PREFIX: &str = "flapfarm bench-agent listening on ";
+
+/// flapfarm bench-agent: transfer jobs on the force rig's host.
+#[derive(Debug, Parser)]
+#[command(name = "flapfarm-bench-agent", version, about)]
+pub struct Cli {
+    /// The agent to talk to (operator subcommands).
+    #[arg(long, global = true, env = "FLAPFARM_AGENT", default_value = "http://127.0.0.1:7070")]
+    pub agent: String,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the agent: serve BenchService, drive the rig, deliver results.
+    Serve(ServeArgs),
+    /// List jobs, newest first.
+    Jobs {
+        /// Only jobs in this state (queued, awaiting_build, awaiting_mount, running,
+        /// measured, reported, failed, cancelled, interrupted); repeatable.
+        #[arg(long = "state")]
+        states: Vec<String>,
+        /// At most this many.
+        #[arg(long, default_value_t = 100)]
+        limit: u32,
+    },
+    /// Show a job and its build sheet (Markdown); `--svg FILE` writes the 1:1 template.
+    Show {
+        /// Job id.
+        id: i64,
+        /// Write the SVG template here.
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
+    /// Confirm the wing of job ID is built.
+    Built(StepArgs),
+    /// Confirm the wing of job ID is mounted on the rig.
+    Mounted(StepArgs),
+    /// Start the measurement of job ID.
+    Start(StepArgs),
+    /// Abort the running measurement of job ID (the actuator stops).
+    Abort(StepArgs),
+    /// Measure a failed or interrupted job again.
+    Remeasure(StepArgs),
+    /// Cancel job ID.
+    Cancel {
+        /// Job id.
+        id: i64,
+        /// Why.
+        #[arg(long, default_value = "")]
+        reason: String,
+    },
+    /// Submit a job: an explicit wing (`--wing FILE`) or a campaign design.
+    Submit(SubmitArgs),
+    /// Follow job ID until it finishes.
+    Watch {
+        /// Job id.
+        id: i64,
+    },
+    /// The rig and the agent: limits, active job, queue, outbox.
+    Status,
+}
+
+/// `serve` arguments.
+#[derive(Debug, Args)]
+pub struct ServeArgs {
+    /// The config file (TOML; see examples/bench-agent.toml).
+    #[arg(long)]
+    pub config: PathBuf,
+    /// Override `listen`.
+    #[arg(long)]
+    pub listen: Option<String>,
+    /// Override `coordinator`.
+    #[arg(long)]
+    pub coordinator: Option<String>,
+    /// Override `state_db`.
+    #[arg(long)]
+    pub state_db: Option<PathBuf>,
+}
+
+/// An operator step's arguments.
+#[derive(Debug, Args)]
+pub struct StepArgs {
+    /// Job id.
+    pub id: i64,
+    /// A note stored with the step.
+    #[arg(long, default_value = "")]
+    pub note: String,
+}
+
+/// `submit` arguments.
+#[derive(Debug, Args)]
+pub struct SubmitArgs {
+    /// A wing JSON file (as `flapfarm wing` writes).
+    #[arg(long, conflicts_with_all = ["campaign", "generation", "index"])]
+    pub wing: Option<PathBuf>,
+    /// Campaign id of a design in the coordinator's store.
+    #[arg(long, requires_all = ["generation", "index"])]
+    pub campaign: Option<i64>,
+    /// Its generation.
+    #[arg(long)]
+    pub generation: Option<u32>,
+    /// Its index.
+    #[arg(long)]
+    pub index: Option<u32>,
+    /// L_S, N, for an explicit wing (default: the agent simulates it).
+    #[arg(long)]
+    pub sim_lift_n: Option<f64>,
+    /// Label shown to the operator.
+    #[arg(long, default_value = "")]
+    pub label: String,
+    /// Cycles to measure (default 5).
+    #[arg(long, default_value_t = 0)]
+    pub cycles: u32,
+    /// Stroke frequency, Hz (default 5).
+    #[arg(long, default_value_t = 0.0)]
+    pub frequency_hz: f64,
+    /// Stroke amplitude, degrees (default 40).
+    #[arg(long, default_value_t = 0.0)]
+    pub amplitude_deg: f64,
+    /// Idempotency key.
+    #[arg(long, default_value = "")]
+    pub client_key: String,
+}
+
+/// Run the command line; the process exit code.
+pub async fn run(cli: Cli) -> i32 {
+    let result = match cli.command {
+        Command::Serve(args) => serve(args).await,
+        other => operator(&cli.agent, other).await,
+    };
+    match result {
+        Ok(()) => 0,
+        Err(e) => {
+            eprintln!("error: {e}");
+            1
+        }
+    }
+}
+
+async fn serve(args: ServeArgs) -> Result<(), Error> {
+    let mut cfg = AgentConfig::load(&args.config)?;
+    if let Some(l) = args.listen {
+        cfg.listen = l;
+    }
+    if let Some(c) = args.coordinator {
+        cfg.coordinator = Some(c);
+    }
+    if let Some(p) = args.state_db {
+        cfg.state_db = p;
+    }
+    cfg.validate()?;
+    let agent = Agent::start(cfg.clone()).await?;
+    let listener = TcpListener::bind(&cfg.listen)
+        .await
+        .map_err(|e| Error::io(format!("listen on {}", cfg.listen), e))?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| Error::io("read the listening address", e))?;
+    tracing::info!(
+        %addr,
+        agent_id = %cfg.agent_id,
+        rig = %agent.rig_info().name,
+        emulated = agent.rig_info().emulated,
+        auto_operator = cfg.auto_operator,
+        "bench-agent serving"
+    );
+    println!("{LISTENING_PREFIX}{addr}");
+    let delivery = tokio::spawn(crate::outbox::run(agent.clone()));
+    let result = crate::server::serve(agent.clone(), listener, shutdown_signal()).await;
+    delivery.abort();
+    agent.shutdown(Duration::from_secs(10)).await;
+    agent.queue().close().await;
+    result
+}
+
+/// Resolves on SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    let ctrl_c = tokio::signal::ctrl_c();
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => {
+                    let _ = ctrl_c.await;
+                    return;
+                }
+            };
+        tokio::select! {
+            _ = ctrl_c => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = ctrl_c.await;
+    }
+    tracing::info!("shutting down");
+}
+
+fn rpc(what: &str) -> impl FnOnce(tonic::Status) -> Error + '_ {
+    move |status| Error::Rpc {
+        what: what.to_string(),
+        status,
+    }
+}
+
+async fn connect(url: &str) -> Result<BenchServiceClient<Channel>, Error> {
+    let endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
+        .map_err(|e| Error::config("--agent", format!("{url:?} is not a URL: {e}")))?
+        .connect_timeout(Duration::from_secs(5));
+    let channel = endpoint.connect().await.map_err(|e| Error::Unavailable {
+        reason: format!("cannot reach the bench-agent at {url}: {e}"),
+    })?;
+    Ok(BenchServiceClient::new(channel))
+}
+
+fn state_name(n: i32) -> String {
+    JobState::from_wire(n).map_or_else(|| format!("?{n}"), |s| s.as_str().to_string())
+}
+
+fn print_job(j: &v1::BenchJob) {
+    let design = j.campaign.as_ref().map_or_else(
+        || "explicit wing".to_string(),
+        |c| format!("campaign {} generation {} index {}", c.campaign_id, c.generation, c.index),
+    );
+    println!("job {} on {} — {}", j.job_id, j.agent_id, state_name(j.state));
+    println!("  label: {}   design: {}", j.label, design);
+    if let Some(s) = &j.stroke {
+        println!(
+            "  stroke: {} Hz ±{}°, {} cycles",
+            s.frequency_hz, s.amplitude_deg, j.cycles
+        );
+    }
+    println!(
+        "  L_S = {:.6} N ({}), C_MS = {:.4}, mounted = {}",
+        j.sim_lift_n, j.sim_lift_source, j.c_ms, j.mounted
+    );
+    if !j.reason.is_empty() {
+        println!("  reason: {}", j.reason);
+    }
+    if let Some(p) = &j.progress {
+        println!("  progress: {} {}/{}", p.phase, p.cycles_done, p.cycles_total);
+    }
+    if let Some(r) = &j.result {
+        println!(
+            "  L_R = {:.6} ± {:.6} N over {} cycles{}; archive {} (sha256 {})",
+            r.lift_mean_n,
+            r.lift_sd_n,
+            r.cycles,
+            if r.emulated { " — EMULATED rig" } else { "" },
+            r.artefact_path,
+            r.artefact_sha256
+        );
+    }
+    if j.transfer_id > 0 {
+        println!("  coordinator transfer {}", j.transfer_id);
+    } else if !j.last_delivery_error.is_empty() {
+        println!(
+            "  delivery: {} attempts, last error: {}",
+            j.delivery_attempts, j.last_delivery_error
+        );
+    }
+    for e in &j.events {
+        println!(
+            "  {} {:<14} {:<14} {:<13} {}",
+            e.at_unix_ms,
+            state_name(e.state),
+            e.kind,
+            e.actor,
+            e.detail
+        );
+    }
+}
+
+async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
+    let mut c = connect(url).await?;
+    let step = |args: &StepArgs, action: v1::OperatorAction| v1::OperatorStepRequest {
+        job_id: args.id,
+        action: action.into(),
+        note: args.note.clone(),
+    };
+    let req = match &cmd {
+        Command::Built(a) => Some(step(a, v1::OperatorAction::Built)),
+        Command::Mounted(a) => Some(step(a, v1::OperatorAction::Mounted)),
+        Command::Start(a) => Some(step(a, v1::OperatorAction::Start)),
+        Command::Abort(a) => Some(step(a, v1::OperatorAction::Abort)),
+        Command::Remeasure(a) => Some(step(a, v1::OperatorAction::Remeasure)),
+        _ => None,
+    };
+    if let Some(req) = req {
+        let j = c
+            .operator_step(req)
+            .await
+            .map_err(rpc("operator step"))?
+            .into_inner();
+        print_job(&j);
+        return Ok(());
+    }
+    match cmd {
+        Command::Jobs { states, limit } => {
+            let mut wire = Vec::new();
+            for s in &states {
+                let st: JobState = s.parse().map_err(|_| {
+                    Error::config("--state", format!("{s:?} is not a job state"))
+                })?;
+                wire.push(st.to_wire() as i32);
+            }
+            let r = c
+                .list_jobs(v1::ListJobsRequest {
+                    states: wire,
+                    limit,
+                })
+                .await
+                .map_err(rpc("listing jobs"))?
+                .into_inner();
+            println!(
+                "{:>6}  {:<14}  {:<20}  {:>6}  {:>10}  {:>10}  reason",
+                "job", "state", "label", "C_MS", "L_S (N)", "L_R (N)"
+            );
+            for j in r.jobs {
+                let lr = j
+                    .result
+                    .as_ref()
+                    .map_or_else(String::new, |r| format!("{:.6}", r.lift_mean_n));
+                println!(
+                    "{:>6}  {:<14}  {:<20}  {:>6.3}  {:>10.6}  {:>10}  {}",
+                    j.job_id,
+                    state_name(j.state),
+                    j.label,
+                    j.c_ms,
+                    j.sim_lift_n,
+                    lr,
+                    j.reason
+                );
+            }
+        }
+        Command::Show { id, svg } => {
+            let j = c
+                .get_job(v1::GetJobRequest { job_id: id })
+                .await
+                .map_err(rpc("reading the job"))?
+                .into_inner();
+            print_job(&j);
+            let sheet = c
+                .get_build_sheet(v1::GetBuildSheetRequest { job_id: id })
+                .await
+                .map_err(rpc("reading the build sheet"))?
+                .into_inner();
+            println!();
+            println!("{}", sheet.markdown);
+            if let Some(path) = svg {
+                std::fs::write(&path, &sheet.svg)
+                    .map_err(|e| Error::io(format!("write {}", path.display()), e))?;
+                println!("1:1 template written to {} (print at 100 %)", path.display());
+            }
+        }
+        Command::Cancel { id, reason } => {
+            let j = c
+                .cancel_job(v1::CancelJobRequest { job_id: id, reason })
+                .await
+                .map_err(rpc("cancelling the job"))?
+                .into_inner();
+            print_job(&j);
+        }
+        Command::Submit(a) => {
+            let design = match (&a.wing, a.campaign) {
+                (Some(path), None) => {
+                    let text = std::fs::read_to_string(path)
+                        .map_err(|e| Error::io(format!("read {}", path.display()), e))?;
+                    v1::submit_job_request::Design::WingJson(text)
+                }
+                (None, Some(campaign_id)) => {
+                    v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
+                        campaign_id,
+                        generation: a.generation.unwrap_or(0),
+                        index: a.index.unwrap_or(0),
+                    })
+                }
+                _ => {
+                    return Err(Error::config(
+                        "submit",
+                        "give --wing FILE, or --campaign C --generation G --index I",
+                    ));
+                }
+            };
+            let j = c
+                .submit_job(v1::SubmitJobRequest {
+                    design: Some(design),
+                    sim_lift_n: a.sim_lift_n,
+                    label: a.label,
+                    stroke: Some(v1::StrokeSpec {
+                        kind: v1::StrokeKind::Sinusoid.into(),
+                        frequency_hz: a.frequency_hz,
+                        amplitude_deg: a.amplitude_deg,
+                    }),
+                    cycles: a.cycles,
+                    client_key: a.client_key,
+                })
+                .await
+                .map_err(rpc("submitting the job"))?
+                .into_inner();
+            print_job(&j);
+        }
+        Command::Watch { id } => {
+            let mut s = c
+                .watch_job(v1::WatchJobRequest { job_id: id })
+                .await
+                .map_err(rpc("watching the job"))?
+                .into_inner();
+            while let Some(j) = s.message().await.map_err(rpc("watching the job"))? {
+                let p = j.progress.as_ref().map_or_else(String::new, |p| {
+                    format!(" {} {}/{}", p.phase, p.cycles_done, p.cycles_total)
+                });
+                println!("job {}: {}{}", j.job_id, state_name(j.state), p);
+                if !j.reason.is_empty() {
+                    println!("  reason: {}", j.reason);
+                }
+                if let Some(r) = &j.result
+                    && j.state == v1::JobState::Reported as i32
+                {
+                    println!(
+                        "  L_R = {:.6} ± {:.6} N{}; coordinator transfer {}",
+                        r.lift_mean_n,
+                        r.lift_sd_n,
+                        if r.emulated { " (EMULATED)" } else { "" },
+                        j.transfer_id
+                    );
+                }
+            }
+        }
+        Command::Status => {
+            let s = c
+                .get_rig_status(v1::GetRigStatusRequest {})
+                .await
+                .map_err(rpc("reading the rig status"))?
+                .into_inner();
+            println!(
+                "agent {}: rig {}{} at {} Hz",
+                s.agent_id,
+                s.rig,
+                if s.emulated { " (EMULATED)" } else { "" },
+                s.sample_rate_hz
+            );
+            if let Some(l) = &s.limits {
+                println!(
+                    "  limits: amplitude ≤ {:.1}°, frequency ≤ {} Hz, span ≤ {} m, force ≤ {} N, cycles ≤ {}",
+                    l.max_amplitude_deg, l.max_frequency_hz, l.max_span_m, l.max_force_n, l.max_cycles
+                );
+            }
+            println!(
+                "  active job: {}{}; queued: {}; auto_operator: {}",
+                if s.active_job_id > 0 {
+                    s.active_job_id.to_string()
+                } else {
+                    "none".into()
+                },
+                s.progress.as_ref().map_or_else(String::new, |p| format!(
+                    " ({} {}/{})",
+                    p.phase, p.cycles_done, p.cycles_total
+                )),
+                s.queued_jobs,
+                s.auto_operator
+            );
+            println!(
+                "  outbox: {} pending{}; coordinator: {}",
+                s.outbox_pending,
+                if s.last_delivery_error.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (last error: {})", s.last_delivery_error)
+                },
+                if s.coordinator.is_empty() {
+                    "none"
+                } else {
+                    &s.coordinator
+                }
+            );
+        }
+        _ => unreachable!("operator steps are handled above"),
+    }
+    Ok(())
+}

@@ -1,0 +1,170 @@
+//! The agent's config file (`flapfarm-bench-agent serve --config agent.toml`): TOML,
+//! unknown keys refused. Relative paths in the file are relative to the file's own
+//! directory; command-line overrides (`--listen`, `--coordinator`, `--state-db`) are
+//! taken as given (relative to the working directory). See `examples/bench-agent.toml`
+//! and `docs/bench-agent.md`.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::error::Error;
+use crate::rig::{RigConfig, RigLimits};
+
+fn default_listen() -> String {
+    "127.0.0.1:7070".into()
+}
+fn default_state_db() -> PathBuf {
+    PathBuf::from("bench-agent.db")
+}
+fn default_archive_dir() -> PathBuf {
+    PathBuf::from("bench-archive")
+}
+
+/// How measured results are delivered to the coordinator.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeliveryConfig {
+    /// First retry delay after a failed delivery, ms (doubles per attempt). Default 250.
+    pub retry_initial_ms: u64,
+    /// Longest retry delay, ms. Default 10 000.
+    pub retry_max_ms: u64,
+    /// Deadline of one RecordTransfer call, ms. Default 10 000.
+    pub timeout_ms: u64,
+}
+
+impl Default for DeliveryConfig {
+    fn default() -> Self {
+        DeliveryConfig {
+            retry_initial_ms: 250,
+            retry_max_ms: 10_000,
+            timeout_ms: 10_000,
+        }
+    }
+}
+
+/// How each run is measured (besides the job's stroke and cycles).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MeasureConfig {
+    /// Cycles driven and discarded before measuring (the wing settles). Default 2.
+    pub settle_cycles: u32,
+    /// No-load window at the start, with the actuator still, for the tare, s. Default 0.5.
+    pub tare_s: f64,
+}
+
+impl Default for MeasureConfig {
+    fn default() -> Self {
+        MeasureConfig {
+            settle_cycles: 2,
+            tare_s: 0.5,
+        }
+    }
+}
+
+/// The whole config file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AgentConfig {
+    /// Address to serve gRPC on; `127.0.0.1:0` picks a free port. Default
+    /// `127.0.0.1:7070`.
+    #[serde(default = "default_listen")]
+    pub listen: String,
+    /// The agent's SQLite file (job queue, results, outbox). Default `bench-agent.db`.
+    #[serde(default = "default_state_db")]
+    pub state_db: PathBuf,
+    /// Where raw-data archives are written. Default `bench-archive`.
+    #[serde(default = "default_archive_dir")]
+    pub archive_dir: PathBuf,
+    /// The coordinator's URL (`http://HOST:PORT`): campaign designs are read from it and
+    /// results delivered to it. Unset: explicit wings only, results stay MEASURED.
+    #[serde(default)]
+    pub coordinator: Option<String>,
+    /// This agent's id, unique among the agents reporting to one coordinator (the
+    /// coordinator keys transfers by (agent_id, job_id)). 1 to 200 bytes.
+    pub agent_id: String,
+    /// The rig: `kind = "emulated"` or `kind = "hardware"`.
+    pub rig: RigConfig,
+    /// The limits every job is checked against, at submit and again at START. Default:
+    /// the paper's rig.
+    #[serde(default)]
+    pub limits: RigLimits,
+    /// Confirm BUILT, MOUNTED and START without an operator. Emulated rig only.
+    #[serde(default)]
+    pub auto_operator: bool,
+    /// Measurement settings.
+    #[serde(default)]
+    pub measure: MeasureConfig,
+    /// Delivery settings.
+    #[serde(default)]
+    pub delivery: DeliveryConfig,
+}
+
+impl AgentConfig {
+    /// Parse a config's text; `base` is the directory relative paths are taken from.
+    pub fn from_toml(text: &str, base: &Path) -> Result<AgentConfig, Error> {
+        let mut cfg: AgentConfig = toml::from_str(text).map_err(|e| Error::Config {
+            reason: e.to_string(),
+        })?;
+        for p in [&mut cfg.state_db, &mut cfg.archive_dir] {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read and parse the file at `path`.
+    pub fn load(path: &Path) -> Result<AgentConfig, Error> {
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            what: format!("read the config {}", path.display()),
+            source,
+        })?;
+        let base = path.parent().unwrap_or_else(|| Path::new("."));
+        AgentConfig::from_toml(&text, base).map_err(|e| match e {
+            Error::Config { reason } => Error::Config {
+                reason: format!("{}: {reason}", path.display()),
+            },
+            other => other,
+        })
+    }
+
+    /// Check the fields serde cannot.
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |reason: String| Err(Error::Config { reason });
+        if self.agent_id.is_empty() || self.agent_id.len() > 200 {
+            return bad("agent_id must be 1 to 200 bytes long".into());
+        }
+        if self.listen.parse::<std::net::SocketAddr>().is_err() {
+            return bad(format!(
+                "listen = {:?} is not an address like 127.0.0.1:7070",
+                self.listen
+            ));
+        }
+        if let Some(url) = &self.coordinator
+            && !(url.starts_with("http://") || url.starts_with("https://"))
+        {
+            return bad(format!(
+                "coordinator = {url:?} must be a URL like http://127.0.0.1:50051"
+            ));
+        }
+        let m = &self.measure;
+        if !(m.tare_s.is_finite() && (0.0..=60.0).contains(&m.tare_s)) {
+            return bad(format!("measure.tare_s = {} is outside [0, 60] s", m.tare_s));
+        }
+        if m.settle_cycles > 1000 {
+            return bad(format!(
+                "measure.settle_cycles = {} is more than 1000",
+                m.settle_cycles
+            ));
+        }
+        let d = &self.delivery;
+        if d.retry_initial_ms == 0 || d.retry_max_ms < d.retry_initial_ms || d.timeout_ms == 0 {
+            return bad(
+                "delivery: need 0 < retry_initial_ms <= retry_max_ms and timeout_ms > 0".into(),
+            );
+        }
+        Ok(())
+    }
+}
