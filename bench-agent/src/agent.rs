@@ -89,13 +89,8 @@ impl Agent {
     /// Open the queue and the rig, recover from a previous crash (RUNNING →
     /// INTERRUPTED, actuator stopped), and promote the next job.
     pub async fn start(cfg: AgentConfig) -> Result<Agent, Error> {
-        if cfg.auto_operator && !cfg.rig.is_emulated() {
-            return Err(Error::config(
-                "auto_operator",
-                "auto_operator = true is only allowed with the emulated rig (kind = \"emulated\"): \
-                 a real rig needs an operator to build, mount and start every wing",
-            ));
-        }
+        // auto_operator only with the emulated rig, limits, paths: all in one place.
+        cfg.validate()?;
         let queue = Queue::open(&cfg.state_db).await?;
         let rig_cfg = cfg.rig.clone();
         let limits = cfg.limits;

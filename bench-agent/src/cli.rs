@@ -57,6 +57,15 @@ pub enum Command {
         #[arg(long)]
         svg: Option<PathBuf>,
     },
+    /// Write job ID's build sheet into DIR: `job-ID-sheet.md` and the 1:1 template
+    /// `job-ID-template.svg` (print at 100 %).
+    Sheet {
+        /// Job id.
+        id: i64,
+        /// Directory to write into (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Confirm the wing of job ID is built.
     Built(StepArgs),
     /// Confirm the wing of job ID is mounted on the rig.
@@ -381,6 +390,23 @@ async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
                 println!("1:1 template written to {} (print at 100 %)", path.display());
             }
         }
+        Command::Sheet { id, out } => {
+            let sheet = c
+                .get_build_sheet(v1::GetBuildSheetRequest { job_id: id })
+                .await
+                .map_err(rpc("reading the build sheet"))?
+                .into_inner();
+            std::fs::create_dir_all(&out)
+                .map_err(|e| Error::io(format!("create {}", out.display()), e))?;
+            let md = out.join(format!("job-{id}-sheet.md"));
+            let svg = out.join(format!("job-{id}-template.svg"));
+            std::fs::write(&md, &sheet.markdown)
+                .map_err(|e| Error::io(format!("write {}", md.display()), e))?;
+            std::fs::write(&svg, &sheet.svg)
+                .map_err(|e| Error::io(format!("write {}", svg.display()), e))?;
+            println!("build sheet written to {}", md.display());
+            println!("1:1 template written to {} (print at 100 %)", svg.display());
+        }
         Command::Cancel { id, reason } => {
             let j = c
                 .cancel_job(v1::CancelJobRequest { job_id: id, reason })
@@ -503,7 +529,16 @@ async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
                 }
             );
         }
-        _ => unreachable!("operator steps are handled above"),
+        Command::Serve(_)
+        | Command::Built(_)
+        | Command::Mounted(_)
+        | Command::Start(_)
+        | Command::Abort(_)
+        | Command::Remeasure(_) => {
+            return Err(Error::State {
+                reason: "internal: this subcommand is not an operator query".into(),
+            });
+        }
     }
     Ok(())
 }

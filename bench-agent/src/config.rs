@@ -103,9 +103,8 @@ pub struct AgentConfig {
 impl AgentConfig {
     /// Parse a config's text; `base` is the directory relative paths are taken from.
     pub fn from_toml(text: &str, base: &Path) -> Result<AgentConfig, Error> {
-        let mut cfg: AgentConfig = toml::from_str(text).map_err(|e| Error::Config {
-            reason: e.to_string(),
-        })?;
+        let mut cfg: AgentConfig =
+            toml::from_str(text).map_err(|e| Error::config("config", e.to_string()))?;
         for p in [&mut cfg.state_db, &mut cfg.archive_dir] {
             if p.is_relative() {
                 *p = base.join(&*p);
@@ -117,14 +116,13 @@ impl AgentConfig {
 
     /// Read and parse the file at `path`.
     pub fn load(path: &Path) -> Result<AgentConfig, Error> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
-            what: format!("read the config {}", path.display()),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| Error::io(format!("read the config {}", path.display()), source))?;
         let base = path.parent().unwrap_or_else(|| Path::new("."));
         AgentConfig::from_toml(&text, base).map_err(|e| match e {
-            Error::Config { reason } => Error::Config {
-                reason: format!("{}: {reason}", path.display()),
+            Error::Config { field, reason } => Error::Config {
+                field: format!("{} ({})", field, path.display()),
+                reason,
             },
             other => other,
         })
@@ -132,39 +130,103 @@ impl AgentConfig {
 
     /// Check the fields serde cannot.
     pub fn validate(&self) -> Result<(), Error> {
-        let bad = |reason: String| Err(Error::Config { reason });
+        let bad = |field: &str, reason: String| Err(Error::config(field, reason));
         if self.agent_id.is_empty() || self.agent_id.len() > 200 {
-            return bad("agent_id must be 1 to 200 bytes long".into());
+            return bad("agent_id", "must be 1 to 200 bytes long".into());
         }
         if self.listen.parse::<std::net::SocketAddr>().is_err() {
-            return bad(format!(
-                "listen = {:?} is not an address like 127.0.0.1:7070",
-                self.listen
-            ));
+            return bad(
+                "listen",
+                format!("{:?} is not an address like 127.0.0.1:7070", self.listen),
+            );
         }
         if let Some(url) = &self.coordinator
             && !(url.starts_with("http://") || url.starts_with("https://"))
         {
-            return bad(format!(
-                "coordinator = {url:?} must be a URL like http://127.0.0.1:50051"
-            ));
+            return bad(
+                "coordinator",
+                format!("{url:?} must be a URL like http://127.0.0.1:50051"),
+            );
         }
+        if self.auto_operator && !self.rig.is_emulated() {
+            return bad(
+                "auto_operator",
+                "true is only allowed with the emulated rig (kind = \"emulated\"): a real \
+                 rig needs an operator to build, mount and start every wing"
+                    .into(),
+            );
+        }
+        self.limits.validate()?;
         let m = &self.measure;
-        if !(m.tare_s.is_finite() && (0.0..=60.0).contains(&m.tare_s)) {
-            return bad(format!("measure.tare_s = {} is outside [0, 60] s", m.tare_s));
+        if !(m.tare_s.is_finite() && (0.05..=60.0).contains(&m.tare_s)) {
+            return bad(
+                "measure.tare_s",
+                format!("{} s is outside [0.05, 60]", m.tare_s),
+            );
         }
         if m.settle_cycles > 1000 {
-            return bad(format!(
-                "measure.settle_cycles = {} is more than 1000",
-                m.settle_cycles
-            ));
+            return bad(
+                "measure.settle_cycles",
+                format!("{} is more than 1000", m.settle_cycles),
+            );
         }
         let d = &self.delivery;
         if d.retry_initial_ms == 0 || d.retry_max_ms < d.retry_initial_ms || d.timeout_ms == 0 {
             return bad(
-                "delivery: need 0 < retry_initial_ms <= retry_max_ms and timeout_ms > 0".into(),
+                "delivery",
+                "need 0 < retry_initial_ms <= retry_max_ms and timeout_ms > 0".into(),
             );
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "agent_id = \"rig-a\"\n[rig]\nkind = \"emulated\"\n";
+
+    #[test]
+    fn a_minimal_config_takes_the_defaults_and_resolves_paths() {
+        let cfg = AgentConfig::from_toml(MINIMAL, Path::new("/srv/agent")).expect("parse");
+        assert_eq!(cfg.listen, "127.0.0.1:7070");
+        assert_eq!(cfg.state_db, Path::new("/srv/agent/bench-agent.db"));
+        assert_eq!(cfg.archive_dir, Path::new("/srv/agent/bench-archive"));
+        assert!(!cfg.auto_operator);
+        assert_eq!(cfg.delivery, DeliveryConfig::default());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_fields_are_refused_naming_the_field() {
+        let e = AgentConfig::from_toml(&format!("{MINIMAL}colour = 1\n"), Path::new("."))
+            .expect_err("unknown key");
+        assert!(e.to_string().contains("colour"), "{e}");
+        let e = AgentConfig::from_toml(
+            "agent_id = \"\"\n[rig]\nkind = \"emulated\"\n",
+            Path::new("."),
+        )
+        .expect_err("empty id");
+        assert!(e.to_string().contains("agent_id"), "{e}");
+        let e = AgentConfig::from_toml(
+            &format!("coordinator = \"127.0.0.1:1\"\n{MINIMAL}"),
+            Path::new("."),
+        )
+        .expect_err("not a URL");
+        assert!(e.to_string().contains("coordinator"), "{e}");
+    }
+
+    #[test]
+    fn auto_operator_needs_the_emulated_rig() {
+        let mut cfg = AgentConfig::from_toml(MINIMAL, Path::new(".")).expect("parse");
+        cfg.auto_operator = true;
+        cfg.validate().expect("emulated rig with auto_operator");
+        let hardware = "agent_id = \"rig-b\"\nauto_operator = true\n[rig]\nkind = \"hardware\"\n\
+                        controller = { port = \"/dev/ttyACM0\" }\n\
+                        sensor = { kind = \"net_ft\", addr = \"192.168.1.1:49152\", \
+                        counts_per_force = 1000000.0, counts_per_torque = 1000000.0 }\n";
+        let e = AgentConfig::from_toml(hardware, Path::new(".")).expect_err("hardware + auto");
+        assert!(matches!(e, Error::Config { .. }), "{e}");
+        assert!(e.to_string().contains("auto_operator"), "{e}");
     }
 }

@@ -38,9 +38,7 @@ impl Coordinator {
     /// A lazily connecting client of the coordinator at `url`.
     pub fn new(url: &str) -> Result<Coordinator, Error> {
         let endpoint = Endpoint::from_shared(url.to_string())
-            .map_err(|e| Error::Config {
-                reason: format!("coordinator = {url:?} is not a valid URL: {e}"),
-            })?
+            .map_err(|e| Error::config("coordinator", format!("{url:?} is not a valid URL: {e}")))?
             .connect_timeout(Duration::from_secs(5))
             .tcp_nodelay(true);
         Ok(Coordinator {

@@ -5,7 +5,9 @@
 //! run-time safety aborts ([`Error::SensorLost`], [`Error::SensorSaturated`],
 //! [`Error::SensorGarbage`], [`Error::ForceLimit`], [`Error::Aborted`]) — after each of
 //! those the actuator has already been stopped — then signal-processing, archive,
-//! protocol and I/O failures.
+//! protocol and I/O failures, then the service side: malformed requests
+//! ([`Error::Invalid`]), refusals by a job's state ([`Error::State`]), unknown jobs,
+//! an unreachable coordinator, and the agent's own state file.
 
 use thiserror::Error;
 
@@ -109,6 +111,59 @@ pub enum Error {
         path: String,
         /// What is wrong with it.
         reason: String,
+    },
+    /// A request field (gRPC or CLI) is malformed; the message names the field.
+    #[error("invalid {field}: {reason}")]
+    Invalid {
+        /// The field, e.g. `stroke.frequency_hz` or `client_key`.
+        field: String,
+        /// Why, with the allowed range.
+        reason: String,
+    },
+    /// The request is well-formed but the job's state (or the agent's) refuses it.
+    #[error("{reason}")]
+    State {
+        /// What is in the way, and what would make it work.
+        reason: String,
+    },
+    /// A job, or a design in the coordinator's store, does not exist.
+    #[error("{what} not found")]
+    NotFound {
+        /// What was looked for, e.g. `job 7`.
+        what: String,
+    },
+    /// Something the request needs (the coordinator) is not configured or not reachable.
+    #[error("{reason}")]
+    Unavailable {
+        /// What is missing and how to provide it.
+        reason: String,
+    },
+    /// A gRPC call to another process (the coordinator, an agent) failed.
+    #[error("{what}: {} ({:?})", status.message(), status.code())]
+    Rpc {
+        /// What was being done, with the address.
+        what: String,
+        /// The status the peer (or the transport) returned.
+        status: tonic::Status,
+    },
+    /// The agent's state file cannot be opened (path, permissions, not SQLite).
+    #[error("cannot open the agent's state db {path}: {cause}")]
+    StateDb {
+        /// The file.
+        path: String,
+        /// What the driver said.
+        cause: sqlx::Error,
+    },
+    /// Applying the state file's embedded migrations failed (e.g. a newer agent wrote it).
+    #[error("migrating the agent's state db failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// A statement on the agent's own state file failed.
+    #[error("state database error while {op}: {cause}")]
+    Database {
+        /// What the queue was doing.
+        op: &'static str,
+        /// What the driver said.
+        cause: sqlx::Error,
     },
     /// An I/O operation failed.
     #[error("{context}: {source}")]

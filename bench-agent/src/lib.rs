@@ -2,7 +2,8 @@
 //!
 //! The agent accepts transfer jobs, walks the operator through building and mounting each
 //! wing, drives the rig, turns raw force data into lift and reports it to the coordinator.
-//! This library holds the hardware side; the binary adds the service, queue and outbox.
+//! The hardware side (rig, signal, archive) and the process (queue, service, outbox, CLI)
+//! are both in this library; the binary only parses the command line.
 //!
 //! | module | what it is for |
 //! | --- | --- |
@@ -10,6 +11,15 @@
 //! | [`rig`] | the [`rig::Rig`] trait, limits, configs, drivers (serial controller, Net F/T, DAQ) and the emulated rig |
 //! | [`signal`] | raw recording → lift: tare, zero-phase low-pass, cycle segmentation, per-cycle mean lift, drive power |
 //! | [`archive`] | raw recordings on disk: compressed, with a SHA-256 checksum verified on read |
+//! | [`config`] | the agent's TOML config file |
+//! | [`jobs`] | the transfer job's state machine (pure) |
+//! | [`queue`] | the durable job queue, results and outbox: the agent's own SQLite file |
+//! | [`agent`] | one rig, one job: scheduling, runs, recovery after a crash |
+//! | [`coordinator`] | the coordinator as a client: design lookup, result delivery |
+//! | [`outbox`] | the delivery loop with exponential backoff |
+//! | [`service`] | `BenchService` gRPC handlers and the error → status mapping |
+//! | [`server`] | the one tonic server of the process |
+//! | [`cli`] | `flapfarm-bench-agent serve` and the operator subcommands |
 //!
 //! ## Units and frames
 //!
@@ -21,5 +31,16 @@ pub mod archive;
 pub mod error;
 pub mod rig;
 pub mod signal;
+
+// The agent process (service, queue, outbox, operator CLI); see docs/bench-agent.md.
+pub mod agent;
+pub mod cli;
+pub mod config;
+pub mod coordinator;
+pub mod jobs;
+pub mod outbox;
+pub mod queue;
+pub mod server;
+pub mod service;
 
 pub use error::{Error, Result};

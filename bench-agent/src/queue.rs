@@ -330,9 +330,11 @@ impl Queue {
         if let Some(dir) = path.parent()
             && !dir.as_os_str().is_empty()
         {
-            std::fs::create_dir_all(dir).map_err(|source| Error::Io {
-                what: format!("create the directory of the state db {}", path.display()),
-                source,
+            std::fs::create_dir_all(dir).map_err(|source| {
+                Error::io(
+                    format!("create the directory of the state db {}", path.display()),
+                    source,
+                )
             })?;
         }
         let opts = SqliteConnectOptions::from_str("sqlite:")

@@ -7,8 +7,9 @@
 //! the source individual's stored value for a campaign design, else computed from the
 //! wing with the paper's normalisers ([`wing::metrics::wing_c_ms`], B_max = 6,
 //! S_max = 0.526 m). Every request is validated before anything is written: a missing
-//! or non-finite field, an invalid wing or an unknown design is `INVALID_ARGUMENT`
-//! naming it.
+//! or non-finite field or an invalid wing is `INVALID_ARGUMENT` naming it, a campaign
+//! design not in the store `NOT_FOUND`, a key reused for a different measurement
+//! `FAILED_PRECONDITION`. Each stored transfer appends a `transfer.recorded` event.
 
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::transfer_service_server::TransferService;
@@ -27,6 +28,18 @@ pub struct TransferSvc(pub Store);
 
 /// Validate a wire request into the store's row (nothing is written here).
 pub fn delivered_from_wire(r: &v1::RecordTransferRequest) -> Result<DeliveredTransfer> {
+    if r.agent_id.is_empty() || r.agent_id.len() > 200 {
+        return Err(Error::invalid("agent_id", "must be 1 to 200 bytes long"));
+    }
+    if r.job_id <= 0 {
+        return Err(Error::invalid(
+            "job_id",
+            format!("{} is not a job id (> 0)", r.job_id),
+        ));
+    }
+    if r.wing_json.is_empty() {
+        return Err(Error::invalid("wing_json", "the wing as built is required"));
+    }
     let wing = wing::Wing::from_json(&r.wing_json).map_err(|e| match e {
         wing::Error::Invalid { field, reason } => Error::invalid(format!("wing_json.{field}"), reason),
         other => Error::invalid("wing_json", other.to_string()),

@@ -253,7 +253,7 @@ impl Store {
     /// Store a measured transfer delivered by a bench-agent, exactly once per
     /// (`agent_id`, `agent_job_id`): returns the transfer's id and whether this call
     /// created it (`false` = a redelivery, nothing written). A campaign design must be
-    /// in the store ([`Error::Invalid`] otherwise); its stored C_MS is used.
+    /// in the store ([`Error::NotFound`] otherwise); its stored C_MS is used.
     pub async fn record_delivered_transfer(
         &self,
         t: &DeliveredTransfer,
@@ -303,10 +303,9 @@ impl Store {
             .map_err(|e| db_err("looking up a transfer's design", e))?;
             match found {
                 None => {
-                    return Err(Error::invalid(
-                        "campaign",
-                        format!("design {k} is not in the store"),
-                    ));
+                    return Err(Error::NotFound {
+                        what: format!("campaign design {k} (campaign/generation/index)"),
+                    });
                 }
                 Some(stored) => c_ms = stored.or(c_ms),
             }
