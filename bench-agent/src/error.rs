@@ -139,7 +139,7 @@ pub enum Error {
         reason: String,
     },
     /// A gRPC call to another process (the coordinator, an agent) failed.
-    #[error("{what}: {} ({:?})", status.message(), status.code())]
+    #[error("{what}: {} ({:?})", .status.message(), .status.code())]
     Rpc {
         /// What was being done, with the address.
         what: String,

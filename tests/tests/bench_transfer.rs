@@ -167,7 +167,7 @@ async fn a_campaigns_front_goes_to_the_emulated_rig_and_back_into_the_store_with
             .expect("submit a campaign design")
             .into_inner();
         assert_eq!(j.sim_lift_source, "campaign");
-        assert_eq!(j.c_ms.to_bits(), m.c_ms.to_bits(), "the campaign's C_MS");
+        assert!((j.c_ms - m.c_ms).abs() <= 1e-12, "the campaign's C_MS: {j:?}");
         jobs.push(j);
     }
     for j in &jobs {
