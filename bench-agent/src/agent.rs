@@ -94,11 +94,12 @@ impl Agent {
         let queue = Queue::open(&cfg.state_db).await?;
         let rig_cfg = cfg.rig.clone();
         let limits = cfg.limits;
-        let rig = tokio::task::spawn_blocking(move || crate::rig::open_with_limits(&rig_cfg, limits))
-            .await
-            .map_err(|e| Error::State {
-                reason: format!("opening the rig panicked: {e}"),
-            })??;
+        let rig =
+            tokio::task::spawn_blocking(move || crate::rig::open_with_limits(&rig_cfg, limits))
+                .await
+                .map_err(|e| Error::State {
+                    reason: format!("opening the rig panicked: {e}"),
+                })??;
         let info = rig.info();
         std::fs::create_dir_all(&cfg.archive_dir).map_err(|source| {
             Error::io(
@@ -106,7 +107,11 @@ impl Agent {
                 source,
             )
         })?;
-        let coordinator = cfg.coordinator.as_deref().map(Coordinator::new).transpose()?;
+        let coordinator = cfg
+            .coordinator
+            .as_deref()
+            .map(Coordinator::new)
+            .transpose()?;
         let (changes, _) = broadcast::channel(256);
         let agent = Agent {
             inner: Arc::new(Inner {
@@ -155,7 +160,10 @@ impl Agent {
                 .queue
                 .note(*id, "actuator_stop", "agent", &detail)
                 .await?;
-            tracing::warn!(job = id, "job was running when the agent stopped: INTERRUPTED; {detail}");
+            tracing::warn!(
+                job = id,
+                "job was running when the agent stopped: INTERRUPTED; {detail}"
+            );
         }
         if let Err(e) = stopped {
             tracing::error!(error = %e, "could not stop the actuator at start");
@@ -252,11 +260,12 @@ impl Agent {
                 reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", req.label.len()),
             });
         }
-        let stroke = flapfarm_proto::bench::stroke_from_spec(req.stroke.as_ref())
-            .map_err(|e| Error::Invalid {
+        let stroke = flapfarm_proto::bench::stroke_from_spec(req.stroke.as_ref()).map_err(|e| {
+            Error::Invalid {
                 field: "stroke".into(),
                 reason: e.to_string(),
-            })?;
+            }
+        })?;
         let cycles = if req.cycles == 0 { 5 } else { req.cycles };
         let (design, wing, sim_lift_n, source, c_ms) = match &req.design {
             None => {
@@ -474,12 +483,19 @@ impl Agent {
                         r.abort.abort();
                         self.inner
                             .queue
-                            .note(id, action.kind(), actor, "abort requested; stopping the actuator")
+                            .note(
+                                id,
+                                action.kind(),
+                                actor,
+                                "abort requested; stopping the actuator",
+                            )
                             .await?;
                     }
                     _ => {
                         return Err(Error::State {
-                            reason: format!("job {id} is RUNNING in the queue but no run is active"),
+                            reason: format!(
+                                "job {id} is RUNNING in the queue but no run is active"
+                            ),
                         });
                     }
                 }
@@ -580,7 +596,9 @@ impl Agent {
                     }
                     _ => {
                         return Err(Error::State {
-                            reason: format!("job {id} is RUNNING in the queue but no run is active"),
+                            reason: format!(
+                                "job {id} is RUNNING in the queue but no run is active"
+                            ),
                         });
                     }
                 }

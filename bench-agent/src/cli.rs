@@ -27,7 +27,12 @@ pub const LISTENING_PREFIX: &str = "flapfarm bench-agent listening on ";
 #[command(name = "flapfarm-bench-agent", version, about)]
 pub struct Cli {
     /// The agent to talk to (operator subcommands).
-    #[arg(long, global = true, env = "FLAPFARM_AGENT", default_value = "http://127.0.0.1:7070")]
+    #[arg(
+        long,
+        global = true,
+        env = "FLAPFARM_AGENT",
+        default_value = "http://127.0.0.1:7070"
+    )]
     pub agent: String,
     /// What to do.
     #[command(subcommand)]
@@ -257,9 +262,19 @@ fn state_name(n: i32) -> String {
 fn print_job(j: &v1::BenchJob) {
     let design = j.campaign.as_ref().map_or_else(
         || "explicit wing".to_string(),
-        |c| format!("campaign {} generation {} index {}", c.campaign_id, c.generation, c.index),
+        |c| {
+            format!(
+                "campaign {} generation {} index {}",
+                c.campaign_id, c.generation, c.index
+            )
+        },
     );
-    println!("job {} on {} — {}", j.job_id, j.agent_id, state_name(j.state));
+    println!(
+        "job {} on {} — {}",
+        j.job_id,
+        j.agent_id,
+        state_name(j.state)
+    );
     println!("  label: {}   design: {}", j.label, design);
     if let Some(s) = &j.stroke {
         println!(
@@ -275,7 +290,10 @@ fn print_job(j: &v1::BenchJob) {
         println!("  reason: {}", j.reason);
     }
     if let Some(p) = &j.progress {
-        println!("  progress: {} {}/{}", p.phase, p.cycles_done, p.cycles_total);
+        println!(
+            "  progress: {} {}/{}",
+            p.phase, p.cycles_done, p.cycles_total
+        );
     }
     if let Some(r) = &j.result {
         println!(
@@ -336,9 +354,9 @@ async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
         Command::Jobs { states, limit } => {
             let mut wire = Vec::new();
             for s in &states {
-                let st: JobState = s.parse().map_err(|_| {
-                    Error::config("--state", format!("{s:?} is not a job state"))
-                })?;
+                let st: JobState = s
+                    .parse()
+                    .map_err(|_| Error::config("--state", format!("{s:?} is not a job state")))?;
                 wire.push(st.to_wire() as i32);
             }
             let r = c
@@ -387,7 +405,10 @@ async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
             if let Some(path) = svg {
                 std::fs::write(&path, &sheet.svg)
                     .map_err(|e| Error::io(format!("write {}", path.display()), e))?;
-                println!("1:1 template written to {} (print at 100 %)", path.display());
+                println!(
+                    "1:1 template written to {} (print at 100 %)",
+                    path.display()
+                );
             }
         }
         Command::Sheet { id, out } => {
@@ -497,7 +518,11 @@ async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
             if let Some(l) = &s.limits {
                 println!(
                     "  limits: amplitude ≤ {:.1}°, frequency ≤ {} Hz, span ≤ {} m, force ≤ {} N, cycles ≤ {}",
-                    l.max_amplitude_deg, l.max_frequency_hz, l.max_span_m, l.max_force_n, l.max_cycles
+                    l.max_amplitude_deg,
+                    l.max_frequency_hz,
+                    l.max_span_m,
+                    l.max_force_n,
+                    l.max_cycles
                 );
             }
             println!(

@@ -228,15 +228,15 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
                 .try_get("per_cycle_lift_json")
                 .map_err(db("decoding a result"))?;
             let bias: String = r.try_get("bias_ft_json").map_err(db("decoding a result"))?;
-            let bytes: i64 = r.try_get("artefact_bytes").map_err(db("decoding a result"))?;
+            let bytes: i64 = r
+                .try_get("artefact_bytes")
+                .map_err(db("decoding a result"))?;
             Some(ResultRow {
                 lift_mean_n,
                 lift_sd_n: r.try_get("lift_sd_n").map_err(db("decoding a result"))?,
-                per_cycle_lift_n: serde_json::from_str(&per_cycle).map_err(|e| {
-                    Error::Invalid {
-                        field: "results.per_cycle_lift_json".into(),
-                        reason: e.to_string(),
-                    }
+                per_cycle_lift_n: serde_json::from_str(&per_cycle).map_err(|e| Error::Invalid {
+                    field: "results.per_cycle_lift_json".into(),
+                    reason: e.to_string(),
                 })?,
                 drive_power_mean_w: r
                     .try_get("drive_power_mean_w")
@@ -246,7 +246,9 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
                     field: "results.bias_ft_json".into(),
                     reason: e.to_string(),
                 })?,
-                artefact_path: r.try_get("artefact_path").map_err(db("decoding a result"))?,
+                artefact_path: r
+                    .try_get("artefact_path")
+                    .map_err(db("decoding a result"))?,
                 artefact_sha256: r
                     .try_get("artefact_sha256")
                     .map_err(db("decoding a result"))?,
@@ -270,7 +272,9 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
             delivered_unix_ms: r
                 .try_get("delivered_unix_ms")
                 .map_err(db("decoding the outbox"))?,
-            transfer_id: r.try_get("transfer_id").map_err(db("decoding the outbox"))?,
+            transfer_id: r
+                .try_get("transfer_id")
+                .map_err(db("decoding the outbox"))?,
         }),
     };
     Ok(JobRow {
@@ -508,7 +512,11 @@ impl Queue {
     /// Record an event without changing the state.
     pub async fn note(&self, id: i64, kind: &str, actor: &str, detail: &str) -> Result<(), Error> {
         let job = self.get(id).await?;
-        let mut tx = self.pool.begin().await.map_err(db("recording a job event"))?;
+        let mut tx = self
+            .pool
+            .begin()
+            .await
+            .map_err(db("recording a job event"))?;
         insert_event(&mut tx, id, job.state, kind, actor, detail).await?;
         tx.commit().await.map_err(db("recording a job event"))?;
         Ok(())
@@ -694,7 +702,11 @@ impl Queue {
     /// The coordinator acknowledged job `id` as `transfer_id`: outbox delivered and
     /// MEASURED → REPORTED, one transaction. A second call is a no-op.
     pub async fn delivered(&self, id: i64, transfer_id: i64, created: bool) -> Result<(), Error> {
-        let mut tx = self.pool.begin().await.map_err(db("recording a delivery"))?;
+        let mut tx = self
+            .pool
+            .begin()
+            .await
+            .map_err(db("recording a delivery"))?;
         let done = sqlx::query(
             "UPDATE outbox SET delivered_unix_ms = $1, transfer_id = $2, last_error = NULL, \
              attempts = attempts + 1 WHERE job_id = $3 AND delivered_unix_ms IS NULL",

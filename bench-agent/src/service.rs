@@ -330,11 +330,13 @@ impl BenchService for BenchSvc {
             }),
             active_job_id: active.map_or(0, |j| j.id),
             running: running.is_some(),
-            progress: running.and_then(|id| a.progress(id)).map(|p| v1::RunProgress {
-                phase: p.phase.to_string(),
-                cycles_done: p.done,
-                cycles_total: p.total,
-            }),
+            progress: running
+                .and_then(|id| a.progress(id))
+                .map(|p| v1::RunProgress {
+                    phase: p.phase.to_string(),
+                    cycles_done: p.done,
+                    cycles_total: p.total,
+                }),
             auto_operator: a.config().auto_operator,
             queued_jobs: a.queue().count(JobState::Queued).await?,
             outbox_pending: pending,

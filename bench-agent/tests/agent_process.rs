@@ -109,7 +109,15 @@ fn the_operator_cli_walks_a_job_through_built_mounted_start() {
     let wing = wing.to_str().expect("utf-8 path");
     let out = ok(
         url,
-        &["submit", "--wing", wing, "--sim-lift-n", "0.02", "--label", "CD-A bench"],
+        &[
+            "submit",
+            "--wing",
+            wing,
+            "--sim-lift-n",
+            "0.02",
+            "--label",
+            "CD-A bench",
+        ],
     );
     assert!(out.contains("job 1"), "{out}");
     assert!(out.contains("awaiting_build"), "{out}");
@@ -124,7 +132,10 @@ fn the_operator_cli_walks_a_job_through_built_mounted_start() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("not found"));
 
     let sheet_dir = dir.path().join("sheet");
-    let out = ok(url, &["sheet", "1", "--out", sheet_dir.to_str().expect("utf-8")]);
+    let out = ok(
+        url,
+        &["sheet", "1", "--out", sheet_dir.to_str().expect("utf-8")],
+    );
     assert!(out.contains("job-1-template.svg"), "{out}");
     let svg = std::fs::read_to_string(sheet_dir.join("job-1-template.svg")).expect("svg");
     assert!(svg.contains("<svg"), "{svg}");
@@ -139,7 +150,10 @@ fn the_operator_cli_walks_a_job_through_built_mounted_start() {
         let out = ok(url, &["show", "1"]);
         if out.contains("— measured") {
             assert!(out.contains("EMULATED rig"), "{out}");
-            assert!(out.contains("clamped at the root"), "the note is in the history: {out}");
+            assert!(
+                out.contains("clamped at the root"),
+                "the note is in the history: {out}"
+            );
             break;
         }
         assert!(!out.contains("— failed"), "{out}");
@@ -147,9 +161,15 @@ fn the_operator_cli_walks_a_job_through_built_mounted_start() {
         std::thread::sleep(Duration::from_millis(50));
     }
     let jobs = ok(url, &["jobs"]);
-    assert!(jobs.contains("measured") && jobs.contains("CD-A bench"), "{jobs}");
+    assert!(
+        jobs.contains("measured") && jobs.contains("CD-A bench"),
+        "{jobs}"
+    );
     let status = ok(url, &["status"]);
-    assert!(status.contains("EMULATED") && status.contains("1 pending"), "{status}");
+    assert!(
+        status.contains("EMULATED") && status.contains("1 pending"),
+        "{status}"
+    );
 }
 
 #[test]
@@ -198,9 +218,7 @@ async fn an_agent_killed_mid_run_marks_the_job_interrupted_and_stores_nothing() 
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         let j = c
-            .get_job(v1::GetJobRequest {
-                job_id: job.job_id,
-            })
+            .get_job(v1::GetJobRequest { job_id: job.job_id })
             .await
             .expect("get")
             .into_inner();
@@ -219,14 +237,16 @@ async fn an_agent_killed_mid_run_marks_the_job_interrupted_and_stores_nothing() 
         .await
         .expect("reconnect");
     let j = c
-        .get_job(v1::GetJobRequest {
-            job_id: job.job_id,
-        })
+        .get_job(v1::GetJobRequest { job_id: job.job_id })
         .await
         .expect("get after restart")
         .into_inner();
     assert_eq!(j.state, v1::JobState::Interrupted as i32, "{j:?}");
-    assert!(j.reason.contains("stopped while this job was running"), "{}", j.reason);
+    assert!(
+        j.reason.contains("stopped while this job was running"),
+        "{}",
+        j.reason
+    );
     assert!(j.result.is_none(), "nothing of the run is stored");
     assert_eq!(j.delivery_attempts, 0);
     let stop = j

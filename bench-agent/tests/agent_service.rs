@@ -68,7 +68,10 @@ impl Served {
 }
 
 fn wing_json(name: &str) -> String {
-    let path = format!("{}/../examples/wings/{name}.json", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/../examples/wings/{name}.json",
+        env!("CARGO_MANIFEST_DIR")
+    );
     std::fs::read_to_string(path).expect("example wing")
 }
 
@@ -372,7 +375,10 @@ async fn one_rig_runs_one_job_and_the_operator_steps_are_checked_in_order() {
         .into_inner();
     assert!(status.emulated);
     assert_eq!(status.active_job_id, 0);
-    assert_eq!(status.outbox_pending, 1, "a's result waits for a coordinator");
+    assert_eq!(
+        status.outbox_pending, 1,
+        "a's result waits for a coordinator"
+    );
     s.stop().await;
 }
 
@@ -437,7 +443,10 @@ async fn the_queue_survives_a_restart_and_submits_are_idempotent_by_key() {
     let a2 = get(&mut s.client, a.job_id).await;
     assert_eq!(state(&a2), v1::JobState::AwaitingMount, "a kept its step");
     assert_eq!(a2.wing_json, a.wing_json);
-    assert_eq!(state(&get(&mut s.client, b.job_id).await), v1::JobState::Queued);
+    assert_eq!(
+        state(&get(&mut s.client, b.job_id).await),
+        v1::JobState::Queued
+    );
     // The same key again (with another wing) answers the job already created.
     let again = s
         .client
@@ -499,6 +508,10 @@ async fn abort_stops_a_running_measurement_and_fails_the_job() {
     let j = step(&mut s.client, j.job_id, v1::OperatorAction::Remeasure)
         .await
         .expect("remeasure");
-    assert_eq!(state(&j), v1::JobState::AwaitingBuild, "queued and the rig is free");
+    assert_eq!(
+        state(&j),
+        v1::JobState::AwaitingBuild,
+        "queued and the rig is free"
+    );
     s.stop().await;
 }

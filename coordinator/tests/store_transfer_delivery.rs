@@ -50,12 +50,18 @@ async fn delivered_transfers_are_stored_exactly_once(url: &str) {
     let t = delivered(7, Some(key(c, 1, 3)));
     let (id, created) = store.record_delivered_transfer(&t).await.expect("store");
     assert!(created);
-    let (again, created) = store.record_delivered_transfer(&t).await.expect("redeliver");
+    let (again, created) = store
+        .record_delivered_transfer(&t)
+        .await
+        .expect("redeliver");
     assert_eq!(again, id, "a redelivery answers the stored transfer");
     assert!(!created);
     assert_eq!(count(&store).await, before + 1, "exactly once");
     assert_eq!(
-        store.delivered_transfer_id("rig-a", 7).await.expect("lookup"),
+        store
+            .delivered_transfer_id("rig-a", 7)
+            .await
+            .expect("lookup"),
         Some(id)
     );
 

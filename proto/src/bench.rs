@@ -41,7 +41,10 @@ pub fn stroke_from_spec(spec: Option<&v1::StrokeSpec>) -> Result<Stroke, Convert
     let kind = v1::StrokeKind::try_from(spec.kind).map_err(|_| {
         wing::Error::invalid(
             "stroke.kind",
-            format!("{} is not a StrokeKind (1 = sinusoid, 2 = triangle)", spec.kind),
+            format!(
+                "{} is not a StrokeKind (1 = sinusoid, 2 = triangle)",
+                spec.kind
+            ),
         )
     })?;
     let stroke = match kind {
@@ -95,7 +98,10 @@ mod tests {
     fn unset_spec_and_zero_fields_are_the_paper_stroke() {
         assert_eq!(stroke_from_spec(None).expect("default"), Stroke::default());
         let zero = v1::StrokeSpec::default();
-        assert_eq!(stroke_from_spec(Some(&zero)).expect("zero"), Stroke::default());
+        assert_eq!(
+            stroke_from_spec(Some(&zero)).expect("zero"),
+            Stroke::default()
+        );
     }
 
     #[test]
@@ -154,7 +160,9 @@ mod tests {
                 "stroke.amplitude_rad",
             ),
         ] {
-            let e = stroke_from_spec(Some(&spec)).expect_err("invalid").to_string();
+            let e = stroke_from_spec(Some(&spec))
+                .expect_err("invalid")
+                .to_string();
             assert!(e.contains(field), "{e:?} should name {field}");
         }
     }

@@ -41,9 +41,8 @@ fn start_agent(dir: &Path, config: &str) -> Agent {
     cmd.args(["serve", "--listen", "127.0.0.1:0", "--config"])
         .arg(&path)
         .stdout(Stdio::piped());
-    let mut proc = Proc::spawn("bench-agent", cmd).expect(
-        "spawn flapfarm-bench-agent (build it first: cargo build --workspace --bins)",
-    );
+    let mut proc = Proc::spawn("bench-agent", cmd)
+        .expect("spawn flapfarm-bench-agent (build it first: cargo build --workspace --bins)");
     let stdout = proc.child_mut().stdout.take().expect("stdout piped");
     let mut lines = BufReader::new(stdout).lines();
     let first = match lines.next() {
@@ -135,7 +134,10 @@ async fn a_campaigns_front_goes_to_the_emulated_rig_and_back_into_the_store_with
         .expect("campaign finishes");
     assert_eq!(done.status, v1::CampaignStatus::Finished as i32, "{done:?}");
     let front = clients.front(campaign).await.expect("front");
-    assert!(front.members.len() >= 2, "a front to spread over: {front:?}");
+    assert!(
+        front.members.len() >= 2,
+        "a front to spread over: {front:?}"
+    );
     let picks = spread_by_c_ms(&front, 3);
     assert!(picks.len() >= 2);
 
@@ -167,7 +169,10 @@ async fn a_campaigns_front_goes_to_the_emulated_rig_and_back_into_the_store_with
             .expect("submit a campaign design")
             .into_inner();
         assert_eq!(j.sim_lift_source, "campaign");
-        assert!((j.c_ms - m.c_ms).abs() <= 1e-12, "the campaign's C_MS: {j:?}");
+        assert!(
+            (j.c_ms - m.c_ms).abs() <= 1e-12,
+            "the campaign's C_MS: {j:?}"
+        );
         jobs.push(j);
     }
     for j in &jobs {
@@ -212,7 +217,10 @@ async fn a_campaigns_front_goes_to_the_emulated_rig_and_back_into_the_store_with
         );
         assert_eq!(f64_of(row, "c_ms").to_bits(), job.c_ms.to_bits());
         let path = row["artefact_path"].as_str().expect("artefact path");
-        assert!(Path::new(path).exists(), "the raw archive {path} is on the rig host");
+        assert!(
+            Path::new(path).exists(),
+            "the raw archive {path} is on the rig host"
+        );
         assert_eq!(row["artefact_sha256"].as_str().map(str::len), Some(64));
     }
     // The picks are spread over C_MS.
@@ -233,7 +241,11 @@ async fn a_campaigns_front_goes_to_the_emulated_rig_and_back_into_the_store_with
         .into_inner()
         .transfers;
     assert_eq!(listed.len(), jobs.len());
-    assert!(listed.iter().all(|x| x.emulated && x.str.is_some() && x.status == "measured"));
+    assert!(
+        listed
+            .iter()
+            .all(|x| x.emulated && x.str.is_some() && x.status == "measured")
+    );
     // The store's event log has one transfer.recorded event per job.
     let events = store::scalar(
         &farm.db,
@@ -266,7 +278,9 @@ async fn a_result_measured_while_the_coordinator_is_down_is_delivered_later_exac
     let mut c = bench(&agent.url).await;
     let job = c
         .submit_job(v1::SubmitJobRequest {
-            design: Some(v1::submit_job_request::Design::WingJson(example_wing("cd-b"))),
+            design: Some(v1::submit_job_request::Design::WingJson(example_wing(
+                "cd-b",
+            ))),
             sim_lift_n: Some(0.03),
             ..Default::default()
         })
@@ -312,7 +326,10 @@ async fn a_result_measured_while_the_coordinator_is_down_is_delivered_later_exac
     .expect("row");
     assert_eq!(row[0]["transfer_id"].as_i64(), Some(done.transfer_id));
     assert_eq!(row[0]["emulated"].as_i64(), Some(1));
-    assert!(row[0]["campaign_id"].is_null(), "an explicit wing has no campaign");
+    assert!(
+        row[0]["campaign_id"].is_null(),
+        "an explicit wing has no campaign"
+    );
     let result = done.result.clone().expect("result");
     assert_eq!(
         f64_of(&row[0], "lift_mean_n").to_bits(),
@@ -476,7 +493,10 @@ async fn record_transfer_refuses_bad_requests_naming_the_field_and_writes_nothin
     assert_eq!(gap.len(), 1);
     assert_eq!(gap[0]["emulated"].as_i64(), Some(1));
     let c_ms = f64_of(&gap[0], "c_ms");
-    assert!(c_ms > 0.0 && c_ms <= 1.0, "C_MS from the paper's normalisers: {c_ms}");
+    assert!(
+        c_ms > 0.0 && c_ms <= 1.0,
+        "C_MS from the paper's normalisers: {c_ms}"
+    );
     let str_gap = f64_of(&gap[0], "str");
     assert!((str_gap - (0.018 - 0.02) / 0.02).abs() < 1e-12, "{str_gap}");
 }

@@ -80,7 +80,9 @@ pub async fn serve(
                 .max_decoding_message_size(n)
                 .max_encoding_message_size(n),
         )
-        .add_service(TransferServiceServer::new(TransferSvc(farm.store().clone())))
+        .add_service(TransferServiceServer::new(TransferSvc(
+            farm.store().clone(),
+        )))
         .add_service(
             QueryServiceServer::new(QuerySvc(query_store))
                 .max_decoding_message_size(n)

@@ -41,7 +41,9 @@ pub fn delivered_from_wire(r: &v1::RecordTransferRequest) -> Result<DeliveredTra
         return Err(Error::invalid("wing_json", "the wing as built is required"));
     }
     let wing = wing::Wing::from_json(&r.wing_json).map_err(|e| match e {
-        wing::Error::Invalid { field, reason } => Error::invalid(format!("wing_json.{field}"), reason),
+        wing::Error::Invalid { field, reason } => {
+            Error::invalid(format!("wing_json.{field}"), reason)
+        }
         other => Error::invalid("wing_json", other.to_string()),
     })?;
     let result = r
@@ -82,7 +84,8 @@ pub fn delivered_from_wire(r: &v1::RecordTransferRequest) -> Result<DeliveredTra
         sim_lift_mean_n: r.sim_lift_n,
         c_ms: Some(c_ms),
         rig: result.rig.clone(),
-        stroke: serde_json::to_value(stroke).map_err(|e| Error::invalid("stroke", e.to_string()))?,
+        stroke: serde_json::to_value(stroke)
+            .map_err(|e| Error::invalid("stroke", e.to_string()))?,
         cycles: result.cycles,
         per_cycle_lift_n: result.per_cycle_lift_n.clone(),
         drive_power_mean_w: result.drive_power_mean_w,

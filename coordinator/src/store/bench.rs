@@ -259,10 +259,7 @@ impl Store {
         t: &DeliveredTransfer,
     ) -> Result<(TransferId, bool)> {
         if t.agent_id.is_empty() || t.agent_id.len() > 200 {
-            return Err(Error::invalid(
-                "agent_id",
-                "must be 1 to 200 bytes long",
-            ));
+            return Err(Error::invalid("agent_id", "must be 1 to 200 bytes long"));
         }
         if t.agent_job_id <= 0 {
             return Err(Error::invalid(
@@ -271,7 +268,10 @@ impl Store {
             ));
         }
         if t.cycles == 0 {
-            return Err(Error::invalid("result.cycles", "at least 1 cycle is measured"));
+            return Err(Error::invalid(
+                "result.cycles",
+                "at least 1 cycle is measured",
+            ));
         }
         finite("sim_lift_n", t.sim_lift_mean_n)?;
         finite_opt("c_ms", t.c_ms)?;
