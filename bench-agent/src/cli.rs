@@ -241,7 +241,7 @@ async fn shutdown_signal() {
 fn rpc(what: &str) -> impl FnOnce(tonic::Status) -> Error + '_ {
     move |status| Error::Rpc {
         what: what.to_string(),
-        status,
+        status: Box::new(status),
     }
 }
 

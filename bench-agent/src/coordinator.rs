@@ -80,7 +80,7 @@ impl Coordinator {
                     "reading design {}/{}/{} from the coordinator at {}",
                     d.campaign_id, d.generation, d.index, self.url
                 ),
-                status: s,
+                status: Box::new(s),
             })?
             .into_inner();
         let what = format!(
@@ -153,7 +153,7 @@ impl Coordinator {
             .await
             .map_err(|s| Error::Rpc {
                 what: format!("delivering to the coordinator at {}", self.url),
-                status: s,
+                status: Box::new(s),
             })?
             .into_inner())
     }

@@ -143,8 +143,8 @@ pub enum Error {
     Rpc {
         /// What was being done, with the address.
         what: String,
-        /// The status the peer (or the transport) returned.
-        status: tonic::Status,
+        /// The status the peer (or the transport) returned (boxed: it is large).
+        status: Box<tonic::Status>,
     },
     /// The agent's state file cannot be opened (path, permissions, not SQLite).
     #[error("cannot open the agent's state db {path}: {cause}")]

@@ -286,8 +286,8 @@ mod tests {
 
     #[test]
     fn only_unmeasured_jobs_cancel() {
-        assert_eq!(cancel(JobState::Queued).expect("queued"), false);
-        assert_eq!(cancel(JobState::Running).expect("running"), true);
+        assert!(!cancel(JobState::Queued).expect("queued"));
+        assert!(cancel(JobState::Running).expect("running"));
         for s in [
             JobState::Measured,
             JobState::Reported,
