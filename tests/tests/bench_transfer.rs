@@ -142,11 +142,15 @@ async fn a_campaigns_front_goes_to_the_emulated_rig_and_back_into_the_store_with
     assert!(picks.len() >= 2);
 
     let dir = tempfile::tempdir().expect("tempdir");
+    // The front's largest wings need more drive torque than a Nano17's 0.12 N m Tz
+    // range (the emulated rig then aborts them as saturated): this rig's sensor is given
+    // the ranges of an ATI Nano25 SI-125-3 (125 / 125 / 500 N, 3 N m).
     let agent = start_agent(
         dir.path(),
         &format!(
             "agent_id = \"e2e-rig\"\ncoordinator = \"{}\"\nauto_operator = true\n\
-             [rig]\nkind = \"emulated\"\nseed = 11\ntime_scale = 0.0\n",
+             [rig]\nkind = \"emulated\"\nseed = 11\ntime_scale = 0.0\n\
+             [rig.guard]\nrange = [125.0, 125.0, 500.0, 3.0, 3.0, 3.0]\n",
             farm.coordinator.url()
         ),
     );
