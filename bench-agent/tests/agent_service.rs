@@ -344,9 +344,8 @@ async fn one_rig_runs_one_job_and_the_operator_steps_are_checked_in_order() {
     ] {
         assert!(kinds.contains(&want), "{want:?} in {kinds:?}");
     }
-    // The rig is free again: b is next.
-    let b = get(&mut s.client, b.job_id).await;
-    assert_eq!(state(&b), v1::JobState::AwaitingBuild);
+    // The rig is free again: b is next (promoted right after a's result is stored).
+    let b = wait_for(&mut s.client, b.job_id, &[v1::JobState::AwaitingBuild]).await;
     let b = s
         .client
         .cancel_job(v1::CancelJobRequest {
@@ -491,10 +490,15 @@ async fn abort_stops_a_running_measurement_and_fails_the_job() {
     ] {
         step(&mut s.client, j.job_id, a).await.expect("step");
     }
+    // The answer is RUNNING (stopping) or already FAILED, depending on how fast the
+    // rig stopped.
     let r = step(&mut s.client, j.job_id, v1::OperatorAction::Abort)
         .await
         .expect("abort");
-    assert_eq!(state(&r), v1::JobState::Running, "the run is stopping");
+    assert!(
+        [v1::JobState::Running, v1::JobState::Failed].contains(&state(&r)),
+        "{r:?}"
+    );
     let j = wait_for(
         &mut s.client,
         j.job_id,
