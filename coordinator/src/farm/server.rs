@@ -20,11 +20,13 @@ use tonic_health::server::{HealthReporter, HealthService};
 
 use flapfarm_proto::v1::campaign_service_server::CampaignServiceServer;
 use flapfarm_proto::v1::query_service_server::QueryServiceServer;
+use flapfarm_proto::v1::transfer_service_server::TransferServiceServer;
 use flapfarm_proto::v1::worker_service_server::WorkerServiceServer;
 use tokio::net::TcpListener;
 
 use super::Farm;
 use super::service::{CampaignSvc, QuerySvc, WorkerSvc};
+use super::transfers::TransferSvc;
 use crate::config::ServerLimits;
 use crate::store::Store;
 use crate::{Error, Result};
@@ -59,10 +61,11 @@ impl Default for ServerConfig {
 }
 
 /// The services health reports on, beside the overall status `""`.
-const SERVICES: [&str; 3] = [
+const SERVICES: [&str; 4] = [
     <WorkerServiceServer<WorkerSvc> as tonic::server::NamedService>::NAME,
     <CampaignServiceServer<CampaignSvc> as tonic::server::NamedService>::NAME,
     <QueryServiceServer<QuerySvc> as tonic::server::NamedService>::NAME,
+    <TransferServiceServer<TransferSvc> as tonic::server::NamedService>::NAME,
 ];
 
 /// Health statuses that say NOT_SERVING (overall and per service) until [`set_ready`].
@@ -131,6 +134,11 @@ pub async fn serve(
         )
         .add_service(
             CampaignServiceServer::new(campaigns)
+                .max_decoding_message_size(n)
+                .max_encoding_message_size(n),
+        )
+        .add_service(
+            TransferServiceServer::new(TransferSvc(farm.store().clone()))
                 .max_decoding_message_size(n)
                 .max_encoding_message_size(n),
         )
