@@ -61,6 +61,10 @@ pub enum Command {
     /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
     #[command(subcommand)]
     Transfer(transfer::Command),
+    /// The bench-agent beside the force rig and its operator commands (same as
+    /// `flapfarm-bench-agent`): `flapfarm bench-agent serve --config agent.toml`, `jobs`,
+    /// `show ID`, `built ID`, `mounted ID`, `start ID`, `abort ID`, ...
+    BenchAgent(bench_agent::cli::Cli),
 }
 
 /// Run a parsed command line.
@@ -76,6 +80,11 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Query(a) => query::run(a),
         Command::Report(a) => report::run(a),
         Command::Transfer(c) => transfer::run(c),
+        Command::BenchAgent(c) => {
+            let runtime = tokio::runtime::Runtime::new()?;
+            let code = runtime.block_on(bench_agent::cli::run(c));
+            Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)))
+        }
     }
 }
 

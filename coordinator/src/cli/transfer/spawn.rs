@@ -1,6 +1,6 @@
-//! The bench-agent `flapfarm run` starts for `[transfers] agent = "spawn"`: the
-//! `flapfarm-bench-agent` binary found next to the running `flapfarm`, started as
-//! `flapfarm-bench-agent serve --config DIR/agent.toml` with a generated config — the
+//! The bench-agent `flapfarm run` starts for `[transfers] agent = "spawn"`: the agent
+//! built into the running `flapfarm`, started as `flapfarm bench-agent serve --config
+//! DIR/agent.toml` with a generated config — the
 //! emulated rig (its results are stored as emulated, never as real), the auto-operator,
 //! a loopback port picked by the OS, results delivered to the run's own coordinator, its
 //! job queue and raw-data archive under `DIR` (so a second run with the same output
@@ -36,35 +36,38 @@ const START_TIMEOUT: Duration = Duration::from_secs(60);
 /// to `flapfarm` (an agent installed elsewhere).
 pub const AGENT_BINARY_ENV: &str = "FLAPFARM_BENCH_AGENT";
 
-/// The bench-agent binary: `$FLAPFARM_BENCH_AGENT` if set, else `flapfarm-bench-agent`
-/// next to the running executable (`cargo build` puts both in `target/<profile>/`); an
-/// error saying how to get it when there is none.
-pub fn agent_binary() -> anyhow::Result<PathBuf> {
+/// How to start the bench-agent: a program and the arguments before `serve ...`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AgentCommand {
+    /// The executable.
+    pub program: PathBuf,
+    /// Arguments before the agent's own (`["bench-agent"]` for `flapfarm bench-agent`).
+    pub prefix: Vec<String>,
+}
+
+/// The bench-agent to spawn: `$FLAPFARM_BENCH_AGENT` if set (a `flapfarm-bench-agent`
+/// binary installed elsewhere), else this very executable as `flapfarm bench-agent`
+/// (the agent is built into `flapfarm`, so `cargo run --bin flapfarm` is enough).
+pub fn agent_binary() -> anyhow::Result<AgentCommand> {
     if let Some(p) = std::env::var_os(AGENT_BINARY_ENV).filter(|p| !p.is_empty()) {
         let path = PathBuf::from(p);
         if path.is_file() {
-            return Ok(path);
+            return Ok(AgentCommand {
+                program: path,
+                prefix: Vec::new(),
+            });
         }
         anyhow::bail!(
-            "{AGENT_BINARY_ENV}={} is not a file: point it at a flapfarm-bench-agent binary",
+            "{AGENT_BINARY_ENV}={} is not a file: point it at a {AGENT_BINARY} binary, or \
+             unset it to use the agent built into flapfarm",
             path.display()
         );
     }
     let exe = std::env::current_exe().context("cannot find the flapfarm executable")?;
-    let dir = exe
-        .parent()
-        .context("the flapfarm executable has no parent directory")?;
-    let path = dir.join(format!("{AGENT_BINARY}{}", std::env::consts::EXE_SUFFIX));
-    if path.is_file() {
-        Ok(path)
-    } else {
-        anyhow::bail!(
-            "[transfers] agent = \"spawn\" needs the bench-agent binary {} next to flapfarm; \
-             build it (`cargo build -p bench-agent`) or set [transfers] agent to a running \
-             agent's URL",
-            path.display()
-        )
-    }
+    Ok(AgentCommand {
+        program: exe,
+        prefix: vec!["bench-agent".to_string()],
+    })
 }
 
 /// The generated agent config (TOML). Relative paths are the agent's: relative to the
@@ -77,6 +80,20 @@ pub fn agent_config_toml(agent_id: &str, coordinator_url: &str, cfg: &TransfersC
         toml::Value::Integer(i64::try_from(cfg.rig_seed).unwrap_or(i64::MAX)),
     );
     rig.insert("time_scale".into(), toml::Value::Float(cfg.rig_time_scale));
+    // The morphospace's largest wings drive with more than a Nano17's 0.12 N m of Tz
+    // (the emulated rig would abort them as saturated): give the emulated sensor the
+    // ranges of an ATI Nano25 (SI-125-3: 125 / 125 / 500 N, 3 / 3 / 3 N m).
+    let mut guard = toml::Table::new();
+    guard.insert(
+        "range".into(),
+        toml::Value::Array(
+            [125.0, 125.0, 500.0, 3.0, 3.0, 3.0]
+                .into_iter()
+                .map(toml::Value::Float)
+                .collect(),
+        ),
+    );
+    rig.insert("guard".into(), toml::Value::Table(guard));
     let mut t = toml::Table::new();
     t.insert("agent_id".into(), agent_id.into());
     t.insert("listen".into(), "127.0.0.1:0".into());
@@ -111,7 +128,7 @@ pub fn parse_listening(line: &str) -> Option<&str> {
 /// Write `dir/agent.toml` and start `binary serve --config dir/agent.toml`; returns once
 /// the agent prints its listening line.
 pub async fn spawn(
-    binary: &Path,
+    binary: &AgentCommand,
     dir: &Path,
     agent_id: &str,
     coordinator_url: &str,
@@ -124,7 +141,8 @@ pub async fn spawn(
         agent_config_toml(agent_id, coordinator_url, cfg),
     )
     .with_context(|| format!("cannot write {}", config_path.display()))?;
-    let mut child = tokio::process::Command::new(binary)
+    let mut child = tokio::process::Command::new(&binary.program)
+        .args(&binary.prefix)
         .arg("serve")
         .arg("--config")
         .arg(&config_path)
@@ -133,7 +151,7 @@ pub async fn spawn(
         .stderr(Stdio::inherit())
         .kill_on_drop(true)
         .spawn()
-        .with_context(|| format!("cannot start {}", binary.display()))?;
+        .with_context(|| format!("cannot start {}", binary.program.display()))?;
     let stdout = child
         .stdout
         .take()
@@ -157,7 +175,7 @@ pub async fn spawn(
                 .map_or_else(|e| e.to_string(), |s| s.to_string());
             anyhow::bail!(
                 "the bench-agent ({} serve --config {}) exited before serving ({status}); see its messages above",
-                binary.display(),
+                binary.program.display(),
                 config_path.display()
             );
         }
