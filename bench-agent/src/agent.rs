@@ -706,7 +706,7 @@ impl Agent {
             },
         );
         self.notify(id);
-        let reduce = self.inner.reduce.clone();
+        let reduce = self.inner.reduce;
         let dir: PathBuf = self.inner.cfg.archive_dir.clone();
         let rig_name = self.inner.info.name.clone();
         tokio::task::spawn_blocking(move || {

@@ -17,7 +17,7 @@ pub fn stroke_from_spec(spec: Option<&v1::StrokeSpec>) -> Result<Stroke, Convert
         return Ok(Stroke::default());
     };
     let frequency_hz = match spec.frequency_hz {
-        f if f == 0.0 => DEFAULT_FREQUENCY_HZ,
+        0.0 => DEFAULT_FREQUENCY_HZ,
         f if f.is_finite() && f > 0.0 => f,
         f => {
             return Err(wing::Error::invalid(
@@ -28,7 +28,7 @@ pub fn stroke_from_spec(spec: Option<&v1::StrokeSpec>) -> Result<Stroke, Convert
         }
     };
     let amplitude_rad = match spec.amplitude_deg {
-        a if a == 0.0 => DEFAULT_AMPLITUDE_RAD,
+        0.0 => DEFAULT_AMPLITUDE_RAD,
         a if a.is_finite() && a > 0.0 => a.to_radians(),
         a => {
             return Err(wing::Error::invalid(

@@ -183,7 +183,7 @@ fn image_uid() -> u32 {
     let user = docker
         .lines()
         .filter_map(|l| l.trim().strip_prefix("USER "))
-        .last()
+        .next_back()
         .expect("the Dockerfile sets USER");
     user.split(':')
         .next()

@@ -258,7 +258,6 @@ async fn call_every_rpc(ch: &Channel, tok: Option<&str>) -> Vec<(&'static str, C
             w.heartbeat(with_token(
                 v1::HeartbeatRequest {
                     worker_id: 987_654,
-                    ..Default::default()
                 },
                 tok,
             ))

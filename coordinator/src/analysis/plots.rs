@@ -124,6 +124,8 @@ fn draw_fig4<DB: DrawingBackend>(
     let pad = 0.08 * (y1 - y0).max(0.1);
     y0 -= pad;
     y1 += pad;
+    // Eight ticks over the range: enough decimals that neighbouring ticks differ.
+    let y_decimals = decimals_for_step((y1 - y0) / 8.0);
     let mut chart = ChartBuilder::on(root)
         .margin(24)
         .x_label_area_size(90)
@@ -141,7 +143,7 @@ fn draw_fig4<DB: DrawingBackend>(
         .light_line_style(WHITE.mix(0.0))
         .bold_line_style(BLACK.mix(0.08))
         .x_label_formatter(&|v| format!("{v:.1}"))
-        .y_label_formatter(&|v| format!("{v:.1}"))
+        .y_label_formatter(&|v| tick_label(*v, y_decimals))
         .draw()
         .map_err(fig_err)?;
     let blue = RGBColor(70, 130, 220);
@@ -537,4 +539,40 @@ fn draw_hv<DB: DrawingBackend>(
         .draw()
         .map_err(fig_err)?;
     Ok(())
+}
+
+/// Decimals a tick label needs so that ticks `step` apart print differently.
+fn decimals_for_step(step: f64) -> usize {
+    if !(step.is_finite() && step > 0.0) {
+        return 2;
+    }
+    (-step.log10().floor()).clamp(0.0, 6.0) as usize
+}
+
+/// A tick label with `decimals` decimals, never "-0.0".
+fn tick_label(v: f64, decimals: usize) -> String {
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        s.trim_start_matches('-').to_string()
+    } else {
+        s
+    }
+}
+
+#[cfg(test)]
+mod tick_tests {
+    use super::{decimals_for_step, tick_label};
+
+    #[test]
+    fn neighbouring_ticks_differ_and_zero_has_no_sign() {
+        assert_eq!(decimals_for_step(0.03), 2);
+        assert_eq!(decimals_for_step(0.3), 1);
+        assert_eq!(decimals_for_step(3.0), 0);
+        assert_eq!(tick_label(-0.0001, 2), "0.00");
+        assert_eq!(tick_label(-0.05, 2), "-0.05");
+        assert_ne!(tick_label(-0.10, 2), tick_label(-0.15, 2));
+    }
 }
