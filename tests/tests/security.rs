@@ -255,14 +255,9 @@ async fn call_every_rpc(ch: &Channel, tok: Option<&str>) -> Vec<(&'static str, C
     out.push((
         "WorkerService/Heartbeat",
         code(
-            w.heartbeat(with_token(
-                v1::HeartbeatRequest {
-                    worker_id: 987_654,
-                },
-                tok,
-            ))
-            .await
-            .map(drop),
+            w.heartbeat(with_token(v1::HeartbeatRequest { worker_id: 987_654 }, tok))
+                .await
+                .map(drop),
         ),
     ));
     out.push((
