@@ -503,14 +503,19 @@ generations = 2
 mod example_tests {
     use super::*;
 
-    /// Every campaign config shipped in `examples/` parses and validates.
+    /// Every campaign config shipped in `examples/` parses and validates (the
+    /// `bench-agent*.toml` there are the bench-agent's configs, checked by its own tests).
     #[test]
     fn shipped_examples_parse() {
         let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples");
         let mut n = 0;
         for entry in std::fs::read_dir(dir).expect("examples/") {
             let path = entry.expect("entry").path();
-            if path.extension().is_some_and(|e| e == "toml") {
+            let agent_config = path
+                .file_name()
+                .and_then(|f| f.to_str())
+                .is_some_and(|f| f.starts_with("bench-agent"));
+            if path.extension().is_some_and(|e| e == "toml") && !agent_config {
                 let text = std::fs::read_to_string(&path).expect("read");
                 CampaignConfig::from_toml(&text)
                     .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
