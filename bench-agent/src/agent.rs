@@ -110,7 +110,7 @@ impl Agent {
         let coordinator = cfg
             .coordinator
             .as_deref()
-            .map(Coordinator::new)
+            .map(|url| Coordinator::new(url, &cfg.coordinator_client.args()))
             .transpose()?;
         let (changes, _) = broadcast::channel(256);
         let agent = Agent {
@@ -236,9 +236,10 @@ impl Agent {
         })
     }
 
-    /// Validate, resolve and queue a job; the stored job (an existing one for a
+    /// Validate, resolve and queue a job for `actor` (who submits: the caller's
+    /// `name/role`, or [`ACTOR_CLIENT`]); the stored job (an existing one for a
     /// repeated `client_key`).
-    pub async fn submit(&self, req: &v1::SubmitJobRequest) -> Result<JobRow, Error> {
+    pub async fn submit(&self, req: &v1::SubmitJobRequest, actor: &str) -> Result<JobRow, Error> {
         let client_key = match req.client_key.as_str() {
             "" => None,
             k if k.len() > MAX_TEXT_BYTES => {
@@ -367,7 +368,7 @@ impl Agent {
         };
         let (job, created) = {
             let _g = self.inner.sched.lock().await;
-            self.inner.queue.insert(&new, ACTOR_CLIENT).await?
+            self.inner.queue.insert(&new, actor).await?
         };
         if created {
             self.notify(job.id);
@@ -568,8 +569,8 @@ impl Agent {
         Ok(())
     }
 
-    /// Cancel a job (aborting its run if it is RUNNING).
-    pub async fn cancel(&self, id: i64, reason: &str) -> Result<JobRow, Error> {
+    /// Cancel a job for `actor` (aborting its run if it is RUNNING).
+    pub async fn cancel(&self, id: i64, reason: &str, actor: &str) -> Result<JobRow, Error> {
         let reason = if reason.is_empty() {
             "cancelled by a client"
         } else {
@@ -615,7 +616,7 @@ impl Agent {
                             ],
                             to: JobState::Cancelled,
                             kind: "cancelled",
-                            actor: ACTOR_CLIENT,
+                            actor,
                             detail: reason,
                             reason: Some(reason),
                             mounted: None,

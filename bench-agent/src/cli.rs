@@ -2,6 +2,11 @@
 //! subcommand is the operator's client of a running agent over gRPC (`--agent URL`, or
 //! `FLAPFARM_AGENT`, default `http://127.0.0.1:7070`).
 //!
+//! The operator subcommands take the same TLS and token options as every flapfarm
+//! client (`--tls-ca FILE` for an `https://` agent, `--token-file FILE` or
+//! `$FLAPFARM_TOKEN`; never a token on the command line). `serve` reads its
+//! `[security]`, `[coordinator_client]` and `metrics_listen` from the config file.
+//!
 //! Exit codes: 0 done, 1 the agent or the request failed (one sentence on stderr),
 //! 2 bad command line (clap's usage message).
 
@@ -9,9 +14,14 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
+use flapfarm_proto::security::{
+    BENCH_AGENT_ACCESS, ClientSecurity, ClientSecurityArgs, ServerSecurity, TokenInterceptor,
+};
+use flapfarm_proto::telemetry;
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use tokio::net::TcpListener;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 use crate::agent::Agent;
@@ -34,6 +44,10 @@ pub struct Cli {
         default_value = "http://127.0.0.1:7070"
     )]
     pub agent: String,
+    /// TLS and bearer-token settings of the operator subcommands (the token:
+    /// --token-file or $FLAPFARM_TOKEN).
+    #[command(flatten)]
+    pub security: ClientSecurityArgs,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -166,7 +180,7 @@ pub struct SubmitArgs {
 pub async fn run(cli: Cli) -> i32 {
     let result = match cli.command {
         Command::Serve(args) => serve(args).await,
-        other => operator(&cli.agent, other).await,
+        other => operator(&cli.agent, &cli.security, other).await,
     };
     match result {
         Ok(()) => 0,
@@ -189,7 +203,24 @@ async fn serve(args: ServeArgs) -> Result<(), Error> {
         cfg.state_db = p;
     }
     cfg.validate()?;
+    let listen: std::net::SocketAddr = cfg
+        .listen
+        .parse()
+        .map_err(|_| Error::config("listen", format!("{:?} is not an address", cfg.listen)))?;
+    // Security first: an exposed address without TLS and tokens fails before the rig
+    // is opened or anything is bound.
+    let security = ServerSecurity::load(&cfg.security, listen, &BENCH_AGENT_ACCESS)
+        .map_err(|e| Error::config("security", e.to_string()))?;
     let agent = Agent::start(cfg.clone()).await?;
+    let readiness = telemetry::Readiness::new();
+    if let Some(m) = &cfg.metrics_listen {
+        let metrics = crate::metrics::AgentMetrics::new();
+        let bound = telemetry::spawn_metrics_server(m, metrics.registry(), None, readiness.clone())
+            .await
+            .map_err(|e| Error::io(format!("serve metrics on {m}"), e))?;
+        crate::metrics::spawn_refresher(agent.clone(), metrics);
+        tracing::info!(%bound, "metrics endpoint");
+    }
     let listener = TcpListener::bind(&cfg.listen)
         .await
         .map_err(|e| Error::io(format!("listen on {}", cfg.listen), e))?;
@@ -202,11 +233,23 @@ async fn serve(args: ServeArgs) -> Result<(), Error> {
         rig = %agent.rig_info().name,
         emulated = agent.rig_info().emulated,
         auto_operator = cfg.auto_operator,
+        tls = security.tls_enabled(),
+        mutual_tls = security.mutual_tls(),
+        tokens = security.tokens_enabled(),
         "bench-agent serving"
     );
     println!("{LISTENING_PREFIX}{addr}");
     let delivery = tokio::spawn(crate::outbox::run(agent.clone()));
-    let result = crate::server::serve(agent.clone(), listener, shutdown_signal()).await;
+    readiness.set(true);
+    telemetry::systemd::notify_ready();
+    telemetry::systemd::spawn_watchdog();
+    let stopping = readiness.clone();
+    let shutdown = async move {
+        shutdown_signal().await;
+        stopping.set(false);
+        telemetry::systemd::notify_stopping();
+    };
+    let result = crate::server::serve(agent.clone(), listener, &security, shutdown).await;
     delivery.abort();
     agent.shutdown(Duration::from_secs(10)).await;
     agent.queue().close().await;
@@ -245,14 +288,23 @@ fn rpc(what: &str) -> impl FnOnce(tonic::Status) -> Error + '_ {
     }
 }
 
-async fn connect(url: &str) -> Result<BenchServiceClient<Channel>, Error> {
-    let endpoint = tonic::transport::Endpoint::from_shared(url.to_string())
-        .map_err(|e| Error::config("--agent", format!("{url:?} is not a URL: {e}")))?
+/// The operator's client: TLS for `https://`, the token on every call.
+type AgentClient = BenchServiceClient<InterceptedService<Channel, TokenInterceptor>>;
+
+async fn connect(url: &str, security: &ClientSecurityArgs) -> Result<AgentClient, Error> {
+    let security =
+        ClientSecurity::load(security, url).map_err(|e| Error::config("--agent", e.to_string()))?;
+    let endpoint = security
+        .endpoint(url)
+        .map_err(|e| Error::config("--agent", e.to_string()))?
         .connect_timeout(Duration::from_secs(5));
+    let token = security
+        .interceptor()
+        .map_err(|e| Error::config("--token-file", e.to_string()))?;
     let channel = endpoint.connect().await.map_err(|e| Error::Unavailable {
         reason: format!("cannot reach the bench-agent at {url}: {e}"),
     })?;
-    Ok(BenchServiceClient::new(channel))
+    Ok(BenchServiceClient::with_interceptor(channel, token))
 }
 
 fn state_name(n: i32) -> String {
@@ -326,8 +378,8 @@ fn print_job(j: &v1::BenchJob) {
     }
 }
 
-async fn operator(url: &str, cmd: Command) -> Result<(), Error> {
-    let mut c = connect(url).await?;
+async fn operator(url: &str, security: &ClientSecurityArgs, cmd: Command) -> Result<(), Error> {
+    let mut c = connect(url, security).await?;
     let step = |args: &StepArgs, action: v1::OperatorAction| v1::OperatorStepRequest {
         job_id: args.id,
         action: action.into(),

@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use flapfarm_proto::security::{ClientSecurityArgs, ServerSecurityConfig};
+
 use crate::error::Error;
 use crate::rig::{RigConfig, RigLimits};
 
@@ -62,6 +64,47 @@ impl Default for MeasureConfig {
     }
 }
 
+/// How the agent connects to the coordinator: TLS files (for an `https://` URL) and
+/// the bearer token's file (else `$FLAPFARM_TOKEN`). The token needs the `worker` role
+/// (RecordTransfer) and `reader` (QueryService, design lookup). Never the token itself:
+/// it stays out of config files and command lines.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CoordinatorClientConfig {
+    /// CA certificate (PEM) the coordinator's certificate must chain to.
+    pub tls_ca: Option<PathBuf>,
+    /// This agent's certificate (PEM), when the coordinator requires mutual TLS.
+    pub tls_cert: Option<PathBuf>,
+    /// The private key (PEM) of `tls_cert`.
+    pub tls_key: Option<PathBuf>,
+    /// Verify the coordinator's certificate against this name instead of the URL's host.
+    pub tls_domain: Option<String>,
+    /// File holding the bearer token.
+    pub token_file: Option<PathBuf>,
+}
+
+impl CoordinatorClientConfig {
+    /// As the client options every flapfarm client takes.
+    pub fn args(&self) -> ClientSecurityArgs {
+        ClientSecurityArgs {
+            tls_ca: self.tls_ca.clone(),
+            tls_cert: self.tls_cert.clone(),
+            tls_key: self.tls_key.clone(),
+            tls_domain: self.tls_domain.clone(),
+            token_file: self.token_file.clone(),
+        }
+    }
+
+    fn paths_mut(&mut self) -> [&mut Option<PathBuf>; 4] {
+        [
+            &mut self.tls_ca,
+            &mut self.tls_cert,
+            &mut self.tls_key,
+            &mut self.token_file,
+        ]
+    }
+}
+
 /// The whole config file.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -98,6 +141,16 @@ pub struct AgentConfig {
     /// Delivery settings.
     #[serde(default)]
     pub delivery: DeliveryConfig,
+    /// Serve Prometheus metrics, `/healthz` and `/ready` on `http://ADDR/`. Default: off.
+    #[serde(default)]
+    pub metrics_listen: Option<String>,
+    /// The gRPC server's TLS and tokens (same keys as the coordinator's `[security]`).
+    /// A non-loopback `listen` needs TLS and tokens unless `insecure = true`.
+    #[serde(default)]
+    pub security: ServerSecurityConfig,
+    /// TLS and token for the connection to `coordinator`.
+    #[serde(default)]
+    pub coordinator_client: CoordinatorClientConfig,
 }
 
 impl AgentConfig {
@@ -106,6 +159,22 @@ impl AgentConfig {
         let mut cfg: AgentConfig =
             toml::from_str(text).map_err(|e| Error::config("config", e.to_string()))?;
         for p in [&mut cfg.state_db, &mut cfg.archive_dir] {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        }
+        let sec = &mut cfg.security;
+        let server_paths = [
+            &mut sec.tls_cert,
+            &mut sec.tls_key,
+            &mut sec.tls_client_ca,
+            &mut sec.tokens_file,
+        ];
+        for p in server_paths
+            .into_iter()
+            .chain(cfg.coordinator_client.paths_mut())
+            .flatten()
+        {
             if p.is_relative() {
                 *p = base.join(&*p);
             }
@@ -146,6 +215,21 @@ impl AgentConfig {
             return bad(
                 "coordinator",
                 format!("{url:?} must be a URL like http://127.0.0.1:50051"),
+            );
+        }
+        if let Some(m) = &self.metrics_listen
+            && m.parse::<std::net::SocketAddr>().is_err()
+        {
+            return bad(
+                "metrics_listen",
+                format!("{m:?} is not an address like 127.0.0.1:9102"),
+            );
+        }
+        let c = &self.coordinator_client;
+        if c.tls_cert.is_some() != c.tls_key.is_some() {
+            return bad(
+                "coordinator_client",
+                "tls_cert and tls_key must be set together".into(),
             );
         }
         if self.auto_operator && !self.rig.is_emulated() {
@@ -195,6 +279,36 @@ mod tests {
         assert_eq!(cfg.archive_dir, Path::new("/srv/agent/bench-archive"));
         assert!(!cfg.auto_operator);
         assert_eq!(cfg.delivery, DeliveryConfig::default());
+        assert_eq!(cfg.security, ServerSecurityConfig::default());
+        assert_eq!(cfg.metrics_listen, None);
+    }
+
+    #[test]
+    fn security_paths_resolve_against_the_file_and_keys_are_checked() {
+        let text = format!(
+            "{MINIMAL}[security]\ntokens_file = \"tokens.toml\"\n\
+             [coordinator_client]\ntoken_file = \"/etc/t\"\ntls_ca = \"ca.crt\"\n"
+        );
+        let cfg = AgentConfig::from_toml(&text, Path::new("/srv/agent")).expect("parse");
+        assert_eq!(
+            cfg.security.tokens_file.as_deref(),
+            Some(Path::new("/srv/agent/tokens.toml"))
+        );
+        let args = cfg.coordinator_client.args();
+        assert_eq!(args.token_file.as_deref(), Some(Path::new("/etc/t")));
+        assert_eq!(args.tls_ca.as_deref(), Some(Path::new("/srv/agent/ca.crt")));
+        let e = AgentConfig::from_toml(
+            &format!("{MINIMAL}[security]\ntoken = \"secret\"\n"),
+            Path::new("."),
+        )
+        .expect_err("no token values in the file");
+        assert!(e.to_string().contains("token"), "{e}");
+        let e = AgentConfig::from_toml(
+            &format!("metrics_listen = \"nine\"\n{MINIMAL}"),
+            Path::new("."),
+        )
+        .expect_err("bad metrics address");
+        assert!(e.to_string().contains("metrics_listen"), "{e}");
     }
 
     #[test]

@@ -3,15 +3,19 @@
 //! (`QueryService`: the individual's wing, C_MS and stored evaluation), and the
 //! delivery call (`TransferService.RecordTransfer`).
 //!
-//! Every outgoing call is built in [`Coordinator::channel`]; a client-side token or
-//! TLS setting goes there, once.
+//! The channel is built once with [`ClientSecurity`] (TLS for `https://`), and every
+//! client gets the [`TokenInterceptor`] (bearer token from the config's
+//! `[coordinator_client] token_file` or `$FLAPFARM_TOKEN`). The token needs the
+//! `worker` role (RecordTransfer) and `reader` (QueryService).
 
 use std::time::Duration;
 
+use flapfarm_proto::security::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::query_service_client::QueryServiceClient;
 use flapfarm_proto::v1::transfer_service_client::TransferServiceClient;
-use tonic::transport::{Channel, Endpoint};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
 
 use crate::error::Error;
 use crate::queue::DesignRef;
@@ -32,18 +36,35 @@ pub struct ResolvedDesign {
 pub struct Coordinator {
     url: String,
     channel: Channel,
+    token: TokenInterceptor,
 }
 
+/// A channel with the bearer token on every call.
+pub type AuthedChannel = InterceptedService<Channel, TokenInterceptor>;
+
 impl Coordinator {
-    /// A lazily connecting client of the coordinator at `url`.
-    pub fn new(url: &str) -> Result<Coordinator, Error> {
-        let endpoint = Endpoint::from_shared(url.to_string())
-            .map_err(|e| Error::config("coordinator", format!("{url:?} is not a valid URL: {e}")))?
+    /// A lazily connecting client of the coordinator at `url`, with the TLS files and
+    /// token `security` names (read now: a missing file fails the start).
+    pub fn new(url: &str, security: &ClientSecurityArgs) -> Result<Coordinator, Error> {
+        let security = ClientSecurity::load(security, url)
+            .map_err(|e| Error::config("coordinator_client", e.to_string()))?;
+        Coordinator::with_security(url, &security)
+    }
+
+    /// As [`Coordinator::new`] with security already loaded (tests, embedding).
+    pub fn with_security(url: &str, security: &ClientSecurity) -> Result<Coordinator, Error> {
+        let endpoint = security
+            .endpoint(url)
+            .map_err(|e| Error::config("coordinator", e.to_string()))?
             .connect_timeout(Duration::from_secs(5))
             .tcp_nodelay(true);
+        let token = security
+            .interceptor()
+            .map_err(|e| Error::config("coordinator_client.token_file", e.to_string()))?;
         Ok(Coordinator {
             url: url.to_string(),
             channel: endpoint.connect_lazy(),
+            token,
         })
     }
 
@@ -52,9 +73,9 @@ impl Coordinator {
         &self.url
     }
 
-    /// The channel every call goes through.
-    pub fn channel(&self) -> Channel {
-        self.channel.clone()
+    /// The channel every call goes through, with the token attached.
+    pub fn channel(&self) -> AuthedChannel {
+        InterceptedService::new(self.channel.clone(), self.token.clone())
     }
 
     /// Read design `d` from the store: its wing, C_MS and simulated lift. NOT_FOUND if

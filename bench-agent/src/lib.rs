@@ -18,7 +18,8 @@
 //! | [`coordinator`] | the coordinator as a client: design lookup, result delivery |
 //! | [`outbox`] | the delivery loop with exponential backoff |
 //! | [`service`] | `BenchService` gRPC handlers and the error → status mapping |
-//! | [`server`] | the one tonic server of the process |
+//! | [`server`] | the one tonic server of the process (TLS and tokens from `[security]`) |
+//! | [`metrics`] | Prometheus metrics: rig state, jobs by state, outbox, delivery failures |
 //! | [`cli`] | `flapfarm-bench-agent serve` and the operator subcommands |
 //!
 //! ## Units and frames
@@ -38,6 +39,7 @@ pub mod cli;
 pub mod config;
 pub mod coordinator;
 pub mod jobs;
+pub mod metrics;
 pub mod outbox;
 pub mod queue;
 pub mod server;

@@ -766,6 +766,18 @@ impl Queue {
         Ok(())
     }
 
+    /// Failed delivery attempts ever recorded (every attempt counts in `attempts`; the
+    /// last attempt of a delivered result is its success). Survives restarts.
+    pub async fn delivery_failures(&self) -> Result<u64, Error> {
+        let n: i64 = sqlx::query_scalar(
+            "SELECT COALESCE(SUM(attempts), 0) - COUNT(delivered_unix_ms) FROM outbox",
+        )
+        .fetch_one(&self.pool)
+        .await
+        .map_err(db("reading the outbox"))?;
+        Ok(u64::try_from(n).unwrap_or(0))
+    }
+
     /// Close the pool (checkpointing the WAL).
     pub async fn close(&self) {
         self.pool.close().await;

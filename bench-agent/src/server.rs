@@ -3,15 +3,15 @@
 //! the protos), bounded message sizes, graceful shutdown. It takes its listener, so
 //! tests bind `127.0.0.1:0` and read the port back.
 //!
-//! # Where authentication goes
-//!
-//! [`serve`] builds the one `tonic::transport::Server` of the process in
-//! [`server_builder`]: TLS (`Server::tls_config`) and an auth layer (`.layer(..)`) are
-//! added there, once, for every service. [`METHOD_ROLES`] is the method → role table
-//! such a layer enforces (health and reflection stay open).
+//! Security: the one `tonic::transport::Server` of the process comes from
+//! [`ServerSecurity::server_builder`] — TLS (if configured) and the token layer over
+//! every service, with `flapfarm_proto::security::BENCH_AGENT_ACCESS` as the method →
+//! role table (SubmitJob/CancelJob: `submitter`; OperatorStep: `operator`; the rest of
+//! BenchService: `reader`; health and reflection open). See `docs/security.md`.
 
 use std::future::Future;
 
+use flapfarm_proto::security::ServerSecurity;
 use flapfarm_proto::v1::bench_service_server::BenchServiceServer;
 use tokio::net::TcpListener;
 
@@ -22,29 +22,11 @@ use crate::service::BenchSvc;
 /// Largest message accepted or sent, bytes (a build sheet's SVG is the largest).
 pub const MAX_MESSAGE_BYTES: usize = 16 * 1024 * 1024;
 
-/// The role each BenchService method needs: `submitter` submits and cancels, `operator`
-/// steps the rig, `reader` reads.
-pub const METHOD_ROLES: &[(&str, &str)] = &[
-    ("/flapfarm.v1.BenchService/SubmitJob", "submitter"),
-    ("/flapfarm.v1.BenchService/CancelJob", "submitter"),
-    ("/flapfarm.v1.BenchService/OperatorStep", "operator"),
-    ("/flapfarm.v1.BenchService/GetJob", "reader"),
-    ("/flapfarm.v1.BenchService/ListJobs", "reader"),
-    ("/flapfarm.v1.BenchService/WatchJob", "reader"),
-    ("/flapfarm.v1.BenchService/GetBuildSheet", "reader"),
-    ("/flapfarm.v1.BenchService/GetRigStatus", "reader"),
-];
-
-/// The server builder every service is added to: the one place for TLS and the auth
-/// layer.
-pub fn server_builder() -> tonic::transport::Server {
-    tonic::transport::Server::builder()
-}
-
-/// Serve `agent` on `listener` until `shutdown` resolves.
+/// Serve `agent` on `listener` with `security` until `shutdown` resolves.
 pub async fn serve(
     agent: Agent,
     listener: TcpListener,
+    security: &ServerSecurity,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), Error> {
     let (health, health_service) = tonic_health::server::health_reporter();
@@ -62,7 +44,9 @@ pub async fn serve(
     let reflection_v1alpha = reflection(tonic_reflection::server::Builder::configure())
         .build_v1alpha()
         .map_err(reflection_err)?;
-    server_builder()
+    security
+        .server_builder()
+        .map_err(|e| Error::config("security", e.to_string()))?
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)

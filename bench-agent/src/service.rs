@@ -9,7 +9,7 @@ use flapfarm_proto::v1::bench_service_server::BenchService;
 use tokio_stream::Stream;
 use tonic::{Code, Request, Response, Status};
 
-use crate::agent::{ACTOR_OPERATOR, Agent};
+use crate::agent::{ACTOR_CLIENT, ACTOR_OPERATOR, Agent};
 use crate::error::Error;
 use crate::jobs::{Action, JobState};
 use crate::queue::{EventRow, JobRow, ResultRow};
@@ -167,6 +167,16 @@ impl BenchSvc {
     }
 }
 
+/// Who made a request, for the event log: the token's `name/role` when the server
+/// checks tokens, else `fallback` (`client`, `operator`).
+fn actor_of<T>(req: &Request<T>, fallback: &str) -> String {
+    let c = flapfarm_proto::security::caller(req);
+    match c.role {
+        Some(_) => c.actor(),
+        None => fallback.to_string(),
+    }
+}
+
 fn job_id(id: i64) -> Result<i64, Status> {
     if id <= 0 {
         return Err(Error::Invalid {
@@ -185,7 +195,10 @@ impl BenchService for BenchSvc {
         &self,
         req: Request<v1::SubmitJobRequest>,
     ) -> Result<Response<v1::BenchJob>, Status> {
-        let job = self.0.submit(req.get_ref()).await?;
+        let job = self
+            .0
+            .submit(req.get_ref(), &actor_of(&req, ACTOR_CLIENT))
+            .await?;
         Ok(Response::new(self.full_job(job.id).await?))
     }
 
@@ -280,7 +293,9 @@ impl BenchService for BenchSvc {
         req: Request<v1::CancelJobRequest>,
     ) -> Result<Response<v1::BenchJob>, Status> {
         let id = job_id(req.get_ref().job_id)?;
-        self.0.cancel(id, &req.get_ref().reason).await?;
+        self.0
+            .cancel(id, &req.get_ref().reason, &actor_of(&req, ACTOR_CLIENT))
+            .await?;
         Ok(Response::new(self.full_job(id).await?))
     }
 
@@ -292,7 +307,9 @@ impl BenchService for BenchSvc {
         let r = req.get_ref();
         let id = job_id(r.job_id)?;
         let action = Action::from_wire(r.action)?;
-        self.0.step(id, action, &r.note, ACTOR_OPERATOR).await?;
+        self.0
+            .step(id, action, &r.note, &actor_of(&req, ACTOR_OPERATOR))
+            .await?;
         Ok(Response::new(self.full_job(id).await?))
     }
 

@@ -40,7 +40,10 @@ impl Served {
         let (tx, rx) = oneshot::channel::<()>();
         let a = agent.clone();
         let server = tokio::spawn(async move {
-            bench_agent::server::serve(a, listener, async {
+            let open = flapfarm_proto::security::ServerSecurity::open(
+                &flapfarm_proto::security::BENCH_AGENT_ACCESS,
+            );
+            bench_agent::server::serve(a, listener, &open, async {
                 let _ = rx.await;
             })
             .await
