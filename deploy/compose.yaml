@@ -85,6 +85,9 @@ services:
     secrets:
       - ca.crt
       - worker.token
+      - server.crt
+      - server.key
+      - tokens.toml
     ports:
       - "127.0.0.1:7070:7070"
     depends_on:

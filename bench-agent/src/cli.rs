@@ -179,7 +179,7 @@ pub struct SubmitArgs {
 /// Run the command line; the process exit code.
 pub async fn run(cli: Cli) -> i32 {
     let result = match cli.command {
-        Command::Serve(args) => serve(args).await,
+        Command::Serve(args) => serve(args, &cli.security).await,
         other => operator(&cli.agent, &cli.security, other).await,
     };
     match result {
@@ -191,8 +191,24 @@ pub async fn run(cli: Cli) -> i32 {
     }
 }
 
-async fn serve(args: ServeArgs) -> Result<(), Error> {
+/// `serve`: the config file, with the command line's overrides; the top-level TLS and
+/// token options (flags or `FLAPFARM_TLS_CA`, `FLAPFARM_TOKEN_FILE`, ...) given to
+/// `serve` override `[coordinator_client]`: they are the agent's own client settings.
+async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error> {
     let mut cfg = AgentConfig::load(&args.config)?;
+    let cc = &mut cfg.coordinator_client;
+    let over = |to: &mut Option<PathBuf>, from: &Option<PathBuf>| {
+        if from.is_some() {
+            to.clone_from(from);
+        }
+    };
+    over(&mut cc.tls_ca, &client.tls_ca);
+    over(&mut cc.tls_cert, &client.tls_cert);
+    over(&mut cc.tls_key, &client.tls_key);
+    over(&mut cc.token_file, &client.token_file);
+    if client.tls_domain.is_some() {
+        cc.tls_domain.clone_from(&client.tls_domain);
+    }
     if let Some(l) = args.listen {
         cfg.listen = l;
     }

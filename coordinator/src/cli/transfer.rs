@@ -28,8 +28,11 @@ use std::process::ExitCode;
 
 use anyhow::Context as _;
 use flapfarm_proto::v1;
+use flapfarm_proto::security::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use serde::Serialize;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
 
 use crate::analysis::campaign::grams_of_newtons;
 use crate::analysis::campaign::{self, CampaignSelection, HandDesign, StoredCampaign};
@@ -82,9 +85,14 @@ pub struct SubmitArgs {
     /// Which designs.
     #[command(flatten)]
     pub which: Which,
-    /// The bench-agent's gRPC address, e.g. http://127.0.0.1:50061.
+    /// The bench-agent's gRPC address, e.g. http://127.0.0.1:50061 (https:// needs
+    /// --tls-ca).
     #[arg(long)]
     pub agent: String,
+    /// TLS and bearer-token settings for the agent (the token needs the `submitter`
+    /// role: --token-file or $FLAPFARM_TOKEN).
+    #[command(flatten)]
+    pub security: ClientSecurityArgs,
     /// Cycles the rig measures per job; default: the campaign's simulated cycles.
     #[arg(long)]
     pub cycles: Option<u32>,
@@ -276,23 +284,31 @@ fn submitted_of(label: &str, source: Option<(u32, u32)>, key: &str, j: &v1::Benc
     }
 }
 
-/// Connect to the bench-agent at `agent` (`http://HOST:PORT`).
-pub async fn connect(agent: &str) -> anyhow::Result<BenchServiceClient<tonic::transport::Channel>> {
-    let endpoint = tonic::transport::Endpoint::from_shared(agent.to_string())
+/// A client of a bench-agent: TLS for `https://`, the bearer token on every call.
+pub type AgentClient = BenchServiceClient<InterceptedService<Channel, TokenInterceptor>>;
+
+/// Connect to the bench-agent at `agent` (`http://HOST:PORT`, or `https://` with
+/// `security.tls_ca`), sending the token `security` names (else `$FLAPFARM_TOKEN`).
+pub async fn connect(agent: &str, security: &ClientSecurityArgs) -> anyhow::Result<AgentClient> {
+    let security = ClientSecurity::load(security, agent)
+        .with_context(|| format!("the TLS/token settings for the bench-agent at {agent}"))?;
+    let endpoint = security
+        .endpoint(agent)
         .with_context(|| format!("{agent} is not a gRPC address (expected http://HOST:PORT)"))?
         .connect_timeout(std::time::Duration::from_secs(10));
+    let token = security.interceptor().context("the bearer token")?;
     let channel = endpoint
         .connect()
         .await
         .with_context(|| format!("cannot reach the bench-agent at {agent}"))?;
-    Ok(BenchServiceClient::new(channel))
+    Ok(BenchServiceClient::with_interceptor(channel, token))
 }
 
 /// Submit `picked` (of campaign `campaign`) to the agent; `stroke` and `cycles` go with
 /// every job. Returns the jobs in submission order (evolved picks in label order, then
 /// hand designs).
 pub async fn submit(
-    client: &mut BenchServiceClient<tonic::transport::Channel>,
+    client: &mut AgentClient,
     campaign: i64,
     picked: &Picked,
     stroke: Option<v1::StrokeSpec>,
@@ -359,7 +375,7 @@ pub async fn submit(
 /// Follow every job of `jobs` (`WatchJob`) until it is terminal, updating its state,
 /// reason and transfer id; errors after `timeout`.
 pub async fn wait(
-    client: &mut BenchServiceClient<tonic::transport::Channel>,
+    client: &mut AgentClient,
     jobs: &mut [Submitted],
     timeout: std::time::Duration,
 ) -> anyhow::Result<()> {
@@ -506,7 +522,8 @@ pub async fn after_campaign(
         .as_ref()
         .map_or(cfg.agent.clone(), |s| s.url.clone());
     let followed = async {
-        let mut client = connect(&url).await?;
+        // A spawned agent is loopback and open; a configured one gets $FLAPFARM_TOKEN.
+        let mut client = connect(&url, &ClientSecurityArgs::default()).await?;
         let mut jobs = submit(&mut client, a.campaign.0, &picked, stroke, cycles).await?;
         let waited = wait(
             &mut client,
@@ -578,7 +595,7 @@ fn submit_cmd(args: SubmitArgs) -> anyhow::Result<ExitCode> {
         store.close().await;
         let (picked, sc) = (picked?, sc?);
         let (stroke, cycles) = measure_plan(sc.wing()?, args.cycles)?;
-        let mut client = connect(&args.agent).await?;
+        let mut client = connect(&args.agent, &args.security).await?;
         let mut jobs = submit(&mut client, args.which.campaign, &picked, stroke, cycles).await?;
         if args.wait {
             wait(
