@@ -11,8 +11,8 @@
 //! * the systemd unit's `Type=notify`/`WatchdogSec` is served: a coordinator started
 //!   with `$NOTIFY_SOCKET` sends `READY=1` and watchdog pings.
 //!
-//! (The bench-agent's `agent.toml` is parsed as TOML here; its deserialization into
-//! `bench_agent::config::AgentConfig` is checked where that type lives.)
+//! * `deploy/config/agent.toml` and `examples/bench-agent*.toml` deserialize into the
+//!   real `bench_agent::config::AgentConfig` (unknown keys refused, fields validated).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -906,4 +906,29 @@ fn the_coordinator_speaks_the_systemd_notify_protocol() {
         got.push(String::from_utf8_lossy(&buf[..n]).into_owned());
     }
     assert_eq!(got[0], "READY=1", "READY=1 comes first: {got:?}");
+}
+
+#[test]
+fn every_bench_agent_config_deserializes_into_the_agent_config() {
+    use bench_agent::config::AgentConfig;
+    let mut files = vec!["deploy/config/agent.toml".to_string()];
+    for e in std::fs::read_dir(repo().join("examples")).unwrap() {
+        let name = e.unwrap().file_name().into_string().unwrap();
+        if name.starts_with("bench-agent") && name.ends_with(".toml") {
+            files.push(format!("examples/{name}"));
+        }
+    }
+    assert!(files.len() >= 3, "{files:?}");
+    for rel in &files {
+        let path = repo().join(rel);
+        let cfg = AgentConfig::load(&path).unwrap_or_else(|e| panic!("{rel}: {e}"));
+        assert!(!cfg.agent_id.is_empty(), "{rel}");
+    }
+    // The deployed agent listens on every interface: it must carry TLS and tokens.
+    let deployed = AgentConfig::load(&repo().join("deploy/config/agent.toml")).unwrap();
+    assert!(!deployed.listen.starts_with("127."));
+    let sec = &deployed.security;
+    assert!(!sec.insecure, "the deployed agent must not opt out of security");
+    assert!(sec.tls_cert.is_some() && sec.tls_key.is_some() && sec.tokens_file.is_some());
+    assert!(deployed.metrics_listen.is_some());
 }
