@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use flapfarm_proto::security::token_sha256_hex;
+use flapfarm_proto::security::tokens::token_sha256_hex;
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
@@ -274,17 +274,20 @@ async fn tokens_and_roles_guard_every_method_and_the_actor_is_the_token_name() {
         .expect("a submitter submits")
         .into_inner();
     assert_eq!(job.state, i32::from(v1::JobState::AwaitingBuild), "{job:?}");
-    wait_for_metric(metrics_port, "flapfarm_agent_rig_state{state=\"awaiting_build\"} 1");
+    wait_for_metric(
+        metrics_port,
+        "flapfarm_agent_rig_state{state=\"awaiting_build\"} 1",
+    );
 
     for who in ["r", "alice"] {
         let e = c
-            .operator_step(with_token(built(job.id), Some(token(who))))
+            .operator_step(with_token(built(job.job_id), Some(token(who))))
             .await
             .expect_err("only an operator steps the rig");
         assert_eq!(e.code(), Code::PermissionDenied, "{who}: {e:?}");
     }
     let stepped = c
-        .operator_step(with_token(built(job.id), Some(token("op"))))
+        .operator_step(with_token(built(job.job_id), Some(token("op"))))
         .await
         .expect("the operator steps")
         .into_inner();
@@ -294,7 +297,10 @@ async fn tokens_and_roles_guard_every_method_and_the_actor_is_the_token_name() {
         "{stepped:?}"
     );
     let shown = c
-        .get_job(with_token(v1::GetJobRequest { job_id: job.id }, Some(token("r"))))
+        .get_job(with_token(
+            v1::GetJobRequest { job_id: job.job_id },
+            Some(token("r")),
+        ))
         .await
         .expect("a reader reads")
         .into_inner();
@@ -302,7 +308,10 @@ async fn tokens_and_roles_guard_every_method_and_the_actor_is_the_token_name() {
     assert!(actors.contains(&"alice/submitter"), "{actors:?}");
     assert!(actors.contains(&"op/operator"), "{actors:?}");
 
-    let text = wait_for_metric(metrics_port, "flapfarm_agent_rig_state{state=\"awaiting_mount\"} 1");
+    let text = wait_for_metric(
+        metrics_port,
+        "flapfarm_agent_rig_state{state=\"awaiting_mount\"} 1",
+    );
     assert!(
         text.lines()
             .any(|l| l == "flapfarm_agent_rig_state{state=\"idle\"} 0"),
@@ -325,11 +334,15 @@ async fn tokens_and_roles_guard_every_method_and_the_actor_is_the_token_name() {
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.starts_with("error: ") && err.contains("token"), "{err}");
-    let out = cli(&url, &["mounted", &job.id.to_string()], &[("FLAPFARM_TOKEN", token("r"))]);
+    let out = cli(
+        &url,
+        &["mounted", &job.job_id.to_string()],
+        &[("FLAPFARM_TOKEN", token("r"))],
+    );
     assert_eq!(out.status.code(), Some(1), "a reader cannot mount");
     let out = cli(
         &url,
-        &["mounted", &job.id.to_string()],
+        &["mounted", &job.job_id.to_string()],
         &[("FLAPFARM_TOKEN", token("op"))],
     );
     assert!(
@@ -357,9 +370,7 @@ fn an_exposed_listen_without_protection_is_refused_unless_insecure() {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("bench-agent.db");
     let config = write_config(dir.path(), "", "");
-    let out = serve_cmd(&config, "0.0.0.0:0")
-        .output()
-        .expect("run serve");
+    let out = serve_cmd(&config, "0.0.0.0:0").output().expect("run serve");
     assert!(!out.status.success(), "must refuse to start");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -371,9 +382,7 @@ fn an_exposed_listen_without_protection_is_refused_unless_insecure() {
     // Tokens alone are not enough on an exposed address: TLS is missing.
     let tokens = write_tokens(dir.path());
     let config = write_config(dir.path(), "", &format!("tokens_file = {:?}", tokens));
-    let out = serve_cmd(&config, "0.0.0.0:0")
-        .output()
-        .expect("run serve");
+    let out = serve_cmd(&config, "0.0.0.0:0").output().expect("run serve");
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("without TLS"));
 
@@ -389,7 +398,10 @@ fn an_exposed_listen_without_protection_is_refused_unless_insecure() {
         .expect("a line");
     let _ = child.kill();
     let _ = child.wait();
-    assert!(first.starts_with(&format!("{LISTENING}0.0.0.0:")), "{first:?}");
+    assert!(
+        first.starts_with(&format!("{LISTENING}0.0.0.0:")),
+        "{first:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -928,7 +928,10 @@ fn every_bench_agent_config_deserializes_into_the_agent_config() {
     let deployed = AgentConfig::load(&repo().join("deploy/config/agent.toml")).unwrap();
     assert!(!deployed.listen.starts_with("127."));
     let sec = &deployed.security;
-    assert!(!sec.insecure, "the deployed agent must not opt out of security");
+    assert!(
+        !sec.insecure,
+        "the deployed agent must not opt out of security"
+    );
     assert!(sec.tls_cert.is_some() && sec.tls_key.is_some() && sec.tokens_file.is_some());
     assert!(deployed.metrics_listen.is_some());
 }

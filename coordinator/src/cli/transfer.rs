@@ -27,8 +27,8 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::Context as _;
-use flapfarm_proto::v1;
 use flapfarm_proto::security::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
+use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use serde::Serialize;
 use tonic::service::interceptor::InterceptedService;
