@@ -76,7 +76,8 @@ services:
     command: ["flapfarm-bench-agent", "serve", "--config", "/etc/flapfarm/agent.toml"]
     environment:
       FLAPFARM_LOG_FORMAT: json
-      FLAPFARM_TOKEN_FILE: /run/secrets/worker.token
+      # worker + reader: it delivers results and reads campaign designs.
+      FLAPFARM_TOKEN_FILE: /run/secrets/bench-agent.token
       FLAPFARM_TLS_CA: /run/secrets/ca.crt
       RUST_LOG: info
     volumes:
@@ -84,7 +85,7 @@ services:
       - agent-state:/var/lib/flapfarm
     secrets:
       - ca.crt
-      - worker.token
+      - bench-agent.token
       - server.crt
       - server.key
       - tokens.toml
@@ -105,6 +106,8 @@ secrets:
     file: ./secrets/tokens.toml
   worker.token:
     file: ./secrets/worker.token
+  bench-agent.token:
+    file: ./secrets/bench-agent.token
 
 volumes:
   pgdata:

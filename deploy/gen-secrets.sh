@@ -10,6 +10,7 @@
 #   server.crt server.key      the coordinator's certificate, signed by the CA
 #   client.crt client.key      a client certificate signed by the CA (for mutual TLS)
 #   <role>.token               one random token per role: worker submitter reader operator
+#   bench-agent.token          the bench-agent's token for the coordinator (worker + reader)
 #   tokens.toml                the coordinator's token file (SHA-256 of each token)
 # and, when DIR is deploy/secrets, deploy/.env with POSTGRES_PASSWORD for compose.
 # Existing files are kept: run it again and nothing changes; delete DIR to start over.
@@ -59,6 +60,11 @@ if [ ! -f tokens.toml ]; then
       sha=$(printf %s "$(cat "$role.token")" | sha256sum | cut -d' ' -f1)
       printf '\n[[token]]\nname = "%s"\nroles = ["%s"]\nsha256 = "%s"\n' "$role" "$role" "$sha"
     done
+    # The bench-agent's token for the coordinator: it delivers results (worker) and
+    # reads campaign designs (reader).
+    openssl rand -hex 32 > bench-agent.token
+    sha=$(printf %s "$(cat bench-agent.token)" | sha256sum | cut -d' ' -f1)
+    printf '\n[[token]]\nname = "bench-agent"\nroles = ["worker", "reader"]\nsha256 = "%s"\n' "$sha"
   } > tokens.toml
 fi
 
