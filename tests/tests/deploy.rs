@@ -828,9 +828,18 @@ async fn generated_secrets_are_accepted_by_a_real_coordinator() {
     use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
     let (dir, _) = generated_secrets();
     let s = dir.path().join("s");
-    // The token file holds one token per role, each the SHA-256 of its <role>.token.
+    // The token file holds one token per role, each the SHA-256 of its <role>.token,
+    // and the bench-agent's (worker + reader: it delivers and reads designs).
     let store = TokenStore::load(&s.join("tokens.toml")).expect("tokens.toml loads");
-    assert_eq!(store.len(), 4);
+    assert_eq!(store.len(), 5);
+    let tok = std::fs::read_to_string(s.join("bench-agent.token")).unwrap();
+    let e = store
+        .verify(&tok, std::time::SystemTime::now())
+        .expect("the bench-agent token is in the file");
+    assert_eq!(
+        (e.name.as_str(), e.roles.as_slice()),
+        ("bench-agent", &[Role::Worker, Role::Reader][..])
+    );
     for (name, role) in [
         ("worker", Role::Worker),
         ("submitter", Role::Submitter),
