@@ -12,6 +12,7 @@
 //! [lease]
 //! lease_timeout_ms = 10000
 //! max_attempts = 3
+//! backup_leases = true
 //!
 //! [limits]
 //! max_message_mib = 16
@@ -54,7 +55,8 @@ pub struct CoordinatorConfig {
     pub security: ServerSecurityConfig,
 }
 
-/// `[lease]`: the flags `--lease-timeout-ms` and `--max-attempts` win over these.
+/// `[lease]`: the flags `--lease-timeout-ms`, `--max-attempts` and `--backup-leases` win
+/// over these.
 #[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct LeaseSettings {
@@ -62,6 +64,9 @@ pub struct LeaseSettings {
     pub lease_timeout_ms: Option<u64>,
     /// Lost leases after which a job is stored failed, in [1, 100]. Default 3.
     pub max_attempts: Option<u32>,
+    /// Give workers idle at a generation's end backup leases of jobs other workers
+    /// hold (first result stored). Default true.
+    pub backup_leases: Option<bool>,
 }
 
 /// `[limits]`: what one request or client may ask for. Excess: INVALID_ARGUMENT (a

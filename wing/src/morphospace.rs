@@ -342,6 +342,27 @@ impl Morphospace {
         out
     }
 
+    /// Bounds of gene `i` (as in [`genes`](Self::genes), without building its name).
+    fn gene_bounds(&self, i: usize) -> (f64, f64) {
+        match i {
+            0 => (self.span_min_m, self.span_max_m),
+            1 => (1.0, self.b_max as f64),
+            _ => match (i - HEADER_GENES) % GENES_PER_SLOT {
+                0 => (0.0, 1.0),
+                1 => (self.chord_min_m, self.chord_max_m),
+                2 => (
+                    self.twist_min_nm_per_rad.log10(),
+                    self.twist_max_nm_per_rad.log10(),
+                ),
+                3 => (
+                    self.bend_min_nm_per_rad.log10(),
+                    self.bend_max_nm_per_rad.log10(),
+                ),
+                _ => (self.rib_mass_min_kg, self.rib_mass_max_kg),
+            },
+        }
+    }
+
     /// Express a genotype into the wing that is built and simulated: twist stiffness
     /// snapped to the wire catalogue. Errors name the offending gene.
     pub fn express(&self, genes: &[f64]) -> Result<Wing> {
@@ -352,22 +373,24 @@ impl Morphospace {
     /// continuous phenotype; not buildable as it stands).
     pub fn express_unsnapped(&self, genes: &[f64]) -> Result<Wing> {
         self.validate()?;
-        let specs = self.genes();
-        if genes.len() != specs.len() {
+        if genes.len() != self.gene_count() {
             return Err(Error::invalid(
                 "genes",
                 format!(
                     "{} genes; this morphospace has {}",
                     genes.len(),
-                    specs.len()
+                    self.gene_count()
                 ),
             ));
         }
-        for (i, (g, s)) in genes.iter().zip(&specs).enumerate() {
-            if !(g.is_finite() && *g >= s.lo && *g <= s.hi) {
+        for (i, g) in genes.iter().enumerate() {
+            let (lo, hi) = self.gene_bounds(i);
+            if !(g.is_finite() && *g >= lo && *g <= hi) {
+                // Names are built only for the message (expressing runs per design).
+                let name = &self.genes()[i].name;
                 return Err(Error::invalid(
-                    format!("genes[{i}] ({})", s.name),
-                    format!("{g} is outside [{}, {}]", s.lo, s.hi),
+                    format!("genes[{i}] ({name})"),
+                    format!("{g} is outside [{lo}, {hi}]"),
                 ));
             }
         }
@@ -480,6 +503,16 @@ mod tests {
         // Without blending, evenly spread positions give the midpoint split.
         let s = blade_shares(&[0.25, 0.75], 0.0);
         assert_eq!(s, vec![0.5, 0.5]);
+    }
+
+    #[test]
+    fn gene_bounds_are_the_gene_specs_bounds() {
+        let m = Morphospace::default();
+        let specs = m.genes();
+        assert_eq!(specs.len(), m.gene_count());
+        for (i, s) in specs.iter().enumerate() {
+            assert_eq!(m.gene_bounds(i), (s.lo, s.hi), "gene {i} ({})", s.name);
+        }
     }
 
     #[test]

@@ -28,6 +28,11 @@ pub struct WorkerArgs {
     /// Long-poll wait of a lease request, ms (at most 30000).
     #[arg(long, value_name = "MS", default_value_t = 1000, value_parser = clap::value_parser!(u32).range(0..=30000))]
     pub lease_wait_ms: u32,
+    /// Work to ask for per lease per evaluation thread, ms of (measured) evaluation
+    /// time: smaller spreads a generation's end more evenly over the workers, larger
+    /// makes fewer lease calls.
+    #[arg(long, value_name = "MS", env = "FLAPFARM_LEASE_TARGET_MS", default_value_t = WorkerConfig::default().lease_target_ms)]
+    pub lease_target_ms: f64,
     /// Results wait at most this long before being reported, ms.
     #[arg(long, value_name = "MS", default_value_t = 20)]
     pub report_flush_ms: u64,
@@ -51,6 +56,7 @@ impl WorkerArgs {
             name: self.name.clone(),
             hostname: local_hostname(),
             lease_wait_ms: self.lease_wait_ms,
+            lease_target_ms: self.lease_target_ms,
             report_flush_ms: self.report_flush_ms,
             backoff_max_ms: self.backoff_max_ms,
             security: self.security.clone(),

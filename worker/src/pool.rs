@@ -9,14 +9,16 @@
 //! another lease" need no locks; `epoch` names the current registration, and a chunk of
 //! an older one is discarded unevaluated (its leases belong to a worker id the
 //! coordinator has forgotten); `stopping` makes the threads skip jobs not yet started
-//! when the worker leaves.
+//! when the worker leaves; a job the coordinator reports *cancelled* (its result was
+//! stored from another worker's backup copy) is skipped if it has not started.
 
+use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, mpsc};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-use flapfarm_proto::v1::{Job, JobResult, job_result};
+use flapfarm_proto::v1::{Job, JobKey, JobResult, job_result};
 use tokio::sync::{Notify, mpsc as tmpsc};
 
 use crate::evaluate::evaluate_task;
@@ -55,6 +57,10 @@ pub(crate) struct Shared {
     pub failed: AtomicU64,
     /// Jobs discarded unevaluated (leaving, or leased under a forgotten registration).
     pub skipped: AtomicU64,
+    /// Jobs not run because the coordinator had their result from another worker.
+    pub cancelled: AtomicU64,
+    /// Keys of such jobs not reached yet (campaign, generation, index).
+    cancelled_keys: Mutex<HashSet<(i64, u32, u32)>>,
     /// Sum of evaluation wall times, ns.
     pub busy_ns: AtomicU64,
     /// Moving average of one job's evaluation time, ms, as f64 bits (0 = none yet).
@@ -77,6 +83,36 @@ pub(crate) struct Shared {
 }
 
 impl Shared {
+    /// Remember jobs the coordinator reports done elsewhere, to skip them.
+    pub fn cancel(&self, keys: &[JobKey]) {
+        if keys.is_empty() {
+            return;
+        }
+        let mut set = self
+            .cancelled_keys
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        // Keys of jobs that had already run are never looked up again: a bound keeps
+        // the set from growing over a long run (a key dropped early only costs one
+        // evaluation whose result is a duplicate).
+        if set.len() > 4096 {
+            set.clear();
+        }
+        set.extend(keys.iter().map(|k| (k.campaign_id, k.generation, k.index)));
+    }
+
+    /// Was this job reported done elsewhere? (Forgets it: it is asked once.)
+    fn take_cancelled(&self, job: &Job) -> bool {
+        let Some(k) = &job.key else {
+            return false;
+        };
+        let mut set = self
+            .cancelled_keys
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        !set.is_empty() && set.remove(&(k.campaign_id, k.generation, k.index))
+    }
+
     /// Moving average of one evaluation's wall time, ms, if any job was timed.
     pub fn mean_job_ms(&self) -> Option<f64> {
         let m = f64::from_bits(self.mean_job_ms_bits.load(Ordering::Relaxed));
@@ -210,6 +246,10 @@ fn eval_thread(
                 shared.skipped.fetch_add(1, Ordering::Relaxed);
                 continue;
             }
+            if shared.take_cancelled(job) {
+                shared.cancelled.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
             let t0 = Instant::now();
             let r = evaluate_task(job);
             busy_ns += t0.elapsed().as_nanos() as u64;
@@ -230,5 +270,56 @@ fn eval_thread(
         if done.send(msg).is_err() {
             return;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use flapfarm_proto::v1::{TestProblemTask, job::Task};
+
+    fn job(i: u32) -> Job {
+        Job {
+            key: Some(JobKey {
+                campaign_id: 1,
+                generation: 0,
+                index: i,
+            }),
+            attempt: 1,
+            sim_version: "test-problem/zdt1".into(),
+            task: Some(Task::TestProblem(TestProblemTask {
+                problem: "zdt1".into(),
+                x: vec![0.5; 30],
+            })),
+        }
+    }
+
+    #[test]
+    fn a_job_cancelled_before_it_starts_is_skipped_and_counted() {
+        let (tx, mut rx) = tmpsc::unbounded_channel();
+        let pool = Pool::start(1, tx).unwrap();
+        let shared = pool.shared.clone();
+        shared.cancel(&[JobKey {
+            campaign_id: 1,
+            generation: 0,
+            index: 1,
+        }]);
+        shared.in_flight.fetch_add(3, Ordering::AcqRel);
+        pool.submitter().submit(0, vec![job(0), job(1), job(2)]);
+        let mut jobs = 0;
+        let mut done = Vec::new();
+        while jobs < 3 {
+            let d = rx.blocking_recv().unwrap();
+            jobs += d.jobs;
+            done.extend(d.results.into_iter().map(|r| r.key.unwrap().index));
+        }
+        done.sort_unstable();
+        assert_eq!(done, [0, 2]);
+        assert_eq!(shared.cancelled.load(Ordering::Relaxed), 1);
+        assert_eq!(shared.evaluated.load(Ordering::Relaxed), 2);
+        // Asked once: the same key is not skipped a second time.
+        pool.submitter().submit(0, vec![job(1)]);
+        assert_eq!(rx.blocking_recv().unwrap().results.len(), 1);
+        pool.join();
     }
 }

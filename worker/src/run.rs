@@ -68,6 +68,8 @@ pub struct WorkerStats {
     pub failed: u64,
     /// Jobs leased but not started (leaving, or their registration was lost).
     pub skipped: u64,
+    /// Jobs not run because their result came from another worker's backup lease.
+    pub cancelled: u64,
     /// Report calls answered.
     pub report_calls: u64,
     /// Results acknowledged by the coordinator (accepted or duplicate).
@@ -102,6 +104,7 @@ impl WorkerStats {
             evaluated: get(&shared.evaluated),
             failed: get(&shared.failed),
             skipped: get(&shared.skipped),
+            cancelled: get(&shared.cancelled),
             report_calls: get(&shared.report_calls),
             reported: get(&shared.reported),
             rejected: get(&shared.rejected),
@@ -178,6 +181,7 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
         rejected = stats.rejected,
         dropped = stats.dropped,
         skipped = stats.skipped,
+        cancelled = stats.cancelled,
         registrations = stats.registrations,
         report_calls = stats.report_calls,
         lease_calls = stats.lease_calls,
@@ -464,6 +468,7 @@ impl Worker<'_> {
             let status = match client.report(req).await {
                 Ok(r) => {
                     let r = r.into_inner();
+                    shared.cancel(&r.cancelled);
                     shared.report_calls.fetch_add(1, Ordering::Relaxed);
                     shared.reported.fetch_add(
                         u64::from(r.accepted) + u64::from(r.duplicates),
@@ -616,11 +621,14 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
         match client.lease(req).await {
             Ok(resp) => {
                 backoff.reset();
-                let jobs = resp.into_inner().jobs;
+                let resp = resp.into_inner();
+                shared.cancel(&resp.cancelled);
+                let jobs = resp.jobs;
                 shared.lease_calls.fetch_add(1, Ordering::Relaxed);
                 if jobs.is_empty() {
-                    // A coordinator that answers "nothing" at once must not make us spin.
-                    if asked.elapsed() < Duration::from_millis(10) {
+                    // A coordinator that answers "nothing" at once must not make us spin
+                    // (an answer carrying only cancellations is news, not nothing).
+                    if resp.cancelled.is_empty() && asked.elapsed() < Duration::from_millis(10) {
                         tokio::time::sleep(Duration::from_millis(10)).await;
                     }
                     continue;

@@ -10,6 +10,19 @@
 //! [`Driver::end_generation`] stores the engine state (enough to resume), the front and
 //! its hypervolume in one transaction.
 //!
+//! # Deferred writes
+//!
+//! With [`Driver::defer_writes`] (the farm) the generation bookkeeping goes through
+//! the store's ordered [`Writer`] without being awaited, so the next generation's jobs
+//! go out while the store works: from the second generation a driver begins, its
+//! individuals are queued (they are surely new: this driver asked for them first), and
+//! a generation's summary is queued right after the next generation's cache lookup.
+//! The writer keeps the order, so no evaluation is stored before its individual and
+//! no summary before its evaluations; a coordinator killed in between resumes from the
+//! previous summary and completes the generation from the stored evaluations, without
+//! simulating anything again. The caller awaits the [`Ack`]s ([`Driver::take_acks`])
+//! to learn of a failed write; [`Driver::finish`] awaits everything first.
+//!
 //! # Identity and resuming
 //!
 //! A campaign is identified by its name, its exact config text and its simulator
@@ -39,6 +52,7 @@ use super::config::{CampaignConfig, ProblemConfig};
 use super::evaluate::{Evaluation, Evaluator};
 use crate::nsga::indicators::hypervolume;
 use crate::nsga::{Engine, EngineState, Individual, Key, Outcome, Sense};
+use crate::store::writer::{Ack, Writer};
 use crate::store::{
     CampaignId, CampaignRow, CampaignStatus, EvalStatus, EvaluationRow, FrontMember,
     GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, WorkerId,
@@ -101,6 +115,8 @@ pub struct Pending {
     pub key: Key,
     /// Its genes.
     pub genes: Vec<f64>,
+    /// Its expressed wing (wing campaigns whose genotype could be expressed).
+    pub wing: Option<wing::model::Wing>,
 }
 
 struct Open {
@@ -126,6 +142,14 @@ pub struct Driver {
     computed: u64,
     hypervolume: f64,
     open: Option<Open>,
+    /// Deferred writes ([`Driver::defer_writes`]); `None`: every write is awaited.
+    writer: Option<Writer>,
+    /// A generation was begun by this driver (the next ones are surely new).
+    began: bool,
+    /// The last ended generation's summary, not sent to the store yet.
+    unsaved: Option<(u32, GenerationSummary)>,
+    /// Deferred writes not yet handed to the caller ([`Driver::take_acks`]).
+    acks: Vec<Ack>,
 }
 
 impl Driver {
@@ -220,6 +244,10 @@ impl Driver {
             computed: 0,
             hypervolume: 0.0,
             open: None,
+            writer: None,
+            began: false,
+            unsaved: None,
+            acks: Vec::new(),
         };
         d.hypervolume = d.front_hypervolume()?;
         Ok(d)
@@ -260,6 +288,39 @@ impl Driver {
         self.hypervolume
     }
 
+    /// Send the generation bookkeeping through `writer` without awaiting it (see the
+    /// module docs); the caller awaits [`Driver::take_acks`].
+    pub fn defer_writes(&mut self, writer: Writer) {
+        self.writer = Some(writer);
+    }
+
+    /// The deferred writes queued since the last call, oldest first: await each (in
+    /// order) to learn that it was committed, or why not.
+    pub fn take_acks(&mut self) -> Vec<Ack> {
+        std::mem::take(&mut self.acks)
+    }
+
+    /// Store (or queue, with deferred writes) the last ended generation's summary.
+    async fn save_summary(&mut self) -> Result<()> {
+        let Some((generation, summary)) = self.unsaved.take() else {
+            return Ok(());
+        };
+        match &self.writer {
+            Some(w) => {
+                let ack = w
+                    .complete_generation(self.campaign, generation, summary)
+                    .await?;
+                self.acks.push(ack);
+                Ok(())
+            }
+            None => {
+                self.store
+                    .complete_generation(self.campaign, generation, &summary)
+                    .await
+            }
+        }
+    }
+
     /// Start the next generation: record its individuals, tell what the store and the
     /// cache already know, and return the designs left to evaluate (possibly none).
     /// `None` when the campaign is finished.
@@ -271,18 +332,33 @@ impl Driver {
             ));
         }
         let Some(batch) = self.engine.ask() else {
+            self.save_summary().await?;
             return Ok(None);
         };
         let generation = to_u32(batch.generation)?;
+        // Each genotype is expressed once: for its individual row and for its job.
+        let mut wings: Vec<Option<wing::model::Wing>> = Vec::with_capacity(batch.designs.len());
         let rows: Vec<IndividualRow> = batch
             .designs
             .iter()
-            .map(|(key, genes)| self.individual_row(key.index, genes))
+            .map(|(key, genes)| {
+                let (row, wing) = self.individual_row(key.index, genes);
+                wings.push(wing);
+                row
+            })
             .collect();
-        let inserted = self
-            .store
-            .insert_generation_individuals(self.campaign, generation, &rows)
-            .await?;
+        // Deferred: this driver asked for the previous generation, so nothing of this
+        // one can be stored yet (a resumed generation is the first one a driver begins).
+        let deferred = self.writer.is_some() && self.began;
+        let inserted = if deferred {
+            rows.len() as u64
+        } else {
+            self.save_summary().await?;
+            self.store
+                .insert_generation_individuals(self.campaign, generation, &rows)
+                .await?
+        };
+        self.began = true;
         for (key, genes) in &batch.designs {
             self.keys.entry(bits(genes)).or_insert(FrontMember {
                 generation,
@@ -322,6 +398,15 @@ impl Driver {
             .store
             .cached_evaluations(&self.sim_version, &wanted)
             .await?;
+        // Behind the lookup (the store's one connection was free for it): the previous
+        // summary, then these individuals, then anything of this generation.
+        if deferred {
+            self.save_summary().await?;
+            if let Some(w) = &self.writer {
+                let ack = w.individuals(self.campaign, generation, rows.clone()).await?;
+                self.acks.push(ack);
+            }
+        }
         let mut copies = Vec::new();
         for r in &rows {
             let i = r.index as usize;
@@ -352,7 +437,12 @@ impl Driver {
             }
         }
         if !copies.is_empty() {
-            self.store.ingest_evaluations(&copies).await?;
+            match (&self.writer, deferred) {
+                (Some(w), true) => w.write(copies.clone()).await?,
+                _ => {
+                    self.store.ingest_evaluations(&copies).await?;
+                }
+            }
             for row in &copies {
                 self.engine.tell(
                     Key::new(batch.generation, row.key.index),
@@ -364,8 +454,9 @@ impl Driver {
         let todo: Vec<Pending> = batch
             .designs
             .into_iter()
-            .filter(|(k, _)| !done[k.index as usize])
-            .map(|(key, genes)| Pending { key, genes })
+            .zip(wings)
+            .filter(|((k, _), _)| !done[k.index as usize])
+            .map(|((key, genes), wing)| Pending { key, genes, wing })
             .collect();
         self.open = Some(Open {
             generation,
@@ -414,7 +505,8 @@ impl Driver {
     }
 
     /// Close the open generation (every design told): store the engine state, the front
-    /// and its hypervolume in one transaction.
+    /// and its hypervolume in one transaction (with deferred writes: queue them behind
+    /// the next generation's cache lookup).
     pub async fn end_generation(&mut self) -> Result<Progress> {
         let open = self
             .open
@@ -429,18 +521,18 @@ impl Driver {
             .collect();
         let state = serde_json::to_value(self.engine.state())
             .map_err(|e| Error::invalid("engine state", format!("cannot be serialised: {e}")))?;
-        self.store
-            .complete_generation(
-                self.campaign,
-                open.generation,
-                &GenerationSummary {
-                    engine_state: state,
-                    hypervolume: Some(self.hypervolume),
-                    igd: None,
-                    front,
-                },
-            )
-            .await?;
+        self.unsaved = Some((
+            open.generation,
+            GenerationSummary {
+                engine_state: state,
+                hypervolume: Some(self.hypervolume),
+                igd: None,
+                front,
+            },
+        ));
+        if self.writer.is_none() {
+            self.save_summary().await?;
+        }
         // Only the surviving population can be on a later front: forget the rest, so
         // memory stays O(population) however long the campaign runs.
         let alive: std::collections::HashSet<Vec<u64>> = self
@@ -479,7 +571,11 @@ impl Driver {
     }
 
     /// Mark the campaign completed and summarise it.
-    pub async fn finish(self) -> Result<RunSummary> {
+    pub async fn finish(mut self) -> Result<RunSummary> {
+        self.save_summary().await?;
+        for ack in self.take_acks() {
+            ack.await?;
+        }
         self.store
             .set_campaign_status(self.campaign, CampaignStatus::Completed)
             .await?;
@@ -505,9 +601,10 @@ impl Driver {
         })
     }
 
-    fn individual_row(&self, index: u32, genes: &[f64]) -> IndividualRow {
+    /// The individual's row, and its expressed wing (wing campaigns).
+    fn individual_row(&self, index: u32, genes: &[f64]) -> (IndividualRow, Option<wing::model::Wing>) {
         let expressed = self.evaluator.express(genes);
-        IndividualRow {
+        let row = IndividualRow {
             index,
             genotype: Value::from(genes.to_vec()),
             genotype_hash: design_hash(self.problem_hash, genes),
@@ -517,7 +614,8 @@ impl Driver {
                 .and_then(|e| u32::try_from(e.blades).ok()),
             span_m: expressed.as_ref().map(|e| e.span_m),
             c_ms: expressed.as_ref().map(|e| e.c_ms),
-        }
+        };
+        (row, expressed.map(|e| e.model))
     }
 
     fn front_hypervolume(&self) -> Result<f64> {

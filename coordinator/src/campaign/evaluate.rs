@@ -42,6 +42,8 @@ pub struct Evaluation {
 /// The expressed design of a genotype, for the store's individuals table.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Expressed {
+    /// The wing (fabrication-snapped), as the simulator gets it.
+    pub model: wing::model::Wing,
     /// The wing as JSON.
     pub wing: Value,
     /// Number of blades B.
@@ -154,6 +156,7 @@ impl Evaluator {
             span_m: wing.span_m(),
             c_ms,
             wing: serde_json::to_value(&wing).ok()?,
+            model: wing,
         })
     }
 
@@ -220,6 +223,16 @@ impl Evaluator {
     /// What a worker must compute for a genotype, or why it cannot be evaluated at all
     /// (the wing cannot be expressed: a failed evaluation without simulating).
     pub fn task(&self, genes: &[f64]) -> std::result::Result<v1::job::Task, String> {
+        self.task_for(genes, None)
+    }
+
+    /// [`task`](Self::task) with the genotype's wing already expressed (by
+    /// [`express`](Self::express)), so it is not expressed twice.
+    pub fn task_for(
+        &self,
+        genes: &[f64],
+        expressed: Option<&wing::model::Wing>,
+    ) -> std::result::Result<v1::job::Task, String> {
         match self {
             Evaluator::Test(p) => Ok(v1::job::Task::TestProblem(v1::TestProblemTask {
                 problem: p.name().to_string(),
@@ -231,11 +244,18 @@ impl Evaluator {
                 sim,
                 ..
             } => {
-                let wing = morphospace.express(genes).map_err(|e| e.to_string())?;
+                let owned;
+                let wing = match expressed {
+                    Some(w) => w,
+                    None => {
+                        owned = morphospace.express(genes).map_err(|e| e.to_string())?;
+                        &owned
+                    }
+                };
                 let options_json = serde_json::to_string(sim)
                     .map_err(|e| format!("simulation options cannot be serialised: {e}"))?;
                 Ok(v1::job::Task::Wing(v1::WingTask {
-                    wing: Some(v1::Wing::from(&wing)),
+                    wing: Some(v1::Wing::from(wing)),
                     settings: Some(v1::SimSettings {
                         engine: engine.name().to_string(),
                         options_json,

@@ -66,6 +66,11 @@ pub struct FarmArgs {
     /// Largest gRPC message accepted or sent, MiB [default: 16].
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
     pub max_message_mib: Option<u64>,
+    /// Backup leases: a worker that is idle at a generation's end also runs the jobs
+    /// other workers will reach last, and the first result is stored (`true` or
+    /// `false`) [default: true].
+    #[arg(long, value_name = "BOOL")]
+    pub backup_leases: Option<bool>,
 }
 
 impl FarmArgs {
@@ -75,6 +80,7 @@ impl FarmArgs {
             queue: QueueConfig {
                 lease_timeout: Duration::from_millis(self.lease_timeout_ms.unwrap_or(10_000)),
                 max_attempts: self.max_attempts.unwrap_or(3),
+                backup_leases: self.backup_leases.unwrap_or(true),
                 ..QueueConfig::default()
             },
             resume,
@@ -100,6 +106,7 @@ impl FarmArgs {
             lease_timeout_ms: self.lease_timeout_ms.or(file.lease.lease_timeout_ms),
             max_attempts: self.max_attempts.or(file.lease.max_attempts),
             max_message_mib: self.max_message_mib.or(Some(file.limits.max_message_mib)),
+            backup_leases: self.backup_leases.or(file.lease.backup_leases),
         }
     }
 }

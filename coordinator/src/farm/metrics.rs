@@ -9,6 +9,7 @@
 //! | `flapfarm_leases_outstanding` | gauge | jobs leased and not yet reported |
 //! | `flapfarm_workers_connected` | gauge | registered workers with a live session |
 //! | `flapfarm_lease_expiries_total` | counter | leases lost to a deadline or a silent worker |
+//! | `flapfarm_backup_leases_total` | counter | second leases of jobs other workers held, given to idle workers |
 //! | `flapfarm_campaigns_running` | gauge | campaigns running in this coordinator |
 
 use std::sync::{Arc, Mutex};
@@ -25,6 +26,7 @@ pub fn registry(farm: &Farm) -> (Arc<Registry>, ScrapeHook) {
     let mut r = Registry::with_prefix("flapfarm");
     let evaluations: Counter = Counter::default();
     let expiries: Counter = Counter::default();
+    let backups: Counter = Counter::default();
     let depth: Gauge = Gauge::default();
     let leased: Gauge = Gauge::default();
     let workers: Gauge = Gauge::default();
@@ -51,6 +53,11 @@ pub fn registry(farm: &Farm) -> (Arc<Registry>, ScrapeHook) {
         expiries.clone(),
     );
     r.register(
+        "backup_leases",
+        "Second leases of jobs other workers held, given to idle workers",
+        backups.clone(),
+    );
+    r.register(
         "campaigns_running",
         "Campaigns running in this coordinator",
         campaigns.clone(),
@@ -68,6 +75,7 @@ pub fn registry(farm: &Farm) -> (Arc<Registry>, ScrapeHook) {
         campaigns.set(gauge(s.campaigns));
         evaluations.inc_by(s.evaluations_stored.saturating_sub(evaluations.get()));
         expiries.inc_by(s.lease_expiries.saturating_sub(expiries.get()));
+        backups.inc_by(s.backup_leases.saturating_sub(backups.get()));
     });
     (Arc::new(r), hook)
 }

@@ -10,10 +10,12 @@
 //! | module | what it is for |
 //! | --- | --- |
 //! | [`queue`] | jobs, leases, attempts, worker sessions: pure state with time passed in |
-//! | [`writer`] | group commit: one writer task stores every reported result before it is acknowledged |
 //! | [`service`] | the tonic handlers of the worker, campaign and query services |
 //! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
 //! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
+//!
+//! Every row a running campaign writes goes through the store's one [`Writer`] task
+//! (group commit of reported results, the generation bookkeeping in order behind them).
 //!
 //! # Nothing lost, nothing doubled
 //! - A result is acknowledged to its worker only after it is committed to the store; the
@@ -30,7 +32,7 @@
 //!   worker; identical designs under the same simulator version come from the
 //!   evaluation cache ([`crate::campaign::driver`]).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -50,10 +52,9 @@ pub mod queue;
 pub mod server;
 pub mod service;
 pub mod transfers;
-pub mod writer;
 
 pub use queue::{Queue, QueueConfig, Verdict};
-use writer::Writer;
+use crate::store::writer::{Ack, Writer};
 
 /// How the farm runs.
 #[derive(Debug, Clone)]
@@ -166,6 +167,8 @@ pub struct FarmStats {
     pub evaluations_stored: u64,
     /// Leases lost to a deadline or a silent worker since the start.
     pub lease_expiries: u64,
+    /// Backup leases handed to idle workers since the start.
+    pub backup_leases: u64,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -248,6 +251,7 @@ impl Farm {
             campaigns: lock(&self.inner.campaigns).len(),
             evaluations_stored: self.inner.evaluations_stored.load(Ordering::Relaxed),
             lease_expiries: q.lease_expiries(),
+            backup_leases: q.backups(),
         }
     }
 
@@ -424,6 +428,10 @@ impl Farm {
             .await?;
         let evaluator = driver.evaluator().clone();
         let sim_version = driver.sim_version().to_string();
+        // The generation bookkeeping is written behind the jobs, in order; a failed
+        // write fails the campaign (awaited here while the generation runs).
+        driver.defer_writes(self.inner.writer.clone());
+        let mut acks: VecDeque<Ack> = VecDeque::new();
         loop {
             if *cancel.borrow() || *stopping.borrow() {
                 return Ok(None);
@@ -432,6 +440,7 @@ impl Farm {
             let Some(todo) = driver.begin_generation().await? else {
                 break;
             };
+            acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
             let generation = match todo.first() {
                 Some(p) => u32::try_from(p.key.generation)
@@ -443,7 +452,7 @@ impl Farm {
             let mut jobs = Vec::with_capacity(todo.len());
             let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
             for p in &todo {
-                match evaluator.task(&p.genes) {
+                match evaluator.task_for(&p.genes, p.wing.as_ref()) {
                     Ok(task) => jobs.push((
                         JobKey {
                             campaign: id,
@@ -491,6 +500,10 @@ impl Farm {
                         };
                         driver.tell(key, outcome)?;
                     }
+                    r = next_ack(&mut acks) => {
+                        acks.pop_front();
+                        r?;
+                    }
                     _ = cancel.changed() => return Ok(None),
                     _ = stopping.changed() => return Ok(None),
                 }
@@ -510,6 +523,9 @@ impl Farm {
                 a.latest = Some(progress.clone());
                 let _ = a.events.send(Event::Progress(progress));
             }
+        }
+        for ack in acks {
+            ack.await?;
         }
         Ok(Some(driver.finish().await?))
     }
@@ -612,19 +628,24 @@ impl Farm {
             tokio::pin!(notified);
             notified.as_mut().enable();
             let now = Instant::now();
-            let got = lock(&self.inner.queue)
-                .lease(id, r.max_jobs as usize, now)
-                .map_err(|reason| Error::Precondition { reason })?;
+            let (got, cancelled) = {
+                let mut q = lock(&self.inner.queue);
+                let got = q
+                    .lease(id, r.max_jobs as usize, now)
+                    .map_err(|reason| Error::Precondition { reason })?;
+                (got, q.take_cancelled(id))
+            };
             let Some(jobs) = got else {
                 return Err(Self::unknown_worker(id));
             };
-            if !jobs.is_empty() || now >= until || *stopping.borrow() {
+            if !jobs.is_empty() || !cancelled.is_empty() || now >= until || *stopping.borrow() {
                 let deadline = std::time::SystemTime::now() + self.inner.config.queue.lease_timeout;
                 return Ok(v1::LeaseResponse {
                     jobs,
                     lease_deadline_unix_ms: deadline
                         .duration_since(std::time::UNIX_EPOCH)
                         .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX)),
+                    cancelled: cancelled.iter().map(|k| v1::JobKey::from(*k)).collect(),
                 });
             }
             tokio::select! {
@@ -725,10 +746,12 @@ impl Farm {
             .evaluations_stored
             .fetch_add(told.len() as u64, Ordering::Relaxed);
         self.deliver(told);
+        let cancelled = lock(&self.inner.queue).take_cancelled(id);
         Ok(v1::ReportResponse {
             accepted: accepted_n,
             duplicates,
             rejected,
+            cancelled: cancelled.into_iter().map(v1::JobKey::from).collect(),
         })
     }
 
@@ -744,6 +767,11 @@ impl Farm {
                     .sink
                     .send((Key::new(u64::from(key.generation), key.index), outcome));
             }
+        }
+        // At a generation's end a worker whose last job was just stored may be waiting
+        // in a Lease call: it is idle now, and may get a backup lease.
+        if q.pending_len() == 0 && q.leased_len() > 0 && q.config().backup_leases {
+            self.inner.work.notify_waiters();
         }
     }
 
@@ -818,6 +846,14 @@ impl Farm {
 
 /// Relative cost of a job for scheduling: the simulated wing's elastic degrees of
 /// freedom (the chain engine's step is linear in them), 1 for a test problem.
+/// The oldest deferred write's outcome; never ready when there is none.
+async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
+    match acks.front_mut() {
+        Some(ack) => ack.await,
+        None => std::future::pending().await,
+    }
+}
+
 fn expected_cost(job: &v1::Job) -> usize {
     match &job.task {
         Some(v1::job::Task::Wing(t)) => t.wing.as_ref().map_or(1, |w| {

@@ -17,10 +17,23 @@
 //! - A result is accepted only from the worker holding the job's lease with the
 //!   attempt it was given; a result for a job already committed is a duplicate (an
 //!   idempotent no-op); anything else is rejected with the reason.
+//! - **Backup leases** (MapReduce's backup tasks, [`QueueConfig::backup_leases`]): a
+//!   worker that asks for work while holding none, when nothing it can run is pending,
+//!   gets a second lease (its own attempt) of jobs other workers hold — the most
+//!   recently leased first, i.e. those furthest back in their holder's local queue. The
+//!   first of the two results to arrive is stored; the other holder is told the job is
+//!   done ([`Queue::take_cancelled`], carried on its next Lease or Report answer) so it
+//!   skips the job if it has not started it, and its result, if any, is a duplicate.
+//!   Simulations are deterministic, so which copy wins changes nothing stored but the
+//!   worker and the wall time. This keeps every worker busy until a generation's last
+//!   result is in, instead of idling while one worker works through its prefetched
+//!   jobs; if either holder is lost the other keeps the job.
 //!
 //! The whole structure sits behind one mutex in [`super::Farm`]; every operation is
 //! O(jobs touched), never O(queue length), except leasing past jobs no asking worker
-//! can run (it skips them in order).
+//! can run (it skips them in order) and choosing a backup lease (a scan of the jobs
+//! in the queue, done only when nothing is pending: at a generation's end, when the
+//! queue holds only the jobs still out).
 
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::time::{Duration, Instant};
@@ -38,6 +51,9 @@ pub struct QueueConfig {
     pub max_attempts: u32,
     /// Most jobs one lease call hands out.
     pub max_lease_batch: usize,
+    /// Hand idle workers backup leases of jobs other workers hold (see the module
+    /// docs).
+    pub backup_leases: bool,
 }
 
 impl Default for QueueConfig {
@@ -46,6 +62,7 @@ impl Default for QueueConfig {
             lease_timeout: Duration::from_secs(10),
             max_attempts: 3,
             max_lease_batch: 4096,
+            backup_leases: true,
         }
     }
 }
@@ -53,16 +70,40 @@ impl Default for QueueConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum JobState {
     Pending,
-    Leased { worker: WorkerId, deadline: Instant },
-    Reporting { worker: WorkerId },
+    /// Leased to `worker` under `attempt` (and perhaps backed up).
+    Leased {
+        worker: WorkerId,
+        attempt: u32,
+        deadline: Instant,
+    },
+    /// Its result from `worker` (given `attempt`) is being written.
+    Reporting {
+        worker: WorkerId,
+        attempt: u32,
+    },
+}
+
+/// A backup lease: a second holder of a leased job.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Backup {
+    worker: WorkerId,
+    attempt: u32,
+    deadline: Instant,
 }
 
 #[derive(Debug)]
 struct JobEntry {
     job: v1::Job,
+    /// The last attempt number handed out.
     attempt: u32,
     lost: u32,
     state: JobState,
+    /// The second holder while `state` is `Leased`.
+    backup: Option<Backup>,
+    /// When it was last leased (a queue-wide counter): backups go to the newest.
+    leased_seq: u64,
+    /// The holder that did not report it, told once the result is committed.
+    loser: Option<WorkerId>,
 }
 
 /// A connected worker.
@@ -77,6 +118,8 @@ pub struct Session {
     last_seen: Instant,
     leases: HashSet<JobKey>,
     drain: bool,
+    /// Jobs this worker holds whose result was stored from the other holder's copy.
+    cancelled: Vec<JobKey>,
 }
 
 #[derive(Debug)]
@@ -116,6 +159,10 @@ pub struct Queue {
     campaigns: HashMap<CampaignId, CampaignEntry>,
     /// Leases lost to a deadline or a silent worker since the start (a metric).
     lease_expiries: u64,
+    /// Leases handed out (orders them for the choice of backups).
+    leases_seq: u64,
+    /// Backup leases handed out since the start (a metric).
+    backups: u64,
 }
 
 /// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
@@ -143,7 +190,23 @@ impl Queue {
             workers: HashMap::new(),
             campaigns: HashMap::new(),
             lease_expiries: 0,
+            leases_seq: 0,
+            backups: 0,
         }
+    }
+
+    /// Backup leases handed out since the queue was made.
+    pub fn backups(&self) -> u64 {
+        self.backups
+    }
+
+    /// Jobs this worker holds that were completed from another holder's copy since
+    /// the last call: the worker should skip them.
+    pub fn take_cancelled(&mut self, id: WorkerId) -> Vec<JobKey> {
+        self.workers
+            .get_mut(&id)
+            .map(|s| std::mem::take(&mut s.cancelled))
+            .unwrap_or_default()
     }
 
     /// Leases lost to a deadline or a silent worker since the queue was made.
@@ -188,6 +251,9 @@ impl Queue {
                     attempt: 0,
                     lost: 0,
                     state: JobState::Pending,
+                    backup: None,
+                    leased_seq: 0,
+                    loser: None,
                 },
             );
             self.pending.push_back(key);
@@ -256,6 +322,7 @@ impl Queue {
                 last_seen: now,
                 leases: HashSet::new(),
                 drain: false,
+                cancelled: Vec::new(),
                 ..session_template
             },
         );
@@ -270,6 +337,7 @@ impl Queue {
             last_seen: Instant::now(),
             leases: HashSet::new(),
             drain: false,
+            cancelled: Vec::new(),
         }
     }
 
@@ -285,11 +353,22 @@ impl Queue {
         s.last_seen = now;
         let deadline = now + self.config.lease_timeout;
         for k in &s.leases {
-            if let Some(j) = self.jobs.get_mut(k)
-                && let JobState::Leased { worker, .. } = j.state
-                && worker == id
+            let Some(j) = self.jobs.get_mut(k) else {
+                continue;
+            };
+            if let JobState::Leased {
+                worker,
+                deadline: d,
+                ..
+            } = &mut j.state
+                && *worker == id
             {
-                j.state = JobState::Leased { worker, deadline };
+                *d = deadline;
+            }
+            if let Some(b) = &mut j.backup
+                && b.worker == id
+            {
+                b.deadline = deadline;
             }
         }
         Some(s.drain)
@@ -304,7 +383,8 @@ impl Queue {
 
     /// Lease up to `max` jobs to a worker. `Ok(None)` for an unknown worker; an error
     /// if the queue holds work but none this worker's simulator version may run and no
-    /// running campaign is compatible with it.
+    /// running campaign is compatible with it. An idle worker that finds nothing
+    /// pending gets backup leases (see the module docs).
     pub fn lease(
         &mut self,
         id: WorkerId,
@@ -317,6 +397,7 @@ impl Queue {
         };
         session.last_seen = now;
         let sim_version = session.sim_version.clone();
+        let idle = session.leases.is_empty();
         // A fair share: never more than the pending jobs divided among the connected
         // workers (rounded up), so the end of a generation is spread over every worker
         // instead of waiting on the one that leased the last big batch.
@@ -341,8 +422,11 @@ impl Queue {
                 continue;
             }
             entry.attempt += 1;
+            self.leases_seq += 1;
+            entry.leased_seq = self.leases_seq;
             entry.state = JobState::Leased {
                 worker: id,
+                attempt: entry.attempt,
                 deadline,
             };
             let mut job = entry.job.clone();
@@ -353,6 +437,41 @@ impl Queue {
         for key in skipped.into_iter().rev() {
             self.pending.push_front(key);
         }
+        if out.is_empty() && idle && self.config.backup_leases {
+            // Nothing this worker can run is pending: back up the jobs other workers
+            // will reach last, at most one per evaluation thread per call.
+            let want = max.min(session.capacity.max(1) as usize);
+            let mut newest: Vec<(u64, JobKey)> = self
+                .jobs
+                .iter()
+                .filter(|(k, e)| {
+                    e.backup.is_none()
+                        && matches!(e.state, JobState::Leased { worker, .. } if worker != id)
+                        && self
+                            .campaigns
+                            .get(&k.campaign)
+                            .is_some_and(|c| compatible(&sim_version, &c.sim_version))
+                })
+                .map(|(k, e)| (e.leased_seq, *k))
+                .collect();
+            newest.sort_unstable_by(|a, b| b.cmp(a));
+            for (_, key) in newest.into_iter().take(want) {
+                let Some(entry) = self.jobs.get_mut(&key) else {
+                    continue;
+                };
+                entry.attempt += 1;
+                entry.backup = Some(Backup {
+                    worker: id,
+                    attempt: entry.attempt,
+                    deadline,
+                });
+                let mut job = entry.job.clone();
+                job.attempt = entry.attempt;
+                out.push(job);
+                session.leases.insert(key);
+                self.backups += 1;
+            }
+        }
         if out.is_empty() && !self.pending.is_empty() {
             self.can_serve(&sim_version)?;
         }
@@ -362,12 +481,39 @@ impl Queue {
     /// Classify a reported result; an accepted one is marked as being written.
     pub fn begin_report(&mut self, id: WorkerId, key: JobKey, attempt: u32) -> Verdict {
         if let Some(entry) = self.jobs.get_mut(&key) {
-            return match entry.state {
-                JobState::Leased { worker, .. } if worker == id && entry.attempt == attempt => {
-                    entry.state = JobState::Reporting { worker };
-                    Verdict::Accept
+            let other = match (entry.state, entry.backup) {
+                (JobState::Leased { worker, attempt: a, .. }, backup)
+                    if worker == id && a == attempt =>
+                {
+                    Some(backup.map(|b| b.worker))
                 }
-                JobState::Leased { worker, .. } | JobState::Reporting { worker }
+                (JobState::Leased { worker, .. }, Some(b))
+                    if b.worker == id && b.attempt == attempt =>
+                {
+                    Some(Some(worker))
+                }
+                _ => None,
+            };
+            if let Some(other) = other {
+                entry.state = JobState::Reporting {
+                    worker: id,
+                    attempt,
+                };
+                entry.backup = None;
+                entry.loser = other;
+                // The other holder need not run it any more.
+                if let Some(o) = other
+                    && let Some(s) = self.workers.get_mut(&o)
+                {
+                    s.leases.remove(&key);
+                    s.cancelled.push(key);
+                }
+                return Verdict::Accept;
+            }
+            return match entry.state {
+                // The other copy of a backed-up job is being stored.
+                JobState::Reporting { .. } if entry.loser == Some(id) => Verdict::Duplicate,
+                JobState::Leased { worker, .. } | JobState::Reporting { worker, .. }
                     if worker == id =>
                 {
                     Verdict::Reject(format!(
@@ -400,10 +546,12 @@ impl Queue {
         let Some(entry) = self.jobs.get_mut(&key) else {
             return;
         };
-        if let JobState::Reporting { worker } = entry.state {
+        entry.loser = None;
+        if let JobState::Reporting { worker, attempt } = entry.state {
             if self.workers.contains_key(&worker) {
                 entry.state = JobState::Leased {
                     worker,
+                    attempt,
                     deadline: now + lease_timeout,
                 };
             } else {
@@ -418,10 +566,14 @@ impl Queue {
         let Some(entry) = self.jobs.remove(&key) else {
             return false;
         };
-        if let JobState::Leased { worker, .. } | JobState::Reporting { worker } = entry.state
-            && let Some(s) = self.workers.get_mut(&worker)
-        {
-            s.leases.remove(&key);
+        let holders = match entry.state {
+            JobState::Leased { worker, .. } | JobState::Reporting { worker, .. } => Some(worker),
+            JobState::Pending => None,
+        };
+        for w in holders.into_iter().chain(entry.backup.map(|b| b.worker)) {
+            if let Some(s) = self.workers.get_mut(&w) {
+                s.leases.remove(&key);
+            }
         }
         if entry.state == JobState::Pending {
             self.pending.retain(|k| *k != key);
@@ -434,28 +586,46 @@ impl Queue {
         true
     }
 
-    /// A worker leaves (drain or re-registration): its unreported leases return to the
-    /// front of the queue without counting as lost. Returns how many.
+    /// A worker leaves (drain or re-registration): its unreported leases go to their
+    /// backup holder, or back to the front of the queue without counting as lost.
+    /// Returns how many were given up.
     pub fn drop_session(&mut self, id: WorkerId) -> usize {
         let Some(s) = self.workers.remove(&id) else {
             return 0;
         };
         let mut returned = 0;
         for key in s.leases {
-            if let Some(entry) = self.jobs.get_mut(&key)
-                && matches!(entry.state, JobState::Leased { worker, .. } if worker == id)
-            {
-                entry.state = JobState::Pending;
-                self.pending.push_front(key);
+            let Some(entry) = self.jobs.get_mut(&key) else {
+                continue;
+            };
+            if entry.backup.is_some_and(|b| b.worker == id) {
+                entry.backup = None;
+                continue;
+            }
+            if matches!(entry.state, JobState::Leased { worker, .. } if worker == id) {
                 returned += 1;
+                match entry.backup.take() {
+                    Some(b) => {
+                        entry.state = JobState::Leased {
+                            worker: b.worker,
+                            attempt: b.attempt,
+                            deadline: b.deadline,
+                        }
+                    }
+                    None => {
+                        entry.state = JobState::Pending;
+                        self.pending.push_front(key);
+                    }
+                }
             }
         }
         returned
     }
 
-    /// Expire silent workers and overdue leases. Lost leases go back to the front of
-    /// the queue; jobs lost `max_attempts` times are removed and returned as exhausted.
-    /// Also returns the workers whose sessions ended.
+    /// Expire silent workers and overdue leases. A lost lease of a backed-up job leaves
+    /// it with the other holder; other lost leases go back to the front of the queue;
+    /// jobs lost `max_attempts` times are removed and returned as exhausted. Also
+    /// returns the workers whose sessions ended.
     pub fn expire(&mut self, now: Instant) -> (Vec<WorkerId>, Vec<Exhausted>) {
         let timeout = self.config.lease_timeout;
         let gone: Vec<WorkerId> = self
@@ -467,38 +637,61 @@ impl Queue {
         for id in &gone {
             self.workers.remove(id);
         }
-        let mut lost = Vec::new();
-        for (key, entry) in &mut self.jobs {
-            match entry.state {
-                JobState::Leased { worker, deadline }
-                    if deadline < now || !self.workers.contains_key(&worker) =>
-                {
-                    lost.push(*key);
+        let alive = |w: &WorkerId, deadline: Instant| deadline >= now && self.workers.contains_key(w);
+        // (key, primary lost, backup lost)
+        let mut lost: Vec<(JobKey, bool, bool)> = Vec::new();
+        for (key, entry) in &self.jobs {
+            if let JobState::Leased {
+                worker, deadline, ..
+            } = entry.state
+            {
+                let primary = !alive(&worker, deadline);
+                let backup = entry.backup.is_some_and(|b| !alive(&b.worker, b.deadline));
+                if primary || backup {
+                    lost.push((*key, primary, backup));
                 }
-                _ => {}
             }
         }
         lost.sort_unstable();
-        self.lease_expiries += lost.len() as u64;
         let mut exhausted = Vec::new();
-        for key in lost.into_iter().rev() {
+        for (key, primary, backup) in lost.into_iter().rev() {
             let max_attempts = self.config.max_attempts;
             let Some(entry) = self.jobs.get_mut(&key) else {
                 continue;
             };
-            if let JobState::Leased { worker, .. } = entry.state
-                && let Some(s) = self.workers.get_mut(&worker)
-            {
+            let JobState::Leased { worker, .. } = entry.state else {
+                continue;
+            };
+            if backup && let Some(b) = entry.backup.take() {
+                if let Some(s) = self.workers.get_mut(&b.worker) {
+                    s.leases.remove(&key);
+                }
+                entry.lost += 1;
+                self.lease_expiries += 1;
+            }
+            if !primary {
+                continue;
+            }
+            if let Some(s) = self.workers.get_mut(&worker) {
                 s.leases.remove(&key);
             }
             entry.lost += 1;
-            if entry.lost >= max_attempts {
+            self.lease_expiries += 1;
+            if let Some(b) = entry.backup.take() {
+                // The backup holder carries on with it.
+                entry.state = JobState::Leased {
+                    worker: b.worker,
+                    attempt: b.attempt,
+                    deadline: b.deadline,
+                };
+            } else if entry.lost >= max_attempts {
                 exhausted.push(Exhausted {
                     key,
                     lost: entry.lost,
                 });
                 entry.state = JobState::Reporting {
                     worker: WorkerId(0),
+                    attempt: entry.attempt,
                 };
             } else {
                 entry.state = JobState::Pending;
@@ -542,6 +735,7 @@ mod tests {
             lease_timeout: Duration::from_millis(lease_ms),
             max_attempts: 3,
             max_lease_batch: 100,
+            backup_leases: false,
         });
         q.open_generation(CampaignId(1), "test-problem/zdt1", 0);
         q.enqueue((0..n).map(|i| (key(i), job(i))));
@@ -673,6 +867,95 @@ mod tests {
         q.register(WorkerId(2), Queue::session(SIM, 1, "b"), now);
         let got = q.lease(WorkerId(2), 3, now).unwrap().unwrap();
         assert_eq!(got.len(), 3);
+    }
+
+    fn with_backups(n: u32, lease_ms: u64) -> (Queue, Instant) {
+        let (mut q, now) = queue(n, lease_ms);
+        q.config.backup_leases = true;
+        (q, now)
+    }
+
+    fn indices(jobs: &[v1::Job]) -> Vec<u32> {
+        jobs.iter().map(|j| j.key.unwrap().index).collect()
+    }
+
+    #[test]
+    fn an_idle_worker_backs_up_the_newest_lease_and_the_first_result_wins() {
+        let (mut q, now) = with_backups(4, 1000);
+        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [0, 1]);
+        assert_eq!(indices(&q.lease(WorkerId(2), 2, now).unwrap().unwrap()), [2]);
+        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [3]);
+        // Worker 2 is not idle yet: nothing.
+        assert!(q.lease(WorkerId(2), 5, now).unwrap().unwrap().is_empty());
+        assert_eq!(q.begin_report(WorkerId(2), key(2), 1), Verdict::Accept);
+        assert!(q.commit(key(2)));
+        // Idle now: a backup of worker 1's newest job, one per evaluation thread.
+        let b = q.lease(WorkerId(2), 5, now).unwrap().unwrap();
+        assert_eq!(indices(&b), [3]);
+        assert_eq!(b[0].attempt, 2);
+        assert_eq!(q.backups(), 1);
+        // Already backed up, and worker 1 is not idle: nothing more for either.
+        assert!(q.lease(WorkerId(1), 5, now).unwrap().unwrap().is_empty());
+        assert!(q.lease(WorkerId(2), 5, now).unwrap().unwrap().is_empty());
+        // The backup reports first: stored; worker 1 is told to skip the job, and its
+        // own result is a duplicate while the copy is written and after.
+        assert_eq!(q.begin_report(WorkerId(2), key(3), 2), Verdict::Accept);
+        assert_eq!(q.take_cancelled(WorkerId(1)), vec![key(3)]);
+        assert!(q.take_cancelled(WorkerId(1)).is_empty());
+        assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
+        assert!(q.commit(key(3)));
+        assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
+        assert_eq!(q.leased_len(), 2);
+    }
+
+    #[test]
+    fn the_primary_may_win_and_the_backup_is_cancelled() {
+        let (mut q, now) = with_backups(1, 1000);
+        assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
+        assert_eq!(q.lease(WorkerId(2), 1, now).unwrap().unwrap()[0].attempt, 2);
+        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
+        assert_eq!(q.take_cancelled(WorkerId(2)), vec![key(0)]);
+        assert_eq!(q.begin_report(WorkerId(2), key(0), 2), Verdict::Duplicate);
+        // The write fails: the job is the reporter's again, under its attempt.
+        q.abort_report(key(0), now);
+        assert!(matches!(
+            q.begin_report(WorkerId(2), key(0), 2),
+            Verdict::Reject(_)
+        ));
+        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
+        assert!(q.commit(key(0)));
+        // Both sessions are idle again.
+        assert!(q.workers()[&WorkerId(1)].leases.is_empty());
+        assert!(q.workers()[&WorkerId(2)].leases.is_empty());
+    }
+
+    #[test]
+    fn a_backed_up_job_stays_with_the_holder_that_is_left() {
+        let (mut q, now) = with_backups(2, 100);
+        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [0]);
+        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [1]);
+        assert_eq!(indices(&q.lease(WorkerId(2), 1, now).unwrap().unwrap()), [1]);
+        // Worker 1 falls silent: job 1 stays with its backup, job 0 is re-queued.
+        let later = now + Duration::from_millis(80);
+        q.heartbeat(WorkerId(2), later);
+        let (gone, exhausted) = q.expire(now + Duration::from_millis(150));
+        assert_eq!(gone, vec![WorkerId(1)]);
+        assert!(exhausted.is_empty());
+        assert_eq!(q.pending_len(), 1);
+        assert_eq!(q.begin_report(WorkerId(2), key(1), 2), Verdict::Accept);
+        // A drained backup holder leaves the job with its primary.
+        let (mut q, now) = with_backups(1, 1000);
+        q.lease(WorkerId(1), 1, now).unwrap();
+        q.lease(WorkerId(2), 1, now).unwrap();
+        assert_eq!(q.drop_session(WorkerId(2)), 0);
+        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
+        // A drained primary hands it to the backup holder.
+        let (mut q, now) = with_backups(1, 1000);
+        q.lease(WorkerId(1), 1, now).unwrap();
+        q.lease(WorkerId(2), 1, now).unwrap();
+        assert_eq!(q.drop_session(WorkerId(1)), 1);
+        assert_eq!(q.pending_len(), 0);
+        assert_eq!(q.begin_report(WorkerId(2), key(0), 2), Verdict::Accept);
     }
 
     #[test]

@@ -47,6 +47,7 @@ mod ingest;
 pub mod readonly;
 mod report;
 pub mod types;
+pub mod writer;
 
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
 pub use readonly::{Cell, QueryResult};

@@ -51,6 +51,16 @@ pub struct JobKey {
     pub index: u32,
 }
 
+impl From<JobKey> for flapfarm_proto::v1::JobKey {
+    fn from(k: JobKey) -> Self {
+        flapfarm_proto::v1::JobKey {
+            campaign_id: k.campaign.0,
+            generation: k.generation,
+            index: k.index,
+        }
+    }
+}
+
 impl fmt::Display for JobKey {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}/{}/{}", self.campaign, self.generation, self.index)

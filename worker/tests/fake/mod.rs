@@ -189,6 +189,7 @@ impl WorkerService for Fake {
                     return Ok(Response::new(v1::LeaseResponse {
                         jobs,
                         lease_deadline_unix_ms: 0,
+                        ..Default::default()
                     }));
                 }
             }
