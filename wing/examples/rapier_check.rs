@@ -5,13 +5,16 @@
 //! seed 7), the rapier engine's mean lift (N), mean power (W), peak torque (N·m) and peak
 //! twist (rad) at full precision. `... -- compare OLD NEW` prints the largest relative
 //! change of each quantity between two dumps (relative to max(|old|, 1e-6)), so a change
-//! of the engine or of rapier3d itself can be checked against the build it replaces.
+//! of the engine or of rapier3d itself can be checked against the build it replaces;
+//! `RAPIER_CHECK_PERTURB=1e-7 ... dump FILE` scales every blade mass by 1 + 1e-7 first,
+//! to see how far f32 round-off alone moves each wing (some random genotypes are chaotic).
 //! `... -- cpu WING...` prints the on-CPU time per 2 s evaluation of each named wing
 //! (`B1`…`B10`: the bench wings of `wing/benches/sim.rs`, every twist and bend joint
 //! elastic; `T5`: the 5-blade bench wing with rigid bend joints), measured exactly as the
 //! bench does (`/proc/thread-self/schedstat` around 3 batches of ≥ 0.3 s of evaluations,
 //! median). Two builds of this tool run alternately per wing give an interleaved
 //! before/after comparison on a shared machine (BENCHMARKS.md, Rapier engine).
+//! `... -- run WING N` just evaluates WING N times (for `perf stat` / `perf record`).
 
 use std::hint::black_box;
 
@@ -96,7 +99,15 @@ fn bench_wing(b: usize) -> Wing {
 fn dump(path: &str) {
     let opts = SimOptions::default();
     let mut text = String::new();
-    for w in wings() {
+    // RAPIER_CHECK_PERTURB=eps scales every blade mass by 1 + eps: with eps ~ 1e-7 (f32
+    // round-off) it shows how far round-off alone moves each wing's results.
+    let eps: f64 = std::env::var("RAPIER_CHECK_PERTURB").ok().map_or(0.0, |s| {
+        s.parse().expect("RAPIER_CHECK_PERTURB is a number")
+    });
+    for mut w in wings() {
+        for b in &mut w.blades {
+            b.mass_kg *= 1.0 + eps;
+        }
         match simulate(EngineKind::Rapier, &w, &opts) {
             Ok(r) => text.push_str(&format!(
                 "{} {:e} {:e} {:e} {:e}\n",
@@ -178,19 +189,23 @@ fn cpu_ms_per_eval(wing: &Wing) -> f64 {
     ms[1]
 }
 
+fn named_wing(name: &str) -> Wing {
+    if let Some(b) = name.strip_prefix('B') {
+        bench_wing(b.parse().expect("blade count"))
+    } else if let Some(b) = name.strip_prefix('T') {
+        let mut w = bench_wing(b.parse().expect("blade count"));
+        for blade in &mut w.blades {
+            blade.bend = None;
+        }
+        w
+    } else {
+        panic!("wing names are B<n> or T<n>");
+    }
+}
+
 fn cpu(names: &[String]) {
     for name in names {
-        let wing = if let Some(b) = name.strip_prefix('B') {
-            bench_wing(b.parse().expect("blade count"))
-        } else if let Some(b) = name.strip_prefix('T') {
-            let mut w = bench_wing(b.parse().expect("blade count"));
-            for blade in &mut w.blades {
-                blade.bend = None;
-            }
-            w
-        } else {
-            panic!("wing names are B<n> or T<n>");
-        };
+        let wing = named_wing(name);
         let ms = cpu_ms_per_eval(&wing);
         println!("{name} {ms:.3} ms {:.1}/s", 1e3 / ms);
     }
@@ -202,6 +217,20 @@ fn main() {
         Some("dump") => dump(&args[2]),
         Some("compare") => compare(&args[2], &args[3]),
         Some("cpu") => cpu(&args[2..]),
-        _ => eprintln!("usage: rapier_check dump FILE | compare OLD NEW | cpu WING..."),
+        Some("run") => {
+            let w = named_wing(&args[2]);
+            let n: usize = args[3].parse().expect("count");
+            for _ in 0..n {
+                black_box(simulate(
+                    EngineKind::Rapier,
+                    black_box(&w),
+                    &SimOptions::default(),
+                ))
+                .expect("sim");
+            }
+        }
+        _ => {
+            eprintln!("usage: rapier_check dump FILE | compare OLD NEW | cpu WING... | run WING N")
+        }
     }
 }
