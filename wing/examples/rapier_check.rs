@@ -7,7 +7,8 @@
 //! change of each quantity between two dumps (relative to max(|old|, 1e-6)), so a change
 //! of the engine or of rapier3d itself can be checked against the build it replaces;
 //! `RAPIER_CHECK_PERTURB=1e-7 ... dump FILE` scales every blade mass by 1 + 1e-7 first,
-//! to see how far f32 round-off alone moves each wing (some random genotypes are chaotic).
+//! to see how far f32 round-off alone moves each wing (some random genotypes are chaotic);
+//! `RAPIER_CHECK_DT=2.5e-4` sets the time step.
 //! `... -- cpu WING...` prints the on-CPU time per 2 s evaluation of each named wing
 //! (`B1`…`B10`: the bench wings of `wing/benches/sim.rs`, every twist and bend joint
 //! elastic; `T5`: the 5-blade bench wing with rigid bend joints), measured exactly as the
@@ -97,7 +98,15 @@ fn bench_wing(b: usize) -> Wing {
 }
 
 fn dump(path: &str) {
-    let opts = SimOptions::default();
+    // RAPIER_CHECK_DT=seconds overrides the time step (default 1 ms).
+    let opts = SimOptions {
+        dt_s: std::env::var("RAPIER_CHECK_DT")
+            .ok()
+            .map_or(SimOptions::default().dt_s, |s| {
+                s.parse().expect("RAPIER_CHECK_DT is a number")
+            }),
+        ..SimOptions::default()
+    };
     let mut text = String::new();
     // RAPIER_CHECK_PERTURB=eps scales every blade mass by 1 + eps: with eps ~ 1e-7 (f32
     // round-off) it shows how far round-off alone moves each wing's results.

@@ -16,8 +16,10 @@
 //! and power must be compared on ≥ 85 % of the wings). A quantity outside tolerance is a
 //! failure unless rapier's own value is not dt-converged there either (then it is
 //! listed; at most 5 % of the wings may be): on the stop-riding random-18 rapier's lift
-//! still moves 3 % from 0.25 to 0.125 ms, towards chain. Figures: BENCHMARKS.md,
-//! Simulator.
+//! still moves 3 % from 0.25 to 0.125 ms, towards chain. Likewise where rapier's own value
+//! is not reproducible at the round-off level (a 1e-7 change of the blade masses moves it
+//! by more than the convergence criterion: chaotic stop-slapping, random-12's lift).
+//! Figures: BENCHMARKS.md, Simulator.
 
 use std::f64::consts::PI;
 
@@ -145,6 +147,28 @@ fn rapier_converged(w: &Wing, opts: &SimOptions, r: &SimResult, q: usize) -> boo
     }
 }
 
+/// Is rapier's quantity `q` reproducible at the round-off level: does it move by less
+/// than the [`rapier_converged`] criterion when every blade mass is scaled by 1 + 1e-7
+/// (about one f32 ulp)? On a wing whose soft ribs slap the end-stops at every reversal
+/// the motion is chaotic, and a figure that round-off alone moves by several per cent
+/// says nothing either way. random-12's lift at 0.25 ms: 0.1130 N with rapier3d 0.36.1
+/// from crates.io, 0.1100 N with its masses × (1 + 1e-7), 0.1069 and 0.1121 N with the
+/// vendored copy (the same mass matrices summed in another order); 0.1065–0.1068 N in
+/// all four at 0.125 ms.
+fn rapier_reproducible(w: &Wing, opts: &SimOptions, r: &SimResult, q: usize) -> bool {
+    let mut nudged = w.clone();
+    for b in &mut nudged.blades {
+        b.mass_kg *= 1.0 + 1e-7;
+    }
+    let b = simulate(EngineKind::Rapier, &nudged, opts).expect("rapier, nudged masses");
+    let rel = |x: f64, y: f64, floor: f64| (x - y).abs() / y.abs().max(floor);
+    match q {
+        0 => rel(r.mean_lift_n, b.mean_lift_n, LIFT_FLOOR_N) < 0.01,
+        1 => rel(r.mean_power_w, b.mean_power_w, 1e-6) < 0.02,
+        _ => rel(r.peak_torque_nm, b.peak_torque_nm, 1e-7) < 0.02,
+    }
+}
+
 fn pct(x: Option<f64>) -> String {
     x.map_or("not converged".into(), |v| format!("{:+.2} %", 100.0 * v))
 }
@@ -197,13 +221,20 @@ fn engines_agree_on_shipped_and_random_wings() {
                     compared[q] += 1;
                     worst[q] = worst[q].max(v.abs());
                     if v.abs() >= tol {
-                        // Outside the tolerance: is rapier's own value converged here?
+                        // Outside the tolerance: is rapier's own value converged here,
+                        // and reproducible at the round-off level?
                         let name = ["lift", "power", "torque"][q];
-                        if rapier_converged(w, &opts, &r, q) {
-                            failures.push(format!("{} ({name})", d.label));
-                        } else {
+                        if !rapier_converged(w, &opts, &r, q) {
                             println!("  {}: rapier {name} not dt-converged at 0.25 ms", d.label);
                             rapier_unconverged.push(format!("{} ({name})", d.label));
+                        } else if !rapier_reproducible(w, &opts, &r, q) {
+                            println!(
+                                "  {}: rapier {name} moved by > tolerance by a 1e-7 mass change",
+                                d.label
+                            );
+                            rapier_unconverged.push(format!("{} ({name})", d.label));
+                        } else {
+                            failures.push(format!("{} ({name})", d.label));
                         }
                     }
                 }
@@ -222,11 +253,14 @@ fn engines_agree_on_shipped_and_random_wings() {
     );
     println!("rapier not dt-converged (not compared): {rapier_unconverged:?}");
     assert!(failures.is_empty(), "engines disagree: {failures:?}");
-    // At most 2 of the 28 wings (7 %): random-18 (lift) and random-12 (power) both ride
-    // their pitch stops at every reversal, where rapier's own value still moves by several
-    // per cent between dt = 0.25 and 0.125 ms (printed above). random-12 joined after the
-    // chain engine's articulated-body rewrite moved its chaotic stop-slapping figures at
-    // the rounding level; neither is an agreement failure (those are `failures`).
+    // At most 2 of the 28 wings (7 %): random-18 (lift) and random-12 both ride their
+    // pitch stops at every reversal, where rapier's own value still moves by several per
+    // cent between dt = 0.25 and 0.125 ms (printed above), or under a round-off-sized
+    // change of the masses. random-12 joined after the chain engine's articulated-body
+    // rewrite moved its chaotic stop-slapping figures at the rounding level (power), and
+    // again with the vendored rapier3d's mass-matrix assembly (lift, which round-off alone
+    // moves by 5 % there; `rapier_reproducible`); neither is an agreement failure (those
+    // are `failures`).
     assert!(
         rapier_unconverged.len() <= 2,
         "rapier unconverged on too many: {rapier_unconverged:?}"

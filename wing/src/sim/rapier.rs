@@ -133,6 +133,9 @@ struct BladeBody {
     body: RigidBodyHandle,
     /// Multibody link id of the blade body.
     link: usize,
+    /// Columns of the blade link's body jacobian that can be nonzero (its own and its
+    /// ancestors' DOFs: the leading `assembly id + ndofs`).
+    jacobian_width: usize,
     /// (link id, generalised index) of the twist and bend DOFs.
     twist: Option<(usize, usize)>,
     bend: Option<(usize, usize)>,
@@ -267,6 +270,7 @@ impl Model {
             pending.push(BladeBody {
                 body,
                 link: 0,
+                jacobian_width: 0,
                 twist: None,
                 bend: None,
                 mass_kg: m,
@@ -314,6 +318,7 @@ impl Model {
             body.link = rb_link;
             let own = mb.link(rb_link).ok_or_else(|| unbuilt("blade link id"))?;
             let own_dof = own.assembly_id();
+            body.jacobian_width = own_dof + own.joint().ndofs();
             let parent_link = own.parent_id();
             match (blade.twist, blade.bend) {
                 (Some(_), Some(_)) => {
@@ -382,15 +387,16 @@ impl Model {
                 )
             };
             st.com_m = local(b.local_com_m);
-            let j = mb.body_jacobian(b.link);
-            let mut vel = [0.0f64; 6];
-            for (r, v) in vel.iter_mut().enumerate() {
-                let mut s = 0.0f32;
-                for c in 0..qd.len() {
-                    s += j[(r, c)] * qd[c];
+            // J·q̇ (f32, as rapier), over the columns that can be nonzero.
+            let j = mb.body_jacobian(b.link).as_slice();
+            let mut acc = [0.0f32; 6];
+            for (c, col) in j.chunks_exact(6).take(b.jacobian_width).enumerate() {
+                let qc = qd[c];
+                for (a, x) in acc.iter_mut().zip(col) {
+                    *a += x * qc;
                 }
-                *v = f64::from(s);
             }
+            let vel = acc.map(f64::from);
             st.com_velocity_m_per_s = [vel[0], vel[1], vel[2]];
             st.angular_velocity_rad_per_s = [vel[3], vel[4], vel[5]];
             for k in 0..2 {
