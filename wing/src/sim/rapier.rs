@@ -81,8 +81,12 @@
 //! (random-18 of the test) rapier's lift converges more slowly than chain's, probably
 //! because the end-stop correction uses rapier's plain step matrix while rapier's own
 //! solve used the gyroscopically augmented one, which rapier 0.36.1 does not expose.
-//! Cost: ~14× chain's CPU time for the all-elastic 5-blade bench wing (12 links), ~9×
-//! with twist joints only; rapier's dense per-link mass-matrix assembly is half of it.
+//! Cost: rapier3d is the vendored 0.36.1 (`vendor/README.md`), whose multibody
+//! mass-matrix assembly works on each link's nonzero jacobian columns only (same results
+//! up to f32 rounding); that cut the all-elastic 5-blade bench wing (12 links) to ~0.6 of
+//! the crates.io build's CPU time. What remains is spread out: mass-matrix assembly and
+//! factorisation ~1/3, forward kinematics (three per step, one of them ours after the
+//! stroke reset) ~1/4, rapier's per-step pipeline ~1/4 (BENCHMARKS.md, Rapier engine).
 
 use rapier3d::prelude::{
     FixedJointBuilder, GenericJoint, MassProperties, MultibodyJointHandle, PhysicsWorld,
