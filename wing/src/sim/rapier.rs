@@ -81,8 +81,12 @@
 //! (random-18 of the test) rapier's lift converges more slowly than chain's, probably
 //! because the end-stop correction uses rapier's plain step matrix while rapier's own
 //! solve used the gyroscopically augmented one, which rapier 0.36.1 does not expose.
-//! Cost: ~14× chain's CPU time for the all-elastic 5-blade bench wing (12 links), ~9×
-//! with twist joints only; rapier's dense per-link mass-matrix assembly is half of it.
+//! Cost: rapier3d is the vendored 0.36.1 (`vendor/README.md`), whose multibody
+//! mass-matrix assembly works on each link's nonzero jacobian columns only (same results
+//! up to f32 rounding); that cut the all-elastic 5-blade bench wing (12 links) to ~0.6 of
+//! the crates.io build's CPU time. What remains is spread out: mass-matrix assembly and
+//! factorisation ~1/3, forward kinematics (three per step, one of them ours after the
+//! stroke reset) ~1/4, rapier's per-step pipeline ~1/4 (BENCHMARKS.md, Rapier engine).
 
 use rapier3d::prelude::{
     FixedJointBuilder, GenericJoint, MassProperties, MultibodyJointHandle, PhysicsWorld,
@@ -133,6 +137,9 @@ struct BladeBody {
     body: RigidBodyHandle,
     /// Multibody link id of the blade body.
     link: usize,
+    /// Columns of the blade link's body jacobian that can be nonzero (its own and its
+    /// ancestors' DOFs: the leading `assembly id + ndofs`).
+    jacobian_width: usize,
     /// (link id, generalised index) of the twist and bend DOFs.
     twist: Option<(usize, usize)>,
     bend: Option<(usize, usize)>,
@@ -267,6 +274,7 @@ impl Model {
             pending.push(BladeBody {
                 body,
                 link: 0,
+                jacobian_width: 0,
                 twist: None,
                 bend: None,
                 mass_kg: m,
@@ -314,6 +322,7 @@ impl Model {
             body.link = rb_link;
             let own = mb.link(rb_link).ok_or_else(|| unbuilt("blade link id"))?;
             let own_dof = own.assembly_id();
+            body.jacobian_width = own_dof + own.joint().ndofs();
             let parent_link = own.parent_id();
             match (blade.twist, blade.bend) {
                 (Some(_), Some(_)) => {
@@ -382,15 +391,16 @@ impl Model {
                 )
             };
             st.com_m = local(b.local_com_m);
-            let j = mb.body_jacobian(b.link);
-            let mut vel = [0.0f64; 6];
-            for (r, v) in vel.iter_mut().enumerate() {
-                let mut s = 0.0f32;
-                for c in 0..qd.len() {
-                    s += j[(r, c)] * qd[c];
+            // J·q̇ (f32, as rapier), over the columns that can be nonzero.
+            let j = mb.body_jacobian(b.link).as_slice();
+            let mut acc = [0.0f32; 6];
+            for (c, col) in j.chunks_exact(6).take(b.jacobian_width).enumerate() {
+                let qc = qd[c];
+                for (a, x) in acc.iter_mut().zip(col) {
+                    *a += x * qc;
                 }
-                *v = f64::from(s);
             }
+            let vel = acc.map(f64::from);
             st.com_velocity_m_per_s = [vel[0], vel[1], vel[2]];
             st.angular_velocity_rad_per_s = [vel[3], vel[4], vel[5]];
             for k in 0..2 {
