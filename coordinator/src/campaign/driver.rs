@@ -403,7 +403,9 @@ impl Driver {
         if deferred {
             self.save_summary().await?;
             if let Some(w) = &self.writer {
-                let ack = w.individuals(self.campaign, generation, rows.clone()).await?;
+                let ack = w
+                    .individuals(self.campaign, generation, rows.clone())
+                    .await?;
                 self.acks.push(ack);
             }
         }
@@ -602,7 +604,11 @@ impl Driver {
     }
 
     /// The individual's row, and its expressed wing (wing campaigns).
-    fn individual_row(&self, index: u32, genes: &[f64]) -> (IndividualRow, Option<wing::model::Wing>) {
+    fn individual_row(
+        &self,
+        index: u32,
+        genes: &[f64],
+    ) -> (IndividualRow, Option<wing::model::Wing>) {
         let expressed = self.evaluator.express(genes);
         let row = IndividualRow {
             index,

@@ -53,8 +53,8 @@ pub mod server;
 pub mod service;
 pub mod transfers;
 
-pub use queue::{Queue, QueueConfig, Verdict};
 use crate::store::writer::{Ack, Writer};
+pub use queue::{Queue, QueueConfig, Verdict};
 
 /// How the farm runs.
 #[derive(Debug, Clone)]

@@ -482,11 +482,12 @@ impl Queue {
     pub fn begin_report(&mut self, id: WorkerId, key: JobKey, attempt: u32) -> Verdict {
         if let Some(entry) = self.jobs.get_mut(&key) {
             let other = match (entry.state, entry.backup) {
-                (JobState::Leased { worker, attempt: a, .. }, backup)
-                    if worker == id && a == attempt =>
-                {
-                    Some(backup.map(|b| b.worker))
-                }
+                (
+                    JobState::Leased {
+                        worker, attempt: a, ..
+                    },
+                    backup,
+                ) if worker == id && a == attempt => Some(backup.map(|b| b.worker)),
                 (JobState::Leased { worker, .. }, Some(b))
                     if b.worker == id && b.attempt == attempt =>
                 {
@@ -637,7 +638,8 @@ impl Queue {
         for id in &gone {
             self.workers.remove(id);
         }
-        let alive = |w: &WorkerId, deadline: Instant| deadline >= now && self.workers.contains_key(w);
+        let alive =
+            |w: &WorkerId, deadline: Instant| deadline >= now && self.workers.contains_key(w);
         // (key, primary lost, backup lost)
         let mut lost: Vec<(JobKey, bool, bool)> = Vec::new();
         for (key, entry) in &self.jobs {
@@ -882,9 +884,18 @@ mod tests {
     #[test]
     fn an_idle_worker_backs_up_the_newest_lease_and_the_first_result_wins() {
         let (mut q, now) = with_backups(4, 1000);
-        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [0, 1]);
-        assert_eq!(indices(&q.lease(WorkerId(2), 2, now).unwrap().unwrap()), [2]);
-        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [3]);
+        assert_eq!(
+            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
+            [0, 1]
+        );
+        assert_eq!(
+            indices(&q.lease(WorkerId(2), 2, now).unwrap().unwrap()),
+            [2]
+        );
+        assert_eq!(
+            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
+            [3]
+        );
         // Worker 2 is not idle yet: nothing.
         assert!(q.lease(WorkerId(2), 5, now).unwrap().unwrap().is_empty());
         assert_eq!(q.begin_report(WorkerId(2), key(2), 1), Verdict::Accept);
@@ -932,9 +943,18 @@ mod tests {
     #[test]
     fn a_backed_up_job_stays_with_the_holder_that_is_left() {
         let (mut q, now) = with_backups(2, 100);
-        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [0]);
-        assert_eq!(indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()), [1]);
-        assert_eq!(indices(&q.lease(WorkerId(2), 1, now).unwrap().unwrap()), [1]);
+        assert_eq!(
+            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
+            [0]
+        );
+        assert_eq!(
+            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
+            [1]
+        );
+        assert_eq!(
+            indices(&q.lease(WorkerId(2), 1, now).unwrap().unwrap()),
+            [1]
+        );
         // Worker 1 falls silent: job 1 stays with its backup, job 0 is re-queued.
         let later = now + Duration::from_millis(80);
         q.heartbeat(WorkerId(2), later);
