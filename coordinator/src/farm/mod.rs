@@ -405,7 +405,7 @@ impl Farm {
                 )
             }
         };
-        lock(&self.inner.queue).remove_campaign(id);
+        lock(&self.inner.queue).remove_campaign(id, status == Some(CampaignStatus::Completed));
         if let Some(active) = lock(&self.inner.campaigns).remove(&id)
             && let Some(status) = status
         {

@@ -163,6 +163,8 @@ pub struct Queue {
     leases_seq: u64,
     /// Backup leases handed out since the start (a metric).
     backups: u64,
+    /// Campaigns removed after completing (every job stored).
+    completed: HashSet<CampaignId>,
 }
 
 /// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
@@ -192,6 +194,7 @@ impl Queue {
             lease_expiries: 0,
             leases_seq: 0,
             backups: 0,
+            completed: HashSet::new(),
         }
     }
 
@@ -263,8 +266,13 @@ impl Queue {
     }
 
     /// Remove a campaign and all its jobs (finished, failed or cancelled); leases of
-    /// them simply vanish and later results for them are rejected.
-    pub fn remove_campaign(&mut self, campaign: CampaignId) {
+    /// them simply vanish and later results for them are rejected — except for a
+    /// `completed` campaign, every job of which has its result stored: a late result
+    /// (the other copy of a backup lease) is then a duplicate.
+    pub fn remove_campaign(&mut self, campaign: CampaignId, completed: bool) {
+        if completed {
+            self.completed.insert(campaign);
+        }
         self.campaigns.remove(&campaign);
         self.jobs.retain(|k, _| k.campaign != campaign);
         self.pending.retain(|k| k.campaign != campaign);
@@ -533,6 +541,7 @@ impl Queue {
                 Verdict::Duplicate
             }
             Some(_) => Verdict::Reject(format!("job {key} is not in the queue")),
+            None if self.completed.contains(&key.campaign) => Verdict::Duplicate,
             None => Verdict::Reject(format!(
                 "job {key}: campaign {} is not running on this coordinator",
                 key.campaign
@@ -917,6 +926,17 @@ mod tests {
         assert!(q.commit(key(3)));
         assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
         assert_eq!(q.leased_len(), 2);
+        // A late copy after the campaign completed is a duplicate too; after a cancel,
+        // a result is refused.
+        q.remove_campaign(CampaignId(1), true);
+        assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
+        let (mut q, now) = with_backups(1, 1000);
+        q.lease(WorkerId(1), 1, now).unwrap();
+        q.remove_campaign(CampaignId(1), false);
+        assert!(matches!(
+            q.begin_report(WorkerId(1), key(0), 1),
+            Verdict::Reject(_)
+        ));
     }
 
     #[test]
