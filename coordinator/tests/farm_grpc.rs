@@ -41,6 +41,10 @@ struct Coordinator {
 
 impl Coordinator {
     async fn start(db: &str, lease_ms: u64) -> Coordinator {
+        Coordinator::start_with(db, lease_ms, true).await
+    }
+
+    async fn start_with(db: &str, lease_ms: u64, backup_leases: bool) -> Coordinator {
         let store = Store::open(db).await.unwrap();
         let query = Store::open_read_only(db).await.unwrap();
         let farm = Farm::start(
@@ -48,6 +52,7 @@ impl Coordinator {
             FarmConfig {
                 queue: QueueConfig {
                     lease_timeout: Duration::from_millis(lease_ms),
+                    backup_leases,
                     ..QueueConfig::default()
                 },
                 resume: true,
@@ -413,7 +418,10 @@ async fn a_restarted_coordinator_resumes_the_campaign_to_the_same_front() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_silent_workers_leases_go_to_another_worker() {
     let dir = tempfile::tempdir().unwrap();
-    let coord = Coordinator::start(&temp_db(&dir, "farm.db"), 300).await;
+    // Backup leases off: this is about the lease expiring (with them, the idle live
+    // worker takes the silent worker's jobs as backups at once, and the silent one's
+    // late report is a duplicate instead; the queue's unit tests cover that).
+    let coord = Coordinator::start_with(&temp_db(&dir, "farm.db"), 300, false).await;
     let mut c = CampaignServiceClient::new(channel(&coord.url).await);
     let id = c
         .submit_campaign(v1::SubmitCampaignRequest {

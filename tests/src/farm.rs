@@ -35,6 +35,16 @@ impl Farm {
         capacity: Option<u32>,
         lease_timeout_ms: Option<u64>,
     ) -> Result<Farm> {
+        Farm::start_with_args(workers, capacity, lease_timeout_ms, &[])
+    }
+
+    /// [`Farm::start`] with more `flapfarm coordinator` arguments.
+    pub fn start_with_args(
+        workers: usize,
+        capacity: Option<u32>,
+        lease_timeout_ms: Option<u64>,
+        coordinator_args: &[&str],
+    ) -> Result<Farm> {
         let dir = tempfile::tempdir().map_err(|source| Error::Io {
             what: "create a temp dir".into(),
             source,
@@ -42,6 +52,7 @@ impl Farm {
         let db = store::db_arg(&dir.path().join("farm.db"));
         let mut options = CoordinatorOptions::new(db.clone());
         options.lease_timeout_ms = lease_timeout_ms;
+        options.extra_args = coordinator_args.iter().map(|a| a.to_string()).collect();
         let coordinator = Coordinator::start(options)?;
         let mut farm = Farm {
             workers: Vec::new(),

@@ -22,7 +22,15 @@ const TIMEOUT: Duration = Duration::from_secs(180);
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_silent_workers_leases_expire_and_are_re_leased() {
     let (pop, gens) = (8, 3);
-    let mut farm = Farm::start(0, None, Some(LEASE_TIMEOUT_MS)).expect("coordinator");
+    // Backup leases off: this is about the leases expiring (with them, the real worker
+    // would take the ghost's jobs as backups at once).
+    let mut farm = Farm::start_with_args(
+        0,
+        None,
+        Some(LEASE_TIMEOUT_MS),
+        &["--backup-leases", "false"],
+    )
+    .expect("coordinator");
     let mut clients = farm.clients().await.expect("connect");
     let campaign = clients
         .submit(&campaigns::zdt1("worker-loss-silent", 5, pop, gens))
