@@ -106,6 +106,16 @@ struct JobEntry {
     loser: Option<WorkerId>,
 }
 
+impl JobEntry {
+    /// Hand the job out once more: the next attempt number, and the job carrying it.
+    fn next_attempt(&mut self) -> v1::Job {
+        self.attempt += 1;
+        let mut job = self.job.clone();
+        job.attempt = self.attempt;
+        job
+    }
+}
+
 /// A connected worker.
 #[derive(Debug, Clone)]
 pub struct Session {
@@ -429,16 +439,14 @@ impl Queue {
                 skipped.push(key);
                 continue;
             }
-            entry.attempt += 1;
+            let job = entry.next_attempt();
             self.leases_seq += 1;
             entry.leased_seq = self.leases_seq;
             entry.state = JobState::Leased {
                 worker: id,
-                attempt: entry.attempt,
+                attempt: job.attempt,
                 deadline,
             };
-            let mut job = entry.job.clone();
-            job.attempt = entry.attempt;
             out.push(job);
             session.leases.insert(key);
         }
@@ -467,14 +475,12 @@ impl Queue {
                 let Some(entry) = self.jobs.get_mut(&key) else {
                     continue;
                 };
-                entry.attempt += 1;
+                let job = entry.next_attempt();
                 entry.backup = Some(Backup {
                     worker: id,
-                    attempt: entry.attempt,
+                    attempt: job.attempt,
                     deadline,
                 });
-                let mut job = entry.job.clone();
-                job.attempt = entry.attempt;
                 out.push(job);
                 session.leases.insert(key);
                 self.backups += 1;
