@@ -169,7 +169,17 @@ async fn a_sigkilled_worker_loses_its_leases_and_the_campaign_completes() {
     // Ten times the paper's cycles: each simulation takes long enough that the victim
     // is nearly always holding a lease.
     let config = campaigns::paper_slow("worker-loss-kill", pop, gens, 10).expect("config");
-    let mut farm = Farm::start(2, Some(1), Some(LEASE_TIMEOUT_MS)).expect("farm");
+    // Backup leases off: this is about a lost lease returning to the queue. With them,
+    // the job w0 held when killed may have been only a backup of w1's (w1's primary
+    // result then stands, attempt 1) and nothing needs re-leasing; the determinism
+    // tests kill workers with backups on and check exactly one evaluation per key.
+    let mut farm = Farm::start_with_args(
+        2,
+        Some(1),
+        Some(LEASE_TIMEOUT_MS),
+        &["--backup-leases", "false"],
+    )
+    .expect("farm");
     let mut clients = farm.clients().await.expect("connect");
     let id = clients.submit(&config).await.expect("submit").campaign_id;
 
