@@ -109,7 +109,7 @@ fn a_measurement_through_the_real_drivers_recovers_the_known_lift() {
     let a = 40f64.to_radians();
     assert_eq!(m.cycles, 3);
     assert!(
-        (m.lift_mean_n - want).abs() < 0.03 * want,
+        (m.lift_mean_n - want).abs() < LIFT_TOLERANCE * want,
         "lift {} N, known {want} N",
         m.lift_mean_n
     );
@@ -239,6 +239,14 @@ fn an_absent_controller_is_a_clear_error() {
     assert!(e.to_string().contains("/nonexistent/ttyACM0"), "{e}");
 }
 
+/// Relative tolerance on a recovered lift. The emulators couple the sensor's load to
+/// the firmware's *current* commanded rate, on two threads with their own clocks: when
+/// a loaded machine stalls the sensor thread, it catches up with a burst of samples that
+/// all carry the rate of the moment it woke (seen: 5 % low on a 2-core CI host running
+/// clippy beside the tests). These tests held 3 % on every unstalled run; a units or
+/// calibration mistake is a factor, far outside either.
+const LIFT_TOLERANCE: f64 = 0.08;
+
 /// The known lift of [`K`] for the default stroke, N.
 fn known_lift_n() -> f64 {
     let (a, w) = (40f64.to_radians(), 2.0 * std::f64::consts::PI * 5.0);
@@ -267,7 +275,7 @@ fn lost_sensor_packets_are_bridged_counted_and_the_lift_still_recovered() {
     let m = reduce(&rec, &p.stroke, &ReduceConfig::default()).unwrap();
     let want = known_lift_n();
     assert!(
-        (m.lift_mean_n - want).abs() < 0.03 * want,
+        (m.lift_mean_n - want).abs() < LIFT_TOLERANCE * want,
         "{} vs {want}",
         m.lift_mean_n
     );
@@ -331,7 +339,7 @@ fn the_hardware_rig_with_a_daq_sensor_recovers_the_known_lift() {
     let m = reduce(&rec, &p.stroke, &ReduceConfig::default()).unwrap();
     let want = known_lift_n();
     assert!(
-        (m.lift_mean_n - want).abs() < 0.03 * want,
+        (m.lift_mean_n - want).abs() < LIFT_TOLERANCE * want,
         "{} vs {want}",
         m.lift_mean_n
     );
