@@ -39,6 +39,16 @@ pub fn decode_wing_task(task: &v1::WingTask) -> Result<WingJob> {
         .clone()
         .ok_or_else(|| Error::invalid("wing", "missing"))?;
     let wing = wing::Wing::try_from(wire)?;
+    let (engine, options) = decode_settings(task)?;
+    Ok(WingJob {
+        engine,
+        wing,
+        options,
+    })
+}
+
+/// The engine and options of a wire wing task (all its simulator version depends on).
+fn decode_settings(task: &v1::WingTask) -> Result<(EngineKind, SimOptions)> {
     let settings = task
         .settings
         .as_ref()
@@ -46,11 +56,7 @@ pub fn decode_wing_task(task: &v1::WingTask) -> Result<WingJob> {
     let engine: EngineKind = settings.engine.parse()?;
     let options: SimOptions = serde_json::from_str(&settings.options_json)
         .map_err(|e| Error::invalid("settings.options_json", e.to_string()))?;
-    Ok(WingJob {
-        engine,
-        wing,
-        options,
-    })
+    Ok((engine, options))
 }
 
 /// The figures the farm reports for a simulation result.
@@ -81,16 +87,19 @@ pub fn wing_outcome(
 
 /// The `sim_version` a job must carry for this worker to run it: for a wing task
 /// `wing::sim::SIM_VERSION + "+" + config_hash(engine, options)` (what the coordinator's
-/// campaign records), for a test problem `test-problem/<name>`. A task that cannot be
-/// decoded is an error (the job then fails as malformed, whatever its version).
+/// campaign records), for a test problem `test-problem/<name>`. Task settings that
+/// cannot be decoded are an error (the job then fails as malformed, whatever its
+/// version); the wing itself is not looked at.
 pub fn expected_sim_version(job: &Job) -> Result<String> {
     match &job.task {
         Some(job::Task::Wing(t)) => {
-            let w = decode_wing_task(t)?;
+            // The version depends on the settings only: the wing is decoded (and a bad
+            // one fails as a result) when the job runs.
+            let (engine, options) = decode_settings(t)?;
             Ok(format!(
                 "{}+{}",
                 sim::SIM_VERSION,
-                sim::config_hash(w.engine, &w.options)
+                sim::config_hash(engine, &options)
             ))
         }
         Some(job::Task::TestProblem(t)) => Ok(t.problem.parse::<TestProblem>()?.sim_version()),

@@ -398,17 +398,6 @@ impl Driver {
             .store
             .cached_evaluations(&self.sim_version, &wanted)
             .await?;
-        // Behind the lookup (the store's one connection was free for it): the previous
-        // summary, then these individuals, then anything of this generation.
-        if deferred {
-            self.save_summary().await?;
-            if let Some(w) = &self.writer {
-                let ack = w
-                    .individuals(self.campaign, generation, rows.clone())
-                    .await?;
-                self.acks.push(ack);
-            }
-        }
         let mut copies = Vec::new();
         for r in &rows {
             let i = r.index as usize;
@@ -436,6 +425,15 @@ impl Driver {
                 }));
                 copies.push(row);
                 done[i] = true;
+            }
+        }
+        // Behind the lookup (the store's one connection was free for it): the previous
+        // summary, then these individuals, then anything of this generation.
+        if deferred {
+            self.save_summary().await?;
+            if let Some(w) = &self.writer {
+                let ack = w.individuals(self.campaign, generation, rows).await?;
+                self.acks.push(ack);
             }
         }
         if !copies.is_empty() {
