@@ -253,7 +253,7 @@ fn sgn(x: f64) -> f64 {
 /// f_c ĉ + f_n n̂ at s ŝ + d ĉ from the origin has the moment s f_c n̂ − s f_n ĉ + d f_n ŝ
 /// about it (n̂ = ŝ × ĉ), so the stations only accumulate scalars and the world-frame
 /// force and moment are formed once per blade.
-#[inline]
+#[inline(always)] // into each instruction-set build of the chain step loop
 pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> AeroLoad {
     let rho = params.air_density_kg_per_m3;
     let mut load = AeroLoad::default();

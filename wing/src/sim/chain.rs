@@ -275,6 +275,7 @@ impl<'a> Chain<'a> {
     /// Kinematics, each blade's spatial inertia and bias force at state (φ, φ̇; q, q̇),
     /// with `(sin φ, cos φ)` given and the joints' sin/cos from `sin_cos_q`. Returns the
     /// wing's total weight, N.
+    #[inline(always)] // into each instruction-set build of the step loop
     fn assemble(&mut self, (s, c): (f64, f64), phi_rate: f64, q: &[f64], qd: &[f64]) -> f64 {
         let mut rot: M3 = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]];
         self.axes[0] = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0];
@@ -442,6 +443,7 @@ impl<'a> Chain<'a> {
     /// u = τ − Sᵀ pᴬ, then Iᴬ ← Iᴬ − U D⁻¹ Uᵀ and pᴬ ← pᴬ + U D⁻¹ u; crossing to the
     /// inboard blade adds its own inertia and bias force. The bias accelerations are
     /// already inside each blade's bias force, so there is no c term. O(n).
+    #[inline(always)] // into each instruction-set build of the step loop
     fn articulate(&mut self) -> Result<()> {
         let mut ia: M6 = [[0.0; 6]; 6];
         let mut pa: V6 = [0.0; 6];
@@ -491,6 +493,7 @@ impl<'a> Chain<'a> {
 
     /// The outward pass: with the root's spatial acceleration S₀ φ̈,
     /// q̈_k = D⁻¹ (u − Uᵀ a), a ← a + S q̈_k.
+    #[inline(always)] // into each instruction-set build of the step loop
     fn accelerate(&mut self, phi_acc: f64) {
         let mut a: V6 = [0.0, 0.0, phi_acc, 0.0, 0.0, 0.0];
         for k in 0..self.dofs.len() {
@@ -508,6 +511,7 @@ impl<'a> Chain<'a> {
     /// from [`Self::accelerate`] and Z = A⁻¹ J by the same articulated factors (zero bias,
     /// fixed root), Woodbury's identity gives
     /// q̈ = q̈₀ − Z (D⁻¹ + Jᵀ Z)⁻¹ Jᵀ q̈₀: the same solution as the dense system.
+    #[inline(always)] // into each instruction-set build of the step loop
     fn correct_for_stops(&mut self) -> Result<()> {
         let nq = self.dofs.len();
         let ns = self.stops.len();
@@ -582,6 +586,7 @@ impl<'a> Chain<'a> {
 
     /// The spatial force the wing exerts through the root, f = Σ_b (f_b + I_b a_b), with
     /// a_b = S₀ φ̈ + Σ S_k q̈_k over the joints inboard of blade b.
+    #[inline(always)] // into each instruction-set build of the step loop
     fn root_force(&self, phi_acc: f64) -> V6 {
         let mut a: V6 = [0.0, 0.0, phi_acc, 0.0, 0.0, 0.0];
         let mut f: V6 = [0.0; 6];
@@ -606,7 +611,7 @@ impl<'a> Chain<'a> {
 /// Taylor series of the increment when |dq| ≤ 0.1 rad (truncation below 3e-19, so the
 /// result matches `q.sin_cos()` to rounding; the drift of a few ulp per step is far
 /// below the integrator's error), otherwise `q.sin_cos()` afresh.
-#[inline]
+#[inline(always)]
 fn advance_sin_cos((s, c): (f64, f64), q: f64, dq: f64) -> (f64, f64) {
     if dq.abs() > 0.1 {
         return q.sin_cos();
@@ -680,6 +685,7 @@ fn solve(u: &[f64], n: usize, inv_diag: &[f64], b: &mut [f64]) {
 /// to the root, i.e. on the sum of the twists of it and every blade inboard (Jacobian
 /// J = 1 on those twist DOFs: the force term −(f + (h²k + hc) J·q̇/h)·J here, the matrix
 /// term (h²k + hc) J Jᵀ by [`Chain::correct_for_stops`]).
+#[inline(always)] // into each instruction-set build of the step loop
 fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f64], h: f64) {
     chain.stops.clear();
     let nq = chain.dofs.len();
@@ -722,129 +728,203 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
 }
 
 impl Engine for ChainEngine {
+    /// Runs the AVX2 build of the step loop where the CPU has AVX2, the baseline x86-64
+    /// (SSE2) build otherwise: the same source and the same operations in the same order
+    /// (Rust never fuses a multiply and an add on its own, and `fma` is not enabled), so
+    /// bit-identical results either way (tested below), ~15 % less time with AVX2
+    /// (BENCHMARKS.md).
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
-        wing.validate()?;
-        let steps_per_cycle = opts.validate()?;
-        let h = opts.effective_dt_s(steps_per_cycle);
-        let mut chain = Chain::new(wing, opts, h);
-        let nq = chain.dofs.len();
-        let mut q = vec![0.0; nq];
-        let mut qd = vec![0.0; nq];
-        let mut recorder = Recorder::new(
-            steps_per_cycle,
-            opts.warmup_cycles,
-            opts.cycles,
-            h,
-            nq,
-            opts.record_series,
-        );
-        // Per-DOF spring implicitness θ, fixed per evaluation: a twist spring whose blade
-        // alone (pitch inertia about the spar, added mass included — the lightest inertia
-        // that spring can see) has h²k/I < 0.1 is integrated symplectically (θ = 0: no
-        // numerical damping of the pitching, which sets the lift); every other spring
-        // backward (θ = 1: stable at any stiffness, its fast mode made quasi-static).
-        let theta: Vec<f64> = chain
-            .dofs
-            .iter()
-            .map(|d| {
-                let bl = &wing.blades[d.blade];
-                let (c, x0) = (bl.chord_m, bl.pitch_axis_chords);
-                let arm = c * (0.5 - x0);
-                let inertia = bl.mass_kg * c * c * (1.0 / 3.0 - x0 + x0 * x0)
-                    + added_mass_per_span_kg_per_m(&opts.aero, c) * bl.span_m * arm * arm;
-                if d.twist && h * h * d.stiffness < 0.1 * inertia {
-                    0.0
-                } else {
-                    1.0
-                }
-            })
-            .collect();
-        // The stroke is periodic in steps (h divides the period exactly), so its state and
-        // sin/cos are tabulated over one period. The angle itself is re-evaluated only
-        // for a recorded series (a revolving stroke's angle grows from cycle to cycle).
-        let stroke_table: Vec<(StrokeState, (f64, f64))> = (0..steps_per_cycle)
-            .map(|i| {
-                let st = opts.stroke.state(i as f64 * h);
-                (st, st.angle_rad.sin_cos())
-            })
-            .collect();
-        // Per-DOF diagonal of the implicit step: h·c + θ·h²·k.
-        let implicit: Vec<f64> = chain
-            .dofs
-            .iter()
-            .zip(&theta)
-            .map(|(d, th)| h * d.damping + h * h * th * d.stiffness)
-            .collect();
-        let implicit_per_h: Vec<f64> = implicit.iter().map(|e| e / h).collect();
-        for step in 0..recorder.total_steps() {
-            let t = step as f64 * h;
-            let (st, sc_phi) = stroke_table[step % steps_per_cycle];
-            let weight = chain.assemble(sc_phi, st.rate_rad_per_s, &q, &qd);
-            let phi_acc = st.accel_rad_per_s2;
-            // The step, in q̈ = (q̇⁺ − q̇)/h:
-            // (M_qq + hC + θh²K) q̈ = −(G_q + M_qφ φ̈ + K q) − (C + θhK) q̇,
-            // the same step as (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q),
-            // solved in O(n) by the articulated-body algorithm: the joint-space terms
-            // hC + θh²K join each joint's pivot, G_q and M_qφ φ̈ come from the blades' bias
-            // forces and the root's acceleration.
-            for i in 0..nq {
-                chain.extra[i] = implicit[i];
-                chain.tau[i] = -(chain.dofs[i].stiffness * q[i]) - implicit_per_h[i] * qd[i];
-            }
-            apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
-            chain.articulate()?;
-            chain.accelerate(phi_acc);
-            // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]: the
-            // drive torque is S₀ᵀ f_root, the vertical base force its z component. The
-            // force through the root is Iᴬ S₀ φ̈ + pᴬ of the whole wing (the articulated
-            // relation); with accumulated-pitch stops engaged, whose J Jᵀ term lies
-            // outside the articulated factors, it is summed blade by blade instead.
-            let f_root = if chain.stops.is_empty() {
-                let (ias, pa) = (chain.root_ia_s0, chain.root_pa);
-                std::array::from_fn(|i| ias[i] * phi_acc + pa[i])
-            } else {
-                chain.correct_for_stops()?;
-                chain.root_force(phi_acc)
-            };
-            let torque = f_root[2];
-            let root_fz = f_root[5];
-            let mut max_twist: f64 = 0.0;
-            let mut max_bend: f64 = 0.0;
-            for i in 0..nq {
-                qd[i] += h * chain.qdd[i];
-                let dq = h * qd[i];
-                q[i] += dq;
-                chain.sin_cos_q[i] = advance_sin_cos(chain.sin_cos_q[i], q[i], dq);
-                if chain.dofs[i].twist {
-                    max_twist = max_twist.max(q[i].abs());
-                } else {
-                    max_bend = max_bend.max(q[i].abs());
-                }
-                if q[i].abs() > 1e3 {
-                    return Err(Error::Unstable(format!(
-                        "joint angle {} rad at t = {t:.4} s",
-                        q[i]
-                    )));
-                }
-            }
-            let max_pitch = chain.pitch.iter().fold(0.0f64, |a, p| a.max(p.abs()));
-            recorder.push(&Sample {
-                t_s: t,
-                stroke_rad: if opts.record_series {
-                    opts.stroke.angle_rad(t)
-                } else {
-                    st.angle_rad
-                },
-                stroke_rate_rad_per_s: st.rate_rad_per_s,
-                lift_n: weight - root_fz,
-                torque_nm: torque,
-                max_pitch_rad: max_pitch,
-                tip_pitch_rad: chain.pitch.last().copied().unwrap_or(0.0),
-                max_joint_twist_rad: max_twist,
-                max_bend_rad: max_bend,
-                stroke_error_rad: 0.0,
-            })?;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: `simulate_avx2` needs nothing beyond AVX2, which this CPU was just
+            // found to have.
+            #[allow(unsafe_code)]
+            return unsafe { simulate_avx2(wing, opts) };
         }
-        Ok(recorder.finish(EngineKind::Chain))
+        simulate_chain(wing, opts)
+    }
+}
+
+/// [`simulate_chain`] compiled for AVX2 (the callee is inlined into this body).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn simulate_avx2(wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
+    simulate_chain(wing, opts)
+}
+
+/// The chain engine's evaluation (see the module docs), inlined into each instruction-set
+/// build of [`ChainEngine::simulate`].
+#[inline(always)]
+fn simulate_chain(wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
+    wing.validate()?;
+    let steps_per_cycle = opts.validate()?;
+    let h = opts.effective_dt_s(steps_per_cycle);
+    let mut chain = Chain::new(wing, opts, h);
+    let nq = chain.dofs.len();
+    let mut q = vec![0.0; nq];
+    let mut qd = vec![0.0; nq];
+    let mut recorder = Recorder::new(
+        steps_per_cycle,
+        opts.warmup_cycles,
+        opts.cycles,
+        h,
+        nq,
+        opts.record_series,
+    );
+    // Per-DOF spring implicitness θ, fixed per evaluation: a twist spring whose blade
+    // alone (pitch inertia about the spar, added mass included — the lightest inertia
+    // that spring can see) has h²k/I < 0.1 is integrated symplectically (θ = 0: no
+    // numerical damping of the pitching, which sets the lift); every other spring
+    // backward (θ = 1: stable at any stiffness, its fast mode made quasi-static).
+    let theta: Vec<f64> = chain
+        .dofs
+        .iter()
+        .map(|d| {
+            let bl = &wing.blades[d.blade];
+            let (c, x0) = (bl.chord_m, bl.pitch_axis_chords);
+            let arm = c * (0.5 - x0);
+            let inertia = bl.mass_kg * c * c * (1.0 / 3.0 - x0 + x0 * x0)
+                + added_mass_per_span_kg_per_m(&opts.aero, c) * bl.span_m * arm * arm;
+            if d.twist && h * h * d.stiffness < 0.1 * inertia {
+                0.0
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    // The stroke is periodic in steps (h divides the period exactly), so its state and
+    // sin/cos are tabulated over one period. The angle itself is re-evaluated only
+    // for a recorded series (a revolving stroke's angle grows from cycle to cycle).
+    let stroke_table: Vec<(StrokeState, (f64, f64))> = (0..steps_per_cycle)
+        .map(|i| {
+            let st = opts.stroke.state(i as f64 * h);
+            (st, st.angle_rad.sin_cos())
+        })
+        .collect();
+    // Per-DOF diagonal of the implicit step: h·c + θ·h²·k.
+    let implicit: Vec<f64> = chain
+        .dofs
+        .iter()
+        .zip(&theta)
+        .map(|(d, th)| h * d.damping + h * h * th * d.stiffness)
+        .collect();
+    let implicit_per_h: Vec<f64> = implicit.iter().map(|e| e / h).collect();
+    for step in 0..recorder.total_steps() {
+        let t = step as f64 * h;
+        let (st, sc_phi) = stroke_table[step % steps_per_cycle];
+        let weight = chain.assemble(sc_phi, st.rate_rad_per_s, &q, &qd);
+        let phi_acc = st.accel_rad_per_s2;
+        // The step, in q̈ = (q̇⁺ − q̇)/h:
+        // (M_qq + hC + θh²K) q̈ = −(G_q + M_qφ φ̈ + K q) − (C + θhK) q̇,
+        // the same step as (M_qq + hC + θh²K) q̇⁺ = M_qq q̇ − h (G_q + M_qφ φ̈ + K q),
+        // solved in O(n) by the articulated-body algorithm: the joint-space terms
+        // hC + θh²K join each joint's pivot, G_q and M_qφ φ̈ come from the blades' bias
+        // forces and the root's acceleration.
+        for i in 0..nq {
+            chain.extra[i] = implicit[i];
+            chain.tau[i] = -(chain.dofs[i].stiffness * q[i]) - implicit_per_h[i] * qd[i];
+        }
+        apply_pitch_stops(&mut chain, &opts.pitch_stop, &q, &qd, h);
+        chain.articulate()?;
+        chain.accelerate(phi_acc);
+        // Inverse dynamics at the root, and the base force, from ẍ = [φ̈; q̈]: the
+        // drive torque is S₀ᵀ f_root, the vertical base force its z component. The
+        // force through the root is Iᴬ S₀ φ̈ + pᴬ of the whole wing (the articulated
+        // relation); with accumulated-pitch stops engaged, whose J Jᵀ term lies
+        // outside the articulated factors, it is summed blade by blade instead.
+        let f_root = if chain.stops.is_empty() {
+            let (ias, pa) = (chain.root_ia_s0, chain.root_pa);
+            std::array::from_fn(|i| ias[i] * phi_acc + pa[i])
+        } else {
+            chain.correct_for_stops()?;
+            chain.root_force(phi_acc)
+        };
+        let torque = f_root[2];
+        let root_fz = f_root[5];
+        let mut max_twist: f64 = 0.0;
+        let mut max_bend: f64 = 0.0;
+        for i in 0..nq {
+            qd[i] += h * chain.qdd[i];
+            let dq = h * qd[i];
+            q[i] += dq;
+            chain.sin_cos_q[i] = advance_sin_cos(chain.sin_cos_q[i], q[i], dq);
+            if chain.dofs[i].twist {
+                max_twist = max_twist.max(q[i].abs());
+            } else {
+                max_bend = max_bend.max(q[i].abs());
+            }
+            if q[i].abs() > 1e3 {
+                return Err(Error::Unstable(format!(
+                    "joint angle {} rad at t = {t:.4} s",
+                    q[i]
+                )));
+            }
+        }
+        let max_pitch = chain.pitch.iter().fold(0.0f64, |a, p| a.max(p.abs()));
+        recorder.push(&Sample {
+            t_s: t,
+            stroke_rad: if opts.record_series {
+                opts.stroke.angle_rad(t)
+            } else {
+                st.angle_rad
+            },
+            stroke_rate_rad_per_s: st.rate_rad_per_s,
+            lift_n: weight - root_fz,
+            torque_nm: torque,
+            max_pitch_rad: max_pitch,
+            tip_pitch_rad: chain.pitch.last().copied().unwrap_or(0.0),
+            max_joint_twist_rad: max_twist,
+            max_bend_rad: max_bend,
+            stroke_error_rad: 0.0,
+        })?;
+    }
+    Ok(recorder.finish(EngineKind::Chain))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX2 build of the step loop must give the baseline build's results bit for
+    /// bit: a campaign's evaluations may run on workers with and without AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn the_avx2_and_baseline_builds_agree_bit_for_bit() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("this CPU has no AVX2: only the baseline build runs here");
+            return;
+        }
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/wings");
+        // ev-l: 5 blades, every joint elastic; cd-b rides its pitch stops; min: 1 blade.
+        for name in ["ev-l", "cd-b", "min"] {
+            let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).expect("read");
+            let wing = Wing::from_json(&text).expect("wing");
+            let opts = SimOptions {
+                warmup_cycles: 1,
+                cycles: 2,
+                record_series: true,
+                ..SimOptions::default()
+            };
+            let base = simulate_chain(&wing, &opts).expect("baseline");
+            // SAFETY: AVX2 was found above.
+            #[allow(unsafe_code)]
+            let avx2 = unsafe { simulate_avx2(&wing, &opts) }.expect("avx2");
+            let bits = |r: &SimResult| -> Vec<u64> {
+                let s = r.series.as_ref().expect("series");
+                [
+                    r.mean_lift_n,
+                    r.mean_power_w,
+                    r.peak_torque_nm,
+                    r.peak_twist_rad,
+                ]
+                .iter()
+                .chain(&s.lift_n)
+                .chain(&s.torque_nm)
+                .chain(&s.tip_pitch_rad)
+                .map(|x| x.to_bits())
+                .collect()
+            };
+            assert_eq!(bits(&base), bits(&avx2), "{name}");
+        }
     }
 }
