@@ -32,7 +32,9 @@ fn rows(c: CampaignId, generation: u32, n: u32) -> Vec<EvaluationRow> {
                 power_mean_w: Some(0.5 + lift),
                 peak_torque_nm: Some(0.002),
                 peak_twist_rad: Some(0.31),
-                diagnostics: Some(json!({"steps": 1200, "engine": "chain", "converged": true})),
+                diagnostics: Some(
+                    json!({"steps": 1200, "engine": "chain", "converged": true}).into(),
+                ),
                 worker: None,
                 attempt: 1,
                 wall_time_ms: 11.25,

@@ -144,7 +144,7 @@ fn batch(c: coordinator::store::CampaignId, generation: u32, n: u32) -> Vec<Eval
     (0..n)
         .map(|i| {
             let mut r = ok_eval(key(c, generation, i), 1.0 + f64::from(i), None);
-            r.diagnostics = Some(serde_json::json!({"padding": "x".repeat(200)}));
+            r.diagnostics = Some(serde_json::json!({"padding": "x".repeat(200)}).into());
             r
         })
         .collect()

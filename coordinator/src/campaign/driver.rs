@@ -416,13 +416,16 @@ impl Driver {
                 row.worker = None;
                 row.attempt = 1;
                 row.wall_time_ms = 0.0;
-                row.diagnostics = Some(json!({
-                    "cached_from": {
-                        "campaign_id": from.campaign.0,
-                        "generation": from.generation,
-                        "index": from.index,
-                    }
-                }));
+                row.diagnostics = Some(
+                    json!({
+                        "cached_from": {
+                            "campaign_id": from.campaign.0,
+                            "generation": from.generation,
+                            "index": from.index,
+                        }
+                    })
+                    .into(),
+                );
                 copies.push(row);
                 done[i] = true;
             }
@@ -607,19 +610,27 @@ impl Driver {
         index: u32,
         genes: &[f64],
     ) -> (IndividualRow, Option<wing::model::Wing>) {
-        let expressed = self.evaluator.express(genes);
+        // The expressed parts move into the row and the job (no copy of the wing's JSON).
+        let (model, wing, blades, span_m, c_ms) = match self.evaluator.express(genes) {
+            Some(e) => (
+                Some(e.model),
+                Some(e.wing),
+                u32::try_from(e.blades).ok(),
+                Some(e.span_m),
+                Some(e.c_ms),
+            ),
+            None => (None, None, None, None, None),
+        };
         let row = IndividualRow {
             index,
             genotype: Value::from(genes.to_vec()),
             genotype_hash: design_hash(self.problem_hash, genes),
-            wing: expressed.as_ref().map(|e| e.wing.clone()),
-            blades: expressed
-                .as_ref()
-                .and_then(|e| u32::try_from(e.blades).ok()),
-            span_m: expressed.as_ref().map(|e| e.span_m),
-            c_ms: expressed.as_ref().map(|e| e.c_ms),
+            wing,
+            blades,
+            span_m,
+            c_ms,
         };
-        (row, expressed.map(|e| e.model))
+        (row, model)
     }
 
     fn front_hypervolume(&self) -> Result<f64> {

@@ -10,12 +10,13 @@
 use std::time::Instant;
 
 use flapfarm_proto::v1;
-use serde_json::{Value, json};
+use serde_json::Value;
 use wing::morphospace::Morphospace;
 use wing::sim::{self, EngineKind, SimOptions};
 
 use super::config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};
 use crate::nsga::{Outcome, Problem, ProblemSpec, TestProblem, VarSpec};
+use crate::store::JsonText;
 use crate::{Error, Result};
 
 /// What evaluating one genotype produced.
@@ -33,8 +34,8 @@ pub struct Evaluation {
     pub peak_torque_nm: Option<f64>,
     /// Peak twist, rad.
     pub peak_twist_rad: Option<f64>,
-    /// Engine diagnostics as JSON.
-    pub diagnostics: Option<Value>,
+    /// Engine diagnostics as JSON text (what the store's `diagnostics_json` gets).
+    pub diagnostics: Option<JsonText>,
     /// Wall time of the evaluation, ms.
     pub wall_time_ms: f64,
 }
@@ -211,11 +212,7 @@ impl Evaluator {
             power_mean_w: Some(f.mean_power_w),
             peak_torque_nm: Some(f.peak_torque_nm),
             peak_twist_rad: Some(f.peak_twist_rad),
-            diagnostics: Some(json!({
-                "engine": engine.name(),
-                "cycle_lift_n": f.cycle_lift_n,
-                "diagnostics": f.diagnostics.clone().unwrap_or(Value::Null),
-            })),
+            diagnostics: Some(diagnostics_json(engine.name(), f)),
             wall_time_ms: 0.0,
         }
     }
@@ -304,7 +301,7 @@ impl Evaluator {
                     None
                 } else {
                     Some(
-                        serde_json::from_str(&w.diagnostics_json)
+                        JsonText::parse(&w.diagnostics_json)
                             .map_err(|e| format!("diagnostics_json is not JSON: {e}"))?,
                     )
                 };
@@ -358,8 +355,8 @@ pub struct WingFigures {
     pub peak_twist_rad: f64,
     /// Mean lift of each measured cycle, N.
     pub cycle_lift_n: Vec<f64>,
-    /// The engine's diagnostics.
-    pub diagnostics: Option<Value>,
+    /// The engine's diagnostics (JSON text in canonical form).
+    pub diagnostics: Option<JsonText>,
 }
 
 impl WingFigures {
@@ -386,9 +383,32 @@ impl From<&sim::SimResult> for WingFigures {
             peak_torque_nm: r.peak_torque_nm,
             peak_twist_rad: r.peak_twist_rad,
             cycle_lift_n: r.cycle_lift_n.clone(),
-            diagnostics: serde_json::to_value(&r.diagnostics).ok(),
+            diagnostics: serde_json::to_value(&r.diagnostics)
+                .ok()
+                .map(JsonText::from),
         }
     }
+}
+
+/// The stored diagnostics of a simulated wing: what
+/// `json!({"engine": .., "cycle_lift_n": .., "diagnostics": ..})` prints (the keys in
+/// the sorted order a `Value` object keeps), written straight from the parts — the
+/// engine's own diagnostics are canonical text already — instead of through a tree.
+fn diagnostics_json(engine: &str, f: &WingFigures) -> JsonText {
+    // Serialising a `Vec<f64>` or a `&str` cannot fail; a non-finite number prints
+    // `null`, as its `Value` would.
+    let cycles = serde_json::to_string(&f.cycle_lift_n).expect("a Vec<f64> always serialises");
+    let engine = serde_json::to_string(engine).expect("a string always serialises");
+    let inner = f.diagnostics.as_ref().map_or("null", JsonText::as_str);
+    let mut text = String::with_capacity(48 + cycles.len() + inner.len() + engine.len());
+    text.push_str("{\"cycle_lift_n\":");
+    text.push_str(&cycles);
+    text.push_str(",\"diagnostics\":");
+    text.push_str(inner);
+    text.push_str(",\"engine\":");
+    text.push_str(&engine);
+    text.push('}');
+    JsonText::from_canonical(text)
 }
 
 impl Evaluation {
@@ -409,6 +429,45 @@ impl Evaluation {
             peak_twist_rad: None,
             diagnostics: None,
             wall_time_ms: 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    fn figures(cycle_lift_n: Vec<f64>, diagnostics: Option<&str>) -> WingFigures {
+        WingFigures {
+            mean_lift_n: 1.0,
+            lift_cycle_sd_n: 0.1,
+            mean_power_w: 2.0,
+            peak_torque_nm: 0.3,
+            peak_twist_rad: 0.4,
+            cycle_lift_n,
+            diagnostics: diagnostics.map(|d| JsonText::parse(d).expect("valid")),
+        }
+    }
+
+    /// The text is byte for byte what the `Value` tree it replaces printed.
+    #[test]
+    fn diagnostics_text_is_what_the_json_tree_printed() {
+        let worker = r#"{"steps":2000,"dt_s":0.001,"peak_bend_rad":0.013685842892021342,"note":"a\"b","nested":{"z":[1,2e-9],"a":-0.0}}"#;
+        for f in [
+            figures(
+                vec![0.0014321763906421391, -0.0, 5.799289796615131e-6, 1e21],
+                Some(worker),
+            ),
+            figures(vec![], None),
+            figures(vec![f64::NAN, 3.0], Some("[]")),
+        ] {
+            let tree = json!({
+                "engine": "chain",
+                "cycle_lift_n": f.cycle_lift_n,
+                "diagnostics": f.diagnostics.as_ref().map_or(Value::Null, JsonText::to_value),
+            });
+            assert_eq!(diagnostics_json("chain", &f).as_str(), tree.to_string());
         }
     }
 }

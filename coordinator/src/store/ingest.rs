@@ -14,6 +14,7 @@ use serde_json::Value;
 use sqlx::types::Json;
 use sqlx::{AssertSqlSafe, Row};
 
+use super::JsonText;
 use super::types::{
     CampaignId, EvalStatus, EvaluationRow, IngestReport, JobKey, StoredEvaluation, WorkerId,
 };
@@ -114,15 +115,12 @@ fn encode<'a>(row: &'a EvaluationRow, interner: &mut Interner) -> Encoded<'a> {
     Encoded {
         row,
         status: interner.status(row.status),
-        // Serialising `Vec<f64>` and `Value` cannot fail (no non-string map keys).
+        // Serialising a `Vec<f64>` cannot fail; the diagnostics are text already.
         objectives: row
             .objectives
             .as_ref()
             .map(|o| Arc::from(serde_json::to_string(o).expect("a Vec<f64> always serialises"))),
-        diagnostics: row
-            .diagnostics
-            .as_ref()
-            .map(|d| Arc::from(serde_json::to_string(d).expect("a JSON value always serialises"))),
+        diagnostics: row.diagnostics.as_ref().map(JsonText::shared),
         sim_version: interner.sim_version(&row.sim_version),
     }
 }
@@ -408,7 +406,7 @@ where
         diagnostics: r
             .try_get::<Option<Json<Value>>, _>("diagnostics_json")
             .map_err(dec)?
-            .map(|j| j.0),
+            .map(|j| JsonText::from(&j.0)),
         worker: r
             .try_get::<Option<i64>, _>("worker_id")
             .map_err(dec)?

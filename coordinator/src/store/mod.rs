@@ -11,6 +11,7 @@
 //! | [`types`] | newtype ids, status enums, row structs (units in field names) |
 //! | `campaigns` | campaigns, generations, individuals, fronts, engine state |
 //! | `ingest` | batched, idempotent evaluation ingest; evaluation reads; the cache |
+//! | `json_text` | [`JsonText`]: a JSON column's value carried as its stored text |
 //! | `bench` | workers, transfers (bench jobs), the event log |
 //! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
@@ -44,12 +45,14 @@ mod bench;
 mod campaigns;
 mod farm;
 mod ingest;
+mod json_text;
 pub mod readonly;
 mod report;
 pub mod types;
 pub mod writer;
 
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
+pub use json_text::JsonText;
 pub use readonly::{Cell, QueryResult};
 pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};
 pub use types::*;

@@ -10,6 +10,7 @@ use std::str::FromStr;
 
 use serde_json::Value;
 
+use super::JsonText;
 use crate::error::{Error, Result};
 
 macro_rules! id_type {
@@ -235,8 +236,8 @@ pub struct EvaluationRow {
     pub peak_torque_nm: Option<f64>,
     /// Peak twist of the wing, rad.
     pub peak_twist_rad: Option<f64>,
-    /// Free-form simulator diagnostics (JSON).
-    pub diagnostics: Option<Value>,
+    /// Free-form simulator diagnostics (JSON text, stored as is).
+    pub diagnostics: Option<JsonText>,
     /// Worker that produced it, if known.
     pub worker: Option<WorkerId>,
     /// Attempt number, from 1.

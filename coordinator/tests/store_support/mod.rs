@@ -189,7 +189,7 @@ pub fn ok_eval(key: JobKey, lift_n: f64, worker: Option<WorkerId>) -> Evaluation
         power_mean_w: Some(2.0 * lift_n),
         peak_torque_nm: Some(0.001 * lift_n),
         peak_twist_rad: Some(0.3),
-        diagnostics: Some(json!({"steps": 1200, "engine": "chain"})),
+        diagnostics: Some(json!({"steps": 1200, "engine": "chain"}).into()),
         worker,
         attempt: 1,
         wall_time_ms: 12.5,
