@@ -763,14 +763,7 @@ fn simulate_chain(wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
     let nq = chain.dofs.len();
     let mut q = vec![0.0; nq];
     let mut qd = vec![0.0; nq];
-    let mut recorder = Recorder::new(
-        steps_per_cycle,
-        opts.warmup_cycles,
-        opts.cycles,
-        h,
-        nq,
-        opts.record_series,
-    );
+    let mut recorder = Recorder::for_options(opts, steps_per_cycle, h, nq);
     // Per-DOF spring implicitness θ, fixed per evaluation: a twist spring whose blade
     // alone (pitch inertia about the spar, added mass included — the lightest inertia
     // that spring can see) has h²k/I < 0.1 is integrated symplectically (θ = 0: no

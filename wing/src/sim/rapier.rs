@@ -499,14 +499,7 @@ impl Engine for RapierEngine {
             .iter()
             .map(|b| usize::from(b.twist.is_some()) + usize::from(b.bend.is_some()))
             .sum::<usize>();
-        let mut recorder = Recorder::new(
-            steps_per_cycle,
-            opts.warmup_cycles,
-            opts.cycles,
-            h,
-            nq,
-            opts.record_series,
-        );
+        let mut recorder = Recorder::for_options(opts, steps_per_cycle, h, nq);
         let g = opts.gravity_m_per_s2;
         let stop = opts.pitch_stop;
         let mut now = vec![BladeState::default(); nb];

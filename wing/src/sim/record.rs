@@ -5,7 +5,7 @@
 //! "non-finite" check, measured steps accumulate per-cycle lift sums, power and peaks.
 //! No allocation per step unless a series is recorded (then capacity is reserved once).
 
-use super::{Diagnostics, EngineKind, SIM_VERSION, Series, SimResult};
+use super::{Diagnostics, EngineKind, SIM_VERSION, Series, SimOptions, SimResult};
 use crate::error::{Error, Result};
 
 /// What an engine knows at the end of one step.
@@ -55,6 +55,20 @@ pub struct Recorder {
 }
 
 impl Recorder {
+    /// The recorder of an evaluation under `opts` (its warm-up and measured cycles, and
+    /// whether to keep the series) at `steps_per_cycle` steps of `dt_s`, with `dofs`
+    /// elastic DOFs: what both engines start with.
+    pub fn for_options(opts: &SimOptions, steps_per_cycle: usize, dt_s: f64, dofs: usize) -> Self {
+        Recorder::new(
+            steps_per_cycle,
+            opts.warmup_cycles,
+            opts.cycles,
+            dt_s,
+            dofs,
+            opts.record_series,
+        )
+    }
+
     /// A recorder for `warmup` + `cycles` cycles of `steps_per_cycle` steps each.
     pub fn new(
         steps_per_cycle: usize,
