@@ -135,23 +135,25 @@ const TABLE_INTERVALS: usize = 1024;
 /// C_L, C_D and x_cp/c tabulated against t = tan α on [0, 1] (α ≤ 45°) and against
 /// t = cot α on [0, 1] (α ≥ 45°): both are smooth in t, so linear interpolation is
 /// accurate to ~1e-6 everywhere, and a lookup needs no atan2, sin or cos.
-struct CoefficientTable {
-    below_45: Vec<[f64; 3]>,
-    above_45: Vec<[f64; 3]>,
+///
+/// Built once per process ([`coefficient_table`]); an engine fetches the reference once
+/// per evaluation and looks up with the inlined [`CoefficientTable::lookup`] (fixed-size
+/// rows, so no bounds checks and no lazy-initialisation check per station).
+pub struct CoefficientTable {
+    below_45: Box<[[f64; 3]; TABLE_INTERVALS + 1]>,
+    above_45: Box<[[f64; 3]; TABLE_INTERVALS + 1]>,
 }
 
 static TABLE: std::sync::LazyLock<CoefficientTable> = std::sync::LazyLock::new(|| {
     let build = |alpha_of_t: &dyn Fn(f64) -> f64| {
-        (0..=TABLE_INTERVALS)
-            .map(|i| {
-                let a = alpha_of_t(i as f64 / TABLE_INTERVALS as f64);
-                [
-                    lift_coefficient(a),
-                    drag_coefficient(a),
-                    centre_of_pressure_chords(a),
-                ]
-            })
-            .collect()
+        Box::new(std::array::from_fn(|i| {
+            let a = alpha_of_t(i as f64 / TABLE_INTERVALS as f64);
+            [
+                lift_coefficient(a),
+                drag_coefficient(a),
+                centre_of_pressure_chords(a),
+            ]
+        }))
     };
     CoefficientTable {
         below_45: build(&|t: f64| t.atan()),
@@ -159,25 +161,42 @@ static TABLE: std::sync::LazyLock<CoefficientTable> = std::sync::LazyLock::new(|
     }
 });
 
+/// The process's coefficient table (built on first use).
+pub fn coefficient_table() -> &'static CoefficientTable {
+    &TABLE
+}
+
+impl CoefficientTable {
+    /// `[C_L, C_D, x_cp/c]` at the angle of attack α = atan2(`normal_speed`,
+    /// `chord_speed`) (both ≥ 0, not both 0), by linear interpolation. Matches the
+    /// analytic fits to better than 1e-5.
+    #[inline(always)] // into each instruction-set build of the chain step loop
+    pub fn lookup(&self, normal_speed: f64, chord_speed: f64) -> [f64; 3] {
+        let (t, table) = if normal_speed <= chord_speed {
+            (normal_speed / chord_speed, &*self.below_45)
+        } else {
+            (chord_speed / normal_speed, &*self.above_45)
+        };
+        let x = t * TABLE_INTERVALS as f64;
+        // t ∈ [0, 1], so x ∈ [0, 1024]; the saturating cast maps NaN to 0 (as `as usize`
+        // did) and the `min` keeps i + 1 in range, which lets the compiler drop the
+        // bounds checks.
+        let i = ((x as u32) as usize).min(TABLE_INTERVALS - 1);
+        let f = x - i as f64;
+        let (a, b) = (table[i], table[i + 1]);
+        [
+            a[0] + f * (b[0] - a[0]),
+            a[1] + f * (b[1] - a[1]),
+            a[2] + f * (b[2] - a[2]),
+        ]
+    }
+}
+
 /// `[C_L, C_D, x_cp/c]` at the angle of attack α = atan2(`normal_speed`, `chord_speed`)
-/// (both ≥ 0, not both 0), by linear interpolation in the tables described on
-/// `CoefficientTable`. Matches the analytic fits to better than 1e-5.
+/// (both ≥ 0, not both 0): [`CoefficientTable::lookup`] on the process's table.
 #[inline]
 pub fn coefficients_tabulated(normal_speed: f64, chord_speed: f64) -> [f64; 3] {
-    let (t, table) = if normal_speed <= chord_speed {
-        (normal_speed / chord_speed, &TABLE.below_45)
-    } else {
-        (chord_speed / normal_speed, &TABLE.above_45)
-    };
-    let x = t * TABLE_INTERVALS as f64;
-    let i = (x as usize).min(TABLE_INTERVALS - 1);
-    let f = x - i as f64;
-    let (a, b) = (table[i], table[i + 1]);
-    [
-        a[0] + f * (b[0] - a[0]),
-        a[1] + f * (b[1] - a[1]),
-        a[2] + f * (b[2] - a[2]),
-    ]
+    TABLE.lookup(normal_speed, chord_speed)
 }
 
 /// The two Gauss–Legendre stations along a blade of span `span_m`, metres from its
@@ -253,8 +272,19 @@ fn sgn(x: f64) -> f64 {
 /// f_c ĉ + f_n n̂ at s ŝ + d ĉ from the origin has the moment s f_c n̂ − s f_n ĉ + d f_n ŝ
 /// about it (n̂ = ŝ × ĉ), so the stations only accumulate scalars and the world-frame
 /// force and moment are formed once per blade.
-#[inline(always)] // into each instruction-set build of the chain step loop
 pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> AeroLoad {
+    blade_load_with(coefficient_table(), params, blade, kin)
+}
+
+/// [`blade_load`] with the coefficient table given (an engine fetches it once per
+/// evaluation).
+#[inline(always)] // into each instruction-set build of the chain step loop
+pub fn blade_load_with(
+    table: &CoefficientTable,
+    params: &AeroParams,
+    blade: &Blade,
+    kin: &BladeKinematics,
+) -> AeroLoad {
     let rho = params.air_density_kg_per_m3;
     let mut load = AeroLoad::default();
     if rho == 0.0 {
@@ -298,7 +328,7 @@ pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> 
             continue;
         }
         let u = u2.sqrt();
-        let [cl, cd, xcp] = coefficients_tabulated(un.abs(), uc.abs());
+        let [cl, cd, xcp] = table.lookup(un.abs(), uc.abs());
         // 3.4 cos²α = 3.4 uc²/|U|².
         load.normal_damping_ns_per_m += q * u * (2.0 * cd + 3.4 * uc * uc / u2);
         // Drag along the air velocity; lift perpendicular (see module docs for the sign).

@@ -45,7 +45,9 @@
 
 use super::record::{Recorder, Sample};
 use super::{Engine, EngineKind, PitchStop, SimOptions, SimResult};
-use crate::aero::{self, AeroParams, BladeKinematics, added_mass_per_span_kg_per_m, cross, dot};
+use crate::aero::{
+    self, AeroParams, BladeKinematics, CoefficientTable, added_mass_per_span_kg_per_m, cross, dot,
+};
 use crate::error::{Error, Result};
 use crate::model::{Blade, Wing};
 use crate::stroke::StrokeState;
@@ -75,6 +77,8 @@ struct Chain<'a> {
     blades: &'a [Blade],
     root_offset_m: f64,
     aero: AeroParams,
+    /// The aerodynamic coefficient table, fetched once per evaluation.
+    table: &'static CoefficientTable,
     gravity: f64,
     /// Time step, s (for the implicit aerodynamic damping).
     dt_s: f64,
@@ -245,6 +249,7 @@ impl<'a> Chain<'a> {
             blades: &wing.blades,
             root_offset_m: wing.root_offset_m,
             aero: opts.aero,
+            table: aero::coefficient_table(),
             gravity: opts.gravity_m_per_s2,
             dt_s,
             dofs,
@@ -373,7 +378,7 @@ impl<'a> Chain<'a> {
                 origin_velocity_m_per_s: add3(v0, cross(w, origin)),
                 angular_velocity_rad_per_s: w,
             };
-            let load = aero::blade_load(&self.aero, blade, &kin);
+            let load = aero::blade_load_with(self.table, &self.aero, blade, &kin);
             for i in 0..3 {
                 f[i] -= load.moment_origin_nm[i];
                 f[i + 3] -= load.force_n[i];
