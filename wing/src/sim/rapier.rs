@@ -542,6 +542,10 @@ impl Engine for RapierEngine {
                 stroke_error = (f64::from(reset) - st.angle_rad).abs();
                 mb.generalized_velocity_mut()[model.stroke_dof] = st.rate_rad_per_s as f32;
                 mb.forward_kinematics(&model.world.bodies, false);
+                // Nothing moves between here and the step (only forces are applied, the
+                // root is fixed), so the step's own start-of-step forward kinematics
+                // would recompute exactly this: skip it (vendored rapier3d, change 6).
+                mb.skip_next_step_forward_kinematics();
                 for b in &model.blades {
                     for (dof, _) in [(b.twist, ()), (b.bend, ())] {
                         if let Some((link, idx)) = dof {
