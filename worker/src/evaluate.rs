@@ -86,7 +86,7 @@ pub fn wing_outcome(
 }
 
 /// The `sim_version` a job must carry for this worker to run it: for a wing task
-/// `wing::sim::SIM_VERSION + "+" + config_hash(engine, options)` (what the coordinator's
+/// [`wing::sim::sim_version`] of its engine and options (what the coordinator's
 /// campaign records), for a test problem `test-problem/<name>`. Task settings that
 /// cannot be decoded are an error (the job then fails as malformed, whatever its
 /// version); the wing itself is not looked at.
@@ -96,14 +96,40 @@ pub fn expected_sim_version(job: &Job) -> Result<String> {
             // The version depends on the settings only: the wing is decoded (and a bad
             // one fails as a result) when the job runs.
             let (engine, options) = decode_settings(t)?;
-            Ok(format!(
-                "{}+{}",
-                sim::SIM_VERSION,
-                sim::config_hash(engine, &options)
-            ))
+            Ok(sim::sim_version(engine, &options))
         }
         Some(job::Task::TestProblem(t)) => Ok(t.problem.parse::<TestProblem>()?.sim_version()),
         None => Err(Error::invalid("task", "missing")),
+    }
+}
+
+/// [`expected_sim_version`] with the last wing settings remembered: every job of a
+/// campaign carries the same engine and options, so the leaser decodes and hashes them
+/// once per campaign instead of once per job.
+#[derive(Debug, Default)]
+pub struct SimVersionMemo {
+    /// (engine, options_json) of the last wing task, and its version.
+    last: Option<(String, String, String)>,
+}
+
+impl SimVersionMemo {
+    /// The version `job` must carry for this worker to run it (see
+    /// [`expected_sim_version`]).
+    pub fn expected(&mut self, job: &Job) -> Result<String> {
+        if let Some(job::Task::Wing(t)) = &job.task
+            && let Some(s) = &t.settings
+        {
+            if let Some((engine, options, version)) = &self.last
+                && *engine == s.engine
+                && *options == s.options_json
+            {
+                return Ok(version.clone());
+            }
+            let version = expected_sim_version(job)?;
+            self.last = Some((s.engine.clone(), s.options_json.clone(), version.clone()));
+            return Ok(version);
+        }
+        expected_sim_version(job)
     }
 }
 

@@ -39,7 +39,7 @@ use tracing::{debug, error, info, warn};
 
 use crate::backoff::Backoff;
 use crate::config::WorkerConfig;
-use crate::evaluate::expected_sim_version;
+use crate::evaluate::SimVersionMemo;
 use crate::pool::{Done, Pool, Shared, Submitter};
 use crate::{Error, Result};
 
@@ -603,6 +603,7 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
         shared,
     } = ctx;
     let mut backoff = Backoff::new(config.backoff_initial_ms, config.backoff_max_ms);
+    let mut versions = SimVersionMemo::default();
     loop {
         let max_jobs = loop {
             let n = lease_size(&config, &shared);
@@ -636,7 +637,7 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                 for job in &jobs {
                     // A task that cannot be decoded fails as a result; a decodable one
                     // of another version is not run at all.
-                    if let Ok(mine) = expected_sim_version(job)
+                    if let Ok(mine) = versions.expected(job)
                         && mine != job.sim_version
                     {
                         error!(key = ?job.key, "leased a job of sim_version {:?}, this worker runs {mine:?}: not running it; leaving", job.sim_version);

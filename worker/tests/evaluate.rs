@@ -3,7 +3,7 @@
 
 use flapfarm_proto::v1::{self, Job, JobKey, job_result};
 use wing::sim::{EngineKind, SimOptions};
-use worker::evaluate::{decode_wing_task, expected_sim_version};
+use worker::evaluate::{SimVersionMemo, decode_wing_task, expected_sim_version};
 use worker::{evaluate_task, wing_outcome};
 
 fn ev_a() -> wing::Wing {
@@ -104,6 +104,43 @@ fn a_wing_task_gives_the_simulators_figures_bit_for_bit() {
     };
     assert_eq!(decoded.options, opts);
     assert_eq!(decoded.wing, w);
+}
+
+/// The leaser's memo gives what `expected_sim_version` gives, for each new setting: a
+/// change of options or engine is never answered from the previous job's version.
+#[test]
+fn the_sim_version_memo_follows_the_settings() {
+    let w = ev_a();
+    let mut memo = SimVersionMemo::default();
+    let opts = SimOptions::default();
+    let other = SimOptions {
+        cycles: opts.cycles + 1,
+        ..opts.clone()
+    };
+    let text = |o: &SimOptions| serde_json::to_string(o).expect("serialise");
+    let jobs = [
+        job(wing_task(&w, "chain", text(&opts))),
+        job(wing_task(&w, "chain", text(&opts))),
+        job(wing_task(&w, "chain", text(&other))),
+        job(wing_task(&w, "rapier", text(&other))),
+        job(wing_task(&w, "chain", text(&opts))),
+    ];
+    let mut seen = Vec::new();
+    for j in &jobs {
+        let v = memo.expected(j).expect("decodes");
+        assert_eq!(v, expected_sim_version(j).expect("decodes"));
+        seen.push(v);
+    }
+    assert_eq!(seen[0], seen[1]);
+    assert_ne!(seen[1], seen[2]);
+    assert_ne!(seen[2], seen[3]);
+    assert_eq!(seen[4], seen[0]);
+    // A test problem passes through.
+    let p = job(v1::job::Task::TestProblem(v1::TestProblemTask {
+        problem: "zdt1".into(),
+        x: vec![0.5; 30],
+    }));
+    assert_eq!(memo.expected(&p).expect("known"), "test-problem/zdt1");
 }
 
 #[test]

@@ -67,6 +67,8 @@ pub enum Evaluator {
         engine: EngineKind,
         /// The simulation options.
         sim: SimOptions,
+        /// `sim` as every job carries it (`SimSettings.options_json`), written once.
+        options_json: String,
         /// The objectives in order.
         objectives: Vec<WingObjective>,
     },
@@ -88,6 +90,9 @@ impl Evaluator {
                 morphospace: morphospace.clone(),
                 engine: *engine,
                 sim: *sim,
+                options_json: serde_json::to_string(sim).map_err(|e| {
+                    Error::invalid("problem.sim", format!("cannot be serialised: {e}"))
+                })?,
                 objectives: objectives.clone(),
             },
             ProblemConfig::Test { name } => Evaluator::Test(
@@ -136,9 +141,7 @@ impl Evaluator {
     /// The simulator version/config hash every evaluation of this campaign carries.
     pub fn sim_version(&self) -> String {
         match self {
-            Evaluator::Wing { engine, sim, .. } => {
-                format!("{}+{}", sim::SIM_VERSION, sim::config_hash(*engine, sim))
-            }
+            Evaluator::Wing { engine, sim, .. } => sim::sim_version(*engine, sim),
             Evaluator::Test(p) => format!("test-problem/{}", p.name()),
         }
     }
@@ -238,7 +241,7 @@ impl Evaluator {
             Evaluator::Wing {
                 morphospace,
                 engine,
-                sim,
+                options_json,
                 ..
             } => {
                 let owned;
@@ -249,13 +252,11 @@ impl Evaluator {
                         &owned
                     }
                 };
-                let options_json = serde_json::to_string(sim)
-                    .map_err(|e| format!("simulation options cannot be serialised: {e}"))?;
                 Ok(v1::job::Task::Wing(v1::WingTask {
                     wing: Some(v1::Wing::from(wing)),
                     settings: Some(v1::SimSettings {
                         engine: engine.name().to_string(),
-                        options_json,
+                        options_json: options_json.clone(),
                     }),
                 }))
             }

@@ -160,16 +160,7 @@ impl WireCatalogue {
     /// (log) step below the thinnest gauge to half a step above the thickest. With a
     /// single gauge, a factor √2 either side.
     pub fn snappable_range_nm_per_rad(&self) -> (f64, f64) {
-        let g = self.gauges();
-        let n = g.len();
-        let first = g[0].stiffness_nm_per_rad;
-        let last = g[n - 1].stiffness_nm_per_rad;
-        if n == 1 {
-            return (first / 2f64.sqrt(), last * 2f64.sqrt());
-        }
-        let lo = first / (g[1].stiffness_nm_per_rad / first).sqrt();
-        let hi = last * (last / g[n - 2].stiffness_nm_per_rad).sqrt();
-        (lo, hi)
+        snappable_range(&self.gauges())
     }
 
     /// The gauge nearest to `stiffness_nm_per_rad` in log space (ties go to the thinner
@@ -183,7 +174,9 @@ impl WireCatalogue {
                 format!("{stiffness_nm_per_rad} must be a finite stiffness > 0 N·m/rad"),
             ));
         }
-        let (lo, hi) = self.snappable_range_nm_per_rad();
+        // The gauges are formed once per call (range and search share them).
+        let gauges = self.gauges();
+        let (lo, hi) = snappable_range(&gauges);
         if stiffness_nm_per_rad < lo || stiffness_nm_per_rad > hi {
             return Err(Error::invalid(
                 field,
@@ -197,16 +190,12 @@ impl WireCatalogue {
             ));
         }
         let target = stiffness_nm_per_rad.ln();
-        let best = self
-            .gauges()
+        let best = gauges
             .into_iter()
-            .min_by(|a, b| {
-                let da = (a.stiffness_nm_per_rad.ln() - target).abs();
-                let db = (b.stiffness_nm_per_rad.ln() - target).abs();
-                da.total_cmp(&db).then(a.index.cmp(&b.index))
-            })
+            .map(|g| ((g.stiffness_nm_per_rad.ln() - target).abs(), g))
+            .min_by(|(da, a), (db, b)| da.total_cmp(db).then(a.index.cmp(&b.index)))
             .expect("a validated catalogue has at least one gauge");
-        Ok(best)
+        Ok(best.1)
     }
 
     /// The gauge whose stiffness equals `stiffness_nm_per_rad` to 1e-9 relative, if any:
@@ -216,6 +205,20 @@ impl WireCatalogue {
             (g.stiffness_nm_per_rad - stiffness_nm_per_rad).abs() <= 1e-9 * g.stiffness_nm_per_rad
         })
     }
+}
+
+/// The range of [`WireCatalogue::snappable_range_nm_per_rad`] from the catalogue's
+/// gauges (at least one, thinnest first).
+fn snappable_range(g: &[Gauge]) -> (f64, f64) {
+    let n = g.len();
+    let first = g[0].stiffness_nm_per_rad;
+    let last = g[n - 1].stiffness_nm_per_rad;
+    if n == 1 {
+        return (first / 2f64.sqrt(), last * 2f64.sqrt());
+    }
+    let lo = first / (g[1].stiffness_nm_per_rad / first).sqrt();
+    let hi = last * (last / g[n - 2].stiffness_nm_per_rad).sqrt();
+    (lo, hi)
 }
 
 /// Snap one elastic twist joint: the stiffness goes to the nearest gauge and the damping

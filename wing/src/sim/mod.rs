@@ -274,6 +274,13 @@ pub fn config_hash(kind: EngineKind, opts: &SimOptions) -> String {
     format!("{h:016x}")
 }
 
+/// The simulator-version tag of an evaluation: `SIM_VERSION + "+" + config_hash(kind,
+/// opts)`. The coordinator records it per campaign and on every evaluation, a worker
+/// runs a job only if it would produce the same tag, and the cache matches on it.
+pub fn sim_version(kind: EngineKind, opts: &SimOptions) -> String {
+    format!("{SIM_VERSION}+{}", config_hash(kind, opts))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -296,6 +303,10 @@ mod tests {
         let a = config_hash(EngineKind::Chain, &o);
         assert_eq!(a, config_hash(EngineKind::Chain, &o));
         assert_ne!(a, config_hash(EngineKind::Rapier, &o));
+        assert_eq!(
+            sim_version(EngineKind::Chain, &o),
+            format!("{SIM_VERSION}+{a}")
+        );
         let o2 = SimOptions { dt_s: 5e-4, ..o };
         assert_ne!(a, config_hash(EngineKind::Chain, &o2));
         assert!("rapier".parse::<EngineKind>().is_ok());
