@@ -138,9 +138,9 @@ fn scale3(s: f64, a: V3) -> V3 {
 #[inline]
 fn mat_vec(r: &M3, v: V3) -> V3 {
     [
-        r[0][0] * v[0] + r[0][1] * v[1] + r[0][2] * v[2],
-        r[1][0] * v[0] + r[1][1] * v[1] + r[1][2] * v[2],
-        r[2][0] * v[0] + r[2][1] * v[1] + r[2][2] * v[2],
+        r[0][2].mul_add(v[2], r[0][1].mul_add(v[1], r[0][0] * v[0])),
+        r[1][2].mul_add(v[2], r[1][1].mul_add(v[1], r[1][0] * v[0])),
+        r[2][2].mul_add(v[2], r[2][1].mul_add(v[1], r[2][0] * v[0])),
     ]
 }
 #[inline]
@@ -153,8 +153,8 @@ fn rot_x(r: &M3, (s, c): (f64, f64)) -> M3 {
     let mut o = *r;
     for row in &mut o {
         let (y, z) = (row[1], row[2]);
-        row[1] = c * y + s * z;
-        row[2] = -s * y + c * z;
+        row[1] = c.mul_add(y, s * z);
+        row[2] = c.mul_add(z, -s * y);
     }
     o
 }
@@ -164,8 +164,8 @@ fn rot_z(r: &M3, (s, c): (f64, f64)) -> M3 {
     let mut o = *r;
     for row in &mut o {
         let (x, y) = (row[0], row[1]);
-        row[0] = c * x + s * y;
-        row[1] = -s * x + c * y;
+        row[0] = c.mul_add(x, s * y);
+        row[1] = c.mul_add(y, -s * x);
     }
     o
 }
@@ -198,14 +198,16 @@ fn m6v(m: &M6, v: &V6) -> V6 {
     let mut o = [0.0; 6];
     for (j, vj) in v.iter().enumerate() {
         for (i, oi) in o.iter_mut().enumerate() {
-            *oi += m[i][j] * vj;
+            *oi = m[i][j].mul_add(*vj, *oi);
         }
     }
     o
 }
 #[inline]
 fn dot6(a: &V6, b: &V6) -> f64 {
-    (a[0] * b[0] + a[1] * b[1]) + (a[2] * b[2] + a[3] * b[3]) + (a[4] * b[4] + a[5] * b[5])
+    a[1].mul_add(b[1], a[0] * b[0])
+        + a[3].mul_add(b[3], a[2] * b[2])
+        + a[5].mul_add(b[5], a[4] * b[4])
 }
 
 impl<'a> Chain<'a> {
@@ -312,11 +314,11 @@ impl<'a> Chain<'a> {
                     rot = rot_z(&rot, sc);
                 }
                 for i in 0..6 {
-                    vel[i] += axis[i] * qd[k];
+                    vel[i] = axis[i].mul_add(qd[k], vel[i]);
                 }
                 let va = crm(&vel, &axis);
                 for i in 0..6 {
-                    acc[i] += va[i] * qd[k];
+                    acc[i] = va[i].mul_add(qd[k], acc[i]);
                 }
             }
             self.pitch[b] = pitch;
@@ -339,7 +341,7 @@ impl<'a> Chain<'a> {
             for i in 0..3 {
                 let ri = [rot[i][0] * ib[0], rot[i][1] * ib[1], rot[i][2] * ib[2]];
                 for j in i..3 {
-                    let e = ri[0] * rot[j][0] + ri[1] * rot[j][1] + ri[2] * rot[j][2]
+                    let e = ri[2].mul_add(rot[j][2], ri[1].mul_add(rot[j][1], ri[0] * rot[j][0]))
                         - m * com[i] * com[j];
                     ibar[i][j] = e;
                     ibar[j][i] = e;
@@ -411,10 +413,10 @@ impl<'a> Chain<'a> {
             let m2 = 2.0 * ma;
             let (md2, wd2) = (m2 * d * d, wgt * d * d);
             for i in 0..6 {
-                f[i] += m2 * uc[i] * x;
+                f[i] = (m2 * uc[i]).mul_add(x, f[i]);
             }
             for i in 0..3 {
-                f[i] += md2 * e[i] * y;
+                f[i] = (md2 * e[i]).mul_add(y, f[i]);
             }
             // Blocks [[A, B], [Bᵀ, C]]: A = Ī + R diag(k_r, 0, w d²) Rᵀ + w p pᵀ,
             // B = [h]× + w p n̂ᵀ, C = m 1 + w n̂ n̂ᵀ, p = p_c × n̂.
@@ -425,15 +427,18 @@ impl<'a> Chain<'a> {
                 let wp = wgt * pn[i];
                 let wn = wgt * normal[i];
                 for j in i..3 {
-                    let a = ibar[i][j] + ri0 * rot[j][0] + ri2 * rot[j][2] + wp * pn[j];
+                    let a = wp.mul_add(
+                        pn[j],
+                        ri2.mul_add(rot[j][2], ri0.mul_add(rot[j][0], ibar[i][j])),
+                    );
                     inertia[i][j] = a;
                     inertia[j][i] = a;
-                    let cm = wn * normal[j] + if i == j { m } else { 0.0 };
+                    let cm = wn.mul_add(normal[j], if i == j { m } else { 0.0 });
                     inertia[i + 3][j + 3] = cm;
                     inertia[j + 3][i + 3] = cm;
                 }
                 for j in 0..3 {
-                    let bij = hx[i][j] + wp * normal[j];
+                    let bij = wp.mul_add(normal[j], hx[i][j]);
                     inertia[i][j + 3] = bij;
                     inertia[j + 3][i] = bij;
                 }
@@ -477,14 +482,14 @@ impl<'a> Chain<'a> {
                 for i in 0..6 {
                     let f = u6[i] * inv;
                     for j in i..6 {
-                        let x = ia[i][j] - f * u6[j];
+                        let x = (-f).mul_add(u6[j], ia[i][j]);
                         ia[i][j] = x;
                         ia[j][i] = x;
                     }
                 }
                 let g = u * inv;
                 for (x, ui) in pa.iter_mut().zip(&u6) {
-                    *x += ui * g;
+                    *x = ui.mul_add(g, *x);
                 }
                 self.art_u[k] = u6;
                 self.art_inv_d[k] = inv;
@@ -506,7 +511,7 @@ impl<'a> Chain<'a> {
             self.qdd[k] = x;
             let s = &self.axes[k + 1];
             for (ai, si) in a.iter_mut().zip(s) {
-                *ai += si * x;
+                *ai = si.mul_add(x, *ai);
             }
         }
     }
@@ -600,7 +605,7 @@ impl<'a> Chain<'a> {
             for k in start..end {
                 let x = self.qdd[k];
                 for (ai, si) in a.iter_mut().zip(&self.axes[k + 1]) {
-                    *ai += si * x;
+                    *ai = si.mul_add(x, *ai);
                 }
             }
             let ia = m6v(&self.inertia[b], &a);
@@ -733,16 +738,20 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
 }
 
 impl Engine for ChainEngine {
-    /// Runs the AVX2 build of the step loop where the CPU has AVX2, the baseline x86-64
-    /// (SSE2) build otherwise: the same source and the same operations in the same order
-    /// (Rust never fuses a multiply and an add on its own, and `fma` is not enabled), so
-    /// bit-identical results either way (tested below), ~15 % less time with AVX2
-    /// (BENCHMARKS.md).
+    /// Runs the AVX2+FMA build of the step loop where the CPU has both (every x86-64
+    /// since 2013), the baseline x86-64 (SSE2) build otherwise: the same source and the
+    /// same operations in the same order. The step's multiply-adds are written as
+    /// [`f64::mul_add`], which is correctly rounded (IEEE fused multiply-add) in both
+    /// builds: one `vfmadd` instruction with FMA, a libm `fma` call without it (about
+    /// 4× slower). Rust never fuses anything else on its own, so the results are
+    /// bit-identical either way (tested below). The fused products took ~6 % off the
+    /// step (BENCHMARKS.md), the AVX2 build ~15 % before that.
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: `simulate_avx2` needs nothing beyond AVX2, which this CPU was just
-            // found to have.
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: `simulate_avx2` needs nothing beyond AVX2 and FMA, which this CPU
+            // was just found to have.
             #[allow(unsafe_code)]
             return unsafe { simulate_avx2(wing, opts) };
         }
@@ -750,9 +759,9 @@ impl Engine for ChainEngine {
     }
 }
 
-/// [`simulate_chain`] compiled for AVX2 (the callee is inlined into this body).
+/// [`simulate_chain`] compiled for AVX2 and FMA (the callee is inlined into this body).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 fn simulate_avx2(wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
     simulate_chain(wing, opts)
 }
@@ -883,13 +892,15 @@ fn simulate_chain(wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
 mod tests {
     use super::*;
 
-    /// The AVX2 build of the step loop must give the baseline build's results bit for
-    /// bit: a campaign's evaluations may run on workers with and without AVX2.
+    /// The AVX2+FMA build of the step loop must give the baseline build's results bit
+    /// for bit: a campaign's evaluations may run on workers with and without them.
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn the_avx2_and_baseline_builds_agree_bit_for_bit() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            eprintln!("this CPU has no AVX2: only the baseline build runs here");
+        if !(std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma"))
+        {
+            eprintln!("this CPU has no AVX2 and FMA: only the baseline build runs here");
             return;
         }
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/wings");
@@ -904,7 +915,7 @@ mod tests {
                 ..SimOptions::default()
             };
             let base = simulate_chain(&wing, &opts).expect("baseline");
-            // SAFETY: AVX2 was found above.
+            // SAFETY: AVX2 and FMA were found above.
             #[allow(unsafe_code)]
             let avx2 = unsafe { simulate_avx2(&wing, &opts) }.expect("avx2");
             let bits = |r: &SimResult| -> Vec<u64> {

@@ -52,8 +52,10 @@ use crate::stroke::Stroke;
 pub use stop::PitchStop;
 
 /// Version of the simulator's physics; part of every evaluation's config hash. Bump it
-/// whenever a change can move any result.
-pub const SIM_VERSION: &str = "wing-sim/1.1.0";
+/// whenever a change can move any result. 1.2.0: the chain engine's multiply-adds fused
+/// (`f64::mul_add`), a rounding-level change (relative change of mean lift ≤ 3e-6 over
+/// the shipped wings and 200 random genotypes), but a change of bits.
+pub const SIM_VERSION: &str = "wing-sim/1.2.0";
 
 /// Which engine evaluates a wing.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
