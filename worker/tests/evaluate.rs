@@ -115,7 +115,7 @@ fn the_sim_version_memo_follows_the_settings() {
     let opts = SimOptions::default();
     let other = SimOptions {
         cycles: opts.cycles + 1,
-        ..opts.clone()
+        ..opts
     };
     let text = |o: &SimOptions| serde_json::to_string(o).expect("serialise");
     let jobs = [
