@@ -273,13 +273,22 @@ fn sgn(x: f64) -> f64 {
 /// about it (n̂ = ŝ × ĉ), so the stations only accumulate scalars and the world-frame
 /// force and moment are formed once per blade.
 pub fn blade_load(params: &AeroParams, blade: &Blade, kin: &BladeKinematics) -> AeroLoad {
-    blade_load_with(coefficient_table(), params, blade, kin)
+    blade_load_with::<false>(coefficient_table(), params, blade, kin)
+}
+
+/// `a·b + c`: fused (one rounding, [`f64::mul_add`]) when `FUSED`, otherwise the plain
+/// product and sum, so the unfused build is exactly the expression it replaces.
+#[inline(always)]
+fn madd<const FUSED: bool>(a: f64, b: f64, c: f64) -> f64 {
+    if FUSED { a.mul_add(b, c) } else { a * b + c }
 }
 
 /// [`blade_load`] with the coefficient table given (an engine fetches it once per
-/// evaluation).
+/// evaluation). `FUSED` makes the stations' multiply-adds fused: the chain engine's
+/// choice (its step loop is built with FMA); [`blade_load`] is the unfused one, which the
+/// rapier engine calls from a baseline build.
 #[inline(always)] // into each instruction-set build of the chain step loop
-pub fn blade_load_with(
+pub fn blade_load_with<const FUSED: bool>(
     table: &CoefficientTable,
     params: &AeroParams,
     blade: &Blade,
@@ -321,9 +330,9 @@ pub fn blade_load_with(
     let (mut m_n, mut m_c, mut m_s) = (0.0, 0.0, m_rd);
     for s in gauss_stations_m(blade.span_m) {
         // Air relative to the plate, in the plate's (chord, normal) plane.
-        let uc = uc0 + s * duc;
-        let un = un0 + s * dun;
-        let u2 = uc * uc + un * un;
+        let uc = madd::<FUSED>(s, duc, uc0);
+        let un = madd::<FUSED>(s, dun, un0);
+        let u2 = madd::<FUSED>(uc, uc, un * un);
         if u2 < 1e-24 {
             continue;
         }
@@ -337,8 +346,8 @@ pub fn blade_load_with(
         let forward = uc >= 0.0;
         let c_rot = if forward { c_rot_fwd } else { c_rot_rev };
         let krot = krot_base * c_rot * u * sgn(uc);
-        let f_c = kd * uc - kl * un;
-        let f_n = kd * un + kl * uc + krot;
+        let f_c = madd::<FUSED>(kd, uc, -(kl * un));
+        let f_n = madd::<FUSED>(kd, un, kl * uc) + krot;
         // Centre of pressure, measured from the edge facing the flow.
         let d = if forward {
             (xcp - x0) * c
@@ -347,9 +356,9 @@ pub fn blade_load_with(
         };
         fc_sum += f_c;
         fn_sum += f_n;
-        m_n += s * f_c;
-        m_c += s * f_n;
-        m_s += d * f_n;
+        m_n = madd::<FUSED>(s, f_c, m_n);
+        m_c = madd::<FUSED>(s, f_n, m_c);
+        m_s = madd::<FUSED>(d, f_n, m_s);
     }
     let f = [
         fc_sum * chord[0] + fn_sum * normal[0],

@@ -380,7 +380,7 @@ impl<'a> Chain<'a> {
                 origin_velocity_m_per_s: add3(v0, cross(w, origin)),
                 angular_velocity_rad_per_s: w,
             };
-            let load = aero::blade_load_with(self.table, &self.aero, blade, &kin);
+            let load = aero::blade_load_with::<true>(self.table, &self.aero, blade, &kin);
             for i in 0..3 {
                 f[i] -= load.moment_origin_nm[i];
                 f[i + 3] -= load.force_n[i];
