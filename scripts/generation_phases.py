@@ -20,4 +20,6 @@ for g,(b,e,ev,en) in sorted(rows.items()):
     if g<3 or g%10==0: print(g,n,"begin %.1f enq %.1f eval %.1f end %.1f busy/2 %.1f  evalloss %.1f"%(b,e,ev,en,busy/2,ev-busy/2))
 b,e,ev,en,busy=tot
 wall=b+e+ev+en
+if busy == 0:
+    sys.exit("no simulated evaluations with a worker_id in the store (an --in-process run?): nothing to measure")
 print("sum: begin %.0f enq %.0f eval %.0f end %.0f | busy/2 %.0f | util within gens %.1f%%, util eval phase %.1f%%"%(b,e,ev,en,busy/2,100*busy/2/wall,100*busy/2/ev))
