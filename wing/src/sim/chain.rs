@@ -41,7 +41,9 @@
 //! rounding (BENCHMARKS.md, Simulator).
 //!
 //! Every buffer is allocated once per evaluation; the step loop does not allocate.
-//! Aerodynamics is [`crate::aero::blade_load`], shared with the rapier engine.
+//! Aerodynamics is [`crate::aero::blade_load_with`] (the rapier engine's
+//! [`crate::aero::blade_load`] with the stations' multiply-adds fused, like the rest of
+//! the step; see [`ChainEngine`]'s `simulate`).
 
 use super::record::{Recorder, Sample};
 use super::{Engine, EngineKind, PitchStop, SimOptions, SimResult};
