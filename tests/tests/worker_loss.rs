@@ -166,9 +166,12 @@ async fn a_silent_workers_leases_expire_and_are_re_leased() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_sigkilled_worker_loses_its_leases_and_the_campaign_completes() {
     let (pop, gens) = (8, 3);
-    // Ten times the paper's cycles: each simulation takes long enough that the victim
-    // is nearly always holding a lease.
-    let config = campaigns::paper_slow("worker-loss-kill", pop, gens, 10).expect("config");
+    // Forty times the paper's cycles (~75 ms a simulation): far longer than the worker's
+    // 20 ms report flush, so w0's first stored result comes from a flush while it still
+    // works through its lease, not from the report it sends once every leased job is
+    // done (when it holds nothing to lose). At ten times (~18 ms since the fused
+    // multiply-adds) the two were close, and a third of the runs killed an idle w0.
+    let config = campaigns::paper_slow("worker-loss-kill", pop, gens, 40).expect("config");
     // Backup leases off: this is about a lost lease returning to the queue. With them,
     // the job w0 held when killed may have been only a backup of w1's (w1's primary
     // result then stands, attempt 1) and nothing needs re-leasing; the determinism
