@@ -33,8 +33,10 @@ pub struct WorkerArgs {
     /// makes fewer lease calls.
     #[arg(long, value_name = "MS", env = "FLAPFARM_LEASE_TARGET_MS", default_value_t = WorkerConfig::default().lease_target_ms)]
     pub lease_target_ms: f64,
-    /// Results wait at most this long before being reported, ms.
-    #[arg(long, value_name = "MS", default_value_t = 20)]
+    /// Results wait at most this long before being reported, ms (a Report also goes
+    /// at once whenever every leased job is done, so a generation's end never waits
+    /// for it).
+    #[arg(long, value_name = "MS", env = "FLAPFARM_REPORT_FLUSH_MS", default_value_t = WorkerConfig::default().report_flush_ms)]
     pub report_flush_ms: u64,
     /// Largest delay between reconnection attempts, ms (at least 100).
     #[arg(long, value_name = "MS", default_value_t = 5000, value_parser = clap::value_parser!(u64).range(100..))]

@@ -29,7 +29,9 @@ pub struct WorkerConfig {
     /// A Report is sent as soon as this many results are waiting, ≥ 1. Default 2000.
     pub report_batch_max: usize,
     /// Results wait at most this long for a Report, ms (a Report is also sent at once
-    /// whenever every leased job is done). Default 20.
+    /// whenever every leased job is done). Default 100: a generation's
+    /// end is reported at once anyway, and each Report costs both sides an RPC and the
+    /// store a commit.
     pub report_flush_ms: u64,
     /// First delay before retrying an unreachable coordinator, ms. Default 100.
     pub backoff_initial_ms: u64,
@@ -56,7 +58,7 @@ impl Default for WorkerConfig {
             lease_target_ms: 10.0,
             max_lease_jobs: 2000,
             report_batch_max: 2000,
-            report_flush_ms: 20,
+            report_flush_ms: 100,
             backoff_initial_ms: 100,
             backoff_max_ms: 5000,
             drain_timeout_ms: 10_000,

@@ -150,6 +150,20 @@ pub struct Driver {
     unsaved: Option<(u32, GenerationSummary)>,
     /// Deferred writes not yet handed to the caller ([`Driver::take_acks`]).
     acks: Vec<Ack>,
+    /// Where the last [`Driver::begin_generation`] spent its time.
+    begin_timings: BeginTimings,
+}
+
+/// Where a [`Driver::begin_generation`] spent its time, ms (the farm logs them with each
+/// generation at debug level).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct BeginTimings {
+    /// The engine's variation and expressing every genotype (its row and its wing).
+    pub express_ms: f64,
+    /// Looking up stored results and the evaluation cache.
+    pub lookup_ms: f64,
+    /// Handing the rows to the store (or, with deferred writes, to the writer).
+    pub write_ms: f64,
 }
 
 impl Driver {
@@ -248,6 +262,7 @@ impl Driver {
             began: false,
             unsaved: None,
             acks: Vec::new(),
+            begin_timings: BeginTimings::default(),
         };
         d.hypervolume = d.front_hypervolume()?;
         Ok(d)
@@ -331,25 +346,53 @@ impl Driver {
                 "the previous generation is still open",
             ));
         }
+        let t0 = Instant::now();
         let Some(batch) = self.engine.ask() else {
             self.save_summary().await?;
             return Ok(None);
         };
         let generation = to_u32(batch.generation)?;
-        // Each genotype is expressed once: for its individual row and for its job.
-        let mut wings: Vec<Option<wing::model::Wing>> = Vec::with_capacity(batch.designs.len());
-        let rows: Vec<IndividualRow> = batch
-            .designs
-            .iter()
-            .map(|(key, genes)| {
-                let (row, wing) = self.individual_row(key.index, genes);
-                wings.push(wing);
-                row
-            })
-            .collect();
         // Deferred: this driver asked for the previous generation, so nothing of this
         // one can be stored yet (a resumed generation is the first one a driver begins).
         let deferred = self.writer.is_some() && self.began;
+        let hashes: Vec<String> = batch
+            .designs
+            .iter()
+            .map(|(_, genes)| design_hash(self.problem_hash, genes))
+            .collect();
+        // Each genotype is expressed once: for its individual row and for its job.
+        let designs: Vec<(u32, Vec<f64>, String)> = batch
+            .designs
+            .iter()
+            .zip(hashes.iter().cloned())
+            .map(|((key, genes), hash)| (key.index, genes.clone(), hash))
+            .collect();
+        let evaluator = self.evaluator.clone();
+        let express = move || -> (Vec<IndividualRow>, Vec<Option<wing::model::Wing>>) {
+            designs
+                .into_iter()
+                .map(|(index, genes, hash)| individual_row(&evaluator, index, &genes, hash))
+                .unzip()
+        };
+        // With nothing of this generation stored, every design is wanted from the cache:
+        // the genotypes are expressed on a blocking thread while the store's thread runs
+        // the lookup (both are on the critical path between two generations, when the
+        // workers wait).
+        let (rows, wings, early_hits) = if deferred {
+            let expressing = tokio::task::spawn_blocking(express);
+            let hits = self
+                .store
+                .cached_evaluations(&self.sim_version, &hashes)
+                .await;
+            let (rows, wings) = expressing.await.map_err(|e| {
+                Error::invalid("genotype", format!("expressing a generation failed: {e}"))
+            })?;
+            (rows, wings, Some(hits?))
+        } else {
+            let (rows, wings) = express();
+            (rows, wings, None)
+        };
+        let t_expressed = t0.elapsed();
         let inserted = if deferred {
             rows.len() as u64
         } else {
@@ -389,15 +432,20 @@ impl Driver {
         }
 
         // The cache: designs evaluated before (in any campaign) under this simulator.
-        let wanted: Vec<String> = rows
-            .iter()
-            .filter(|r| !done[r.index as usize])
-            .map(|r| r.genotype_hash.clone())
-            .collect();
-        let hits = self
-            .store
-            .cached_evaluations(&self.sim_version, &wanted)
-            .await?;
+        let hits = match early_hits {
+            Some(hits) => hits,
+            None => {
+                let wanted: Vec<String> = rows
+                    .iter()
+                    .filter(|r| !done[r.index as usize])
+                    .map(|r| r.genotype_hash.clone())
+                    .collect();
+                self.store
+                    .cached_evaluations(&self.sim_version, &wanted)
+                    .await?
+            }
+        };
+        let t_looked_up = t0.elapsed();
         let mut copies = Vec::new();
         for r in &rows {
             let i = r.index as usize;
@@ -467,6 +515,11 @@ impl Driver {
             computed_before: self.computed,
             remaining: todo.len(),
         });
+        self.begin_timings = BeginTimings {
+            express_ms: t_expressed.as_secs_f64() * 1e3,
+            lookup_ms: (t_looked_up - t_expressed).as_secs_f64() * 1e3,
+            write_ms: (t0.elapsed() - t_looked_up).as_secs_f64() * 1e3,
+        };
         Ok(Some(todo))
     }
 
@@ -500,6 +553,11 @@ impl Driver {
         open.remaining = open.remaining.saturating_sub(1);
         self.computed += 1;
         Ok(())
+    }
+
+    /// Where the last [`begin_generation`](Self::begin_generation) spent its time.
+    pub fn begin_timings(&self) -> BeginTimings {
+        self.begin_timings
     }
 
     /// Designs of the open generation not told yet.
@@ -602,35 +660,6 @@ impl Driver {
             evaluations: self.engine.evaluations(),
             evaluations_computed: self.computed,
         })
-    }
-
-    /// The individual's row, and its expressed wing (wing campaigns).
-    fn individual_row(
-        &self,
-        index: u32,
-        genes: &[f64],
-    ) -> (IndividualRow, Option<wing::model::Wing>) {
-        // The expressed parts move into the row and the job (no copy of the wing's JSON).
-        let (model, wing, blades, span_m, c_ms) = match self.evaluator.express(genes) {
-            Some(e) => (
-                Some(e.model),
-                Some(e.wing),
-                u32::try_from(e.blades).ok(),
-                Some(e.span_m),
-                Some(e.c_ms),
-            ),
-            None => (None, None, None, None, None),
-        };
-        let row = IndividualRow {
-            index,
-            genotype: Value::from(genes.to_vec()),
-            genotype_hash: design_hash(self.problem_hash, genes),
-            wing,
-            blades,
-            span_m,
-            c_ms,
-        };
-        (row, model)
     }
 
     fn front_hypervolume(&self) -> Result<f64> {
@@ -751,6 +780,36 @@ const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 fn problem_hash(config: &CampaignConfig) -> u64 {
     let canon = serde_json::to_string(&config.problem).unwrap_or_default();
     fnv(FNV_OFFSET, canon.as_bytes())
+}
+
+/// A design's individual row, and its expressed wing (wing campaigns).
+fn individual_row(
+    evaluator: &Evaluator,
+    index: u32,
+    genes: &[f64],
+    genotype_hash: String,
+) -> (IndividualRow, Option<wing::model::Wing>) {
+    // The expressed parts move into the row and the job (no copy of the wing's JSON).
+    let (model, wing, blades, span_m, c_ms) = match evaluator.express(genes) {
+        Some(e) => (
+            Some(e.model),
+            Some(e.wing),
+            u32::try_from(e.blades).ok(),
+            Some(e.span_m),
+            Some(e.c_ms),
+        ),
+        None => (None, None, None, None, None),
+    };
+    let row = IndividualRow {
+        index,
+        genotype: Value::from(genes.to_vec()),
+        genotype_hash,
+        wing,
+        blades,
+        span_m,
+        c_ms,
+    };
+    (row, model)
 }
 
 /// The cache key of a design (FNV-1a 64, hex): the problem hash, then the genes' bit

@@ -442,6 +442,7 @@ impl Farm {
             };
             acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
+            let begin = driver.begin_timings();
             let generation = match todo.first() {
                 Some(p) => u32::try_from(p.key.generation)
                     .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
@@ -449,11 +450,24 @@ impl Farm {
                     .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
             };
             lock(&self.inner.queue).open_generation(id, &sim_version, generation);
-            let mut jobs = Vec::with_capacity(todo.len());
+            // Longest first (LPT): the generation's tail is then made of its cheapest
+            // jobs, so the workers finish together. Results are told by key, so the
+            // order changes nothing but the wall time. The jobs go to the queue in
+            // chunks as they are built, so the waiting workers start on the first ones
+            // while the rest are encoded.
+            let mut todo = todo;
+            todo.sort_by_key(|p| {
+                (
+                    std::cmp::Reverse(expected_cost(p.wing.as_ref())),
+                    p.key.index,
+                )
+            });
             let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
-            for p in &todo {
+            let mut chunk = Vec::with_capacity(ENQUEUE_CHUNK);
+            let n_todo = todo.len();
+            for (i, p) in todo.iter().enumerate() {
                 match evaluator.task_for(&p.genes, p.wing.as_ref()) {
-                    Ok(task) => jobs.push((
+                    Ok(task) => chunk.push((
                         JobKey {
                             campaign: id,
                             generation,
@@ -472,6 +486,10 @@ impl Farm {
                     )),
                     Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
                 }
+                if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
+                    lock(&self.inner.queue).enqueue(std::mem::take(&mut chunk));
+                    self.inner.work.notify_waiters();
+                }
             }
             if !unbuildable.is_empty() {
                 let rows: Vec<EvaluationRow> = unbuildable
@@ -482,14 +500,6 @@ impl Farm {
                 for (k, ev) in unbuildable {
                     driver.tell(k, ev.outcome)?;
                 }
-            }
-            if !jobs.is_empty() {
-                // Longest first (LPT): the generation's tail is then made of its cheapest
-                // jobs, so the workers finish together. Results are told by key, so the
-                // order changes nothing but the wall time.
-                jobs.sort_by_key(|(key, job)| (std::cmp::Reverse(expected_cost(job)), key.index));
-                lock(&self.inner.queue).enqueue(jobs);
-                self.inner.work.notify_waiters();
             }
             let t_enqueued = t0.elapsed();
             while driver.remaining() > 0 {
@@ -517,6 +527,9 @@ impl Farm {
                 enqueue_ms = (t_enqueued - t_begin).as_secs_f64() * 1e3,
                 evaluate_ms = (t_told - t_enqueued).as_secs_f64() * 1e3,
                 end_ms = (t0.elapsed() - t_told).as_secs_f64() * 1e3,
+                begin_express_ms = begin.express_ms,
+                begin_lookup_ms = begin.lookup_ms,
+                begin_write_ms = begin.write_ms,
                 "generation done"
             );
             if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
@@ -854,19 +867,19 @@ async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
     }
 }
 
-fn expected_cost(job: &v1::Job) -> usize {
-    match &job.task {
-        Some(v1::job::Task::Wing(t)) => t.wing.as_ref().map_or(1, |w| {
-            w.blades
-                .iter()
-                .map(|b| {
-                    1 + usize::from(b.twist.as_ref().is_some_and(|d| d.spring.is_some()))
-                        + usize::from(b.bend.as_ref().is_some_and(|d| d.spring.is_some()))
-                })
-                .sum()
-        }),
-        _ => 1,
-    }
+/// Jobs a generation's queue is filled with at a time (see [`Farm::drive`]'s loop).
+const ENQUEUE_CHUNK: usize = 16;
+
+/// A design's expected simulation cost, in units of one rigid blade: each blade, plus
+/// one per elastic joint (the engines' cost grows with the DOFs). `1` for a test
+/// problem or a genotype that could not be expressed.
+fn expected_cost(wing: Option<&wing::model::Wing>) -> usize {
+    wing.map_or(1, |w| {
+        w.blades
+            .iter()
+            .map(|b| 1 + usize::from(b.twist.is_some()) + usize::from(b.bend.is_some()))
+            .sum()
+    })
 }
 
 async fn sweeper(inner: std::sync::Weak<Inner>) {

@@ -53,9 +53,36 @@ fn sqlite_insert_sql(rows: usize) -> String {
     sql
 }
 
-fn sqlite_full_chunk_sql() -> &'static str {
-    static SQL: OnceLock<String> = OnceLock::new();
-    SQL.get_or_init(|| sqlite_insert_sql(SQLITE_ROWS_PER_STATEMENT))
+/// The sizes a SQLite batch is split into: whole statements of
+/// [`SQLITE_ROWS_PER_STATEMENT`] rows, then the rest as powers of two, largest first. So
+/// only 11 statement texts ever exist and every one stays in the connection's prepared
+/// statement cache (a statement per distinct row count was prepared anew for most
+/// batches: 12 % of the SQLite thread's time in a wing campaign).
+fn sqlite_chunk_sizes(mut rows: usize) -> impl Iterator<Item = usize> {
+    std::iter::from_fn(move || {
+        let take = match rows {
+            0 => return None,
+            n if n >= SQLITE_ROWS_PER_STATEMENT => SQLITE_ROWS_PER_STATEMENT,
+            n => 1 << n.ilog2(),
+        };
+        rows -= take;
+        Some(take)
+    })
+}
+
+/// The SQL text for a statement of `rows` rows, one of [`sqlite_chunk_sizes`].
+fn sqlite_chunk_sql(rows: usize) -> &'static str {
+    static SQL: OnceLock<Vec<(usize, String)>> = OnceLock::new();
+    let all = SQL.get_or_init(|| {
+        std::iter::once(SQLITE_ROWS_PER_STATEMENT)
+            .chain((0..SQLITE_ROWS_PER_STATEMENT.ilog2() + 1).map(|k| 1 << k))
+            .map(|n| (n, sqlite_insert_sql(n)))
+            .collect()
+    });
+    all.iter()
+        .find(|(n, _)| *n == rows)
+        .map(|(_, sql)| sql.as_str())
+        .expect("a chunk size from sqlite_chunk_sizes")
 }
 
 const PG_INSERT: &str = "INSERT INTO evaluations (campaign_id, generation, idx, status, error, \
@@ -144,13 +171,11 @@ impl Store {
             super::Pool::Sqlite(pool) => {
                 let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
                 let mut inserted = 0;
-                for chunk in encoded.chunks(SQLITE_ROWS_PER_STATEMENT) {
-                    let sql = if chunk.len() == SQLITE_ROWS_PER_STATEMENT {
-                        AssertSqlSafe(sqlite_full_chunk_sql().to_string())
-                    } else {
-                        AssertSqlSafe(sqlite_insert_sql(chunk.len()))
-                    };
-                    let mut q = sqlx::query(sql);
+                let mut rest = &encoded[..];
+                for size in sqlite_chunk_sizes(encoded.len()) {
+                    let (chunk, tail) = rest.split_at(size);
+                    rest = tail;
+                    let mut q = sqlx::query(AssertSqlSafe(sqlite_chunk_sql(size)));
                     for e in chunk {
                         let r = e.row;
                         q = q
@@ -419,4 +444,32 @@ where
         row,
         evaluated_at: r.try_get("evaluated_at").map_err(dec)?,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_batch_splits_into_few_cached_statement_sizes() {
+        for n in [0, 1, 2, 3, 13, 999, 1000, 1001, 2047, 5000] {
+            let sizes: Vec<usize> = sqlite_chunk_sizes(n).collect();
+            assert_eq!(sizes.iter().sum::<usize>(), n, "{n}: {sizes:?}");
+            // Whole statements first, then strictly shrinking powers of two.
+            let whole = sizes
+                .iter()
+                .take_while(|&&s| s == SQLITE_ROWS_PER_STATEMENT)
+                .count();
+            let rest = &sizes[whole..];
+            assert!(
+                rest.iter()
+                    .all(|s| s.is_power_of_two() && *s < SQLITE_ROWS_PER_STATEMENT)
+            );
+            assert!(rest.windows(2).all(|w| w[0] > w[1]), "{n}: {sizes:?}");
+            for s in sizes {
+                let sql = sqlite_chunk_sql(s);
+                assert_eq!(sql.matches('?').count(), s * N_COLUMNS);
+            }
+        }
+    }
 }

@@ -19,8 +19,9 @@
 //! # Backends
 //!
 //! [`Store::open`] takes `postgres://...` (or `postgresql://`), `sqlite://path`, or a plain
-//! path (created if absent). SQLite runs in WAL mode with `synchronous=NORMAL`, foreign
-//! keys on and a busy timeout, through a single writer connection; the migrations in
+//! path (created if absent). SQLite runs in WAL mode with `synchronous=NORMAL`
+//! (checkpointed every 10,000 pages), foreign keys on and a busy timeout, through a
+//! single writer connection; the migrations in
 //! `migrations/<backend>/` are embedded in the binary and applied at open. A database
 //! whose schema is newer than the binary is refused rather than touched.
 //!
@@ -240,6 +241,10 @@ impl Store {
                 .create_if_missing(true)
                 .journal_mode(SqliteJournalMode::Wal)
                 .synchronous(SqliteSynchronous::Normal)
+                // Checkpoint every 10,000 WAL pages (≈ 40 MB) instead of 1,000: the
+                // group commits rewrite the same few tail pages, and each checkpoint
+                // copies and syncs them (13 % of the SQLite thread in a wing campaign).
+                .pragma("wal_autocheckpoint", "10000")
                 .foreign_keys(true)
                 .busy_timeout(timeout);
             if let Some(pages) = opts.sqlite_max_page_count {
