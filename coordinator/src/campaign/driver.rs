@@ -361,21 +361,16 @@ impl Driver {
             .map(|(_, genes)| design_hash(self.problem_hash, genes))
             .collect();
         // Each genotype is expressed once: for its individual row and for its job.
-        let designs: Vec<(u32, Vec<f64>, String)> = batch
+        let designs: Vec<Design> = batch
             .designs
             .iter()
             .zip(hashes.iter().cloned())
             .map(|((key, genes), hash)| (key.index, genes.clone(), hash))
             .collect();
         let evaluator = self.evaluator.clone();
-        let express = move || -> (Vec<IndividualRow>, Vec<Option<wing::model::Wing>>) {
-            designs
-                .into_iter()
-                .map(|(index, genes, hash)| individual_row(&evaluator, index, &genes, hash))
-                .unzip()
-        };
+        let express = move || express_all(&evaluator, designs);
         // With nothing of this generation stored, every design is wanted from the cache:
-        // the genotypes are expressed on a blocking thread while the store's thread runs
+        // the genotypes are expressed on blocking threads while the store's thread runs
         // the lookup (both are on the critical path between two generations, when the
         // workers wait).
         let (rows, wings, early_hits) = if deferred {
@@ -386,10 +381,10 @@ impl Driver {
                 .await;
             let (rows, wings) = expressing.await.map_err(|e| {
                 Error::invalid("genotype", format!("expressing a generation failed: {e}"))
-            })?;
+            })??;
             (rows, wings, Some(hits?))
         } else {
-            let (rows, wings) = express();
+            let (rows, wings) = express()?;
             (rows, wings, None)
         };
         let t_expressed = t0.elapsed();
@@ -780,6 +775,37 @@ const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
 fn problem_hash(config: &CampaignConfig) -> u64 {
     let canon = serde_json::to_string(&config.problem).unwrap_or_default();
     fnv(FNV_OFFSET, canon.as_bytes())
+}
+
+/// A design to express: its index, genes and genotype hash.
+type Design = (u32, Vec<f64>, String);
+/// Expressed designs: their individual rows and wings, in order.
+type Expressed = (Vec<IndividualRow>, Vec<Option<wing::model::Wing>>);
+
+/// Generations of at least this many designs are expressed on two threads.
+const PARALLEL_EXPRESSION_MIN: usize = 32;
+
+/// The individual rows and expressed wings of a generation's designs, in order; large
+/// generations are split over two threads (the cores are idle while a generation
+/// begins: the workers wait for its jobs).
+fn express_all(evaluator: &Evaluator, mut designs: Vec<Design>) -> Result<Expressed> {
+    let one = |part: Vec<Design>| -> Vec<(IndividualRow, Option<wing::model::Wing>)> {
+        part.into_iter()
+            .map(|(index, genes, hash)| individual_row(evaluator, index, &genes, hash))
+            .collect()
+    };
+    if designs.len() < PARALLEL_EXPRESSION_MIN {
+        return Ok(one(designs).into_iter().unzip());
+    }
+    let second = designs.split_off(designs.len() / 2);
+    let (mut first, second) = std::thread::scope(|s| {
+        let other = s.spawn(|| one(second));
+        (one(designs), other.join())
+    });
+    let second = second
+        .map_err(|_| Error::invalid("genotype", "expressing a generation panicked".to_string()))?;
+    first.extend(second);
+    Ok(first.into_iter().unzip())
 }
 
 /// A design's individual row, and its expressed wing (wing campaigns).

@@ -906,3 +906,44 @@ async fn sweeper(inner: std::sync::Weak<Inner>) {
         tokio::time::sleep(period).await;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::expected_cost;
+    use wing::model::{Blade, Spring, Wing};
+
+    fn blade(twist: bool, bend: bool) -> Blade {
+        let spring = Spring {
+            stiffness_nm_per_rad: 0.01,
+            damping_nms_per_rad: 0.0,
+        };
+        Blade {
+            span_m: 0.05,
+            chord_m: 0.05,
+            mass_kg: 0.001,
+            pitch_axis_chords: 0.0,
+            twist: twist.then_some(spring),
+            bend: bend.then_some(spring),
+        }
+    }
+
+    #[test]
+    fn the_expected_cost_counts_blades_and_elastic_joints() {
+        let wing = |blades| Wing {
+            label: String::new(),
+            root_offset_m: 0.0,
+            blades,
+        };
+        assert_eq!(expected_cost(None), 1);
+        assert_eq!(expected_cost(Some(&wing(vec![blade(false, false)]))), 1);
+        assert_eq!(expected_cost(Some(&wing(vec![blade(true, true)]))), 3);
+        assert_eq!(
+            expected_cost(Some(&wing(vec![
+                blade(true, false),
+                blade(false, true),
+                blade(false, false)
+            ]))),
+            5
+        );
+    }
+}
