@@ -8,7 +8,7 @@ use std::process::Command;
 
 use tempfile::TempDir;
 
-use crate::process::{Coordinator, CoordinatorOptions, Proc, start_worker};
+use crate::process::{Coordinator, CoordinatorOptions, Proc, start_worker_with_args};
 use crate::rpc::{Clients, FrontBits};
 use crate::store::{self, JobCounts};
 use crate::{Error, Result, binary};
@@ -45,6 +45,18 @@ impl Farm {
         lease_timeout_ms: Option<u64>,
         coordinator_args: &[&str],
     ) -> Result<Farm> {
+        Farm::start_with_all_args(workers, capacity, lease_timeout_ms, coordinator_args, &[])
+    }
+
+    /// [`Farm::start`] with more `flapfarm coordinator` arguments and more arguments for
+    /// every worker started now.
+    pub fn start_with_all_args(
+        workers: usize,
+        capacity: Option<u32>,
+        lease_timeout_ms: Option<u64>,
+        coordinator_args: &[&str],
+        worker_args: &[&str],
+    ) -> Result<Farm> {
         let dir = tempfile::tempdir().map_err(|source| Error::Io {
             what: "create a temp dir".into(),
             source,
@@ -61,15 +73,24 @@ impl Farm {
             dir,
         };
         for _ in 0..workers {
-            farm.add_worker(capacity)?;
+            farm.add_worker_with_args(capacity, worker_args)?;
         }
         Ok(farm)
     }
 
     /// Start one more worker; its name (`w<k>`).
     pub fn add_worker(&mut self, capacity: Option<u32>) -> Result<String> {
+        self.add_worker_with_args(capacity, &[])
+    }
+
+    /// [`Farm::add_worker`] with more `flapfarm-worker` arguments.
+    pub fn add_worker_with_args(
+        &mut self,
+        capacity: Option<u32>,
+        worker_args: &[&str],
+    ) -> Result<String> {
         let name = format!("w{}", self.workers.len());
-        let w = start_worker(&self.coordinator.url(), capacity, &name)?;
+        let w = start_worker_with_args(&self.coordinator.url(), capacity, &name, worker_args)?;
         self.workers.push(w);
         Ok(name)
     }

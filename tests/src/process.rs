@@ -361,7 +361,18 @@ pub fn worker_command() -> Command {
 /// Start a worker process dialling `coordinator_url`
 /// (`flapfarm-worker --coordinator URL [--capacity N] --name NAME`), stdout discarded.
 pub fn start_worker(coordinator_url: &str, capacity: Option<u32>, name: &str) -> Result<Proc> {
+    start_worker_with_args(coordinator_url, capacity, name, &[])
+}
+
+/// [`start_worker`] with more `flapfarm-worker` arguments.
+pub fn start_worker_with_args(
+    coordinator_url: &str,
+    capacity: Option<u32>,
+    name: &str,
+    worker_args: &[&str],
+) -> Result<Proc> {
     let mut cmd = worker_command();
+    cmd.args(worker_args);
     cmd.arg("--coordinator")
         .arg(coordinator_url)
         .arg("--name")

@@ -166,21 +166,23 @@ async fn a_silent_workers_leases_expire_and_are_re_leased() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_sigkilled_worker_loses_its_leases_and_the_campaign_completes() {
     let (pop, gens) = (8, 3);
-    // Forty times the paper's cycles (~75 ms a simulation): far longer than the worker's
-    // 20 ms report flush, so w0's first stored result comes from a flush while it still
-    // works through its lease, not from the report it sends once every leased job is
-    // done (when it holds nothing to lose). At ten times (~18 ms since the fused
-    // multiply-adds) the two were close, and a third of the runs killed an idle w0.
+    // Forty times the paper's cycles (~75 ms a simulation): far longer than the 20 ms
+    // report flush these workers are given, so w0's first stored result comes from a
+    // flush while it still works through its lease, not from the report it sends once
+    // every leased job is done (when it holds nothing to lose). At ten times (~18 ms
+    // since the fused multiply-adds) the two were close, and a third of the runs killed
+    // an idle w0; with the default 100 ms flush the first report was often that last one.
     let config = campaigns::paper_slow("worker-loss-kill", pop, gens, 40).expect("config");
     // Backup leases off: this is about a lost lease returning to the queue. With them,
     // the job w0 held when killed may have been only a backup of w1's (w1's primary
     // result then stands, attempt 1) and nothing needs re-leasing; the determinism
     // tests kill workers with backups on and check exactly one evaluation per key.
-    let mut farm = Farm::start_with_args(
+    let mut farm = Farm::start_with_all_args(
         2,
         Some(1),
         Some(LEASE_TIMEOUT_MS),
         &["--backup-leases", "false"],
+        &["--report-flush-ms", "20"],
     )
     .expect("farm");
     let mut clients = farm.clients().await.expect("connect");
