@@ -32,11 +32,11 @@
 //!    INVALID_ARGUMENT) ends the worker with an error (exit code 1).
 //! 2. **Lease ahead**: `capacity` evaluation threads; the lease task keeps
 //!    `capacity + max_jobs` jobs leased and not done, asking for
-//!    `max_jobs = clamp(capacity × 50 ms / mean_job_ms, capacity, 2000)`
-//!    (`capacity × 4` before the first job is timed), long-polling 1 s. Cheap jobs
-//!    (ZDT1, ~1 µs) thus come ~2000 to a lease and are evaluated in chunks, not one
-//!    channel hand-off each.
-//! 3. **Report** in batches: when 2000 results wait, when the oldest has waited 20 ms,
+//!    `max_jobs = clamp(capacity × lease_target_ms / mean_job_ms, capacity, 2000)`
+//!    (`lease_target_ms` 10 by default; `capacity × 4` before the first job is timed),
+//!    long-polling 1 s. Cheap jobs (ZDT1, ~1 µs) thus come ~2000 to a lease and are
+//!    evaluated in chunks, not one channel hand-off each.
+//! 3. **Report** in batches: when 2000 results wait, when the oldest has waited 100 ms,
 //!    or at once when every leased job is done. Rejected results are logged at warn.
 //! 4. **Heartbeat** every `heartbeat_interval_ms` (from the registration); an answer
 //!    with `drain = true` makes the worker leave as on SIGTERM.
