@@ -158,9 +158,10 @@ pub struct Driver {
 /// generation at debug level).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct BeginTimings {
-    /// The engine's variation and expressing every genotype (its row and its wing).
+    /// The engine's variation and expressing every genotype (its row and its wing); with
+    /// deferred writes this includes the evaluation cache lookup, which runs alongside.
     pub express_ms: f64,
-    /// Looking up stored results and the evaluation cache.
+    /// Looking up stored results and (without deferred writes) the evaluation cache.
     pub lookup_ms: f64,
     /// Handing the rows to the store (or, with deferred writes, to the writer).
     pub write_ms: f64,
