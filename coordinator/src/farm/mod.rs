@@ -437,7 +437,7 @@ impl Farm {
                 return Ok(None);
             }
             let t0 = Instant::now();
-            let Some(todo) = driver.begin_generation().await? else {
+            let Some(mut todo) = driver.begin_generation().await? else {
                 break;
             };
             acks.extend(driver.take_acks());
@@ -455,7 +455,6 @@ impl Farm {
             // order changes nothing but the wall time. The jobs go to the queue in
             // chunks as they are built, so the waiting workers start on the first ones
             // while the rest are encoded.
-            let mut todo = todo;
             todo.sort_by_key(|p| {
                 (
                     std::cmp::Reverse(expected_cost(p.wing.as_ref())),
