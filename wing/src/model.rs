@@ -132,26 +132,28 @@ impl Wing {
                 format!("{} blades; at most {MAX_BLADES}", self.blades.len()),
             ));
         }
-        positive_or_zero("root_offset_m", self.root_offset_m)?;
+        positive_or_zero(|| "root_offset_m".into(), self.root_offset_m)?;
+        // Field names are formatted only for an error: a wing is validated on every
+        // expression, and most are valid.
         for (i, b) in self.blades.iter().enumerate() {
-            let f = |name: &str| format!("blades[{i}].{name}");
-            positive(&f("span_m"), b.span_m)?;
-            positive(&f("chord_m"), b.chord_m)?;
-            positive(&f("mass_kg"), b.mass_kg)?;
+            let f = |name: &'static str| move || format!("blades[{i}].{name}");
+            positive(f("span_m"), b.span_m)?;
+            positive(f("chord_m"), b.chord_m)?;
+            positive(f("mass_kg"), b.mass_kg)?;
             if !(b.pitch_axis_chords.is_finite() && (0.0..1.0).contains(&b.pitch_axis_chords)) {
                 return Err(Error::invalid(
-                    f("pitch_axis_chords"),
+                    f("pitch_axis_chords")(),
                     format!("{} is outside [0, 1)", b.pitch_axis_chords),
                 ));
             }
             for (name, dof) in [("twist", &b.twist), ("bend", &b.bend)] {
                 if let Some(s) = dof {
                     positive(
-                        &f(&format!("{name}.stiffness_nm_per_rad")),
+                        || format!("blades[{i}].{name}.stiffness_nm_per_rad"),
                         s.stiffness_nm_per_rad,
                     )?;
                     positive_or_zero(
-                        &f(&format!("{name}.damping_nms_per_rad")),
+                        || format!("blades[{i}].{name}.damping_nms_per_rad"),
                         s.damping_nms_per_rad,
                     )?;
                 }
@@ -168,23 +170,25 @@ impl Wing {
     }
 }
 
-fn positive(field: &str, v: f64) -> Result<()> {
+/// `v` is finite and > 0, or an error naming `field()`.
+fn positive(field: impl FnOnce() -> String, v: f64) -> Result<()> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
         Err(Error::invalid(
-            field,
+            field(),
             format!("{v} must be a finite number > 0"),
         ))
     }
 }
 
-fn positive_or_zero(field: &str, v: f64) -> Result<()> {
+/// `v` is finite and >= 0, or an error naming `field()`.
+fn positive_or_zero(field: impl FnOnce() -> String, v: f64) -> Result<()> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
         Err(Error::invalid(
-            field,
+            field(),
             format!("{v} must be a finite number >= 0"),
         ))
     }
@@ -237,6 +241,19 @@ mod tests {
         w.blades[0].chord_m = -1.0;
         let e = w.validate().expect_err("negative chord").to_string();
         assert!(e.contains("blades[0].chord_m"), "{e}");
+        // Names are formatted only on failure, with the blade and the joint in them.
+        w.blades[0].chord_m = 0.06;
+        w.blades.push(blade());
+        w.blades[1].bend = Some(Spring {
+            stiffness_nm_per_rad: f64::NAN,
+            damping_nms_per_rad: 0.0,
+        });
+        let e = w.validate().expect_err("NaN bend stiffness").to_string();
+        assert!(e.contains("blades[1].bend.stiffness_nm_per_rad"), "{e}");
+        w.blades[1].bend = None;
+        w.root_offset_m = -0.01;
+        let e = w.validate().expect_err("negative offset").to_string();
+        assert!(e.contains("root_offset_m"), "{e}");
         w.blades.clear();
         assert!(w.validate().is_err());
         assert!(

@@ -229,7 +229,7 @@ impl Morphospace {
                 format!("{} must be in 1..={MAX_BLADES}", self.b_max),
             ));
         }
-        let catalogue = WireCatalogue::default();
+        let catalogue = WireCatalogue::standard();
         if self.chord_min_m <= catalogue.spring_length_m {
             return Err(Error::invalid(
                 "morphospace.chord_min_m",
@@ -366,7 +366,8 @@ impl Morphospace {
     /// Express a genotype into the wing that is built and simulated: twist stiffness
     /// snapped to the wire catalogue. Errors name the offending gene.
     pub fn express(&self, genes: &[f64]) -> Result<Wing> {
-        fabrication::snap_wing(&self.express_unsnapped(genes)?)
+        // express_unsnapped validated the wing; the standard catalogue is valid.
+        fabrication::snap_validated(self.express_unsnapped(genes)?, WireCatalogue::standard())
     }
 
     /// Express a genotype without snapping twist stiffness to the wire catalogue (the

@@ -27,6 +27,12 @@ fn torsion_formula_matches_the_physics_table() {
 }
 
 #[test]
+fn the_standard_catalogue_is_the_default_and_valid() {
+    assert_eq!(WireCatalogue::standard(), &WireCatalogue::default());
+    WireCatalogue::standard().validate().expect("valid");
+}
+
+#[test]
 fn default_catalogue_uses_the_papers_15_mm_spring() {
     let c = WireCatalogue::default();
     assert_eq!(c.spring_length_m, 0.015);

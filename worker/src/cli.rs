@@ -79,8 +79,11 @@ pub fn main(args: WorkerArgs) -> ExitCode {
         eprintln!("flapfarm-worker: {e}");
         return ExitCode::from(2);
     }
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // One thread for all of the worker's I/O (leasing, reporting, heartbeats, the gRPC
+    // connection): the simulations run on the pool's own threads, and with the I/O on
+    // one thread a finished job reaches the socket without hopping between runtime
+    // threads, which at a generation's end is on the farm's critical path.
+    let runtime = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
     {

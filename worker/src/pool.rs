@@ -51,6 +51,9 @@ pub(crate) struct Shared {
     pub stopping: AtomicBool,
     /// Signalled when `in_flight` goes down (room for another lease).
     pub room: Notify,
+    /// Signalled by the leaser when the coordinator's queue has drained (a generation's
+    /// last jobs are out): the reporter sends what it holds at once.
+    pub flush_now: Notify,
     /// Jobs evaluated.
     pub evaluated: AtomicU64,
     /// Of those, results that are failures.

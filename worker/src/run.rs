@@ -10,8 +10,11 @@
 //! * the **heartbeat** (a tokio task) calls Heartbeat every `heartbeat_interval_ms`;
 //! * the **reporter** (the session's own future) collects finished chunks from the
 //!   pool and sends a Report when `report_batch_max` results wait, when the oldest has
-//!   waited `report_flush_ms`, or at once when every leased job is done (so the end of a
-//!   generation is not held up by the flush interval).
+//!   waited `report_flush_ms`, at once when every leased job is done (so the end of a
+//!   generation is not held up by the flush interval), and at once when a Lease answer
+//!   says the coordinator's queue has drained (`queue_drained`: the generation's last
+//!   jobs are out, so the results held are stored while those run and only the last
+//!   few are left to store when they finish).
 //!
 //! Calls that fail with a transient status (UNAVAILABLE, DEADLINE_EXCEEDED, ...) are
 //! retried under the same worker id with backoff — the tonic channel reconnects by
@@ -367,6 +370,13 @@ impl Worker<'_> {
                         break e;
                     }
                 }
+                // The generation's last jobs are out: what is held now is stored while
+                // the last jobs run, not after them.
+                () = shared.flush_now.notified() => {
+                    if !s.batch.is_empty() && let Err(e) = self.flush(&mut s, None).await {
+                        break e;
+                    }
+                }
             }
         };
         // Stop both and wait until they are gone (they hold a queue handle and a client).
@@ -624,12 +634,19 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                 backoff.reset();
                 let resp = resp.into_inner();
                 shared.cancel(&resp.cancelled);
+                if resp.queue_drained {
+                    shared.flush_now.notify_one();
+                }
                 let jobs = resp.jobs;
                 shared.lease_calls.fetch_add(1, Ordering::Relaxed);
                 if jobs.is_empty() {
                     // A coordinator that answers "nothing" at once must not make us spin
-                    // (an answer carrying only cancellations is news, not nothing).
-                    if resp.cancelled.is_empty() && asked.elapsed() < Duration::from_millis(10) {
+                    // (an answer carrying only cancellations, or that the queue has just
+                    // drained, is news, not nothing).
+                    if resp.cancelled.is_empty()
+                        && !resp.queue_drained
+                        && asked.elapsed() < Duration::from_millis(10)
+                    {
                         tokio::time::sleep(Duration::from_millis(10)).await;
                     }
                     continue;

@@ -52,7 +52,7 @@ use super::config::{CampaignConfig, ProblemConfig};
 use super::evaluate::{Evaluation, Evaluator};
 use crate::nsga::indicators::hypervolume;
 use crate::nsga::{Engine, EngineState, Individual, Key, Outcome, Sense};
-use crate::store::writer::{Ack, Writer};
+use crate::store::writer::{Ack, Finish, Writer};
 use crate::store::{
     CampaignId, CampaignRow, CampaignStatus, EvalStatus, EvaluationRow, FrontMember,
     GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, WorkerId,
@@ -368,24 +368,20 @@ impl Driver {
             .zip(hashes.iter().cloned())
             .map(|((key, genes), hash)| (key.index, genes.clone(), hash))
             .collect();
-        let evaluator = self.evaluator.clone();
-        let express = move || express_all(&evaluator, designs);
+        let expressing = express_all(self.evaluator.clone(), designs);
         // With nothing of this generation stored, every design is wanted from the cache:
         // the genotypes are expressed on blocking threads while the store's thread runs
         // the lookup (both are on the critical path between two generations, when the
         // workers wait).
-        let (rows, wings, early_hits) = if deferred {
-            let expressing = tokio::task::spawn_blocking(express);
-            let hits = self
-                .store
-                .cached_evaluations(&self.sim_version, &hashes)
-                .await;
-            let (rows, wings) = expressing.await.map_err(|e| {
-                Error::invalid("genotype", format!("expressing a generation failed: {e}"))
-            })??;
+        let (mut rows, wings, early_hits) = if deferred {
+            let (expressed, hits) = tokio::join!(
+                expressing,
+                self.store.cached_evaluations(&self.sim_version, &hashes)
+            );
+            let (rows, wings) = expressed?;
             (rows, wings, Some(hits?))
         } else {
-            let (rows, wings) = express()?;
+            let (rows, wings) = expressing.await?;
             (rows, wings, None)
         };
         let t_expressed = t0.elapsed();
@@ -393,6 +389,7 @@ impl Driver {
             rows.len() as u64
         } else {
             self.save_summary().await?;
+            wing_json(&mut rows, &wings);
             self.store
                 .insert_generation_individuals(self.campaign, generation, &rows)
                 .await?
@@ -479,7 +476,12 @@ impl Driver {
         if deferred {
             self.save_summary().await?;
             if let Some(w) = &self.writer {
-                let ack = w.individuals(self.campaign, generation, rows).await?;
+                // The wings' JSON is made by the writer: the jobs need only the models.
+                let models = wings.clone();
+                let finish: Finish = Box::new(move |rows| wing_json(rows, &models));
+                let ack = w
+                    .individuals(self.campaign, generation, rows, Some(finish))
+                    .await?;
                 self.acks.push(ack);
             }
         }
@@ -786,30 +788,48 @@ type Expressed = (Vec<IndividualRow>, Vec<Option<wing::model::Wing>>);
 /// Generations of at least this many designs are expressed on two threads.
 const PARALLEL_EXPRESSION_MIN: usize = 32;
 
-/// The individual rows and expressed wings of a generation's designs, in order; large
-/// generations are split over two threads (the cores are idle while a generation
-/// begins: the workers wait for its jobs).
-fn express_all(evaluator: &Evaluator, mut designs: Vec<Design>) -> Result<Expressed> {
-    let one = |part: Vec<Design>| -> Vec<(IndividualRow, Option<wing::model::Wing>)> {
+/// The individual rows and expressed wings of a generation's designs, in order, made on
+/// tokio's blocking threads; large generations are split over two of them (the cores are
+/// idle while a generation begins: the workers wait for its jobs). The blocking threads
+/// outlive the call, so a generation does not pay for starting a thread (and warming its
+/// allocator) as a scoped thread per call did.
+async fn express_all(evaluator: Arc<Evaluator>, mut designs: Vec<Design>) -> Result<Expressed> {
+    fn one(
+        evaluator: &Evaluator,
+        part: Vec<Design>,
+    ) -> Vec<(IndividualRow, Option<wing::model::Wing>)> {
         part.into_iter()
             .map(|(index, genes, hash)| individual_row(evaluator, index, &genes, hash))
             .collect()
-    };
-    if designs.len() < PARALLEL_EXPRESSION_MIN {
-        return Ok(one(designs).into_iter().unzip());
     }
-    let second = designs.split_off(designs.len() / 2);
-    let (mut first, second) = std::thread::scope(|s| {
-        let other = s.spawn(|| one(second));
-        (one(designs), other.join())
-    });
-    let second = second
-        .map_err(|_| Error::invalid("genotype", "expressing a generation panicked".to_string()))?;
-    first.extend(second);
-    Ok(first.into_iter().unzip())
+    let failed = |e: tokio::task::JoinError| {
+        Error::invalid("genotype", format!("expressing a generation failed: {e}"))
+    };
+    let second = if designs.len() >= PARALLEL_EXPRESSION_MIN {
+        let part = designs.split_off(designs.len() / 2);
+        let ev = evaluator.clone();
+        Some(tokio::task::spawn_blocking(move || one(&ev, part)))
+    } else {
+        None
+    };
+    let mut all = tokio::task::spawn_blocking(move || one(&evaluator, designs))
+        .await
+        .map_err(failed)?;
+    if let Some(second) = second {
+        all.extend(second.await.map_err(failed)?);
+    }
+    Ok(all.into_iter().unzip())
 }
 
-/// A design's individual row, and its expressed wing (wing campaigns).
+/// Fill in the individual rows' wing JSON from their expressed wings (same order).
+fn wing_json(rows: &mut [IndividualRow], wings: &[Option<wing::model::Wing>]) {
+    for (row, wing) in rows.iter_mut().zip(wings) {
+        row.wing = wing.as_ref().and_then(|w| serde_json::to_value(w).ok());
+    }
+}
+
+/// A design's individual row (its wing's JSON left to [`wing_json`]), and its expressed
+/// wing (wing campaigns).
 fn individual_row(
     evaluator: &Evaluator,
     index: u32,
@@ -817,21 +837,20 @@ fn individual_row(
     genotype_hash: String,
 ) -> (IndividualRow, Option<wing::model::Wing>) {
     // The expressed parts move into the row and the job (no copy of the wing's JSON).
-    let (model, wing, blades, span_m, c_ms) = match evaluator.express(genes) {
+    let (model, blades, span_m, c_ms) = match evaluator.express(genes) {
         Some(e) => (
             Some(e.model),
-            Some(e.wing),
             u32::try_from(e.blades).ok(),
             Some(e.span_m),
             Some(e.c_ms),
         ),
-        None => (None, None, None, None, None),
+        None => (None, None, None, None),
     };
     let row = IndividualRow {
         index,
         genotype: Value::from(genes.to_vec()),
         genotype_hash,
-        wing,
+        wing: None,
         blades,
         span_m,
         c_ms,

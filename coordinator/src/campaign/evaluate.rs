@@ -10,7 +10,6 @@
 use std::time::Instant;
 
 use flapfarm_proto::v1;
-use serde_json::Value;
 use wing::morphospace::Morphospace;
 use wing::sim::{self, EngineKind, SimOptions};
 
@@ -45,8 +44,6 @@ pub struct Evaluation {
 pub struct Expressed {
     /// The wing (fabrication-snapped), as the simulator gets it.
     pub model: wing::model::Wing,
-    /// The wing as JSON.
-    pub wing: Value,
     /// Number of blades B.
     pub blades: usize,
     /// Total span S, m.
@@ -159,7 +156,6 @@ impl Evaluator {
             blades: wing.blade_count(),
             span_m: wing.span_m(),
             c_ms,
-            wing: serde_json::to_value(&wing).ok()?,
             model: wing,
         })
     }
@@ -437,7 +433,7 @@ impl Evaluation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde_json::json;
+    use serde_json::{Value, json};
 
     fn figures(cycle_lift_n: Vec<f64>, diagnostics: Option<&str>) -> WingFigures {
         WingFigures {

@@ -640,17 +640,22 @@ impl Farm {
             tokio::pin!(notified);
             notified.as_mut().enable();
             let now = Instant::now();
-            let (got, cancelled) = {
+            let (got, cancelled, (queue_drained, drained_news)) = {
                 let mut q = lock(&self.inner.queue);
                 let got = q
                     .lease(id, r.max_jobs as usize, now)
                     .map_err(|reason| Error::Precondition { reason })?;
-                (got, q.take_cancelled(id))
+                (got, q.take_cancelled(id), q.note_drained(id))
             };
             let Some(jobs) = got else {
                 return Err(Self::unknown_worker(id));
             };
-            if !jobs.is_empty() || !cancelled.is_empty() || now >= until || *stopping.borrow() {
+            if !jobs.is_empty()
+                || !cancelled.is_empty()
+                || drained_news
+                || now >= until
+                || *stopping.borrow()
+            {
                 let deadline = std::time::SystemTime::now() + self.inner.config.queue.lease_timeout;
                 return Ok(v1::LeaseResponse {
                     jobs,
@@ -658,6 +663,7 @@ impl Farm {
                         .duration_since(std::time::UNIX_EPOCH)
                         .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX)),
                     cancelled: cancelled.iter().map(|k| v1::JobKey::from(*k)).collect(),
+                    queue_drained,
                 });
             }
             tokio::select! {

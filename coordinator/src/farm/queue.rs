@@ -130,6 +130,8 @@ pub struct Session {
     drain: bool,
     /// Jobs this worker holds whose result was stored from the other holder's copy.
     cancelled: Vec<JobKey>,
+    /// The last drained state computed for it (see [`Queue::note_drained`]).
+    drained: bool,
 }
 
 #[derive(Debug)]
@@ -356,7 +358,24 @@ impl Queue {
             leases: HashSet::new(),
             drain: false,
             cancelled: Vec::new(),
+            drained: false,
         }
+    }
+
+    /// Is nothing pending (a generation's last jobs are out)? With whether that is news
+    /// to worker `id`: it holds leases and the queue was not drained when it last asked.
+    /// A Lease call answers at once with news, so a worker still busy with its last
+    /// jobs learns to report what it holds instead of waiting for its flush interval; it
+    /// hears it once per drain, so its lease calls do not spin, and a worker holding
+    /// nothing (which reports at once anyway) keeps waiting for work.
+    pub fn note_drained(&mut self, id: WorkerId) -> (bool, bool) {
+        let drained = self.pending.is_empty();
+        let Some(session) = self.workers.get_mut(&id) else {
+            return (drained, false);
+        };
+        let news = drained && !session.drained && !session.leases.is_empty();
+        session.drained = drained;
+        (drained, news)
     }
 
     /// Is this worker connected?
@@ -894,6 +913,35 @@ mod tests {
 
     fn indices(jobs: &[v1::Job]) -> Vec<u32> {
         jobs.iter().map(|j| j.key.unwrap().index).collect()
+    }
+
+    #[test]
+    fn a_busy_worker_hears_once_that_the_queue_drained() {
+        let (mut q, now) = queue(3, 1000);
+        assert_eq!(q.note_drained(WorkerId(2)), (false, false));
+        assert_eq!(q.lease(WorkerId(1), 2, now).unwrap().unwrap().len(), 2);
+        assert_eq!(q.note_drained(WorkerId(1)), (false, false));
+        // Worker 2 takes the last job: drained, news to each holder once.
+        assert_eq!(q.lease(WorkerId(2), 2, now).unwrap().unwrap().len(), 1);
+        assert_eq!(q.note_drained(WorkerId(2)), (true, true));
+        assert_eq!(q.note_drained(WorkerId(1)), (true, true));
+        assert_eq!(q.note_drained(WorkerId(1)), (true, false));
+        // Holding nothing: never news (it keeps waiting for work).
+        q.register(WorkerId(3), Queue::session(SIM, 1, "c"), now);
+        assert_eq!(q.note_drained(WorkerId(3)), (true, false));
+        // New work, then drained again: news again.
+        q.enqueue([(
+            JobKey {
+                campaign: CampaignId(1),
+                generation: 0,
+                index: 9,
+            },
+            job(9),
+        )]);
+        assert_eq!(q.note_drained(WorkerId(1)), (false, false));
+        assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
+        assert_eq!(q.note_drained(WorkerId(1)), (true, true));
+        assert_eq!(q.note_drained(WorkerId(99)), (true, false));
     }
 
     #[test]

@@ -254,6 +254,10 @@ impl Store {
             // transactions from racing to upgrade their locks.
             let pool = SqlitePoolOptions::new()
                 .max_connections(1)
+                // The connection is in this process: a ping before every use is a
+                // round trip to its thread for nothing (SQLite reports a broken file on
+                // the statement itself).
+                .test_before_acquire(false)
                 .acquire_timeout(timeout)
                 .connect_with(connect)
                 .await

@@ -36,11 +36,12 @@ pub const MAX_ROWS: usize = 20_000;
 enum Op {
     /// Evaluation rows (merged with neighbouring requests into one transaction).
     Evaluations(Vec<EvaluationRow>),
-    /// A generation's individuals.
+    /// A generation's individuals, finished (if at all) on a blocking thread first.
     Individuals {
         campaign: CampaignId,
         generation: u32,
         rows: Vec<IndividualRow>,
+        finish: Option<Finish>,
     },
     /// A completed generation's summary.
     Complete {
@@ -49,6 +50,10 @@ enum Op {
         summary: Box<GenerationSummary>,
     },
 }
+
+/// Work left on a generation's individual rows (their wings' JSON), done by the writer
+/// just before it stores them, off the generation barrier.
+pub type Finish = Box<dyn FnOnce(&mut [IndividualRow]) + Send>;
 
 struct Request {
     op: Op,
@@ -98,12 +103,15 @@ impl Writer {
             .await
     }
 
-    /// Queue a generation's individuals (after everything sent before).
+    /// Queue a generation's individuals (after everything sent before). `finish`, if
+    /// any, completes the rows on a blocking thread right before they are stored: the
+    /// caller hands over what is not needed before its jobs go out.
     pub async fn individuals(
         &self,
         campaign: CampaignId,
         generation: u32,
         rows: Vec<IndividualRow>,
+        finish: Option<Finish>,
     ) -> Result<Ack> {
         self.send(
             "the generation's individuals",
@@ -111,6 +119,7 @@ impl Writer {
                 campaign,
                 generation,
                 rows,
+                finish,
             },
         )
         .await
@@ -171,10 +180,27 @@ async fn run(store: Store, mut rx: mpsc::Receiver<Request>) {
                     Op::Individuals {
                         campaign,
                         generation,
-                        rows,
+                        mut rows,
+                        finish,
                     },
                 done,
             } => {
+                if let Some(finish) = finish {
+                    rows = match tokio::task::spawn_blocking(move || {
+                        finish(&mut rows);
+                        rows
+                    })
+                    .await
+                    {
+                        Ok(rows) => rows,
+                        Err(e) => {
+                            let _ = done.send(Err(Error::Precondition {
+                                reason: format!("finishing a generation's individuals failed: {e}"),
+                            }));
+                            continue;
+                        }
+                    };
+                }
                 let res = store
                     .insert_generation_individuals(campaign, generation, &rows)
                     .await;

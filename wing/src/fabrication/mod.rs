@@ -99,6 +99,13 @@ pub struct Gauge {
 }
 
 impl WireCatalogue {
+    /// The default catalogue, built once (every expressed genotype is snapped to it).
+    pub fn standard() -> &'static WireCatalogue {
+        static STANDARD: std::sync::LazyLock<WireCatalogue> =
+            std::sync::LazyLock::new(WireCatalogue::default);
+        &STANDARD
+    }
+
     /// Check the catalogue: at least one gauge, diameters finite, positive and strictly
     /// increasing, spring length and modulus finite and positive.
     pub fn validate(&self) -> Result<()> {
@@ -168,9 +175,18 @@ impl WireCatalogue {
     /// a step outside the catalogue (see [`WireCatalogue::snappable_range_nm_per_rad`]),
     /// is an [`Error::Invalid`] naming `field`.
     pub fn snap(&self, field: &str, stiffness_nm_per_rad: f64) -> Result<Gauge> {
+        self.snap_named(|| field.to_string(), stiffness_nm_per_rad)
+    }
+
+    /// [`snap`](Self::snap), formatting the field's name only for an error.
+    fn snap_named(
+        &self,
+        field: impl FnOnce() -> String,
+        stiffness_nm_per_rad: f64,
+    ) -> Result<Gauge> {
         if !(stiffness_nm_per_rad.is_finite() && stiffness_nm_per_rad > 0.0) {
             return Err(Error::invalid(
-                field,
+                field(),
                 format!("{stiffness_nm_per_rad} must be a finite stiffness > 0 N·m/rad"),
             ));
         }
@@ -179,7 +195,7 @@ impl WireCatalogue {
         let (lo, hi) = snappable_range(&gauges);
         if stiffness_nm_per_rad < lo || stiffness_nm_per_rad > hi {
             return Err(Error::invalid(
-                field,
+                field(),
                 format!(
                     "{stiffness_nm_per_rad:.3e} N·m/rad cannot be built: the wire catalogue \
                      ({:.2}–{:.2} mm over {:.0} mm) covers {lo:.3e}–{hi:.3e} N·m/rad",
@@ -224,7 +240,16 @@ fn snappable_range(g: &[Gauge]) -> (f64, f64) {
 /// Snap one elastic twist joint: the stiffness goes to the nearest gauge and the damping
 /// scales by √(k_new / k_old), which keeps the joint's damping ratio ζ = c / (2√(k I)).
 pub fn snap_spring(catalogue: &WireCatalogue, field: &str, spring: &Spring) -> Result<Spring> {
-    let gauge = catalogue.snap(field, spring.stiffness_nm_per_rad)?;
+    snap_spring_named(catalogue, || field.to_string(), spring)
+}
+
+/// [`snap_spring`], formatting the field's name only for an error.
+fn snap_spring_named(
+    catalogue: &WireCatalogue,
+    field: impl FnOnce() -> String,
+    spring: &Spring,
+) -> Result<Spring> {
+    let gauge = catalogue.snap_named(field, spring.stiffness_nm_per_rad)?;
     let scale = (gauge.stiffness_nm_per_rad / spring.stiffness_nm_per_rad).sqrt();
     Ok(Spring {
         stiffness_nm_per_rad: gauge.stiffness_nm_per_rad,
@@ -238,21 +263,29 @@ pub fn snap_spring(catalogue: &WireCatalogue, field: &str, spring: &Spring) -> R
 /// idempotent. Errors if the wing is invalid or a twist stiffness is out of the
 /// catalogue's range.
 pub fn snap_wing(wing: &Wing) -> Result<Wing> {
-    snap_wing_with(wing, &WireCatalogue::default())
+    // Every expressed genotype is snapped: the default catalogue is built once.
+    static DEFAULT: std::sync::LazyLock<WireCatalogue> =
+        std::sync::LazyLock::new(WireCatalogue::default);
+    snap_wing_with(wing, &DEFAULT)
 }
 
 /// [`snap_wing`] with a given catalogue.
 pub fn snap_wing_with(wing: &Wing, catalogue: &WireCatalogue) -> Result<Wing> {
     wing.validate()?;
     catalogue.validate()?;
-    let mut out = wing.clone();
-    for (i, blade) in out.blades.iter_mut().enumerate() {
+    snap_validated(wing.clone(), catalogue)
+}
+
+/// Snap a wing and catalogue both already validated (a just-expressed wing, the
+/// standard catalogue): the work of [`snap_wing_with`] without checking them again.
+pub(crate) fn snap_validated(mut wing: Wing, catalogue: &WireCatalogue) -> Result<Wing> {
+    for (i, blade) in wing.blades.iter_mut().enumerate() {
         if let Some(s) = &blade.twist {
-            let field = format!("blades[{i}].twist.stiffness_nm_per_rad");
-            blade.twist = Some(snap_spring(catalogue, &field, s)?);
+            let field = || format!("blades[{i}].twist.stiffness_nm_per_rad");
+            blade.twist = Some(snap_spring_named(catalogue, field, s)?);
         }
     }
-    Ok(out)
+    Ok(wing)
 }
 
 /// Materials and section sizes of the paper's build, used for blade masses and the
