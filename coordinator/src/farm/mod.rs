@@ -709,7 +709,10 @@ impl Farm {
             }
             for (key, res) in keyed {
                 match q.begin_report(id, key, res.attempt) {
-                    Verdict::Accept => accepted.push((key, res)),
+                    Verdict::Accept => {
+                        q.observe_job_ms(res.wall_time_ms);
+                        accepted.push((key, res));
+                    }
                     Verdict::Duplicate => duplicates += 1,
                     Verdict::Reject(why) => rejected.push(why),
                 }

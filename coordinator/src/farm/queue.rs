@@ -20,7 +20,11 @@
 //! - **Backup leases** (MapReduce's backup tasks, [`QueueConfig::backup_leases`]): a
 //!   worker that asks for work while holding none, when nothing it can run is pending,
 //!   gets a second lease (its own attempt) of jobs other workers hold — the most
-//!   recently leased first, i.e. those furthest back in their holder's local queue. The
+//!   recently leased first, i.e. those furthest back in their holder's local queue, and
+//!   only those behind the `capacity` the holder is running, unless a job has been held
+//!   for 16 times the typical job's wall time (`STRAGGLER_FACTOR`: a stuck or much slower
+//!   holder; [`Queue::observe_job_ms`]): a copy of a job its holder is running can only
+//!   lose to an equal worker, and would keep the copier from the next jobs. The
 //!   first of the two results to arrive is stored; the other holder is told the job is
 //!   done ([`Queue::take_cancelled`], carried on its next Lease or Report answer) so it
 //!   skips the job if it has not started it, and its result, if any, is a duplicate.
@@ -102,6 +106,9 @@ struct JobEntry {
     backup: Option<Backup>,
     /// When it was last leased (a queue-wide counter): backups go to the newest.
     leased_seq: u64,
+    /// When it was last leased, if it was: a job held far longer than a typical job
+    /// is a straggler's, worth a backup even if it is running.
+    leased_at: Option<Instant>,
     /// The holder that did not report it, told once the result is committed.
     loser: Option<WorkerId>,
 }
@@ -177,7 +184,12 @@ pub struct Queue {
     backups: u64,
     /// Campaigns removed after completing (every job stored).
     completed: HashSet<CampaignId>,
+    /// Moving average of reported jobs' wall time, ms (see [`Queue::observe_job_ms`]).
+    job_ms: Option<f64>,
 }
+
+/// A running job is backed up only once it has been held this many typical job times.
+const STRAGGLER_FACTOR: f64 = 16.0;
 
 /// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
 /// carry `campaign`? A wing campaign's version is `SIM_VERSION+confighash`; a test
@@ -207,6 +219,15 @@ impl Queue {
             leases_seq: 0,
             backups: 0,
             completed: HashSet::new(),
+            job_ms: None,
+        }
+    }
+
+    /// A reported job's wall time, ms: the moving average (weight 1/16) tells a
+    /// straggler's running job from one that is merely running.
+    pub fn observe_job_ms(&mut self, ms: f64) {
+        if ms.is_finite() && ms > 0.0 {
+            self.job_ms = Some(self.job_ms.map_or(ms, |m| m + (ms - m) / 16.0));
         }
     }
 
@@ -268,6 +289,7 @@ impl Queue {
                     state: JobState::Pending,
                     backup: None,
                     leased_seq: 0,
+                    leased_at: None,
                     loser: None,
                 },
             );
@@ -461,6 +483,7 @@ impl Queue {
             let job = entry.next_attempt();
             self.leases_seq += 1;
             entry.leased_seq = self.leases_seq;
+            entry.leased_at = Some(now);
             entry.state = JobState::Leased {
                 worker: id,
                 attempt: job.attempt,
@@ -474,8 +497,21 @@ impl Queue {
         }
         if out.is_empty() && idle && self.config.backup_leases {
             // Nothing this worker can run is pending: back up the jobs other workers
-            // will reach last, at most one per evaluation thread per call.
+            // will reach last, at most one per evaluation thread per call. A holder runs
+            // its `capacity` oldest leases, so only its newest beyond those are sure not
+            // to have started: a copy of a running job can only lose to an equal
+            // worker, and it would keep this one from the next generation's first job.
+            // A running job is backed up too once it has been held STRAGGLER_FACTOR
+            // typical job times (a slow or stuck holder).
             let want = max.min(session.capacity.max(1) as usize);
+            let mut not_started: HashMap<WorkerId, usize> = self
+                .workers
+                .iter()
+                .map(|(w, s)| (*w, s.leases.len().saturating_sub(s.capacity as usize)))
+                .collect();
+            let straggler_after = self
+                .job_ms
+                .map(|ms| Duration::from_secs_f64(STRAGGLER_FACTOR * ms / 1e3));
             let mut newest: Vec<(u64, JobKey)> = self
                 .jobs
                 .iter()
@@ -490,7 +526,32 @@ impl Queue {
                 .map(|(k, e)| (e.leased_seq, *k))
                 .collect();
             newest.sort_unstable_by(|a, b| b.cmp(a));
-            for (_, key) in newest.into_iter().take(want) {
+            let mut chosen = Vec::with_capacity(want);
+            for (_, key) in newest {
+                if chosen.len() == want {
+                    break;
+                }
+                let Some(entry) = self.jobs.get(&key) else {
+                    continue;
+                };
+                let JobState::Leased { worker, .. } = entry.state else {
+                    continue;
+                };
+                let behind = not_started.get_mut(&worker).filter(|n| **n > 0);
+                let straggling = straggler_after
+                    .zip(entry.leased_at)
+                    .is_some_and(|(after, at)| now.saturating_duration_since(at) > after);
+                if let Some(n) = behind {
+                    *n -= 1;
+                    chosen.push(key);
+                } else if straggling {
+                    chosen.push(key);
+                }
+            }
+            let Some(session) = self.workers.get_mut(&id) else {
+                return Ok(None);
+            };
+            for key in chosen {
                 let Some(entry) = self.jobs.get_mut(&key) else {
                     continue;
                 };
@@ -908,7 +969,35 @@ mod tests {
     fn with_backups(n: u32, lease_ms: u64) -> (Queue, Instant) {
         let (mut q, now) = queue(n, lease_ms);
         q.config.backup_leases = true;
+        // Jobs take 1 ms: a job held longer than 16 ms is a straggler's.
+        q.observe_job_ms(1.0);
         (q, now)
+    }
+
+    /// Long enough after a lease for its running job to count as a straggler's.
+    const STRAGGLING: Duration = Duration::from_millis(20);
+
+    #[test]
+    fn a_running_job_is_backed_up_only_once_it_straggles() {
+        let (mut q, now) = with_backups(1, 1000);
+        assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
+        // Worker 1 holds one job and runs one at a time: it is running it.
+        let soon = now + Duration::from_millis(12);
+        assert!(q.lease(WorkerId(2), 1, soon).unwrap().unwrap().is_empty());
+        assert_eq!(q.backups(), 0);
+        let b = q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap().unwrap();
+        assert_eq!(indices(&b), [0]);
+        assert_eq!(q.backups(), 1);
+        // Without any job time observed there is no straggler.
+        let (mut q, now) = queue(1, 1000);
+        q.config.backup_leases = true;
+        q.lease(WorkerId(1), 1, now).unwrap();
+        let late = now + Duration::from_secs(60);
+        assert!(q.lease(WorkerId(2), 1, late).unwrap().unwrap().is_empty());
+        // Bad wall times are ignored.
+        q.observe_job_ms(f64::NAN);
+        q.observe_job_ms(-1.0);
+        assert!(q.lease(WorkerId(2), 1, late).unwrap().unwrap().is_empty());
     }
 
     fn indices(jobs: &[v1::Job]) -> Vec<u32> {
@@ -997,7 +1086,10 @@ mod tests {
     fn the_primary_may_win_and_the_backup_is_cancelled() {
         let (mut q, now) = with_backups(1, 1000);
         assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
-        assert_eq!(q.lease(WorkerId(2), 1, now).unwrap().unwrap()[0].attempt, 2);
+        assert_eq!(
+            q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap().unwrap()[0].attempt,
+            2
+        );
         assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
         assert_eq!(q.take_cancelled(WorkerId(2)), vec![key(0)]);
         assert_eq!(q.begin_report(WorkerId(2), key(0), 2), Verdict::Duplicate);
@@ -1040,13 +1132,13 @@ mod tests {
         // A drained backup holder leaves the job with its primary.
         let (mut q, now) = with_backups(1, 1000);
         q.lease(WorkerId(1), 1, now).unwrap();
-        q.lease(WorkerId(2), 1, now).unwrap();
+        q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap();
         assert_eq!(q.drop_session(WorkerId(2)), 0);
         assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
         // A drained primary hands it to the backup holder.
         let (mut q, now) = with_backups(1, 1000);
         q.lease(WorkerId(1), 1, now).unwrap();
-        q.lease(WorkerId(2), 1, now).unwrap();
+        q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap();
         assert_eq!(q.drop_session(WorkerId(1)), 1);
         assert_eq!(q.pending_len(), 0);
         assert_eq!(q.begin_report(WorkerId(2), key(0), 2), Verdict::Accept);
