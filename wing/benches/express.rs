@@ -10,22 +10,20 @@ use std::hint::black_box;
 use criterion::{Criterion, criterion_group, criterion_main};
 use wing::morphospace::Morphospace;
 
-/// `n` genotypes spread over the morphospace's gene bounds (a fixed LCG: the same set
-/// every run).
+/// `n` genotypes spread over the morphospace's gene bounds: one golden-ratio (Weyl)
+/// sequence walked gene after gene, genotype after genotype (the same set every run).
 fn genotypes(m: &Morphospace, n: usize) -> Vec<Vec<f64>> {
+    const GOLDEN: f64 = 0.618_033_988_749_894_9;
     let specs = m.genes();
-    let mut state = 0x2545_f491_4f6c_dd1du64;
-    let mut next = move || {
-        state = state
-            .wrapping_mul(6_364_136_223_846_793_005)
-            .wrapping_add(1_442_695_040_888_963_407);
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
     (0..n)
-        .map(|_| {
+        .map(|i| {
             specs
                 .iter()
-                .map(|g| g.lo + (g.hi - g.lo) * next())
+                .enumerate()
+                .map(|(j, g)| {
+                    let u = (0.5 + (i * specs.len() + j) as f64 * GOLDEN).fract();
+                    g.lo + (g.hi - g.lo) * u
+                })
                 .collect()
         })
         .collect()
