@@ -3,14 +3,27 @@
 //! the reporter. A chunk is several cheap jobs (so 1 µs test-problem evaluations do not
 //! pay a channel hand-off each) or one expensive one (so the threads stay balanced).
 //!
-//! Bookkeeping is shared through atomics: `in_flight` counts jobs leased but whose
-//! chunk the reporter has not received yet (exact: incremented before a chunk is queued,
-//! decremented by the reporter), so "every leased job is done" and "there is room for
-//! another lease" need no locks; `epoch` names the current registration, and a chunk of
+//! Bookkeeping is shared through atomics: `in_flight` counts jobs leased and not yet
+//! finished (exact: incremented before a chunk is queued, decremented by the thread
+//! once the chunk's results are in the outbox), so "every leased job is done" and
+//! "there is room for another lease" need no locks; `epoch` names the current registration, and a chunk of
 //! an older one is discarded unevaluated (its leases belong to a worker id the
 //! coordinator has forgotten); `stopping` makes the threads skip jobs not yet started
 //! when the worker leaves; a job the coordinator reports *cancelled* (its result was
 //! stored from another worker's backup copy) is skipped if it has not started.
+//!
+//! # Waking the I/O thread only when it has something to do
+//!
+//! A finished chunk goes into the *outbox* (a mutex-guarded list), not down a channel:
+//! waking the worker's I/O thread after every job cost a context switch per job and,
+//! on a machine whose cores all run simulations, the woken thread preempted a
+//! simulation thread. A thread wakes the reporter ([`Shared::results_ready`]) only
+//! when the outbox receives its first result since the last report (so the flush
+//! timer starts), when it holds `report_batch_max` results, or when nothing leased is
+//! left to run; and it wakes the leaser ([`Shared::room`]) only when `in_flight` falls
+//! below the leaser's low-water mark ([`Shared::low_water`]: `capacity + lease size`,
+//! the level at which the leaser asks for more). Mid-generation that is one wake per
+//! lease instead of one per job.
 
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -19,7 +32,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use flapfarm_proto::v1::{Job, JobKey, JobResult, job_result};
-use tokio::sync::{Notify, mpsc as tmpsc};
+use tokio::sync::Notify;
 
 use crate::evaluate::evaluate_task;
 use crate::{Error, Result};
@@ -40,16 +53,37 @@ pub(crate) struct Done {
     pub results: Vec<JobResult>,
 }
 
+/// Finished chunks the reporter has not collected yet.
+#[derive(Default)]
+struct Outbox {
+    done: Vec<Done>,
+    /// Results in `done`, and in the reporter's batch since its last report (the
+    /// threads wake the reporter again once this reaches `report_batch_max`).
+    held: usize,
+    /// The reporter has been woken for results it has not reported yet (its flush
+    /// timer runs): the next results need not wake it.
+    armed: bool,
+}
+
 /// Counters and flags shared by the pool, the leaser and the reporter.
 #[derive(Default)]
 pub(crate) struct Shared {
-    /// Jobs leased whose chunk the reporter has not received yet.
+    /// Jobs leased and not finished (their results not in the outbox yet).
     pub in_flight: AtomicUsize,
+    /// The leaser wants to be woken ([`Shared::room`]) when `in_flight` falls below
+    /// this (`capacity + lease size`; 0 before the first lease).
+    pub low_water: AtomicUsize,
+    /// Finished chunks waiting for the reporter.
+    outbox: Mutex<Outbox>,
+    /// Results in the outbox that wake the reporter at once, >= 1.
+    report_batch_max: AtomicUsize,
+    /// Signalled when the reporter has something to do (see the module docs).
+    pub results_ready: Notify,
     /// Current registration; chunks of another are discarded.
     pub epoch: AtomicU64,
     /// Leaving: do not start queued jobs.
     pub stopping: AtomicBool,
-    /// Signalled when `in_flight` goes down (room for another lease).
+    /// Signalled when `in_flight` falls below `low_water` (room for another lease).
     pub room: Notify,
     /// Signalled by the leaser when the coordinator's queue has drained (a generation's
     /// last jobs are out): the reporter sends what it holds at once.
@@ -86,6 +120,44 @@ pub(crate) struct Shared {
 }
 
 impl Shared {
+    fn outbox(&self) -> std::sync::MutexGuard<'_, Outbox> {
+        // A poisoned lock only means a thread panicked while pushing; the list is whole.
+        self.outbox.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// A thread finished a chunk: queue it for the reporter, count it off `in_flight`,
+    /// and wake the reporter or the leaser if they have something to do.
+    fn finish(&self, done: Done) {
+        let (jobs, results) = (done.jobs, done.results.len());
+        let wake_reporter_early = {
+            let mut o = self.outbox();
+            o.done.push(done);
+            o.held += results;
+            let first = results > 0 && !o.armed;
+            o.armed |= first;
+            first || o.held >= self.report_batch_max.load(Ordering::Relaxed)
+        };
+        // After the push: whoever sees in_flight == 0 finds every result in the outbox.
+        let left = self.in_flight.fetch_sub(jobs, Ordering::SeqCst) - jobs;
+        if left < self.low_water.load(Ordering::SeqCst) {
+            self.room.notify_one();
+        }
+        if wake_reporter_early || left == 0 {
+            self.results_ready.notify_one();
+        }
+    }
+
+    /// The reporter takes the finished chunks. With `reported`, it is about to send
+    /// everything it holds: the count restarts and the next result wakes it again.
+    pub fn take_done(&self, reported: bool) -> Vec<Done> {
+        let mut o = self.outbox();
+        if reported {
+            o.held = 0;
+            o.armed = false;
+        }
+        std::mem::take(&mut o.done)
+    }
+
     /// Remember jobs the coordinator reports done elsewhere, to skip them.
     pub fn cancel(&self, keys: &[JobKey]) {
         if keys.is_empty() {
@@ -157,17 +229,22 @@ pub(crate) struct Submitter {
 }
 
 impl Pool {
-    /// Start `capacity` threads that send finished chunks to `done`.
-    pub fn start(capacity: usize, done: tmpsc::UnboundedSender<Done>) -> Result<Pool> {
+    /// Start `capacity` threads that put finished chunks in the outbox
+    /// ([`Shared::take_done`]) and wake the reporter once `report_batch_max` results
+    /// wait there (or on the other occasions in the module docs).
+    pub fn start(capacity: usize, report_batch_max: usize) -> Result<Pool> {
         let shared = Arc::new(Shared::default());
+        shared
+            .report_batch_max
+            .store(report_batch_max.max(1), Ordering::Relaxed);
         let (tx, rx) = mpsc::channel::<Chunk>();
         let rx = Arc::new(Mutex::new(rx));
         let mut threads = Vec::with_capacity(capacity);
         for i in 0..capacity {
-            let (rx, shared, done) = (rx.clone(), shared.clone(), done.clone());
+            let (rx, shared) = (rx.clone(), shared.clone());
             let t = std::thread::Builder::new()
                 .name(format!("flapfarm-eval-{i}"))
-                .spawn(move || eval_thread(&rx, &shared, &done))
+                .spawn(move || eval_thread(&rx, &shared))
                 .map_err(Error::Thread)?;
             threads.push(t);
         }
@@ -226,11 +303,7 @@ impl Submitter {
     }
 }
 
-fn eval_thread(
-    rx: &Mutex<mpsc::Receiver<Chunk>>,
-    shared: &Shared,
-    done: &tmpsc::UnboundedSender<Done>,
-) {
+fn eval_thread(rx: &Mutex<mpsc::Receiver<Chunk>>, shared: &Shared) {
     loop {
         let chunk = {
             // A poisoned lock only means another thread panicked while holding it; the
@@ -265,14 +338,11 @@ fn eval_thread(
             .evaluated
             .fetch_add(results.len() as u64, Ordering::Relaxed);
         shared.record_chunk(results.len(), busy_ns);
-        let msg = Done {
+        shared.finish(Done {
             epoch: chunk.epoch,
             jobs,
             results,
-        };
-        if done.send(msg).is_err() {
-            return;
-        }
+        });
     }
 }
 
@@ -297,10 +367,24 @@ mod tests {
         }
     }
 
+    /// Chunks from the outbox until `jobs` jobs came back (10 s at most).
+    fn wait_done(shared: &Shared, jobs: usize) -> Vec<Done> {
+        let until = Instant::now() + std::time::Duration::from_secs(10);
+        let (mut got, mut n) = (Vec::new(), 0);
+        while n < jobs {
+            assert!(Instant::now() < until, "only {n} of {jobs} jobs came back");
+            for d in shared.take_done(false) {
+                n += d.jobs;
+                got.push(d);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(1));
+        }
+        got
+    }
+
     #[test]
     fn a_job_cancelled_before_it_starts_is_skipped_and_counted() {
-        let (tx, mut rx) = tmpsc::unbounded_channel();
-        let pool = Pool::start(1, tx).unwrap();
+        let pool = Pool::start(1, 100).unwrap();
         let shared = pool.shared.clone();
         shared.cancel(&[JobKey {
             campaign_id: 1,
@@ -309,20 +393,79 @@ mod tests {
         }]);
         shared.in_flight.fetch_add(3, Ordering::AcqRel);
         pool.submitter().submit(0, vec![job(0), job(1), job(2)]);
-        let mut jobs = 0;
-        let mut done = Vec::new();
-        while jobs < 3 {
-            let d = rx.blocking_recv().unwrap();
-            jobs += d.jobs;
-            done.extend(d.results.into_iter().map(|r| r.key.unwrap().index));
-        }
+        let mut done: Vec<u32> = wait_done(&shared, 3)
+            .into_iter()
+            .flat_map(|d| d.results)
+            .map(|r| r.key.unwrap().index)
+            .collect();
         done.sort_unstable();
         assert_eq!(done, [0, 2]);
         assert_eq!(shared.cancelled.load(Ordering::Relaxed), 1);
         assert_eq!(shared.evaluated.load(Ordering::Relaxed), 2);
+        assert_eq!(shared.in_flight.load(Ordering::Acquire), 0);
         // Asked once: the same key is not skipped a second time.
+        shared.in_flight.fetch_add(1, Ordering::AcqRel);
         pool.submitter().submit(0, vec![job(1)]);
-        assert_eq!(rx.blocking_recv().unwrap().results.len(), 1);
+        assert_eq!(wait_done(&shared, 1)[0].results.len(), 1);
         pool.join();
+    }
+
+    /// Whether `n` holds a wake-up (consumes it).
+    fn woken(n: &Notify) -> bool {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_time()
+            .build()
+            .unwrap();
+        rt.block_on(async {
+            tokio::time::timeout(std::time::Duration::from_millis(1), n.notified())
+                .await
+                .is_ok()
+        })
+    }
+
+    fn finished(results: usize) -> Done {
+        Done {
+            epoch: 0,
+            jobs: 1,
+            results: (0..results)
+                .map(|i| JobResult {
+                    key: job(i as u32).key,
+                    ..JobResult::default()
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_reporter_and_the_leaser_are_woken_only_when_they_have_work() {
+        let shared = Shared::default();
+        shared.report_batch_max.store(3, Ordering::Relaxed);
+        shared.in_flight.store(6, Ordering::SeqCst);
+        shared.low_water.store(4, Ordering::SeqCst);
+        // The first result starts the reporter's flush timer; 5 jobs left, above the
+        // leaser's mark.
+        shared.finish(finished(1));
+        assert!(woken(&shared.results_ready));
+        assert!(!woken(&shared.room));
+        // The second neither: the reporter knows results wait.
+        shared.finish(finished(1));
+        assert!(!woken(&shared.results_ready));
+        assert!(!woken(&shared.room));
+        // 3 left, below the mark: the leaser may lease; 3 results held: a full batch.
+        shared.finish(finished(1));
+        assert!(woken(&shared.room));
+        assert!(woken(&shared.results_ready));
+        assert_eq!(shared.take_done(false).len(), 3);
+        // Collected but not reported: still a full batch, the reporter is woken again.
+        shared.finish(finished(0));
+        assert!(woken(&shared.results_ready));
+        // Reported: the count restarts, and the next result wakes the reporter.
+        assert_eq!(shared.take_done(true).len(), 1);
+        shared.finish(finished(0));
+        assert!(!woken(&shared.results_ready));
+        // The last leased job: the reporter sends what it holds at once.
+        shared.finish(finished(1));
+        assert_eq!(shared.in_flight.load(Ordering::SeqCst), 0);
+        assert!(woken(&shared.results_ready));
     }
 }

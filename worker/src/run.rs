@@ -33,7 +33,7 @@ use std::time::{Duration, Instant};
 use flapfarm_proto::security::{ClientSecurity, TokenInterceptor};
 use flapfarm_proto::telemetry::{self, Readiness};
 use flapfarm_proto::v1::{self, worker_service_client::WorkerServiceClient};
-use tokio::sync::{mpsc, watch};
+use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
@@ -140,8 +140,7 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
     let client = WorkerServiceClient::with_interceptor(endpoint.connect_lazy(), interceptor)
         .max_decoding_message_size(MAX_MESSAGE_BYTES)
         .max_encoding_message_size(MAX_MESSAGE_BYTES);
-    let (done_tx, done_rx) = mpsc::unbounded_channel();
-    let pool = Pool::start(config.capacity, done_tx)?;
+    let pool = Pool::start(config.capacity, config.report_batch_max)?;
     // Ready (GET /ready answers 200) while registered with the coordinator.
     let readiness = Readiness::new();
     if let Some(addr) = &config.metrics_listen {
@@ -163,7 +162,6 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
         config: &config,
         client,
         pool: &pool,
-        done_rx,
         leave_rx,
         readiness,
     };
@@ -210,7 +208,6 @@ struct Worker<'a> {
     config: &'a WorkerConfig,
     client: Client,
     pool: &'a Pool,
-    done_rx: mpsc::UnboundedReceiver<Done>,
     leave_rx: watch::Receiver<bool>,
     readiness: Readiness,
 }
@@ -355,9 +352,13 @@ impl Worker<'_> {
                     heart_done = true;
                     break joined(r, "heartbeat task");
                 }
-                d = self.done_rx.recv() => {
-                    let Some(d) = d else { break Ending::Leave(Ok(())) };
-                    self.accept(&mut s, d);
+                () = shared.results_ready.notified() => {
+                    self.collect(&mut s, false);
+                    if s.batch.is_empty() {
+                        // Nothing of this registration's (stale chunks only): the next
+                        // result must wake us again.
+                        self.collect(&mut s, true);
+                    }
                     let idle = shared.in_flight.load(Ordering::Acquire) == 0;
                     let due = s.batch.len() >= self.config.report_batch_max
                         || (idle && !s.batch.is_empty());
@@ -373,7 +374,7 @@ impl Worker<'_> {
                 // The generation's last jobs are out: what is held now is stored while
                 // the last jobs run, not after them.
                 () = shared.flush_now.notified() => {
-                    if !s.batch.is_empty() && let Err(e) = self.flush(&mut s, None).await {
+                    if let Err(e) = self.flush(&mut s, None).await {
                         break e;
                     }
                 }
@@ -406,12 +407,17 @@ impl Worker<'_> {
         }
     }
 
-    /// Take a finished chunk: count it off `in_flight`, keep its results if they belong
-    /// to this registration.
+    /// Take the finished chunks from the pool's outbox (`reporting`: all of them are
+    /// about to be sent).
+    fn collect(&self, s: &mut Session, reporting: bool) {
+        for d in self.pool.shared.take_done(reporting) {
+            self.accept(s, d);
+        }
+    }
+
+    /// Keep a finished chunk's results if they belong to this registration.
     fn accept(&self, s: &mut Session, d: Done) {
         let shared = &self.pool.shared;
-        shared.in_flight.fetch_sub(d.jobs, Ordering::AcqRel);
-        shared.room.notify_one();
         if d.epoch == s.epoch {
             if s.oldest.is_none() && !d.results.is_empty() {
                 s.oldest = Some(Instant::now());
@@ -440,11 +446,16 @@ impl Worker<'_> {
     async fn leave(&mut self, s: &mut Session) {
         let shared = self.pool.shared.clone();
         shared.stopping.store(true, Ordering::Relaxed);
-        while shared.in_flight.load(Ordering::Acquire) > 0 {
-            match self.done_rx.recv().await {
-                Some(d) => self.accept(s, d),
-                None => break,
+        loop {
+            self.collect(s, false);
+            if shared.in_flight.load(Ordering::Acquire) == 0 {
+                self.collect(s, false);
+                break;
             }
+            // The last chunk wakes us; the timeout only bounds a missed wake-up.
+            let _ =
+                tokio::time::timeout(Duration::from_millis(50), shared.results_ready.notified())
+                    .await;
         }
         let deadline = Instant::now() + self.config.drain_timeout();
         match self.flush(s, Some(deadline)).await {
@@ -459,6 +470,7 @@ impl Worker<'_> {
     /// Send the waiting results. Transient failures are retried under the same worker
     /// id; with a `deadline` (leaving) the results are dropped once it passes.
     async fn flush(&mut self, s: &mut Session, deadline: Option<Instant>) -> Result<(), Ending> {
+        self.collect(s, true);
         s.oldest = None;
         if s.batch.is_empty() {
             return Ok(());
@@ -617,7 +629,12 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
     loop {
         let max_jobs = loop {
             let n = lease_size(&config, &shared);
-            if shared.in_flight.load(Ordering::Acquire) < config.capacity + n {
+            // The threads wake us once in_flight falls below this (stored before the
+            // check: a thread finishing in between sees it and leaves a wake-up).
+            shared
+                .low_water
+                .store(config.capacity + n, Ordering::SeqCst);
+            if shared.in_flight.load(Ordering::SeqCst) < config.capacity + n {
                 break n;
             }
             shared.room.notified().await;

@@ -707,10 +707,11 @@ impl Farm {
             if q.heartbeat(id, now).is_none() {
                 return Err(Self::unknown_worker(id));
             }
+            q.note_report(id, now);
             for (key, res) in keyed {
                 match q.begin_report(id, key, res.attempt) {
                     Verdict::Accept => {
-                        q.observe_job_ms(res.wall_time_ms);
+                        q.observe_job_ms(id, res.wall_time_ms);
                         accepted.push((key, res));
                     }
                     Verdict::Duplicate => duplicates += 1,

@@ -21,10 +21,13 @@
 //!   worker that asks for work while holding none, when nothing it can run is pending,
 //!   gets a second lease (its own attempt) of jobs other workers hold — the most
 //!   recently leased first, i.e. those furthest back in their holder's local queue, and
-//!   only those behind the `capacity` the holder is running, unless a job has been held
-//!   for 16 times the typical job's wall time (`STRAGGLER_FACTOR`: a stuck or much slower
-//!   holder; [`Queue::observe_job_ms`]): a copy of a job its holder is running can only
-//!   lose to an equal worker, and would keep the copier from the next jobs. The
+//!   only those it cannot have started: behind the `capacity` it is running and the jobs
+//!   it has finished since its last Report (about `capacity` per job time, from its own
+//!   moving average of job times, [`Queue::observe_job_ms`]). A running job is backed
+//!   up only once it has been held 16 typical job times (`STRAGGLER_FACTOR`) past the
+//!   time the jobs queued ahead of it took: a stuck or much slower holder. A copy of a
+//!   job its holder is running can only lose to an equal worker, and would keep the
+//!   copier from the next jobs. The
 //!   first of the two results to arrive is stored; the other holder is told the job is
 //!   done ([`Queue::take_cancelled`], carried on its next Lease or Report answer) so it
 //!   skips the job if it has not started it, and its result, if any, is a duplicate.
@@ -109,6 +112,9 @@ struct JobEntry {
     /// When it was last leased, if it was: a job held far longer than a typical job
     /// is a straggler's, worth a backup even if it is running.
     leased_at: Option<Instant>,
+    /// Jobs its holder held when it got this one: queued (or finished and not
+    /// reported) in front of it, so it started at most that many job times later.
+    ahead: u32,
     /// The holder that did not report it, told once the result is committed.
     loser: Option<WorkerId>,
 }
@@ -133,6 +139,11 @@ pub struct Session {
     /// Display name.
     pub name: String,
     last_seen: Instant,
+    /// Its last Report call (or registration): then, every job it had finished was
+    /// reported, so its leases still held were unfinished.
+    reported_at: Instant,
+    /// Moving average of its jobs' wall time, ms.
+    job_ms: Option<f64>,
     leases: HashSet<JobKey>,
     drain: bool,
     /// Jobs this worker holds whose result was stored from the other holder's copy.
@@ -223,11 +234,17 @@ impl Queue {
         }
     }
 
-    /// A reported job's wall time, ms: the moving average (weight 1/16) tells a
-    /// straggler's running job from one that is merely running.
-    pub fn observe_job_ms(&mut self, ms: f64) {
+    /// A job's wall time, ms, as reported by worker `id`: the moving averages (weight
+    /// 1/16), over every worker and over this one, tell a straggler's running job from
+    /// one that is merely running, and how far a holder has got since it last
+    /// reported (workers sharing cores with the coordinator run slower than others).
+    pub fn observe_job_ms(&mut self, id: WorkerId, ms: f64) {
         if ms.is_finite() && ms > 0.0 {
-            self.job_ms = Some(self.job_ms.map_or(ms, |m| m + (ms - m) / 16.0));
+            let ewma = |old: Option<f64>| Some(old.map_or(ms, |m| m + (ms - m) / 16.0));
+            self.job_ms = ewma(self.job_ms);
+            if let Some(s) = self.workers.get_mut(&id) {
+                s.job_ms = ewma(s.job_ms);
+            }
         }
     }
 
@@ -290,6 +307,7 @@ impl Queue {
                     backup: None,
                     leased_seq: 0,
                     leased_at: None,
+                    ahead: 0,
                     loser: None,
                 },
             );
@@ -362,6 +380,8 @@ impl Queue {
             id,
             Session {
                 last_seen: now,
+                reported_at: now,
+                job_ms: None,
                 leases: HashSet::new(),
                 drain: false,
                 cancelled: Vec::new(),
@@ -377,6 +397,8 @@ impl Queue {
             capacity,
             name: name.to_string(),
             last_seen: Instant::now(),
+            reported_at: Instant::now(),
+            job_ms: None,
             leases: HashSet::new(),
             drain: false,
             cancelled: Vec::new(),
@@ -398,6 +420,14 @@ impl Queue {
         let news = drained && !session.drained && !session.leases.is_empty();
         session.drained = drained;
         (drained, news)
+    }
+
+    /// Worker `id` is reporting: every job it has finished is in this call (see
+    /// [`Queue::lease`]'s backups).
+    pub fn note_report(&mut self, id: WorkerId, now: Instant) {
+        if let Some(s) = self.workers.get_mut(&id) {
+            s.reported_at = now;
+        }
     }
 
     /// Is this worker connected?
@@ -484,6 +514,7 @@ impl Queue {
             self.leases_seq += 1;
             entry.leased_seq = self.leases_seq;
             entry.leased_at = Some(now);
+            entry.ahead = u32::try_from(session.leases.len()).unwrap_or(u32::MAX);
             entry.state = JobState::Leased {
                 worker: id,
                 attempt: job.attempt,
@@ -501,17 +532,47 @@ impl Queue {
             // its `capacity` oldest leases, so only its newest beyond those are sure not
             // to have started: a copy of a running job can only lose to an equal
             // worker, and it would keep this one from the next generation's first job.
-            // A running job is backed up too once it has been held STRAGGLER_FACTOR
-            // typical job times (a slow or stuck holder).
+            // Its leases include jobs it finished and has not reported yet: at its last
+            // Report everything finished was reported, and since then it has finished
+            // about `capacity` jobs per typical job time, its oldest first, so that many
+            // are taken off too. A running job is backed up once it has been held
+            // STRAGGLER_FACTOR typical job times (a slow or stuck holder).
             let want = max.min(session.capacity.max(1) as usize);
+            let job_ms = self.job_ms;
+            let jobs = &self.jobs;
             let mut not_started: HashMap<WorkerId, usize> = self
                 .workers
                 .iter()
-                .map(|(w, s)| (*w, s.leases.len().saturating_sub(s.capacity as usize)))
+                .map(|(w, s)| {
+                    let unreported = s
+                        .leases
+                        .iter()
+                        .filter(|k| {
+                            jobs.get(k)
+                                .is_some_and(|e| matches!(e.state, JobState::Leased { .. }))
+                        })
+                        .count();
+                    let since_ms = now.saturating_duration_since(s.reported_at).as_secs_f64() * 1e3;
+                    let finished_since = s
+                        .job_ms
+                        .or(job_ms)
+                        .filter(|ms| *ms > 0.0)
+                        .map_or(0.0, |ms| (f64::from(s.capacity) * since_ms / ms).floor());
+                    let behind = unreported as f64 - f64::from(s.capacity) - finished_since;
+                    (*w, behind.max(0.0) as usize)
+                })
                 .collect();
-            let straggler_after = self
-                .job_ms
-                .map(|ms| Duration::from_secs_f64(STRAGGLER_FACTOR * ms / 1e3));
+            let workers = &self.workers;
+            // Held longer than STRAGGLER_FACTOR job times after it can have started
+            // (the jobs ahead of it in its holder's queue done first).
+            let straggling = |e: &JobEntry, holder: WorkerId| {
+                let (Some(ms), Some(at)) = (job_ms, e.leased_at) else {
+                    return false;
+                };
+                let capacity = workers.get(&holder).map_or(1, |s| s.capacity.max(1));
+                let job_times = STRAGGLER_FACTOR + f64::from(e.ahead) / f64::from(capacity);
+                now.saturating_duration_since(at).as_secs_f64() * 1e3 > job_times * ms
+            };
             let mut newest: Vec<(u64, JobKey)> = self
                 .jobs
                 .iter()
@@ -538,13 +599,10 @@ impl Queue {
                     continue;
                 };
                 let behind = not_started.get_mut(&worker).filter(|n| **n > 0);
-                let straggling = straggler_after
-                    .zip(entry.leased_at)
-                    .is_some_and(|(after, at)| now.saturating_duration_since(at) > after);
                 if let Some(n) = behind {
                     *n -= 1;
                     chosen.push(key);
-                } else if straggling {
+                } else if straggling(entry, worker) {
                     chosen.push(key);
                 }
             }
@@ -970,7 +1028,7 @@ mod tests {
         let (mut q, now) = queue(n, lease_ms);
         q.config.backup_leases = true;
         // Jobs take 1 ms: a job held longer than 16 ms is a straggler's.
-        q.observe_job_ms(1.0);
+        q.observe_job_ms(WorkerId(9), 1.0);
         (q, now)
     }
 
@@ -995,9 +1053,58 @@ mod tests {
         let late = now + Duration::from_secs(60);
         assert!(q.lease(WorkerId(2), 1, late).unwrap().unwrap().is_empty());
         // Bad wall times are ignored.
-        q.observe_job_ms(f64::NAN);
-        q.observe_job_ms(-1.0);
+        q.observe_job_ms(WorkerId(9), f64::NAN);
+        q.observe_job_ms(WorkerId(9), -1.0);
         assert!(q.lease(WorkerId(2), 1, late).unwrap().unwrap().is_empty());
+    }
+
+    #[test]
+    fn jobs_finished_since_the_holders_last_report_are_not_backed_up() {
+        let (mut q, now) = with_backups(6, 1000);
+        // Worker 1's own jobs take 10 ms (the farm's average is still ~1 ms).
+        q.observe_job_ms(WorkerId(1), 10.0);
+        let job_ms = q.workers[&WorkerId(1)].job_ms.unwrap();
+        assert_eq!(job_ms, 10.0);
+        // Worker 1 holds all six (it asks twice: a fair share is half the pending).
+        assert_eq!(q.lease(WorkerId(1), 6, now).unwrap().unwrap().len(), 3);
+        assert_eq!(q.lease(WorkerId(1), 6, now).unwrap().unwrap().len(), 2);
+        assert_eq!(q.lease(WorkerId(1), 6, now).unwrap().unwrap().len(), 1);
+        q.note_report(WorkerId(1), now);
+        // 2.5 job times later it has finished two (unreported) and runs the third:
+        // three are behind it, the newest first; then nothing.
+        let later = now + Duration::from_secs_f64(2.5 * job_ms / 1e3);
+        let mut got = Vec::new();
+        for _ in 0..5 {
+            for i in indices(&q.lease(WorkerId(2), 1, later).unwrap().unwrap()) {
+                // Idle again at once (a backup copy finishes in no time here).
+                assert_eq!(q.begin_report(WorkerId(2), key(i), 2), Verdict::Accept);
+                assert!(q.commit(key(i)));
+                got.push(i);
+            }
+        }
+        assert_eq!(got, [5, 4, 3]);
+    }
+
+    #[test]
+    fn a_queued_job_straggles_only_after_the_jobs_ahead_of_it_had_their_time() {
+        let (mut q, now) = with_backups(3, 1000);
+        // Jobs take 1 ms; worker 1 holds jobs 0, 1, 2 (0, 1 and 2 jobs ahead of them).
+        for _ in 0..3 {
+            q.lease(WorkerId(1), 1, now).unwrap();
+        }
+        // 16.5 ms later job 0 has been held 16 job times past its start; job 1 was
+        // queued behind one job and job 2 behind two, so they are not straggling yet.
+        let b = q
+            .lease(WorkerId(2), 1, now + Duration::from_micros(16_500))
+            .unwrap();
+        assert_eq!(indices(&b.unwrap()), [0]);
+        let b = q
+            .lease(WorkerId(2), 1, now + Duration::from_micros(16_500))
+            .unwrap();
+        assert!(
+            b.unwrap().is_empty(),
+            "a worker holding a backup is not idle"
+        );
     }
 
     fn indices(jobs: &[v1::Job]) -> Vec<u32> {
