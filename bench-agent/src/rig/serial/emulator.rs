@@ -373,6 +373,9 @@ impl Firmware {
             }
             Message::Stop => {
                 lock(&self.shared.state).stops += 1;
+                // Stopped first, then acknowledged, as a controller must: a host that
+                // has its ACK may rely on the actuator being off.
+                self.set_state(ControllerState::Idle, FaultCode::None);
                 self.send(
                     &Message::Ack {
                         acked_seq: seq,
@@ -380,7 +383,6 @@ impl Firmware {
                     },
                     seq,
                 );
-                self.set_state(ControllerState::Idle, FaultCode::None);
                 return;
             }
             // Controller-to-host types sent to the controller: a protocol error, but a
