@@ -1,16 +1,18 @@
 //! The evaluation pool: `capacity` OS threads that take chunks of leased jobs from one
 //! queue, evaluate them with [`crate::evaluate::evaluate_task`] and hand the results to
 //! the reporter. A chunk is several cheap jobs (so 1 µs test-problem evaluations do not
-//! pay a channel hand-off each) or one expensive one (so the threads stay balanced).
+//! pay a queue hand-off each) or one expensive one (so the threads stay balanced).
 //!
 //! Bookkeeping is shared through atomics: `in_flight` counts jobs leased and not yet
 //! finished (exact: incremented before a chunk is queued, decremented by the thread
 //! once the chunk's results are in the outbox), so "every leased job is done" and
-//! "there is room for another lease" need no locks; `epoch` names the current registration, and a chunk of
-//! an older one is discarded unevaluated (its leases belong to a worker id the
-//! coordinator has forgotten); `stopping` makes the threads skip jobs not yet started
-//! when the worker leaves; a job the coordinator reports *cancelled* (its result was
-//! stored from another worker's backup copy) is skipped if it has not started.
+//! "there is room for another lease" need no locks; `epoch` names the current
+//! registration, and a chunk of an older one is discarded unevaluated (its leases
+//! belong to a worker id the coordinator has forgotten); `stopping` makes the threads
+//! skip jobs not yet started when the worker leaves; a job the coordinator reports
+//! *cancelled* (its result was stored from another worker's backup copy) is skipped if
+//! it has not started. The threads hand the reporter finished chunks through an outbox
+//! (below), not a channel, so a chunk costs no hand-off wake-up either.
 //!
 //! # Waking the I/O thread only when it has something to do
 //!
