@@ -14,6 +14,8 @@ for each run and as medians:
   serving, the driver, the store's SQLite thread) ÷ the simulation threads' CPU time
   (the workers' `flapfarm-eval-*` threads), both from /proc, sampled every 10 ms;
 * io/sim: the workers' other threads (leasing, reporting, gRPC client) ÷ the same;
+* sqlite/sim: the part of coord/sim spent on the store's SQLite connection thread
+  (sqlx's `sqlx-sqlite-worker-*` threads), the rest being the runtime, gRPC and driver;
 * wall: the command's wall time, s.
 
 Linux only (/proc). The sampler itself takes a little CPU; compare binaries within one
@@ -100,11 +102,13 @@ def run_once(binary, cfg, workers):
         sim = sum(v for n, v in kids.values() if n.startswith("flapfarm-eval"))
         io = sum(v for n, v in kids.values() if not n.startswith("flapfarm-eval"))
         co = sum(v for _, v in coord.values())
+        lite = sum(v for n, v in coord.values() if n.startswith("sqlx-sqlite"))
         util = phases(open(log_path).read(), db, workers)
         return {
             "util": 100 * util,
             "coord/sim": 100 * co / sim if sim else float("nan"),
             "io/sim": 100 * io / sim if sim else float("nan"),
+            "sqlite/sim": 100 * lite / sim if sim else float("nan"),
             "sim_s": sim / TCK,
             "wall": wall,
         }
@@ -125,7 +129,7 @@ def main():
             results[b].append(r)
             print(
                 f"run {i + 1} {b}: util {r['util']:.1f} %, coord/sim {r['coord/sim']:.1f} %, "
-                f"io/sim {r['io/sim']:.1f} %, simulation CPU {r['sim_s']:.2f} s, wall {r['wall']:.2f} s",
+                f"io/sim {r['io/sim']:.1f} %, sqlite/sim {r['sqlite/sim']:.1f} %, simulation CPU {r['sim_s']:.2f} s, wall {r['wall']:.2f} s",
                 flush=True,
             )
     for b in bins:
@@ -136,7 +140,7 @@ def main():
         print(
             f"median of {len(rs)} {b}: util {med['util']:.1f} % ({lo['util']:.1f}-{hi['util']:.1f}), "
             f"coord/sim {med['coord/sim']:.1f} % ({lo['coord/sim']:.1f}-{hi['coord/sim']:.1f}), "
-            f"io/sim {med['io/sim']:.1f} %, wall {med['wall']:.2f} s"
+            f"io/sim {med['io/sim']:.1f} %, sqlite/sim {med['sqlite/sim']:.1f} %, wall {med['wall']:.2f} s"
         )
 
 

@@ -519,6 +519,7 @@ impl Farm {
             }
             let t_told = t0.elapsed();
             let progress = driver.end_generation().await?;
+            let backups_total = lock(&self.inner.queue).backups();
             tracing::debug!(
                 campaign = %id,
                 generation,
@@ -529,6 +530,7 @@ impl Farm {
                 begin_express_ms = begin.express_ms,
                 begin_lookup_ms = begin.lookup_ms,
                 begin_write_ms = begin.write_ms,
+                backups_total,
                 "generation done"
             );
             if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {

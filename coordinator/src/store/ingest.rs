@@ -21,8 +21,9 @@ use super::types::{
 use super::{Store, db_err, to_u32, with_pool};
 use crate::error::Result;
 
-/// Rows per multi-row `INSERT` on SQLite: 16 binds each, under the 32,766-bind limit.
-pub const SQLITE_ROWS_PER_STATEMENT: usize = 1000;
+/// Rows per multi-row `INSERT` on SQLite, a power of two: 16 binds each, 16,384 in all,
+/// under SQLite's 32,766-bind limit.
+pub const SQLITE_ROWS_PER_STATEMENT: usize = 1024;
 /// Rows per `UNNEST` insert on PostgreSQL.
 pub const PG_ROWS_PER_STATEMENT: usize = 10_000;
 
@@ -53,36 +54,43 @@ fn sqlite_insert_sql(rows: usize) -> String {
     sql
 }
 
-/// The sizes a SQLite batch is split into: whole statements of
-/// [`SQLITE_ROWS_PER_STATEMENT`] rows, then the rest as powers of two, largest first. So
-/// only 11 statement texts ever exist and every one stays in the connection's prepared
-/// statement cache (a statement per distinct row count was prepared anew for most
-/// batches: 12 % of the SQLite thread's time in a wing campaign).
-fn sqlite_chunk_sizes(mut rows: usize) -> impl Iterator<Item = usize> {
+/// How a SQLite batch of `rows` rows is split: `(rows taken, statement size)` pairs, whole
+/// statements of [`SQLITE_ROWS_PER_STATEMENT`] rows first, then the rest in one statement
+/// of the next power of two, padded by repeating its last row. So only 11 statement texts
+/// ever exist and every one stays in the connection's prepared-statement cache (a
+/// statement per distinct row count was prepared anew for most batches: 12 % of the
+/// SQLite thread's time in a wing campaign), and a batch of up to
+/// [`SQLITE_ROWS_PER_STATEMENT`] rows — every Report of a wing campaign — is one
+/// statement, which needs no explicit transaction: each round trip to the connection's
+/// thread costs ~100 µs of wake-ups, and BEGIN, one statement per power of two and COMMIT
+/// were ~5 of them per Report. A repeated row conflicts with its first copy, inserted just
+/// before it in the same statement, so `ON CONFLICT DO NOTHING` skips it and it is not
+/// counted as inserted.
+fn sqlite_chunk_sizes(mut rows: usize) -> impl Iterator<Item = (usize, usize)> {
     std::iter::from_fn(move || {
-        let take = match rows {
-            0 => return None,
-            n if n >= SQLITE_ROWS_PER_STATEMENT => SQLITE_ROWS_PER_STATEMENT,
-            n => 1 << n.ilog2(),
-        };
+        let take = rows.min(SQLITE_ROWS_PER_STATEMENT);
+        if take == 0 {
+            return None;
+        }
         rows -= take;
-        Some(take)
+        Some((take, take.next_power_of_two()))
     })
 }
 
-/// The SQL text for a statement of `rows` rows, one of [`sqlite_chunk_sizes`].
+/// The SQL text for a statement of `rows` rows, a power of two up to
+/// [`SQLITE_ROWS_PER_STATEMENT`] (see [`sqlite_chunk_sizes`]).
 fn sqlite_chunk_sql(rows: usize) -> &'static str {
-    static SQL: OnceLock<Vec<(usize, String)>> = OnceLock::new();
+    static SQL: OnceLock<Vec<String>> = OnceLock::new();
     let all = SQL.get_or_init(|| {
-        std::iter::once(SQLITE_ROWS_PER_STATEMENT)
-            .chain((0..SQLITE_ROWS_PER_STATEMENT.ilog2() + 1).map(|k| 1 << k))
-            .map(|n| (n, sqlite_insert_sql(n)))
+        (0..=SQLITE_ROWS_PER_STATEMENT.ilog2())
+            .map(|k| sqlite_insert_sql(1 << k))
             .collect()
     });
-    all.iter()
-        .find(|(n, _)| *n == rows)
-        .map(|(_, sql)| sql.as_str())
-        .expect("a chunk size from sqlite_chunk_sizes")
+    assert!(
+        rows.is_power_of_two() && rows <= SQLITE_ROWS_PER_STATEMENT,
+        "a statement size from sqlite_chunk_sizes"
+    );
+    &all[rows.ilog2() as usize]
 }
 
 const PG_INSERT: &str = "INSERT INTO evaluations (campaign_id, generation, idx, status, error, \
@@ -169,14 +177,21 @@ impl Store {
         let op = "ingesting evaluations";
         let inserted = match &self.pool {
             super::Pool::Sqlite(pool) => {
-                let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+                let chunks: Vec<(usize, usize)> = sqlite_chunk_sizes(encoded.len()).collect();
+                // One statement is atomic on its own; several share a transaction.
+                let mut tx = if chunks.len() > 1 {
+                    Some(pool.begin().await.map_err(|e| db_err(op, e))?)
+                } else {
+                    None
+                };
                 let mut inserted = 0;
                 let mut rest = &encoded[..];
-                for size in sqlite_chunk_sizes(encoded.len()) {
-                    let (chunk, tail) = rest.split_at(size);
+                for (take, size) in chunks {
+                    let (chunk, tail) = rest.split_at(take);
                     rest = tail;
+                    let padding = std::iter::repeat_n(&chunk[take - 1], size - take);
                     let mut q = sqlx::query(AssertSqlSafe(sqlite_chunk_sql(size)));
-                    for e in chunk {
+                    for e in chunk.iter().chain(padding) {
                         let r = e.row;
                         q = q
                             .bind(r.key.campaign.0)
@@ -196,13 +211,15 @@ impl Store {
                             .bind(r.wall_time_ms)
                             .bind(e.sim_version.clone());
                     }
-                    inserted += q
-                        .execute(&mut *tx)
-                        .await
-                        .map_err(|e| db_err(op, e))?
-                        .rows_affected();
+                    let done = match tx.as_mut() {
+                        Some(tx) => q.execute(&mut **tx).await,
+                        None => q.execute(pool).await,
+                    };
+                    inserted += done.map_err(|e| db_err(op, e))?.rows_affected();
                 }
-                tx.commit().await.map_err(|e| db_err(op, e))?;
+                if let Some(tx) = tx {
+                    tx.commit().await.map_err(|e| db_err(op, e))?;
+                }
                 inserted
             }
             super::Pool::Postgres(pool) => {
@@ -452,23 +469,22 @@ mod tests {
 
     #[test]
     fn a_batch_splits_into_few_cached_statement_sizes() {
-        for n in [0, 1, 2, 3, 13, 999, 1000, 1001, 2047, 5000] {
-            let sizes: Vec<usize> = sqlite_chunk_sizes(n).collect();
-            assert_eq!(sizes.iter().sum::<usize>(), n, "{n}: {sizes:?}");
-            // Whole statements first, then strictly shrinking powers of two.
-            let whole = sizes
-                .iter()
-                .take_while(|&&s| s == SQLITE_ROWS_PER_STATEMENT)
-                .count();
-            let rest = &sizes[whole..];
-            assert!(
-                rest.iter()
-                    .all(|s| s.is_power_of_two() && *s < SQLITE_ROWS_PER_STATEMENT)
+        for n in [0, 1, 2, 3, 13, 50, 999, 1000, 1024, 1025, 2047, 5000] {
+            let chunks: Vec<(usize, usize)> = sqlite_chunk_sizes(n).collect();
+            assert_eq!(
+                chunks.iter().map(|c| c.0).sum::<usize>(),
+                n,
+                "{n}: {chunks:?}"
             );
-            assert!(rest.windows(2).all(|w| w[0] > w[1]), "{n}: {sizes:?}");
-            for s in sizes {
-                let sql = sqlite_chunk_sql(s);
-                assert_eq!(sql.matches('?').count(), s * N_COLUMNS);
+            // Whole statements, then at most one padded to the next power of two.
+            assert_eq!(chunks.len(), n.div_ceil(SQLITE_ROWS_PER_STATEMENT));
+            for (i, &(take, size)) in chunks.iter().enumerate() {
+                assert!(size.is_power_of_two() && size >= take && size < 2 * take);
+                if i + 1 < chunks.len() {
+                    assert_eq!(take, SQLITE_ROWS_PER_STATEMENT, "{n}: {chunks:?}");
+                }
+                let sql = sqlite_chunk_sql(size);
+                assert_eq!(sql.matches('?').count(), size * N_COLUMNS);
             }
         }
     }
