@@ -372,6 +372,32 @@ async fn evaluation_cache(url: &str) {
             .expect("cache")
             .is_none()
     );
+    // The whole-generation lookup agrees: hits by hash, misses and failures absent,
+    // a hash asked twice answered once.
+    let asked: Vec<String> = ["h1-2", "nope", "h2-0", "h1-2"]
+        .iter()
+        .map(|h| h.to_string())
+        .collect();
+    let hits = store
+        .cached_evaluations("sim-1", &asked)
+        .await
+        .expect("cache batch");
+    assert_eq!(hits.len(), 1, "{:?}", hits.keys());
+    assert_eq!(hits["h1-2"].row.key, key(c, 1, 2));
+    assert!(
+        store
+            .cached_evaluations("sim-2", &asked)
+            .await
+            .expect("cache batch")
+            .is_empty()
+    );
+    assert!(
+        store
+            .cached_evaluations("sim-1", &[])
+            .await
+            .expect("cache batch")
+            .is_empty()
+    );
 }
 
 async fn workers_register_and_heartbeat(url: &str) {

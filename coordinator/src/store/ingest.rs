@@ -8,6 +8,8 @@
 //! twice (a retried RPC, a worker that was presumed lost) is a no-op and counted as a
 //! duplicate, never a second row and never an error.
 
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
 use std::sync::{Arc, OnceLock};
 
 use serde_json::Value;
@@ -358,54 +360,81 @@ impl Store {
     /// The evaluation cache for a whole generation at once: for each of `hashes`, an
     /// `ok` evaluation of an individual with that `genotype_hash` by this simulator
     /// version, from any campaign (the earliest stored). Hashes without one are absent.
+    ///
+    /// The hashes go in as one bind — a JSON array read by `json_each` on SQLite, a
+    /// `text[]` on PostgreSQL — so the statement text never changes and stays prepared.
+    /// (An `IN ($2, ..., $501)` list was re-prepared by SQLite at every call, and
+    /// resolving 500 named parameters is quadratic: ~3 ms on the generation boundary of
+    /// a 1,000-individual campaign.)
     pub async fn cached_evaluations(
         &self,
         sim_version: &str,
         hashes: &[String],
-    ) -> Result<std::collections::HashMap<String, StoredEvaluation>> {
-        let mut out = std::collections::HashMap::new();
-        for chunk in hashes.chunks(500) {
-            if chunk.is_empty() {
-                continue;
-            }
-            let mut placeholders = String::new();
-            for i in 0..chunk.len() {
-                if i > 0 {
-                    placeholders.push(',');
-                }
-                placeholders.push_str(&format!("${}", i + 2));
-            }
-            let sql = format!(
-                // CROSS JOIN makes SQLite drive the join from the genotype-hash index
-                // (a few probes) rather than from evaluations_by_sim_version (a scan of
-                // every evaluation of that simulator); PostgreSQL plans it as it likes.
-                "{}, i.genotype_hash AS cache_key FROM individuals i CROSS JOIN evaluations e \
-                 WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx \
-                 AND e.sim_version = $1 AND e.status = 'ok' AND i.genotype_hash IN ({placeholders}) \
-                 ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
-                self.evaluation_select("e.")
-            );
-            with_pool!(self, pool => {
-                let mut q = sqlx::query(AssertSqlSafe(sql)).bind(sim_version);
-                for h in chunk {
-                    q = q.bind(h);
-                }
-                let rows = q
+    ) -> Result<HashMap<String, StoredEvaluation>> {
+        let mut out = HashMap::new();
+        if hashes.is_empty() {
+            return Ok(out);
+        }
+        let member = match self.backend() {
+            super::Backend::Sqlite => "IN (SELECT value FROM json_each($2))",
+            super::Backend::Postgres => "= ANY($2)",
+        };
+        let sql = format!(
+            // CROSS JOIN makes SQLite drive the join from the genotype-hash index (a few
+            // probes) rather than from evaluations_by_sim_version (a scan of every
+            // evaluation of that simulator); PostgreSQL plans it as it likes.
+            "{}, i.genotype_hash AS cache_key FROM individuals i CROSS JOIN evaluations e \
+             WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx \
+             AND e.sim_version = $1 AND e.status = 'ok' AND i.genotype_hash {member} \
+             ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
+            self.evaluation_select("e.")
+        );
+        let op = "looking up the evaluation cache";
+        match &self.pool {
+            super::Pool::Sqlite(pool) => {
+                // Serialising strings cannot fail.
+                let list = serde_json::to_string(hashes).expect("strings always serialise");
+                let rows = sqlx::query(AssertSqlSafe(sql))
+                    .bind(sim_version)
+                    .bind(list)
                     .fetch_all(pool)
                     .await
-                    .map_err(|e| db_err("looking up the evaluation cache", e))?;
-                for r in &rows {
-                    let key: String = r
-                        .try_get("cache_key")
-                        .map_err(|e| db_err("decoding a cache hit", e))?;
-                    if let std::collections::hash_map::Entry::Vacant(v) = out.entry(key) {
-                        v.insert(evaluation_from_row(r)?);
-                    }
-                }
-            });
+                    .map_err(|e| db_err(op, e))?;
+                collect_hits(&rows, &mut out)?;
+            }
+            super::Pool::Postgres(pool) => {
+                let rows = sqlx::query(AssertSqlSafe(sql))
+                    .bind(sim_version)
+                    .bind(hashes)
+                    .fetch_all(pool)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                collect_hits(&rows, &mut out)?;
+            }
         }
         Ok(out)
     }
+}
+
+/// Cache hits by genotype hash, the first (earliest stored) of each kept.
+fn collect_hits<R>(rows: &[R], out: &mut HashMap<String, StoredEvaluation>) -> Result<()>
+where
+    R: Row,
+    for<'a> &'a str: sqlx::ColumnIndex<R>,
+    i64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    f64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    String: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    Json<Value>: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+{
+    for r in rows {
+        let key: String = r
+            .try_get("cache_key")
+            .map_err(|e| db_err("decoding a cache hit", e))?;
+        if let Entry::Vacant(v) = out.entry(key) {
+            v.insert(evaluation_from_row(r)?);
+        }
+    }
+    Ok(())
 }
 
 fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>
