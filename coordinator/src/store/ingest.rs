@@ -1,10 +1,11 @@
 //! Evaluation ingest: results from many workers, written in batches.
 //!
-//! A batch is one transaction: all of it is stored or none of it. Within it rows go in as
-//! multi-row `INSERT ... VALUES (...), (...)` statements on SQLite (up to
-//! [`SQLITE_ROWS_PER_STATEMENT`] rows, under SQLite's bind-parameter limit) and as one
+//! A batch is atomic: all of it is stored or none of it. Its rows go in as multi-row
+//! `INSERT ... VALUES (...), (...)` statements on SQLite (up to
+//! [`SQLITE_ROWS_PER_STATEMENT`] rows, under SQLite's bind-parameter limit; a batch that
+//! fits in one is that one statement, with no explicit transaction) and as one
 //! `INSERT ... SELECT FROM UNNEST($1::bigint[], ...)` per [`PG_ROWS_PER_STATEMENT`] rows on
-//! PostgreSQL. Both end in `ON CONFLICT DO NOTHING` on the job key, so a result reported
+//! PostgreSQL, in one transaction. Both end in `ON CONFLICT DO NOTHING` on the job key, so a result reported
 //! twice (a retried RPC, a worker that was presumed lost) is a no-op and counted as a
 //! duplicate, never a second row and never an error.
 
