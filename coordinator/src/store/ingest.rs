@@ -362,11 +362,11 @@ impl Store {
     /// `ok` evaluation of an individual with that `genotype_hash` by this simulator
     /// version, from any campaign (the earliest stored). Hashes without one are absent.
     ///
-    /// The hashes go in as one bind — a JSON array read by `json_each` on SQLite, a
-    /// `text[]` on PostgreSQL — so the statement text never changes and stays prepared.
-    /// (An `IN ($2, ..., $501)` list was re-prepared by SQLite at every call, and
-    /// resolving 500 named parameters is quadratic: ~3 ms on the generation boundary of
-    /// a 1,000-individual campaign.)
+    /// The hashes go in as one bind, a JSON array (read by `json_each` on SQLite and
+    /// `jsonb_array_elements_text` on PostgreSQL), so the statement has two parameters
+    /// whatever the generation's size. SQLite re-prepares this statement at every call;
+    /// with an `IN ($2, ..., $501)` list that parse resolved 500 named parameters, which
+    /// is quadratic: ~3 ms on the generation boundary of a 1,000-individual campaign.
     pub async fn cached_evaluations(
         &self,
         sim_version: &str,
@@ -378,7 +378,7 @@ impl Store {
         }
         let member = match self.backend() {
             super::Backend::Sqlite => "IN (SELECT value FROM json_each($2))",
-            super::Backend::Postgres => "= ANY($2)",
+            super::Backend::Postgres => "IN (SELECT jsonb_array_elements_text($2::jsonb))",
         };
         let sql = format!(
             // CROSS JOIN makes SQLite drive the join from the genotype-hash index (a few
@@ -390,52 +390,26 @@ impl Store {
              ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
             self.evaluation_select("e.")
         );
-        let op = "looking up the evaluation cache";
-        match &self.pool {
-            super::Pool::Sqlite(pool) => {
-                // Serialising strings cannot fail.
-                let list = serde_json::to_string(hashes).expect("strings always serialise");
-                let rows = sqlx::query(AssertSqlSafe(sql))
-                    .bind(sim_version)
-                    .bind(list)
-                    .fetch_all(pool)
-                    .await
-                    .map_err(|e| db_err(op, e))?;
-                collect_hits(&rows, &mut out)?;
+        // Serialising strings cannot fail.
+        let list = serde_json::to_string(hashes).expect("strings always serialise");
+        with_pool!(self, pool => {
+            let rows = sqlx::query(AssertSqlSafe(sql))
+                .bind(sim_version)
+                .bind(list)
+                .fetch_all(pool)
+                .await
+                .map_err(|e| db_err("looking up the evaluation cache", e))?;
+            for r in &rows {
+                let key: String = r
+                    .try_get("cache_key")
+                    .map_err(|e| db_err("decoding a cache hit", e))?;
+                if let Entry::Vacant(v) = out.entry(key) {
+                    v.insert(evaluation_from_row(r)?);
+                }
             }
-            super::Pool::Postgres(pool) => {
-                let rows = sqlx::query(AssertSqlSafe(sql))
-                    .bind(sim_version)
-                    .bind(hashes)
-                    .fetch_all(pool)
-                    .await
-                    .map_err(|e| db_err(op, e))?;
-                collect_hits(&rows, &mut out)?;
-            }
-        }
+        });
         Ok(out)
     }
-}
-
-/// Cache hits by genotype hash, the first (earliest stored) of each kept.
-fn collect_hits<R>(rows: &[R], out: &mut HashMap<String, StoredEvaluation>) -> Result<()>
-where
-    R: Row,
-    for<'a> &'a str: sqlx::ColumnIndex<R>,
-    i64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
-    f64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
-    String: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
-    Json<Value>: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
-{
-    for r in rows {
-        let key: String = r
-            .try_get("cache_key")
-            .map_err(|e| db_err("decoding a cache hit", e))?;
-        if let Entry::Vacant(v) = out.entry(key) {
-            v.insert(evaluation_from_row(r)?);
-        }
-    }
-    Ok(())
 }
 
 fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>
