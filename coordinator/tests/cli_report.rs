@@ -146,7 +146,7 @@ async fn build(store: &Store, transfers: usize) -> CampaignId {
                 c,
                 g,
                 &GenerationSummary {
-                    engine_state: json!({"g": g}),
+                    engine_state: Some(json!({"g": g})),
                     hypervolume: Some(0.5 + 0.25 * f64::from(g)),
                     igd: None,
                     front,

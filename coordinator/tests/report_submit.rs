@@ -81,7 +81,7 @@ async fn build(store: &Store) -> CampaignId {
             c,
             0,
             &GenerationSummary {
-                engine_state: json!({}),
+                engine_state: Some(json!({})),
                 hypervolume: Some(0.1),
                 igd: None,
                 front: (0..T.len() as u32)

@@ -257,6 +257,47 @@ async fn engine_state_survives_reopen(url: &str) {
         .expect("state")
         .expect("some");
     assert_eq!(g, 1);
+    assert_eq!(
+        store.last_recorded_generation(c).await.expect("last"),
+        Some(2)
+    );
+    // A summary without an engine state completes its generation, is not resumed from,
+    // and, sent again for a generation that has one, keeps the stored state.
+    let stateless = GenerationSummary {
+        engine_state: None,
+        hypervolume: Some(3.5),
+        igd: None,
+        front: vec![FrontMember {
+            generation: 2,
+            index: 0,
+        }],
+    };
+    store
+        .complete_generation(c, 2, &stateless)
+        .await
+        .expect("complete 2");
+    let again = GenerationSummary {
+        front: vec![
+            FrontMember {
+                generation: 0,
+                index: 0,
+            },
+            FrontMember {
+                generation: 1,
+                index: 3,
+            },
+        ],
+        hypervolume: Some(2.5),
+        ..stateless
+    };
+    store
+        .complete_generation(c, 1, &again)
+        .await
+        .expect("complete 1 again");
+    assert_eq!(
+        store.latest_engine_state(c).await.expect("state"),
+        Some((1, json!({"generation": 1, "rng": [1, 2, 3]})))
+    );
     let front = store.front(c, 1).await.expect("front");
     assert_eq!(
         front,
@@ -277,7 +318,7 @@ async fn engine_state_survives_reopen(url: &str) {
             c,
             0,
             &GenerationSummary {
-                engine_state: json!({}),
+                engine_state: Some(json!({})),
                 hypervolume: None,
                 igd: None,
                 front: vec![FrontMember {
@@ -313,6 +354,13 @@ async fn engine_state_survives_reopen(url: &str) {
                 Cell::Int(4),
                 Cell::Int(0)
             ],
+            vec![
+                Cell::Int(2),
+                Cell::Real(3.5),
+                Cell::Int(1),
+                Cell::Int(0),
+                Cell::Int(0)
+            ],
         ]
     );
     let empty = store
@@ -325,6 +373,10 @@ async fn engine_state_survives_reopen(url: &str) {
             .await
             .expect("state")
             .is_none()
+    );
+    assert_eq!(
+        store.last_recorded_generation(empty).await.expect("last"),
+        None
     );
 }
 

@@ -7,28 +7,29 @@
 //! and hands back the designs left to evaluate. Whoever evaluates them — threads of this
 //! process ([`super::runner`]) or the farm's workers ([`crate::farm`]) — stores each
 //! result first and then [`Driver::tell`]s it; when every design is told,
-//! [`Driver::end_generation`] stores the engine state (enough to resume), the front and
-//! its hypervolume in one transaction.
+//! [`Driver::end_generation`] stores the front and its hypervolume in one transaction,
+//! with the engine state (enough to resume) every [`ENGINE_STATE_EVERY`] generations.
 //!
 //! # Deferred writes
 //!
 //! With [`Driver::defer_writes`] (the farm) the generation bookkeeping goes through
 //! the store's ordered [`Writer`] without being awaited, so the next generation's jobs
-//! go out while the store works: from the second generation a driver begins, its
-//! individuals are queued (they are surely new: this driver asked for them first), and
-//! a generation's summary is queued right after the next generation's cache lookup.
-//! The writer keeps the order, so no evaluation is stored before its individual and
-//! no summary before its evaluations; a coordinator killed in between resumes from the
-//! previous summary and completes the generation from the stored evaluations, without
+//! go out while the store works: a generation after the last one recorded when the
+//! driver was opened has its individuals queued (they are surely new: only this driver
+//! asks for them), and a generation's summary is queued right after the next
+//! generation's cache lookup. The writer keeps the order, so no evaluation is stored
+//! before its individual and no summary before its evaluations; a coordinator killed in
+//! between resumes and completes the generation from the stored evaluations, without
 //! simulating anything again. The caller awaits the [`Ack`]s ([`Driver::take_acks`])
 //! to learn of a failed write; [`Driver::finish`] awaits everything first.
 //!
 //! # Identity and resuming
 //!
 //! A campaign is identified by its name, its exact config text and its simulator
-//! version ([`Driver::open`]). The engine is rebuilt from the newest stored state and
-//! the generation in progress is completed from the evaluations already stored, so a
-//! resumed campaign ends with exactly the front an uninterrupted one would have (the
+//! version ([`Driver::open`]). The engine is rebuilt from the newest stored state; the
+//! generations after it are replayed (asked again, and told their stored evaluations)
+//! and the generation in progress is completed from the evaluations already stored, so
+//! a resumed campaign ends with exactly the front an uninterrupted one would have (the
 //! engine's random streams depend only on (seed, generation)), and the store holds
 //! exactly one evaluation per job key.
 //!
@@ -58,6 +59,12 @@ use crate::store::{
     GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, WorkerId,
 };
 use crate::{Error, Result};
+
+/// The engine state is stored with every this many generations (and the last one); a
+/// resume replays the generations after the newest stored state from their stored
+/// evaluations. At population 1,000 the state is ~680 KB of JSON: storing it with
+/// every generation was a sixth of a cheap problem's campaign time (BENCHMARKS.md).
+pub const ENGINE_STATE_EVERY: u32 = 10;
 
 /// Progress after one generation, for a progress bar or a watch stream.
 #[derive(Debug, Clone, PartialEq)]
@@ -144,8 +151,9 @@ pub struct Driver {
     open: Option<Open>,
     /// Deferred writes ([`Driver::defer_writes`]); `None`: every write is awaited.
     writer: Option<Writer>,
-    /// A generation was begun by this driver (the next ones are surely new).
-    began: bool,
+    /// The newest generation with anything recorded when the driver was opened: up to
+    /// it a generation is replayed from the store, after it nothing can be stored yet.
+    recorded_through: Option<u32>,
     /// The last ended generation's summary, not sent to the store yet.
     unsaved: Option<(u32, GenerationSummary)>,
     /// Deferred writes not yet handed to the caller ([`Driver::take_acks`]).
@@ -260,7 +268,7 @@ impl Driver {
             hypervolume: 0.0,
             open: None,
             writer: None,
-            began: false,
+            recorded_through: store.last_recorded_generation(row.id).await?,
             unsaved: None,
             acks: Vec::new(),
             begin_timings: BeginTimings::default(),
@@ -353,9 +361,12 @@ impl Driver {
             return Ok(None);
         };
         let generation = to_u32(batch.generation)?;
-        // Deferred: this driver asked for the previous generation, so nothing of this
-        // one can be stored yet (a resumed generation is the first one a driver begins).
-        let deferred = self.writer.is_some() && self.began;
+        // Deferred: nothing of a generation after the last one recorded when this driver
+        // was opened can be stored yet (only this driver records them). Up to that one,
+        // the generation is replayed: its individuals are there, and its stored results
+        // are told below.
+        let deferred =
+            self.writer.is_some() && self.recorded_through.is_none_or(|t| generation > t);
         let hashes: Vec<String> = batch
             .designs
             .iter()
@@ -394,7 +405,6 @@ impl Driver {
                 .insert_generation_individuals(self.campaign, generation, &rows)
                 .await?
         };
-        self.began = true;
         for (key, genes) in &batch.designs {
             self.keys.entry(bits(genes)).or_insert(FrontMember {
                 generation,
@@ -563,9 +573,10 @@ impl Driver {
         self.open.as_ref().map_or(0, |o| o.remaining)
     }
 
-    /// Close the open generation (every design told): store the engine state, the front
-    /// and its hypervolume in one transaction (with deferred writes: queue them behind
-    /// the next generation's cache lookup).
+    /// Close the open generation (every design told): store the front and its
+    /// hypervolume, and every [`ENGINE_STATE_EVERY`] generations the engine state, in one
+    /// transaction (with deferred writes: queue them behind the next generation's cache
+    /// lookup).
     pub async fn end_generation(&mut self) -> Result<Progress> {
         let open = self
             .open
@@ -578,8 +589,13 @@ impl Driver {
             .iter()
             .filter_map(|ind| self.keys.get(&bits(&ind.genes)).copied())
             .collect();
-        let state = serde_json::to_value(self.engine.state())
-            .map_err(|e| Error::invalid("engine state", format!("cannot be serialised: {e}")))?;
+        let state = if open.generation % ENGINE_STATE_EVERY == 0 || self.engine.is_finished() {
+            Some(serde_json::to_value(self.engine.state()).map_err(|e| {
+                Error::invalid("engine state", format!("cannot be serialised: {e}"))
+            })?)
+        } else {
+            None
+        };
         self.unsaved = Some((
             open.generation,
             GenerationSummary {

@@ -437,18 +437,16 @@ impl Farm {
                 return Ok(None);
             }
             let t0 = Instant::now();
+            // The generation about to begin (a replayed or fully cached one is complete
+            // when begin_generation returns, so it must be read before).
+            let generation = u32::try_from(driver.generations_done())
+                .map_err(|_| Error::invalid("generation", "exceeds u32"))?;
             let Some(mut todo) = driver.begin_generation().await? else {
                 break;
             };
             acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
             let begin = driver.begin_timings();
-            let generation = match todo.first() {
-                Some(p) => u32::try_from(p.key.generation)
-                    .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
-                None => u32::try_from(driver.generations_done())
-                    .map_err(|_| Error::invalid("generation", "exceeds u32"))?,
-            };
             lock(&self.inner.queue).open_generation(id, &sim_version, generation);
             // Longest first (LPT): the generation's tail is then made of its cheapest
             // jobs, so the workers finish together. Results are told by key, so the

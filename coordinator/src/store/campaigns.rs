@@ -260,9 +260,10 @@ impl Store {
         })
     }
 
-    /// Close generation `generation`: store the engine state (for resume), hypervolume,
-    /// IGD, the front's members and the evaluation counts, in one transaction.
-    /// Calling it again for the same generation replaces what it stored.
+    /// Close generation `generation`: store the engine state (for resume; if it has
+    /// one), hypervolume, IGD, the front's members and the evaluation counts, in one
+    /// transaction. Calling it again for the same generation replaces what it stored,
+    /// except a stored engine state, which a summary without one leaves alone.
     pub async fn complete_generation(
         &self,
         campaign: CampaignId,
@@ -283,8 +284,8 @@ impl Store {
         let op = "completing a generation";
         let now = self.backend().now_sql();
         let update = format!(
-            "UPDATE generations SET engine_state_json = $1, hypervolume = $2, igd = $3, \
-             front_size = $4, completed_at = {now}, \
+            "UPDATE generations SET engine_state_json = COALESCE($1, engine_state_json), \
+             hypervolume = $2, igd = $3, front_size = $4, completed_at = {now}, \
              evaluated_count = (SELECT COUNT(*) FROM evaluations e WHERE e.campaign_id = $5 \
                  AND e.generation = $6 AND e.status = 'ok'), \
              failed_count = (SELECT COUNT(*) FROM evaluations e WHERE e.campaign_id = $5 \
@@ -296,7 +297,7 @@ impl Store {
         with_pool!(self, pool => {
             let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
             let done = sqlx::query(AssertSqlSafe(update))
-                .bind(Json(&summary.engine_state))
+                .bind(summary.engine_state.as_ref().map(Json))
                 .bind(summary.hypervolume)
                 .bind(summary.igd)
                 .bind(summary.front.len() as i64)
@@ -343,11 +344,12 @@ impl Store {
         })
     }
 
-    /// The newest completed generation's number and engine state, to resume from;
-    /// `None` if no generation has completed.
+    /// The newest stored engine state and the generation it closed, to resume from;
+    /// `None` if no completed generation has one.
     pub async fn latest_engine_state(&self, campaign: CampaignId) -> Result<Option<(u32, Value)>> {
         let sql = "SELECT generation, engine_state_json FROM generations \
                    WHERE campaign_id = $1 AND completed_at IS NOT NULL \
+                   AND engine_state_json IS NOT NULL \
                    ORDER BY generation DESC LIMIT 1";
         with_pool!(self, pool => {
             let row = sqlx::query(sql)
@@ -364,6 +366,23 @@ impl Store {
                     Ok(Some((g, state.0)))
                 }
             }
+        })
+    }
+
+    /// The newest generation of `campaign` with its individuals recorded, completed or
+    /// not; `None` before generation 0 is recorded.
+    pub async fn last_recorded_generation(&self, campaign: CampaignId) -> Result<Option<u32>> {
+        let sql = "SELECT MAX(generation) AS g FROM generations WHERE campaign_id = $1";
+        with_pool!(self, pool => {
+            let r = sqlx::query(sql)
+                .bind(campaign.0)
+                .fetch_one(pool)
+                .await
+                .map_err(|e| db_err("reading the last recorded generation", e))?;
+            let g: Option<i64> = r
+                .try_get("g")
+                .map_err(|e| db_err("decoding the last recorded generation", e))?;
+            g.map(|g| to_u32("generations.generation", g)).transpose()
         })
     }
 

@@ -5,9 +5,9 @@
 //! [`SQLITE_ROWS_PER_STATEMENT`] rows, under SQLite's bind-parameter limit; a batch that
 //! fits in one is that one statement, with no explicit transaction) and as one
 //! `INSERT ... SELECT FROM UNNEST($1::bigint[], ...)` per [`PG_ROWS_PER_STATEMENT`] rows on
-//! PostgreSQL, in one transaction. Both end in `ON CONFLICT DO NOTHING` on the job key, so a result reported
-//! twice (a retried RPC, a worker that was presumed lost) is a no-op and counted as a
-//! duplicate, never a second row and never an error.
+//! PostgreSQL, in one transaction. Both end in `ON CONFLICT DO NOTHING` on the job key,
+//! so a result reported twice (a retried RPC, a worker that was presumed lost) is a no-op
+//! and counted as a duplicate, never a second row and never an error.
 
 use std::collections::HashMap;
 use std::collections::hash_map::Entry;
@@ -390,8 +390,9 @@ impl Store {
              ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
             self.evaluation_select("e.")
         );
-        // Serialising strings cannot fail.
-        let list = serde_json::to_string(hashes).expect("strings always serialise");
+        let list = serde_json::to_string(hashes).map_err(|e| {
+            crate::Error::invalid("genotype hashes", format!("cannot be encoded: {e}"))
+        })?;
         with_pool!(self, pool => {
             let rows = sqlx::query(AssertSqlSafe(sql))
                 .bind(sim_version)

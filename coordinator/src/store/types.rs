@@ -278,8 +278,10 @@ pub struct FrontMember {
 /// What [`Store::complete_generation`](super::Store::complete_generation) records.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GenerationSummary {
-    /// The NSGA-II engine state after this generation, enough to resume.
-    pub engine_state: Value,
+    /// The NSGA-II engine state after this generation, enough to resume; `None` keeps
+    /// what is stored (the driver stores it only every few generations, see
+    /// [`crate::campaign::driver`]).
+    pub engine_state: Option<Value>,
     /// Hypervolume of the front, in objective units, if computed.
     pub hypervolume: Option<f64>,
     /// Inverted generational distance to a reference front, if one is known.

@@ -239,7 +239,7 @@ pub async fn populate(store: &Store) -> CampaignId {
                 c,
                 g,
                 &GenerationSummary {
-                    engine_state: json!({"generation": g, "rng": [1, 2, 3]}),
+                    engine_state: Some(json!({"generation": g, "rng": [1, 2, 3]})),
                     hypervolume: Some(1.5 + f64::from(g)),
                     igd: None,
                     front,
