@@ -45,7 +45,7 @@ pub async fn serve(
         .build_v1alpha()
         .map_err(reflection_err)?;
     security
-        .server_builder()
+        .server_builder(None)
         .map_err(|e| Error::config("security", e.to_string()))?
         .add_service(health_service)
         .add_service(reflection_v1)

@@ -616,8 +616,9 @@ async fn bad_requests_get_clear_statuses_and_store_nothing() {
         }],
     };
     let e = w.report(huge).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
     assert!(
-        matches!(e.code(), Code::ResourceExhausted | Code::OutOfRange),
+        e.message().contains("Report") && e.message().contains("max_message_mib"),
         "{e:?}"
     );
     assert_eq!(

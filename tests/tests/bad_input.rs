@@ -220,21 +220,40 @@ async fn an_oversized_request_is_refused_cleanly_and_the_server_stays_up() {
         .campaigns
         .submit_campaign(v1::SubmitCampaignRequest { config_toml: huge })
         .await;
-    match r {
-        Err(s) => assert!(
-            matches!(
-                s.code(),
-                Code::OutOfRange | Code::ResourceExhausted | Code::InvalidArgument
-            ),
-            "oversized request answered {s:?}"
-        ),
-        Ok(c) => panic!(
-            "a 32 MiB config was accepted: campaign {}",
-            c.get_ref().campaign_id
-        ),
-    }
+    // RESOURCE_EXHAUSTED, as the gRPC spec has it for a message over the limit (tonic
+    // itself says OUT_OF_RANGE), naming the method and the setting.
+    assert_status(
+        r,
+        Code::ResourceExhausted,
+        &["SubmitCampaign", "too large", "limits.max_message_mib"],
+    );
     assert_eq!(
         clients.health().await.expect("health after"),
+        ServingStatus::Serving
+    );
+    // A response over the limit (one 18 MB cell; the limit is 16 MiB) is refused the
+    // same way, and the server keeps serving.
+    let r = clients
+        .query
+        .query(v1::QueryRequest {
+            sql: "SELECT hex(zeroblob(9000000)) AS big".into(),
+            max_rows: 0,
+        })
+        .await;
+    assert_status(
+        r,
+        Code::ResourceExhausted,
+        &[
+            "Query",
+            "response would be too large",
+            "limits.max_message_mib",
+        ],
+    );
+    assert_eq!(
+        clients
+            .health()
+            .await
+            .expect("health after the big response"),
         ServingStatus::Serving
     );
     // And a normal request still works on a fresh connection.

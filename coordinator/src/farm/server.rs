@@ -120,7 +120,7 @@ pub async fn serve(
     let campaigns = CampaignSvc::new(farm.clone(), config.limits);
     config
         .security
-        .server_builder()
+        .server_builder(Some("limits.max_message_mib (--max-message-mib)"))
         .map_err(|e| Error::Precondition {
             reason: e.to_string(),
         })?

@@ -13,18 +13,21 @@
 //!   optional expiry) and the client's token (from a file or `FLAPFARM_TOKEN`);
 //! * [`tls`] — certificate/key loading for servers (optional mutual TLS) and clients;
 //! * [`auth`] — the tower layer that checks every request against the table;
-//! * [`client`] — an endpoint with TLS plus an interceptor that sends the token.
+//! * [`client`] — an endpoint with TLS plus an interceptor that sends the token;
+//! * [`oversize`] — the tower layer that answers a request over the message-size limit
+//!   RESOURCE_EXHAUSTED (tonic says OUT_OF_RANGE).
 //!
 //! Wiring a server is one call: [`ServerSecurity::load`] with the server's config and
 //! table, then [`ServerSecurity::server_builder`] gives a `tonic` server builder with
-//! TLS and the auth layer applied. Handlers read the [`Caller`] from the request
-//! extensions ([`caller`]).
+//! TLS, the auth layer and the oversize layer applied. Handlers read the [`Caller`]
+//! from the request extensions ([`caller`]).
 //!
 //! **Secure by default**: a server bound to an address that is not loopback refuses to
 //! start without TLS *and* tokens unless its config says `insecure = true`.
 
 pub mod auth;
 pub mod client;
+pub mod oversize;
 pub mod roles;
 pub mod tls;
 pub mod tokens;
@@ -37,6 +40,13 @@ use serde::Deserialize;
 use thiserror::Error;
 
 pub use auth::{AuthLayer, AuthService};
+pub use oversize::{OversizeLayer, OversizeService};
+
+/// The `tonic` server builder [`ServerSecurity::server_builder`] gives: TLS if
+/// configured, then the auth layer and the oversize layer over every service.
+pub type SecureServer = tonic::transport::Server<
+    tower_layer::Stack<OversizeLayer, tower_layer::Stack<AuthLayer, tower_layer::Identity>>,
+>;
 pub use client::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 pub use roles::{
     Access, AccessTable, BENCH_AGENT_ACCESS, COORDINATOR_ACCESS, Caller, Role, caller,
@@ -220,18 +230,20 @@ impl ServerSecurity {
         AuthLayer::new(self.tokens.clone(), self.table)
     }
 
-    /// A `tonic` server builder with TLS (if configured) and the auth layer applied;
-    /// add the services and serve.
+    /// A `tonic` server builder with TLS (if configured), the auth layer and the
+    /// oversize layer applied (its messages name `size_setting`, the server setting
+    /// that raises the message-size limit, if there is one); add the services and
+    /// serve.
     pub fn server_builder(
         &self,
-    ) -> Result<
-        tonic::transport::Server<tower_layer::Stack<AuthLayer, tower_layer::Identity>>,
-        SecurityError,
-    > {
+        size_setting: Option<&'static str>,
+    ) -> Result<SecureServer, SecurityError> {
         let mut builder = tonic::transport::Server::builder();
         if let Some(tls) = &self.tls {
             builder = builder.tls_config(tls.clone())?;
         }
-        Ok(builder.layer(self.auth_layer()))
+        Ok(builder
+            .layer(self.auth_layer())
+            .layer(OversizeLayer::new(size_setting)))
     }
 }
