@@ -683,6 +683,42 @@ async fn query_is_typed(url: &str) {
         .expect("query");
     assert_eq!(empty.columns, ["name"]);
     assert!(empty.rows.is_empty());
+    // A row limit reads only that many rows and says whether there were more.
+    let series = "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n WHERE i < 1000) \
+                  SELECT i FROM n";
+    let (first, more) = ro
+        .query_read_only_rows(series, Some(3))
+        .await
+        .expect("limited");
+    assert_eq!(first.columns, ["i"]);
+    assert_eq!(first.rows, [[Cell::Int(1)], [Cell::Int(2)], [Cell::Int(3)]]);
+    assert!(more);
+    for (limit, rows, more) in [
+        (Some(1000), 1000, false),
+        (Some(999), 999, true),
+        (None, 1000, false),
+    ] {
+        let (r, m) = ro
+            .query_read_only_rows(series, limit)
+            .await
+            .expect("limited");
+        assert_eq!((r.rows.len(), m), (rows, more), "limit {limit:?}");
+    }
+    let (none, more) = ro
+        .query_read_only_rows("SELECT name FROM campaigns WHERE campaign_id < 0", Some(0))
+        .await
+        .expect("empty, limit 0");
+    assert_eq!(
+        (none.columns, none.rows.len(), more),
+        (vec!["name".to_string()], 0, false)
+    );
+    let (zero, more) = ro
+        .query_read_only_rows(series, Some(0))
+        .await
+        .expect("limit 0");
+    assert_eq!((zero.rows.len(), more), (0, true));
+    // The connection is fine after a result left unread.
+    assert_eq!(counts(&ro).await.len(), 4);
 }
 
 async fn counts(store: &Store) -> Vec<Cell> {

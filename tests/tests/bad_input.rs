@@ -505,6 +505,46 @@ async fn the_query_service_is_read_only() {
         Some(v1::value::Kind::Integer(1)),
         "{ok:?}"
     );
+    assert!(!ok.truncated);
+    // max_rows cuts the result and says so; past the largest allowed is refused.
+    let series = "WITH RECURSIVE n(i) AS (SELECT 1 UNION ALL SELECT i + 1 FROM n \
+                  WHERE i < 50000) SELECT i FROM n";
+    let cut = clients
+        .query
+        .query(v1::QueryRequest {
+            sql: series.into(),
+            max_rows: 7,
+        })
+        .await
+        .expect("limited select")
+        .into_inner();
+    assert_eq!(cut.rows.len(), 7);
+    assert_eq!(
+        cut.rows[6].values[0].kind,
+        Some(v1::value::Kind::Integer(7))
+    );
+    assert!(cut.truncated);
+    let all = clients
+        .query
+        .query(v1::QueryRequest {
+            sql: series.into(),
+            max_rows: 50_000,
+        })
+        .await
+        .expect("whole select")
+        .into_inner();
+    assert_eq!((all.rows.len(), all.truncated), (50_000, false));
+    assert_status(
+        clients
+            .query
+            .query(v1::QueryRequest {
+                sql: series.into(),
+                max_rows: 2_000_000,
+            })
+            .await,
+        Code::InvalidArgument,
+        &["max_rows"],
+    );
     assert_status(
         clients
             .query

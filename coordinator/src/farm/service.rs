@@ -476,12 +476,10 @@ impl QueryService for QuerySvc {
             }
             n => n,
         } as usize;
-        let result = self.0.query_read_only(&r.sql).await?;
-        let truncated = result.rows.len() > max;
+        let (result, truncated) = self.0.query_read_only_rows(&r.sql, Some(max)).await?;
         let rows = result
             .rows
             .into_iter()
-            .take(max)
             .map(|row| v1::Row {
                 values: row
                     .into_iter()

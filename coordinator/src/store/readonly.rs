@@ -174,6 +174,17 @@ impl Store {
     /// for how writes are made impossible. Works on any store, but `flapfarm query` opens
     /// it with [`Store::open_read_only`].
     pub async fn query_read_only(&self, sql: &str) -> Result<QueryResult> {
+        Ok(self.query_read_only_rows(sql, None).await?.0)
+    }
+
+    /// [`Store::query_read_only`] that reads at most `max_rows` rows of the result (all
+    /// with `None`) and says whether there were more: the rows past the limit are never
+    /// held in memory, so a query over a large table costs what it returns.
+    pub async fn query_read_only_rows(
+        &self,
+        sql: &str,
+        max_rows: Option<usize>,
+    ) -> Result<(QueryResult, bool)> {
         check_read_statement(sql)?;
         match &self.pool {
             Pool::Sqlite(pool) => {
@@ -183,7 +194,8 @@ impl Store {
                     .execute(&mut *conn)
                     .await
                     .map_err(query_err)?;
-                let result = sqlx::query(AssertSqlSafe(sql)).fetch_all(&mut *conn).await;
+                let result =
+                    first_rows(sqlx::query(AssertSqlSafe(sql)).fetch(&mut *conn), max_rows).await;
                 let reset = sqlx::query(if self.read_only {
                     "PRAGMA query_only = ON"
                 } else {
@@ -191,13 +203,16 @@ impl Store {
                 })
                 .execute(&mut *conn)
                 .await;
-                let rows = result.map_err(query_err)?;
+                let (rows, truncated) = result.map_err(query_err)?;
                 reset.map_err(query_err)?;
                 let columns = sqlite_columns(&mut conn, sql, &rows).await?;
-                Ok(QueryResult {
-                    rows: rows.iter().map(|r| sqlite_cells(r, &columns)).collect(),
-                    columns,
-                })
+                Ok((
+                    QueryResult {
+                        rows: rows.iter().map(|r| sqlite_cells(r, &columns)).collect(),
+                        columns,
+                    },
+                    truncated,
+                ))
             }
             Pool::Postgres(pool) => {
                 let mut tx = pool.begin().await.map_err(query_err)?;
@@ -217,19 +232,36 @@ impl Store {
                     .map(|c| c.name().to_string())
                     .collect();
                 // The simple protocol returns every value as text, whatever its type.
-                let rows: Vec<PgRow> = sqlx::raw_sql(AssertSqlSafe(sql))
-                    .fetch_all(&mut *tx)
-                    .await
-                    .map_err(query_err)?;
+                let (rows, truncated): (Vec<PgRow>, bool) =
+                    first_rows(sqlx::raw_sql(AssertSqlSafe(sql)).fetch(&mut *tx), max_rows)
+                        .await
+                        .map_err(query_err)?;
                 tx.rollback().await.map_err(query_err)?;
                 let mut out = Vec::with_capacity(rows.len());
                 for r in &rows {
                     out.push(pg_cells(r)?);
                 }
-                Ok(QueryResult { columns, rows: out })
+                Ok((QueryResult { columns, rows: out }, truncated))
             }
         }
     }
+}
+
+/// The first `max_rows` rows of `stream` (all with `None`), and whether it had more.
+/// The stream is dropped after the row past the limit, so the rest is never decoded.
+async fn first_rows<R>(
+    mut stream: impl tokio_stream::Stream<Item = std::result::Result<R, sqlx::Error>> + Unpin,
+    max_rows: Option<usize>,
+) -> std::result::Result<(Vec<R>, bool), sqlx::Error> {
+    use tokio_stream::StreamExt;
+    let mut rows = Vec::new();
+    while let Some(row) = stream.next().await {
+        if max_rows.is_some_and(|m| rows.len() >= m) {
+            return Ok((rows, true));
+        }
+        rows.push(row?);
+    }
+    Ok((rows, false))
 }
 
 /// Column names of an SQLite result (from the rows, or by describing when empty).
