@@ -14,12 +14,12 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use clap::{Args, Parser, Subcommand};
-use flapfarm_proto::security::{
-    BENCH_AGENT_ACCESS, ClientSecurity, ClientSecurityArgs, ServerSecurity, TokenInterceptor,
-};
-use flapfarm_proto::telemetry;
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
+use flapfarm_rpc::security::{
+    BENCH_AGENT_ACCESS, ClientSecurity, ClientSecurityArgs, ServerSecurity, TokenInterceptor,
+};
+use flapfarm_rpc::telemetry;
 use tokio::net::TcpListener;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
@@ -28,9 +28,6 @@ use crate::agent::Agent;
 use crate::config::AgentConfig;
 use crate::error::Error;
 use crate::jobs::JobState;
-
-/// The line printed on stdout once the agent serves, before the address.
-pub const LISTENING_PREFIX: &str = "flapfarm bench-agent listening on ";
 
 /// flapfarm bench-agent: transfer jobs on the force rig's host.
 #[derive(Debug, Parser)]
@@ -254,14 +251,14 @@ async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error
         tokens = security.tokens_enabled(),
         "bench-agent serving"
     );
-    println!("{LISTENING_PREFIX}{addr}");
+    flapfarm_rpc::ready::announce("bench-agent", addr);
     let delivery = tokio::spawn(crate::outbox::run(agent.clone()));
     readiness.set(true);
     telemetry::systemd::notify_ready();
     telemetry::systemd::spawn_watchdog();
     let stopping = readiness.clone();
     let shutdown = async move {
-        shutdown_signal().await;
+        flapfarm_rpc::terminated().await;
         stopping.set(false);
         telemetry::systemd::notify_stopping();
     };
@@ -270,31 +267,6 @@ async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error
     agent.shutdown(Duration::from_secs(10)).await;
     agent.queue().close().await;
     result
-}
-
-/// Resolves on SIGINT or SIGTERM.
-async fn shutdown_signal() {
-    let ctrl_c = tokio::signal::ctrl_c();
-    #[cfg(unix)]
-    {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(_) => {
-                    let _ = ctrl_c.await;
-                    return;
-                }
-            };
-        tokio::select! {
-            _ = ctrl_c => {}
-            _ = term.recv() => {}
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = ctrl_c.await;
-    }
-    tracing::info!("shutting down");
 }
 
 fn rpc(what: &str) -> impl FnOnce(tonic::Status) -> Error + '_ {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use flapfarm_proto::security::{ClientSecurityArgs, ServerSecurityConfig};
+use flapfarm_rpc::security::{ClientSecurityArgs, ServerSecurityConfig};
 
 use crate::error::Error;
 use crate::rig::{RigConfig, RigLimits};

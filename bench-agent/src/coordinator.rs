@@ -10,10 +10,10 @@
 
 use std::time::Duration;
 
-use flapfarm_proto::security::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::query_service_client::QueryServiceClient;
 use flapfarm_proto::v1::transfer_service_client::TransferServiceClient;
+use flapfarm_rpc::security::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 

@@ -1,6 +1,6 @@
 //! The agent's Prometheus metrics (`metrics_listen = "ADDR"` in the config, then
 //! `GET http://ADDR/metrics`; `/healthz` and `/ready` beside it, from
-//! `flapfarm_proto::telemetry::spawn_metrics_server`).
+//! `flapfarm_rpc::telemetry::spawn_metrics_server`).
 //!
 //! The values live in the agent's SQLite queue, which is async; the scrape hook is not.
 //! So [`spawn_refresher`] re-reads them after every job change the agent announces and
@@ -16,7 +16,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use flapfarm_proto::telemetry::StateGauge;
+use flapfarm_rpc::telemetry::StateGauge;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::family::Family;
 use prometheus_client::metrics::gauge::Gauge;

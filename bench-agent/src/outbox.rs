@@ -3,8 +3,9 @@
 //! REPORTED (outbox row and state in one transaction).
 //!
 //! A failed attempt (coordinator down, timeout, a refusal) is recorded on the row
-//! (`attempts`, `last_error`) and retried after an exponential backoff:
-//! `min(retry_initial_ms · 2^(attempts−1), retry_max_ms)`. The outbox is in the state
+//! (`attempts`, `last_error`) and retried after an exponential backoff with jitter
+//! (uniform in [d/2, d], d = `min(retry_initial_ms · 2^(attempts−1), retry_max_ms)`),
+//! so agents that lost the same coordinator do not all call again at once. The outbox is in the state
 //! file, so results measured while the coordinator is down survive agent restarts too.
 //! The coordinator keys transfers by (agent_id, job_id): an acknowledgement lost on the
 //! way back makes the next attempt a redelivery, answered with the same transfer id and
@@ -17,12 +18,6 @@ use flapfarm_proto::v1;
 use crate::agent::Agent;
 use crate::error::Error;
 use crate::queue::{JobRow, now_ms};
-
-/// The backoff before attempt `attempts + 1`, given `attempts` failures so far (≥ 1).
-pub fn backoff_ms(attempts: u32, initial_ms: u64, max_ms: u64) -> u64 {
-    let exp = attempts.saturating_sub(1).min(30);
-    initial_ms.saturating_mul(1u64 << exp).min(max_ms)
-}
 
 /// The RecordTransfer request of a measured job.
 pub fn request_for(agent_id: &str, job: &JobRow) -> Result<v1::RecordTransferRequest, Error> {
@@ -79,7 +74,12 @@ pub async fn deliver_due(agent: &Agent) -> Result<usize, Error> {
             }
             Err(e) => {
                 let attempts = job.outbox.as_ref().map_or(0, |o| o.attempts) + 1;
-                let wait = backoff_ms(attempts, d.retry_initial_ms, d.retry_max_ms);
+                let wait = u64::try_from(
+                    flapfarm_rpc::Backoff::new(d.retry_initial_ms, d.retry_max_ms)
+                        .delay_after(attempts)
+                        .as_millis(),
+                )
+                .unwrap_or(u64::MAX);
                 let msg = e.to_string();
                 tracing::warn!(job = id, attempts, retry_in_ms = wait, error = %msg, "delivery failed");
                 agent
@@ -113,19 +113,5 @@ pub async fn run(agent: Agent) {
             _ = tokio::time::sleep(Duration::from_millis(u64::try_from(wait_ms).unwrap_or(0))) => {}
             _ = agent.delivery_woken() => {}
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn backoff_doubles_and_caps() {
-        assert_eq!(backoff_ms(1, 250, 10_000), 250);
-        assert_eq!(backoff_ms(2, 250, 10_000), 500);
-        assert_eq!(backoff_ms(3, 250, 10_000), 1000);
-        assert_eq!(backoff_ms(7, 250, 10_000), 10_000);
-        assert_eq!(backoff_ms(1000, 250, 10_000), 10_000);
     }
 }

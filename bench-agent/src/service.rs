@@ -170,7 +170,7 @@ impl BenchSvc {
 /// Who made a request, for the event log: the token's `name/role` when the server
 /// checks tokens, else `fallback` (`client`, `operator`).
 fn actor_of<T>(req: &Request<T>, fallback: &str) -> String {
-    let c = flapfarm_proto::security::caller(req);
+    let c = flapfarm_rpc::security::caller(req);
     match c.role {
         Some(_) => c.actor(),
         None => fallback.to_string(),

@@ -10,9 +10,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use flapfarm_proto::security::tokens::token_sha256_hex;
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
+use flapfarm_rpc::security::tokens::token_sha256_hex;
 use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::{Code, Request};

@@ -40,8 +40,8 @@ impl Served {
         let (tx, rx) = oneshot::channel::<()>();
         let a = agent.clone();
         let server = tokio::spawn(async move {
-            let open = flapfarm_proto::security::ServerSecurity::open(
-                &flapfarm_proto::security::BENCH_AGENT_ACCESS,
+            let open = flapfarm_rpc::security::ServerSecurity::open(
+                &flapfarm_rpc::security::BENCH_AGENT_ACCESS,
             );
             bench_agent::server::serve(a, listener, &open, async {
                 let _ = rx.await;

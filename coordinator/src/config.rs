@@ -29,7 +29,7 @@
 
 use std::path::Path;
 
-use flapfarm_proto::security::ServerSecurityConfig;
+use flapfarm_rpc::security::ServerSecurityConfig;
 use serde::Deserialize;
 
 use crate::{Error, Result};

@@ -17,95 +17,30 @@ pub enum Error {
         /// Why, with the allowed range.
         reason: String,
     },
-    /// A result was told for a generation other than the one in evaluation.
-    #[error("result for generation {got}, but generation {expected} is in evaluation")]
-    WrongGeneration {
-        /// The generation of the key told.
-        got: u64,
-        /// The generation in evaluation.
-        expected: u64,
-    },
-    /// A result was told for an index outside the generation.
-    #[error("no design ({generation}, {index}) in this generation")]
-    UnknownKey {
-        /// Generation of the key.
-        generation: u64,
-        /// Index of the key.
-        index: u32,
-    },
-    /// A result was told twice for the same key; the first one stands.
-    #[error("result for ({generation}, {index}) was already told")]
-    DuplicateResult {
-        /// Generation of the key.
-        generation: u64,
-        /// Index of the key.
-        index: u32,
-    },
-    /// A result was told after the last generation completed.
-    #[error("the run is finished: every generation is complete")]
-    RunFinished,
+    /// The engine refused a setting or a result.
+    #[error(transparent)]
+    Nsga(#[from] nsga::Error),
+    /// A campaign config or task that cannot be evaluated.
+    #[error(transparent)]
+    Eval(#[from] eval::Error),
+    /// The store failed; its error says how (and picks the gRPC code).
+    #[error(transparent)]
+    Store(#[from] store::Error),
     /// An error from the wing crate (validation, simulation).
     #[error(transparent)]
     Wing(#[from] wing::Error),
-    /// The store's database could not be opened or reached.
-    #[error("cannot open the store at {url}: {cause}")]
-    StoreOpen {
-        /// The URL or path, with any password removed.
-        url: String,
-        /// What the driver said (shown in the message, so not chained again).
-        cause: sqlx::Error,
-    },
-    /// The store file or directory does not allow writing.
-    #[error(
-        "the store at {url} is read-only ({cause}); open it with `flapfarm query`, or fix its permissions"
-    )]
-    StoreReadOnly {
-        /// The URL or path.
-        url: String,
-        /// What the driver said (shown in the message, so not chained again).
-        cause: sqlx::Error,
-    },
-    /// The database's schema was written by a newer flapfarm than this binary.
-    #[error(
-        "the store's schema is version {database_version}, newer than this binary's {binary_version}; \
-         use a flapfarm built with that migration"
-    )]
-    SchemaTooNew {
-        /// Highest migration version recorded in the database.
-        database_version: i64,
-        /// Highest migration version this binary embeds.
-        binary_version: i64,
-    },
-    /// Applying the embedded migrations failed.
-    #[error("migrating the store failed: {0}")]
-    Migrate(#[from] sqlx::migrate::MigrateError),
-    /// The disk, or the SQLite page limit, is full; the failed batch was rolled back.
-    #[error("the store is full while {op} (nothing of this batch was written): {cause}")]
-    StoreFull {
-        /// What the store was doing.
-        op: String,
-        /// What the driver said (shown in the message, so not chained again).
-        cause: sqlx::Error,
-    },
-    /// A database statement failed; the message is the database's own.
-    #[error("store error while {op}: {cause}")]
-    Database {
-        /// What the store was doing.
-        op: String,
-        /// What the driver said (shown in the message, so not chained again).
-        cause: sqlx::Error,
-    },
-    /// A statement given to the read-only query path would write, or is not one query.
-    #[error("the query path is read-only: {reason}")]
-    ReadOnlyQuery {
-        /// Why it was refused.
-        reason: String,
-    },
     /// The request is well-formed but the system is not in a state to serve it (e.g. a
     /// worker whose simulator version cannot run the campaign).
     #[error("{reason}")]
     Precondition {
         /// Why, with what would make it work.
+        reason: String,
+    },
+    /// A fault inside flapfarm itself (a task that died, a channel closed early, a
+    /// server that stopped): not the caller's doing, and worth a bug report.
+    #[error("internal error: {reason}")]
+    Internal {
+        /// What failed.
         reason: String,
     },
     /// A row the caller named does not exist.
@@ -130,28 +65,20 @@ impl From<Error> for tonic::Status {
     /// The one place errors become gRPC statuses: the message is the error's sentence.
     fn from(e: Error) -> Self {
         use tonic::Code;
-        let code = match &e {
+        let code = match e {
+            Error::Store(e) => return e.into(),
+            Error::Eval(e) => return e.into(),
             Error::Invalid { .. }
             | Error::Wing(_)
-            | Error::WrongGeneration { .. }
-            | Error::UnknownKey { .. } => Code::InvalidArgument,
-            Error::DuplicateResult { .. } => Code::AlreadyExists,
-            Error::RunFinished | Error::Precondition { .. } | Error::SchemaTooNew { .. } => {
+            | Error::Nsga(nsga::Error::Invalid { .. })
+            | Error::Nsga(nsga::Error::WrongGeneration { .. })
+            | Error::Nsga(nsga::Error::UnknownKey { .. }) => Code::InvalidArgument,
+            Error::Nsga(nsga::Error::DuplicateResult { .. }) => Code::AlreadyExists,
+            Error::Nsga(nsga::Error::RunFinished) | Error::Precondition { .. } => {
                 Code::FailedPrecondition
             }
             Error::NotFound { .. } => Code::NotFound,
-            Error::ReadOnlyQuery { .. } => Code::PermissionDenied,
-            Error::StoreFull { .. } => Code::ResourceExhausted,
-            Error::StoreReadOnly { .. } | Error::StoreOpen { .. } => Code::Unavailable,
-            Error::Database { cause, .. } => match cause {
-                // A statement the database itself refused (a user's query): their error.
-                sqlx::Error::Database(_) => Code::InvalidArgument,
-                sqlx::Error::PoolTimedOut | sqlx::Error::Io(_) | sqlx::Error::PoolClosed => {
-                    Code::Unavailable
-                }
-                _ => Code::Internal,
-            },
-            Error::Migrate(_) => Code::Internal,
+            Error::Internal { .. } => Code::Internal,
         };
         tonic::Status::new(code, e.to_string())
     }

@@ -10,9 +10,10 @@
 //! replays them.
 
 use coordinator::campaign::driver::ENGINE_STATE_EVERY;
-use coordinator::campaign::{Driver, Evaluation, RunOptions, RunSummary, run_campaign};
-use coordinator::store::Store;
-use coordinator::store::writer::Writer;
+use coordinator::campaign::{Driver, RunOptions, RunSummary, run_campaign};
+use eval::Evaluation;
+use store::Store;
+use store::writer::Writer;
 
 const POPULATION: u64 = 20;
 const GENERATIONS: u64 = 25;
@@ -97,7 +98,7 @@ fn bits(s: &RunSummary) -> Vec<(u32, u32, Vec<u64>, Vec<u64>)> {
 async fn count(store: &Store, sql: &str) -> i64 {
     let q = store.query_read_only(sql).await.expect("query");
     match &q.rows[0][0] {
-        coordinator::store::Cell::Int(n) => *n,
+        store::Cell::Int(n) => *n,
         other => panic!("not a count: {other:?}"),
     }
 }

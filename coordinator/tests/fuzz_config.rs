@@ -9,8 +9,8 @@
 //!
 //! `PROPTEST_CASES` scales every property (the defaults here run in well under a minute).
 
-use coordinator::campaign::{CampaignConfig, Evaluator};
 use coordinator::config::CoordinatorConfig;
+use eval::{CampaignConfig, Evaluator};
 use flapfarm_proto::v1;
 use proptest::prelude::*;
 
@@ -238,14 +238,14 @@ proptest! {
             sim_version: String::new(),
             task: Some(v1::job::Task::Wing(task.clone())),
         };
-        let _ = worker::evaluate::decode_wing_task(&task);
-        let _ = worker::evaluate::expected_sim_version(&job);
+        let _ = eval::wire::decode_wing_task(&task);
+        let _ = eval::wire::expected_sim_version(&job);
         // Test-problem tasks are cheap: evaluate them whole.
         let job = v1::Job {
-            task: Some(v1::job::Task::TestProblem(v1::TestProblemTask { problem, x })),
+            task: Some(v1::job::Task::TestProblem(v1::TestProblemTask { problem, x , panic_below_x0: None })),
             ..job
         };
-        let r = worker::evaluate::evaluate_task(&job);
+        let r = eval::wire::evaluate_job(&job);
         prop_assert!(r.outcome.is_some());
     }
 }

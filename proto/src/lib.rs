@@ -6,15 +6,11 @@
 //! domain, whose failures are typed [`ConvertError`]s that servers map to
 //! `INVALID_ARGUMENT`).
 //!
-//! It also holds what every process needs at the transport boundary: [`security`]
-//! (TLS, role tokens, the server auth layer, the client token attach) and
-//! [`telemetry`] (logging, the Prometheus endpoint) — the coordinator, the worker and
-//! the bench-agent each depend on this crate, never on one another.
+//! Nothing else lives here: what processes share at the transport (security, the
+//! server builder, backoff, telemetry) is `flapfarm-rpc`.
 
 pub mod bench;
 pub mod convert;
-pub mod security;
-pub mod telemetry;
 
 /// The generated `flapfarm.v1` package.
 #[allow(missing_docs, clippy::all, clippy::pedantic)]

@@ -17,19 +17,24 @@
 //!   of the coordinator's memory and health, for load tests;
 //! - [`campaigns`]: the campaign configs the tests run;
 //! - [`zdt`]: ZDT1 computed here, independently of the coordinator, for simulated
-//!   workers.
+//!   workers;
+//! - [`testdb`]: a fresh SQLite or PostgreSQL store per test, and rows to fill it
+//!   ([`both_backends!`] runs a test on both);
+//! - [`fake_agent`]: an in-test bench-agent that records what it is sent.
 //!
-//! Binaries are found next to the test executable ([`binary`]); `.ci/run` builds them
-//! with `cargo build --workspace --bins` before `cargo test --workspace`.
+//! Binaries are found next to the test executable and refused when older than the
+//! source they are built from ([`binary`]); `cargo test --workspace` builds them.
 
 use std::path::PathBuf;
 
 pub mod campaigns;
+pub mod fake_agent;
 pub mod farm;
 pub mod load;
 pub mod process;
 pub mod rpc;
 pub mod store;
+pub mod testdb;
 pub mod zdt;
 
 /// Everything a helper can fail with.
@@ -89,10 +94,14 @@ impl Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 /// Path of a workspace binary built beside the test executable
-/// (`target/<profile>/<name>`).
+/// (`target/<profile>/<name>`), checked to be built from the current source.
 ///
-/// Cargo builds the binaries of the package under test only; `.ci/run` builds every
-/// workspace binary first with `cargo build --workspace --bins`. Benches run from
+/// `cargo test --workspace` builds every workspace binary before it runs any test (each
+/// binary's package has tests of its own), so the binaries beside the test executable
+/// are the current source's. A binary older than the newest file it is built from
+/// (`*.rs`, `*.proto`, `*.sql`, `Cargo.toml` outside tests, benches and examples) is
+/// refused with a panic saying
+/// how to rebuild it: a test must never judge a stale build. Benches run from
 /// `target/release/deps`, so a bench finds the release binaries.
 pub fn binary(name: &str) -> PathBuf {
     let mut dir = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("."));
@@ -100,5 +109,74 @@ pub fn binary(name: &str) -> PathBuf {
     if dir.ends_with("deps") {
         dir.pop();
     }
-    dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX))
+    let path = dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
+    if let Err(why) = check_fresh(&path) {
+        panic!(
+            "{why}: build the current source first, e.g. `cargo build --workspace --bins` \
+             (`cargo test --workspace` does it)"
+        );
+    }
+    path
+}
+
+/// Why `binary` is not a build of the current source, if it is not.
+fn check_fresh(binary: &std::path::Path) -> std::result::Result<(), String> {
+    let built = std::fs::metadata(binary)
+        .and_then(|m| m.modified())
+        .map_err(|e| format!("{} cannot be used ({e})", binary.display()))?;
+    let newest = newest_source();
+    match newest {
+        Some((when, file)) if when > built => Err(format!(
+            "{} is older than {}",
+            binary.display(),
+            file.display()
+        )),
+        _ => Ok(()),
+    }
+}
+
+/// The newest source file of the workspace and its modification time (computed once).
+fn newest_source() -> Option<(std::time::SystemTime, PathBuf)> {
+    static NEWEST: std::sync::OnceLock<Option<(std::time::SystemTime, PathBuf)>> =
+        std::sync::OnceLock::new();
+    NEWEST
+        .get_or_init(|| {
+            let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+            let mut newest = None;
+            walk_sources(&root, &mut newest);
+            newest
+        })
+        .clone()
+}
+
+fn walk_sources(dir: &std::path::Path, newest: &mut Option<(std::time::SystemTime, PathBuf)>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        // Only what the binaries are built from: tests, benches and examples are not.
+        let not_built_into_binaries = [
+            "target", "tests", "benches", "examples", "docs", "deploy", "scripts", "python",
+        ];
+        if name.starts_with('.') || not_built_into_binaries.contains(&name.as_ref()) {
+            continue;
+        }
+        let Ok(meta) = entry.metadata() else { continue };
+        if meta.is_dir() {
+            walk_sources(&path, newest);
+            continue;
+        }
+        let is_source = name == "Cargo.toml"
+            || [".rs", ".proto", ".sql"]
+                .iter()
+                .any(|ext| name.ends_with(ext));
+        if let (true, Ok(modified)) = (is_source, meta.modified())
+            && newest.as_ref().is_none_or(|(t, _)| modified > *t)
+        {
+            *newest = Some((modified, path));
+        }
+    }
 }

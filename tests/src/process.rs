@@ -17,9 +17,6 @@ use std::time::{Duration, Instant};
 
 use crate::{Error, Result, binary};
 
-/// The line the coordinator prints on stdout once it serves, before the address.
-pub const LISTENING_PREFIX: &str = "flapfarm coordinator listening on ";
-
 /// A child process that is killed when this guard is dropped.
 #[derive(Debug)]
 pub struct Proc {
@@ -271,13 +268,11 @@ impl Coordinator {
         loop {
             match rx.recv_timeout(Duration::from_millis(50)) {
                 Ok(line) => {
-                    let addr = line
-                        .strip_prefix(LISTENING_PREFIX)
-                        .and_then(|a| a.trim().parse::<SocketAddr>().ok())
-                        .ok_or_else(|| {
+                    let addr =
+                        flapfarm_rpc::ready::parse("coordinator", &line).ok_or_else(|| {
                             StartError::Other(Error::Process(format!(
                                 "coordinator's first stdout line is {line:?}, not \
-                                 \"{LISTENING_PREFIX}ADDR\"; stderr:\n{}",
+                                 its ready line; stderr:\n{}",
                                 proc.stderr_tail()
                             )))
                         })?;

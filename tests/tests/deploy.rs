@@ -19,11 +19,11 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use clap::{CommandFactory, Parser};
-use coordinator::campaign::CampaignConfig;
-use coordinator::cli::{Cli, Command};
 use coordinator::config::CoordinatorConfig;
-use flapfarm_proto::security::TokenStore;
-use flapfarm_proto::security::tokens::TOKEN_ENV;
+use eval::CampaignConfig;
+use flapfarm_cli::{Cli, Command};
+use flapfarm_rpc::security::TokenStore;
+use flapfarm_rpc::security::tokens::TOKEN_ENV;
 use flapfarm_tests::process::{Coordinator, CoordinatorOptions};
 use serde::Deserialize;
 use serde_norway::Value;
@@ -163,7 +163,7 @@ fn parse(argv: &[String], env: &BTreeMap<String, String>) -> Cli {
     Cli::try_parse_from(&args).unwrap_or_else(|e| panic!("{args:?} does not parse: {e}"))
 }
 
-fn coordinator_args(cli: &Cli) -> &coordinator::cli::coordinator::Args {
+fn coordinator_args(cli: &Cli) -> &flapfarm_cli::coordinator::Args {
     match &cli.command {
         Command::Coordinator(a) => a,
         other => panic!("expected `flapfarm coordinator`, got {other:?}"),
@@ -823,9 +823,9 @@ fn systemd_unit_runs_the_agent_with_a_watchdog_and_restart() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn generated_secrets_are_accepted_by_a_real_coordinator() {
-    use flapfarm_proto::security::{ClientSecurity, ClientSecurityArgs, Role};
     use flapfarm_proto::v1;
     use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
+    use flapfarm_rpc::security::{ClientSecurity, ClientSecurityArgs, Role};
     let (dir, _) = generated_secrets();
     let s = dir.path().join("s");
     // The token file holds one token per role, each the SHA-256 of its <role>.token,

@@ -12,14 +12,14 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use flapfarm_proto::security::tokens::token_sha256_hex;
-use flapfarm_proto::security::{
-    Access, BENCH_AGENT_ACCESS, COORDINATOR_ACCESS, ClientSecurity, ClientSecurityArgs,
-};
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
 use flapfarm_proto::v1::query_service_client::QueryServiceClient;
 use flapfarm_proto::v1::worker_service_client::WorkerServiceClient;
+use flapfarm_rpc::security::tokens::token_sha256_hex;
+use flapfarm_rpc::security::{
+    Access, BENCH_AGENT_ACCESS, COORDINATOR_ACCESS, ClientSecurity, ClientSecurityArgs,
+};
 use flapfarm_tests::campaigns;
 use flapfarm_tests::process::{Coordinator, CoordinatorOptions, Proc};
 use flapfarm_tests::store;
@@ -359,7 +359,7 @@ async fn call_every_rpc(ch: &Channel, tok: Option<&str>) -> Vec<(&'static str, C
     out
 }
 
-fn needed(rpc: &str) -> flapfarm_proto::security::Role {
+fn needed(rpc: &str) -> flapfarm_rpc::security::Role {
     match COORDINATOR_ACCESS.lookup(&format!("/flapfarm.v1.{rpc}")) {
         Some(Access::Role(r)) => r,
         other => panic!("{rpc} should need a role, table says {other:?}"),
@@ -368,7 +368,7 @@ fn needed(rpc: &str) -> flapfarm_proto::security::Role {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_role_against_every_service_and_bad_tokens() {
-    use flapfarm_proto::security::Role;
+    use flapfarm_rpc::security::Role;
     let pki = Pki::new();
     let (coord, db) = secure_coordinator(&pki, false, "");
     let ch = channel(&https(&coord), Some(tls(&pki, None)))

@@ -1,7 +1,7 @@
 //! Worker throughput against the in-memory fake coordinator of the tests (gRPC over
 //! loopback, no store): ZDT1 evaluations per second, and evaluation-thread utilisation
 //! with wing simulations, each beside the same jobs evaluated in-process by
-//! `evaluate_task` on the same number of threads. Prints medians of `REPEATS` runs.
+//! `evaluate_job` on the same number of threads. Prints medians of `REPEATS` runs.
 //!
 //! `cargo bench -p worker --bench worker_farm`
 
@@ -11,9 +11,10 @@ mod fake;
 
 use std::time::{Duration, Instant};
 
+use eval::wire::evaluate_job;
 use fake::{Fake, serve, zdt1_jobs};
 use flapfarm_proto::v1::{self, Job, JobKey};
-use worker::{WorkerConfig, WorkerStats, evaluate_task};
+use worker::{WorkerConfig, WorkerStats};
 
 const REPEATS: usize = 5;
 
@@ -88,7 +89,7 @@ fn in_process(jobs: &[Job], capacity: usize) -> f64 {
         for part in jobs.chunks(jobs.len().div_ceil(capacity)) {
             s.spawn(move || {
                 for j in part {
-                    std::hint::black_box(evaluate_task(j));
+                    std::hint::black_box(evaluate_job(j));
                 }
             });
         }

@@ -46,7 +46,7 @@ pub struct WorkerArgs {
     pub metrics_listen: Option<String>,
     /// TLS and bearer-token settings (the token: --token-file or $FLAPFARM_TOKEN).
     #[command(flatten)]
-    pub security: flapfarm_proto::security::ClientSecurityArgs,
+    pub security: flapfarm_rpc::security::ClientSecurityArgs,
 }
 
 impl WorkerArgs {
@@ -72,7 +72,7 @@ impl WorkerArgs {
 /// code: 0 after a clean exit, 2 for bad arguments, 1 when the coordinator refused
 /// this worker. Expects a tracing subscriber to be installed by the caller. It builds
 /// its own tokio runtime, so it must not be called from inside one; async callers use
-/// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`shutdown_signal`].
+/// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`flapfarm_rpc::terminated`].
 pub fn main(args: WorkerArgs) -> ExitCode {
     let config = args.to_config();
     if let Err(e) = config.validate() {
@@ -93,7 +93,7 @@ pub fn main(args: WorkerArgs) -> ExitCode {
             return ExitCode::from(1);
         }
     };
-    match runtime.block_on(run(config, shutdown_signal())) {
+    match runtime.block_on(run(config, flapfarm_rpc::terminated())) {
         Ok(_) => ExitCode::SUCCESS,
         Err(e @ Error::Invalid { .. }) => {
             eprintln!("flapfarm-worker: {e}");
@@ -104,29 +104,5 @@ pub fn main(args: WorkerArgs) -> ExitCode {
             eprintln!("flapfarm-worker: {e}");
             ExitCode::from(1)
         }
-    }
-}
-
-/// Resolves on SIGINT or SIGTERM (SIGINT only off Unix).
-pub async fn shutdown_signal() {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
-                }
-            }
-            Err(e) => {
-                error!("cannot listen for SIGTERM ({e}); only SIGINT will stop this worker");
-                let _ = tokio::signal::ctrl_c().await;
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        let _ = tokio::signal::ctrl_c().await;
     }
 }

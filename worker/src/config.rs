@@ -42,7 +42,7 @@ pub struct WorkerConfig {
     pub drain_timeout_ms: u64,
     /// TLS files and token file for the coordinator connection. Default: none (plain
     /// `http://`, token from `$FLAPFARM_TOKEN` if set).
-    pub security: flapfarm_proto::security::ClientSecurityArgs,
+    pub security: flapfarm_rpc::security::ClientSecurityArgs,
     /// Serve Prometheus metrics on `http://ADDR/metrics`. Default: none.
     pub metrics_listen: Option<String>,
 }
@@ -62,7 +62,7 @@ impl Default for WorkerConfig {
             backoff_initial_ms: 100,
             backoff_max_ms: 5000,
             drain_timeout_ms: 10_000,
-            security: flapfarm_proto::security::ClientSecurityArgs::default(),
+            security: flapfarm_rpc::security::ClientSecurityArgs::default(),
             metrics_listen: None,
         }
     }

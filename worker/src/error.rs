@@ -1,5 +1,6 @@
 //! The worker crate's one error type. The binary maps it to an exit code (2 for bad
-//! arguments, 1 for everything else); evaluation errors become `failure` results.
+//! arguments, 1 for everything else). A design that fails to evaluate is not an error
+//! here: it is a `failure` result.
 
 use thiserror::Error;
 
@@ -17,15 +18,6 @@ pub enum Error {
         /// Why, with what is allowed.
         reason: String,
     },
-    /// The wire wing could not become a domain wing.
-    #[error("bad wing: {0}")]
-    Wing(#[from] flapfarm_proto::ConvertError),
-    /// The simulator refused the wing or its options, or the simulation failed.
-    #[error(transparent)]
-    Sim(#[from] wing::Error),
-    /// The simulation panicked (a simulator bug); the message is the panic's.
-    #[error("the simulation panicked: {0}")]
-    Panicked(String),
     /// The coordinator refused this worker (`FAILED_PRECONDITION`): its protocol or
     /// simulator version cannot run what the coordinator holds.
     #[error("the coordinator refused this worker at {call}: {message}")]

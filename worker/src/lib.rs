@@ -6,21 +6,19 @@
 //!
 //! # Layout
 //!
-//! * [`evaluate`] — the pure evaluation API ([`evaluate_task`], [`wing_outcome`]), also
-//!   called in-process by the coordinator so farm and in-process results are
+//! * jobs are evaluated by `eval::wire::evaluate_job`, the same panic-guarded path the
+//!   coordinator's in-process runs take, so farm and in-process results are
 //!   bit-identical;
-//! * [`problems`] — the built-in test problems (ZDT/DTLZ), evaluated here and
-//!   re-exported by the coordinator;
 //! * [`run`](mod@run) — the process loop ([`run()`], [`WorkerStats`]); [`config`] its
 //!   settings; [`cli`] the command line shared with `flapfarm worker`;
-//! * `pool` — the evaluation threads; `backoff` — retry delays; `metrics` — the
+//! * `pool` — the evaluation threads; `metrics` — the
 //!   Prometheus counters (`--metrics-listen`).
 //!
 //! # Security
 //!
 //! An `https://` coordinator URL turns TLS on (`--tls-ca`, and `--tls-cert`/`--tls-key`
 //! for mutual TLS); the bearer token (role `worker`) comes from `--token-file` or
-//! `FLAPFARM_TOKEN` and is sent on every call (see `flapfarm_proto::security`).
+//! `FLAPFARM_TOKEN` and is sent on every call (see `flapfarm_rpc::security`).
 //! UNAUTHENTICATED or PERMISSION_DENIED at Register ends the worker (exit code 1): no
 //! retry fixes a wrong token.
 //!
@@ -75,18 +73,13 @@
 //!   is unreachable then, the worker tries for `drain_timeout_ms` (10 s) and exits
 //!   anyway; the coordinator expires its leases.
 
-pub mod backoff;
 pub mod cli;
 pub mod config;
 pub mod error;
-pub mod evaluate;
 mod metrics;
 mod pool;
-pub mod problems;
 pub mod run;
 
 pub use config::WorkerConfig;
 pub use error::{Error, Result};
-pub use evaluate::{evaluate_task, wing_outcome};
-pub use problems::TestProblem;
 pub use run::{WorkerStats, run};

@@ -13,7 +13,7 @@ use clap::Parser;
 struct Cli {
     /// Log lines: text or json (one object per line), on stderr.
     #[arg(long, value_enum, env = "FLAPFARM_LOG_FORMAT", default_value = "text")]
-    log_format: flapfarm_proto::telemetry::LogFormat,
+    log_format: flapfarm_rpc::telemetry::LogFormat,
     #[command(flatten)]
     args: worker::cli::WorkerArgs,
 }
@@ -32,6 +32,6 @@ fn main() -> ExitCode {
             };
         }
     };
-    flapfarm_proto::telemetry::init_logging(cli.log_format, "info");
+    flapfarm_rpc::telemetry::init_logging(cli.log_format, "info");
     worker::cli::main(cli.args)
 }

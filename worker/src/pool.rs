@@ -1,5 +1,5 @@
 //! The evaluation pool: `capacity` OS threads that take chunks of leased jobs from one
-//! queue, evaluate them with [`crate::evaluate::evaluate_task`] and hand the results to
+//! queue, evaluate them with [`eval::wire::evaluate_job`] and hand the results to
 //! the reporter. A chunk is several cheap jobs (so 1 µs test-problem evaluations do not
 //! pay a queue hand-off each) or one expensive one (so the threads stay balanced).
 //!
@@ -36,8 +36,8 @@ use std::time::Instant;
 use flapfarm_proto::v1::{Job, JobKey, JobResult, job_result};
 use tokio::sync::Notify;
 
-use crate::evaluate::evaluate_task;
 use crate::{Error, Result};
+use eval::wire::evaluate_job;
 
 /// A slice of one lease, evaluated by one thread.
 pub(crate) struct Chunk {
@@ -329,7 +329,7 @@ fn eval_thread(rx: &Mutex<mpsc::Receiver<Chunk>>, shared: &Shared) {
                 continue;
             }
             let t0 = Instant::now();
-            let r = evaluate_task(job);
+            let r = evaluate_job(job);
             busy_ns += t0.elapsed().as_nanos() as u64;
             if matches!(r.outcome, Some(job_result::Outcome::Failure(_))) {
                 shared.failed.fetch_add(1, Ordering::Relaxed);
@@ -365,6 +365,7 @@ mod tests {
             task: Some(Task::TestProblem(TestProblemTask {
                 problem: "zdt1".into(),
                 x: vec![0.5; 30],
+                panic_below_x0: None,
             })),
         }
     }

@@ -30,9 +30,9 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use flapfarm_proto::security::{ClientSecurity, TokenInterceptor};
-use flapfarm_proto::telemetry::{self, Readiness};
 use flapfarm_proto::v1::{self, worker_service_client::WorkerServiceClient};
+use flapfarm_rpc::security::{ClientSecurity, TokenInterceptor};
+use flapfarm_rpc::telemetry::{self, Readiness};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tonic::service::interceptor::InterceptedService;
@@ -40,17 +40,16 @@ use tonic::transport::Channel;
 use tonic::{Code, Request};
 use tracing::{debug, error, info, warn};
 
-use crate::backoff::Backoff;
 use crate::config::WorkerConfig;
-use crate::evaluate::SimVersionMemo;
 use crate::pool::{Done, Pool, Shared, Submitter};
 use crate::{Error, Result};
+use eval::wire::SimVersionMemo;
+use flapfarm_rpc::Backoff;
 
 /// The coordinator client: the channel (TLS for `https://`) with the token attached.
 type Client = WorkerServiceClient<InterceptedService<Channel, TokenInterceptor>>;
 
 /// Largest gRPC message the worker sends or accepts, bytes.
-const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 /// Timeout of a Register, Report, Heartbeat or Drain call (a Lease gets its wait on top).
 const CALL_TIMEOUT: Duration = Duration::from_secs(30);
 
@@ -138,8 +137,8 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
         .interceptor()
         .map_err(|e| Error::invalid("token", e.to_string()))?;
     let client = WorkerServiceClient::with_interceptor(endpoint.connect_lazy(), interceptor)
-        .max_decoding_message_size(MAX_MESSAGE_BYTES)
-        .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        .max_decoding_message_size(flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES)
+        .max_encoding_message_size(flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES);
     let pool = Pool::start(config.capacity, config.report_batch_max)?;
     // Ready (GET /ready answers 200) while registered with the coordinator.
     let readiness = Readiness::new();

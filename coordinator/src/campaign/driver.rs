@@ -49,16 +49,15 @@ use std::time::Instant;
 
 use serde_json::{Value, json};
 
-use super::config::{CampaignConfig, ProblemConfig};
-use super::evaluate::{Evaluation, Evaluator};
-use crate::nsga::indicators::hypervolume;
-use crate::nsga::{Engine, EngineState, Individual, Key, Outcome, Sense};
-use crate::store::writer::{Ack, Finish, Writer};
-use crate::store::{
+use crate::{Error, Result};
+use eval::{CampaignConfig, Evaluation, Evaluator, ProblemConfig};
+use nsga::indicators::hypervolume;
+use nsga::{Engine, EngineState, Individual, Key, Outcome, Sense};
+use store::writer::{Ack, Finish, Writer};
+use store::{
     CampaignId, CampaignRow, CampaignStatus, EvalStatus, EvaluationRow, FrontMember,
     GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, WorkerId,
 };
-use crate::{Error, Result};
 
 /// The engine state is stored with every this many generations (and the last one); a
 /// resume replays the generations after the newest stored state from their stored
@@ -204,7 +203,7 @@ impl Driver {
         let evaluator = Evaluator::new(&config)?;
         let config_json = serde_json::to_value(&config)
             .map_err(|e| Error::invalid("campaign config", format!("cannot be serialised: {e}")))?;
-        store
+        Ok(store
             .create_campaign(&NewCampaign {
                 name: config.name.clone(),
                 config_toml: config_toml.to_string(),
@@ -212,7 +211,7 @@ impl Driver {
                 seed: config.seed,
                 sim_version: evaluator.sim_version(),
             })
-            .await
+            .await?)
     }
 
     /// Pick up a stored campaign where its newest stored state left it.
@@ -337,11 +336,10 @@ impl Driver {
                 self.acks.push(ack);
                 Ok(())
             }
-            None => {
-                self.store
-                    .complete_generation(self.campaign, generation, &summary)
-                    .await
-            }
+            None => Ok(self
+                .store
+                .complete_generation(self.campaign, generation, &summary)
+                .await?),
         }
     }
 
@@ -686,7 +684,10 @@ impl Driver {
         if pts.is_empty() || self.reference.is_empty() {
             return Ok(0.0);
         }
-        hypervolume(&pts, &minimised(&self.reference, &self.senses))
+        Ok(hypervolume(
+            &pts,
+            &minimised(&self.reference, &self.senses),
+        )?)
     }
 
     fn best_first(&self) -> Option<f64> {
@@ -705,10 +706,11 @@ impl Driver {
 fn reference_point(config: &CampaignConfig, evaluator: &Evaluator) -> Vec<f64> {
     match (&config.problem, evaluator) {
         (ProblemConfig::Wing(w), _) => w.reference_point(),
-        (ProblemConfig::Test { .. }, Evaluator::Test(p)) => {
-            use crate::nsga::Problem;
-            p.reference_point()
-                .unwrap_or_else(|| vec![1.1; p.spec().objectives.len()])
+        (ProblemConfig::Test { .. }, Evaluator::Test { problem, .. }) => {
+            use nsga::Problem;
+            problem
+                .reference_point()
+                .unwrap_or_else(|| vec![1.1; problem.spec().objectives.len()])
         }
         (ProblemConfig::Test { .. }, _) => Vec::new(),
     }

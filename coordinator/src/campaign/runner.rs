@@ -10,9 +10,9 @@
 
 use super::driver::{Driver, Pending};
 pub use super::driver::{FrontEntry, Progress, RunSummary};
-use super::evaluate::{Evaluation, Evaluator};
-use crate::store::{EvaluationRow, Store};
 use crate::{Error, Result};
+use eval::{Evaluation, Evaluator};
+use store::{EvaluationRow, Store};
 
 /// How to run.
 #[derive(Debug, Clone)]
@@ -43,7 +43,7 @@ pub async fn run_campaign(
     let threads = options.threads.max(1);
     let chunk = options.chunk.max(1);
     store
-        .set_campaign_status(driver.campaign(), crate::store::CampaignStatus::Running)
+        .set_campaign_status(driver.campaign(), store::CampaignStatus::Running)
         .await?;
     while let Some(todo) = driver.begin_generation().await? {
         for part in todo.chunks(chunk) {

@@ -14,7 +14,7 @@
 
 use std::sync::{Arc, Mutex};
 
-use flapfarm_proto::telemetry::ScrapeHook;
+use flapfarm_rpc::telemetry::ScrapeHook;
 use prometheus_client::metrics::counter::Counter;
 use prometheus_client::metrics::gauge::Gauge;
 use prometheus_client::registry::Registry;

@@ -40,12 +40,13 @@ use std::time::{Duration, Instant};
 use flapfarm_proto::v1;
 use tokio::sync::{Notify, broadcast, mpsc, watch};
 
-use crate::campaign::{Driver, Evaluation, Evaluator, Progress, RunSummary};
-use crate::nsga::{Key, Outcome};
-use crate::store::{
+use crate::campaign::{Driver, Progress, RunSummary};
+use crate::{Error, Result};
+use eval::{Evaluation, Evaluator};
+use nsga::{Key, Outcome};
+use store::{
     CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
 };
-use crate::{Error, Result};
 
 pub mod metrics;
 pub mod queue;
@@ -53,8 +54,8 @@ pub mod server;
 pub mod service;
 pub mod transfers;
 
-use crate::store::writer::{Ack, Writer};
 pub use queue::{Queue, QueueConfig, Verdict};
+use store::writer::{Ack, Writer};
 
 /// How the farm runs.
 #[derive(Debug, Clone)]
@@ -761,7 +762,7 @@ impl Farm {
             for (key, _) in &told {
                 q.abort_report(*key, Instant::now());
             }
-            return Err(e);
+            return Err(e.into());
         }
         let accepted_n = u32::try_from(told.len()).unwrap_or(u32::MAX);
         self.inner
@@ -871,7 +872,7 @@ impl Farm {
 /// The oldest deferred write's outcome; never ready when there is none.
 async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
     match acks.front_mut() {
-        Some(ack) => ack.await,
+        Some(ack) => Ok(ack.await?),
         None => std::future::pending().await,
     }
 }

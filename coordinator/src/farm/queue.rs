@@ -47,7 +47,7 @@ use std::time::{Duration, Instant};
 
 use flapfarm_proto::v1;
 
-use crate::store::{CampaignId, JobKey, WorkerId};
+use store::{CampaignId, JobKey, WorkerId};
 
 /// Leasing rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

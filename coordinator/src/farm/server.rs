@@ -5,7 +5,7 @@
 //! `127.0.0.1:0` and read the port back.
 //!
 //! Security is one value, [`ServerConfig::security`]
-//! ([`flapfarm_proto::security::ServerSecurity`]): TLS on the listener and one auth
+//! ([`flapfarm_rpc::security::ServerSecurity`]): TLS on the listener and one auth
 //! layer over every service with the coordinator's method → role table
 //! ([`COORDINATOR_ACCESS`]). Readiness: with [`ServerConfig::health`] given (made by
 //! [`not_ready`]), health answers NOT_SERVING (overall and per service) until the
@@ -14,9 +14,9 @@
 
 use std::future::Future;
 
-use flapfarm_proto::security::{COORDINATOR_ACCESS, ServerSecurity};
+use flapfarm_rpc::security::{COORDINATOR_ACCESS, ServerSecurity};
 use tonic_health::ServingStatus;
-use tonic_health::server::{HealthReporter, HealthService};
+use tonic_health::server::HealthReporter;
 
 use flapfarm_proto::v1::campaign_service_server::CampaignServiceServer;
 use flapfarm_proto::v1::query_service_server::QueryServiceServer;
@@ -28,12 +28,10 @@ use super::Farm;
 use super::service::{CampaignSvc, QuerySvc, WorkerSvc};
 use super::transfers::TransferSvc;
 use crate::config::ServerLimits;
-use crate::store::Store;
 use crate::{Error, Result};
+use store::Store;
 
-/// Largest message a client may send or receive, bytes (a lease of a few thousand wing
-/// jobs, or a report of as many results, is well under it).
-pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 16 * 1024 * 1024;
+pub use flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES;
 
 /// Server settings.
 #[derive(Debug, Clone)]
@@ -104,57 +102,38 @@ pub async fn serve(
             h
         }
     };
-    let health_service = tonic_health::pb::health_server::HealthServer::new(
-        HealthService::from_health_reporter(health),
-    );
-    let reflection = |b: tonic_reflection::server::Builder<'static>| {
-        b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
-            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-    };
-    let reflection_v1 = reflection(tonic_reflection::server::Builder::configure())
-        .build_v1()
-        .map_err(|e| Error::invalid("reflection", e.to_string()))?;
-    let reflection_v1alpha = reflection(tonic_reflection::server::Builder::configure())
-        .build_v1alpha()
-        .map_err(|e| Error::invalid("reflection", e.to_string()))?;
     let campaigns = CampaignSvc::new(farm.clone(), config.limits);
-    config
-        .security
-        .server_builder(Some("limits.max_message_mib (--max-message-mib)"))
-        .map_err(|e| Error::Precondition {
-            reason: e.to_string(),
-        })?
-        .add_service(health_service)
-        .add_service(reflection_v1)
-        .add_service(reflection_v1alpha)
-        .add_service(
-            WorkerServiceServer::new(WorkerSvc(farm.clone()))
-                .max_decoding_message_size(n)
-                .max_encoding_message_size(n),
-        )
-        .add_service(
-            CampaignServiceServer::new(campaigns)
-                .max_decoding_message_size(n)
-                .max_encoding_message_size(n),
-        )
-        .add_service(
-            TransferServiceServer::new(TransferSvc(farm.store().clone()))
-                .max_decoding_message_size(n)
-                .max_encoding_message_size(n),
-        )
-        .add_service(
-            QueryServiceServer::new(QuerySvc(query_store))
-                .max_decoding_message_size(n)
-                .max_encoding_message_size(n),
-        )
-        // TCP_NODELAY: a lease or report is one small write; without it Nagle's algorithm
-        // and the peer's delayed ACK stall every exchange by ~40 ms.
-        .serve_with_incoming_shutdown(
-            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true)),
-            shutdown,
-        )
+    let router = flapfarm_rpc::server::router(
+        &config.security,
+        Some("limits.max_message_mib (--max-message-mib)"),
+        health,
+    )
+    .map_err(|e| Error::Precondition {
+        reason: e.to_string(),
+    })?
+    .add_service(
+        WorkerServiceServer::new(WorkerSvc(farm.clone()))
+            .max_decoding_message_size(n)
+            .max_encoding_message_size(n),
+    )
+    .add_service(
+        CampaignServiceServer::new(campaigns)
+            .max_decoding_message_size(n)
+            .max_encoding_message_size(n),
+    )
+    .add_service(
+        TransferServiceServer::new(TransferSvc(farm.store().clone()))
+            .max_decoding_message_size(n)
+            .max_encoding_message_size(n),
+    )
+    .add_service(
+        QueryServiceServer::new(QuerySvc(query_store))
+            .max_decoding_message_size(n)
+            .max_encoding_message_size(n),
+    );
+    flapfarm_rpc::server::serve(router, listener, shutdown)
         .await
-        .map_err(|e| Error::Precondition {
-            reason: format!("the gRPC server stopped: {e}"),
+        .map_err(|e| Error::Internal {
+            reason: e.to_string(),
         })
 }

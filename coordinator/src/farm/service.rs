@@ -2,7 +2,7 @@
 //! every failure a gRPC status carrying a sentence (see `From<Error> for Status` in
 //! [`crate::error`]).
 //!
-//! The caller's identity ([`flapfarm_proto::security::Caller`], put in the request by
+//! The caller's identity ([`flapfarm_rpc::security::Caller`], put in the request by
 //! the server's auth layer) is the `actor` of the `campaign.submitted` and
 //! `campaign.cancelled` events. [`CampaignSvc`] enforces the campaign-size limits and
 //! the number of `WatchCampaign` streams each identity may hold ([`ServerLimits`]).
@@ -19,10 +19,11 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
 use super::{Event, Farm};
-use crate::campaign::{CampaignConfig, Evaluator, Progress};
+use crate::campaign::Progress;
 use crate::config::ServerLimits;
-use crate::store::{CampaignId, CampaignStatus, Cell, Store};
 use crate::{Error, Result};
+use eval::{CampaignConfig, Evaluator};
+use store::{CampaignId, CampaignStatus, Cell, Store};
 
 /// `flapfarm.v1.WorkerService`.
 #[derive(Clone)]
@@ -173,7 +174,7 @@ impl CampaignSvc {
     async fn log(
         &self,
         id: CampaignId,
-        caller: &flapfarm_proto::security::Caller,
+        caller: &flapfarm_rpc::security::Caller,
         kind: &str,
         detail: serde_json::Value,
     ) {
@@ -266,7 +267,7 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::SubmitCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let caller = flapfarm_proto::security::caller(&req);
+        let caller = flapfarm_rpc::security::caller(&req);
         let text = &req.get_ref().config_toml;
         if let Ok(c) = CampaignConfig::from_toml(text) {
             self.limits
@@ -321,7 +322,7 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::WatchCampaignRequest>,
     ) -> Result<Response<Self::WatchCampaignStream>, Status> {
-        let caller = flapfarm_proto::security::caller(&req);
+        let caller = flapfarm_rpc::security::caller(&req);
         let slot = WatchSlot::take(
             &self.watchers,
             &caller.name,
@@ -408,7 +409,7 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::CancelCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let caller = flapfarm_proto::security::caller(&req);
+        let caller = flapfarm_rpc::security::caller(&req);
         let id = CampaignId(req.get_ref().campaign_id);
         self.farm.cancel(id).await?;
         self.log(id, &caller, "campaign.cancelled", serde_json::json!({}))

@@ -15,8 +15,8 @@ use flapfarm_proto::v1;
 use flapfarm_proto::v1::transfer_service_server::TransferService;
 use tonic::{Request, Response, Status};
 
-use crate::store::{CampaignId, DeliveredTransfer, JobKey, Store, TransferResult};
 use crate::{Error, Result};
+use store::{CampaignId, DeliveredTransfer, JobKey, Store, TransferResult};
 
 /// Default and largest row counts of `ListTransfers`.
 const DEFAULT_LIMIT: u32 = 1000;

@@ -331,6 +331,7 @@ pub fn zdt1_jobs(campaign: i64, n: u32) -> Vec<Job> {
             task: Some(v1::job::Task::TestProblem(v1::TestProblemTask {
                 problem: "zdt1".into(),
                 x: (0..30).map(|_| next()).collect(),
+                panic_below_x0: None,
             })),
         })
         .collect()

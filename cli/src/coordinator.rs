@@ -1,0 +1,203 @@
+//! `flapfarm coordinator [--config FILE] [--listen ADDR] [--db URL]`: a lone
+//! coordinator for a cluster.
+//!
+//! Serves the worker, campaign and query services (plus health and reflection) on
+//! `--listen`, over the store at `--db` (a SQLite path, or `postgres://...` so several
+//! machines' users can query it). `--config` names a TOML file
+//! ([`coordinator::config::CoordinatorConfig`]: limits, metrics, `[security]` with TLS and
+//! tokens); a flag wins over the file. A non-loopback `--listen` without TLS and tokens
+//! is refused unless the file says `insecure = true`. At start it serves health as
+//! NOT_SERVING, resumes every unfinished campaign in the store, then reports SERVING
+//! and prints one line, `flapfarm coordinator listening on HOST:PORT`, on stdout (so
+//! `--listen 127.0.0.1:0` can be used by scripts and tests); logs go to stderr.
+//! SIGTERM or Ctrl-C stops it gracefully: running campaigns stay `running` in the
+//! store and resume at the next start; workers are asked to drain.
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use anyhow::Context;
+use flapfarm_rpc::security::{COORDINATOR_ACCESS, ServerSecurity};
+use flapfarm_rpc::telemetry::{self, Readiness};
+
+use coordinator::config::{CoordinatorConfig, ServerLimits};
+use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
+use coordinator::farm::{Farm, FarmConfig, QueueConfig};
+use store::Store;
+
+/// Default `--listen`.
+pub const DEFAULT_LISTEN: &str = "127.0.0.1:50051";
+/// Default `--db`.
+pub const DEFAULT_DB: &str = "flapfarm.db";
+
+/// Arguments of `flapfarm coordinator`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Config file (TOML: listen, db, metrics_listen, [lease], [limits], [security]).
+    #[arg(long, env = "FLAPFARM_CONFIG", value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Address to serve on, e.g. 0.0.0.0:50051 or 127.0.0.1:0 (any free port)
+    /// [default: 127.0.0.1:50051].
+    #[arg(long, value_name = "ADDR")]
+    pub listen: Option<String>,
+    /// The store: a SQLite path or sqlite:// URL, or postgres://... [default: flapfarm.db].
+    #[arg(long, env = "FLAPFARM_DB", value_name = "URL")]
+    pub db: Option<String>,
+    /// Serve Prometheus metrics on http://ADDR/metrics (e.g. 0.0.0.0:9100).
+    #[arg(long, env = "FLAPFARM_METRICS_LISTEN", value_name = "ADDR")]
+    pub metrics_listen: Option<String>,
+    /// Leasing and message-size settings of the coordinator.
+    #[command(flatten)]
+    pub farm: FarmArgs,
+}
+
+/// Leasing settings shared by `flapfarm coordinator` and `flapfarm run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct FarmArgs {
+    /// A lease not reported or heartbeated within this many milliseconds expires and
+    /// its job returns to the queue (workers heartbeat at a third of it) [default: 10000].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(50..=3_600_000))]
+    pub lease_timeout_ms: Option<u64>,
+    /// Lost leases after which a job is stored as a failed evaluation [default: 3].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=100))]
+    pub max_attempts: Option<u32>,
+    /// Largest gRPC message accepted or sent, MiB [default: 16].
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=1024))]
+    pub max_message_mib: Option<u64>,
+    /// Backup leases: a worker that is idle at a generation's end also runs the jobs
+    /// other workers will reach last, and the first result is stored (`true` or
+    /// `false`) [default: true].
+    #[arg(long, value_name = "BOOL")]
+    pub backup_leases: Option<bool>,
+}
+
+impl FarmArgs {
+    /// The farm settings.
+    pub fn farm_config(&self, resume: bool) -> FarmConfig {
+        FarmConfig {
+            queue: QueueConfig {
+                lease_timeout: Duration::from_millis(self.lease_timeout_ms.unwrap_or(10_000)),
+                max_attempts: self.max_attempts.unwrap_or(3),
+                backup_leases: self.backup_leases.unwrap_or(true),
+                ..QueueConfig::default()
+            },
+            resume,
+        }
+    }
+
+    /// The server settings (no TLS, no tokens, default limits: for loopback servers).
+    pub fn server_config(&self) -> ServerConfig {
+        let limits = ServerLimits {
+            max_message_mib: self.max_message_mib.unwrap_or(16),
+            ..ServerLimits::default()
+        };
+        ServerConfig {
+            max_message_bytes: limits.max_message_bytes(),
+            limits,
+            ..ServerConfig::default()
+        }
+    }
+
+    /// These flags over a config file's `[lease]` and `[limits]`.
+    fn over(&self, file: &CoordinatorConfig) -> FarmArgs {
+        FarmArgs {
+            lease_timeout_ms: self.lease_timeout_ms.or(file.lease.lease_timeout_ms),
+            max_attempts: self.max_attempts.or(file.lease.max_attempts),
+            max_message_mib: self.max_message_mib.or(Some(file.limits.max_message_mib)),
+            backup_leases: self.backup_leases.or(file.lease.backup_leases),
+        }
+    }
+}
+
+/// Run `flapfarm coordinator`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let file = match &args.config {
+        Some(path) => CoordinatorConfig::load(path)?,
+        None => CoordinatorConfig::default(),
+    };
+    let listen = args
+        .listen
+        .clone()
+        .or_else(|| file.listen.clone())
+        .unwrap_or_else(|| DEFAULT_LISTEN.to_string());
+    let db = args
+        .db
+        .clone()
+        .or_else(|| file.db.clone())
+        .unwrap_or_else(|| DEFAULT_DB.to_string());
+    let metrics_listen = args
+        .metrics_listen
+        .clone()
+        .or_else(|| file.metrics_listen.clone());
+    let farm_args = args.farm.over(&file);
+    let limits = ServerLimits {
+        max_message_mib: farm_args.max_message_mib.unwrap_or(16),
+        ..file.limits
+    };
+    limits.validate()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    rt.block_on(async {
+        let listener = tokio::net::TcpListener::bind(&listen)
+            .await
+            .with_context(|| format!("cannot listen on {listen}"))?;
+        let addr = listener
+            .local_addr()
+            .context("cannot read the bound address")?;
+        // Before the store is touched: an exposed server without protection never starts.
+        let security = ServerSecurity::load(&file.security, addr, &COORDINATOR_ACCESS)?;
+        let store = Store::open(&db).await?;
+        let query_store = Store::open_read_only(&db).await?;
+        let farm = Farm::start(store.clone(), farm_args.farm_config(false)).await?;
+        let readiness = Readiness::new();
+        if let Some(m) = &metrics_listen {
+            let (registry, hook) = coordinator::farm::metrics::registry(&farm);
+            let bound = telemetry::spawn_metrics_server(m, registry, Some(hook), readiness.clone())
+                .await
+                .with_context(|| format!("cannot serve metrics on {m}"))?;
+            tracing::info!(%bound, "metrics endpoint");
+        }
+        let health = not_ready().await;
+        let config = ServerConfig {
+            max_message_bytes: limits.max_message_bytes(),
+            limits,
+            security: security.clone(),
+            health: Some(health.clone()),
+        };
+        let f = farm.clone();
+        let r = readiness.clone();
+        let shutdown = async move {
+            flapfarm_rpc::terminated().await;
+            tracing::info!(
+                "stopping: campaigns stay running in the store and resume at the next start"
+            );
+            r.set(false);
+            telemetry::systemd::notify_stopping();
+            f.shutdown();
+        };
+        let server = tokio::spawn(serve(farm.clone(), query_store, listener, config, shutdown));
+        farm.resume_unfinished().await?;
+        set_ready(&health).await;
+        readiness.set(true);
+        telemetry::systemd::notify_ready();
+        telemetry::systemd::spawn_watchdog();
+        flapfarm_rpc::ready::announce("coordinator", addr);
+        let _ = std::io::stdout().flush();
+        tracing::info!(
+            %addr,
+            db = %store::redact_url(&db),
+            tls = security.tls_enabled(),
+            mutual_tls = security.mutual_tls(),
+            tokens = security.tokens_enabled(),
+            "coordinator serving"
+        );
+        server.await.context("the gRPC server task failed")??;
+        store.close().await;
+        anyhow::Ok(())
+    })?;
+    Ok(ExitCode::SUCCESS)
+}

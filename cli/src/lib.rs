@@ -1,0 +1,96 @@
+//! The `flapfarm` command line: the [`Cli`] definition and dispatch to one module per
+//! subcommand. Each subcommand module has an `Args` (clap) and a `run(args)` returning
+//! the process exit code; errors are reported by `main` as one sentence with exit code 2.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+pub mod coordinator;
+pub mod gap;
+pub mod optimize;
+pub mod query;
+pub mod report;
+pub mod run;
+pub mod sim;
+pub mod transfer;
+pub mod wing;
+
+/// flapfarm: evolve flapping-wing morphologies in simulation, measure them on a force
+/// rig, and study the gap between the two.
+#[derive(Debug, Parser)]
+#[command(name = "flapfarm", version, about, long_about = None)]
+pub struct Cli {
+    /// Log lines: text or json (one object per line), on stderr.
+    #[arg(
+        long,
+        global = true,
+        value_enum,
+        env = "FLAPFARM_LOG_FORMAT",
+        default_value = "text"
+    )]
+    pub log_format: flapfarm_rpc::telemetry::LogFormat,
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run (or resume) a campaign to the end on this machine: a coordinator and local
+    /// worker processes over loopback gRPC, results in the store.
+    Run(run::Args),
+    /// Serve a lone coordinator (worker, campaign and query services) for a cluster.
+    Coordinator(coordinator::Args),
+    /// Run a simulation worker that dials a coordinator (same as `flapfarm-worker`).
+    Worker(worker::cli::WorkerArgs),
+    /// Simulate one wing (JSON) or many (JSONL, one result line each).
+    Sim(sim::Args),
+    /// Wing utilities: express a genotype, write a build sheet.
+    #[command(subcommand)]
+    Wing(wing::Command),
+    /// Sim2real gap analysis of a set of transfers (STR vs C_MS, fit, figures, tables).
+    Gap(gap::Args),
+    /// Run NSGA-II on a built-in test problem in-process.
+    Optimize(optimize::Args),
+    /// Run a read-only SQL query against the store.
+    Query(query::Args),
+    /// Every figure and table of a campaign and its transfers, from the store.
+    Report(report::Args),
+    /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
+    #[command(subcommand)]
+    Transfer(transfer::Command),
+    /// The bench-agent beside the force rig and its operator commands (same as
+    /// `flapfarm-bench-agent`): `flapfarm bench-agent serve --config agent.toml`, `jobs`,
+    /// `show ID`, `built ID`, `mounted ID`, `start ID`, `abort ID`, ...
+    BenchAgent(bench_agent::cli::Cli),
+}
+
+/// Run a parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Run(a) => run::run(a),
+        Command::Coordinator(a) => coordinator::run(a),
+        Command::Worker(a) => Ok(worker::cli::main(a)),
+        Command::Sim(a) => sim::run(a),
+        Command::Wing(c) => wing::run(c),
+        Command::Gap(a) => gap::run(a),
+        Command::Optimize(a) => optimize::run(a),
+        Command::Query(a) => query::run(a),
+        Command::Report(a) => report::run(a),
+        Command::Transfer(c) => transfer::run(c),
+        Command::BenchAgent(c) => {
+            let runtime = tokio::runtime::Runtime::new()?;
+            let code = runtime.block_on(bench_agent::cli::run(c));
+            Ok(ExitCode::from(u8::try_from(code).unwrap_or(1)))
+        }
+    }
+}
+
+/// Logs go to stderr, filtered by `RUST_LOG` (default `warn`), so stdout stays clean for
+/// `--json` output; `--log-format json` (or `FLAPFARM_LOG_FORMAT=json`) writes one JSON
+/// object per line.
+pub fn init_tracing(format: flapfarm_rpc::telemetry::LogFormat) {
+    flapfarm_rpc::telemetry::init_logging(format, "warn");
+}

@@ -1,0 +1,418 @@
+//! `flapfarm run CAMPAIGN.toml [--workers N] [--db URL] [--out DIR] [--json]`: the main
+//! job on one machine. Starts a coordinator on the store (default: the embedded SQLite
+//! file `flapfarm.db`) serving gRPC on a loopback port, and `N` local worker processes
+//! (default: one per core) that dial it, exactly as a cluster would; runs (or resumes)
+//! the campaign to the end with a progress bar (generation, evaluations/s,
+//! hypervolume, best lift), and writes the final front to `DIR/front.csv` and
+//! `DIR/front.json`.
+//!
+//! Killing the command loses nothing acknowledged: running it again resumes the
+//! campaign from the store. `--in-process` evaluates on threads of this process
+//! instead, without gRPC (the baseline the farm's overhead is measured against); both
+//! give the same front bit for bit.
+//!
+//! With a `[transfers]` section in the config (farm mode only), once the campaign has
+//! finished the workers are stopped and, while the coordinator still serves, the
+//! transfers step runs ([`super::transfer::after_campaign`]): k designs of the final
+//! front and the hand designs go to a bench-agent (spawned with the emulated rig for
+//! `agent = "spawn"`), each job is followed until reported or failed, and
+//! `DIR/report.md` is written. The spawned agent's binary is checked before the
+//! campaign starts, so a missing `flapfarm-bench-agent` is an error up front.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::process::{ExitCode, Stdio};
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+
+use super::coordinator::FarmArgs;
+use super::transfer::{AfterCampaign, AfterCampaignOutcome};
+use coordinator::campaign::runner::{Progress, RunOptions, RunSummary, run_campaign};
+use coordinator::farm::server::serve;
+use coordinator::farm::{Event, Farm};
+use store::Store;
+
+/// Arguments of `flapfarm run`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// The campaign config (TOML, see docs/campaign.md), e.g. examples/paper.toml.
+    pub config: PathBuf,
+    /// Local worker processes (or threads with --in-process). Default: one per core.
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// The store: a SQLite path or sqlite:// URL, or postgres://... .
+    #[arg(long, default_value = "flapfarm.db", env = "FLAPFARM_DB")]
+    pub db: String,
+    /// Where to write the final front. Default: out/<campaign name>.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Print the summary as one JSON object instead of text; no progress bar.
+    #[arg(long)]
+    pub json: bool,
+    /// Evaluate on threads of this process, without the coordinator and workers.
+    #[arg(long)]
+    pub in_process: bool,
+    /// Leasing and message-size settings of the coordinator.
+    #[command(flatten)]
+    pub farm: FarmArgs,
+}
+
+/// Run `flapfarm run`.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let text = std::fs::read_to_string(&args.config)
+        .with_context(|| format!("cannot read the campaign config {}", args.config.display()))?;
+    let config = eval::CampaignConfig::from_toml(&text)?;
+    let workers = match args.workers {
+        Some(0) => anyhow::bail!("--workers must be at least 1"),
+        Some(n) => n,
+        None => RunOptions::default().threads,
+    };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(sanitise(&config.name)));
+    let transfers = match &config.transfers {
+        Some(_) if args.in_process => {
+            eprintln!(
+                "note: [transfers] is skipped with --in-process (a bench-agent delivers to a \
+                 coordinator); run without it, or use `flapfarm transfer submit` afterwards"
+            );
+            None
+        }
+        Some(t) => {
+            if t.spawns_agent() {
+                super::transfer::spawn::agent_binary()?;
+            }
+            Some(TransferStep {
+                config: t,
+                config_dir: args
+                    .config
+                    .parent()
+                    .map_or_else(|| PathBuf::from("."), std::path::Path::to_path_buf),
+                out: out.clone(),
+                agent_id: format!("flapfarm-run-{}", sanitise(&config.name)),
+            })
+        }
+        None => None,
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("cannot start the async runtime")?;
+    let bar = if args.json {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(config.nsga.generations);
+        b.set_style(
+            ProgressStyle::with_template(
+                "{spinner} gen {pos}/{len} [{bar:30}] {elapsed_precise} {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+        b
+    };
+    let lift_in_n = matches!(config.problem, eval::ProblemConfig::Wing(_));
+    let show = |p: &Progress| {
+        bar.set_position(p.generation + 1);
+        let best = match p.best_first_objective {
+            Some(v) if lift_in_n => format!(" best lift {:.1} mN", v * 1e3),
+            Some(v) => format!(" best f1 {v:.4}"),
+            None => String::new(),
+        };
+        bar.set_message(format!(
+            "{:.0} eval/s  HV {:.5}{best}",
+            p.evaluations_per_s, p.hypervolume
+        ));
+    };
+    let summary = rt.block_on(async {
+        let store = Store::open(&args.db).await?;
+        let result = if args.in_process {
+            let opts = RunOptions {
+                threads: workers,
+                ..RunOptions::default()
+            };
+            run_campaign(&store, &text, &opts, show)
+                .await
+                .map(|s| (s, None))
+        } else {
+            run_farm(
+                &store,
+                &args,
+                &text,
+                workers,
+                &bar,
+                show,
+                transfers.as_ref(),
+            )
+            .await
+        };
+        store.close().await;
+        result
+    });
+    bar.finish_and_clear();
+    let (summary, transferred) = summary?;
+    write_front(&out, &summary)?;
+    let transferred = transferred
+        .transpose()
+        .context("the transfers step failed (the campaign itself is stored; run again to retry)")?;
+    if args.json {
+        println!(
+            "{}",
+            json!({
+                "campaign_id": summary.campaign.0,
+                "resumed": summary.resumed,
+                "evaluations": summary.evaluations,
+                "evaluations_computed": summary.evaluations_computed,
+                "hypervolume": summary.hypervolume,
+                "front_size": summary.front.len(),
+                "front_csv": out.join("front.csv"),
+                "db": args.db,
+                "transfers": transferred,
+            })
+        );
+    } else {
+        println!(
+            "campaign {} {}: {} evaluations ({} computed now), front of {} designs, hypervolume {:.6}",
+            summary.campaign,
+            match (summary.resumed, summary.evaluations_computed) {
+                (true, 0) => "was already complete in this store (nothing recomputed)",
+                (true, _) => "resumed and finished",
+                _ => "finished",
+            },
+            summary.evaluations,
+            summary.evaluations_computed,
+            summary.front.len(),
+            summary.hypervolume
+        );
+        println!("front written to {}", out.join("front.csv").display());
+        if let Some(t) = &transferred {
+            print_transfers(t, &out);
+        }
+        println!(
+            "query it: flapfarm query --db {} \"SELECT * FROM latest_front WHERE campaign_id = {}\"",
+            args.db, summary.campaign
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The `[transfers]` step of a farm run.
+struct TransferStep<'a> {
+    config: &'a eval::config::TransfersConfig,
+    config_dir: PathBuf,
+    out: PathBuf,
+    agent_id: String,
+}
+
+fn print_transfers(t: &AfterCampaignOutcome, out: &std::path::Path) {
+    let reported = t.jobs.iter().filter(|j| j.transfer_id.is_some()).count();
+    println!(
+        "transfers: {} jobs on the bench-agent at {}, {reported} reported",
+        t.jobs.len(),
+        t.agent
+    );
+    for j in t.not_reported() {
+        println!(
+            "  {} ({}) ended {}{}",
+            j.label,
+            j.client_key,
+            j.state,
+            if j.reason.is_empty() {
+                String::new()
+            } else {
+                format!(": {}", j.reason)
+            }
+        );
+    }
+    println!(
+        "report written to {}",
+        out.join(&t.report.markdown).display()
+    );
+}
+
+/// The farm on loopback: a coordinator in this process, `workers` worker processes;
+/// then, with `transfers`, the transfers step while the coordinator still serves (its
+/// error is returned beside the campaign's summary: the campaign is stored either way).
+async fn run_farm(
+    store: &Store,
+    args: &Args,
+    text: &str,
+    workers: usize,
+    bar: &ProgressBar,
+    show: impl Fn(&Progress),
+    transfers: Option<&TransferStep<'_>>,
+) -> ::coordinator::Result<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>)> {
+    let farm = Farm::start(store.clone(), args.farm.farm_config(false)).await?;
+    let query_store = Store::open_read_only(&args.db).await?;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .map_err(|e| ::coordinator::Error::Internal {
+            reason: format!("cannot listen on a loopback port: {e}"),
+        })?;
+    let addr = listener
+        .local_addr()
+        .map_err(|e| ::coordinator::Error::Internal {
+            reason: format!("cannot read the bound address: {e}"),
+        })?;
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(serve(
+        farm.clone(),
+        query_store,
+        listener,
+        args.farm.server_config(),
+        async move {
+            let _ = stop_rx.await;
+        },
+    ));
+    let handle = farm.submit_or_resume(text).await?;
+    let subscription = farm.subscribe(handle.id);
+
+    let exe = std::env::current_exe().map_err(|e| ::coordinator::Error::Internal {
+        reason: format!("cannot find the flapfarm executable to start workers: {e}"),
+    })?;
+    let url = format!("http://{addr}");
+    let mut children = Vec::with_capacity(workers);
+    for i in 0..workers {
+        let child = tokio::process::Command::new(&exe)
+            .args(["worker", "--coordinator", &url, "--capacity", "1"])
+            .args(["--name", &format!("local-{}-{i}", std::process::id())])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .kill_on_drop(true)
+            .spawn()
+            .map_err(|e| ::coordinator::Error::Internal {
+                reason: format!("cannot start worker process {}: {e}", exe.display()),
+            })?;
+        children.push(child);
+    }
+    let progress = async {
+        if let Some((latest, mut events)) = subscription {
+            if let Some(p) = latest {
+                show(&p);
+            }
+            while let Ok(ev) = events.recv().await {
+                match ev {
+                    Event::Progress(p) => show(&p),
+                    Event::Finished(..) => break,
+                }
+            }
+        }
+        std::future::pending::<()>().await;
+    };
+    let watch_workers = async {
+        // The campaign cannot finish if every worker died: say so instead of hanging.
+        let mut exits = Vec::new();
+        for c in &mut children {
+            exits.push(c.wait().await);
+        }
+        exits
+    };
+    let result = tokio::select! {
+        r = handle.wait() => r,
+        _ = progress => unreachable!("the progress loop never returns"),
+        exits = watch_workers => {
+            let codes: Vec<String> = exits
+                .into_iter()
+                .map(|e| e.map_or_else(|e| e.to_string(), |s| s.to_string()))
+                .collect();
+            Err(::coordinator::Error::Internal {
+                reason: format!(
+                    "every worker process exited before the campaign finished ({}); see their messages above",
+                    codes.join(", ")
+                ),
+            })
+        }
+    };
+    bar.set_message("stopping workers");
+    farm.shutdown();
+    for c in &mut children {
+        // SIGTERM: the worker finishes what it runs, reports, drains.
+        if let Some(pid) = c
+            .id()
+            .and_then(|p| i32::try_from(p).ok())
+            .and_then(rustix::process::Pid::from_raw)
+        {
+            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        }
+    }
+    for c in &mut children {
+        if tokio::time::timeout(std::time::Duration::from_secs(5), c.wait())
+            .await
+            .is_err()
+        {
+            let _ = c.kill().await;
+        }
+    }
+    let transferred = match (&result, transfers) {
+        (Ok(summary), Some(t)) => {
+            bar.set_message("transfers: selecting, submitting, measuring");
+            Some(
+                super::transfer::after_campaign(
+                    store,
+                    &AfterCampaign {
+                        campaign: summary.campaign,
+                        config: t.config,
+                        config_dir: &t.config_dir,
+                        coordinator_url: &url,
+                        out: &t.out,
+                        agent_id: &t.agent_id,
+                    },
+                )
+                .await,
+            )
+        }
+        _ => None,
+    };
+    let _ = stop_tx.send(());
+    let _ = server.await;
+    result.map(|s| (s, transferred))
+}
+
+fn sanitise(name: &str) -> String {
+    name.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn write_front(out: &std::path::Path, s: &RunSummary) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut csv = String::from("generation,index");
+    for n in &s.objective_names {
+        let _ = write!(csv, ",{n}");
+    }
+    csv.push_str(",genes\n");
+    let mut rows = Vec::new();
+    for e in &s.front {
+        let _ = write!(csv, "{},{}", e.member.generation, e.member.index);
+        for v in e.individual.objectives.iter().flatten() {
+            let _ = write!(csv, ",{v}");
+        }
+        let genes: Vec<String> = e.individual.genes.iter().map(|g| g.to_string()).collect();
+        let _ = writeln!(csv, ",\"{}\"", genes.join(" "));
+        rows.push(json!({
+            "generation": e.member.generation,
+            "index": e.member.index,
+            "objectives": e.individual.objectives,
+            "genes": e.individual.genes,
+        }));
+    }
+    let csv_path = out.join("front.csv");
+    std::fs::write(&csv_path, csv)
+        .with_context(|| format!("cannot write {}", csv_path.display()))?;
+    let json_path = out.join("front.json");
+    let doc = json!({ "campaign_id": s.campaign.0, "objectives": s.objective_names, "hypervolume": s.hypervolume, "front": rows });
+    std::fs::write(&json_path, serde_json::to_string_pretty(&doc)?)
+        .with_context(|| format!("cannot write {}", json_path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,28 @@
+//! # eval — what a campaign evaluates, and the one way it is evaluated
+//!
+//! Every evaluation in flapfarm, on a farm worker or in the coordinator's own process,
+//! goes through [`evaluate`]: a [`Task`] in, an [`Outcome`] out, panics caught. That is
+//! what makes "the farm and `--in-process` give the same front, bit for bit" true, for
+//! designs that crash the simulator too.
+//!
+//! # Layout
+//! | module | what it is for |
+//! | --- | --- |
+//! | [`config`] | the campaign config a user writes (`CAMPAIGN.toml`): problem, NSGA-II settings, limits, transfers |
+//! | [`task`] | [`Task`], [`Outcome`], [`WingFigures`] and the panic-guarded [`evaluate`] |
+//! | [`evaluator`] | a campaign's view: genotype → task, outcome → [`Evaluation`] (objectives and stored figures) |
+//! | [`wire`] | the worker's boundary: a leased job → task, an outcome → the job's result |
+//! | [`json_text`] | JSON kept as text from where it is made to the column it is stored in |
+
+pub mod config;
+mod error;
+pub mod evaluator;
+pub mod json_text;
+pub mod task;
+pub mod wire;
+
+pub use config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};
+pub use error::{Error, Result};
+pub use evaluator::{Evaluation, Evaluator, Expressed};
+pub use json_text::JsonText;
+pub use task::{Outcome, Task, WingFigures, evaluate};

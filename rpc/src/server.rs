@@ -1,0 +1,75 @@
+//! The gRPC server every flapfarm process runs, built one way: TLS and the auth layer
+//! from [`ServerSecurity`], the standard health service (`grpc.health.v1.Health`) and
+//! reflection (v1 and v1alpha, so `grpcurl` works without the protos), then the
+//! process's own services, served with TCP_NODELAY until a shutdown future resolves.
+//!
+//! A server takes its listener, so tests bind `127.0.0.1:0` and read the port back:
+//!
+//! ```ignore
+//! let router = flapfarm_rpc::server::router(&security, Some("limits.max_message_mib"), health)?;
+//! let router = router.add_service(MyServiceServer::new(svc));
+//! flapfarm_rpc::server::serve(router, listener, shutdown).await?;
+//! ```
+
+use std::future::Future;
+
+use tokio::net::TcpListener;
+use tonic::transport::server::{Router, TcpIncoming};
+use tonic_health::server::{HealthReporter, HealthService};
+
+use crate::Error;
+use crate::security::ServerSecurity;
+
+/// The layers [`ServerSecurity::server_builder`] puts over every service.
+pub type SecureLayers = tower_layer::Stack<
+    crate::security::OversizeLayer,
+    tower_layer::Stack<crate::security::AuthLayer, tower_layer::Identity>,
+>;
+
+/// A router with security, health and reflection in place; add services and [`serve`].
+pub type SecureRouter = Router<SecureLayers>;
+
+/// A server builder from `security` (its oversize messages name `size_setting`, the
+/// setting that raises the message limit, if there is one) with health (answering from
+/// `health`) and reflection already added.
+pub fn router(
+    security: &ServerSecurity,
+    size_setting: Option<&'static str>,
+    health: HealthReporter,
+) -> Result<SecureRouter, Error> {
+    let health_service = tonic_health::pb::health_server::HealthServer::new(
+        HealthService::from_health_reporter(health),
+    );
+    let reflection = |b: tonic_reflection::server::Builder<'static>| {
+        b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection(tonic_reflection::server::Builder::configure())
+        .build_v1()
+        .map_err(|e| Error::Reflection(e.to_string()))?;
+    let reflection_v1alpha = reflection(tonic_reflection::server::Builder::configure())
+        .build_v1alpha()
+        .map_err(|e| Error::Reflection(e.to_string()))?;
+    Ok(security
+        .server_builder(size_setting)?
+        .add_service(health_service)
+        .add_service(reflection_v1)
+        .add_service(reflection_v1alpha))
+}
+
+/// Serve `router` on `listener` until `shutdown` resolves.
+pub async fn serve(
+    router: SecureRouter,
+    listener: TcpListener,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> Result<(), Error> {
+    // TCP_NODELAY: a lease or a report is one small write; with Nagle's algorithm and the
+    // peer's delayed ACK every exchange would stall by ~40 ms.
+    router
+        .serve_with_incoming_shutdown(
+            TcpIncoming::from(listener).with_nodelay(Some(true)),
+            shutdown,
+        )
+        .await
+        .map_err(|e| Error::Serve(e.to_string()))
+}

@@ -1,0 +1,129 @@
+//! The store's one error type; [`From<Error> for tonic::Status`](Error) picks the
+//! gRPC code where the error is made, so every server maps a store fault the same way.
+
+use thiserror::Error;
+
+/// Result with the crate's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong opening, writing or reading the store.
+#[derive(Debug, Error)]
+pub enum Error {
+    /// A request, config or argument is invalid; the message names the field.
+    #[error("invalid {field}: {reason}")]
+    Invalid {
+        /// Which field or argument.
+        field: String,
+        /// Why, with the allowed range.
+        reason: String,
+    },
+    /// The store's database could not be opened or reached.
+    #[error("cannot open the store at {url}: {cause}")]
+    StoreOpen {
+        /// The URL or path, with any password removed.
+        url: String,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
+    },
+    /// The store file or directory does not allow writing.
+    #[error(
+        "the store at {url} is read-only ({cause}); open it with `flapfarm query`, or fix its permissions"
+    )]
+    StoreReadOnly {
+        /// The URL or path.
+        url: String,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
+    },
+    /// The database's schema was written by a newer flapfarm than this binary.
+    #[error(
+        "the store's schema is version {database_version}, newer than this binary's {binary_version}; \
+         use a flapfarm built with that migration"
+    )]
+    SchemaTooNew {
+        /// Highest migration version recorded in the database.
+        database_version: i64,
+        /// Highest migration version this binary embeds.
+        binary_version: i64,
+    },
+    /// Applying the embedded migrations failed.
+    #[error("migrating the store failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// The disk, or the SQLite page limit, is full; the failed batch was rolled back.
+    #[error("the store is full while {op} (nothing of this batch was written): {cause}")]
+    StoreFull {
+        /// What the store was doing.
+        op: String,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
+    },
+    /// A database statement failed; the message is the database's own.
+    #[error("store error while {op}: {cause}")]
+    Database {
+        /// What the store was doing.
+        op: String,
+        /// What the driver said (shown in the message, so not chained again).
+        cause: sqlx::Error,
+    },
+    /// A statement given to the read-only query path would write, or is not one query.
+    #[error("the query path is read-only: {reason}")]
+    ReadOnlyQuery {
+        /// Why it was refused.
+        reason: String,
+    },
+    /// The request is well-formed but the system is not in a state to serve it (e.g. a
+    /// worker whose simulator version cannot run the campaign).
+    #[error("{reason}")]
+    Precondition {
+        /// Why, with what would make it work.
+        reason: String,
+    },
+    /// A fault inside flapfarm itself (a task that died, a channel closed early, a
+    /// server that stopped): not the caller's doing, and worth a bug report.
+    #[error("internal error: {reason}")]
+    Internal {
+        /// What failed.
+        reason: String,
+    },
+    /// A row the caller named does not exist.
+    #[error("{what} not found")]
+    NotFound {
+        /// What was looked for, e.g. `campaign 7`.
+        what: String,
+    },
+}
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Error::Invalid {
+            field: field.into(),
+            reason: reason.into(),
+        }
+    }
+}
+
+impl From<Error> for tonic::Status {
+    /// The one place errors become gRPC statuses: the message is the error's sentence.
+    fn from(e: Error) -> Self {
+        use tonic::Code;
+        let code = match &e {
+            Error::Invalid { .. } => Code::InvalidArgument,
+            Error::Precondition { .. } | Error::SchemaTooNew { .. } => Code::FailedPrecondition,
+            Error::NotFound { .. } => Code::NotFound,
+            Error::ReadOnlyQuery { .. } => Code::PermissionDenied,
+            Error::StoreFull { .. } => Code::ResourceExhausted,
+            Error::StoreReadOnly { .. } | Error::StoreOpen { .. } => Code::Unavailable,
+            Error::Database { cause, .. } => match cause {
+                // A statement the database itself refused (a user's query): their error.
+                sqlx::Error::Database(_) => Code::InvalidArgument,
+                sqlx::Error::PoolTimedOut | sqlx::Error::Io(_) | sqlx::Error::PoolClosed => {
+                    Code::Unavailable
+                }
+                _ => Code::Internal,
+            },
+            Error::Migrate(_) | Error::Internal { .. } => Code::Internal,
+        };
+        tonic::Status::new(code, e.to_string())
+    }
+}
