@@ -12,7 +12,7 @@ re-scored here with pymoo's own HV so both columns use one hypervolume implement
 
 Usage:
     pip install -r scripts/requirements-bench.txt
-    cargo build --release -p coordinator
+    cargo build --release -p flapfarm-cli
     python3 scripts/pymoo_compare.py [--flapfarm target/release/flapfarm] [--seeds 11]
 """
 

@@ -93,17 +93,9 @@ impl Coordinator {
 }
 
 async fn channel(url: &str) -> Channel {
-    for _ in 0..100 {
-        if let Ok(c) = Channel::from_shared(url.to_string())
-            .unwrap()
-            .connect()
-            .await
-        {
-            return c;
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-    panic!("cannot connect to {url}");
+    flapfarm_tests::rpc::connect(url, Duration::from_secs(5))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn register_request(name: &str) -> v1::RegisterRequest {

@@ -58,11 +58,11 @@ srun --nodes=1 --ntasks=1 --nodelist="$HEAD" --overlap \
   > "$RUN_DIR/coordinator.out" 2> "$RUN_DIR/coordinator.log" &
 pids+=($!)
 for _ in $(seq 600); do
-  grep -q "listening on" "$RUN_DIR/coordinator.out" 2>/dev/null && break
+  grep -q "flapfarm coordinator listening on" "$RUN_DIR/coordinator.out" 2>/dev/null && break
   kill -0 "${pids[0]}" 2>/dev/null || { cat "$RUN_DIR/coordinator.log" >&2; exit 1; }
   sleep 0.1
 done
-grep -q "listening on" "$RUN_DIR/coordinator.out"
+grep -q "flapfarm coordinator listening on" "$RUN_DIR/coordinator.out"
 echo "coordinator at $URL (metrics http://$HEAD:$METRICS_PORT/metrics)"
 
 # 2. One worker per allocated core: $SLURM_NTASKS tasks, one CPU each.

@@ -132,7 +132,8 @@ impl Readiness {
 
 /// Bind `addr` and serve, in a background task until the process ends, `GET /metrics`
 /// (the registry, after `hook`), `GET /healthz` (200 while the process runs) and
-/// `GET /ready` (200 when `readiness` is set, else 503); the bound address (for `:0`).
+/// `GET /ready` (200 when `readiness` is set, else 503); the bound address (for `:0`),
+/// also announced on stdout as `flapfarm metrics listening on ADDR`.
 pub async fn spawn_metrics_server(
     addr: &str,
     registry: Arc<Registry>,
@@ -175,6 +176,8 @@ pub async fn spawn_metrics_server(
         }
     });
     tracing::info!(%bound, "metrics on http://{bound}/metrics");
+    // Asked for port 0, a caller learns the port from this line (see `crate::ready`).
+    crate::ready::announce("metrics", bound);
     Ok(bound)
 }
 

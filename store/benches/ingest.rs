@@ -3,7 +3,7 @@
 //! naive (one row per call, so one transaction per row). Prints medians over repeats on
 //! fresh databases.
 //!
-//! `cargo bench -p coordinator --bench store_ingest` (PostgreSQL too when `DATABASE_URL`
+//! `cargo bench -p store --bench ingest` (PostgreSQL too when `DATABASE_URL`
 //! is set, in scratch databases it creates and drops).
 
 use std::time::Instant;

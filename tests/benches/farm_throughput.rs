@@ -19,7 +19,7 @@
 //! are printed as a Markdown table. The binaries must be built first:
 //!
 //! ```sh
-//! cargo build --release --bins -p coordinator -p worker
+//! cargo build --release --bins -p flapfarm-cli -p worker
 //! cargo bench -p flapfarm-tests --bench farm_throughput
 //! ```
 
@@ -227,7 +227,7 @@ fn main() -> ExitCode {
     let path = binary("flapfarm");
     if !path.exists() {
         eprintln!(
-            "{} is missing: run `cargo build --release --bins -p coordinator -p worker` first",
+            "{} is missing: run `cargo build --release --bins -p flapfarm-cli -p worker` first",
             path.display()
         );
         return ExitCode::FAILURE;

@@ -12,7 +12,6 @@
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
 use std::net::SocketAddr;
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use crate::{Error, Result, binary};
@@ -24,6 +23,15 @@ pub struct Proc {
     child: Child,
     stderr: tempfile::NamedTempFile,
     exited: Option<ExitStatus>,
+    /// The lines of its stdout so far, when [`Proc::spawn_announcing`] read them.
+    stdout_lines: Option<std::sync::Arc<std::sync::Mutex<StdoutLines>>>,
+}
+
+/// What a reader thread collected from a child's stdout.
+#[derive(Debug, Default)]
+struct StdoutLines {
+    lines: Vec<String>,
+    closed: bool,
 }
 
 impl Proc {
@@ -49,7 +57,78 @@ impl Proc {
             child,
             stderr,
             exited: None,
+            stdout_lines: None,
         })
+    }
+
+    /// [`Proc::spawn`] with stdout piped to a thread that keeps every line (so the pipe
+    /// never fills), for [`Proc::wait_ready`]: servers asked to bind port 0 announce
+    /// where they listen with a ready line (`flapfarm ROLE listening on ADDR`).
+    pub fn spawn_announcing(name: impl Into<String>, mut command: Command) -> Result<Proc> {
+        command.stdout(Stdio::piped());
+        let mut proc = Proc::spawn(name, command)?;
+        let stdout = proc
+            .child
+            .stdout
+            .take()
+            .ok_or_else(|| Error::Process(format!("{}: stdout is not piped", proc.name)))?;
+        let collected = std::sync::Arc::new(std::sync::Mutex::new(StdoutLines::default()));
+        let sink = collected.clone();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines() {
+                let Ok(line) = line else { break };
+                sink.lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .lines
+                    .push(line);
+            }
+            sink.lock().unwrap_or_else(|e| e.into_inner()).closed = true;
+        });
+        proc.stdout_lines = Some(collected);
+        Ok(proc)
+    }
+
+    /// The address of the first ready line of `role` on the process's stdout (see
+    /// `flapfarm_rpc::ready`), waiting up to `timeout`. An error, with the stderr tail,
+    /// if the process exits or closes stdout first.
+    pub fn wait_ready(&mut self, role: &str, timeout: Duration) -> Result<SocketAddr> {
+        let lines = self.stdout_lines.clone().ok_or_else(|| {
+            Error::Process(format!("{}: not spawned with spawn_announcing", self.name))
+        })?;
+        let deadline = Instant::now() + timeout;
+        loop {
+            let closed = {
+                let got = lines.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some(addr) = got
+                    .lines
+                    .iter()
+                    .find_map(|l| flapfarm_rpc::ready::parse(role, l))
+                {
+                    return Ok(addr);
+                }
+                got.closed
+            };
+            if closed || self.try_exit_status().is_some() {
+                let _ = self.wait_timeout(Duration::from_secs(5));
+                let status = self.try_exit_status();
+                return Err(Error::Process(format!(
+                    "{} exited ({status:?}) before it said where its {role} listens; stderr:\n{}",
+                    self.name,
+                    self.stderr_tail()
+                )));
+            }
+            if Instant::now() >= deadline {
+                return Err(Error::Timeout {
+                    what: format!(
+                        "the {role} ready line of {}; stderr:\n{}",
+                        self.name,
+                        self.stderr_tail()
+                    ),
+                    seconds: timeout.as_secs_f64(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
     }
 
     /// The display name.
@@ -250,64 +329,15 @@ impl Coordinator {
         for (k, v) in &options.env {
             cmd.env(k, v);
         }
-        cmd.stdout(Stdio::piped());
-        let mut proc = Proc::spawn("coordinator", cmd).map_err(StartError::Other)?;
-        let stdout = proc.child_mut().stdout.take().ok_or_else(|| {
-            StartError::Other(Error::Process("coordinator stdout not piped".into()))
-        })?;
-        let (tx, rx) = mpsc::channel::<String>();
-        // Reads the first line for us, then keeps draining stdout so the pipe never fills.
-        std::thread::spawn(move || {
-            let mut lines = BufReader::new(stdout).lines();
-            if let Some(Ok(first)) = lines.next() {
-                let _ = tx.send(first);
-            }
-            for _ in lines {}
-        });
-        let deadline = Instant::now() + Duration::from_secs(60);
-        loop {
-            match rx.recv_timeout(Duration::from_millis(50)) {
-                Ok(line) => {
-                    let addr =
-                        flapfarm_rpc::ready::parse("coordinator", &line).ok_or_else(|| {
-                            StartError::Other(Error::Process(format!(
-                                "coordinator's first stdout line is {line:?}, not \
-                                 its ready line; stderr:\n{}",
-                                proc.stderr_tail()
-                            )))
-                        })?;
-                    return Ok(Coordinator {
-                        proc,
-                        addr,
-                        options: options.clone(),
-                    });
-                }
-                Err(mpsc::RecvTimeoutError::Timeout) => {}
-                Err(mpsc::RecvTimeoutError::Disconnected) => {
-                    // stdout closed without a line: the process is exiting.
-                    let _ = proc.wait_timeout(Duration::from_secs(5));
-                    return Err(StartError::ExitedEarly(format!(
-                        "coordinator exited ({:?}) before it listened; stderr:\n{}",
-                        proc.try_exit_status(),
-                        proc.stderr_tail()
-                    )));
-                }
-            }
-            if let Some(status) = proc.try_exit_status() {
-                return Err(StartError::ExitedEarly(format!(
-                    "coordinator exited ({status}) before it listened; stderr:\n{}",
-                    proc.stderr_tail()
-                )));
-            }
-            if Instant::now() >= deadline {
-                return Err(StartError::Other(Error::Timeout {
-                    what: format!(
-                        "the coordinator's listening line; stderr:\n{}",
-                        proc.stderr_tail()
-                    ),
-                    seconds: 60.0,
-                }));
-            }
+        let mut proc = Proc::spawn_announcing("coordinator", cmd).map_err(StartError::Other)?;
+        match proc.wait_ready("coordinator", Duration::from_secs(60)) {
+            Ok(addr) => Ok(Coordinator {
+                proc,
+                addr,
+                options: options.clone(),
+            }),
+            Err(Error::Process(msg)) => Err(StartError::ExitedEarly(msg)),
+            Err(e) => Err(StartError::Other(e)),
         }
     }
 

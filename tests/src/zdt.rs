@@ -4,7 +4,7 @@
 //! f1 = x1, g = 1 + 9/(n−1)·Σ_{i≥2} x_i, f2 = g·(1 − √(f1/g)), x ∈ [0, 1]ⁿ.
 //!
 //! The operations are in the same order as the coordinator's
-//! (`coordinator/src/nsga/problems.rs`), so the values agree bit for bit.
+//! (`nsga/src/test_problems.rs`), so the values agree bit for bit.
 
 /// ZDT1's two objectives (both minimised) of `x`; `None` if `x` is empty.
 pub fn zdt1(x: &[f64]) -> Option<[f64; 2]> {

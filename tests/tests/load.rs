@@ -8,7 +8,7 @@
 //! `#[ignore]`d:
 //!
 //! ```sh
-//! cargo build --release --bins -p coordinator -p worker
+//! cargo build --release --bins -p flapfarm-cli -p worker
 //! cargo test --release -p flapfarm-tests --test load -- --ignored --nocapture
 //! ```
 //!

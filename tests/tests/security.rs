@@ -739,14 +739,6 @@ async fn limits_refuse_large_campaigns_and_too_many_streams() {
     }
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// `GET path` on 127.0.0.1:port: the whole response (status line, headers, body).
 fn http_get(port: u16, path: &str) -> String {
     use std::io::{Read, Write};
@@ -783,12 +775,12 @@ fn metric(text: &str, name: &str) -> f64 {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
     let pki = Pki::new();
-    let cport = free_port();
-    let (coord, db) = secure_coordinator(
-        &pki,
-        true,
-        &format!("metrics_listen = \"127.0.0.1:{cport}\"\n"),
-    );
+    let (mut coord, db) = secure_coordinator(&pki, true, "metrics_listen = \"127.0.0.1:0\"\n");
+    let cport = coord
+        .proc
+        .wait_ready("metrics", Duration::from_secs(30))
+        .expect("the coordinator's metrics address")
+        .port();
     let url = https(&coord);
     // A worker holding a reader token is refused at Register and exits 1.
     std::fs::write(pki.path("reader.token"), format!("{}\n", token("r"))).unwrap();
@@ -811,10 +803,13 @@ async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
     assert!(bad.stderr_all().contains("worker"), "{}", bad.stderr_all());
 
     std::fs::write(pki.path("worker.token"), token("w")).unwrap();
-    let wport = free_port();
     let mut cmd = worker_args("worker.token");
-    cmd.args(["--metrics-listen", &format!("127.0.0.1:{wport}")]);
-    let _worker = Proc::spawn("worker", cmd).unwrap();
+    cmd.args(["--metrics-listen", "127.0.0.1:0"]);
+    let mut worker = Proc::spawn_announcing("worker", cmd).unwrap();
+    let wport = worker
+        .wait_ready("metrics", Duration::from_secs(30))
+        .expect("the worker's metrics address")
+        .port();
 
     std::fs::write(pki.path("submitter.token"), token("alice")).unwrap();
     let security = ClientSecurity::load(
@@ -907,30 +902,24 @@ async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
 
 #[test]
 fn a_worker_is_not_ready_until_it_registers() {
-    // A coordinator port with nobody listening: the worker keeps retrying, alive but
-    // not ready.
-    let closed = free_port();
-    let mport = free_port();
+    // A coordinator port that never answers (bound here, never accepted, so no other
+    // process can take it): the worker keeps retrying, alive but not ready.
+    let silent = std::net::TcpListener::bind("127.0.0.1:0").expect("a loopback port");
+    let silent_addr = silent.local_addr().expect("its address");
     let mut cmd = std::process::Command::new(flapfarm_tests::binary("flapfarm-worker"));
     cmd.args([
         "--coordinator",
-        &format!("http://127.0.0.1:{closed}"),
+        &format!("http://{silent_addr}"),
         "--capacity",
         "1",
     ])
-    .args(["--metrics-listen", &format!("127.0.0.1:{mport}")]);
-    let _worker = Proc::spawn("unregistered-worker", cmd).unwrap();
-    let deadline = std::time::Instant::now() + Duration::from_secs(30);
-    let health = loop {
-        if std::net::TcpStream::connect(("127.0.0.1", mport)).is_ok() {
-            break http_get(mport, "/healthz");
-        }
-        assert!(
-            std::time::Instant::now() < deadline,
-            "metrics endpoint never came up"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    .args(["--metrics-listen", "127.0.0.1:0"]);
+    let mut worker = Proc::spawn_announcing("unregistered-worker", cmd).unwrap();
+    let mport = worker
+        .wait_ready("metrics", Duration::from_secs(30))
+        .expect("the worker's metrics address")
+        .port();
+    let health = http_get(mport, "/healthz");
     assert_eq!(status_code(&health), 200, "{health}");
     let ready = http_get(mport, "/ready");
     assert_eq!(status_code(&ready), 503, "{ready}");

@@ -248,28 +248,24 @@ fn datetime_to_system_time(dt: &toml::value::Datetime) -> Result<SystemTime, Str
         Offset::Z => 0,
         Offset::Custom { minutes } => i64::from(minutes),
     };
-    // Days from the civil date (Howard Hinnant's algorithm).
-    let (y, m, d) = (
-        i64::from(date.year),
-        i64::from(date.month),
-        i64::from(date.day),
-    );
-    let y = if m <= 2 { y - 1 } else { y };
-    let era = y.div_euclid(400);
-    let yoe = y - era * 400;
-    let mp = (m + 9) % 12;
-    let doy = (153 * mp + 2) / 5 + d - 1;
-    let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-    let days = era * 146_097 + doe - 719_468;
-    let secs = days * 86_400
-        + i64::from(time.hour) * 3600
-        + i64::from(time.minute) * 60
-        + i64::from(time.second.unwrap_or(0))
-        - offset_min * 60;
-    let secs = u64::try_from(secs).map_err(|_| format!("{dt} is before 1970"))?;
-    Ok(UNIX_EPOCH
-        + Duration::from_secs(secs)
-        + Duration::from_nanos(u64::from(time.nanosecond.unwrap_or(0))))
+    let bad = |e: &dyn std::fmt::Display| format!("{dt} is not a valid date-time: {e}");
+    let month = time::Month::try_from(date.month).map_err(|e| bad(&e))?;
+    let date = time::Date::from_calendar_date(i32::from(date.year), month, date.day)
+        .map_err(|e| bad(&e))?;
+    let time = time::Time::from_hms_nano(
+        time.hour,
+        time.minute,
+        time.second.unwrap_or(0),
+        time.nanosecond.unwrap_or(0),
+    )
+    .map_err(|e| bad(&e))?;
+    let offset =
+        time::UtcOffset::from_whole_seconds(i32::try_from(offset_min * 60).map_err(|e| bad(&e))?)
+            .map_err(|e| bad(&e))?;
+    let at = time::PrimitiveDateTime::new(date, time).assume_offset(offset);
+    let nanos =
+        u64::try_from(at.unix_timestamp_nanos()).map_err(|_| format!("{dt} is before 1970"))?;
+    Ok(UNIX_EPOCH + Duration::from_nanos(nanos))
 }
 
 /// The client's token: the trimmed contents of `file` if given, else `$FLAPFARM_TOKEN`
