@@ -76,12 +76,15 @@ pub struct FarmArgs {
 impl FarmArgs {
     /// The farm settings.
     pub fn farm_config(&self, resume: bool) -> FarmConfig {
+        let defaults = QueueConfig::default();
         FarmConfig {
             queue: QueueConfig {
-                lease_timeout: Duration::from_millis(self.lease_timeout_ms.unwrap_or(10_000)),
-                max_attempts: self.max_attempts.unwrap_or(3),
-                backup_leases: self.backup_leases.unwrap_or(true),
-                ..QueueConfig::default()
+                lease_timeout: self
+                    .lease_timeout_ms
+                    .map_or(defaults.lease_timeout, Duration::from_millis),
+                max_attempts: self.max_attempts.unwrap_or(defaults.max_attempts),
+                backup_leases: self.backup_leases.unwrap_or(defaults.backup_leases),
+                ..defaults
             },
             resume,
         }
@@ -89,9 +92,10 @@ impl FarmArgs {
 
     /// The server settings (no TLS, no tokens, default limits: for loopback servers).
     pub fn server_config(&self) -> ServerConfig {
+        let defaults = ServerLimits::default();
         let limits = ServerLimits {
-            max_message_mib: self.max_message_mib.unwrap_or(16),
-            ..ServerLimits::default()
+            max_message_mib: self.max_message_mib.unwrap_or(defaults.max_message_mib),
+            ..defaults
         };
         ServerConfig {
             max_message_bytes: limits.max_message_bytes(),

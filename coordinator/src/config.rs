@@ -92,7 +92,7 @@ pub struct ServerLimits {
 impl Default for ServerLimits {
     fn default() -> Self {
         ServerLimits {
-            max_message_mib: 16,
+            max_message_mib: (flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES >> 20) as u64,
             max_population: 10_000,
             max_generations: 100_000,
             max_jobs_per_campaign: 10_000_000,

@@ -13,7 +13,6 @@ use flapfarm_proto::v1;
 use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
 use flapfarm_proto::v1::query_service_client::QueryServiceClient;
 use flapfarm_proto::v1::worker_service_client::WorkerServiceClient;
-use nsga::TestProblem;
 use store::Store;
 use tokio::sync::watch;
 use tonic::Code;
@@ -99,28 +98,7 @@ async fn channel(url: &str) -> Channel {
 }
 
 fn register_request(name: &str) -> v1::RegisterRequest {
-    v1::RegisterRequest {
-        protocol_version: flapfarm_proto::PROTOCOL_VERSION,
-        sim_version: wing::sim::SIM_VERSION.into(),
-        capacity: 1,
-        hostname: "test".into(),
-        name: name.into(),
-    }
-}
-
-fn evaluate(job: &v1::Job) -> v1::JobResult {
-    let Some(v1::job::Task::TestProblem(t)) = &job.task else {
-        panic!("a zdt1 job expected");
-    };
-    let p: TestProblem = t.problem.parse().unwrap();
-    v1::JobResult {
-        key: job.key,
-        attempt: job.attempt,
-        wall_time_ms: 0.0,
-        outcome: Some(v1::job_result::Outcome::Objectives(v1::Objectives {
-            values: p.objectives(&t.x),
-        })),
-    }
+    flapfarm_tests::load::register_request(name, wing::sim::SIM_VERSION)
 }
 
 /// A worker: lease, evaluate, report until `stop` says so; re-registers when the
@@ -157,7 +135,8 @@ async fn worker(url: String, name: String, mut stop: watch::Receiver<bool>) -> u
             if jobs.is_empty() {
                 continue;
             }
-            let results: Vec<v1::JobResult> = jobs.iter().map(evaluate).collect();
+            let results: Vec<v1::JobResult> =
+                jobs.iter().map(flapfarm_tests::load::evaluate).collect();
             match c
                 .report(v1::ReportRequest {
                     worker_id: id,
@@ -459,7 +438,7 @@ async fn a_silent_workers_leases_go_to_another_worker() {
     let late = silent
         .report(v1::ReportRequest {
             worker_id: sid,
-            results: taken.iter().map(evaluate).collect(),
+            results: taken.iter().map(flapfarm_tests::load::evaluate).collect(),
         })
         .await
         .unwrap_err();
@@ -581,7 +560,7 @@ async fn bad_requests_get_clear_statuses_and_store_nothing() {
     assert_eq!(e.code(), Code::InvalidArgument);
     assert!(e.message().contains("results[1].key"), "{}", e.message());
     // A result of the wrong shape for its campaign (3 objectives for ZDT1).
-    let mut bad = evaluate(&jobs[0]);
+    let mut bad = flapfarm_tests::load::evaluate(&jobs[0]);
     bad.outcome = Some(v1::job_result::Outcome::Objectives(v1::Objectives {
         values: vec![0.0, 0.0, 0.0],
     }));

@@ -76,13 +76,10 @@ pub async fn sim_worker(
     let mut clients = Clients::on(channel);
     let reg = clients
         .workers
-        .register(v1::RegisterRequest {
-            protocol_version: PROTOCOL_VERSION,
-            sim_version: config.sim_version.clone(),
-            capacity: 1,
-            hostname: "localhost".into(),
-            name: format!("sim-{index}"),
-        })
+        .register(register_request(
+            &format!("sim-{index}"),
+            &config.sim_version,
+        ))
         .await
         .map_err(|s| Error::rpc("Register", s))?
         .into_inner();
@@ -147,6 +144,17 @@ pub async fn sim_worker(
         Counters::add(&counters.errors, 1);
     }
     Ok(())
+}
+
+/// The Register request of a simulated worker of capacity 1 named `name`.
+pub fn register_request(name: &str, sim_version: &str) -> v1::RegisterRequest {
+    v1::RegisterRequest {
+        protocol_version: PROTOCOL_VERSION,
+        sim_version: sim_version.into(),
+        capacity: 1,
+        hostname: "localhost".into(),
+        name: name.into(),
+    }
 }
 
 /// A job's result as the real worker would compute it (ZDT1 only; anything else is

@@ -22,10 +22,11 @@
 //! simulation thread. A thread wakes the reporter ([`Shared::results_ready`]) only
 //! when the outbox receives its first result since the last report (so the flush
 //! timer starts), when it holds `report_batch_max` results, or when nothing leased is
-//! left to run; and it wakes the leaser ([`Shared::room`]) only when `in_flight` falls
-//! below the leaser's low-water mark ([`Shared::low_water`]: `capacity + lease size`,
-//! the level at which the leaser asks for more). Mid-generation that is one wake per
-//! lease instead of one per job.
+//! left to run. The leaser waits on a semaphore of lease slots
+//! ([`Shared::lease_slots`]): a finished chunk returns its jobs' slots, and the leaser's
+//! `acquire_many` is woken only once enough slots are free for its next lease (the
+//! level at which it asks for more, `capacity + lease size` jobs leased and not done).
+//! Mid-generation that is one wake per lease instead of one per job.
 
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
@@ -34,7 +35,7 @@ use std::thread::JoinHandle;
 use std::time::Instant;
 
 use flapfarm_proto::v1::{Job, JobKey, JobResult, job_result};
-use tokio::sync::Notify;
+use tokio::sync::{Notify, Semaphore};
 
 use crate::{Error, Result};
 use eval::wire::evaluate_job;
@@ -68,13 +69,12 @@ struct Outbox {
 }
 
 /// Counters and flags shared by the pool, the leaser and the reporter.
-#[derive(Default)]
 pub(crate) struct Shared {
     /// Jobs leased and not finished (their results not in the outbox yet).
     pub in_flight: AtomicUsize,
-    /// The leaser wants to be woken ([`Shared::room`]) when `in_flight` falls below
-    /// this (`capacity + lease size`; 0 before the first lease).
-    pub low_water: AtomicUsize,
+    /// Free slots of the lease window: [`LEASE_WINDOW`]`(capacity, max_lease_jobs)`
+    /// minus `in_flight`, outside the leaser's hold (see [`lease_window`]).
+    pub lease_slots: Semaphore,
     /// Finished chunks waiting for the reporter.
     outbox: Mutex<Outbox>,
     /// Results in the outbox that wake the reporter at once, >= 1.
@@ -85,8 +85,6 @@ pub(crate) struct Shared {
     pub epoch: AtomicU64,
     /// Leaving: do not start queued jobs.
     pub stopping: AtomicBool,
-    /// Signalled when `in_flight` falls below `low_water` (room for another lease).
-    pub room: Notify,
     /// Signalled by the leaser when the coordinator's queue has drained (a generation's
     /// last jobs are out): the reporter sends what it holds at once.
     pub flush_now: Notify,
@@ -121,7 +119,42 @@ pub(crate) struct Shared {
     pub dropped: AtomicU64,
 }
 
+/// The lease window of a worker: the most jobs it holds leased and not done, slots of
+/// [`Shared::lease_slots`]. The leaser asks for `n` more when at most `capacity + n − 1`
+/// are held, so `capacity + 2·max_lease_jobs` always fits.
+pub(crate) fn lease_window(capacity: usize, max_lease_jobs: usize) -> usize {
+    capacity + 2 * max_lease_jobs
+}
+
 impl Shared {
+    /// Fresh bookkeeping for a lease window of `window` jobs.
+    pub fn new(window: usize) -> Shared {
+        Shared {
+            in_flight: AtomicUsize::new(0),
+            lease_slots: Semaphore::new(window),
+            outbox: Mutex::default(),
+            report_batch_max: AtomicUsize::new(1),
+            results_ready: Notify::new(),
+            epoch: AtomicU64::new(0),
+            stopping: AtomicBool::new(false),
+            flush_now: Notify::new(),
+            evaluated: AtomicU64::new(0),
+            failed: AtomicU64::new(0),
+            skipped: AtomicU64::new(0),
+            cancelled: AtomicU64::new(0),
+            cancelled_keys: Mutex::default(),
+            busy_ns: AtomicU64::new(0),
+            mean_job_ms_bits: AtomicU64::new(0),
+            registrations: AtomicU64::new(0),
+            lease_calls: AtomicU64::new(0),
+            jobs_leased: AtomicU64::new(0),
+            report_calls: AtomicU64::new(0),
+            reported: AtomicU64::new(0),
+            rejected: AtomicU64::new(0),
+            dropped: AtomicU64::new(0),
+        }
+    }
+
     fn outbox(&self) -> std::sync::MutexGuard<'_, Outbox> {
         // A poisoned lock only means a thread panicked while pushing; the list is whole.
         self.outbox.lock().unwrap_or_else(|p| p.into_inner())
@@ -141,9 +174,7 @@ impl Shared {
         };
         // After the push: whoever sees in_flight == 0 finds every result in the outbox.
         let left = self.in_flight.fetch_sub(jobs, Ordering::SeqCst) - jobs;
-        if left < self.low_water.load(Ordering::SeqCst) {
-            self.room.notify_one();
-        }
+        self.lease_slots.add_permits(jobs);
         if wake_reporter_early || left == 0 {
             self.results_ready.notify_one();
         }
@@ -234,8 +265,8 @@ impl Pool {
     /// Start `capacity` threads that put finished chunks in the outbox
     /// ([`Shared::take_done`]) and wake the reporter once `report_batch_max` results
     /// wait there (or on the other occasions in the module docs).
-    pub fn start(capacity: usize, report_batch_max: usize) -> Result<Pool> {
-        let shared = Arc::new(Shared::default());
+    pub fn start(capacity: usize, max_lease_jobs: usize, report_batch_max: usize) -> Result<Pool> {
+        let shared = Arc::new(Shared::new(lease_window(capacity, max_lease_jobs)));
         shared
             .report_batch_max
             .store(report_batch_max.max(1), Ordering::Relaxed);
@@ -387,7 +418,7 @@ mod tests {
 
     #[test]
     fn a_job_cancelled_before_it_starts_is_skipped_and_counted() {
-        let pool = Pool::start(1, 100).unwrap();
+        let pool = Pool::start(1, 10, 100).unwrap();
         let shared = pool.shared.clone();
         shared.cancel(&[JobKey {
             campaign_id: 1,
@@ -440,23 +471,22 @@ mod tests {
     }
 
     #[test]
-    fn the_reporter_and_the_leaser_are_woken_only_when_they_have_work() {
-        let shared = Shared::default();
+    fn the_reporter_is_woken_only_when_it_has_work_and_slots_come_back() {
+        // A window of 6 slots, all holding leased jobs.
+        let shared = Shared::new(6);
         shared.report_batch_max.store(3, Ordering::Relaxed);
         shared.in_flight.store(6, Ordering::SeqCst);
-        shared.low_water.store(4, Ordering::SeqCst);
-        // The first result starts the reporter's flush timer; 5 jobs left, above the
-        // leaser's mark.
+        shared.lease_slots.try_acquire_many(6).unwrap().forget();
+        // The first result starts the reporter's flush timer; its slot is free again.
         shared.finish(finished(1));
         assert!(woken(&shared.results_ready));
-        assert!(!woken(&shared.room));
-        // The second neither: the reporter knows results wait.
+        assert_eq!(shared.lease_slots.available_permits(), 1);
+        // The second does not wake it: the reporter knows results wait.
         shared.finish(finished(1));
         assert!(!woken(&shared.results_ready));
-        assert!(!woken(&shared.room));
-        // 3 left, below the mark: the leaser may lease; 3 results held: a full batch.
+        // 3 results held: a full batch; 3 slots free, enough for a lease of 3.
         shared.finish(finished(1));
-        assert!(woken(&shared.room));
+        assert_eq!(shared.lease_slots.available_permits(), 3);
         assert!(woken(&shared.results_ready));
         assert_eq!(shared.take_done(false).len(), 3);
         // Collected but not reported: still a full batch, the reporter is woken again.

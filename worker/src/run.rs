@@ -41,7 +41,7 @@ use tonic::{Code, Request};
 use tracing::{debug, error, info, warn};
 
 use crate::config::WorkerConfig;
-use crate::pool::{Done, Pool, Shared, Submitter};
+use crate::pool::{self, Done, Pool, Shared, Submitter};
 use crate::{Error, Result};
 use eval::wire::SimVersionMemo;
 use flapfarm_rpc::Backoff;
@@ -139,7 +139,11 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
     let client = WorkerServiceClient::with_interceptor(endpoint.connect_lazy(), interceptor)
         .max_decoding_message_size(flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES)
         .max_encoding_message_size(flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES);
-    let pool = Pool::start(config.capacity, config.report_batch_max)?;
+    let pool = Pool::start(
+        config.capacity,
+        config.max_lease_jobs as usize,
+        config.report_batch_max,
+    )?;
     // Ready (GET /ready answers 200) while registered with the coordinator.
     let readiness = Readiness::new();
     if let Some(addr) = &config.metrics_listen {
@@ -614,6 +618,60 @@ fn lease_size(config: &WorkerConfig, shared: &Shared) -> usize {
     n.clamp(cap.min(max), max)
 }
 
+/// Lease slots taken from [`Shared::lease_slots`] for one Lease call: the slots of the
+/// jobs that arrive stay taken (the evaluation threads return them as the jobs finish),
+/// the rest go back when this is dropped.
+struct LeaseRoom<'a> {
+    shared: &'a Shared,
+    taken: usize,
+    held: usize,
+}
+
+impl LeaseRoom<'_> {
+    /// `jobs` of the taken slots now hold leased jobs.
+    fn hold(mut self, jobs: usize) {
+        self.held = jobs.min(self.taken);
+        if jobs > self.taken {
+            warn!(
+                jobs,
+                asked_at_most = self.taken,
+                "the coordinator leased more jobs than asked for"
+            );
+        }
+    }
+}
+
+impl Drop for LeaseRoom<'_> {
+    fn drop(&mut self) {
+        self.shared.lease_slots.add_permits(self.taken - self.held);
+    }
+}
+
+/// Wait until at most `capacity + max_jobs − 1` jobs are leased and not done, then take
+/// the slots for the next lease. `None` if the semaphore was closed.
+async fn wait_for_lease_room<'a>(
+    config: &WorkerConfig,
+    shared: &'a Shared,
+    max_jobs: usize,
+) -> Option<LeaseRoom<'a>> {
+    let window = pool::lease_window(config.capacity, config.max_lease_jobs as usize);
+    // Free slots ≥ window − (capacity + max_jobs − 1) ⇔ held ≤ capacity + max_jobs − 1.
+    let need = window
+        .saturating_sub(config.capacity + max_jobs - 1)
+        .max(max_jobs);
+    let permits = shared
+        .lease_slots
+        .acquire_many(u32::try_from(need).unwrap_or(u32::MAX))
+        .await
+        .ok()?;
+    permits.forget();
+    Some(LeaseRoom {
+        shared,
+        taken: need,
+        held: 0,
+    })
+}
+
 /// Keep `capacity + lease_size` jobs leased and not yet done; queue what arrives.
 async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
     let LeaseCtx {
@@ -626,17 +684,9 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
     let mut backoff = Backoff::new(config.backoff_initial_ms, config.backoff_max_ms);
     let mut versions = SimVersionMemo::default();
     loop {
-        let max_jobs = loop {
-            let n = lease_size(&config, &shared);
-            // The threads wake us once in_flight falls below this (stored before the
-            // check: a thread finishing in between sees it and leaves a wake-up).
-            shared
-                .low_water
-                .store(config.capacity + n, Ordering::SeqCst);
-            if shared.in_flight.load(Ordering::SeqCst) < config.capacity + n {
-                break n;
-            }
-            shared.room.notified().await;
+        let max_jobs = lease_size(&config, &shared);
+        let Some(slots) = wait_for_lease_room(&config, &shared, max_jobs).await else {
+            return Ending::Leave(Ok(()));
         };
         let mut req = Request::new(v1::LeaseRequest {
             worker_id,
@@ -684,6 +734,7 @@ async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
                     .jobs_leased
                     .fetch_add(jobs.len() as u64, Ordering::Relaxed);
                 shared.in_flight.fetch_add(jobs.len(), Ordering::AcqRel);
+                slots.hold(jobs.len());
                 submitter.submit(epoch, jobs);
             }
             Err(status) => match status.code() {
