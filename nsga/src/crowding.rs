@@ -177,8 +177,8 @@ mod tests {
         assert!((kept[1].1 - 2.0).abs() < 1e-12);
     }
 
-    /// The truncation as first written (commit 6f5900b): a scan of all alive members
-    /// for each victim.
+    /// The truncation written the plain way, as the test's reference: a scan of all
+    /// alive members for each victim.
     fn truncate_by_scan(
         objectives: &[f64],
         m: usize,

@@ -55,8 +55,8 @@ fn uniform<R: Rng + ?Sized>(rng: &mut R) -> f64 {
 /// `x^(1/(η+1))`, prepared once per operator call instead of once per variable.
 ///
 /// The defaults (SBX η = 15, PM η = 20) make `η+1` an integer, and SBX's 16 a power of
-/// two, so the general `powf` (28 % of a whole ZDT1 run, `perf record`) is replaced where
-/// an exact identity allows it:
+/// two, so the general `powf` (the costliest call of a cheap problem's run) is replaced
+/// where an exact identity allows it:
 /// - `x^(η+1)` with an integer `n = η+1 ≤ 64` is binary exponentiation (at most 11
 ///   multiplications; each squaring doubles the relative error, so it stays within
 ///   about `n` ulp: 16 ulp at SBX's 16, 1.4e-14 relative at 64);

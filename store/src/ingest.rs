@@ -61,8 +61,7 @@ fn sqlite_insert_sql(rows: usize) -> String {
 /// statements of [`SQLITE_ROWS_PER_STATEMENT`] rows first, then the rest in one statement
 /// of the next power of two, padded by repeating its last row. So only 11 statement texts
 /// ever exist and every one stays in the connection's prepared-statement cache (a
-/// statement per distinct row count was prepared anew for most batches: 12 % of the
-/// SQLite thread's time in a wing campaign), and a batch of up to
+/// statement per distinct row count would be prepared anew for most batches), and a batch of up to
 /// [`SQLITE_ROWS_PER_STATEMENT`] rows — every Report of a wing campaign — is one
 /// statement, which needs no explicit transaction: each round trip to the connection's
 /// thread costs ~100 µs of wake-ups, and BEGIN, one statement per power of two and COMMIT
@@ -108,8 +107,7 @@ const PG_INSERT: &str = "INSERT INTO evaluations (campaign_id, generation, idx, 
 
 /// A row's text columns, ready to bind: the JSON serialised once, and every text as an
 /// `Arc<str>`, which sqlx-sqlite 0.9 binds by moving the `Arc` in (a `&str` bind is
-/// copied into a fresh `Arc<String>`, two allocations per value: 16 % of the SQLite
-/// ingest benchmark's time was malloc/free).
+/// copied into a fresh `Arc<String>`, two allocations per value on the ingest path).
 struct Encoded<'a> {
     row: &'a EvaluationRow,
     status: Arc<str>,
@@ -365,8 +363,8 @@ impl Store {
     /// The hashes go in as one bind, a JSON array (read by `json_each` on SQLite and
     /// `jsonb_array_elements_text` on PostgreSQL), so the statement has two parameters
     /// whatever the generation's size. SQLite re-prepares this statement at every call;
-    /// with an `IN ($2, ..., $501)` list that parse resolved 500 named parameters, which
-    /// is quadratic: ~3 ms on the generation boundary of a 1,000-individual campaign.
+    /// with an `IN ($2, ..., $501)` list that parse would resolve 500 named parameters,
+    /// which is quadratic in the generation's size.
     pub async fn cached_evaluations(
         &self,
         sim_version: &str,

@@ -241,7 +241,7 @@ impl Store {
                 .synchronous(SqliteSynchronous::Normal)
                 // Checkpoint every 10,000 WAL pages (≈ 40 MB) instead of 1,000: the
                 // group commits rewrite the same few tail pages, and each checkpoint
-                // copies and syncs them (13 % of the SQLite thread in a wing campaign).
+                // copies and syncs them again.
                 .pragma("wal_autocheckpoint", "10000")
                 .foreign_keys(true)
                 .busy_timeout(timeout);

@@ -516,7 +516,7 @@ impl EvaluationRow {
             ("peak_twist_rad", self.peak_twist_rad),
         ] {
             // The field's name is formatted only for an error: this runs for every
-            // ingested row (a `format!` per field was ~7 % of the ingest benchmark).
+            // field of every ingested row.
             if v.is_some_and(|x| !x.is_finite()) {
                 finite_opt(&field(name), v)?;
             }
