@@ -151,10 +151,9 @@ fn rapier_converged(w: &Wing, opts: &SimOptions, r: &SimResult, q: usize) -> boo
 /// than the [`rapier_converged`] criterion when every blade mass is scaled by 1 + 1e-7
 /// (about one f32 ulp)? On a wing whose soft ribs slap the end-stops at every reversal
 /// the motion is chaotic, and a figure that round-off alone moves by several per cent
-/// says nothing either way. random-12's lift at 0.25 ms: 0.1130 N with rapier3d 0.36.1
-/// from crates.io, 0.1100 N with its masses × (1 + 1e-7), 0.1069 and 0.1121 N with the
-/// vendored copy (the same mass matrices summed in another order); 0.1065–0.1068 N in
-/// all four at 0.125 ms.
+/// says nothing either way: on random-12 at 0.25 ms such a change, or summing rapier3d's
+/// mass matrices in another order, moves the lift by a few per cent, while at 0.125 ms
+/// the variants agree within 0.3 %.
 fn rapier_reproducible(w: &Wing, opts: &SimOptions, r: &SimResult, q: usize) -> bool {
     let mut nudged = w.clone();
     for b in &mut nudged.blades {
@@ -256,11 +255,9 @@ fn engines_agree_on_shipped_and_random_wings() {
     // At most 2 of the 28 wings (7 %): random-18 (lift) and random-12 both ride their
     // pitch stops at every reversal, where rapier's own value still moves by several per
     // cent between dt = 0.25 and 0.125 ms (printed above), or under a round-off-sized
-    // change of the masses. random-12 joined after the chain engine's articulated-body
-    // rewrite moved its chaotic stop-slapping figures at the rounding level (power), and
-    // again with the vendored rapier3d's mass-matrix assembly (lift, which round-off alone
-    // moves by 5 % there; `rapier_reproducible`); neither is an agreement failure (those
-    // are `failures`).
+    // change of the masses (`rapier_reproducible`). Which of random-12's quantities is
+    // flagged depends on rounding alone (its stop-slapping is chaotic), so the bound is
+    // on the count. Neither is an agreement failure (those are `failures`).
     assert!(
         rapier_unconverged.len() <= 2,
         "rapier unconverged on too many: {rapier_unconverged:?}"

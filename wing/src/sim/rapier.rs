@@ -81,12 +81,13 @@
 //! (random-18 of the test) rapier's lift converges more slowly than chain's, probably
 //! because the end-stop correction uses rapier's plain step matrix while rapier's own
 //! solve used the gyroscopically augmented one, which rapier 0.36.1 does not expose.
-//! Cost: rapier3d is the vendored 0.36.1 (`vendor/README.md`), whose multibody
-//! mass-matrix assembly works on each link's nonzero jacobian columns only (same results
-//! up to f32 rounding); that cut the all-elastic 5-blade bench wing (12 links) to ~0.6 of
-//! the crates.io build's CPU time. What remains is spread out: mass-matrix assembly and
-//! factorisation ~1/3, forward kinematics (three per step, one of them ours after the
-//! stroke reset) ~1/4, rapier's per-step pipeline ~1/4 (BENCHMARKS.md, Rapier engine).
+//!
+//! Cost: rapier3d is the published 0.36.1 from crates.io, so that the reference engine
+//! is one anybody can rebuild. About half of its step goes to the multibody mass-matrix
+//! assembly (`Multibody::update_mass_matrix`: dense JᵀMJ products over all generalised
+//! coordinates for every link, though a link's jacobian is nonzero only in its own and
+//! its ancestors' columns). `docs/rapier3d-patch.md` describes a change to rapier3d that
+//! exploits that structure, with its measured effect; it is not part of this build.
 
 use rapier3d::prelude::{
     FixedJointBuilder, GenericJoint, MassProperties, MultibodyJointHandle, PhysicsWorld,
@@ -542,10 +543,6 @@ impl Engine for RapierEngine {
                 stroke_error = (f64::from(reset) - st.angle_rad).abs();
                 mb.generalized_velocity_mut()[model.stroke_dof] = st.rate_rad_per_s as f32;
                 mb.forward_kinematics(&model.world.bodies, false);
-                // Nothing moves between here and the step (only forces are applied, the
-                // root is fixed), so the step's own start-of-step forward kinematics
-                // would recompute exactly this: skip it (vendored rapier3d, change 6).
-                mb.skip_next_step_forward_kinematics();
                 for b in &model.blades {
                     for (dof, _) in [(b.twist, ()), (b.bend, ())] {
                         if let Some((link, idx)) = dof {
