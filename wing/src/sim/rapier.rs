@@ -86,7 +86,7 @@
 //! is one anybody can rebuild. About half of its step goes to the multibody mass-matrix
 //! assembly (`Multibody::update_mass_matrix`: dense JᵀMJ products over all generalised
 //! coordinates for every link, though a link's jacobian is nonzero only in its own and
-//! its ancestors' columns). `docs/rapier3d-patch.md` describes a change to rapier3d that
+//! its ancestors' columns). `docs/rapier3d-mass-matrix.patch` is a change to rapier3d that
 //! exploits that structure, with its measured effect; it is not part of this build.
 
 use rapier3d::prelude::{
