@@ -46,6 +46,7 @@
 //! the step; see [`ChainEngine`]'s `simulate`).
 
 use super::record::{Recorder, Sample};
+use super::stop::StopEngagement;
 use super::{Engine, EngineKind, PitchStop, SimOptions, SimResult};
 use crate::aero::{
     self, AeroParams, BladeKinematics, CoefficientTable, added_mass_per_span_kg_per_m, cross, dot,
@@ -705,7 +706,9 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
         if !chain.dofs[i].twist {
             continue;
         }
-        if let Some((diag, force)) = stop.engage(q[i], qd[i], stop.joint_angle_rad, h) {
+        if let Some(StopEngagement { diag, force }) =
+            stop.engage(q[i], qd[i], stop.joint_angle_rad, h)
+        {
             chain.extra[i] += diag;
             chain.tau[i] -= force + diag * qd[i] / h;
         }
@@ -726,7 +729,9 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
             // Same pitch as the blade inboard: its stop (if any) already acts.
             continue;
         }
-        let Some((diag, force)) = stop.engage(pitch, rate, stop.pitch_angle_rad, h) else {
+        let Some(StopEngagement { diag, force }) =
+            stop.engage(pitch, rate, stop.pitch_angle_rad, h)
+        else {
             continue;
         };
         let r = force + diag * rate / h;

@@ -52,6 +52,17 @@ pub struct PitchStop {
     pub damping_nms_per_rad: f64,
 }
 
+/// An engaged stop's linearised terms for one step ([`PitchStop::engage`]): add `diag`
+/// to the system matrix along the coordinate and subtract `h · force` from the
+/// right-hand side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StopEngagement {
+    /// h²k + h·c, with c the damping while the stop is being compressed, else 0.
+    pub diag: f64,
+    /// k·(angle − ±limit): the stop's generalised force at the start of the step, N·m.
+    pub force: f64,
+}
+
 impl Default for PitchStop {
     fn default() -> Self {
         PitchStop {
@@ -102,9 +113,7 @@ impl PitchStop {
     /// `rate_rad_per_s` against a stop at ±`limit_rad`, for a step of `h_s`.
     ///
     /// Returns `None` when the stop is not engaged (neither beyond the limit now nor
-    /// crossing it within the step). Otherwise `(diag, force)`: add `diag` (h²k + h·c) to
-    /// the system matrix along the coordinate and subtract `h · force` from the right-hand
-    /// side, where `force` = k·(angle − ±limit) is the stop's generalised force now.
+    /// crossing it within the step), otherwise its [`StopEngagement`].
     #[inline]
     pub fn engage(
         &self,
@@ -112,7 +121,7 @@ impl PitchStop {
         rate_rad_per_s: f64,
         limit_rad: f64,
         h_s: f64,
-    ) -> Option<(f64, f64)> {
+    ) -> Option<StopEngagement> {
         let k = self.stiffness_nm_per_rad;
         if k <= 0.0 {
             return None;
@@ -131,7 +140,10 @@ impl PitchStop {
         } else {
             0.0
         };
-        Some((h_s * h_s * k + h_s * c, k * (angle_rad - side * limit_rad)))
+        Some(StopEngagement {
+            diag: h_s * h_s * k + h_s * c,
+            force: k * (angle_rad - side * limit_rad),
+        })
     }
 }
 
@@ -179,14 +191,14 @@ mod tests {
         let h = 1e-3;
         assert!(s.engage(0.5, 10.0, 1.0, h).is_none(), "free inside");
         // Crossing within the step engages; force is the spring at the current angle.
-        let (d, f) = s.engage(0.995, 10.0, 1.0, h).expect("crossing");
+        let StopEngagement { diag: d, force: f } = s.engage(0.995, 10.0, 1.0, h).expect("crossing");
         assert!((f - 0.1 * (0.995 - 1.0)).abs() < 1e-15);
         assert!((d - (h * h * 0.1 + h * 1e-2)).abs() < 1e-18);
         // Beyond the negative stop, pushing outward: force is negative·negative.
-        let (_, f) = s.engage(-1.1, -1.0, 1.0, h).expect("beyond");
+        let f = s.engage(-1.1, -1.0, 1.0, h).expect("beyond").force;
         assert!(f < 0.0 && (f + 0.01).abs() < 1e-12);
         // Leaving the stop: no damping.
-        let (d, _) = s.engage(1.1, -1.0, 1.0, h).expect("beyond");
+        let d = s.engage(1.1, -1.0, 1.0, h).expect("beyond").diag;
         assert!((d - h * h * 0.1).abs() < 1e-18);
         let off = PitchStop {
             stiffness_nm_per_rad: 0.0,
