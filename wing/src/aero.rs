@@ -379,7 +379,8 @@ mod tests {
 
     #[test]
     fn coefficients_at_the_check_angles() {
-        // PHYSICS.md check values (α in degrees, C_L, C_D).
+        // Check values of the Sane & Dickinson (2001/2002) robofly fits (α in degrees, C_L,
+        // C_D); `docs/physics.md` tabulates them.
         let checks = [
             (0.0, 0.027, 0.393),
             (20.0, 1.140, 0.591),
@@ -393,7 +394,7 @@ mod tests {
             assert!((lift_coefficient(r) - cl).abs() < 1.5e-3, "C_L({a})");
             assert!((drag_coefficient(r) - cd).abs() < 1.5e-3, "C_D({a})");
         }
-        // PHYSICS.md check value 1.5708 (= π/2) for x̂0 = 0.25.
+        // Rotational coefficient π(0.75 − x̂0) (Sane & Dickinson 2002): π/2 for x̂0 = 0.25.
         assert!((rotational_coefficient(0.25) - PI / 2.0).abs() < 1e-12);
         assert!((rotational_coefficient(0.0) - 2.356).abs() < 1e-3);
         assert!((centre_of_pressure_chords(PI / 2.0) - 0.46).abs() < 1e-12);

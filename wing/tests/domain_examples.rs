@@ -112,7 +112,7 @@ fn hand_designs_have_the_papers_character() {
     assert!(a.blades.iter().all(|b| b.twist.is_none()));
     assert!(a.blades.iter().all(|b| b.chord_m == a.blades[0].chord_m));
     // CD-B: elastic, every rib on a stock gauge, softening towards the tip, root pitch
-    // spring near the 0.01 N·m/rad that RAPIER-NOTES found to make clear lift.
+    // spring near 0.01 N·m/rad, where a blade of this size pitches enough for clear lift.
     let b = load_wing("cd-b");
     let ks: Vec<f64> = b
         .blades

@@ -1,4 +1,5 @@
-//! Fabrication mapping: torsion formula against PHYSICS.md, snapping to the wire catalogue.
+//! Fabrication mapping: torsion formula against its tabulated values (`docs/physics.md`),
+//! snapping to the wire catalogue.
 
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -7,7 +8,7 @@ use wing::fabrication::{
 };
 use wing::{Blade, Spring, Wing};
 
-/// PHYSICS.md's table: G = 81.7 GPa, L = 10 mm, (d in mm, k_t in N·m/rad) to 3 figures.
+/// k_t = G π d⁴ / (32 L) tabulated for G = 81.7 GPa, L = 10 mm, (d in mm, k_t in N·m/rad) to 3 figures.
 const PHYSICS_TABLE: [(f64, f64); 7] = [
     (0.2, 1.28e-3),
     (0.3, 6.50e-3),

@@ -24,7 +24,7 @@
 //!
 //! # Torsion or bending?
 //!
-//! `PHYSICS.md` and the brief model the 15 mm wire as a torsion spring. A wire running
+//! The model (`docs/physics.md`) treats the 15 mm wire as a torsion spring. A wire running
 //! chordwise from the spar, loaded by a rotation of the rib about the spar, is strictly
 //! loaded in bending, `k_b = E π d⁴ / (64 L)`, which for music wire (E ≈ 200 GPa,
 //! G ≈ 81.7 GPa) is `E / (2G) ≈ 1.22` times `k_t` — less than half a gauge step. We keep
@@ -40,7 +40,8 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::model::{Spring, Wing};
 
-/// Shear modulus of music wire (ASTM A228) in Pa, as in `PHYSICS.md` (range 79–83 GPa).
+/// Shear modulus of music wire (ASTM A228) in Pa (range 79–83 GPa; `docs/physics.md`
+/// lists the sources of every parameter).
 pub const MUSIC_WIRE_SHEAR_MODULUS_PA: f64 = 81.7e9;
 
 /// The paper's spring section: the wire occupies the first 15 mm of each rib, metres.

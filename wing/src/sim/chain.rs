@@ -36,9 +36,9 @@
 //!    summed instead while an accumulated-pitch stop is engaged); the drive torque is its
 //!    z moment (τ = S₀ᵀ f_root = M_φ· [φ̈; q̈] + G_φ) and lift = W − (f_root)_z.
 //!
-//! Until `wing-sim/1.1.0` the same step was solved by forming M with the
-//! composite-rigid-body algorithm and factoring it (O(n²) + O(n³)); the two agree to
-//! rounding (BENCHMARKS.md, Simulator).
+//! The articulated-body solve is used rather than forming M (composite-rigid-body
+//! algorithm) and factoring it because it is O(n) per step instead of O(n²) + O(n³),
+//! with the same step up to rounding.
 //!
 //! Every buffer is allocated once per evaluation; the step loop does not allocate.
 //! Aerodynamics is [`crate::aero::blade_load_with`] (the rapier engine's
@@ -751,8 +751,8 @@ impl Engine for ChainEngine {
     /// [`f64::mul_add`], which is correctly rounded (IEEE fused multiply-add) in both
     /// builds: one `vfmadd` instruction with FMA, a libm `fma` call without it (about
     /// 4× slower). Rust never fuses anything else on its own, so the results are
-    /// bit-identical either way (tested below). The fused products took ~6 % off the
-    /// step (BENCHMARKS.md), the AVX2 build ~15 % before that.
+    /// bit-identical either way (tested below); the fused build is the faster one
+    /// (BENCHMARKS.md, Simulator).
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")

@@ -2,7 +2,10 @@
 //! rapier3d 0.36.1 multibody joints (reduced coordinates), with the quasi-steady loads of
 //! [`crate::aero`] applied as external forces every step. It exists to cross-validate the
 //! chain engine and to carry later models (several wings, more DOFs) that the
-//! special-purpose chain cannot. RAPIER-NOTES.md lists the API traps this follows.
+//! special-purpose chain cannot. The model itself (aerodynamics, passive pitching, the
+//! stiffness mapping, every parameter with units and sources) is described in
+//! `docs/physics.md`; the rapier3d behaviours this code depends on are stated where
+//! they matter.
 //!
 //! # Multibody
 //!
@@ -13,7 +16,7 @@
 //!
 //! * twist and bend elastic: revolute about the parent's span axis (x) to a **gimbal
 //!   link**, then revolute about the twisted frame's z (chord axis) to the blade
-//!   (rapier's multibody joints cannot have two free angular DOFs; trap 3);
+//!   (rapier's multibody joints cannot have two free angular DOFs);
 //! * one of them elastic: that revolute alone; both rigid: a fixed joint.
 //!
 //! Blade body frame = the blade frame of [`super`] (x span, y normal, z up, origin on the
@@ -35,14 +38,14 @@
 //!   (the same term chain puts in as M_qφ φ̈).
 //! * **Springs and dampers**: rapier's implicit multibody joint springs
 //!   (`MultibodyJoint::set_spring`, backward Euler, h²k on the mass-matrix diagonal) and
-//!   per-DOF dampers (`damping_mut`, h·c; rapier's default 0.1 N·m·s/rad overwritten,
-//!   trap 4). Chain uses θ = 0 (symplectic) for soft twist springs and θ = 1 otherwise;
+//!   per-DOF dampers (`damping_mut`, h·c; rapier's default 0.1 N·m·s/rad
+//!   overwritten). Chain uses θ = 0 (symplectic) for soft twist springs and θ = 1 otherwise;
 //!   here every spring is θ = 1 — a first-order difference that vanishes as dt → 0
 //!   (measured in `tests/physics_rapier.rs` and BENCHMARKS.md).
 //! * **Aerodynamics**: [`crate::aero::blade_load`] on each blade from its pose and its
-//!   velocity `J(link)·q̇` (not the rigid body's stale velocity, trap 2), applied as force
+//!   velocity `J(link)·q̇` (the rigid body's own velocity is stale between steps), applied as force
 //!   and torque about the blade's centre of mass; forces and torques reset every step
-//!   (trap 1). Explicit in time (chain makes the normal aerodynamic damping implicit).
+//!   (rapier keeps them across steps). Explicit in time (chain makes the normal aerodynamic damping implicit).
 //! * **Added mass** (π/4)ρc² per span, at the same two Gauss stations as chain. rapier
 //!   body masses are isotropic, so each station is given to the body as an *isotropic*
 //!   point mass (implicit, stable however light the membrane), and the part that a flat
@@ -72,7 +75,7 @@
 //!
 //! # Agreement with chain, and cost (measured; BENCHMARKS.md, Simulator)
 //!
-//! Both engines are first order in dt. At dt = 0.25 ms they agree within 0.9 % on every
+//! Both engines are first order in dt. At dt = 0.25 ms they agree within 1 % on every
 //! shipped wing (lift, power, peak torque; `tests/physics_rapier.rs`). At the default
 //! 1 ms rapier's mean lift is 1.7–3.2 % below chain's on the shipped wings, its own
 //! discretisation error (not the added mass, rotational force, rotational damping or
@@ -456,7 +459,7 @@ impl BladeBody {
 
 /// Joins `body` to `parent` at `anchor` (in the parent's frame) with the blade's
 /// joints: twist about the parent's span axis, bend about the chord axis, both through
-/// a gimbal link (rapier's multibody joints cannot have two free angular DOFs, trap 3),
+/// a gimbal link (rapier's multibody joints cannot have two free angular DOFs),
 /// or a fixed joint when both are rigid.
 fn join_blade(
     world: &mut PhysicsWorld,
@@ -519,7 +522,7 @@ impl Model {
             anchor = Vector::new(blade.span_m as f32, 0.0, 0.0);
             blades.push(body);
         }
-        // A fixed-root multibody starts with 6 root DOFs: a dt = 0 step settles it (trap 5).
+        // A fixed-root multibody starts with 6 root DOFs: a dt = 0 step settles it.
         world.integration_parameters.dt = 0.0;
         world.step();
         world.integration_parameters.dt = dt_s as f32;
@@ -533,7 +536,7 @@ impl Model {
             .ok_or_else(|| unbuilt("stroke link id"))?
             .assembly_id();
         let ndofs = mb.ndofs();
-        // rapier's default joint damping is 0.1 N·m·s/rad (trap 4).
+        // rapier's default joint damping is 0.1 N·m·s/rad.
         mb.damping_mut().fill(0.0);
         for (blade, body) in wing.blades.iter().zip(blades.iter_mut()) {
             body.locate_dofs(&world.multibody_joints, handle, blade)?;
@@ -600,7 +603,7 @@ impl Model {
     }
 
     /// Replaces every blade's external force and torque with `wrenches` (rapier keeps
-    /// forces across steps unless reset, trap 1).
+    /// forces across steps unless reset).
     fn apply_wrenches(&mut self, wrenches: &[Wrench]) {
         for (b, w) in self.blades.iter().zip(wrenches) {
             let rb = &mut self.world.bodies[b.body];
