@@ -36,9 +36,9 @@
 //!    summed instead while an accumulated-pitch stop is engaged); the drive torque is its
 //!    z moment (τ = S₀ᵀ f_root = M_φ· [φ̈; q̈] + G_φ) and lift = W − (f_root)_z.
 //!
-//! Until `wing-sim/1.1.0` the same step was solved by forming M with the
-//! composite-rigid-body algorithm and factoring it (O(n²) + O(n³)); the two agree to
-//! rounding (BENCHMARKS.md, Simulator).
+//! The articulated-body solve is used rather than forming M (composite-rigid-body
+//! algorithm) and factoring it because it is O(n) per step instead of O(n²) + O(n³),
+//! with the same step up to rounding.
 //!
 //! Every buffer is allocated once per evaluation; the step loop does not allocate.
 //! Aerodynamics is [`crate::aero::blade_load_with`] (the rapier engine's
@@ -46,6 +46,7 @@
 //! the step; see [`ChainEngine`]'s `simulate`).
 
 use super::record::{Recorder, Sample};
+use super::stop::StopEngagement;
 use super::{Engine, EngineKind, PitchStop, SimOptions, SimResult};
 use crate::aero::{
     self, AeroParams, BladeKinematics, CoefficientTable, added_mass_per_span_kg_per_m, cross, dot,
@@ -705,7 +706,9 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
         if !chain.dofs[i].twist {
             continue;
         }
-        if let Some((diag, force)) = stop.engage(q[i], qd[i], stop.joint_angle_rad, h) {
+        if let Some(StopEngagement { diag, force }) =
+            stop.engage(q[i], qd[i], stop.joint_angle_rad, h)
+        {
             chain.extra[i] += diag;
             chain.tau[i] -= force + diag * qd[i] / h;
         }
@@ -726,7 +729,9 @@ fn apply_pitch_stops(chain: &mut Chain<'_>, stop: &PitchStop, q: &[f64], qd: &[f
             // Same pitch as the blade inboard: its stop (if any) already acts.
             continue;
         }
-        let Some((diag, force)) = stop.engage(pitch, rate, stop.pitch_angle_rad, h) else {
+        let Some(StopEngagement { diag, force }) =
+            stop.engage(pitch, rate, stop.pitch_angle_rad, h)
+        else {
             continue;
         };
         let r = force + diag * rate / h;
@@ -746,8 +751,8 @@ impl Engine for ChainEngine {
     /// [`f64::mul_add`], which is correctly rounded (IEEE fused multiply-add) in both
     /// builds: one `vfmadd` instruction with FMA, a libm `fma` call without it (about
     /// 4× slower). Rust never fuses anything else on its own, so the results are
-    /// bit-identical either way (tested below). The fused products took ~6 % off the
-    /// step (BENCHMARKS.md), the AVX2 build ~15 % before that.
+    /// bit-identical either way (tested below); the fused build is the faster one
+    /// (BENCHMARKS.md, Simulator).
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
