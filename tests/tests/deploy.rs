@@ -210,7 +210,7 @@ fn dockerfile_builds_the_three_binaries_and_runs_unprivileged() {
     assert_ne!(uid, 0, "the image must not run as root");
     // Each binary is a real [[bin]] of a workspace crate, built and copied.
     let mut bins = BTreeSet::new();
-    for krate in ["coordinator", "worker", "bench-agent"] {
+    for krate in ["cli", "worker", "bench-agent"] {
         let t: toml::Value = toml::from_str(&read(&format!("{krate}/Cargo.toml"))).unwrap();
         for b in t
             .get("bin")

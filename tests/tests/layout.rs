@@ -7,7 +7,7 @@
 //!   process crates;
 //! - `flapfarm-proto` holds wire types and conversions only: it depends on no process,
 //!   store or transport crate;
-//! - `rapier3d` is the crates.io package, not a patched copy.
+//! - `rapier3d` is the crates.io package, not a patched copy (read from `Cargo.lock`).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
@@ -20,19 +20,17 @@ struct Workspace {
     /// Our crates and, for each, the crates of ours it depends on (normal and build
     /// dependencies: what its library and binaries are built from).
     deps: BTreeMap<String, BTreeSet<String>>,
-    /// Every package in the resolved graph: (name, source), source `None` for a path.
-    packages: Vec<(String, Option<String>)>,
 }
 
-fn metadata(no_deps: bool) -> Value {
+/// `cargo metadata --no-deps`: the workspace's own packages and their declared
+/// dependencies (no resolution, so no download).
+fn metadata() -> Value {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let mut cmd = Command::new(cargo);
-    cmd.args(["metadata", "--format-version", "1", "--offline"])
-        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    if no_deps {
-        cmd.arg("--no-deps");
-    }
-    let out = cmd.output().expect("cargo metadata runs");
+    let out = Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .output()
+        .expect("cargo metadata runs");
     assert!(
         out.status.success(),
         "cargo metadata failed: {}",
@@ -42,7 +40,7 @@ fn metadata(no_deps: bool) -> Value {
 }
 
 fn workspace() -> Workspace {
-    let m = metadata(true);
+    let m = metadata();
     let ours: BTreeSet<String> = m["packages"]
         .as_array()
         .expect("packages")
@@ -67,19 +65,7 @@ fn workspace() -> Workspace {
             (name, of_ours)
         })
         .collect();
-    let full = metadata(false);
-    let packages = full["packages"]
-        .as_array()
-        .expect("packages")
-        .iter()
-        .map(|p| {
-            (
-                p["name"].as_str().expect("name").to_string(),
-                p["source"].as_str().map(str::to_string),
-            )
-        })
-        .collect();
-    Workspace { deps, packages }
+    Workspace { deps }
 }
 
 /// Every crate of ours that `name` depends on, directly or not.
@@ -141,22 +127,25 @@ fn the_wire_crate_holds_no_process_store_or_transport_code() {
 
 #[test]
 fn rapier3d_is_the_published_crate() {
-    let ws = workspace();
-    let rapier: Vec<&(String, Option<String>)> = ws
-        .packages
+    let lock: toml::Table = toml::from_str(
+        &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.lock"))
+            .expect("Cargo.lock"),
+    )
+    .expect("Cargo.lock is TOML");
+    let rapier: Vec<&toml::Value> = lock["package"]
+        .as_array()
+        .expect("packages")
         .iter()
-        .filter(|(n, _)| n == "rapier3d")
+        .filter(|p| p["name"].as_str() == Some("rapier3d"))
         .collect();
-    assert!(
-        !rapier.is_empty(),
-        "rapier3d is not in the dependency graph"
-    );
-    for (_, source) in rapier {
-        assert!(
-            source.as_deref().is_some_and(
-                |s| s.starts_with("registry+https://github.com/rust-lang/crates.io-index")
-            ),
-            "rapier3d comes from {source:?}, not crates.io"
+    assert!(!rapier.is_empty(), "rapier3d is not in Cargo.lock");
+    for p in rapier {
+        let source = p.get("source").and_then(toml::Value::as_str);
+        assert_eq!(
+            source,
+            Some("registry+https://github.com/rust-lang/crates.io-index"),
+            "rapier3d {} comes from {source:?}, not crates.io",
+            p["version"]
         );
     }
 }
