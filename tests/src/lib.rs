@@ -20,7 +20,8 @@
 //!   workers;
 //! - [`testdb`]: a fresh SQLite or PostgreSQL store per test, and rows to fill it
 //!   ([`both_backends!`] runs a test on both);
-//! - [`fake_agent`]: an in-test bench-agent that records what it is sent.
+//! - [`fake_agent`]: an in-test bench-agent that records what it is sent;
+//! - [`rng`]: SplitMix64, the seeded generator of random designs in tests and checks.
 //!
 //! Binaries are found next to the test executable and refused when older than the
 //! source they are built from ([`binary`]); `cargo test --workspace` builds them.
@@ -32,6 +33,7 @@ pub mod fake_agent;
 pub mod farm;
 pub mod load;
 pub mod process;
+pub mod rng;
 pub mod rpc;
 pub mod store;
 pub mod testdb;

@@ -23,18 +23,7 @@ use wing::morphospace::Morphospace;
 use wing::sim::{EngineKind, SimOptions, simulate};
 use wing::{Blade, Spring, Wing};
 
-/// SplitMix64, as in `wing/tests/physics_convergence.rs`.
-struct Rng(u64);
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use flapfarm_tests::rng::SplitMix64 as Rng;
 
 fn examples_dir() -> std::path::PathBuf {
     std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/wings")
@@ -55,7 +44,7 @@ fn wings() -> Vec<Wing> {
         out.push(w);
     }
     let space = Morphospace::default();
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     for i in 0..100 {
         let genes: Vec<f64> = space
             .genes()

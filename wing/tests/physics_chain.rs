@@ -8,18 +8,7 @@ use wing::sim::{EngineKind, SimOptions, simulate};
 use wing::stroke::Stroke;
 use wing::{Blade, Spring, Wing};
 
-/// A deterministic uniform generator (SplitMix64), independent of any crate's API.
-struct Rng(u64);
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use flapfarm_tests::rng::SplitMix64 as Rng;
 
 fn random_genes(space: &Morphospace, rng: &mut Rng) -> Vec<f64> {
     space
@@ -256,7 +245,7 @@ fn deterministic_bit_identical() {
 #[test]
 fn whole_morphospace_is_finite_and_never_tumbles() {
     let space = Morphospace::default();
-    let mut rng = Rng(2026);
+    let mut rng = Rng::new(2026);
     // No warm-up: the peak pitch is then taken over every step from rest, including the
     // first stroke reversals, where an unstopped soft rib would flip.
     let opts = SimOptions {

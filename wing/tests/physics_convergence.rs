@@ -7,23 +7,12 @@
 use wing::morphospace::Morphospace;
 use wing::sim::{EngineKind, SimOptions, simulate};
 
-/// A deterministic uniform generator (SplitMix64), independent of any crate's API.
-struct Rng(u64);
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use flapfarm_tests::rng::SplitMix64 as Rng;
 
 #[test]
 fn halving_dt_moves_mean_lift_little_across_the_morphospace() {
     let space = Morphospace::default();
-    let mut rng = Rng(99);
+    let mut rng = Rng::new(99);
     let coarse = SimOptions::default();
     let fine = SimOptions {
         dt_s: 5e-4,

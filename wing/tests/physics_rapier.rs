@@ -29,18 +29,7 @@ use wing::sim::{EngineKind, SimOptions, SimResult, simulate};
 use wing::stroke::Stroke;
 use wing::{Blade, Spring, Wing};
 
-/// A deterministic uniform generator (SplitMix64), independent of any crate's API.
-struct Rng(u64);
-impl Rng {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use flapfarm_tests::rng::SplitMix64 as Rng;
 
 fn random_wing(space: &Morphospace, rng: &mut Rng) -> Wing {
     let genes: Vec<f64> = space
@@ -182,7 +171,7 @@ fn engines_agree_on_shipped_and_random_wings() {
     let shipped_count = wings.len();
     assert!(shipped_count >= 8, "MIN, CD-A, CD-B and the EV wings");
     let space = Morphospace::default();
-    let mut rng = Rng(7);
+    let mut rng = Rng::new(7);
     let random_count = 20;
     for i in 0..random_count {
         let mut w = random_wing(&space, &mut rng);
@@ -400,7 +389,7 @@ fn rapier_is_deterministic() {
 #[test]
 fn rapier_random_genotypes_stay_finite() {
     let space = Morphospace::default();
-    let mut rng = Rng(2027);
+    let mut rng = Rng::new(2027);
     // From rest, no warm-up: the first reversals are the hardest steps.
     let opts = SimOptions {
         warmup_cycles: 0,
