@@ -418,101 +418,175 @@ const EMULATED_NOTE: &str = "L_R comes from the **emulated rig** (a model of the
 /// Write the report of `r` into `dir` (created if needed).
 pub fn write_dir(r: &CampaignReport, dir: &Path, config: &ProblemConfig) -> Result<ReportFiles> {
     std::fs::create_dir_all(dir.join("planforms")).map_err(|e| io_err(dir, e))?;
+    let fig1c = write_fig1c(r, dir, config)?;
+    let hypervolume = write_hypervolume(r, dir)?;
+    let table2 = write_table2(r, dir)?;
+    let fig4 = write_fig4(r, dir)?;
+    let files = ReportFiles {
+        markdown: PathBuf::from("report.md"),
+        json: PathBuf::from("report.json"),
+        fig1c: fig1c.files.map(|f| relative(dir, f)),
+        hypervolume: hypervolume.files.map(|f| relative(dir, f)),
+        fig4: fig4.map(|f| relative(dir, f)),
+        table2: table2.files,
+        planforms: table2.planforms,
+    };
+    write_json(r, &files, dir)?;
+    let md = markdown(
+        r,
+        &files,
+        &Captions {
+            table_md: &table2.markdown,
+            fig1c_note: fig1c.note.as_deref(),
+            fig1c_marked: &fig1c.marked_what,
+            hv_label: &hypervolume.label,
+        },
+    );
+    std::fs::write(dir.join("report.md"), md).map_err(|e| io_err(&dir.join("report.md"), e))?;
+    Ok(files)
+}
+
+/// A figure's (SVG, PNG) paths relative to the output directory.
+fn relative(dir: &Path, (a, b): (PathBuf, PathBuf)) -> (PathBuf, PathBuf) {
     let rel = |p: &Path| p.strip_prefix(dir).unwrap_or(p).to_path_buf();
-    let rel2 = |(a, b): (PathBuf, PathBuf)| (rel(&a), rel(&b));
-    // Fig. 1c.
-    let mut fig1c = None;
-    let mut fig1c_note = None;
-    let mut fig1c_marked_what = String::new();
-    if let ProblemConfig::Wing(w) = config {
-        let cost_obj = w
-            .objectives
-            .iter()
-            .copied()
-            .find(|o| *o != WingObjective::Lift)
-            .unwrap_or(WingObjective::Power);
-        let mut pts = Vec::new();
-        let mut keys = Vec::new();
-        for m in &r.front {
-            if let (Some(l), Some(c), Some(cms)) = (m.lift_mean_n, cost_of(cost_obj, m), m.c_ms) {
-                pts.push(FrontPoint {
-                    lift_g: grams_of_newtons(l),
-                    cost: c,
-                    c_ms: cms,
-                });
-                keys.push((m.member_generation, m.member_idx));
-            }
+    (rel(&a), rel(&b))
+}
+
+/// Fig. 1c as written: its files, or why there are none, and what its rings mark.
+struct Fig1c {
+    files: Option<(PathBuf, PathBuf)>,
+    note: Option<String>,
+    marked_what: String,
+}
+
+/// Draw Fig. 1c, the final front, its transferred (else selected) designs ringed.
+fn write_fig1c(r: &CampaignReport, dir: &Path, config: &ProblemConfig) -> Result<Fig1c> {
+    let ProblemConfig::Wing(w) = config else {
+        return Ok(Fig1c {
+            files: None,
+            note: Some("not a wing campaign: no lift/power front to draw".to_string()),
+            marked_what: String::new(),
+        });
+    };
+    let cost_obj = w
+        .objectives
+        .iter()
+        .copied()
+        .find(|o| *o != WingObjective::Lift)
+        .unwrap_or(WingObjective::Power);
+    let mut pts = Vec::new();
+    let mut keys = Vec::new();
+    for m in &r.front {
+        if let (Some(l), Some(c), Some(cms)) = (m.lift_mean_n, cost_of(cost_obj, m), m.c_ms) {
+            pts.push(FrontPoint {
+                lift_g: grams_of_newtons(l),
+                cost: c,
+                c_ms: cms,
+            });
+            keys.push((m.member_generation, m.member_idx));
         }
-        let transferred: Vec<(usize, String)> = {
-            let mut v: Vec<(usize, String)> = Vec::new();
-            for t in &r.transfers {
-                if let Some(s) = t.row.source
-                    && let Some(i) = keys.iter().position(|k| *k == s)
-                    && !v.iter().any(|(j, _)| *j == i)
-                {
-                    v.push((i, t.label.clone()));
-                }
-            }
-            v
-        };
-        let (marked, legend) = if !transferred.is_empty() {
-            fig1c_marked_what = format!(
-                "ringed: the {} transferred designs on this front{}",
-                transferred.len(),
-                if r.any_emulated {
-                    " (measured on the emulated rig)"
-                } else {
-                    ""
-                }
-            );
-            (
-                transferred,
-                if r.any_emulated {
-                    "transferred (emulated rig)".to_string()
-                } else {
-                    "transferred".to_string()
-                },
-            )
-        } else if let Some(s) = &r.selection {
-            let v: Vec<(usize, String)> = s
-                .selection
-                .picks
-                .iter()
-                .filter_map(|p| {
-                    keys.iter()
-                        .position(|k| *k == (p.design.generation, p.design.index))
-                        .map(|i| (i, p.label.clone()))
-                })
-                .collect();
-            fig1c_marked_what = format!(
-                "ringed: the {} designs selected for transfer (none transferred yet)",
-                v.len()
-            );
-            (
-                v,
-                format!("selected for transfer (k = {})", s.selection.k_requested),
-            )
-        } else {
-            (Vec::new(), String::new())
-        };
-        if pts.is_empty() {
-            fig1c_note = Some("the final front has no evaluated member to plot".to_string());
-        } else {
-            let f = plots::front_marked(
-                &FrontFigure {
-                    points: &pts,
-                    cost_label: cost_label(cost_obj),
-                    marked: &marked,
-                    marked_legend: &legend,
-                },
-                &dir.join("fig1c_front"),
-            )?;
-            fig1c = Some(rel2(f));
-        }
-    } else {
-        fig1c_note = Some("not a wing campaign: no lift/power front to draw".to_string());
     }
-    // Hypervolume.
+    let marks = fig1c_marks(r, &keys);
+    if pts.is_empty() {
+        return Ok(Fig1c {
+            files: None,
+            note: Some("the final front has no evaluated member to plot".to_string()),
+            marked_what: marks.what,
+        });
+    }
+    let files = plots::front_marked(
+        &FrontFigure {
+            points: &pts,
+            cost_label: cost_label(cost_obj),
+            marked: &marks.marked,
+            marked_legend: &marks.legend,
+        },
+        &dir.join("fig1c_front"),
+    )?;
+    Ok(Fig1c {
+        files: Some(files),
+        note: None,
+        marked_what: marks.what,
+    })
+}
+
+/// The designs Fig. 1c rings: (position among the plotted points, label), their legend
+/// and what the caption says of them.
+struct Fig1cMarks {
+    marked: Vec<(usize, String)>,
+    legend: String,
+    what: String,
+}
+
+/// The transferred designs on the front, else the ones selected for transfer; `keys`
+/// are the plotted points' (generation, index).
+fn fig1c_marks(r: &CampaignReport, keys: &[(u32, u32)]) -> Fig1cMarks {
+    let mut transferred: Vec<(usize, String)> = Vec::new();
+    for t in &r.transfers {
+        if let Some(s) = t.row.source
+            && let Some(i) = keys.iter().position(|k| *k == s)
+            && !transferred.iter().any(|(j, _)| *j == i)
+        {
+            transferred.push((i, t.label.clone()));
+        }
+    }
+    if !transferred.is_empty() {
+        let what = format!(
+            "ringed: the {} transferred designs on this front{}",
+            transferred.len(),
+            if r.any_emulated {
+                " (measured on the emulated rig)"
+            } else {
+                ""
+            }
+        );
+        let legend = if r.any_emulated {
+            "transferred (emulated rig)".to_string()
+        } else {
+            "transferred".to_string()
+        };
+        return Fig1cMarks {
+            marked: transferred,
+            legend,
+            what,
+        };
+    }
+    let Some(s) = &r.selection else {
+        return Fig1cMarks {
+            marked: Vec::new(),
+            legend: String::new(),
+            what: String::new(),
+        };
+    };
+    let marked: Vec<(usize, String)> = s
+        .selection
+        .picks
+        .iter()
+        .filter_map(|p| {
+            keys.iter()
+                .position(|k| *k == (p.design.generation, p.design.index))
+                .map(|i| (i, p.label.clone()))
+        })
+        .collect();
+    Fig1cMarks {
+        what: format!(
+            "ringed: the {} designs selected for transfer (none transferred yet)",
+            marked.len()
+        ),
+        legend: format!("selected for transfer (k = {})", s.selection.k_requested),
+        marked,
+    }
+}
+
+/// The hypervolume curve as written: its files (if any generation has a hypervolume)
+/// and its axis label.
+struct HypervolumeFigure {
+    files: Option<(PathBuf, PathBuf)>,
+    label: String,
+}
+
+/// Draw the hypervolume of each generation's front.
+fn write_hypervolume(r: &CampaignReport, dir: &Path) -> Result<HypervolumeFigure> {
     let hv: Vec<(u64, f64)> = r
         .hypervolume
         .iter()
@@ -525,100 +599,99 @@ pub fn write_dir(r: &CampaignReport, dir: &Path, config: &ProblemConfig) -> Resu
         .map(|n| unit_of(n))
         .collect::<Vec<_>>()
         .join("·");
-    let hv_label = if hv_unit.is_empty() {
+    let label = if hv_unit.is_empty() {
         "hypervolume (–)".to_string()
     } else {
         format!("hypervolume ({hv_unit})")
     };
-    let hypervolume = if hv.is_empty() {
+    let files = if hv.is_empty() {
         None
     } else {
-        Some(rel2(plots::hypervolume(
-            &hv,
-            &hv_label,
-            &dir.join("hypervolume"),
-        )?))
+        Some(plots::hypervolume(&hv, &label, &dir.join("hypervolume"))?)
     };
-    // Table II and planforms.
+    Ok(HypervolumeFigure { files, label })
+}
+
+/// Table II as written: its files (Markdown, CSV) and Markdown text, empty without
+/// measured transfers, and the planform thumbnail of each analysed transfer.
+struct Table2 {
+    files: Option<(PathBuf, PathBuf)>,
+    markdown: String,
+    planforms: BTreeMap<String, PathBuf>,
+}
+
+/// Write Table II of the analysed transfers and their planform thumbnails.
+fn write_table2(r: &CampaignReport, dir: &Path) -> Result<Table2> {
+    let mut planforms = BTreeMap::new();
+    let Some(norm) = &r.normalisers else {
+        return Ok(Table2 {
+            files: None,
+            markdown: String::new(),
+            planforms,
+        });
+    };
     let measured_on = |t: &ReportTransfer| match t.row.emulated {
         Some(true) => "emulated".to_string(),
         _ => format!("{} (physical rig)", t.row.rig),
     };
-    let mut planforms = BTreeMap::new();
-    let mut table2 = None;
-    let mut table_md = String::new();
-    if let Some(norm) = &r.normalisers {
-        let analysed: Vec<&ReportTransfer> = r.analysed().collect();
-        let records: Vec<TransferRecord> = analysed.iter().filter_map(|t| record_of(t)).collect();
-        let computed = transfers::compute(&records, norm)?;
-        for t in &analysed {
-            let p = match serde_json::from_value::<wing::Wing>(t.row.design_wing.clone()) {
-                Ok(w) => Planform::of_wing(&w),
-                Err(_) => match (t.row.blades, t.row.span_m) {
-                    (Some(b), Some(s)) => Planform::nominal(b as usize, s * 1000.0),
-                    _ => continue,
-                },
-            };
-            let stem = PathBuf::from("planforms").join(slug(&t.label));
-            planform::thumbnail(&p, &dir.join(&stem))?;
-            planforms.insert(t.label.clone(), stem.with_extension("png"));
-        }
-        let mut rows = tables::table2(&computed, |l| {
-            planforms.get(l).map(|p| p.display().to_string())
-        });
-        for row in &mut rows {
-            row.measured_on = analysed
-                .iter()
-                .find(|t| t.label == row.label)
-                .map(|t| measured_on(t));
-        }
-        table_md = tables::markdown(&rows);
-        let csv = tables::csv(&rows)?;
-        std::fs::write(dir.join("table2.md"), &table_md)
-            .map_err(|e| io_err(&dir.join("table2.md"), e))?;
-        std::fs::write(dir.join("table2.csv"), &csv)
-            .map_err(|e| io_err(&dir.join("table2.csv"), e))?;
-        table2 = Some((PathBuf::from("table2.md"), PathBuf::from("table2.csv")));
-    }
-    // Fig. 4.
-    let fig4 = match &r.gap {
-        Some(a) => Some(rel2(plots::fig4_labelled(
-            a,
-            if r.any_emulated {
-                "transfer (emulated rig)"
-            } else {
-                "transfer"
+    let analysed: Vec<&ReportTransfer> = r.analysed().collect();
+    let records: Vec<TransferRecord> = analysed.iter().filter_map(|t| record_of(t)).collect();
+    let computed = transfers::compute(&records, norm)?;
+    for t in &analysed {
+        let p = match serde_json::from_value::<wing::Wing>(t.row.design_wing.clone()) {
+            Ok(w) => Planform::of_wing(&w),
+            Err(_) => match (t.row.blades, t.row.span_m) {
+                (Some(b), Some(s)) => Planform::nominal(b as usize, s * 1000.0),
+                _ => continue,
             },
-            &dir.join("fig4_str_vs_cms"),
-        )?)),
-        None => None,
-    };
-    let files = ReportFiles {
-        markdown: PathBuf::from("report.md"),
-        json: PathBuf::from("report.json"),
-        fig1c,
-        hypervolume,
-        fig4,
-        table2,
+        };
+        let stem = PathBuf::from("planforms").join(slug(&t.label));
+        planform::thumbnail(&p, &dir.join(&stem))?;
+        planforms.insert(t.label.clone(), stem.with_extension("png"));
+    }
+    let mut rows = tables::table2(&computed, |l| {
+        planforms.get(l).map(|p| p.display().to_string())
+    });
+    for row in &mut rows {
+        row.measured_on = analysed
+            .iter()
+            .find(|t| t.label == row.label)
+            .map(|t| measured_on(t));
+    }
+    let markdown = tables::markdown(&rows);
+    let csv = tables::csv(&rows)?;
+    std::fs::write(dir.join("table2.md"), &markdown)
+        .map_err(|e| io_err(&dir.join("table2.md"), e))?;
+    std::fs::write(dir.join("table2.csv"), &csv).map_err(|e| io_err(&dir.join("table2.csv"), e))?;
+    Ok(Table2 {
+        files: Some((PathBuf::from("table2.md"), PathBuf::from("table2.csv"))),
+        markdown,
         planforms,
-    };
-    let json = serde_json::to_string_pretty(&ReportJson {
-        report: r,
-        files: &files,
     })
-    .map_err(|e| Error::invalid("report.json", e.to_string()))?;
-    std::fs::write(dir.join("report.json"), json)
-        .map_err(|e| io_err(&dir.join("report.json"), e))?;
-    let md = markdown(
-        r,
-        &files,
-        &table_md,
-        fig1c_note.as_deref(),
-        &fig1c_marked_what,
-        &hv_label,
-    );
-    std::fs::write(dir.join("report.md"), md).map_err(|e| io_err(&dir.join("report.md"), e))?;
-    Ok(files)
+}
+
+/// Draw Fig. 4, STR vs C_MS with the gap fit, if the gap was fitted.
+fn write_fig4(r: &CampaignReport, dir: &Path) -> Result<Option<(PathBuf, PathBuf)>> {
+    let Some(a) = &r.gap else {
+        return Ok(None);
+    };
+    let legend = if r.any_emulated {
+        "transfer (emulated rig)"
+    } else {
+        "transfer"
+    };
+    Ok(Some(plots::fig4_labelled(
+        a,
+        legend,
+        &dir.join("fig4_str_vs_cms"),
+    )?))
+}
+
+/// Write `report.json`: the report and the files written.
+fn write_json(r: &CampaignReport, files: &ReportFiles, dir: &Path) -> Result<()> {
+    let json = serde_json::to_string_pretty(&ReportJson { report: r, files })
+        .map_err(|e| Error::invalid("report.json", e.to_string()))?;
+    std::fs::write(dir.join("report.json"), json).map_err(|e| io_err(&dir.join("report.json"), e))
 }
 
 #[derive(Serialize)]
@@ -646,17 +719,36 @@ fn duration(s: f64) -> String {
     }
 }
 
-fn markdown(
-    r: &CampaignReport,
-    f: &ReportFiles,
-    table_md: &str,
-    fig1c_note: Option<&str>,
-    fig1c_marked: &str,
-    hv_label: &str,
-) -> String {
+/// What the report's Markdown says of the files [`write_dir`] wrote beside it.
+struct Captions<'a> {
+    /// Table II as Markdown, empty without measured transfers.
+    table_md: &'a str,
+    /// Why Fig. 1c was not drawn, if so.
+    fig1c_note: Option<&'a str>,
+    /// What Fig. 1c's rings mark, empty if nothing.
+    fig1c_marked: &'a str,
+    /// The hypervolume curve's axis label.
+    hv_label: &'a str,
+}
+
+/// `report.md`: a section each.
+fn markdown(r: &CampaignReport, f: &ReportFiles, captions: &Captions<'_>) -> String {
+    let mut s = String::new();
+    summary_section(&mut s, r);
+    fig1c_section(&mut s, r, f, captions);
+    hypervolume_section(&mut s, r, f, captions.hv_label);
+    selection_section(&mut s, r);
+    transfers_section(&mut s, r);
+    table2_section(&mut s, r, captions.table_md);
+    fig4_section(&mut s, r, f);
+    s
+}
+
+/// The campaign's summary table and its config.
+fn summary_section(s: &mut String, r: &CampaignReport) {
     let c = &r.campaign;
     let st = &c.stats;
-    let mut s = format!("# Campaign {} — {}\n\n", c.id, c.name);
+    let _ = writeln!(s, "# Campaign {} — {}\n", c.id, c.name);
     s.push_str("## Summary\n\n| | |\n| --- | --- |\n");
     let mut row = |k: &str, v: String| {
         let _ = writeln!(s, "| {k} | {v} |");
@@ -700,7 +792,11 @@ fn markdown(
         "\n<details><summary>config</summary>\n\n```toml\n{}\n```\n</details>\n",
         c.config_toml.trim_end()
     );
+}
 
+/// Fig. 1c, the final front, or why it is missing.
+fn fig1c_section(s: &mut String, r: &CampaignReport, f: &ReportFiles, captions: &Captions<'_>) {
+    let (fig1c_note, fig1c_marked) = (captions.fig1c_note, captions.fig1c_marked);
     s.push_str("## Fig. 1c — final non-dominated front\n\n");
     match (&f.fig1c, fig1c_note) {
         (Some((_, png)), _) => {
@@ -723,7 +819,10 @@ fn markdown(
         }
         (None, None) => {}
     }
+}
 
+/// The hypervolume curve.
+fn hypervolume_section(s: &mut String, r: &CampaignReport, f: &ReportFiles, hv_label: &str) {
     s.push_str("## Hypervolume per generation\n\n");
     match &f.hypervolume {
         Some((_, png)) => {
@@ -738,7 +837,10 @@ fn markdown(
         }
         None => s.push_str("_No generation has a hypervolume yet._\n\n"),
     }
+}
 
+/// The transfer selection of the final front, or why there is none.
+fn selection_section(s: &mut String, r: &CampaignReport) {
     s.push_str("## Transfer selection\n\n");
     match (&r.selection, &r.selection_note) {
         (Some(sel), _) => {
@@ -780,7 +882,10 @@ fn markdown(
         }
         (None, None) => {}
     }
+}
 
+/// Every transfer of the campaign, whatever its status.
+fn transfers_section(s: &mut String, r: &CampaignReport) {
     s.push_str("## Transfers\n\n");
     if r.transfers.is_empty() {
         s.push_str("_No transfers of this campaign in the store._\n\n");
@@ -816,7 +921,10 @@ fn markdown(
         }
         s.push('\n');
     }
+}
 
+/// Table II of the analysed transfers, with its normalisers.
+fn table2_section(s: &mut String, r: &CampaignReport, table_md: &str) {
     s.push_str("## Table II — transfers\n\n");
     if table_md.is_empty() {
         s.push_str("_No measured transfers: no Table II yet._\n\n");
@@ -839,7 +947,10 @@ fn markdown(
         s.push_str(table_md);
         s.push_str("\n(also `table2.csv`)\n\n");
     }
+}
 
+/// Fig. 4 and the gap fit, or why there is none.
+fn fig4_section(s: &mut String, r: &CampaignReport, f: &ReportFiles) {
     s.push_str("## Fig. 4 — STR vs C_MS\n\n");
     match (&r.gap, &f.fig4) {
         (Some(a), Some((_, png))) => {
@@ -868,5 +979,4 @@ fn markdown(
             );
         }
     }
-    s
 }
