@@ -3,13 +3,13 @@
 //! The coordinator side of `proto/flapfarm/v1/worker.proto`. Many campaigns run at
 //! once, each as a task driving its [`Driver`] (the same generation loop as the
 //! in-process runner, so the two give the same fronts bit for bit). A generation's
-//! designs become jobs keyed by (campaign, generation, index) in one shared [`Queue`];
+//! designs become jobs keyed by (campaign, generation, index) in one shared [`LeaseTable`];
 //! workers lease them in batches, report results, heartbeat, drain.
 //!
 //! # Layout
 //! | module | what it is for |
 //! | --- | --- |
-//! | [`queue`] | jobs, leases, attempts, worker sessions: pure state with time passed in |
+//! | [`leases`] | the lease table: jobs, leases, attempts, worker sessions; pure state with time passed in |
 //! | [`service`] | the tonic handlers of the worker, campaign and query services |
 //! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
 //! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
@@ -26,7 +26,7 @@
 //! - The store's primary key on the job key makes a repeated report a no-op; the queue
 //!   accepts a result only from the worker holding the job's lease with its attempt.
 //! - A worker that stops heartbeating loses its leases, which return to the queue. A
-//!   job whose worker is lost [`QueueConfig::max_attempts`] times is stored as a failed
+//!   job whose worker is lost [`LeaseConfig::max_attempts`] times is stored as a failed
 //!   evaluation (the engine treats it as infeasible) instead of stalling the campaign.
 //! - A design whose wing cannot even be built is a failed evaluation at once, without a
 //!   worker; identical designs under the same simulator version come from the
@@ -48,20 +48,24 @@ use store::{
     CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
 };
 
+pub mod leases;
 pub mod metrics;
-pub mod queue;
 pub mod server;
 pub mod service;
 pub mod transfers;
 
-pub use queue::{Queue, QueueConfig, Verdict};
+pub use leases::{DrainNotice, LeaseConfig, LeaseTable, Verdict};
 use store::writer::{Ack, Writer};
+
+/// The alias the CLI and this crate's integration tests still use; remove it once they
+/// name [`LeaseConfig`].
+pub type QueueConfig = LeaseConfig;
 
 /// How the farm runs.
 #[derive(Debug, Clone)]
 pub struct FarmConfig {
     /// Leasing rules.
-    pub queue: QueueConfig,
+    pub queue: LeaseConfig,
     /// Resume every unfinished campaign of the store at start (a lone coordinator);
     /// `flapfarm run` resumes only its own.
     pub resume: bool,
@@ -70,7 +74,7 @@ pub struct FarmConfig {
 impl Default for FarmConfig {
     fn default() -> Self {
         FarmConfig {
-            queue: QueueConfig::default(),
+            queue: LeaseConfig::default(),
             resume: true,
         }
     }
@@ -137,7 +141,7 @@ struct Active {
 struct Inner {
     store: Store,
     config: FarmConfig,
-    queue: Mutex<Queue>,
+    leases: Mutex<LeaseTable>,
     work: Notify,
     writer: Writer,
     campaigns: Mutex<HashMap<CampaignId, Active>>,
@@ -185,7 +189,7 @@ impl Farm {
         let farm = Farm {
             inner: Arc::new(Inner {
                 writer: Writer::spawn(store.clone()),
-                queue: Mutex::new(Queue::new(config.queue)),
+                leases: Mutex::new(LeaseTable::new(config.queue)),
                 store,
                 config,
                 work: Notify::new(),
@@ -238,13 +242,13 @@ impl Farm {
     /// ask workers to drain.
     pub fn shutdown(&self) {
         let _ = self.inner.stopping.send(true);
-        lock(&self.inner.queue).drain_all();
+        lock(&self.inner.leases).drain_all();
         self.inner.work.notify_waiters();
     }
 
     /// Counters.
     pub fn stats(&self) -> FarmStats {
-        let q = lock(&self.inner.queue);
+        let q = lock(&self.inner.leases);
         FarmStats {
             pending: q.pending_len(),
             leased: q.leased_len(),
@@ -406,7 +410,7 @@ impl Farm {
                 )
             }
         };
-        lock(&self.inner.queue).remove_campaign(id, status == Some(CampaignStatus::Completed));
+        lock(&self.inner.leases).remove_campaign(id, status == Some(CampaignStatus::Completed));
         if let Some(active) = lock(&self.inner.campaigns).remove(&id)
             && let Some(status) = status
         {
@@ -448,7 +452,7 @@ impl Farm {
             acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
             let begin = driver.begin_timings();
-            lock(&self.inner.queue).open_generation(id, &sim_version, generation);
+            lock(&self.inner.leases).open_generation(id, &sim_version, generation);
             // Longest first (LPT): the generation's tail is then made of its cheapest
             // jobs, so the workers finish together. Results are told by key, so the
             // order changes nothing but the wall time. The jobs go to the queue in
@@ -485,7 +489,7 @@ impl Farm {
                     Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
                 }
                 if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
-                    lock(&self.inner.queue).enqueue(std::mem::take(&mut chunk));
+                    lock(&self.inner.leases).enqueue(std::mem::take(&mut chunk));
                     self.inner.work.notify_waiters();
                 }
             }
@@ -518,7 +522,7 @@ impl Farm {
             }
             let t_told = t0.elapsed();
             let progress = driver.end_generation().await?;
-            let backups_total = lock(&self.inner.queue).backups();
+            let backups_total = lock(&self.inner.leases).backups();
             tracing::debug!(
                 campaign = %id,
                 generation,
@@ -569,9 +573,7 @@ impl Farm {
                 "must name the worker's simulator version",
             ));
         }
-        if let Err(reason) = lock(&self.inner.queue).can_serve(&r.sim_version) {
-            return Err(Error::Precondition { reason });
-        }
+        lock(&self.inner.leases).can_serve(&r.sim_version)?;
         let name = if r.name.trim().is_empty() {
             format!(
                 "{}/{}-{}",
@@ -599,9 +601,9 @@ impl Farm {
                 threads: r.capacity,
             })
             .await?;
-        lock(&self.inner.queue).register(
+        lock(&self.inner.leases).register(
             id,
-            Queue::session(&r.sim_version, r.capacity, &name),
+            LeaseTable::session(&r.sim_version, r.capacity, &name),
             Instant::now(),
         );
         self.inner.work.notify_waiters();
@@ -641,11 +643,9 @@ impl Farm {
             tokio::pin!(notified);
             notified.as_mut().enable();
             let now = Instant::now();
-            let (got, cancelled, (queue_drained, drained_news)) = {
-                let mut q = lock(&self.inner.queue);
-                let got = q
-                    .lease(id, r.max_jobs as usize, now)
-                    .map_err(|reason| Error::Precondition { reason })?;
+            let (got, cancelled, drain) = {
+                let mut q = lock(&self.inner.leases);
+                let got = q.lease(id, r.max_jobs as usize, now)?;
                 (got, q.take_cancelled(id), q.note_drained(id))
             };
             let Some(jobs) = got else {
@@ -653,7 +653,7 @@ impl Farm {
             };
             if !jobs.is_empty()
                 || !cancelled.is_empty()
-                || drained_news
+                || drain.news
                 || now >= until
                 || *stopping.borrow()
             {
@@ -664,7 +664,7 @@ impl Farm {
                         .duration_since(std::time::UNIX_EPOCH)
                         .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX)),
                     cancelled: cancelled.iter().map(|k| v1::JobKey::from(*k)).collect(),
-                    queue_drained,
+                    queue_drained: drain.drained,
                 });
             }
             tokio::select! {
@@ -704,7 +704,7 @@ impl Farm {
         let mut duplicates = 0u32;
         let mut rejected = Vec::new();
         {
-            let mut q = lock(&self.inner.queue);
+            let mut q = lock(&self.inner.leases);
             if q.heartbeat(id, now).is_none() {
                 return Err(Self::unknown_worker(id));
             }
@@ -751,14 +751,14 @@ impl Farm {
             }
         }
         if !bad.is_empty() {
-            let mut q = lock(&self.inner.queue);
+            let mut q = lock(&self.inner.leases);
             for (key, why) in bad {
                 q.abort_report(key, now);
                 rejected.push(why);
             }
         }
         if let Err(e) = self.inner.writer.write(rows).await {
-            let mut q = lock(&self.inner.queue);
+            let mut q = lock(&self.inner.leases);
             for (key, _) in &told {
                 q.abort_report(*key, Instant::now());
             }
@@ -769,7 +769,7 @@ impl Farm {
             .evaluations_stored
             .fetch_add(told.len() as u64, Ordering::Relaxed);
         self.deliver(told);
-        let cancelled = lock(&self.inner.queue).take_cancelled(id);
+        let cancelled = lock(&self.inner.leases).take_cancelled(id);
         Ok(v1::ReportResponse {
             accepted: accepted_n,
             duplicates,
@@ -778,9 +778,9 @@ impl Farm {
         })
     }
 
-    /// Committed results leave the queue and go to their campaigns' engines.
+    /// Committed results leave the lease table and go to their campaigns' engines.
     fn deliver(&self, told: Vec<(JobKey, Outcome)>) {
-        let mut q = lock(&self.inner.queue);
+        let mut q = lock(&self.inner.leases);
         let campaigns = lock(&self.inner.campaigns);
         for (key, outcome) in told {
             if q.commit(key)
@@ -801,7 +801,7 @@ impl Farm {
     /// A heartbeat; whether the worker should drain.
     pub fn heartbeat(&self, r: &v1::HeartbeatRequest) -> Result<v1::HeartbeatResponse> {
         let id = WorkerId(r.worker_id);
-        match lock(&self.inner.queue).heartbeat(id, Instant::now()) {
+        match lock(&self.inner.leases).heartbeat(id, Instant::now()) {
             Some(drain) => Ok(v1::HeartbeatResponse { drain }),
             None => Err(Self::unknown_worker(id)),
         }
@@ -810,7 +810,7 @@ impl Farm {
     /// A worker leaves; its unreported leases return to the queue.
     pub fn drain(&self, r: &v1::DrainRequest) -> Result<v1::DrainResponse> {
         let id = WorkerId(r.worker_id);
-        let mut q = lock(&self.inner.queue);
+        let mut q = lock(&self.inner.leases);
         if !q.is_registered(id) {
             return Err(Self::unknown_worker(id));
         }
@@ -826,7 +826,7 @@ impl Farm {
     /// One sweep: expire silent workers and overdue leases; store jobs given up on as
     /// failed evaluations.
     async fn sweep(&self) -> Result<Vec<WorkerId>> {
-        let (gone, exhausted) = lock(&self.inner.queue).expire(Instant::now());
+        let (gone, exhausted) = lock(&self.inner.leases).expire(Instant::now());
         for w in &gone {
             tracing::warn!(worker = %w, "worker stopped heartbeating; its leases return to the queue");
         }
@@ -862,7 +862,7 @@ impl Farm {
             self.inner.writer.write(rows).await?;
             self.deliver(told);
         }
-        let live: Vec<WorkerId> = lock(&self.inner.queue).workers().keys().copied().collect();
+        let live: Vec<WorkerId> = lock(&self.inner.leases).workers().keys().copied().collect();
         Ok(live)
     }
 }

@@ -1,35 +1,38 @@
-//! The farm's job queue and worker sessions: pure state, no I/O, time passed in.
+//! The farm's lease table: its jobs, their leases and attempts, and the worker sessions.
+//! Pure state, no I/O, time passed in.
 //!
 //! Every design of a generation that must be evaluated becomes a job keyed by
-//! (campaign, generation, index). A job is *pending* (in the FIFO), *leased* to one
-//! worker until a deadline, or *reporting* (its result is being written to the store).
-//! It leaves the queue only when its result is committed ([`Queue::commit`]).
+//! (campaign, generation, index). A job is *pending* (in the queue, a FIFO), *leased* to
+//! one worker until a deadline, or *reporting* (its result is being written to the
+//! store). It leaves the table only when its result is committed
+//! ([`LeaseTable::commit`]).
 //!
 //! - Leases go out in batches, oldest job first, only to a worker whose simulator
 //!   version can run the job's campaign; every lease bumps the job's attempt number.
 //! - A heartbeat extends all of a worker's leases. A worker silent for longer than the
 //!   lease timeout loses its session; its leases, and any lease past its deadline,
 //!   return to the front of the queue.
-//! - A job whose lease was lost [`QueueConfig::max_attempts`] times (a design that
+//! - A job whose lease was lost [`LeaseConfig::max_attempts`] times (a design that
 //!   kills the worker that simulates it, again and again) is taken out and handed back
 //!   as *exhausted*: the farm stores it as a failed evaluation, which the engine treats
 //!   as infeasible, instead of stalling the campaign.
 //! - A result is accepted only from the worker holding the job's lease with the
 //!   attempt it was given; a result for a job already committed is a duplicate (an
 //!   idempotent no-op); anything else is rejected with the reason.
-//! - **Backup leases** (MapReduce's backup tasks, [`QueueConfig::backup_leases`]): a
+//! - **Backup leases** (MapReduce's backup tasks, [`LeaseConfig::backup_leases`],
+//!   chosen in [`backup`]): a
 //!   worker that asks for work while holding none, when nothing it can run is pending,
 //!   gets a second lease (its own attempt) of jobs other workers hold — the most
 //!   recently leased first, i.e. those furthest back in their holder's local queue, and
 //!   only those it cannot have started: behind the `capacity` it is running and the jobs
 //!   it has finished since its last Report (about `capacity` per job time, from its own
-//!   moving average of job times, [`Queue::observe_job_ms`]). A running job is backed
+//!   moving average of job times, [`LeaseTable::observe_job_ms`]). A running job is backed
 //!   up only once it has been held 16 typical job times (`STRAGGLER_FACTOR`) past the
 //!   time the jobs queued ahead of it took: a stuck or much slower holder. A copy of a
 //!   job its holder is running can only lose to an equal worker, and would keep the
 //!   copier from the next jobs. The
 //!   first of the two results to arrive is stored; the other holder is told the job is
-//!   done ([`Queue::take_cancelled`], carried on its next Lease or Report answer) so it
+//!   done ([`LeaseTable::take_cancelled`], carried on its next Lease or Report answer) so it
 //!   skips the job if it has not started it, and its result, if any, is a duplicate.
 //!   Simulations are deterministic, so which copy wins changes nothing stored but the
 //!   worker and the wall time. This keeps every worker busy until a generation's last
@@ -47,11 +50,14 @@ use std::time::{Duration, Instant};
 
 use flapfarm_proto::v1;
 
+use crate::{Error, Result};
 use store::{CampaignId, JobKey, WorkerId};
+
+mod backup;
 
 /// Leasing rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct QueueConfig {
+pub struct LeaseConfig {
     /// A lease not reported or heartbeated within this long expires.
     pub lease_timeout: Duration,
     /// Lost leases after which a job is given up as failed, >= 1.
@@ -63,9 +69,9 @@ pub struct QueueConfig {
     pub backup_leases: bool,
 }
 
-impl Default for QueueConfig {
+impl Default for LeaseConfig {
     fn default() -> Self {
-        QueueConfig {
+        LeaseConfig {
             lease_timeout: Duration::from_secs(10),
             max_attempts: 3,
             max_lease_batch: 4096,
@@ -145,11 +151,13 @@ pub struct Session {
     /// Moving average of its jobs' wall time, ms.
     job_ms: Option<f64>,
     leases: HashSet<JobKey>,
-    drain: bool,
+    /// The coordinator asked it to drain (told at its next heartbeat).
+    drain_requested: bool,
     /// Jobs this worker holds whose result was stored from the other holder's copy.
     cancelled: Vec<JobKey>,
-    /// The last drained state computed for it (see [`Queue::note_drained`]).
-    drained: bool,
+    /// Was the queue drained when it last asked for jobs? (See
+    /// [`LeaseTable::note_drained`].)
+    queue_was_drained: bool,
 }
 
 #[derive(Debug)]
@@ -159,7 +167,7 @@ struct CampaignEntry {
     committed: HashSet<u32>,
 }
 
-/// How a reported result was classified by [`Queue::begin_report`].
+/// How a reported result was classified by [`LeaseTable::begin_report`].
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Verdict {
     /// Leased to this worker with this attempt: now being written.
@@ -170,7 +178,21 @@ pub enum Verdict {
     Reject(String),
 }
 
-/// A job taken out of the queue after too many lost leases.
+/// Whether the queue is drained, as a Lease call tells a worker
+/// ([`LeaseTable::note_drained`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DrainNotice {
+    /// Nothing is pending: a generation's last jobs are out.
+    pub drained: bool,
+    /// That is news to the worker: it holds leases and the queue was not drained when it
+    /// last asked. A Lease call answers at once with news, so a worker still busy with
+    /// its last jobs learns to report what it holds instead of waiting for its flush
+    /// interval; it hears it once per drain, so its lease calls do not spin, and a
+    /// worker holding nothing (which reports at once anyway) keeps waiting for work.
+    pub news: bool,
+}
+
+/// A job taken out of the table after too many lost leases.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Exhausted {
     /// The job.
@@ -179,10 +201,10 @@ pub struct Exhausted {
     pub lost: u32,
 }
 
-/// The queue; see the module docs.
+/// The lease table; see the module docs.
 #[derive(Debug)]
-pub struct Queue {
-    config: QueueConfig,
+pub struct LeaseTable {
+    config: LeaseConfig,
     jobs: HashMap<JobKey, JobEntry>,
     pending: VecDeque<JobKey>,
     workers: HashMap<WorkerId, Session>,
@@ -195,12 +217,9 @@ pub struct Queue {
     backups: u64,
     /// Campaigns removed after completing (every job stored).
     completed: HashSet<CampaignId>,
-    /// Moving average of reported jobs' wall time, ms (see [`Queue::observe_job_ms`]).
+    /// Moving average of reported jobs' wall time, ms (see [`LeaseTable::observe_job_ms`]).
     job_ms: Option<f64>,
 }
-
-/// A running job is backed up only once it has been held this many typical job times.
-const STRAGGLER_FACTOR: f64 = 16.0;
 
 /// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
 /// carry `campaign`? A wing campaign's version is `SIM_VERSION+confighash`; a test
@@ -213,11 +232,11 @@ pub fn compatible(worker: &str, campaign: &str) -> bool {
             .is_some_and(|rest| rest.starts_with('+'))
 }
 
-impl Queue {
-    /// An empty queue.
-    pub fn new(config: QueueConfig) -> Queue {
-        Queue {
-            config: QueueConfig {
+impl LeaseTable {
+    /// An empty table.
+    pub fn new(config: LeaseConfig) -> LeaseTable {
+        LeaseTable {
+            config: LeaseConfig {
                 max_attempts: config.max_attempts.max(1),
                 max_lease_batch: config.max_lease_batch.max(1),
                 ..config
@@ -248,7 +267,7 @@ impl Queue {
         }
     }
 
-    /// Backup leases handed out since the queue was made.
+    /// Backup leases handed out since the table was made.
     pub fn backups(&self) -> u64 {
         self.backups
     }
@@ -262,13 +281,13 @@ impl Queue {
             .unwrap_or_default()
     }
 
-    /// Leases lost to a deadline or a silent worker since the queue was made.
+    /// Leases lost to a deadline or a silent worker since the table was made.
     pub fn lease_expiries(&self) -> u64 {
         self.lease_expiries
     }
 
     /// The rules.
-    pub fn config(&self) -> QueueConfig {
+    pub fn config(&self) -> LeaseConfig {
         self.config
     }
 
@@ -349,7 +368,7 @@ impl Queue {
     }
 
     /// Is there a running campaign this simulator version can work for (or none at all)?
-    pub fn can_serve(&self, sim_version: &str) -> Result<(), String> {
+    pub fn can_serve(&self, sim_version: &str) -> Result<()> {
         if self.campaigns.is_empty()
             || self
                 .campaigns
@@ -365,11 +384,13 @@ impl Queue {
             .collect();
         needed.sort_unstable();
         needed.dedup();
-        Err(format!(
-            "worker simulator version {sim_version} cannot run any running campaign \
-             (they need {}); start a worker built from the same flapfarm version",
-            needed.join(", ")
-        ))
+        Err(Error::Precondition {
+            reason: format!(
+                "worker simulator version {sim_version} cannot run any running campaign \
+                 (they need {}); start a worker built from the same flapfarm version",
+                needed.join(", ")
+            ),
+        })
     }
 
     /// Start a worker's session (a re-registration under the same id first returns the
@@ -383,7 +404,7 @@ impl Queue {
                 reported_at: now,
                 job_ms: None,
                 leases: HashSet::new(),
-                drain: false,
+                drain_requested: false,
                 cancelled: Vec::new(),
                 ..session_template
             },
@@ -400,30 +421,29 @@ impl Queue {
             reported_at: Instant::now(),
             job_ms: None,
             leases: HashSet::new(),
-            drain: false,
+            drain_requested: false,
             cancelled: Vec::new(),
-            drained: false,
+            queue_was_drained: false,
         }
     }
 
-    /// Is nothing pending (a generation's last jobs are out)? With whether that is news
-    /// to worker `id`: it holds leases and the queue was not drained when it last asked.
-    /// A Lease call answers at once with news, so a worker still busy with its last
-    /// jobs learns to report what it holds instead of waiting for its flush interval; it
-    /// hears it once per drain, so its lease calls do not spin, and a worker holding
-    /// nothing (which reports at once anyway) keeps waiting for work.
-    pub fn note_drained(&mut self, id: WorkerId) -> (bool, bool) {
+    /// Is nothing pending (a generation's last jobs are out), and is that news to
+    /// worker `id`? Remembers what the worker was told, for its next call.
+    pub fn note_drained(&mut self, id: WorkerId) -> DrainNotice {
         let drained = self.pending.is_empty();
         let Some(session) = self.workers.get_mut(&id) else {
-            return (drained, false);
+            return DrainNotice {
+                drained,
+                news: false,
+            };
         };
-        let news = drained && !session.drained && !session.leases.is_empty();
-        session.drained = drained;
-        (drained, news)
+        let news = drained && !session.queue_was_drained && !session.leases.is_empty();
+        session.queue_was_drained = drained;
+        DrainNotice { drained, news }
     }
 
     /// Worker `id` is reporting: every job it has finished is in this call (see
-    /// [`Queue::lease`]'s backups).
+    /// [`LeaseTable::lease`]'s backups).
     pub fn note_report(&mut self, id: WorkerId, now: Instant) {
         if let Some(s) = self.workers.get_mut(&id) {
             s.reported_at = now;
@@ -460,13 +480,13 @@ impl Queue {
                 b.deadline = deadline;
             }
         }
-        Some(s.drain)
+        Some(s.drain_requested)
     }
 
     /// Ask every connected worker to drain at its next heartbeat.
     pub fn drain_all(&mut self) {
         for s in self.workers.values_mut() {
-            s.drain = true;
+            s.drain_requested = true;
         }
     }
 
@@ -479,21 +499,48 @@ impl Queue {
         id: WorkerId,
         max: usize,
         now: Instant,
-    ) -> Result<Option<Vec<v1::Job>>, String> {
-        let workers = self.workers.len();
+    ) -> Result<Option<Vec<v1::Job>>> {
+        let max = self.fair_share(max);
         let Some(session) = self.workers.get_mut(&id) else {
             return Ok(None);
         };
         session.last_seen = now;
         let sim_version = session.sim_version.clone();
         let idle = session.leases.is_empty();
-        // A fair share: never more than the pending jobs divided among the connected
-        // workers (rounded up), so the end of a generation is spread over every worker
-        // instead of waiting on the one that leased the last big batch.
-        let share = self.pending.len().div_ceil(workers.max(1));
-        let max = max.min(share.max(1)).clamp(1, self.config.max_lease_batch);
         let deadline = now + self.config.lease_timeout;
+        let mut out = self.lease_pending(id, &sim_version, max, now, deadline);
+        if out.is_empty() && idle && self.config.backup_leases {
+            self.lease_backups(id, &sim_version, max, now, deadline, &mut out);
+        }
+        if out.is_empty() && !self.pending.is_empty() {
+            self.can_serve(&sim_version)?;
+        }
+        Ok(Some(out))
+    }
+
+    /// How many jobs a lease call asking for `max` may get: never more than the pending
+    /// jobs divided among the connected workers (rounded up), so the end of a generation
+    /// is spread over every worker instead of waiting on the one that leased the last big
+    /// batch; at least 1, at most [`LeaseConfig::max_lease_batch`].
+    fn fair_share(&self, max: usize) -> usize {
+        let share = self.pending.len().div_ceil(self.workers.len().max(1));
+        max.min(share.max(1)).clamp(1, self.config.max_lease_batch)
+    }
+
+    /// Lease up to `max` pending jobs, oldest first, to worker `id` (of `sim_version`).
+    /// Jobs it cannot run stay pending, in their order.
+    fn lease_pending(
+        &mut self,
+        id: WorkerId,
+        sim_version: &str,
+        max: usize,
+        now: Instant,
+        deadline: Instant,
+    ) -> Vec<v1::Job> {
         let mut out = Vec::new();
+        let Some(session) = self.workers.get_mut(&id) else {
+            return out;
+        };
         let mut skipped = Vec::new();
         while out.len() < max {
             let Some(key) = self.pending.pop_front() else {
@@ -502,7 +549,7 @@ impl Queue {
             let runnable = self
                 .campaigns
                 .get(&key.campaign)
-                .is_some_and(|c| compatible(&sim_version, &c.sim_version));
+                .is_some_and(|c| compatible(sim_version, &c.sim_version));
             let Some(entry) = self.jobs.get_mut(&key) else {
                 continue;
             };
@@ -526,108 +573,7 @@ impl Queue {
         for key in skipped.into_iter().rev() {
             self.pending.push_front(key);
         }
-        if out.is_empty() && idle && self.config.backup_leases {
-            // Nothing this worker can run is pending: back up the jobs other workers
-            // will reach last, at most one per evaluation thread per call. A holder runs
-            // its `capacity` oldest leases, so only its newest beyond those are sure not
-            // to have started: a copy of a running job can only lose to an equal
-            // worker, and it would keep this one from the next generation's first job.
-            // Its leases include jobs it finished and has not reported yet: at its last
-            // Report everything finished was reported, and since then it has finished
-            // about `capacity` jobs per typical job time, its oldest first, so that many
-            // are taken off too. A running job is backed up once it has been held
-            // STRAGGLER_FACTOR typical job times (a slow or stuck holder).
-            let want = max.min(session.capacity.max(1) as usize);
-            let job_ms = self.job_ms;
-            let jobs = &self.jobs;
-            let mut not_started: HashMap<WorkerId, usize> = self
-                .workers
-                .iter()
-                .map(|(w, s)| {
-                    let unreported = s
-                        .leases
-                        .iter()
-                        .filter(|k| {
-                            jobs.get(k)
-                                .is_some_and(|e| matches!(e.state, JobState::Leased { .. }))
-                        })
-                        .count();
-                    let since_ms = now.saturating_duration_since(s.reported_at).as_secs_f64() * 1e3;
-                    let finished_since = s
-                        .job_ms
-                        .or(job_ms)
-                        .filter(|ms| *ms > 0.0)
-                        .map_or(0.0, |ms| (f64::from(s.capacity) * since_ms / ms).floor());
-                    let behind = unreported as f64 - f64::from(s.capacity) - finished_since;
-                    (*w, behind.max(0.0) as usize)
-                })
-                .collect();
-            let workers = &self.workers;
-            // Held longer than STRAGGLER_FACTOR job times after it can have started
-            // (the jobs ahead of it in its holder's queue done first).
-            let straggling = |e: &JobEntry, holder: WorkerId| {
-                let (Some(ms), Some(at)) = (job_ms, e.leased_at) else {
-                    return false;
-                };
-                let capacity = workers.get(&holder).map_or(1, |s| s.capacity.max(1));
-                let job_times = STRAGGLER_FACTOR + f64::from(e.ahead) / f64::from(capacity);
-                now.saturating_duration_since(at).as_secs_f64() * 1e3 > job_times * ms
-            };
-            let mut newest: Vec<(u64, JobKey)> = self
-                .jobs
-                .iter()
-                .filter(|(k, e)| {
-                    e.backup.is_none()
-                        && matches!(e.state, JobState::Leased { worker, .. } if worker != id)
-                        && self
-                            .campaigns
-                            .get(&k.campaign)
-                            .is_some_and(|c| compatible(&sim_version, &c.sim_version))
-                })
-                .map(|(k, e)| (e.leased_seq, *k))
-                .collect();
-            newest.sort_unstable_by(|a, b| b.cmp(a));
-            let mut chosen = Vec::with_capacity(want);
-            for (_, key) in newest {
-                if chosen.len() == want {
-                    break;
-                }
-                let Some(entry) = self.jobs.get(&key) else {
-                    continue;
-                };
-                let JobState::Leased { worker, .. } = entry.state else {
-                    continue;
-                };
-                let behind = not_started.get_mut(&worker).filter(|n| **n > 0);
-                if let Some(n) = behind {
-                    *n -= 1;
-                    chosen.push(key);
-                } else if straggling(entry, worker) {
-                    chosen.push(key);
-                }
-            }
-            let Some(session) = self.workers.get_mut(&id) else {
-                return Ok(None);
-            };
-            for key in chosen {
-                let Some(entry) = self.jobs.get_mut(&key) else {
-                    continue;
-                };
-                let job = entry.next_attempt();
-                entry.backup = Some(Backup {
-                    worker: id,
-                    attempt: job.attempt,
-                    deadline,
-                });
-                out.push(job);
-                session.leases.insert(key);
-                self.backups += 1;
-            }
-        }
-        if out.is_empty() && !self.pending.is_empty() {
-            self.can_serve(&sim_version)?;
-        }
-        Ok(Some(out))
+        out
     }
 
     /// Classify a reported result; an accepted one is marked as being written.
@@ -859,411 +805,4 @@ impl Queue {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    const SIM: &str = "wing-sim/1.1.0";
-
-    fn key(i: u32) -> JobKey {
-        JobKey {
-            campaign: CampaignId(1),
-            generation: 0,
-            index: i,
-        }
-    }
-
-    fn job(i: u32) -> v1::Job {
-        v1::Job {
-            key: Some(v1::JobKey {
-                campaign_id: 1,
-                generation: 0,
-                index: i,
-            }),
-            attempt: 0,
-            sim_version: "test-problem/zdt1".into(),
-            task: None,
-        }
-    }
-
-    fn queue(n: u32, lease_ms: u64) -> (Queue, Instant) {
-        let mut q = Queue::new(QueueConfig {
-            lease_timeout: Duration::from_millis(lease_ms),
-            max_attempts: 3,
-            max_lease_batch: 100,
-            backup_leases: false,
-        });
-        q.open_generation(CampaignId(1), "test-problem/zdt1", 0);
-        q.enqueue((0..n).map(|i| (key(i), job(i))));
-        let now = Instant::now();
-        q.register(WorkerId(1), Queue::session(SIM, 1, "a"), now);
-        q.register(WorkerId(2), Queue::session(SIM, 1, "b"), now);
-        (q, now)
-    }
-
-    #[test]
-    fn leases_in_order_and_attempts_count() {
-        let (mut q, now) = queue(5, 1000);
-        let a = q.lease(WorkerId(1), 3, now).unwrap().unwrap();
-        assert_eq!(
-            a.iter().map(|j| j.key.unwrap().index).collect::<Vec<_>>(),
-            [0, 1, 2]
-        );
-        assert!(a.iter().all(|j| j.attempt == 1));
-        // Two pending, two workers: a fair share is one each.
-        let b = q.lease(WorkerId(2), 10, now).unwrap().unwrap();
-        assert_eq!(b.len(), 1);
-        let c = q.lease(WorkerId(2), 10, now).unwrap().unwrap();
-        assert_eq!(c.len(), 1);
-        assert_eq!(q.pending_len(), 0);
-        assert_eq!(q.leased_len(), 5);
-        assert!(q.lease(WorkerId(9), 1, now).unwrap().is_none());
-    }
-
-    #[test]
-    fn only_the_leaseholder_with_its_attempt_may_report() {
-        let (mut q, now) = queue(2, 1000);
-        q.lease(WorkerId(1), 1, now).unwrap();
-        assert!(matches!(
-            q.begin_report(WorkerId(2), key(0), 1),
-            Verdict::Reject(_)
-        ));
-        assert!(matches!(
-            q.begin_report(WorkerId(1), key(0), 2),
-            Verdict::Reject(_)
-        ));
-        assert!(matches!(
-            q.begin_report(WorkerId(1), key(1), 1),
-            Verdict::Reject(_)
-        ));
-        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
-        assert!(q.commit(key(0)));
-        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Duplicate);
-        assert!(matches!(
-            q.begin_report(
-                WorkerId(1),
-                JobKey {
-                    campaign: CampaignId(7),
-                    generation: 0,
-                    index: 0
-                },
-                1
-            ),
-            Verdict::Reject(_)
-        ));
-    }
-
-    #[test]
-    fn silent_worker_loses_its_leases_and_heartbeats_keep_them() {
-        let (mut q, now) = queue(4, 100);
-        assert_eq!(q.lease(WorkerId(1), 2, now).unwrap().unwrap().len(), 2);
-        assert_eq!(q.lease(WorkerId(2), 2, now).unwrap().unwrap().len(), 1);
-        assert_eq!(q.lease(WorkerId(2), 2, now).unwrap().unwrap().len(), 1);
-        let later = now + Duration::from_millis(80);
-        assert_eq!(q.heartbeat(WorkerId(2), later), Some(false));
-        let (gone, exhausted) = q.expire(now + Duration::from_millis(150));
-        assert_eq!(gone, vec![WorkerId(1)]);
-        assert!(exhausted.is_empty());
-        assert_eq!(q.pending_len(), 2);
-        // The returned jobs go first, with a new attempt.
-        let again = q
-            .lease(WorkerId(2), 10, now + Duration::from_millis(150))
-            .unwrap()
-            .unwrap();
-        assert_eq!(again.len(), 2);
-        assert!(again.iter().all(|j| j.attempt == 2));
-        // Worker 1's late result is refused.
-        assert!(matches!(
-            q.begin_report(WorkerId(1), key(0), 1),
-            Verdict::Reject(_)
-        ));
-    }
-
-    #[test]
-    fn a_job_that_keeps_losing_its_worker_is_exhausted() {
-        let (mut q, mut now) = queue(1, 10);
-        for round in 1..=3 {
-            q.register(WorkerId(1), Queue::session(SIM, 1, "a"), now);
-            let got = q.lease(WorkerId(1), 1, now).unwrap().unwrap();
-            assert_eq!(got.len(), 1);
-            now += Duration::from_millis(50);
-            let (_, exhausted) = q.expire(now);
-            if round < 3 {
-                assert!(exhausted.is_empty());
-            } else {
-                assert_eq!(
-                    exhausted,
-                    vec![Exhausted {
-                        key: key(0),
-                        lost: 3
-                    }]
-                );
-            }
-        }
-        assert_eq!(q.pending_len(), 0);
-        assert!(q.commit(key(0)));
-    }
-
-    #[test]
-    fn a_lease_is_at_most_a_fair_share_of_the_pending_jobs() {
-        let (mut q, now) = queue(100, 1000);
-        q.register(WorkerId(3), Queue::session(SIM, 1, "c"), now);
-        q.register(WorkerId(4), Queue::session(SIM, 1, "d"), now);
-        assert_eq!(q.lease(WorkerId(1), 1000, now).unwrap().unwrap().len(), 25);
-        assert_eq!(q.lease(WorkerId(2), 1000, now).unwrap().unwrap().len(), 19);
-        assert_eq!(q.lease(WorkerId(3), 5, now).unwrap().unwrap().len(), 5);
-    }
-
-    #[test]
-    fn drain_returns_leases_without_counting_them_lost() {
-        let (mut q, now) = queue(3, 1000);
-        q.drop_session(WorkerId(2));
-        q.lease(WorkerId(1), 3, now).unwrap();
-        assert_eq!(q.drop_session(WorkerId(1)), 3);
-        q.register(WorkerId(2), Queue::session(SIM, 1, "b"), now);
-        let got = q.lease(WorkerId(2), 3, now).unwrap().unwrap();
-        assert_eq!(got.len(), 3);
-    }
-
-    fn with_backups(n: u32, lease_ms: u64) -> (Queue, Instant) {
-        let (mut q, now) = queue(n, lease_ms);
-        q.config.backup_leases = true;
-        // Jobs take 1 ms: a job held longer than 16 ms is a straggler's.
-        q.observe_job_ms(WorkerId(9), 1.0);
-        (q, now)
-    }
-
-    /// Long enough after a lease for its running job to count as a straggler's.
-    const STRAGGLING: Duration = Duration::from_millis(20);
-
-    #[test]
-    fn a_running_job_is_backed_up_only_once_it_straggles() {
-        let (mut q, now) = with_backups(1, 1000);
-        assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
-        // Worker 1 holds one job and runs one at a time: it is running it.
-        let soon = now + Duration::from_millis(12);
-        assert!(q.lease(WorkerId(2), 1, soon).unwrap().unwrap().is_empty());
-        assert_eq!(q.backups(), 0);
-        let b = q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap().unwrap();
-        assert_eq!(indices(&b), [0]);
-        assert_eq!(q.backups(), 1);
-        // Without any job time observed there is no straggler.
-        let (mut q, now) = queue(1, 1000);
-        q.config.backup_leases = true;
-        q.lease(WorkerId(1), 1, now).unwrap();
-        let late = now + Duration::from_secs(60);
-        assert!(q.lease(WorkerId(2), 1, late).unwrap().unwrap().is_empty());
-        // Bad wall times are ignored.
-        q.observe_job_ms(WorkerId(9), f64::NAN);
-        q.observe_job_ms(WorkerId(9), -1.0);
-        assert!(q.lease(WorkerId(2), 1, late).unwrap().unwrap().is_empty());
-    }
-
-    #[test]
-    fn jobs_finished_since_the_holders_last_report_are_not_backed_up() {
-        let (mut q, now) = with_backups(6, 1000);
-        // Worker 1's own jobs take 10 ms (the farm's average is still ~1 ms).
-        q.observe_job_ms(WorkerId(1), 10.0);
-        let job_ms = q.workers[&WorkerId(1)].job_ms.unwrap();
-        assert_eq!(job_ms, 10.0);
-        // Worker 1 holds all six (it asks twice: a fair share is half the pending).
-        assert_eq!(q.lease(WorkerId(1), 6, now).unwrap().unwrap().len(), 3);
-        assert_eq!(q.lease(WorkerId(1), 6, now).unwrap().unwrap().len(), 2);
-        assert_eq!(q.lease(WorkerId(1), 6, now).unwrap().unwrap().len(), 1);
-        q.note_report(WorkerId(1), now);
-        // 2.5 job times later it has finished two (unreported) and runs the third:
-        // three are behind it, the newest first; then nothing.
-        let later = now + Duration::from_secs_f64(2.5 * job_ms / 1e3);
-        let mut got = Vec::new();
-        for _ in 0..5 {
-            for i in indices(&q.lease(WorkerId(2), 1, later).unwrap().unwrap()) {
-                // Idle again at once (a backup copy finishes in no time here).
-                assert_eq!(q.begin_report(WorkerId(2), key(i), 2), Verdict::Accept);
-                assert!(q.commit(key(i)));
-                got.push(i);
-            }
-        }
-        assert_eq!(got, [5, 4, 3]);
-    }
-
-    #[test]
-    fn a_queued_job_straggles_only_after_the_jobs_ahead_of_it_had_their_time() {
-        let (mut q, now) = with_backups(3, 1000);
-        // Jobs take 1 ms; worker 1 holds jobs 0, 1, 2 (0, 1 and 2 jobs ahead of them).
-        for _ in 0..3 {
-            q.lease(WorkerId(1), 1, now).unwrap();
-        }
-        // 16.5 ms later job 0 has been held 16 job times past its start; job 1 was
-        // queued behind one job and job 2 behind two, so they are not straggling yet.
-        let b = q
-            .lease(WorkerId(2), 1, now + Duration::from_micros(16_500))
-            .unwrap();
-        assert_eq!(indices(&b.unwrap()), [0]);
-        let b = q
-            .lease(WorkerId(2), 1, now + Duration::from_micros(16_500))
-            .unwrap();
-        assert!(
-            b.unwrap().is_empty(),
-            "a worker holding a backup is not idle"
-        );
-    }
-
-    fn indices(jobs: &[v1::Job]) -> Vec<u32> {
-        jobs.iter().map(|j| j.key.unwrap().index).collect()
-    }
-
-    #[test]
-    fn a_busy_worker_hears_once_that_the_queue_drained() {
-        let (mut q, now) = queue(3, 1000);
-        assert_eq!(q.note_drained(WorkerId(2)), (false, false));
-        assert_eq!(q.lease(WorkerId(1), 2, now).unwrap().unwrap().len(), 2);
-        assert_eq!(q.note_drained(WorkerId(1)), (false, false));
-        // Worker 2 takes the last job: drained, news to each holder once.
-        assert_eq!(q.lease(WorkerId(2), 2, now).unwrap().unwrap().len(), 1);
-        assert_eq!(q.note_drained(WorkerId(2)), (true, true));
-        assert_eq!(q.note_drained(WorkerId(1)), (true, true));
-        assert_eq!(q.note_drained(WorkerId(1)), (true, false));
-        // Holding nothing: never news (it keeps waiting for work).
-        q.register(WorkerId(3), Queue::session(SIM, 1, "c"), now);
-        assert_eq!(q.note_drained(WorkerId(3)), (true, false));
-        // New work, then drained again: news again.
-        q.enqueue([(
-            JobKey {
-                campaign: CampaignId(1),
-                generation: 0,
-                index: 9,
-            },
-            job(9),
-        )]);
-        assert_eq!(q.note_drained(WorkerId(1)), (false, false));
-        assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
-        assert_eq!(q.note_drained(WorkerId(1)), (true, true));
-        assert_eq!(q.note_drained(WorkerId(99)), (true, false));
-    }
-
-    #[test]
-    fn an_idle_worker_backs_up_the_newest_lease_and_the_first_result_wins() {
-        let (mut q, now) = with_backups(4, 1000);
-        assert_eq!(
-            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
-            [0, 1]
-        );
-        assert_eq!(
-            indices(&q.lease(WorkerId(2), 2, now).unwrap().unwrap()),
-            [2]
-        );
-        assert_eq!(
-            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
-            [3]
-        );
-        // Worker 2 is not idle yet: nothing.
-        assert!(q.lease(WorkerId(2), 5, now).unwrap().unwrap().is_empty());
-        assert_eq!(q.begin_report(WorkerId(2), key(2), 1), Verdict::Accept);
-        assert!(q.commit(key(2)));
-        // Idle now: a backup of worker 1's newest job, one per evaluation thread.
-        let b = q.lease(WorkerId(2), 5, now).unwrap().unwrap();
-        assert_eq!(indices(&b), [3]);
-        assert_eq!(b[0].attempt, 2);
-        assert_eq!(q.backups(), 1);
-        // Already backed up, and worker 1 is not idle: nothing more for either.
-        assert!(q.lease(WorkerId(1), 5, now).unwrap().unwrap().is_empty());
-        assert!(q.lease(WorkerId(2), 5, now).unwrap().unwrap().is_empty());
-        // The backup reports first: stored; worker 1 is told to skip the job, and its
-        // own result is a duplicate while the copy is written and after.
-        assert_eq!(q.begin_report(WorkerId(2), key(3), 2), Verdict::Accept);
-        assert_eq!(q.take_cancelled(WorkerId(1)), vec![key(3)]);
-        assert!(q.take_cancelled(WorkerId(1)).is_empty());
-        assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
-        assert!(q.commit(key(3)));
-        assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
-        assert_eq!(q.leased_len(), 2);
-        // A late copy after the campaign completed is a duplicate too; after a cancel,
-        // a result is refused.
-        q.remove_campaign(CampaignId(1), true);
-        assert_eq!(q.begin_report(WorkerId(1), key(3), 1), Verdict::Duplicate);
-        let (mut q, now) = with_backups(1, 1000);
-        q.lease(WorkerId(1), 1, now).unwrap();
-        q.remove_campaign(CampaignId(1), false);
-        assert!(matches!(
-            q.begin_report(WorkerId(1), key(0), 1),
-            Verdict::Reject(_)
-        ));
-    }
-
-    #[test]
-    fn the_primary_may_win_and_the_backup_is_cancelled() {
-        let (mut q, now) = with_backups(1, 1000);
-        assert_eq!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().len(), 1);
-        assert_eq!(
-            q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap().unwrap()[0].attempt,
-            2
-        );
-        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
-        assert_eq!(q.take_cancelled(WorkerId(2)), vec![key(0)]);
-        assert_eq!(q.begin_report(WorkerId(2), key(0), 2), Verdict::Duplicate);
-        // The write fails: the job is the reporter's again, under its attempt.
-        q.abort_report(key(0), now);
-        assert!(matches!(
-            q.begin_report(WorkerId(2), key(0), 2),
-            Verdict::Reject(_)
-        ));
-        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
-        assert!(q.commit(key(0)));
-        // Both sessions are idle again.
-        assert!(q.workers()[&WorkerId(1)].leases.is_empty());
-        assert!(q.workers()[&WorkerId(2)].leases.is_empty());
-    }
-
-    #[test]
-    fn a_backed_up_job_stays_with_the_holder_that_is_left() {
-        let (mut q, now) = with_backups(2, 100);
-        assert_eq!(
-            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
-            [0]
-        );
-        assert_eq!(
-            indices(&q.lease(WorkerId(1), 2, now).unwrap().unwrap()),
-            [1]
-        );
-        assert_eq!(
-            indices(&q.lease(WorkerId(2), 1, now).unwrap().unwrap()),
-            [1]
-        );
-        // Worker 1 falls silent: job 1 stays with its backup, job 0 is re-queued.
-        let later = now + Duration::from_millis(80);
-        q.heartbeat(WorkerId(2), later);
-        let (gone, exhausted) = q.expire(now + Duration::from_millis(150));
-        assert_eq!(gone, vec![WorkerId(1)]);
-        assert!(exhausted.is_empty());
-        assert_eq!(q.pending_len(), 1);
-        assert_eq!(q.begin_report(WorkerId(2), key(1), 2), Verdict::Accept);
-        // A drained backup holder leaves the job with its primary.
-        let (mut q, now) = with_backups(1, 1000);
-        q.lease(WorkerId(1), 1, now).unwrap();
-        q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap();
-        assert_eq!(q.drop_session(WorkerId(2)), 0);
-        assert_eq!(q.begin_report(WorkerId(1), key(0), 1), Verdict::Accept);
-        // A drained primary hands it to the backup holder.
-        let (mut q, now) = with_backups(1, 1000);
-        q.lease(WorkerId(1), 1, now).unwrap();
-        q.lease(WorkerId(2), 1, now + STRAGGLING).unwrap();
-        assert_eq!(q.drop_session(WorkerId(1)), 1);
-        assert_eq!(q.pending_len(), 0);
-        assert_eq!(q.begin_report(WorkerId(2), key(0), 2), Verdict::Accept);
-    }
-
-    #[test]
-    fn incompatible_workers_get_nothing_and_a_reason() {
-        let mut q = Queue::new(QueueConfig::default());
-        q.open_generation(CampaignId(1), "wing-sim/2.0.0+abc", 0);
-        let mut j = job(0);
-        j.sim_version = "wing-sim/2.0.0+abc".into();
-        q.enqueue([(key(0), j)]);
-        let now = Instant::now();
-        q.register(WorkerId(1), Queue::session("wing-sim/1.1.0", 1, "old"), now);
-        assert!(q.lease(WorkerId(1), 1, now).is_err());
-        q.register(WorkerId(2), Queue::session("wing-sim/2.0.0", 1, "new"), now);
-        assert_eq!(q.lease(WorkerId(2), 1, now).unwrap().unwrap().len(), 1);
-        assert!(compatible("wing-sim/2.0.0", "test-problem/zdt1"));
-        assert!(!compatible("wing-sim/2.0", "wing-sim/2.0.0+abc"));
-    }
-}
+mod tests;
