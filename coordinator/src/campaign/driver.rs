@@ -1,18 +1,18 @@
 //! One campaign's generation loop over the store, whatever evaluates the designs.
 //!
-//! The [`Driver`] owns a campaign's NSGA-II engine and does everything of a generation
+//! The [`CampaignDriver`] owns a campaign's NSGA-II engine and does everything of a generation
 //! except the evaluations themselves: it asks the engine for the generation's
 //! genotypes, records them as individuals (with their expressed wing), tells the engine
 //! what the store already holds for them (a resume) or what the evaluation cache knows,
 //! and hands back the designs left to evaluate. Whoever evaluates them — threads of this
 //! process ([`super::runner`]) or the farm's workers ([`crate::farm`]) — stores each
-//! result first and then [`Driver::tell`]s it; when every design is told,
-//! [`Driver::end_generation`] stores the front and its hypervolume in one transaction,
+//! result first and then [`CampaignDriver::tell`]s it; when every design is told,
+//! [`CampaignDriver::end_generation`] stores the front and its hypervolume in one transaction,
 //! with the engine state (enough to resume) every [`ENGINE_STATE_EVERY`] generations.
 //!
 //! # Deferred writes
 //!
-//! With [`Driver::defer_writes`] (the farm) the generation bookkeeping goes through
+//! With [`CampaignDriver::defer_writes`] (the farm) the generation bookkeeping goes through
 //! the store's ordered [`Writer`] without being awaited, so the next generation's jobs
 //! go out while the store works: a generation after the last one recorded when the
 //! driver was opened has its individuals queued (they are surely new: only this driver
@@ -20,13 +20,13 @@
 //! generation's cache lookup. The writer keeps the order, so no evaluation is stored
 //! before its individual and no summary before its evaluations; a coordinator killed in
 //! between resumes and completes the generation from the stored evaluations, without
-//! simulating anything again. The caller awaits the [`Ack`]s ([`Driver::take_acks`])
-//! to learn of a failed write; [`Driver::finish`] awaits everything first.
+//! simulating anything again. The caller awaits the [`Ack`]s ([`CampaignDriver::take_acks`])
+//! to learn of a failed write; [`CampaignDriver::finish`] awaits everything first.
 //!
 //! # Identity and resuming
 //!
 //! A campaign is identified by its name, its exact config text and its simulator
-//! version ([`Driver::open`]). The engine is rebuilt from the newest stored state; the
+//! version ([`CampaignDriver::open`]). The engine is rebuilt from the newest stored state; the
 //! generations after it are replayed (asked again, and told their stored evaluations)
 //! and the generation in progress is completed from the evaluations already stored, so
 //! a resumed campaign ends with exactly the front an uninterrupted one would have (the
@@ -52,11 +52,11 @@ use serde_json::{Value, json};
 use crate::{Error, Result};
 use eval::{CampaignConfig, Evaluation, Evaluator, ProblemConfig};
 use nsga::indicators::hypervolume;
-use nsga::{Engine, EngineState, Individual, Key, Outcome, Sense};
+use nsga::{Batch, Engine, EngineState, Individual, Key, Outcome, Sense};
 use store::writer::{Ack, Finish, Writer};
 use store::{
     CampaignId, CampaignRow, CampaignStatus, EvalStatus, EvaluationRow, FrontMember,
-    GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, WorkerId,
+    GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, StoredEvaluation, WorkerId,
 };
 
 /// The engine state is stored with every this many generations (and the last one); a
@@ -132,8 +132,12 @@ struct Open {
     remaining: usize,
 }
 
+/// The alias this crate's integration tests still use; remove it once they name
+/// [`CampaignDriver`].
+pub type Driver = CampaignDriver;
+
 /// A campaign's generation loop; see the module docs.
-pub struct Driver {
+pub struct CampaignDriver {
     store: Store,
     campaign: CampaignId,
     resumed: bool,
@@ -148,36 +152,21 @@ pub struct Driver {
     computed: u64,
     hypervolume: f64,
     open: Option<Open>,
-    /// Deferred writes ([`Driver::defer_writes`]); `None`: every write is awaited.
+    /// Deferred writes ([`CampaignDriver::defer_writes`]); `None`: every write is awaited.
     writer: Option<Writer>,
     /// The newest generation with anything recorded when the driver was opened: up to
     /// it a generation is replayed from the store, after it nothing can be stored yet.
     recorded_through: Option<u32>,
     /// The last ended generation's summary, not sent to the store yet.
     unsaved: Option<(u32, GenerationSummary)>,
-    /// Deferred writes not yet handed to the caller ([`Driver::take_acks`]).
+    /// Deferred writes not yet handed to the caller ([`CampaignDriver::take_acks`]).
     acks: Vec<Ack>,
-    /// Where the last [`Driver::begin_generation`] spent its time.
-    begin_timings: BeginTimings,
 }
 
-/// Where a [`Driver::begin_generation`] spent its time, ms (the farm logs them with each
-/// generation at debug level).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct BeginTimings {
-    /// The engine's variation and expressing every genotype (its row and its wing); with
-    /// deferred writes this includes the evaluation cache lookup, which runs alongside.
-    pub express_ms: f64,
-    /// Looking up stored results and (without deferred writes) the evaluation cache.
-    pub lookup_ms: f64,
-    /// Handing the rows to the store (or, with deferred writes, to the writer).
-    pub write_ms: f64,
-}
-
-impl Driver {
+impl CampaignDriver {
     /// Find the campaign with this name, config text and simulator version in the store
     /// (resuming it; a completed one resumes to its end) or create it.
-    pub async fn open(store: &Store, config_toml: &str) -> Result<Driver> {
+    pub async fn open(store: &Store, config_toml: &str) -> Result<CampaignDriver> {
         let config = CampaignConfig::from_toml(config_toml)?;
         let evaluator = Evaluator::new(&config)?;
         let sim_version = evaluator.sim_version();
@@ -187,12 +176,12 @@ impl Driver {
                 && c.sim_version == sim_version
                 && !matches!(c.status, CampaignStatus::Failed | CampaignStatus::Cancelled)
             {
-                return Driver::resume(store, &c).await;
+                return CampaignDriver::resume(store, &c).await;
             }
         }
-        let id = Driver::create(store, config_toml).await?;
+        let id = CampaignDriver::create(store, config_toml).await?;
         let row = store.get_campaign(id).await?;
-        let mut d = Driver::resume(store, &row).await?;
+        let mut d = CampaignDriver::resume(store, &row).await?;
         d.resumed = false;
         Ok(d)
     }
@@ -215,7 +204,7 @@ impl Driver {
     }
 
     /// Pick up a stored campaign where its newest stored state left it.
-    pub async fn resume(store: &Store, row: &CampaignRow) -> Result<Driver> {
+    pub async fn resume(store: &Store, row: &CampaignRow) -> Result<CampaignDriver> {
         let config = CampaignConfig::from_toml(&row.config_toml)?;
         let evaluator = Evaluator::new(&config)?;
         let sim_version = evaluator.sim_version();
@@ -251,7 +240,7 @@ impl Driver {
                 }
             }
         }
-        let mut d = Driver {
+        let mut d = CampaignDriver {
             store: store.clone(),
             campaign: row.id,
             resumed: true,
@@ -270,7 +259,6 @@ impl Driver {
             recorded_through: store.last_recorded_generation(row.id).await?,
             unsaved: None,
             acks: Vec::new(),
-            begin_timings: BeginTimings::default(),
         };
         d.hypervolume = d.front_hypervolume()?;
         Ok(d)
@@ -312,7 +300,7 @@ impl Driver {
     }
 
     /// Send the generation bookkeeping through `writer` without awaiting it (see the
-    /// module docs); the caller awaits [`Driver::take_acks`].
+    /// module docs); the caller awaits [`CampaignDriver::take_acks`].
     pub fn defer_writes(&mut self, writer: Writer) {
         self.writer = Some(writer);
     }
@@ -346,6 +334,13 @@ impl Driver {
     /// Start the next generation: record its individuals, tell what the store and the
     /// cache already know, and return the designs left to evaluate (possibly none).
     /// `None` when the campaign is finished.
+    ///
+    /// Each step is a `debug` span of its own, for the time a generation boundary takes.
+    #[tracing::instrument(
+        level = "debug",
+        skip_all,
+        fields(campaign = %self.campaign, generation = tracing::field::Empty)
+    )]
     pub async fn begin_generation(&mut self) -> Result<Option<Vec<Pending>>> {
         if self.open.is_some() {
             return Err(Error::invalid(
@@ -353,24 +348,78 @@ impl Driver {
                 "the previous generation is still open",
             ));
         }
-        let t0 = Instant::now();
         let Some(batch) = self.engine.ask() else {
             self.save_summary().await?;
             return Ok(None);
         };
         let generation = to_u32(batch.generation)?;
-        // Deferred: nothing of a generation after the last one recorded when this driver
-        // was opened can be stored yet (only this driver records them). Up to that one,
-        // the generation is replayed: its individuals are there, and its stored results
-        // are told below.
-        let deferred =
-            self.writer.is_some() && self.recorded_through.is_none_or(|t| generation > t);
+        tracing::Span::current().record("generation", generation);
+        let deferred = self.defers(generation);
+        let ExpressedGeneration {
+            mut rows,
+            wings,
+            cache_hits,
+        } = self.express(&batch, deferred).await?;
+        let inserted = if deferred {
+            rows.len() as u64
+        } else {
+            self.insert_individuals(generation, &mut rows, &wings)
+                .await?
+        };
+        self.remember_keys(&batch, generation);
+        let mut done = vec![false; batch.designs.len()];
+        // An evaluation references its individual, so when every individual was new
+        // there is nothing stored to look for.
+        if inserted != rows.len() as u64 {
+            self.tell_stored(generation, &mut done).await?;
+        }
+        let hits = match cache_hits {
+            Some(hits) => hits,
+            None => self.look_up_cache(&rows, &done).await?,
+        };
+        let copies = self.cache_copies(generation, &rows, &hits, &mut done);
+        if deferred {
+            self.queue_individuals(generation, rows, &wings).await?;
+        }
+        self.store_cache_copies(generation, copies, deferred)
+            .await?;
+        let todo: Vec<Pending> = batch
+            .designs
+            .into_iter()
+            .zip(wings)
+            .filter(|((k, _), _)| !done[k.index as usize])
+            .map(|((key, genes), wing)| Pending { key, genes, wing })
+            .collect();
+        self.open = Some(Open {
+            generation,
+            started: Instant::now(),
+            computed_before: self.computed,
+            remaining: todo.len(),
+        });
+        Ok(Some(todo))
+    }
+
+    /// Are generation `generation`'s writes deferred? Nothing of a generation after the
+    /// last one recorded when this driver was opened can be stored yet (only this driver
+    /// records them), so its writes may queue behind its jobs. Up to that one, the
+    /// generation is replayed: its individuals are there, and its stored results are
+    /// told.
+    fn defers(&self, generation: u32) -> bool {
+        self.writer.is_some() && self.recorded_through.is_none_or(|t| generation > t)
+    }
+
+    /// Express every genotype of `batch` once, for its individual row and for its job,
+    /// on blocking threads. With deferred writes nothing of this generation is stored,
+    /// so every design is wanted from the cache: the store's thread runs that lookup
+    /// meanwhile (both are on the critical path between two generations, when the
+    /// workers wait).
+    #[tracing::instrument(level = "debug", skip_all)]
+    async fn express(&self, batch: &Batch, deferred: bool) -> Result<ExpressedGeneration> {
         let hashes: Vec<String> = batch
             .designs
             .iter()
             .map(|(_, genes)| design_hash(self.problem_hash, genes))
             .collect();
-        // Each genotype is expressed once: for its individual row and for its job.
         let designs: Vec<Design> = batch
             .designs
             .iter()
@@ -378,77 +427,105 @@ impl Driver {
             .map(|((key, genes), hash)| (key.index, genes.clone(), hash))
             .collect();
         let expressing = express_all(self.evaluator.clone(), designs);
-        // With nothing of this generation stored, every design is wanted from the cache:
-        // the genotypes are expressed on blocking threads while the store's thread runs
-        // the lookup (both are on the critical path between two generations, when the
-        // workers wait).
-        let (mut rows, wings, early_hits) = if deferred {
+        if deferred {
             let (expressed, hits) = tokio::join!(
                 expressing,
                 self.store.cached_evaluations(&self.sim_version, &hashes)
             );
             let (rows, wings) = expressed?;
-            (rows, wings, Some(hits?))
+            Ok(ExpressedGeneration {
+                rows,
+                wings,
+                cache_hits: Some(hits?),
+            })
         } else {
             let (rows, wings) = expressing.await?;
-            (rows, wings, None)
-        };
-        let t_expressed = t0.elapsed();
-        let inserted = if deferred {
-            rows.len() as u64
-        } else {
-            self.save_summary().await?;
-            wing_json(&mut rows, &wings);
-            self.store
-                .insert_generation_individuals(self.campaign, generation, &rows)
-                .await?
-        };
+            Ok(ExpressedGeneration {
+                rows,
+                wings,
+                cache_hits: None,
+            })
+        }
+    }
+
+    /// Without deferred writes: store the last ended generation's summary, then this
+    /// generation's individuals (with their wings' JSON). How many were new.
+    #[tracing::instrument(level = "debug", skip_all)]
+    async fn insert_individuals(
+        &mut self,
+        generation: u32,
+        rows: &mut [IndividualRow],
+        wings: &[Option<wing::model::Wing>],
+    ) -> Result<u64> {
+        self.save_summary().await?;
+        wing_json(rows, wings);
+        Ok(self
+            .store
+            .insert_generation_individuals(self.campaign, generation, rows)
+            .await?)
+    }
+
+    /// Remember which individual each genotype of `batch` first was, for the fronts.
+    fn remember_keys(&mut self, batch: &Batch, generation: u32) {
         for (key, genes) in &batch.designs {
             self.keys.entry(bits(genes)).or_insert(FrontMember {
                 generation,
                 index: key.index,
             });
         }
+    }
 
-        // Results already stored (a resume mid-generation) are told, not recomputed.
-        // An evaluation references its individual, so when every individual was new
-        // there is nothing stored to look for.
-        let mut done = vec![false; batch.designs.len()];
-        let stored = if inserted == rows.len() as u64 {
-            Vec::new()
-        } else {
-            self.store
-                .evaluations_for_generation(self.campaign, generation)
-                .await?
-        };
+    /// Tell the engine the results of this generation already stored (a resume
+    /// mid-generation): they are told, not recomputed. Marks them in `done`.
+    #[tracing::instrument(level = "debug", skip_all)]
+    async fn tell_stored(&mut self, generation: u32, done: &mut [bool]) -> Result<()> {
+        let stored = self
+            .store
+            .evaluations_for_generation(self.campaign, generation)
+            .await?;
         for stored in stored {
             let idx = stored.row.key.index as usize;
             if idx < done.len() && !done[idx] {
                 done[idx] = true;
                 self.engine.tell(
-                    Key::new(batch.generation, stored.row.key.index),
+                    Key::new(u64::from(generation), stored.row.key.index),
                     stored_outcome(&stored.row),
                 )?;
             }
         }
+        Ok(())
+    }
 
-        // The cache: designs evaluated before (in any campaign) under this simulator.
-        let hits = match early_hits {
-            Some(hits) => hits,
-            None => {
-                let wanted: Vec<String> = rows
-                    .iter()
-                    .filter(|r| !done[r.index as usize])
-                    .map(|r| r.genotype_hash.clone())
-                    .collect();
-                self.store
-                    .cached_evaluations(&self.sim_version, &wanted)
-                    .await?
-            }
-        };
-        let t_looked_up = t0.elapsed();
+    /// The evaluation cache's hits for the designs not `done`: designs evaluated before
+    /// (in any campaign) under this simulator.
+    #[tracing::instrument(level = "debug", skip_all)]
+    async fn look_up_cache(
+        &self,
+        rows: &[IndividualRow],
+        done: &[bool],
+    ) -> Result<HashMap<String, StoredEvaluation>> {
+        let wanted: Vec<String> = rows
+            .iter()
+            .filter(|r| !done[r.index as usize])
+            .map(|r| r.genotype_hash.clone())
+            .collect();
+        Ok(self
+            .store
+            .cached_evaluations(&self.sim_version, &wanted)
+            .await?)
+    }
+
+    /// This generation's evaluation rows copied from the cache's `hits`, for the designs
+    /// not `done` (then marked in `done`).
+    fn cache_copies(
+        &self,
+        generation: u32,
+        rows: &[IndividualRow],
+        hits: &HashMap<String, StoredEvaluation>,
+        done: &mut [bool],
+    ) -> Vec<EvaluationRow> {
         let mut copies = Vec::new();
-        for r in &rows {
+        for r in rows {
             let i = r.index as usize;
             if done[i] {
                 continue;
@@ -479,54 +556,57 @@ impl Driver {
                 done[i] = true;
             }
         }
-        // Behind the lookup (the store's one connection was free for it): the previous
-        // summary, then these individuals, then anything of this generation.
-        if deferred {
-            self.save_summary().await?;
-            if let Some(w) = &self.writer {
-                // The wings' JSON is made by the writer: the jobs need only the models.
-                let models = wings.clone();
-                let finish: Finish = Box::new(move |rows| wing_json(rows, &models));
-                let ack = w
-                    .individuals(self.campaign, generation, rows, Some(finish))
-                    .await?;
-                self.acks.push(ack);
-            }
-        }
-        if !copies.is_empty() {
-            match (&self.writer, deferred) {
-                (Some(w), true) => w.write(copies.clone()).await?,
-                _ => {
-                    self.store.ingest_evaluations(&copies).await?;
-                }
-            }
-            for row in &copies {
-                self.engine.tell(
-                    Key::new(batch.generation, row.key.index),
-                    stored_outcome(row),
-                )?;
-            }
-        }
+        copies
+    }
 
-        let todo: Vec<Pending> = batch
-            .designs
-            .into_iter()
-            .zip(wings)
-            .filter(|((k, _), _)| !done[k.index as usize])
-            .map(|((key, genes), wing)| Pending { key, genes, wing })
-            .collect();
-        self.open = Some(Open {
-            generation,
-            started: Instant::now(),
-            computed_before: self.computed,
-            remaining: todo.len(),
-        });
-        self.begin_timings = BeginTimings {
-            express_ms: t_expressed.as_secs_f64() * 1e3,
-            lookup_ms: (t_looked_up - t_expressed).as_secs_f64() * 1e3,
-            write_ms: (t0.elapsed() - t_looked_up).as_secs_f64() * 1e3,
-        };
-        Ok(Some(todo))
+    /// With deferred writes, behind the cache lookup (the store's one connection was free
+    /// for it): queue the previous summary, then these individuals, so that anything of
+    /// this generation queued later lands after them.
+    #[tracing::instrument(level = "debug", skip_all)]
+    async fn queue_individuals(
+        &mut self,
+        generation: u32,
+        rows: Vec<IndividualRow>,
+        wings: &[Option<wing::model::Wing>],
+    ) -> Result<()> {
+        self.save_summary().await?;
+        if let Some(w) = &self.writer {
+            // The wings' JSON is made by the writer: the jobs need only the models.
+            let models = wings.to_vec();
+            let finish: Finish = Box::new(move |rows| wing_json(rows, &models));
+            let ack = w
+                .individuals(self.campaign, generation, rows, Some(finish))
+                .await?;
+            self.acks.push(ack);
+        }
+        Ok(())
+    }
+
+    /// Store (or, with deferred writes, queue) the evaluations copied from the cache, then
+    /// tell them.
+    #[tracing::instrument(level = "debug", skip_all, fields(copies = copies.len()))]
+    async fn store_cache_copies(
+        &mut self,
+        generation: u32,
+        copies: Vec<EvaluationRow>,
+        deferred: bool,
+    ) -> Result<()> {
+        if copies.is_empty() {
+            return Ok(());
+        }
+        match (&self.writer, deferred) {
+            (Some(w), true) => w.write(copies.clone()).await?,
+            _ => {
+                self.store.ingest_evaluations(&copies).await?;
+            }
+        }
+        for row in &copies {
+            self.engine.tell(
+                Key::new(u64::from(generation), row.key.index),
+                stored_outcome(row),
+            )?;
+        }
+        Ok(())
     }
 
     /// The store row of an evaluation of the open generation (store it, then
@@ -559,11 +639,6 @@ impl Driver {
         open.remaining = open.remaining.saturating_sub(1);
         self.computed += 1;
         Ok(())
-    }
-
-    /// Where the last [`begin_generation`](Self::begin_generation) spent its time.
-    pub fn begin_timings(&self) -> BeginTimings {
-        self.begin_timings
     }
 
     /// Designs of the open generation not told yet.
@@ -802,6 +877,16 @@ fn problem_hash(config: &CampaignConfig) -> u64 {
 type Design = (u32, Vec<f64>, String);
 /// Expressed designs: their individual rows and wings, in order.
 type Expressed = (Vec<IndividualRow>, Vec<Option<wing::model::Wing>>);
+
+/// A generation's designs, expressed ([`CampaignDriver::express`]).
+struct ExpressedGeneration {
+    /// Their individual rows, in order (the wings' JSON not filled in yet).
+    rows: Vec<IndividualRow>,
+    /// Their expressed wings, in order.
+    wings: Vec<Option<wing::model::Wing>>,
+    /// The evaluation cache's hits for every design, if it was looked up meanwhile.
+    cache_hits: Option<HashMap<String, StoredEvaluation>>,
+}
 
 /// Generations of at least this many designs are expressed on two threads.
 const PARALLEL_EXPRESSION_MIN: usize = 32;

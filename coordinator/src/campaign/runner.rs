@@ -1,6 +1,6 @@
 //! Running a campaign to the end, in-process, with every result in the store.
 //!
-//! The [`Driver`] does the generation bookkeeping (individuals, resume, cache, fronts);
+//! The [`CampaignDriver`] does the generation bookkeeping (individuals, resume, cache, fronts);
 //! this loop evaluates what it hands back in chunks on a pool of threads, ingests each
 //! chunk in one transaction as soon as it is done, then tells it. It is the baseline the
 //! farm ([`crate::farm`]) is measured against, and `flapfarm run --in-process`.
@@ -8,7 +8,7 @@
 //! Resuming is the driver's: running the same config against the same store again
 //! resumes an unfinished campaign, and a completed one is read back, not run again.
 
-use super::driver::{Driver, Pending};
+use super::driver::{CampaignDriver, Pending};
 pub use super::driver::{FrontEntry, Progress, RunSummary};
 use crate::{Error, Result};
 use eval::{Evaluation, Evaluator};
@@ -39,7 +39,7 @@ pub async fn run_campaign(
     options: &RunOptions,
     mut on_progress: impl FnMut(&Progress),
 ) -> Result<RunSummary> {
-    let mut driver = Driver::open(store, config_toml).await?;
+    let mut driver = CampaignDriver::open(store, config_toml).await?;
     let threads = options.threads.max(1);
     let chunk = options.chunk.max(1);
     store

@@ -1,7 +1,7 @@
 //! # The farm: campaigns fanned out to simulation workers over gRPC
 //!
 //! The coordinator side of `proto/flapfarm/v1/worker.proto`. Many campaigns run at
-//! once, each as a task driving its [`Driver`] (the same generation loop as the
+//! once, each as a task driving its [`CampaignDriver`] (the same generation loop as the
 //! in-process runner, so the two give the same fronts bit for bit). A generation's
 //! designs become jobs keyed by (campaign, generation, index) in one shared [`LeaseTable`];
 //! workers lease them in batches, report results, heartbeat, drain.
@@ -40,7 +40,7 @@ use std::time::{Duration, Instant};
 use flapfarm_proto::v1;
 use tokio::sync::{Notify, broadcast, mpsc, watch};
 
-use crate::campaign::{Driver, Progress, RunSummary};
+use crate::campaign::{CampaignDriver, Progress, RunSummary};
 use crate::{Error, Result};
 use eval::{Evaluation, Evaluator};
 use nsga::{Key, Outcome};
@@ -215,7 +215,7 @@ impl Farm {
             if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running)
                 && !lock(&self.inner.campaigns).contains_key(&c.id)
             {
-                match Driver::resume(&self.inner.store, &c).await {
+                match CampaignDriver::resume(&self.inner.store, &c).await {
                     Ok(d) => {
                         self.launch(d);
                     }
@@ -262,9 +262,9 @@ impl Farm {
 
     /// Validate and store a new campaign, and start it.
     pub async fn submit(&self, config_toml: &str) -> Result<CampaignId> {
-        let id = Driver::create(&self.inner.store, config_toml).await?;
+        let id = CampaignDriver::create(&self.inner.store, config_toml).await?;
         let row = self.inner.store.get_campaign(id).await?;
-        let driver = Driver::resume(&self.inner.store, &row).await?;
+        let driver = CampaignDriver::resume(&self.inner.store, &row).await?;
         self.launch(driver);
         Ok(id)
     }
@@ -273,7 +273,7 @@ impl Farm {
     /// (resumed, or already complete), else a new one; started unless it is running
     /// here already. The handle waits for its end.
     pub async fn submit_or_resume(&self, config_toml: &str) -> Result<CampaignHandle> {
-        let driver = Driver::open(&self.inner.store, config_toml).await?;
+        let driver = CampaignDriver::open(&self.inner.store, config_toml).await?;
         let id = driver.campaign();
         let resumed = driver.generations_done() > 0;
         let running = lock(&self.inner.campaigns).get(&id).map(|a| a.done.clone());
@@ -340,7 +340,7 @@ impl Farm {
         Ok(())
     }
 
-    fn launch(&self, driver: Driver) -> watch::Receiver<Done> {
+    fn launch(&self, driver: CampaignDriver) -> watch::Receiver<Done> {
         let id = driver.campaign();
         let (sink, rx) = mpsc::unbounded_channel();
         let (events, _) = broadcast::channel(4096);
@@ -421,7 +421,7 @@ impl Farm {
 
     async fn drive(
         &self,
-        mut driver: Driver,
+        mut driver: CampaignDriver,
         mut results: mpsc::UnboundedReceiver<(Key, Outcome)>,
         mut cancel: watch::Receiver<bool>,
         mut stopping: watch::Receiver<bool>,
@@ -451,7 +451,6 @@ impl Farm {
             };
             acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
-            let begin = driver.begin_timings();
             lock(&self.inner.leases).open_generation(id, &sim_version, generation);
             // Longest first (LPT): the generation's tail is then made of its cheapest
             // jobs, so the workers finish together. Results are told by key, so the
@@ -530,9 +529,6 @@ impl Farm {
                 enqueue_ms = (t_enqueued - t_begin).as_secs_f64() * 1e3,
                 evaluate_ms = (t_told - t_enqueued).as_secs_f64() * 1e3,
                 end_ms = (t0.elapsed() - t_told).as_secs_f64() * 1e3,
-                begin_express_ms = begin.express_ms,
-                begin_lookup_ms = begin.lookup_ms,
-                begin_write_ms = begin.write_ms,
                 backups_total,
                 "generation done"
             );
