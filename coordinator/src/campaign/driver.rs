@@ -905,8 +905,8 @@ async fn express_all(evaluator: Arc<Evaluator>, mut designs: Vec<Design>) -> Res
             .map(|(index, genes, hash)| individual_row(evaluator, index, &genes, hash))
             .collect()
     }
-    let failed = |e: tokio::task::JoinError| {
-        Error::invalid("genotype", format!("expressing a generation failed: {e}"))
+    let failed = |e: tokio::task::JoinError| Error::Internal {
+        reason: format!("expressing a generation failed: {e}"),
     };
     let second = if designs.len() >= PARALLEL_EXPRESSION_MIN {
         let part = designs.split_off(designs.len() / 2);

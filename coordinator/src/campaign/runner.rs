@@ -89,15 +89,16 @@ async fn evaluate_parallel(
         })
     })
     .await
-    .map_err(|e| Error::invalid("evaluation", format!("an evaluation thread failed: {e}")))
+    .map_err(|e| Error::Internal {
+        reason: format!("an evaluation thread failed: {e}"),
+    })
     .and_then(|v: Vec<Evaluation>| {
         if v.len() == part.len() {
             Ok(v)
         } else {
-            Err(Error::invalid(
-                "evaluation",
-                "an evaluation thread panicked",
-            ))
+            Err(Error::Internal {
+                reason: "an evaluation thread panicked".into(),
+            })
         }
     })
 }

@@ -40,7 +40,7 @@ use std::time::{Duration, Instant};
 use flapfarm_proto::v1;
 use tokio::sync::{Notify, broadcast, mpsc, watch};
 
-use crate::campaign::{CampaignDriver, Progress, RunSummary};
+use crate::campaign::{CampaignDriver, Pending, Progress, RunSummary};
 use crate::{Error, Result};
 use eval::{Evaluation, Evaluator};
 use nsga::{Key, Outcome};
@@ -118,7 +118,8 @@ impl CampaignHandle {
             if self.done.changed().await.is_err() {
                 return match self.done.borrow().clone() {
                     Some(r) => r.map_err(|reason| Error::Precondition { reason }),
-                    None => Err(Error::Precondition {
+                    // The task ended without saying how: it panicked, or the runtime shut down.
+                    None => Err(Error::Internal {
                         reason: format!("campaign {} stopped before it finished", self.id),
                     }),
                 };
@@ -360,8 +361,12 @@ impl Farm {
         lock(&self.inner.campaigns).insert(id, active);
         let farm = self.clone();
         tokio::spawn(async move {
-            let stopping = farm.inner.stopping.subscribe();
-            let result = farm.drive(driver, rx, cancel_rx, stopping).await;
+            let inbox = CampaignInbox {
+                results: rx,
+                cancel: cancel_rx,
+                stopping: farm.inner.stopping.subscribe(),
+            };
+            let result = farm.drive(driver, inbox).await;
             let done = farm.finish(id, result).await;
             let _ = done_tx.send(done);
         });
@@ -419,26 +424,24 @@ impl Farm {
         done
     }
 
+    /// Run a campaign's generations through the lease table to the end: its summary, or
+    /// `None` if it was cancelled or the coordinator is stopping.
     async fn drive(
         &self,
         mut driver: CampaignDriver,
-        mut results: mpsc::UnboundedReceiver<(Key, Outcome)>,
-        mut cancel: watch::Receiver<bool>,
-        mut stopping: watch::Receiver<bool>,
+        mut inbox: CampaignInbox,
     ) -> Result<Option<RunSummary>> {
         let id = driver.campaign();
         self.inner
             .store
             .set_campaign_status(id, CampaignStatus::Running)
             .await?;
-        let evaluator = driver.evaluator().clone();
-        let sim_version = driver.sim_version().to_string();
         // The generation bookkeeping is written behind the jobs, in order; a failed
-        // write fails the campaign (awaited here while the generation runs).
+        // write fails the campaign (awaited while the generation runs).
         driver.defer_writes(self.inner.writer.clone());
         let mut acks: VecDeque<Ack> = VecDeque::new();
         loop {
-            if *cancel.borrow() || *stopping.borrow() {
+            if inbox.interrupted() {
                 return Ok(None);
             }
             let t0 = Instant::now();
@@ -446,82 +449,19 @@ impl Farm {
             // when begin_generation returns, so it must be read before).
             let generation = u32::try_from(driver.generations_done())
                 .map_err(|_| Error::invalid("generation", "exceeds u32"))?;
-            let Some(mut todo) = driver.begin_generation().await? else {
+            let Some(todo) = driver.begin_generation().await? else {
                 break;
             };
             acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
-            lock(&self.inner.leases).open_generation(id, &sim_version, generation);
-            // Longest first (LPT): the generation's tail is then made of its cheapest
-            // jobs, so the workers finish together. Results are told by key, so the
-            // order changes nothing but the wall time. The jobs go to the queue in
-            // chunks as they are built, so the waiting workers start on the first ones
-            // while the rest are encoded.
-            todo.sort_by_key(|p| {
-                (
-                    std::cmp::Reverse(expected_cost(p.wing.as_ref())),
-                    p.key.index,
-                )
-            });
-            let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
-            let mut chunk = Vec::with_capacity(ENQUEUE_CHUNK);
-            let n_todo = todo.len();
-            for (i, p) in todo.iter().enumerate() {
-                match evaluator.task_for(&p.genes, p.wing.as_ref()) {
-                    Ok(task) => chunk.push((
-                        JobKey {
-                            campaign: id,
-                            generation,
-                            index: p.key.index,
-                        },
-                        v1::Job {
-                            key: Some(v1::JobKey {
-                                campaign_id: id.0,
-                                generation,
-                                index: p.key.index,
-                            }),
-                            attempt: 0,
-                            sim_version: sim_version.clone(),
-                            task: Some(task),
-                        },
-                    )),
-                    Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
-                }
-                if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
-                    lock(&self.inner.leases).enqueue(std::mem::take(&mut chunk));
-                    self.inner.work.notify_waiters();
-                }
-            }
-            if !unbuildable.is_empty() {
-                let rows: Vec<EvaluationRow> = unbuildable
-                    .iter()
-                    .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 1))
-                    .collect::<Result<_>>()?;
-                self.inner.writer.write(rows).await?;
-                for (k, ev) in unbuildable {
-                    driver.tell(k, ev.outcome)?;
-                }
-            }
+            let unbuildable = self.enqueue_jobs(&driver, generation, todo);
+            self.fail_unbuildable(&mut driver, unbuildable).await?;
             let t_enqueued = t0.elapsed();
-            while driver.remaining() > 0 {
-                tokio::select! {
-                    m = results.recv() => {
-                        let Some((key, outcome)) = m else {
-                            return Err(Error::Precondition { reason: "the result channel closed".into() });
-                        };
-                        driver.tell(key, outcome)?;
-                    }
-                    r = next_ack(&mut acks) => {
-                        acks.pop_front();
-                        r?;
-                    }
-                    _ = cancel.changed() => return Ok(None),
-                    _ = stopping.changed() => return Ok(None),
-                }
+            if let Waited::Interrupted = await_results(&mut driver, &mut inbox, &mut acks).await? {
+                return Ok(None);
             }
             let t_told = t0.elapsed();
             let progress = driver.end_generation().await?;
-            let backups_total = lock(&self.inner.leases).backups();
             tracing::debug!(
                 campaign = %id,
                 generation,
@@ -529,18 +469,82 @@ impl Farm {
                 enqueue_ms = (t_enqueued - t_begin).as_secs_f64() * 1e3,
                 evaluate_ms = (t_told - t_enqueued).as_secs_f64() * 1e3,
                 end_ms = (t0.elapsed() - t_told).as_secs_f64() * 1e3,
-                backups_total,
+                backups_total = lock(&self.inner.leases).backups(),
                 "generation done"
             );
-            if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
-                a.latest = Some(progress.clone());
-                let _ = a.events.send(Event::Progress(progress));
-            }
+            self.publish_progress(id, progress);
         }
         for ack in acks {
             ack.await?;
         }
         Ok(Some(driver.finish().await?))
+    }
+
+    /// Open the generation in the lease table and queue its jobs, longest first (LPT): the
+    /// generation's tail is then made of its cheapest jobs, so the workers finish
+    /// together. Results are told by key, so the order changes nothing but the wall
+    /// time. The jobs go to the queue in chunks as they are built, so the waiting
+    /// workers start on the first ones while the rest are encoded. Returns the designs
+    /// whose task cannot be built, as failed evaluations.
+    fn enqueue_jobs(
+        &self,
+        driver: &CampaignDriver,
+        generation: u32,
+        mut todo: Vec<Pending>,
+    ) -> Vec<(Key, Evaluation)> {
+        let id = driver.campaign();
+        let sim_version = driver.sim_version();
+        let evaluator = driver.evaluator();
+        lock(&self.inner.leases).open_generation(id, sim_version, generation);
+        todo.sort_by_key(|p| {
+            (
+                std::cmp::Reverse(expected_cost(p.wing.as_ref())),
+                p.key.index,
+            )
+        });
+        let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
+        let mut chunk = Vec::with_capacity(ENQUEUE_CHUNK);
+        let n_todo = todo.len();
+        for (i, p) in todo.iter().enumerate() {
+            match evaluator.task_for(&p.genes, p.wing.as_ref()) {
+                Ok(task) => chunk.push(job(id, generation, p.key.index, sim_version, task)),
+                Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
+            }
+            if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
+                lock(&self.inner.leases).enqueue(std::mem::take(&mut chunk));
+                self.inner.work.notify_waiters();
+            }
+        }
+        unbuildable
+    }
+
+    /// Store the designs whose task cannot be built as failed evaluations, then tell
+    /// them.
+    async fn fail_unbuildable(
+        &self,
+        driver: &mut CampaignDriver,
+        unbuildable: Vec<(Key, Evaluation)>,
+    ) -> Result<()> {
+        if unbuildable.is_empty() {
+            return Ok(());
+        }
+        let rows: Vec<EvaluationRow> = unbuildable
+            .iter()
+            .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 1))
+            .collect::<Result<_>>()?;
+        self.inner.writer.write(rows).await?;
+        for (k, ev) in unbuildable {
+            driver.tell(k, ev.outcome)?;
+        }
+        Ok(())
+    }
+
+    /// A completed generation's progress, for watchers.
+    fn publish_progress(&self, id: CampaignId, progress: Progress) {
+        if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
+            a.latest = Some(progress.clone());
+            let _ = a.events.send(Event::Progress(progress));
+        }
     }
 
     // ---- the worker protocol -------------------------------------------------------
@@ -863,8 +867,85 @@ impl Farm {
     }
 }
 
-/// Relative cost of a job for scheduling: the simulated wing's elastic degrees of
-/// freedom (the chain engine's step is linear in them), 1 for a test problem.
+/// What a campaign task listens to while it runs: its results (committed, from
+/// [`Farm::deliver`]), its cancellation, and the coordinator's stopping.
+struct CampaignInbox {
+    results: mpsc::UnboundedReceiver<(Key, Outcome)>,
+    cancel: watch::Receiver<bool>,
+    stopping: watch::Receiver<bool>,
+}
+
+impl CampaignInbox {
+    /// Is the campaign cancelled or the coordinator stopping?
+    fn interrupted(&self) -> bool {
+        *self.cancel.borrow() || *self.stopping.borrow()
+    }
+}
+
+/// How waiting for a generation's results ended.
+enum Waited {
+    /// Every design of the generation was told.
+    AllTold,
+    /// The campaign was cancelled or the coordinator is stopping.
+    Interrupted,
+}
+
+/// Tell the open generation's results as they are committed until every design is
+/// told, meanwhile awaiting the deferred writes in order (a failed one fails the
+/// campaign).
+async fn await_results(
+    driver: &mut CampaignDriver,
+    inbox: &mut CampaignInbox,
+    acks: &mut VecDeque<Ack>,
+) -> Result<Waited> {
+    while driver.remaining() > 0 {
+        tokio::select! {
+            m = inbox.results.recv() => {
+                let Some((key, outcome)) = m else {
+                    return Err(Error::Internal {
+                        reason: "the result channel closed".into(),
+                    });
+                };
+                driver.tell(key, outcome)?;
+            }
+            r = next_ack(acks) => {
+                acks.pop_front();
+                r?;
+            }
+            _ = inbox.cancel.changed() => return Ok(Waited::Interrupted),
+            _ = inbox.stopping.changed() => return Ok(Waited::Interrupted),
+        }
+    }
+    Ok(Waited::AllTold)
+}
+
+/// The job evaluating design `index` of a campaign's generation.
+fn job(
+    campaign: CampaignId,
+    generation: u32,
+    index: u32,
+    sim_version: &str,
+    task: v1::job::Task,
+) -> (JobKey, v1::Job) {
+    (
+        JobKey {
+            campaign,
+            generation,
+            index,
+        },
+        v1::Job {
+            key: Some(v1::JobKey {
+                campaign_id: campaign.0,
+                generation,
+                index,
+            }),
+            attempt: 0,
+            sim_version: sim_version.to_string(),
+            task: Some(task),
+        },
+    )
+}
+
 /// The oldest deferred write's outcome; never ready when there is none.
 async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
     match acks.front_mut() {
@@ -873,7 +954,7 @@ async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
     }
 }
 
-/// Jobs a generation's queue is filled with at a time (see [`Farm::drive`]'s loop).
+/// Jobs handed to the lease table at a time (see [`Farm::enqueue_jobs`]).
 const ENQUEUE_CHUNK: usize = 16;
 
 /// A design's expected simulation cost, in units of one rigid blade: each blade, plus
