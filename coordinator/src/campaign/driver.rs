@@ -61,8 +61,10 @@ use store::{
 
 /// The engine state is stored with every this many generations (and the last one); a
 /// resume replays the generations after the newest stored state from their stored
-/// evaluations. At population 1,000 the state is ~680 KB of JSON: storing it with
-/// every generation was a sixth of a cheap problem's campaign time (BENCHMARKS.md).
+/// evaluations. At population 1,000 the state is ~680 KB of JSON: serialising and
+/// writing that with every generation is a sizeable share of a cheap problem's campaign
+/// time, while a replayed generation costs only its engine work (its evaluations are
+/// stored).
 pub const ENGINE_STATE_EVERY: u32 = 10;
 
 /// Progress after one generation, for a progress bar or a watch stream.
@@ -895,7 +897,7 @@ const PARALLEL_EXPRESSION_MIN: usize = 32;
 /// tokio's blocking threads; large generations are split over two of them (the cores are
 /// idle while a generation begins: the workers wait for its jobs). The blocking threads
 /// outlive the call, so a generation does not pay for starting a thread (and warming its
-/// allocator) as a scoped thread per call did.
+/// allocator).
 async fn express_all(evaluator: Arc<Evaluator>, mut designs: Vec<Design>) -> Result<Expressed> {
     fn one(
         evaluator: &Evaluator,
