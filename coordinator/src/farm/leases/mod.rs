@@ -20,7 +20,7 @@
 //!   attempt it was given; a result for a job already committed is a duplicate (an
 //!   idempotent no-op); anything else is rejected with the reason.
 //! - **Backup leases** (MapReduce's backup tasks, [`LeaseConfig::backup_leases`],
-//!   chosen in [`backup`]): a
+//!   chosen in the `backup` submodule): a
 //!   worker that asks for work while holding none, when nothing it can run is pending,
 //!   gets a second lease (its own attempt) of jobs other workers hold — the most
 //!   recently leased first, i.e. those furthest back in their holder's local queue, and
