@@ -1,15 +1,15 @@
 //! # The farm: campaigns fanned out to simulation workers over gRPC
 //!
 //! The coordinator side of `proto/flapfarm/v1/worker.proto`. Many campaigns run at
-//! once, each as a task driving its [`Driver`] (the same generation loop as the
+//! once, each as a task driving its [`CampaignDriver`] (the same generation loop as the
 //! in-process runner, so the two give the same fronts bit for bit). A generation's
-//! designs become jobs keyed by (campaign, generation, index) in one shared [`Queue`];
+//! designs become jobs keyed by (campaign, generation, index) in one shared [`LeaseTable`];
 //! workers lease them in batches, report results, heartbeat, drain.
 //!
 //! # Layout
 //! | module | what it is for |
 //! | --- | --- |
-//! | [`queue`] | jobs, leases, attempts, worker sessions: pure state with time passed in |
+//! | [`leases`] | the lease table: jobs, leases, attempts, worker sessions; pure state with time passed in |
 //! | [`service`] | the tonic handlers of the worker, campaign and query services |
 //! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
 //! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
@@ -26,7 +26,7 @@
 //! - The store's primary key on the job key makes a repeated report a no-op; the queue
 //!   accepts a result only from the worker holding the job's lease with its attempt.
 //! - A worker that stops heartbeating loses its leases, which return to the queue. A
-//!   job whose worker is lost [`QueueConfig::max_attempts`] times is stored as a failed
+//!   job whose worker is lost [`LeaseConfig::max_attempts`] times is stored as a failed
 //!   evaluation (the engine treats it as infeasible) instead of stalling the campaign.
 //! - A design whose wing cannot even be built is a failed evaluation at once, without a
 //!   worker; identical designs under the same simulator version come from the
@@ -40,7 +40,7 @@ use std::time::{Duration, Instant};
 use flapfarm_proto::v1;
 use tokio::sync::{Notify, broadcast, mpsc, watch};
 
-use crate::campaign::{Driver, Progress, RunSummary};
+use crate::campaign::{CampaignDriver, Pending, Progress, RunSummary};
 use crate::{Error, Result};
 use eval::{Evaluation, Evaluator};
 use nsga::{Key, Outcome};
@@ -48,20 +48,24 @@ use store::{
     CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
 };
 
+pub mod leases;
 pub mod metrics;
-pub mod queue;
 pub mod server;
 pub mod service;
 pub mod transfers;
 
-pub use queue::{Queue, QueueConfig, Verdict};
+pub use leases::{DrainNotice, LeaseConfig, LeaseTable, Verdict};
 use store::writer::{Ack, Writer};
+
+/// The alias the CLI and this crate's integration tests still use; remove it once they
+/// name [`LeaseConfig`].
+pub type QueueConfig = LeaseConfig;
 
 /// How the farm runs.
 #[derive(Debug, Clone)]
 pub struct FarmConfig {
     /// Leasing rules.
-    pub queue: QueueConfig,
+    pub queue: LeaseConfig,
     /// Resume every unfinished campaign of the store at start (a lone coordinator);
     /// `flapfarm run` resumes only its own.
     pub resume: bool,
@@ -70,7 +74,7 @@ pub struct FarmConfig {
 impl Default for FarmConfig {
     fn default() -> Self {
         FarmConfig {
-            queue: QueueConfig::default(),
+            queue: LeaseConfig::default(),
             resume: true,
         }
     }
@@ -114,7 +118,8 @@ impl CampaignHandle {
             if self.done.changed().await.is_err() {
                 return match self.done.borrow().clone() {
                     Some(r) => r.map_err(|reason| Error::Precondition { reason }),
-                    None => Err(Error::Precondition {
+                    // The task ended without saying how: it panicked, or the runtime shut down.
+                    None => Err(Error::Internal {
                         reason: format!("campaign {} stopped before it finished", self.id),
                     }),
                 };
@@ -137,7 +142,7 @@ struct Active {
 struct Inner {
     store: Store,
     config: FarmConfig,
-    queue: Mutex<Queue>,
+    leases: Mutex<LeaseTable>,
     work: Notify,
     writer: Writer,
     campaigns: Mutex<HashMap<CampaignId, Active>>,
@@ -185,7 +190,7 @@ impl Farm {
         let farm = Farm {
             inner: Arc::new(Inner {
                 writer: Writer::spawn(store.clone()),
-                queue: Mutex::new(Queue::new(config.queue)),
+                leases: Mutex::new(LeaseTable::new(config.queue)),
                 store,
                 config,
                 work: Notify::new(),
@@ -211,7 +216,7 @@ impl Farm {
             if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running)
                 && !lock(&self.inner.campaigns).contains_key(&c.id)
             {
-                match Driver::resume(&self.inner.store, &c).await {
+                match CampaignDriver::resume(&self.inner.store, &c).await {
                     Ok(d) => {
                         self.launch(d);
                     }
@@ -238,13 +243,13 @@ impl Farm {
     /// ask workers to drain.
     pub fn shutdown(&self) {
         let _ = self.inner.stopping.send(true);
-        lock(&self.inner.queue).drain_all();
+        lock(&self.inner.leases).drain_all();
         self.inner.work.notify_waiters();
     }
 
     /// Counters.
     pub fn stats(&self) -> FarmStats {
-        let q = lock(&self.inner.queue);
+        let q = lock(&self.inner.leases);
         FarmStats {
             pending: q.pending_len(),
             leased: q.leased_len(),
@@ -258,9 +263,9 @@ impl Farm {
 
     /// Validate and store a new campaign, and start it.
     pub async fn submit(&self, config_toml: &str) -> Result<CampaignId> {
-        let id = Driver::create(&self.inner.store, config_toml).await?;
+        let id = CampaignDriver::create(&self.inner.store, config_toml).await?;
         let row = self.inner.store.get_campaign(id).await?;
-        let driver = Driver::resume(&self.inner.store, &row).await?;
+        let driver = CampaignDriver::resume(&self.inner.store, &row).await?;
         self.launch(driver);
         Ok(id)
     }
@@ -269,7 +274,7 @@ impl Farm {
     /// (resumed, or already complete), else a new one; started unless it is running
     /// here already. The handle waits for its end.
     pub async fn submit_or_resume(&self, config_toml: &str) -> Result<CampaignHandle> {
-        let driver = Driver::open(&self.inner.store, config_toml).await?;
+        let driver = CampaignDriver::open(&self.inner.store, config_toml).await?;
         let id = driver.campaign();
         let resumed = driver.generations_done() > 0;
         let running = lock(&self.inner.campaigns).get(&id).map(|a| a.done.clone());
@@ -336,7 +341,7 @@ impl Farm {
         Ok(())
     }
 
-    fn launch(&self, driver: Driver) -> watch::Receiver<Done> {
+    fn launch(&self, driver: CampaignDriver) -> watch::Receiver<Done> {
         let id = driver.campaign();
         let (sink, rx) = mpsc::unbounded_channel();
         let (events, _) = broadcast::channel(4096);
@@ -356,8 +361,12 @@ impl Farm {
         lock(&self.inner.campaigns).insert(id, active);
         let farm = self.clone();
         tokio::spawn(async move {
-            let stopping = farm.inner.stopping.subscribe();
-            let result = farm.drive(driver, rx, cancel_rx, stopping).await;
+            let inbox = CampaignInbox {
+                results: rx,
+                cancel: cancel_rx,
+                stopping: farm.inner.stopping.subscribe(),
+            };
+            let result = farm.drive(driver, inbox).await;
             let done = farm.finish(id, result).await;
             let _ = done_tx.send(done);
         });
@@ -406,7 +415,7 @@ impl Farm {
                 )
             }
         };
-        lock(&self.inner.queue).remove_campaign(id, status == Some(CampaignStatus::Completed));
+        lock(&self.inner.leases).remove_campaign(id, status == Some(CampaignStatus::Completed));
         if let Some(active) = lock(&self.inner.campaigns).remove(&id)
             && let Some(status) = status
         {
@@ -415,26 +424,24 @@ impl Farm {
         done
     }
 
+    /// Run a campaign's generations through the lease table to the end: its summary, or
+    /// `None` if it was cancelled or the coordinator is stopping.
     async fn drive(
         &self,
-        mut driver: Driver,
-        mut results: mpsc::UnboundedReceiver<(Key, Outcome)>,
-        mut cancel: watch::Receiver<bool>,
-        mut stopping: watch::Receiver<bool>,
+        mut driver: CampaignDriver,
+        mut inbox: CampaignInbox,
     ) -> Result<Option<RunSummary>> {
         let id = driver.campaign();
         self.inner
             .store
             .set_campaign_status(id, CampaignStatus::Running)
             .await?;
-        let evaluator = driver.evaluator().clone();
-        let sim_version = driver.sim_version().to_string();
         // The generation bookkeeping is written behind the jobs, in order; a failed
-        // write fails the campaign (awaited here while the generation runs).
+        // write fails the campaign (awaited while the generation runs).
         driver.defer_writes(self.inner.writer.clone());
         let mut acks: VecDeque<Ack> = VecDeque::new();
         loop {
-            if *cancel.borrow() || *stopping.borrow() {
+            if inbox.interrupted() {
                 return Ok(None);
             }
             let t0 = Instant::now();
@@ -442,83 +449,19 @@ impl Farm {
             // when begin_generation returns, so it must be read before).
             let generation = u32::try_from(driver.generations_done())
                 .map_err(|_| Error::invalid("generation", "exceeds u32"))?;
-            let Some(mut todo) = driver.begin_generation().await? else {
+            let Some(todo) = driver.begin_generation().await? else {
                 break;
             };
             acks.extend(driver.take_acks());
             let t_begin = t0.elapsed();
-            let begin = driver.begin_timings();
-            lock(&self.inner.queue).open_generation(id, &sim_version, generation);
-            // Longest first (LPT): the generation's tail is then made of its cheapest
-            // jobs, so the workers finish together. Results are told by key, so the
-            // order changes nothing but the wall time. The jobs go to the queue in
-            // chunks as they are built, so the waiting workers start on the first ones
-            // while the rest are encoded.
-            todo.sort_by_key(|p| {
-                (
-                    std::cmp::Reverse(expected_cost(p.wing.as_ref())),
-                    p.key.index,
-                )
-            });
-            let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
-            let mut chunk = Vec::with_capacity(ENQUEUE_CHUNK);
-            let n_todo = todo.len();
-            for (i, p) in todo.iter().enumerate() {
-                match evaluator.task_for(&p.genes, p.wing.as_ref()) {
-                    Ok(task) => chunk.push((
-                        JobKey {
-                            campaign: id,
-                            generation,
-                            index: p.key.index,
-                        },
-                        v1::Job {
-                            key: Some(v1::JobKey {
-                                campaign_id: id.0,
-                                generation,
-                                index: p.key.index,
-                            }),
-                            attempt: 0,
-                            sim_version: sim_version.clone(),
-                            task: Some(task),
-                        },
-                    )),
-                    Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
-                }
-                if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
-                    lock(&self.inner.queue).enqueue(std::mem::take(&mut chunk));
-                    self.inner.work.notify_waiters();
-                }
-            }
-            if !unbuildable.is_empty() {
-                let rows: Vec<EvaluationRow> = unbuildable
-                    .iter()
-                    .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 1))
-                    .collect::<Result<_>>()?;
-                self.inner.writer.write(rows).await?;
-                for (k, ev) in unbuildable {
-                    driver.tell(k, ev.outcome)?;
-                }
-            }
+            let unbuildable = self.enqueue_jobs(&driver, generation, todo);
+            self.fail_unbuildable(&mut driver, unbuildable).await?;
             let t_enqueued = t0.elapsed();
-            while driver.remaining() > 0 {
-                tokio::select! {
-                    m = results.recv() => {
-                        let Some((key, outcome)) = m else {
-                            return Err(Error::Precondition { reason: "the result channel closed".into() });
-                        };
-                        driver.tell(key, outcome)?;
-                    }
-                    r = next_ack(&mut acks) => {
-                        acks.pop_front();
-                        r?;
-                    }
-                    _ = cancel.changed() => return Ok(None),
-                    _ = stopping.changed() => return Ok(None),
-                }
+            if let Waited::Interrupted = await_results(&mut driver, &mut inbox, &mut acks).await? {
+                return Ok(None);
             }
             let t_told = t0.elapsed();
             let progress = driver.end_generation().await?;
-            let backups_total = lock(&self.inner.queue).backups();
             tracing::debug!(
                 campaign = %id,
                 generation,
@@ -526,21 +469,82 @@ impl Farm {
                 enqueue_ms = (t_enqueued - t_begin).as_secs_f64() * 1e3,
                 evaluate_ms = (t_told - t_enqueued).as_secs_f64() * 1e3,
                 end_ms = (t0.elapsed() - t_told).as_secs_f64() * 1e3,
-                begin_express_ms = begin.express_ms,
-                begin_lookup_ms = begin.lookup_ms,
-                begin_write_ms = begin.write_ms,
-                backups_total,
+                backups_total = lock(&self.inner.leases).backups(),
                 "generation done"
             );
-            if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
-                a.latest = Some(progress.clone());
-                let _ = a.events.send(Event::Progress(progress));
-            }
+            self.publish_progress(id, progress);
         }
         for ack in acks {
             ack.await?;
         }
         Ok(Some(driver.finish().await?))
+    }
+
+    /// Open the generation in the lease table and queue its jobs, longest first (LPT): the
+    /// generation's tail is then made of its cheapest jobs, so the workers finish
+    /// together. Results are told by key, so the order changes nothing but the wall
+    /// time. The jobs go to the queue in chunks as they are built, so the waiting
+    /// workers start on the first ones while the rest are encoded. Returns the designs
+    /// whose task cannot be built, as failed evaluations.
+    fn enqueue_jobs(
+        &self,
+        driver: &CampaignDriver,
+        generation: u32,
+        mut todo: Vec<Pending>,
+    ) -> Vec<(Key, Evaluation)> {
+        let id = driver.campaign();
+        let sim_version = driver.sim_version();
+        let evaluator = driver.evaluator();
+        lock(&self.inner.leases).open_generation(id, sim_version, generation);
+        todo.sort_by_key(|p| {
+            (
+                std::cmp::Reverse(expected_cost(p.wing.as_ref())),
+                p.key.index,
+            )
+        });
+        let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
+        let mut chunk = Vec::with_capacity(ENQUEUE_CHUNK);
+        let n_todo = todo.len();
+        for (i, p) in todo.iter().enumerate() {
+            match evaluator.task_for(&p.genes, p.wing.as_ref()) {
+                Ok(task) => chunk.push(job(id, generation, p.key.index, sim_version, task)),
+                Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
+            }
+            if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
+                lock(&self.inner.leases).enqueue(std::mem::take(&mut chunk));
+                self.inner.work.notify_waiters();
+            }
+        }
+        unbuildable
+    }
+
+    /// Store the designs whose task cannot be built as failed evaluations, then tell
+    /// them.
+    async fn fail_unbuildable(
+        &self,
+        driver: &mut CampaignDriver,
+        unbuildable: Vec<(Key, Evaluation)>,
+    ) -> Result<()> {
+        if unbuildable.is_empty() {
+            return Ok(());
+        }
+        let rows: Vec<EvaluationRow> = unbuildable
+            .iter()
+            .map(|(k, ev)| driver.evaluation_row(*k, ev, None, 1))
+            .collect::<Result<_>>()?;
+        self.inner.writer.write(rows).await?;
+        for (k, ev) in unbuildable {
+            driver.tell(k, ev.outcome)?;
+        }
+        Ok(())
+    }
+
+    /// A completed generation's progress, for watchers.
+    fn publish_progress(&self, id: CampaignId, progress: Progress) {
+        if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
+            a.latest = Some(progress.clone());
+            let _ = a.events.send(Event::Progress(progress));
+        }
     }
 
     // ---- the worker protocol -------------------------------------------------------
@@ -569,9 +573,7 @@ impl Farm {
                 "must name the worker's simulator version",
             ));
         }
-        if let Err(reason) = lock(&self.inner.queue).can_serve(&r.sim_version) {
-            return Err(Error::Precondition { reason });
-        }
+        lock(&self.inner.leases).can_serve(&r.sim_version)?;
         let name = if r.name.trim().is_empty() {
             format!(
                 "{}/{}-{}",
@@ -599,9 +601,9 @@ impl Farm {
                 threads: r.capacity,
             })
             .await?;
-        lock(&self.inner.queue).register(
+        lock(&self.inner.leases).register(
             id,
-            Queue::session(&r.sim_version, r.capacity, &name),
+            LeaseTable::session(&r.sim_version, r.capacity, &name),
             Instant::now(),
         );
         self.inner.work.notify_waiters();
@@ -641,11 +643,9 @@ impl Farm {
             tokio::pin!(notified);
             notified.as_mut().enable();
             let now = Instant::now();
-            let (got, cancelled, (queue_drained, drained_news)) = {
-                let mut q = lock(&self.inner.queue);
-                let got = q
-                    .lease(id, r.max_jobs as usize, now)
-                    .map_err(|reason| Error::Precondition { reason })?;
+            let (got, cancelled, drain) = {
+                let mut q = lock(&self.inner.leases);
+                let got = q.lease(id, r.max_jobs as usize, now)?;
                 (got, q.take_cancelled(id), q.note_drained(id))
             };
             let Some(jobs) = got else {
@@ -653,7 +653,7 @@ impl Farm {
             };
             if !jobs.is_empty()
                 || !cancelled.is_empty()
-                || drained_news
+                || drain.news
                 || now >= until
                 || *stopping.borrow()
             {
@@ -664,7 +664,7 @@ impl Farm {
                         .duration_since(std::time::UNIX_EPOCH)
                         .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX)),
                     cancelled: cancelled.iter().map(|k| v1::JobKey::from(*k)).collect(),
-                    queue_drained,
+                    queue_drained: drain.drained,
                 });
             }
             tokio::select! {
@@ -704,7 +704,7 @@ impl Farm {
         let mut duplicates = 0u32;
         let mut rejected = Vec::new();
         {
-            let mut q = lock(&self.inner.queue);
+            let mut q = lock(&self.inner.leases);
             if q.heartbeat(id, now).is_none() {
                 return Err(Self::unknown_worker(id));
             }
@@ -751,14 +751,14 @@ impl Farm {
             }
         }
         if !bad.is_empty() {
-            let mut q = lock(&self.inner.queue);
+            let mut q = lock(&self.inner.leases);
             for (key, why) in bad {
                 q.abort_report(key, now);
                 rejected.push(why);
             }
         }
         if let Err(e) = self.inner.writer.write(rows).await {
-            let mut q = lock(&self.inner.queue);
+            let mut q = lock(&self.inner.leases);
             for (key, _) in &told {
                 q.abort_report(*key, Instant::now());
             }
@@ -769,7 +769,7 @@ impl Farm {
             .evaluations_stored
             .fetch_add(told.len() as u64, Ordering::Relaxed);
         self.deliver(told);
-        let cancelled = lock(&self.inner.queue).take_cancelled(id);
+        let cancelled = lock(&self.inner.leases).take_cancelled(id);
         Ok(v1::ReportResponse {
             accepted: accepted_n,
             duplicates,
@@ -778,9 +778,9 @@ impl Farm {
         })
     }
 
-    /// Committed results leave the queue and go to their campaigns' engines.
+    /// Committed results leave the lease table and go to their campaigns' engines.
     fn deliver(&self, told: Vec<(JobKey, Outcome)>) {
-        let mut q = lock(&self.inner.queue);
+        let mut q = lock(&self.inner.leases);
         let campaigns = lock(&self.inner.campaigns);
         for (key, outcome) in told {
             if q.commit(key)
@@ -801,7 +801,7 @@ impl Farm {
     /// A heartbeat; whether the worker should drain.
     pub fn heartbeat(&self, r: &v1::HeartbeatRequest) -> Result<v1::HeartbeatResponse> {
         let id = WorkerId(r.worker_id);
-        match lock(&self.inner.queue).heartbeat(id, Instant::now()) {
+        match lock(&self.inner.leases).heartbeat(id, Instant::now()) {
             Some(drain) => Ok(v1::HeartbeatResponse { drain }),
             None => Err(Self::unknown_worker(id)),
         }
@@ -810,7 +810,7 @@ impl Farm {
     /// A worker leaves; its unreported leases return to the queue.
     pub fn drain(&self, r: &v1::DrainRequest) -> Result<v1::DrainResponse> {
         let id = WorkerId(r.worker_id);
-        let mut q = lock(&self.inner.queue);
+        let mut q = lock(&self.inner.leases);
         if !q.is_registered(id) {
             return Err(Self::unknown_worker(id));
         }
@@ -826,7 +826,7 @@ impl Farm {
     /// One sweep: expire silent workers and overdue leases; store jobs given up on as
     /// failed evaluations.
     async fn sweep(&self) -> Result<Vec<WorkerId>> {
-        let (gone, exhausted) = lock(&self.inner.queue).expire(Instant::now());
+        let (gone, exhausted) = lock(&self.inner.leases).expire(Instant::now());
         for w in &gone {
             tracing::warn!(worker = %w, "worker stopped heartbeating; its leases return to the queue");
         }
@@ -862,13 +862,90 @@ impl Farm {
             self.inner.writer.write(rows).await?;
             self.deliver(told);
         }
-        let live: Vec<WorkerId> = lock(&self.inner.queue).workers().keys().copied().collect();
+        let live: Vec<WorkerId> = lock(&self.inner.leases).workers().keys().copied().collect();
         Ok(live)
     }
 }
 
-/// Relative cost of a job for scheduling: the simulated wing's elastic degrees of
-/// freedom (the chain engine's step is linear in them), 1 for a test problem.
+/// What a campaign task listens to while it runs: its results (committed, from
+/// [`Farm::deliver`]), its cancellation, and the coordinator's stopping.
+struct CampaignInbox {
+    results: mpsc::UnboundedReceiver<(Key, Outcome)>,
+    cancel: watch::Receiver<bool>,
+    stopping: watch::Receiver<bool>,
+}
+
+impl CampaignInbox {
+    /// Is the campaign cancelled or the coordinator stopping?
+    fn interrupted(&self) -> bool {
+        *self.cancel.borrow() || *self.stopping.borrow()
+    }
+}
+
+/// How waiting for a generation's results ended.
+enum Waited {
+    /// Every design of the generation was told.
+    AllTold,
+    /// The campaign was cancelled or the coordinator is stopping.
+    Interrupted,
+}
+
+/// Tell the open generation's results as they are committed until every design is
+/// told, meanwhile awaiting the deferred writes in order (a failed one fails the
+/// campaign).
+async fn await_results(
+    driver: &mut CampaignDriver,
+    inbox: &mut CampaignInbox,
+    acks: &mut VecDeque<Ack>,
+) -> Result<Waited> {
+    while driver.remaining() > 0 {
+        tokio::select! {
+            m = inbox.results.recv() => {
+                let Some((key, outcome)) = m else {
+                    return Err(Error::Internal {
+                        reason: "the result channel closed".into(),
+                    });
+                };
+                driver.tell(key, outcome)?;
+            }
+            r = next_ack(acks) => {
+                acks.pop_front();
+                r?;
+            }
+            _ = inbox.cancel.changed() => return Ok(Waited::Interrupted),
+            _ = inbox.stopping.changed() => return Ok(Waited::Interrupted),
+        }
+    }
+    Ok(Waited::AllTold)
+}
+
+/// The job evaluating design `index` of a campaign's generation.
+fn job(
+    campaign: CampaignId,
+    generation: u32,
+    index: u32,
+    sim_version: &str,
+    task: v1::job::Task,
+) -> (JobKey, v1::Job) {
+    (
+        JobKey {
+            campaign,
+            generation,
+            index,
+        },
+        v1::Job {
+            key: Some(v1::JobKey {
+                campaign_id: campaign.0,
+                generation,
+                index,
+            }),
+            attempt: 0,
+            sim_version: sim_version.to_string(),
+            task: Some(task),
+        },
+    )
+}
+
 /// The oldest deferred write's outcome; never ready when there is none.
 async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
     match acks.front_mut() {
@@ -877,7 +954,7 @@ async fn next_ack(acks: &mut VecDeque<Ack>) -> Result<()> {
     }
 }
 
-/// Jobs a generation's queue is filled with at a time (see [`Farm::drive`]'s loop).
+/// Jobs handed to the lease table at a time (see [`Farm::enqueue_jobs`]).
 const ENQUEUE_CHUNK: usize = 16;
 
 /// A design's expected simulation cost, in units of one rigid blade: each blade, plus
