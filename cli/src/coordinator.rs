@@ -24,7 +24,7 @@ use flapfarm_rpc::telemetry::{self, Readiness};
 
 use coordinator::config::{CoordinatorConfig, ServerLimits};
 use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
-use coordinator::farm::{Farm, FarmConfig, QueueConfig};
+use coordinator::farm::{Farm, FarmConfig, LeaseConfig};
 use store::Store;
 
 /// Default `--listen`.
@@ -76,9 +76,9 @@ pub struct FarmArgs {
 impl FarmArgs {
     /// The farm settings.
     pub fn farm_config(&self, resume: bool) -> FarmConfig {
-        let defaults = QueueConfig::default();
+        let defaults = LeaseConfig::default();
         FarmConfig {
-            queue: QueueConfig {
+            queue: LeaseConfig {
                 lease_timeout: self
                     .lease_timeout_ms
                     .map_or(defaults.lease_timeout, Duration::from_millis),

@@ -10,7 +10,7 @@
 //! replays them.
 
 use coordinator::campaign::driver::ENGINE_STATE_EVERY;
-use coordinator::campaign::{Driver, RunOptions, RunSummary, run_campaign};
+use coordinator::campaign::{CampaignDriver, RunOptions, RunSummary, run_campaign};
 use eval::Evaluation;
 use store::Store;
 use store::writer::Writer;
@@ -34,7 +34,7 @@ fn config() -> String {
 /// stored (or all, if fewer; before the generation ends): a crash, with everything
 /// queued so far committed. Then `None`.
 async fn drive(store: &Store, stop: Option<(u64, usize)>) -> Option<RunSummary> {
-    let mut driver = Driver::open(store, &config()).await.expect("open");
+    let mut driver = CampaignDriver::open(store, &config()).await.expect("open");
     let writer = Writer::spawn(store.clone());
     driver.defer_writes(writer.clone());
     let mut acks = Vec::new();

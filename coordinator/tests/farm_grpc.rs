@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use coordinator::campaign::{RunOptions, run_campaign};
 use coordinator::farm::server::{ServerConfig, serve};
-use coordinator::farm::{Farm, FarmConfig, QueueConfig};
+use coordinator::farm::{Farm, FarmConfig, LeaseConfig};
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
 use flapfarm_proto::v1::query_service_client::QueryServiceClient;
@@ -49,10 +49,10 @@ impl Coordinator {
         let farm = Farm::start(
             store,
             FarmConfig {
-                queue: QueueConfig {
+                queue: LeaseConfig {
                     lease_timeout: Duration::from_millis(lease_ms),
                     backup_leases,
-                    ..QueueConfig::default()
+                    ..LeaseConfig::default()
                 },
                 resume: true,
             },

@@ -246,7 +246,7 @@ impl Evaluator {
                 })
             }
             (Outcome::Wing(f), Evaluator::Wing { .. }) => Ok(if f.is_finite() {
-                self.from_figures(f)
+                self.objectives_of(f)
             } else {
                 Evaluation::failed("the simulation produced non-finite figures")
             }),
@@ -260,7 +260,7 @@ impl Evaluator {
     }
 
     /// The evaluation of a wing campaign's design from its simulated figures.
-    fn from_figures(&self, f: &WingFigures) -> Evaluation {
+    fn objectives_of(&self, f: &WingFigures) -> Evaluation {
         let Evaluator::Wing {
             objectives, engine, ..
         } = self

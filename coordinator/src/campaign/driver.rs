@@ -134,10 +134,6 @@ struct Open {
     remaining: usize,
 }
 
-/// The alias this crate's integration tests still use; remove it once they name
-/// [`CampaignDriver`].
-pub type Driver = CampaignDriver;
-
 /// A campaign's generation loop; see the module docs.
 pub struct CampaignDriver {
     store: Store,

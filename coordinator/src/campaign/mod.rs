@@ -14,5 +14,5 @@
 pub mod driver;
 pub mod runner;
 
-pub use driver::{CampaignDriver, Driver, Pending, Progress, RunSummary};
+pub use driver::{CampaignDriver, Pending, Progress, RunSummary};
 pub use runner::{RunOptions, run_campaign};

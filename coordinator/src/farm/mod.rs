@@ -57,10 +57,6 @@ pub mod transfers;
 pub use leases::{DrainNotice, LeaseConfig, LeaseTable, Verdict};
 use store::writer::{Ack, Writer};
 
-/// The alias the CLI and this crate's integration tests still use; remove it once they
-/// name [`LeaseConfig`].
-pub type QueueConfig = LeaseConfig;
-
 /// How the farm runs.
 #[derive(Debug, Clone)]
 pub struct FarmConfig {

@@ -143,29 +143,15 @@ fn wire_status(s: CampaignStatus) -> v1::CampaignStatus {
     }
 }
 
-fn unix_ms(iso: &str) -> i64 {
-    // ISO-8601 UTC as the store writes it: YYYY-MM-DDTHH:MM:SS(.fff)Z.
-    let parse = || -> Option<i64> {
-        let (date, time) = iso.trim_end_matches('Z').split_once(['T', ' '])?;
-        let mut d = date.split('-').map(|p| p.parse::<i64>().ok());
-        let (y, m, day) = (d.next()??, d.next()??, d.next()??);
-        let mut t = time.split(':');
-        let (hh, mm) = (
-            t.next()?.parse::<i64>().ok()?,
-            t.next()?.parse::<i64>().ok()?,
-        );
-        let ss: f64 = t.next()?.split('+').next()?.parse().ok()?;
-        // Days from the civil date (Howard Hinnant's algorithm).
-        let y = if m <= 2 { y - 1 } else { y };
-        let era = y.div_euclid(400);
-        let yoe = y - era * 400;
-        let mp = (m + 9) % 12;
-        let doy = (153 * mp + 2) / 5 + day - 1;
-        let doe = yoe * 365 + yoe / 4 - yoe / 100 + doy;
-        let days = era * 146_097 + doe - 719_468;
-        Some(((days * 86_400 + hh * 3600 + mm * 60) as f64 * 1000.0 + ss * 1000.0).round() as i64)
-    };
-    parse().unwrap_or(0)
+/// Milliseconds since the Unix epoch of a time the store wrote (RFC 3339 UTC on both
+/// backends, `YYYY-MM-DDTHH:MM:SS.fffZ`). Text the store cannot have written is an
+/// internal fault, not a time of 1970.
+fn unix_ms(iso: &str) -> Result<i64, Error> {
+    let at = time::OffsetDateTime::parse(iso, &time::format_description::well_known::Rfc3339)
+        .map_err(|e| Error::Internal {
+            reason: format!("the store holds an unreadable time {iso:?}: {e}"),
+        })?;
+    Ok(i64::try_from(at.unix_timestamp_nanos() / 1_000_000).unwrap_or(i64::MAX))
 }
 
 impl CampaignSvc {
@@ -234,7 +220,7 @@ impl CampaignSvc {
             hypervolume: hv,
             config_toml: row.config_toml,
             error,
-            created_unix_ms: unix_ms(&row.created_at),
+            created_unix_ms: unix_ms(&row.created_at)?,
         })
     }
 }
