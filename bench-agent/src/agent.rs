@@ -1,4 +1,4 @@
-//! The agent's core: the queue, the rig, the scheduler and the runs, behind the gRPC
+//! The agent's core: the job database, the rig, the scheduler and the runs, behind the gRPC
 //! handlers in [`crate::service`].
 //!
 //! * **One rig, one job.** At most one job holds the rig (AWAITING_BUILD,
@@ -9,7 +9,7 @@
 //! * **A run** ([`Agent::spawn_run`]): `Rig::measure` in `spawn_blocking` with an
 //!   [`AbortFlag`] that ABORT and CancelJob set, then `signal::reduce` and
 //!   `archive::write`, then the MEASURED state, the result and its outbox row in one
-//!   transaction ([`Queue::record_measured`]). A rig error (sensor lost, saturated,
+//!   transaction ([`JobDb::record_measured`]). A rig error (sensor lost, saturated,
 //!   garbage, force limit) fails the job with the rig's own sentence.
 //! * **Start-up**: a job found RUNNING is marked INTERRUPTED and the actuator is told to
 //!   stop (an `actuator_stop` event records the rig's answer).
@@ -24,8 +24,8 @@ use tokio::sync::{Notify, broadcast};
 use crate::config::AgentConfig;
 use crate::coordinator::Coordinator;
 use crate::error::Error;
+use crate::jobdb::{DesignRef, JobDb, JobRow, NewJob, ResultRow, Transition, now_ms};
 use crate::jobs::{self, Action, Effect, JobState};
-use crate::queue::{DesignRef, JobRow, NewJob, Queue, ResultRow, Transition, now_ms};
 use crate::rig::{AbortFlag, MeasurePlan, Rig, RigEvent, RigInfo, RigLimits};
 use crate::signal::ReduceConfig;
 
@@ -62,7 +62,7 @@ pub struct Progress {
 
 struct Inner {
     cfg: AgentConfig,
-    queue: Queue,
+    jobdb: JobDb,
     rig: Arc<Mutex<Box<dyn Rig>>>,
     info: RigInfo,
     limits: RigLimits,
@@ -86,12 +86,12 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 impl Agent {
-    /// Open the queue and the rig, recover from a previous crash (RUNNING →
+    /// Open the job database and the rig, recover from a previous crash (RUNNING →
     /// INTERRUPTED, actuator stopped), and promote the next job.
     pub async fn start(cfg: AgentConfig) -> Result<Agent, Error> {
         // auto_operator only with the emulated rig, limits, paths: all in one place.
         cfg.validate()?;
-        let queue = Queue::open(&cfg.state_db).await?;
+        let jobdb = JobDb::open(&cfg.state_db).await?;
         let rig_cfg = cfg.rig.clone();
         let limits = cfg.limits;
         let rig =
@@ -116,7 +116,7 @@ impl Agent {
         let agent = Agent {
             inner: Arc::new(Inner {
                 cfg,
-                queue,
+                jobdb,
                 rig: Arc::new(Mutex::new(rig)),
                 info,
                 limits,
@@ -137,13 +137,13 @@ impl Agent {
     async fn recover(&self) -> Result<(), Error> {
         let ids = self
             .inner
-            .queue
+            .jobdb
             .interrupt_running(
                 "the agent stopped while this job was running (crash, kill or power loss); \
                  no result was stored",
             )
             .await?;
-        // Stop the actuator whatever the queue says: the previous process may have died
+        // Stop the actuator whatever the job database says: the previous process may have died
         // with the rig moving. Idempotent on every driver.
         let rig = self.inner.rig.clone();
         let stopped = tokio::task::spawn_blocking(move || lock(&rig).stop_actuator())
@@ -157,7 +157,7 @@ impl Agent {
         };
         for id in &ids {
             self.inner
-                .queue
+                .jobdb
                 .note(*id, "actuator_stop", "agent", &detail)
                 .await?;
             tracing::warn!(
@@ -176,9 +176,9 @@ impl Agent {
         &self.inner.cfg
     }
 
-    /// The queue.
-    pub fn queue(&self) -> &Queue {
-        &self.inner.queue
+    /// The job database.
+    pub fn jobdb(&self) -> &JobDb {
+        &self.inner.jobdb
     }
 
     /// The coordinator client, if configured.
@@ -251,7 +251,7 @@ impl Agent {
             k => Some(k.to_string()),
         };
         if let Some(key) = &client_key
-            && let Some(existing) = self.inner.queue.by_client_key(key).await?
+            && let Some(existing) = self.inner.jobdb.by_client_key(key).await?
         {
             return Ok(existing);
         }
@@ -368,12 +368,12 @@ impl Agent {
         };
         let (job, created) = {
             let _g = self.inner.sched.lock().await;
-            self.inner.queue.insert(&new, actor).await?
+            self.inner.jobdb.insert(&new, actor).await?
         };
         if created {
             self.notify(job.id);
             self.advance().await?;
-            return self.inner.queue.get(job.id).await;
+            return self.inner.jobdb.get(job.id).await;
         }
         Ok(job)
     }
@@ -387,15 +387,15 @@ impl Agent {
 
     async fn advance_locked(&self) -> Result<(), Error> {
         loop {
-            let active = self.inner.queue.active().await?;
+            let active = self.inner.jobdb.active().await?;
             let job = match active {
                 Some(j) => j,
-                None => match self.inner.queue.next_queued().await? {
+                None => match self.inner.jobdb.next_queued().await? {
                     None => return Ok(()),
                     Some(j) => {
                         let j = self
                             .inner
-                            .queue
+                            .jobdb
                             .transition(
                                 j.id,
                                 &Transition {
@@ -443,11 +443,11 @@ impl Agent {
         }
         {
             let _g = self.inner.sched.lock().await;
-            let job = self.inner.queue.get(id).await?;
+            let job = self.inner.jobdb.get(id).await?;
             self.step_locked(&job, action, note, actor).await?;
             self.advance_locked().await?;
         }
-        self.inner.queue.get(id).await
+        self.inner.jobdb.get(id).await
     }
 
     async fn step_locked(
@@ -462,7 +462,7 @@ impl Agent {
         match effect {
             Effect::Mount => {
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -483,7 +483,7 @@ impl Agent {
                     Some(r) if r.job_id == id => {
                         r.abort.abort();
                         self.inner
-                            .queue
+                            .jobdb
                             .note(
                                 id,
                                 action.kind(),
@@ -495,7 +495,7 @@ impl Agent {
                     _ => {
                         return Err(Error::State {
                             reason: format!(
-                                "job {id} is RUNNING in the queue but no run is active"
+                                "job {id} is RUNNING in the job database but no run is active"
                             ),
                         });
                     }
@@ -507,7 +507,7 @@ impl Agent {
                 if let Err(e) = self.inner.limits.check(&wing, &plan) {
                     let reason = format!("refused at START: {e}");
                     self.inner
-                        .queue
+                        .jobdb
                         .transition(
                             id,
                             &Transition {
@@ -527,7 +527,7 @@ impl Agent {
                     });
                 }
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -549,7 +549,7 @@ impl Agent {
                     _ => &[job.state],
                 };
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -584,7 +584,7 @@ impl Agent {
         }
         {
             let _g = self.inner.sched.lock().await;
-            let job = self.inner.queue.get(id).await?;
+            let job = self.inner.jobdb.get(id).await?;
             if jobs::cancel(job.state)? {
                 let mut run = lock(&self.inner.run);
                 match run.as_mut() {
@@ -598,14 +598,14 @@ impl Agent {
                     _ => {
                         return Err(Error::State {
                             reason: format!(
-                                "job {id} is RUNNING in the queue but no run is active"
+                                "job {id} is RUNNING in the job database but no run is active"
                             ),
                         });
                     }
                 }
             } else {
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -627,7 +627,7 @@ impl Agent {
                 self.advance_locked().await?;
             }
         }
-        self.inner.queue.get(id).await
+        self.inner.jobdb.get(id).await
     }
 
     fn spawn_run(&self, id: i64, wing: wing::Wing, plan: MeasurePlan) {
@@ -743,7 +743,7 @@ impl Agent {
         let end = handle.and_then(|h| h.end);
         let stored = match outcome {
             Ok(r) => {
-                let job = self.inner.queue.record_measured(id, &r).await;
+                let job = self.inner.jobdb.record_measured(id, &r).await;
                 if job.is_ok() {
                     self.wake_delivery();
                 }
@@ -764,7 +764,7 @@ impl Agent {
                 };
                 tracing::warn!(job = id, %reason, "run ended without a result");
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {

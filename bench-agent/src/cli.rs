@@ -107,7 +107,7 @@ pub enum Command {
         /// Job id.
         id: i64,
     },
-    /// The rig and the agent: limits, active job, queue, outbox.
+    /// The rig and the agent: limits, active job, queued jobs, outbox.
     Status,
 }
 
@@ -252,7 +252,7 @@ async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error
         "bench-agent serving"
     );
     flapfarm_rpc::ready::announce("bench-agent", addr);
-    let delivery = tokio::spawn(crate::outbox::run(agent.clone()));
+    let delivery = tokio::spawn(crate::delivery::run_delivery(agent.clone()));
     readiness.set(true);
     telemetry::systemd::notify_ready();
     telemetry::systemd::spawn_watchdog();
@@ -265,7 +265,7 @@ async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error
     let result = crate::server::serve(agent.clone(), listener, &security, shutdown).await;
     delivery.abort();
     agent.shutdown(Duration::from_secs(10)).await;
-    agent.queue().close().await;
+    agent.jobdb().close().await;
     result
 }
 

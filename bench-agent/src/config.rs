@@ -113,7 +113,7 @@ pub struct AgentConfig {
     /// `127.0.0.1:7070`.
     #[serde(default = "default_listen")]
     pub listen: String,
-    /// The agent's SQLite file (job queue, results, outbox). Default `bench-agent.db`.
+    /// The agent's SQLite file (the job database: jobs, results, outbox). Default `bench-agent.db`.
     #[serde(default = "default_state_db")]
     pub state_db: PathBuf,
     /// Where raw-data archives are written. Default `bench-archive`.

@@ -18,7 +18,7 @@ use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 use crate::error::Error;
-use crate::queue::DesignRef;
+use crate::jobdb::DesignRef;
 
 /// A design read from the coordinator's store.
 #[derive(Debug, Clone, PartialEq)]

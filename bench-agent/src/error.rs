@@ -160,7 +160,7 @@ pub enum Error {
     /// A statement on the agent's own state file failed.
     #[error("state database error while {op}: {cause}")]
     Database {
-        /// What the queue was doing.
+        /// What the job database was doing.
         op: &'static str,
         /// What the driver said.
         cause: sqlx::Error,

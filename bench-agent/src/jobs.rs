@@ -1,5 +1,5 @@
 //! The transfer job's state machine: states, operator actions, and which action is
-//! allowed from which state. Pure (no I/O): the queue applies the transitions this
+//! allowed from which state. Pure (no I/O): the job database applies the transitions this
 //! module allows, each in one transaction with a `job_events` row.
 //!
 //! ```text

@@ -2,7 +2,8 @@
 //!
 //! The agent accepts transfer jobs, walks the operator through building and mounting each
 //! wing, drives the rig, turns raw force data into lift and reports it to the coordinator.
-//! The hardware side (rig, signal, archive) and the process (queue, service, outbox, CLI)
+//! The hardware side (rig, signal, archive) and the process (job database, service,
+//! delivery, CLI)
 //! are both in this library; the binary only parses the command line.
 //!
 //! | module | what it is for |
@@ -13,10 +14,10 @@
 //! | [`archive`] | raw recordings on disk: compressed, with a SHA-256 checksum verified on read |
 //! | [`config`] | the agent's TOML config file |
 //! | [`jobs`] | the transfer job's state machine (pure) |
-//! | [`queue`] | the durable job queue, results and outbox: the agent's own SQLite file |
+//! | [`jobdb`] | the job database: jobs, events, results and the outbox (each result's delivery record), the agent's own SQLite file |
 //! | [`agent`] | one rig, one job: scheduling, runs, recovery after a crash |
 //! | [`coordinator`] | the coordinator as a client: design lookup, result delivery |
-//! | [`outbox`] | the delivery loop with exponential backoff |
+//! | [`delivery`] | the delivery task: sends the outbox to the coordinator, with exponential backoff |
 //! | [`service`] | `BenchService` gRPC handlers and the error → status mapping |
 //! | [`server`] | the one tonic server of the process (TLS and tokens from `[security]`) |
 //! | [`metrics`] | Prometheus metrics: rig state, jobs by state, outbox, delivery failures |
@@ -33,15 +34,15 @@ pub mod error;
 pub mod rig;
 pub mod signal;
 
-// The agent process (service, queue, outbox, operator CLI); see docs/bench-agent.md.
+// The agent process (service, job database, delivery, operator CLI); see docs/bench-agent.md.
 pub mod agent;
 pub mod cli;
 pub mod config;
 pub mod coordinator;
+pub mod delivery;
+pub mod jobdb;
 pub mod jobs;
 pub mod metrics;
-pub mod outbox;
-pub mod queue;
 pub mod server;
 pub mod service;
 

@@ -2,7 +2,7 @@
 //! `GET http://ADDR/metrics`; `/healthz` and `/ready` beside it, from
 //! `flapfarm_rpc::telemetry::spawn_metrics_server`).
 //!
-//! The values live in the agent's SQLite queue, which is async; the scrape hook is not.
+//! The values live in the agent's job database (SQLite), which is async; the scrape hook is not.
 //! So [`spawn_refresher`] re-reads them after every job change the agent announces and
 //! at least every [`REFRESH_INTERVAL`], and a scrape returns the last values.
 //!
@@ -11,7 +11,7 @@
 //! | `flapfarm_agent_rig_state{state}` | stateset gauge | `idle`, `awaiting_build`, `awaiting_mount`, `running`: 1 for the current one |
 //! | `flapfarm_agent_jobs{state}` | gauge | jobs in each state (queued ... interrupted) |
 //! | `flapfarm_agent_outbox_pending` | gauge | measured results not yet acknowledged by the coordinator |
-//! | `flapfarm_agent_delivery_failures_total` | counter | failed delivery attempts (persisted in the queue) |
+//! | `flapfarm_agent_delivery_failures_total` | counter | failed delivery attempts (persisted in the job database) |
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -97,9 +97,9 @@ impl AgentMetrics {
         self.registry.clone()
     }
 
-    /// Read the current values from `agent`'s queue.
+    /// Read the current values from `agent`'s job database.
     pub async fn refresh(&self, agent: &Agent) -> Result<(), Error> {
-        let q = agent.queue();
+        let q = agent.jobdb();
         let rig = match q.active().await?.map(|j| j.state) {
             Some(s @ (JobState::AwaitingBuild | JobState::AwaitingMount | JobState::Running)) => {
                 s.as_str()

@@ -11,8 +11,8 @@ use tonic::{Code, Request, Response, Status};
 
 use crate::agent::{ACTOR_CLIENT, ACTOR_OPERATOR, Agent};
 use crate::error::Error;
+use crate::jobdb::{EventRow, JobRow, ResultRow};
 use crate::jobs::{Action, JobState};
-use crate::queue::{EventRow, JobRow, ResultRow};
 
 /// Default and largest page of ListJobs.
 const DEFAULT_LIMIT: u32 = 100;
@@ -161,8 +161,8 @@ pub struct BenchSvc(pub Agent);
 
 impl BenchSvc {
     async fn full_job(&self, id: i64) -> Result<v1::BenchJob, Error> {
-        let j = self.0.queue().get(id).await?;
-        let ev = self.0.queue().events(id).await?;
+        let j = self.0.jobdb().get(id).await?;
+        let ev = self.0.jobdb().events(id).await?;
         Ok(job_to_wire(&self.0, &j, &ev))
     }
 }
@@ -235,7 +235,7 @@ impl BenchService for BenchSvc {
                 })
             })?);
         }
-        let jobs = self.0.queue().list(&states, limit).await?;
+        let jobs = self.0.jobdb().list(&states, limit).await?;
         Ok(Response::new(v1::ListJobsResponse {
             jobs: jobs.iter().map(|j| job_to_wire(&self.0, j, &[])).collect(),
         }))
@@ -318,7 +318,7 @@ impl BenchService for BenchSvc {
         req: Request<v1::GetBuildSheetRequest>,
     ) -> Result<Response<v1::BuildSheet>, Status> {
         let id = job_id(req.get_ref().job_id)?;
-        let job = self.0.queue().get(id).await?;
+        let job = self.0.jobdb().get(id).await?;
         let wing = wing::Wing::from_json(&job.wing_json).map_err(Error::from)?;
         Ok(Response::new(sheet_to_wire(id, &wing)?))
     }
@@ -330,9 +330,9 @@ impl BenchService for BenchSvc {
         let a = &self.0;
         let info = a.rig_info();
         let l = a.limits();
-        let active = a.queue().active().await?;
+        let active = a.jobdb().active().await?;
         let running = a.running_job();
-        let (pending, last_error) = a.queue().outbox_summary().await?;
+        let (pending, last_error) = a.jobdb().outbox_summary().await?;
         Ok(Response::new(v1::RigStatus {
             agent_id: a.config().agent_id.clone(),
             rig: info.name.clone(),
@@ -355,7 +355,7 @@ impl BenchService for BenchSvc {
                     cycles_total: p.total,
                 }),
             auto_operator: a.config().auto_operator,
-            queued_jobs: a.queue().count(JobState::Queued).await?,
+            queued_jobs: a.jobdb().count(JobState::Queued).await?,
             outbox_pending: pending,
             last_delivery_error: last_error.unwrap_or_default(),
             coordinator: a

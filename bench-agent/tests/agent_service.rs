@@ -1,7 +1,7 @@
 //! The agent's gRPC service against an in-process agent on `127.0.0.1:0` with the
 //! emulated rig (no coordinator): limits refused at submit, malformed requests named,
 //! one rig = one job with the operator's steps checked in order, sensor faults failing
-//! the job with the rig's reason, the queue surviving a restart, idempotent submits.
+//! the job with the rig's reason, the job database surviving a restart, idempotent submits.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -66,7 +66,7 @@ impl Served {
         }
         let _ = self.server.await;
         self.agent.shutdown(Duration::from_secs(10)).await;
-        self.agent.queue().close().await;
+        self.agent.jobdb().close().await;
     }
 }
 
@@ -421,7 +421,7 @@ async fn a_lost_or_saturated_sensor_fails_the_job_with_the_rigs_reason() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_queue_survives_a_restart_and_submits_are_idempotent_by_key() {
+async fn the_job_db_survives_a_restart_and_submits_are_idempotent_by_key() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut s = Served::start(dir.path(), "").await;
     let a = s

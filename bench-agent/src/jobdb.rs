@@ -1,4 +1,5 @@
-//! The agent's durable job queue: its own SQLite file (`state_db`), schema in
+//! The agent's job database: jobs, their events, results and the outbox (each
+//! result's delivery record), in the agent's own SQLite file (`state_db`), schema in
 //! `bench-agent/migrations/`. Every state change is one transaction that updates the
 //! job only if it is still in the state the caller saw, and appends a `job_events` row;
 //! a measured result, its outbox row and the MEASURED state are one transaction, so a
@@ -98,7 +99,8 @@ pub struct ResultRow {
     pub measured_unix_ms: i64,
 }
 
-/// The delivery state of a result (the `outbox` table).
+/// A result's durable delivery record (the `outbox` table): what [`crate::delivery`]
+/// sends and how far it got.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OutboxRow {
     /// The job.
@@ -322,15 +324,15 @@ async fn insert_event(
     Ok(())
 }
 
-/// The queue: a handle on the agent's SQLite file. Cheap to clone.
+/// The job database: a handle on the agent's SQLite file. Cheap to clone.
 #[derive(Debug, Clone)]
-pub struct Queue {
+pub struct JobDb {
     pool: SqlitePool,
 }
 
-impl Queue {
+impl JobDb {
     /// Open (creating if absent) the state file at `path` and apply the migrations.
-    pub async fn open(path: &Path) -> Result<Queue, Error> {
+    pub async fn open(path: &Path) -> Result<JobDb, Error> {
         if let Some(dir) = path.parent()
             && !dir.as_os_str().is_empty()
         {
@@ -358,7 +360,7 @@ impl Queue {
                 cause,
             })?;
         MIGRATOR.run(&pool).await?;
-        Ok(Queue { pool })
+        Ok(JobDb { pool })
     }
 
     /// Insert a job (QUEUED) with its `submitted` event. With a `client_key` already
@@ -545,7 +547,7 @@ impl Queue {
         let row = sqlx::query(sqlx::AssertSqlSafe(sql))
             .fetch_optional(&self.pool)
             .await
-            .map_err(db("reading the queue"))?;
+            .map_err(db("reading the next queued job"))?;
         row.as_ref().map(decode_job).transpose()
     }
 

@@ -5,8 +5,9 @@
 //! A failed attempt (coordinator down, timeout, a refusal) is recorded on the row
 //! (`attempts`, `last_error`) and retried after an exponential backoff with jitter
 //! (uniform in [d/2, d], d = `min(retry_initial_ms · 2^(attempts−1), retry_max_ms)`),
-//! so agents that lost the same coordinator do not all call again at once. The outbox is in the state
-//! file, so results measured while the coordinator is down survive agent restarts too.
+//! so agents that lost the same coordinator do not all call again at once. The outbox is
+//! in the job database ([`crate::jobdb`]), so results measured while the coordinator is
+//! down survive agent restarts too.
 //! The coordinator keys transfers by (agent_id, job_id): an acknowledgement lost on the
 //! way back makes the next attempt a redelivery, answered with the same transfer id and
 //! nothing written — exactly once in the store.
@@ -17,7 +18,7 @@ use flapfarm_proto::v1;
 
 use crate::agent::Agent;
 use crate::error::Error;
-use crate::queue::{JobRow, now_ms};
+use crate::jobdb::{JobRow, now_ms};
 
 /// The RecordTransfer request of a measured job.
 pub fn request_for(agent_id: &str, job: &JobRow) -> Result<v1::RecordTransferRequest, Error> {
@@ -52,8 +53,8 @@ pub async fn deliver_due(agent: &Agent) -> Result<usize, Error> {
     };
     let d = agent.config().delivery.clone();
     let mut acknowledged = 0;
-    for id in agent.queue().due_deliveries(now_ms()).await? {
-        let job = agent.queue().get(id).await?;
+    for id in agent.jobdb().due_deliveries(now_ms()).await? {
+        let job = agent.jobdb().get(id).await?;
         let attempt = match request_for(&agent.config().agent_id, &job) {
             Ok(req) => coord.record(req, Duration::from_millis(d.timeout_ms)).await,
             Err(e) => Err(e),
@@ -61,7 +62,7 @@ pub async fn deliver_due(agent: &Agent) -> Result<usize, Error> {
         match attempt {
             Ok(ack) => {
                 agent
-                    .queue()
+                    .jobdb()
                     .delivered(id, ack.transfer_id, ack.created)
                     .await?;
                 tracing::info!(
@@ -83,7 +84,7 @@ pub async fn deliver_due(agent: &Agent) -> Result<usize, Error> {
                 let msg = e.to_string();
                 tracing::warn!(job = id, attempts, retry_in_ms = wait, error = %msg, "delivery failed");
                 agent
-                    .queue()
+                    .jobdb()
                     .delivery_failed(id, &msg, now_ms() + i64::try_from(wait).unwrap_or(i64::MAX))
                     .await?;
             }
@@ -95,7 +96,7 @@ pub async fn deliver_due(agent: &Agent) -> Result<usize, Error> {
 
 /// Run the delivery loop until the process ends: deliver what is due, then sleep until
 /// the next attempt is due or a new result is stored.
-pub async fn run(agent: Agent) {
+pub async fn run_delivery(agent: Agent) {
     if agent.coordinator().is_none() {
         tracing::info!("no coordinator configured: measured results stay in the outbox");
         return;
@@ -104,7 +105,7 @@ pub async fn run(agent: Agent) {
         if let Err(e) = deliver_due(&agent).await {
             tracing::error!(error = %e, "the outbox could not be read or updated");
         }
-        let wait_ms = match agent.queue().next_delivery_at().await {
+        let wait_ms = match agent.jobdb().next_delivery_at().await {
             Ok(Some(at)) => (at - now_ms()).clamp(20, 60_000),
             Ok(None) => 60_000,
             Err(_) => 1_000,
