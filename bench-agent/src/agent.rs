@@ -97,9 +97,7 @@ impl Agent {
         let rig =
             tokio::task::spawn_blocking(move || crate::rig::open_with_limits(&rig_cfg, limits))
                 .await
-                .map_err(|e| Error::State {
-                    reason: format!("opening the rig panicked: {e}"),
-                })??;
+                .map_err(|e| Error::internal(format!("opening the rig panicked: {e}")))??;
         let info = rig.info();
         std::fs::create_dir_all(&cfg.archive_dir).map_err(|source| {
             Error::io(
@@ -148,9 +146,7 @@ impl Agent {
         let rig = self.inner.rig.clone();
         let stopped = tokio::task::spawn_blocking(move || lock(&rig).stop_actuator())
             .await
-            .map_err(|e| Error::State {
-                reason: format!("stopping the actuator panicked: {e}"),
-            })?;
+            .map_err(|e| Error::internal(format!("stopping the actuator panicked: {e}")))?;
         let detail = match &stopped {
             Ok(()) => "actuator stop issued at agent start: ok".to_string(),
             Err(e) => format!("actuator stop issued at agent start: FAILED: {e}"),
@@ -222,13 +218,8 @@ impl Agent {
     }
 
     fn plan(&self, job: &JobRow) -> Result<MeasurePlan, Error> {
-        let stroke: wing::stroke::Stroke =
-            serde_json::from_str(&job.stroke_json).map_err(|e| Error::Invalid {
-                field: "jobs.stroke_json".into(),
-                reason: e.to_string(),
-            })?;
         Ok(MeasurePlan {
-            stroke,
+            stroke: job.stroke()?,
             cycles: job.cycles,
             settle_cycles: self.inner.cfg.measure.settle_cycles,
             tare_s: self.inner.cfg.measure.tare_s,
@@ -353,14 +344,10 @@ impl Agent {
             client_key,
             design,
             label,
-            wing_json: serde_json::to_string(&wing).map_err(|e| Error::Invalid {
-                field: "wing_json".into(),
-                reason: e.to_string(),
-            })?,
-            stroke_json: serde_json::to_string(&stroke).map_err(|e| Error::Invalid {
-                field: "stroke".into(),
-                reason: e.to_string(),
-            })?,
+            wing_json: serde_json::to_string(&wing)
+                .map_err(|e| Error::internal(format!("encoding the wing: {e}")))?,
+            stroke_json: serde_json::to_string(&stroke)
+                .map_err(|e| Error::internal(format!("encoding the stroke: {e}")))?,
             cycles,
             sim_lift_n,
             sim_lift_source: source,
@@ -493,17 +480,15 @@ impl Agent {
                             .await?;
                     }
                     _ => {
-                        return Err(Error::State {
-                            reason: format!(
-                                "job {id} is RUNNING in the job database but no run is active"
-                            ),
-                        });
+                        return Err(Error::internal(format!(
+                            "job {id} is RUNNING in the job database but no run is active"
+                        )));
                     }
                 }
             }
             Effect::To(JobState::Running) => {
                 let plan = self.plan(job)?;
-                let wing: wing::Wing = wing::Wing::from_json(&job.wing_json)?;
+                let wing = job.wing()?;
                 if let Err(e) = self.inner.limits.check(&wing, &plan) {
                     let reason = format!("refused at START: {e}");
                     self.inner
@@ -596,11 +581,9 @@ impl Agent {
                         r.abort.abort();
                     }
                     _ => {
-                        return Err(Error::State {
-                            reason: format!(
-                                "job {id} is RUNNING in the job database but no run is active"
-                            ),
-                        });
+                        return Err(Error::internal(format!(
+                            "job {id} is RUNNING in the job database but no run is active"
+                        )));
                     }
                 }
             } else {
@@ -695,9 +678,7 @@ impl Agent {
             r.map(|rec| (rec, plan))
         })
         .await
-        .map_err(|e| Error::State {
-            reason: format!("the measurement task panicked: {e}"),
-        })??;
+        .map_err(|e| Error::internal(format!("the measurement task panicked: {e}")))??;
         lock(&self.inner.progress).insert(
             id,
             Progress {
@@ -730,9 +711,7 @@ impl Agent {
             })
         })
         .await
-        .map_err(|e| Error::State {
-            reason: format!("the reduction task panicked: {e}"),
-        })?
+        .map_err(|e| Error::internal(format!("the reduction task panicked: {e}")))?
     }
 
     /// Store the outcome of a run: MEASURED + result + outbox, or FAILED / CANCELLED.
@@ -844,9 +823,7 @@ async fn simulate_lift(
         wing::sim::simulate(wing::sim::EngineKind::default(), &wing, &opts)
     })
     .await
-    .map_err(|e| Error::State {
-        reason: format!("the simulation task panicked: {e}"),
-    })?
+    .map_err(|e| Error::internal(format!("the simulation task panicked: {e}")))?
     .map_err(|e| Error::State {
         reason: format!("simulating the wing for its L_S failed: {e}"),
     })?;

@@ -22,14 +22,13 @@ use crate::jobdb::{JobRow, now_ms};
 
 /// The RecordTransfer request of a measured job.
 pub fn request_for(agent_id: &str, job: &JobRow) -> Result<v1::RecordTransferRequest, Error> {
-    let r = job.result.as_ref().ok_or_else(|| Error::State {
-        reason: format!("job {} has no stored result to deliver", job.id),
+    let r = job.result.as_ref().ok_or_else(|| {
+        Error::internal(format!(
+            "job {} is in the outbox but has no stored result to deliver",
+            job.id
+        ))
     })?;
-    let stroke: wing::stroke::Stroke =
-        serde_json::from_str(&job.stroke_json).map_err(|e| Error::Invalid {
-            field: "jobs.stroke_json".into(),
-            reason: e.to_string(),
-        })?;
+    let stroke = job.stroke()?;
     Ok(v1::RecordTransferRequest {
         agent_id: agent_id.to_string(),
         job_id: job.id,

@@ -7,7 +7,9 @@
 //! those the actuator has already been stopped — then signal-processing, archive,
 //! protocol and I/O failures, then the service side: malformed requests
 //! ([`Error::Invalid`]), refusals by a job's state ([`Error::State`]), unknown jobs,
-//! an unreachable coordinator, and the agent's own state file.
+//! an unreachable coordinator, the agent's own state file, and the agent's own faults
+//! ([`Error::Internal`]: a task that died, a server that stopped, stored data that does
+//! not decode).
 
 use thiserror::Error;
 
@@ -165,6 +167,14 @@ pub enum Error {
         /// What the driver said.
         cause: sqlx::Error,
     },
+    /// A fault of the agent itself, not of the request: a task that panicked, a server
+    /// that stopped, stored data that no longer decodes, two parts of the agent that
+    /// disagree. Nothing the caller can change; the sentence is for the log.
+    #[error("internal error: {reason}")]
+    Internal {
+        /// What failed, and where.
+        reason: String,
+    },
     /// An I/O operation failed.
     #[error("{context}: {source}")]
     Io {
@@ -180,6 +190,13 @@ impl Error {
     pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
         Error::Config {
             field: field.into(),
+            reason: reason.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Internal`].
+    pub fn internal(reason: impl Into<String>) -> Self {
+        Error::Internal {
             reason: reason.into(),
         }
     }

@@ -156,6 +156,21 @@ pub struct JobRow {
     pub outbox: Option<OutboxRow>,
 }
 
+impl JobRow {
+    /// The stored wing. It was validated at submission, so a failure is the job
+    /// database's fault, not the caller's.
+    pub fn wing(&self) -> Result<wing::Wing, Error> {
+        wing::Wing::from_json(&self.wing_json)
+            .map_err(|e| Error::internal(format!("job {}'s stored wing_json: {e}", self.id)))
+    }
+
+    /// The stored stroke (the wing crate's JSON); as [`JobRow::wing`].
+    pub fn stroke(&self) -> Result<wing::stroke::Stroke, Error> {
+        serde_json::from_str(&self.stroke_json)
+            .map_err(|e| Error::internal(format!("job {}'s stored stroke_json: {e}", self.id)))
+    }
+}
+
 /// One `job_events` row.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct EventRow {
@@ -204,10 +219,13 @@ const JOB_FROM: &str = "FROM jobs j LEFT JOIN results r ON r.job_id = j.job_id \
 
 fn u32_col(r: &SqliteRow, col: &str) -> Result<u32, Error> {
     let v: i64 = r.try_get(col).map_err(db("decoding a job"))?;
-    u32::try_from(v).map_err(|_| Error::Invalid {
-        field: format!("jobs.{col}"),
-        reason: format!("{v} is out of range"),
-    })
+    u32::try_from(v).map_err(|_| Error::internal(format!("stored {col} = {v} is out of range")))
+}
+
+/// A state read back from the database; one it does not know is the database's fault.
+fn stored_state(text: &str) -> Result<JobState, Error> {
+    text.parse()
+        .map_err(|_| Error::internal(format!("stored job state {text:?} is not a job state")))
 }
 
 fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
@@ -236,18 +254,15 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
             Some(ResultRow {
                 lift_mean_n,
                 lift_sd_n: r.try_get("lift_sd_n").map_err(db("decoding a result"))?,
-                per_cycle_lift_n: serde_json::from_str(&per_cycle).map_err(|e| Error::Invalid {
-                    field: "results.per_cycle_lift_json".into(),
-                    reason: e.to_string(),
+                per_cycle_lift_n: serde_json::from_str(&per_cycle).map_err(|e| {
+                    Error::internal(format!("stored results.per_cycle_lift_json: {e}"))
                 })?,
                 drive_power_mean_w: r
                     .try_get("drive_power_mean_w")
                     .map_err(db("decoding a result"))?,
                 cycles: u32_col(r, "r_cycles")?,
-                bias_ft: serde_json::from_str(&bias).map_err(|e| Error::Invalid {
-                    field: "results.bias_ft_json".into(),
-                    reason: e.to_string(),
-                })?,
+                bias_ft: serde_json::from_str(&bias)
+                    .map_err(|e| Error::internal(format!("stored results.bias_ft_json: {e}")))?,
                 artefact_path: r
                     .try_get("artefact_path")
                     .map_err(db("decoding a result"))?,
@@ -282,7 +297,7 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
     Ok(JobRow {
         id: get_i64("job_id")?,
         client_key: r.try_get("client_key").map_err(db("decoding a job"))?,
-        state: state.parse()?,
+        state: stored_state(&state)?,
         reason: r.try_get("reason").map_err(db("decoding a job"))?,
         design,
         label: r.try_get("label").map_err(db("decoding a job"))?,
@@ -464,7 +479,7 @@ impl JobDb {
                 let state: String = r.try_get("state").map_err(db("decoding an event"))?;
                 Ok(EventRow {
                     at_unix_ms: r.try_get("at_unix_ms").map_err(db("decoding an event"))?,
-                    state: state.parse()?,
+                    state: stored_state(&state)?,
                     kind: r.try_get("kind").map_err(db("decoding an event"))?,
                     actor: r.try_get("actor").map_err(db("decoding an event"))?,
                     detail: r.try_get("detail").map_err(db("decoding an event"))?,
@@ -488,7 +503,7 @@ impl JobDb {
                 what: format!("job {id}"),
             });
         };
-        let current: JobState = current.parse()?;
+        let current = stored_state(&current)?;
         if !t.from.contains(&current) {
             return Err(Error::State {
                 reason: format!("job {id} is {current}, not {}", list_states(t.from)),
@@ -597,10 +612,7 @@ impl JobDb {
 
     /// RUNNING → MEASURED with the result and its outbox row, in one transaction.
     pub async fn record_measured(&self, id: i64, r: &ResultRow) -> Result<JobRow, Error> {
-        let json_err = |e: serde_json::Error| Error::Invalid {
-            field: "result".into(),
-            reason: e.to_string(),
-        };
+        let json_err = |e: serde_json::Error| Error::internal(format!("encoding a result: {e}"));
         let per_cycle = serde_json::to_string(&r.per_cycle_lift_n).map_err(json_err)?;
         let bias = serde_json::to_string(&r.bias_ft).map_err(json_err)?;
         let mut tx = self.pool.begin().await.map_err(db("storing a result"))?;

@@ -38,7 +38,5 @@ pub async fn serve(
         );
     flapfarm_rpc::server::serve(router, listener, shutdown)
         .await
-        .map_err(|e| Error::State {
-            reason: e.to_string(),
-        })
+        .map_err(|e| Error::internal(format!("the gRPC server stopped: {e}")))
 }

@@ -19,13 +19,16 @@ const DEFAULT_LIMIT: u32 = 100;
 const MAX_LIMIT: u32 = 10_000;
 
 /// The gRPC code of an error (the message is always the error's sentence).
+///
+/// The variant is chosen where the error is made, and says whose fault it is: the
+/// request's (INVALID_ARGUMENT, NOT_FOUND), the job's or the rig's state
+/// (FAILED_PRECONDITION), a dependency that can come back (UNAVAILABLE), or the agent
+/// itself (INTERNAL).
 pub fn code_of(e: &Error) -> Code {
     match e {
         Error::Invalid { .. } | Error::Wing(_) => Code::InvalidArgument,
         Error::NotFound { .. } => Code::NotFound,
-        Error::Limit { .. } | Error::State { .. } | Error::Config { .. } => {
-            Code::FailedPrecondition
-        }
+        Error::Limit { .. } | Error::State { .. } => Code::FailedPrecondition,
         Error::Unavailable { .. } => Code::Unavailable,
         Error::Rpc { status, .. } => match status.code() {
             Code::NotFound => Code::NotFound,
@@ -33,6 +36,51 @@ pub fn code_of(e: &Error) -> Code {
             Code::PermissionDenied | Code::Unauthenticated => Code::FailedPrecondition,
             _ => Code::Unavailable,
         },
+        Error::Database { cause, .. } => database_code(cause),
+        // A request never carries configuration: a bad field here is the agent's own
+        // config, which the caller cannot fix.
+        Error::Config { .. } => Code::Internal,
+        // The rig's and the run's failures end a job (its state and reason say so); if
+        // one reaches a handler, the agent failed to turn it into that.
+        Error::Aborted
+        | Error::SensorLost { .. }
+        | Error::SensorSaturated { .. }
+        | Error::SensorGarbage { .. }
+        | Error::ForceLimit { .. }
+        | Error::Controller(_)
+        | Error::ControllerTimeout(_)
+        | Error::Signal(_)
+        | Error::Calibration { .. }
+        | Error::Archive { .. }
+        | Error::Io { .. } => Code::Internal,
+        Error::StateDb { .. } | Error::Migrate(_) | Error::Internal { .. } => Code::Internal,
+    }
+}
+
+/// SQLite's primary result codes for a database that is there but cannot be used right
+/// now: BUSY, LOCKED (another connection or process holds it), IOERR, CANTOPEN.
+const SQLITE_UNREACHABLE: [i64; 4] = [5, 6, 10, 14];
+
+/// UNAVAILABLE when the job database could not be reached (pool closed or exhausted,
+/// the file locked or unreadable), since a retry can succeed; INTERNAL for everything
+/// else (a violated constraint, a statement or a row the agent got wrong), since the
+/// agent wrote the statement and a retry will fail the same way.
+fn database_code(cause: &sqlx::Error) -> Code {
+    match cause {
+        sqlx::Error::PoolTimedOut | sqlx::Error::PoolClosed | sqlx::Error::Io(_) => {
+            Code::Unavailable
+        }
+        sqlx::Error::Database(db) => {
+            let primary = db
+                .code()
+                .and_then(|c| c.parse::<i64>().ok())
+                .map(|c| c & 0xff);
+            if primary.is_some_and(|c| SQLITE_UNREACHABLE.contains(&c)) {
+                Code::Unavailable
+            } else {
+                Code::Internal
+            }
+        }
         _ => Code::Internal,
     }
 }
@@ -62,7 +110,8 @@ pub fn result_to_wire(r: &ResultRow) -> v1::BenchResult {
 
 /// A job on the wire (with `events` when given).
 pub fn job_to_wire(agent: &Agent, j: &JobRow, events: &[EventRow]) -> v1::BenchJob {
-    let stroke = serde_json::from_str::<wing::stroke::Stroke>(&j.stroke_json)
+    let stroke = j
+        .stroke()
         .ok()
         .and_then(|s| flapfarm_proto::bench::stroke_to_spec(&s));
     let progress = if j.state == JobState::Running {
@@ -319,7 +368,7 @@ impl BenchService for BenchSvc {
     ) -> Result<Response<v1::BuildSheet>, Status> {
         let id = job_id(req.get_ref().job_id)?;
         let job = self.0.jobdb().get(id).await?;
-        let wing = wing::Wing::from_json(&job.wing_json).map_err(Error::from)?;
+        let wing = job.wing()?;
         Ok(Response::new(sheet_to_wire(id, &wing)?))
     }
 
@@ -363,5 +412,67 @@ impl BenchService for BenchSvc {
                 .map(|c| c.url().to_string())
                 .unwrap_or_default(),
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn database(cause: sqlx::Error) -> Error {
+        Error::Database {
+            op: "testing",
+            cause,
+        }
+    }
+
+    #[test]
+    fn the_callers_faults_and_the_agents_own_get_different_codes() {
+        let invalid = Error::Invalid {
+            field: "label".into(),
+            reason: "too long".into(),
+        };
+        assert_eq!(code_of(&invalid), Code::InvalidArgument);
+        let state = Error::State {
+            reason: "job 1 is QUEUED".into(),
+        };
+        assert_eq!(code_of(&state), Code::FailedPrecondition);
+        assert_eq!(
+            code_of(&Error::internal("the measurement task panicked")),
+            Code::Internal
+        );
+        assert_eq!(
+            code_of(&Error::config("measure.tare_s", "out of range")),
+            Code::Internal
+        );
+        assert_eq!(
+            code_of(&database(sqlx::Error::PoolClosed)),
+            Code::Unavailable
+        );
+        assert_eq!(
+            code_of(&database(sqlx::Error::PoolTimedOut)),
+            Code::Unavailable
+        );
+        assert_eq!(code_of(&database(sqlx::Error::RowNotFound)), Code::Internal);
+    }
+
+    #[tokio::test]
+    async fn a_violated_constraint_is_internal() {
+        let pool = sqlx::SqlitePool::connect("sqlite::memory:")
+            .await
+            .expect("in-memory sqlite");
+        sqlx::query("CREATE TABLE t (k TEXT UNIQUE)")
+            .execute(&pool)
+            .await
+            .expect("create");
+        sqlx::query("INSERT INTO t VALUES ('a')")
+            .execute(&pool)
+            .await
+            .expect("first insert");
+        let cause = sqlx::query("INSERT INTO t VALUES ('a')")
+            .execute(&pool)
+            .await
+            .expect_err("a duplicate key");
+        assert_eq!(code_of(&database(cause)), Code::Internal);
     }
 }
