@@ -231,27 +231,13 @@ impl Agent {
     /// `name/role`, or [`ACTOR_CLIENT`]); the stored job (an existing one for a
     /// repeated `client_key`).
     pub async fn submit(&self, req: &v1::SubmitJobRequest, actor: &str) -> Result<JobRow, Error> {
-        let client_key = match req.client_key.as_str() {
-            "" => None,
-            k if k.len() > MAX_TEXT_BYTES => {
-                return Err(Error::Invalid {
-                    field: "client_key".into(),
-                    reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", k.len()),
-                });
-            }
-            k => Some(k.to_string()),
-        };
+        let client_key = client_key_of(req)?;
         if let Some(key) = &client_key
             && let Some(existing) = self.inner.jobdb.by_client_key(key).await?
         {
             return Ok(existing);
         }
-        if req.label.len() > MAX_TEXT_BYTES {
-            return Err(Error::Invalid {
-                field: "label".into(),
-                reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", req.label.len()),
-            });
-        }
+        check_text("label", &req.label)?;
         let stroke = flapfarm_proto::bench::stroke_from_spec(req.stroke.as_ref()).map_err(|e| {
             Error::Invalid {
                 field: "stroke".into(),
@@ -259,67 +245,76 @@ impl Agent {
             }
         })?;
         let cycles = if req.cycles == 0 { 5 } else { req.cycles };
-        let (design, wing, sim_lift_n, source, c_ms) = match &req.design {
-            None => {
-                return Err(Error::Invalid {
-                    field: "design".into(),
-                    reason: "give either campaign (campaign_id, generation, index) or wing_json"
-                        .into(),
-                });
-            }
-            Some(v1::submit_job_request::Design::Campaign(c)) => {
-                if c.campaign_id <= 0 {
-                    return Err(Error::Invalid {
-                        field: "campaign.campaign_id".into(),
-                        reason: format!("{} is not a campaign id (> 0)", c.campaign_id),
-                    });
-                }
-                let d = DesignRef {
-                    campaign_id: c.campaign_id,
-                    generation: c.generation,
-                    index: c.index,
-                };
-                let coord = self.inner.coordinator.as_ref().ok_or_else(|| Error::Unavailable {
-                    reason: "this agent has no coordinator configured, so it cannot read campaign \
-                             designs; submit the wing as wing_json, or set `coordinator` in its config"
-                        .into(),
-                })?;
-                let r = coord.resolve(d).await?;
-                let c_ms = match r.c_ms {
-                    Some(x) => x,
-                    None => paper_c_ms(&r.wing)?,
-                };
-                (Some(d), r.wing, r.sim_lift_n, "campaign", c_ms)
-            }
+        let design = self.resolve_design(req, stroke, cycles).await?;
+        self.check_measurable(&design.wing, stroke, cycles)?;
+        let new = new_job(req, client_key, design, stroke, cycles)?;
+        self.insert_and_advance(&new, actor).await
+    }
+
+    /// The wing and its L_S, from the coordinator's store or from the request.
+    async fn resolve_design(
+        &self,
+        req: &v1::SubmitJobRequest,
+        stroke: wing::stroke::Stroke,
+        cycles: u32,
+    ) -> Result<SubmittedDesign, Error> {
+        match &req.design {
+            None => Err(Error::Invalid {
+                field: "design".into(),
+                reason: "give either campaign (campaign_id, generation, index) or wing_json".into(),
+            }),
+            Some(v1::submit_job_request::Design::Campaign(c)) => self.campaign_design(c).await,
             Some(v1::submit_job_request::Design::WingJson(text)) => {
-                let wing = wing::Wing::from_json(text).map_err(|e| match e {
-                    wing::Error::Invalid { field, reason } => Error::Invalid {
-                        field: format!("wing_json.{field}"),
-                        reason,
-                    },
-                    other => Error::Invalid {
-                        field: "wing_json".into(),
-                        reason: other.to_string(),
-                    },
-                })?;
-                let c_ms = paper_c_ms(&wing)?;
-                match req.sim_lift_n {
-                    Some(l) if l.is_finite() => (None, wing, l, "given", c_ms),
-                    Some(l) => {
-                        return Err(Error::Invalid {
-                            field: "sim_lift_n".into(),
-                            reason: format!("{l} is not a finite lift in N"),
-                        });
-                    }
-                    None => {
-                        let l = simulate_lift(&wing, stroke, cycles).await?;
-                        (None, wing, l, "simulated", c_ms)
-                    }
-                }
+                explicit_design(text, req.sim_lift_n, stroke, cycles).await
             }
+        }
+    }
+
+    /// A campaign design: its wing, C_MS and L_S as the coordinator stored them.
+    async fn campaign_design(&self, c: &v1::CampaignDesign) -> Result<SubmittedDesign, Error> {
+        if c.campaign_id <= 0 {
+            return Err(Error::Invalid {
+                field: "campaign.campaign_id".into(),
+                reason: format!("{} is not a campaign id (> 0)", c.campaign_id),
+            });
+        }
+        let d = DesignRef {
+            campaign_id: c.campaign_id,
+            generation: c.generation,
+            index: c.index,
         };
-        // The wing must be buildable: the build sheet is what the operator works from.
-        wing::fabrication::build_sheet(&wing).map_err(|e| Error::State {
+        let coord = self
+            .inner
+            .coordinator
+            .as_ref()
+            .ok_or_else(|| Error::Unavailable {
+                reason: "this agent has no coordinator configured, so it cannot read campaign \
+                     designs; submit the wing as wing_json, or set `coordinator` in its config"
+                    .into(),
+            })?;
+        let r = coord.resolve(d).await?;
+        let c_ms = match r.c_ms {
+            Some(x) => x,
+            None => paper_c_ms(&r.wing)?,
+        };
+        Ok(SubmittedDesign {
+            design: Some(d),
+            wing: r.wing,
+            sim_lift_n: r.sim_lift_n,
+            sim_lift_source: "campaign",
+            c_ms,
+        })
+    }
+
+    /// Refuse, before anything is stored, a wing the operator cannot build (the build
+    /// sheet is what they work from) or the rig cannot measure.
+    fn check_measurable(
+        &self,
+        wing: &wing::Wing,
+        stroke: wing::stroke::Stroke,
+        cycles: u32,
+    ) -> Result<(), Error> {
+        wing::fabrication::build_sheet(wing).map_err(|e| Error::State {
             reason: format!("the wing cannot be built from the catalogue: {e}"),
         })?;
         let plan = MeasurePlan {
@@ -330,32 +325,15 @@ impl Agent {
             build_seed: 0,
         };
         plan.validate()?;
-        self.inner.limits.check(&wing, &plan)?;
-        let label = if !req.label.is_empty() {
-            req.label.clone()
-        } else if !wing.label.is_empty() {
-            wing.label.clone()
-        } else if let Some(d) = design {
-            format!("{}/{}/{}", d.campaign_id, d.generation, d.index)
-        } else {
-            "wing".into()
-        };
-        let new = NewJob {
-            client_key,
-            design,
-            label,
-            wing_json: serde_json::to_string(&wing)
-                .map_err(|e| Error::internal(format!("encoding the wing: {e}")))?,
-            stroke_json: serde_json::to_string(&stroke)
-                .map_err(|e| Error::internal(format!("encoding the stroke: {e}")))?,
-            cycles,
-            sim_lift_n,
-            sim_lift_source: source,
-            c_ms,
-        };
+        self.inner.limits.check(wing, &plan)
+    }
+
+    /// Store `new` (under the scheduler's lock) and, if it is new, let the scheduler
+    /// give it the rig; the stored job as it is then.
+    async fn insert_and_advance(&self, new: &NewJob, actor: &str) -> Result<JobRow, Error> {
         let (job, created) = {
             let _g = self.inner.sched.lock().await;
-            self.inner.jobdb.insert(&new, actor).await?
+            self.inner.jobdb.insert(new, actor).await?
         };
         if created {
             self.notify(job.id);
@@ -795,6 +773,108 @@ impl Agent {
     pub fn limits(&self) -> &RigLimits {
         &self.inner.limits
     }
+}
+
+/// A submitted job's design, resolved: where the wing and its L_S come from.
+#[derive(Debug, Clone)]
+struct SubmittedDesign {
+    /// The campaign design, for a campaign job.
+    design: Option<DesignRef>,
+    /// The wing to build and measure.
+    wing: wing::Wing,
+    /// L_S, N.
+    sim_lift_n: f64,
+    /// `campaign`, `given` or `simulated`.
+    sim_lift_source: &'static str,
+    /// C_MS.
+    c_ms: f64,
+}
+
+/// A request's idempotency key (`None` when empty), at most [`MAX_TEXT_BYTES`].
+fn client_key_of(req: &v1::SubmitJobRequest) -> Result<Option<String>, Error> {
+    check_text("client_key", &req.client_key)?;
+    Ok(Some(req.client_key.clone()).filter(|k| !k.is_empty()))
+}
+
+/// INVALID_ARGUMENT naming `field` if `text` is longer than [`MAX_TEXT_BYTES`].
+fn check_text(field: &str, text: &str) -> Result<(), Error> {
+    if text.len() > MAX_TEXT_BYTES {
+        return Err(Error::Invalid {
+            field: field.into(),
+            reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", text.len()),
+        });
+    }
+    Ok(())
+}
+
+/// An explicit wing: validated, with the L_S the request gives or, without one, the
+/// simulator's on this stroke.
+async fn explicit_design(
+    text: &str,
+    sim_lift_n: Option<f64>,
+    stroke: wing::stroke::Stroke,
+    cycles: u32,
+) -> Result<SubmittedDesign, Error> {
+    let wing = wing::Wing::from_json(text).map_err(|e| match e {
+        wing::Error::Invalid { field, reason } => Error::Invalid {
+            field: format!("wing_json.{field}"),
+            reason,
+        },
+        other => Error::Invalid {
+            field: "wing_json".into(),
+            reason: other.to_string(),
+        },
+    })?;
+    let c_ms = paper_c_ms(&wing)?;
+    let (sim_lift_n, sim_lift_source) = match sim_lift_n {
+        Some(l) if l.is_finite() => (l, "given"),
+        Some(l) => {
+            return Err(Error::Invalid {
+                field: "sim_lift_n".into(),
+                reason: format!("{l} is not a finite lift in N"),
+            });
+        }
+        None => (simulate_lift(&wing, stroke, cycles).await?, "simulated"),
+    };
+    Ok(SubmittedDesign {
+        design: None,
+        wing,
+        sim_lift_n,
+        sim_lift_source,
+        c_ms,
+    })
+}
+
+/// The row to insert for a checked request.
+fn new_job(
+    req: &v1::SubmitJobRequest,
+    client_key: Option<String>,
+    d: SubmittedDesign,
+    stroke: wing::stroke::Stroke,
+    cycles: u32,
+) -> Result<NewJob, Error> {
+    let label = if !req.label.is_empty() {
+        req.label.clone()
+    } else if !d.wing.label.is_empty() {
+        d.wing.label.clone()
+    } else if let Some(c) = d.design {
+        format!("{}/{}/{}", c.campaign_id, c.generation, c.index)
+    } else {
+        "wing".into()
+    };
+    Ok(NewJob {
+        client_key,
+        design: d.design,
+        label,
+        wing_json: serde_json::to_string(&d.wing)
+            .map_err(|e| Error::internal(format!("encoding the wing: {e}")))?,
+        stroke_json: serde_json::to_string(&stroke)
+            .map_err(|e| Error::internal(format!("encoding the stroke: {e}")))?,
+        cycles,
+        sim_lift_n: d.sim_lift_n,
+        sim_lift_source: d.sim_lift_source,
+        c_ms: d.c_ms,
+    })
 }
 
 /// C_MS with the paper's normalisers (B_max = 6, S_max = 0.526 m).
