@@ -368,242 +368,261 @@ fn print_job(j: &v1::BenchJob) {
 
 async fn operator(url: &str, security: &ClientSecurityArgs, cmd: Command) -> Result<(), Error> {
     let mut c = connect(url, security).await?;
-    let step = |args: &StepArgs, action: v1::OperatorAction| v1::OperatorStepRequest {
-        job_id: args.id,
-        action: action.into(),
-        note: args.note.clone(),
-    };
-    let req = match &cmd {
-        Command::Built(a) => Some(step(a, v1::OperatorAction::Built)),
-        Command::Mounted(a) => Some(step(a, v1::OperatorAction::Mounted)),
-        Command::Start(a) => Some(step(a, v1::OperatorAction::Start)),
-        Command::Abort(a) => Some(step(a, v1::OperatorAction::Abort)),
-        Command::Remeasure(a) => Some(step(a, v1::OperatorAction::Remeasure)),
-        _ => None,
-    };
-    if let Some(req) = req {
-        let j = c
-            .operator_step(req)
-            .await
-            .map_err(rpc("operator step"))?
-            .into_inner();
-        print_job(&j);
-        return Ok(());
-    }
     match cmd {
-        Command::Jobs { states, limit } => {
-            let mut wire = Vec::new();
-            for s in &states {
-                let st: JobState = s
-                    .parse()
-                    .map_err(|_| Error::config("--state", format!("{s:?} is not a job state")))?;
-                wire.push(st.to_wire() as i32);
-            }
-            let r = c
-                .list_jobs(v1::ListJobsRequest {
-                    states: wire,
-                    limit,
-                })
-                .await
-                .map_err(rpc("listing jobs"))?
-                .into_inner();
+        Command::Built(a) => step(&mut c, &a, v1::OperatorAction::Built).await,
+        Command::Mounted(a) => step(&mut c, &a, v1::OperatorAction::Mounted).await,
+        Command::Start(a) => step(&mut c, &a, v1::OperatorAction::Start).await,
+        Command::Abort(a) => step(&mut c, &a, v1::OperatorAction::Abort).await,
+        Command::Remeasure(a) => step(&mut c, &a, v1::OperatorAction::Remeasure).await,
+        Command::Jobs { states, limit } => list_jobs(&mut c, &states, limit).await,
+        Command::Show { id, svg } => show(&mut c, id, svg.as_deref()).await,
+        Command::Sheet { id, out } => write_sheet(&mut c, id, &out).await,
+        Command::Cancel { id, reason } => cancel(&mut c, id, reason).await,
+        Command::Submit(a) => submit(&mut c, a).await,
+        Command::Watch { id } => watch(&mut c, id).await,
+        Command::Status => status(&mut c).await,
+        Command::Serve(_) => Err(Error::internal(
+            "`serve` reached the operator client; `run` dispatches it",
+        )),
+    }
+}
+
+/// `built`, `mounted`, `start`, `abort`, `remeasure`: one operator step.
+async fn step(
+    c: &mut AgentClient,
+    args: &StepArgs,
+    action: v1::OperatorAction,
+) -> Result<(), Error> {
+    let j = c
+        .operator_step(v1::OperatorStepRequest {
+            job_id: args.id,
+            action: action.into(),
+            note: args.note.clone(),
+        })
+        .await
+        .map_err(rpc("operator step"))?
+        .into_inner();
+    print_job(&j);
+    Ok(())
+}
+
+/// `jobs`: a table of jobs, newest first.
+async fn list_jobs(c: &mut AgentClient, states: &[String], limit: u32) -> Result<(), Error> {
+    let mut wire = Vec::new();
+    for s in states {
+        let st: JobState = s
+            .parse()
+            .map_err(|_| Error::config("--state", format!("{s:?} is not a job state")))?;
+        wire.push(st.to_wire() as i32);
+    }
+    let r = c
+        .list_jobs(v1::ListJobsRequest {
+            states: wire,
+            limit,
+        })
+        .await
+        .map_err(rpc("listing jobs"))?
+        .into_inner();
+    println!(
+        "{:>6}  {:<14}  {:<20}  {:>6}  {:>10}  {:>10}  reason",
+        "job", "state", "label", "C_MS", "L_S (N)", "L_R (N)"
+    );
+    for j in r.jobs {
+        let lr = j
+            .result
+            .as_ref()
+            .map_or_else(String::new, |r| format!("{:.6}", r.lift_mean_n));
+        println!(
+            "{:>6}  {:<14}  {:<20}  {:>6.3}  {:>10.6}  {:>10}  {}",
+            j.job_id,
+            state_name(j.state),
+            j.label,
+            j.c_ms,
+            j.sim_lift_n,
+            lr,
+            j.reason
+        );
+    }
+    Ok(())
+}
+
+/// `show`: the job, its build sheet, and with `svg` the 1:1 template.
+async fn show(c: &mut AgentClient, id: i64, svg: Option<&std::path::Path>) -> Result<(), Error> {
+    let j = c
+        .get_job(v1::GetJobRequest { job_id: id })
+        .await
+        .map_err(rpc("reading the job"))?
+        .into_inner();
+    print_job(&j);
+    let sheet = c
+        .get_build_sheet(v1::GetBuildSheetRequest { job_id: id })
+        .await
+        .map_err(rpc("reading the build sheet"))?
+        .into_inner();
+    println!();
+    println!("{}", sheet.markdown);
+    if let Some(path) = svg {
+        std::fs::write(path, &sheet.svg)
+            .map_err(|e| Error::io(format!("write {}", path.display()), e))?;
+        println!(
+            "1:1 template written to {} (print at 100 %)",
+            path.display()
+        );
+    }
+    Ok(())
+}
+
+/// `sheet`: the build sheet and the 1:1 template as files in `out`.
+async fn write_sheet(c: &mut AgentClient, id: i64, out: &std::path::Path) -> Result<(), Error> {
+    let sheet = c
+        .get_build_sheet(v1::GetBuildSheetRequest { job_id: id })
+        .await
+        .map_err(rpc("reading the build sheet"))?
+        .into_inner();
+    std::fs::create_dir_all(out).map_err(|e| Error::io(format!("create {}", out.display()), e))?;
+    let md = out.join(format!("job-{id}-sheet.md"));
+    let svg = out.join(format!("job-{id}-template.svg"));
+    std::fs::write(&md, &sheet.markdown)
+        .map_err(|e| Error::io(format!("write {}", md.display()), e))?;
+    std::fs::write(&svg, &sheet.svg)
+        .map_err(|e| Error::io(format!("write {}", svg.display()), e))?;
+    println!("build sheet written to {}", md.display());
+    println!("1:1 template written to {} (print at 100 %)", svg.display());
+    Ok(())
+}
+
+/// `cancel`.
+async fn cancel(c: &mut AgentClient, id: i64, reason: String) -> Result<(), Error> {
+    let j = c
+        .cancel_job(v1::CancelJobRequest { job_id: id, reason })
+        .await
+        .map_err(rpc("cancelling the job"))?
+        .into_inner();
+    print_job(&j);
+    Ok(())
+}
+
+/// `submit`: an explicit wing from a file, or a campaign design.
+async fn submit(c: &mut AgentClient, a: SubmitArgs) -> Result<(), Error> {
+    let design = match (&a.wing, a.campaign) {
+        (Some(path), None) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Error::io(format!("read {}", path.display()), e))?;
+            v1::submit_job_request::Design::WingJson(text)
+        }
+        (None, Some(campaign_id)) => v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
+            campaign_id,
+            generation: a.generation.unwrap_or(0),
+            index: a.index.unwrap_or(0),
+        }),
+        _ => {
+            return Err(Error::config(
+                "submit",
+                "give --wing FILE, or --campaign C --generation G --index I",
+            ));
+        }
+    };
+    let j = c
+        .submit_job(v1::SubmitJobRequest {
+            design: Some(design),
+            sim_lift_n: a.sim_lift_n,
+            label: a.label,
+            stroke: Some(v1::StrokeSpec {
+                kind: v1::StrokeKind::Sinusoid.into(),
+                frequency_hz: a.frequency_hz,
+                amplitude_deg: a.amplitude_deg,
+            }),
+            cycles: a.cycles,
+            client_key: a.client_key,
+        })
+        .await
+        .map_err(rpc("submitting the job"))?
+        .into_inner();
+    print_job(&j);
+    Ok(())
+}
+
+/// `watch`: one line per change until the job is terminal.
+async fn watch(c: &mut AgentClient, id: i64) -> Result<(), Error> {
+    let mut s = c
+        .watch_job(v1::WatchJobRequest { job_id: id })
+        .await
+        .map_err(rpc("watching the job"))?
+        .into_inner();
+    while let Some(j) = s.message().await.map_err(rpc("watching the job"))? {
+        let p = j.progress.as_ref().map_or_else(String::new, |p| {
+            format!(" {} {}/{}", p.phase, p.cycles_done, p.cycles_total)
+        });
+        println!("job {}: {}{}", j.job_id, state_name(j.state), p);
+        if !j.reason.is_empty() {
+            println!("  reason: {}", j.reason);
+        }
+        if let Some(r) = &j.result
+            && j.state == v1::JobState::Reported as i32
+        {
             println!(
-                "{:>6}  {:<14}  {:<20}  {:>6}  {:>10}  {:>10}  reason",
-                "job", "state", "label", "C_MS", "L_S (N)", "L_R (N)"
+                "  L_R = {:.6} ± {:.6} N{}; coordinator transfer {}",
+                r.lift_mean_n,
+                r.lift_sd_n,
+                if r.emulated { " (EMULATED)" } else { "" },
+                j.transfer_id
             );
-            for j in r.jobs {
-                let lr = j
-                    .result
-                    .as_ref()
-                    .map_or_else(String::new, |r| format!("{:.6}", r.lift_mean_n));
-                println!(
-                    "{:>6}  {:<14}  {:<20}  {:>6.3}  {:>10.6}  {:>10}  {}",
-                    j.job_id,
-                    state_name(j.state),
-                    j.label,
-                    j.c_ms,
-                    j.sim_lift_n,
-                    lr,
-                    j.reason
-                );
-            }
-        }
-        Command::Show { id, svg } => {
-            let j = c
-                .get_job(v1::GetJobRequest { job_id: id })
-                .await
-                .map_err(rpc("reading the job"))?
-                .into_inner();
-            print_job(&j);
-            let sheet = c
-                .get_build_sheet(v1::GetBuildSheetRequest { job_id: id })
-                .await
-                .map_err(rpc("reading the build sheet"))?
-                .into_inner();
-            println!();
-            println!("{}", sheet.markdown);
-            if let Some(path) = svg {
-                std::fs::write(&path, &sheet.svg)
-                    .map_err(|e| Error::io(format!("write {}", path.display()), e))?;
-                println!(
-                    "1:1 template written to {} (print at 100 %)",
-                    path.display()
-                );
-            }
-        }
-        Command::Sheet { id, out } => {
-            let sheet = c
-                .get_build_sheet(v1::GetBuildSheetRequest { job_id: id })
-                .await
-                .map_err(rpc("reading the build sheet"))?
-                .into_inner();
-            std::fs::create_dir_all(&out)
-                .map_err(|e| Error::io(format!("create {}", out.display()), e))?;
-            let md = out.join(format!("job-{id}-sheet.md"));
-            let svg = out.join(format!("job-{id}-template.svg"));
-            std::fs::write(&md, &sheet.markdown)
-                .map_err(|e| Error::io(format!("write {}", md.display()), e))?;
-            std::fs::write(&svg, &sheet.svg)
-                .map_err(|e| Error::io(format!("write {}", svg.display()), e))?;
-            println!("build sheet written to {}", md.display());
-            println!("1:1 template written to {} (print at 100 %)", svg.display());
-        }
-        Command::Cancel { id, reason } => {
-            let j = c
-                .cancel_job(v1::CancelJobRequest { job_id: id, reason })
-                .await
-                .map_err(rpc("cancelling the job"))?
-                .into_inner();
-            print_job(&j);
-        }
-        Command::Submit(a) => {
-            let design = match (&a.wing, a.campaign) {
-                (Some(path), None) => {
-                    let text = std::fs::read_to_string(path)
-                        .map_err(|e| Error::io(format!("read {}", path.display()), e))?;
-                    v1::submit_job_request::Design::WingJson(text)
-                }
-                (None, Some(campaign_id)) => {
-                    v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
-                        campaign_id,
-                        generation: a.generation.unwrap_or(0),
-                        index: a.index.unwrap_or(0),
-                    })
-                }
-                _ => {
-                    return Err(Error::config(
-                        "submit",
-                        "give --wing FILE, or --campaign C --generation G --index I",
-                    ));
-                }
-            };
-            let j = c
-                .submit_job(v1::SubmitJobRequest {
-                    design: Some(design),
-                    sim_lift_n: a.sim_lift_n,
-                    label: a.label,
-                    stroke: Some(v1::StrokeSpec {
-                        kind: v1::StrokeKind::Sinusoid.into(),
-                        frequency_hz: a.frequency_hz,
-                        amplitude_deg: a.amplitude_deg,
-                    }),
-                    cycles: a.cycles,
-                    client_key: a.client_key,
-                })
-                .await
-                .map_err(rpc("submitting the job"))?
-                .into_inner();
-            print_job(&j);
-        }
-        Command::Watch { id } => {
-            let mut s = c
-                .watch_job(v1::WatchJobRequest { job_id: id })
-                .await
-                .map_err(rpc("watching the job"))?
-                .into_inner();
-            while let Some(j) = s.message().await.map_err(rpc("watching the job"))? {
-                let p = j.progress.as_ref().map_or_else(String::new, |p| {
-                    format!(" {} {}/{}", p.phase, p.cycles_done, p.cycles_total)
-                });
-                println!("job {}: {}{}", j.job_id, state_name(j.state), p);
-                if !j.reason.is_empty() {
-                    println!("  reason: {}", j.reason);
-                }
-                if let Some(r) = &j.result
-                    && j.state == v1::JobState::Reported as i32
-                {
-                    println!(
-                        "  L_R = {:.6} ± {:.6} N{}; coordinator transfer {}",
-                        r.lift_mean_n,
-                        r.lift_sd_n,
-                        if r.emulated { " (EMULATED)" } else { "" },
-                        j.transfer_id
-                    );
-                }
-            }
-        }
-        Command::Status => {
-            let s = c
-                .get_rig_status(v1::GetRigStatusRequest {})
-                .await
-                .map_err(rpc("reading the rig status"))?
-                .into_inner();
-            println!(
-                "agent {}: rig {}{} at {} Hz",
-                s.agent_id,
-                s.rig,
-                if s.emulated { " (EMULATED)" } else { "" },
-                s.sample_rate_hz
-            );
-            if let Some(l) = &s.limits {
-                println!(
-                    "  limits: amplitude ≤ {:.1}°, frequency ≤ {} Hz, span ≤ {} m, force ≤ {} N, cycles ≤ {}",
-                    l.max_amplitude_deg,
-                    l.max_frequency_hz,
-                    l.max_span_m,
-                    l.max_force_n,
-                    l.max_cycles
-                );
-            }
-            println!(
-                "  active job: {}{}; queued: {}; auto_operator: {}",
-                if s.active_job_id > 0 {
-                    s.active_job_id.to_string()
-                } else {
-                    "none".into()
-                },
-                s.progress.as_ref().map_or_else(String::new, |p| format!(
-                    " ({} {}/{})",
-                    p.phase, p.cycles_done, p.cycles_total
-                )),
-                s.queued_jobs,
-                s.auto_operator
-            );
-            println!(
-                "  outbox: {} pending{}; coordinator: {}",
-                s.outbox_pending,
-                if s.last_delivery_error.is_empty() {
-                    String::new()
-                } else {
-                    format!(" (last error: {})", s.last_delivery_error)
-                },
-                if s.coordinator.is_empty() {
-                    "none"
-                } else {
-                    &s.coordinator
-                }
-            );
-        }
-        Command::Serve(_)
-        | Command::Built(_)
-        | Command::Mounted(_)
-        | Command::Start(_)
-        | Command::Abort(_)
-        | Command::Remeasure(_) => {
-            return Err(Error::State {
-                reason: "internal: this subcommand is not an operator query".into(),
-            });
         }
     }
     Ok(())
+}
+
+/// `status`: the rig, its limits, the active job, the queued jobs and the outbox.
+async fn status(c: &mut AgentClient) -> Result<(), Error> {
+    let s = c
+        .get_rig_status(v1::GetRigStatusRequest {})
+        .await
+        .map_err(rpc("reading the rig status"))?
+        .into_inner();
+    print_status(&s);
+    Ok(())
+}
+
+fn print_status(s: &v1::RigStatus) {
+    println!(
+        "agent {}: rig {}{} at {} Hz",
+        s.agent_id,
+        s.rig,
+        if s.emulated { " (EMULATED)" } else { "" },
+        s.sample_rate_hz
+    );
+    if let Some(l) = &s.limits {
+        println!(
+            "  limits: amplitude ≤ {:.1}°, frequency ≤ {} Hz, span ≤ {} m, force ≤ {} N, cycles ≤ {}",
+            l.max_amplitude_deg, l.max_frequency_hz, l.max_span_m, l.max_force_n, l.max_cycles
+        );
+    }
+    println!(
+        "  active job: {}{}; queued: {}; auto_operator: {}",
+        if s.active_job_id > 0 {
+            s.active_job_id.to_string()
+        } else {
+            "none".into()
+        },
+        s.progress.as_ref().map_or_else(String::new, |p| format!(
+            " ({} {}/{})",
+            p.phase, p.cycles_done, p.cycles_total
+        )),
+        s.queued_jobs,
+        s.auto_operator
+    );
+    println!(
+        "  outbox: {} pending{}; coordinator: {}",
+        s.outbox_pending,
+        if s.last_delivery_error.is_empty() {
+            String::new()
+        } else {
+            format!(" (last error: {})", s.last_delivery_error)
+        },
+        if s.coordinator.is_empty() {
+            "none"
+        } else {
+            &s.coordinator
+        }
+    );
 }
