@@ -233,10 +233,49 @@ pub fn reduce(rec: &Recording, stroke: &Stroke, cfg: &ReduceConfig) -> Result<Me
     cfg.validate()?;
     stroke.validate()?;
     check_recording(rec)?;
-    let n = rec.len();
     let lp = Butterworth::lowpass(cfg.order, cfg.lowpass_cutoff_hz, rec.sample_rate_hz)?;
+    let tare = tare(rec, cfg.drift_correction);
+    let lift = lp.filtfilt(&tared_lift(rec, &tare, cfg))?;
+    let stroke_f = lp.filtfilt(&rec.stroke_rad)?;
+    let cycles = measured_cycles(rec, stroke, &stroke_f, cfg)?;
+    let per_cycle: Vec<f64> = cycles.iter().map(|c| mean(&lift[c.first..c.end])).collect();
+    let (m, sd) = mean_and_sd(&per_cycle);
+    let (first, end) = (cycles[0].first, cycles[cycles.len() - 1].end);
+    let (lo, hi) = stroke_f[first..end]
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
+            (lo.min(v), hi.max(v))
+        });
+    let mean_period = cycles.iter().map(Cycle::period_s).sum::<f64>() / cycles.len() as f64;
+    let drive_power_mean_w = drive_power(rec, first..end);
+    Ok(Measurement {
+        lift_mean_n: m,
+        lift_sd_n: sd,
+        per_cycle_lift_n: per_cycle,
+        drive_power_mean_w,
+        cycles: cycles.len() as u32,
+        bias_ft: tare.bias,
+        bias_drift_per_s: tare.drift_per_s,
+        stroke_amplitude_rad: (hi - lo) / 2.0,
+        frequency_hz: 1.0 / mean_period,
+        emulated: rec.emulated,
+    })
+}
 
-    // 2. tare, with optional linear drift between the two no-load windows.
+/// The bias of each channel (step 2 of [`reduce`]): its mean over the pre-run no-load
+/// window, and with `drift_correction` a linear drift to the post-run window's mean.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Tare {
+    /// Mean of the pre-run window, per channel.
+    bias: [f64; 6],
+    /// Linear drift per second from the pre-run to the post-run window, per channel.
+    drift_per_s: [f64; 6],
+    /// Mid-time of the pre-run window, s: where the drift is zero.
+    t_pre_s: f64,
+}
+
+fn tare(rec: &Recording, drift_correction: bool) -> Tare {
+    let n = rec.len();
     let window_mean = |range: std::ops::Range<usize>| {
         let mut m = [0.0; 6];
         for s in &rec.ft[range.clone()] {
@@ -248,30 +287,46 @@ pub fn reduce(rec: &Recording, stroke: &Stroke, cfg: &ReduceConfig) -> Result<Me
         m.map(|v| v / k)
     };
     let bias = window_mean(0..rec.tare_samples);
-    let t_pre = mean(&rec.t_s[..rec.tare_samples]);
-    let mut drift = [0.0; 6];
-    if cfg.drift_correction && rec.post_tare_samples > 0 {
+    let t_pre_s = mean(&rec.t_s[..rec.tare_samples]);
+    let mut drift_per_s = [0.0; 6];
+    if drift_correction && rec.post_tare_samples > 0 {
         let post = window_mean(n - rec.post_tare_samples..n);
         let t_post = mean(&rec.t_s[n - rec.post_tare_samples..]);
-        if t_post > t_pre {
+        if t_post > t_pre_s {
             for c in 0..6 {
-                drift[c] = (post[c] - bias[c]) / (t_post - t_pre);
+                drift_per_s[c] = (post[c] - bias[c]) / (t_post - t_pre_s);
             }
         }
     }
+    Tare {
+        bias,
+        drift_per_s,
+        t_pre_s,
+    }
+}
+
+/// The tared lift channel, unfiltered (step 3 of [`reduce`]).
+fn tared_lift(rec: &Recording, tare: &Tare, cfg: &ReduceConfig) -> Vec<f64> {
     let ch = cfg.lift_channel;
-    let lift_raw: Vec<f64> = rec
-        .ft
+    rec.ft
         .iter()
         .zip(&rec.t_s)
-        .map(|(s, &t)| cfg.lift_sign * (s[ch] - bias[ch] - drift[ch] * (t - t_pre)))
-        .collect();
+        .map(|(s, &t)| {
+            cfg.lift_sign * (s[ch] - tare.bias[ch] - tare.drift_per_s[ch] * (t - tare.t_pre_s))
+        })
+        .collect()
+}
 
-    // 4. zero-phase low-pass of lift and stroke.
-    let lift = lp.filtfilt(&lift_raw)?;
-    let stroke_f = lp.filtfilt(&rec.stroke_rad)?;
-
-    // 5. segmentation after the settle part, before the post-tare window.
+/// The measured cycles (step 5 of [`reduce`]): segmented from the filtered stroke
+/// after the settle part and before the post-tare window, the first `rec.cycles` of
+/// them, each within `period_tolerance` of the stroke's period. Never empty.
+fn measured_cycles(
+    rec: &Recording,
+    stroke: &Stroke,
+    stroke_f: &[f64],
+    cfg: &ReduceConfig,
+) -> Result<Vec<Cycle>> {
+    let n = rec.len();
     let a = rec.tare_samples + rec.settle_samples;
     let b = n - rec.post_tare_samples;
     let (ts, xs) = (&rec.t_s[a..b], &stroke_f[a..b]);
@@ -315,47 +370,34 @@ pub fn reduce(rec: &Recording, stroke: &Stroke, cfg: &ReduceConfig) -> Result<Me
             )));
         }
     }
+    Ok(cycles)
+}
 
-    // 6. per-cycle mean lift.
-    let per_cycle: Vec<f64> = cycles.iter().map(|c| mean(&lift[c.first..c.end])).collect();
-    let m = mean(&per_cycle);
+/// Mean and sample standard deviation (n − 1; 0 for one value) of the per-cycle lift
+/// (step 6 of [`reduce`]).
+fn mean_and_sd(per_cycle: &[f64]) -> (f64, f64) {
+    let m = mean(per_cycle);
     let sd = if per_cycle.len() > 1 {
         (per_cycle.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (per_cycle.len() - 1) as f64)
             .sqrt()
     } else {
         0.0
     };
-    let (first, end) = (cycles[0].first, cycles[cycles.len() - 1].end);
-    let (lo, hi) = stroke_f[first..end]
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &v| {
-            (lo.min(v), hi.max(v))
-        });
-    let mean_period = cycles.iter().map(Cycle::period_s).sum::<f64>() / cycles.len() as f64;
+    (m, sd)
+}
 
-    // 7. drive power.
-    let drive_power_mean_w = match (&rec.drive_voltage_v, &rec.drive_current_a) {
+/// Mean V·I over `samples` when the recording has drive voltage and current (step 7
+/// of [`reduce`]).
+fn drive_power(rec: &Recording, samples: std::ops::Range<usize>) -> Option<f64> {
+    match (&rec.drive_voltage_v, &rec.drive_current_a) {
         (Some(v), Some(i)) => {
-            let p: Vec<f64> = v[first..end]
+            let p: Vec<f64> = v[samples.clone()]
                 .iter()
-                .zip(&i[first..end])
+                .zip(&i[samples])
                 .map(|(v, i)| v * i)
                 .collect();
             Some(mean(&p))
         }
         _ => None,
-    };
-
-    Ok(Measurement {
-        lift_mean_n: m,
-        lift_sd_n: sd,
-        per_cycle_lift_n: per_cycle,
-        drive_power_mean_w,
-        cycles: cycles.len() as u32,
-        bias_ft: bias,
-        bias_drift_per_s: drift,
-        stroke_amplitude_rad: (hi - lo) / 2.0,
-        frequency_hz: 1.0 / mean_period,
-        emulated: rec.emulated,
-    })
+    }
 }
