@@ -2,8 +2,10 @@
 //!
 //! A Nano17 behind a DAQ gives six strain-gauge voltages; the load is
 //! `FT = C · (v − v_bias)` with `C` the sensor's 6×6 calibration matrix from its ATI
-//! `.cal` XML file (`PHYSICS.md`). The bias is removed later by the tare window of the
-//! reduction (the map is linear, so taring F/T is taring volts).
+//! `.cal` XML file, the file ATI ships with each DAQ sensor and reads with its ATI DAQ
+//! F/T C library (the format as this parser reads it: `docs/rig.md`, "ATI calibration
+//! file"). The bias is removed later by the tare window of the reduction (the map is
+//! linear, so taring F/T is taring volts).
 //!
 //! * [`Calibration`] parses the `.cal` file with `roxmltree`: the six `<UserAxis
 //!   Name="Fx" values="…" max="…"/>` rows (ATI's note in the file: build the matrix

@@ -1,5 +1,6 @@
-//! ATI Net F/T over UDP: the RDT (raw data transfer) protocol, as described in
-//! `PHYSICS.md` (ATI Net F/T manual, "RDT interface").
+//! ATI Net F/T over UDP: the RDT (raw data transfer) protocol of ATI Industrial
+//! Automation's *Net F/T Installation and Operation Manual* (its RDT interface
+//! section), summarised for this rig in `docs/rig-protocol.md` ("ATI Net F/T").
 //!
 //! * Request, host → box port 49152, 8 bytes big-endian: `u16 0x1234`, `u16 command`
 //!   (0x0002 start real-time streaming, 0x0000 stop, 0x0042 set bias), `u32 sample
