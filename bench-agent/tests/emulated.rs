@@ -256,31 +256,65 @@ fn saturation_garbage_and_force_limit_abort_with_their_reason() {
     assert!(e.is_safety_abort());
 }
 
+/// How far the run got is read from its own progress, not from a clock: the operator
+/// (another thread) aborts when the first measured cycle is reported, and the rig, which
+/// polls the flag every 10 ms of rig time, must stop before it reports a second one a
+/// stroke period later.
 #[test]
 fn abort_from_another_thread_stops_a_real_time_run() {
     let mut r = rig(EmulatedConfig {
         time_scale: 1.0,
         ..EmulatedConfig::default()
     });
+    let plan = MeasurePlan::default();
     let abort = AbortFlag::new();
-    let a2 = abort.clone();
-    let t0 = Instant::now();
-    let h = std::thread::spawn(move || {
-        std::thread::sleep(Duration::from_millis(300));
-        a2.abort();
+    let operator_abort = abort.clone();
+    let (events_tx, events_rx) = std::sync::mpsc::channel::<RigEvent>();
+    let (aborted_tx, aborted_rx) = std::sync::mpsc::channel::<()>();
+    let operator = std::thread::spawn(move || {
+        for ev in events_rx {
+            if matches!(ev, RigEvent::Cycle { done: 1, .. }) {
+                operator_abort.abort();
+                let _ = aborted_tx.send(());
+                return;
+            }
+        }
     });
+    let mut events = Vec::new();
+    let t0 = Instant::now();
     let e = r
-        .measure(&wing("cd-b"), &MeasurePlan::default(), &abort, &mut |_| {})
+        .measure(&wing("cd-b"), &plan, &abort, &mut |ev| {
+            events.push(ev);
+            let sent = events_tx.send(ev).is_ok();
+            if sent && matches!(ev, RigEvent::Cycle { done: 1, .. }) {
+                // Hold the rig until the flag is set, so the sample at which the abort
+                // takes effect depends on the rig's polling, not on thread scheduling.
+                let _ = aborted_rx.recv();
+            }
+        })
         .unwrap_err();
-    h.join().unwrap();
     let took = t0.elapsed();
+    drop(events_tx);
+    operator.join().unwrap();
     assert!(matches!(e, Error::Aborted), "{e}");
-    assert!(took < Duration::from_millis(800), "aborted after {took:?}");
-    assert!(
-        took >= Duration::from_millis(290),
-        "ran in real time: {took:?}"
+    assert_eq!(
+        events.last(),
+        Some(&RigEvent::Cycle {
+            done: 1,
+            of: plan.cycles
+        }),
+        "the run stopped within the stroke period in which the abort came: {events:?}"
     );
     assert!(!r.actuator_running());
+    // Real time: the first measured cycle ends this much rig time into the run, and
+    // the rig paces itself to the wall clock every 10 ms of rig time. A slow machine
+    // only makes the run longer.
+    let first_cycle_end_s =
+        plan.tare_s + f64::from(plan.settle_cycles + 1) * plan.stroke.period_s();
+    assert!(
+        took >= Duration::from_secs_f64(first_cycle_end_s - 0.01),
+        "ran in real time: {took:?} for {first_cycle_end_s} s of rig time"
+    );
 }
 
 #[test]
