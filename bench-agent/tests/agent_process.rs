@@ -12,7 +12,6 @@ use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 
 const BIN: &str = env!("CARGO_BIN_EXE_flapfarm-bench-agent");
-const LISTENING: &str = "flapfarm bench-agent listening on ";
 
 /// A `serve` process, SIGKILLed when dropped.
 struct AgentProc {
@@ -39,11 +38,8 @@ impl AgentProc {
             .expect("utf-8 line");
         // Keep draining stdout so the pipe never fills.
         std::thread::spawn(move || for _ in lines {});
-        let addr = first
-            .strip_prefix(LISTENING)
-            .unwrap_or_else(|| panic!("first stdout line {first:?}"))
-            .trim()
-            .to_string();
+        let addr = flapfarm_rpc::ready::parse("bench-agent", &first)
+            .unwrap_or_else(|| panic!("first stdout line {first:?}"));
         AgentProc {
             child,
             url: format!("http://{addr}"),

@@ -6,8 +6,10 @@
 //! state gauge. Certificates are made here with rcgen.
 
 use std::io::{BufRead, BufReader, Read, Write};
+use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use flapfarm_proto::v1;
@@ -18,7 +20,6 @@ use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::{Code, Request};
 
 const BIN: &str = env!("CARGO_BIN_EXE_flapfarm-bench-agent");
-const LISTENING: &str = "flapfarm bench-agent listening on ";
 
 /// The tokens of the tests: (name, role, token).
 const TOKENS: &[(&str, &str, &str)] = &[
@@ -103,14 +104,20 @@ fn serve_cmd(config: &Path, listen: &str) -> Command {
 struct AgentProc {
     child: Child,
     port: u16,
+    /// The metrics endpoint's address, once the agent logs it.
+    metrics: mpsc::Receiver<SocketAddr>,
 }
 
 impl AgentProc {
+    /// Start `serve` on port 0 and read the port from its ready line.
     fn start(config: &Path) -> AgentProc {
         let mut child = serve_cmd(config, "127.0.0.1:0")
-            .stderr(Stdio::inherit())
+            // Plain text, and the info line that names the metrics address.
+            .env("NO_COLOR", "1")
+            .env("RUST_LOG", log_filter())
             .spawn()
             .expect("spawn the agent");
+        let metrics = forward_stderr(&mut child);
         let stdout = child.stdout.take().expect("stdout piped");
         let mut lines = BufReader::new(stdout).lines();
         let first = lines
@@ -118,17 +125,59 @@ impl AgentProc {
             .expect("the agent printed a line")
             .expect("utf-8 line");
         std::thread::spawn(move || for _ in lines {});
-        let addr: std::net::SocketAddr = first
-            .strip_prefix(LISTENING)
-            .unwrap_or_else(|| panic!("first stdout line {first:?}"))
-            .trim()
-            .parse()
-            .expect("an address");
+        let addr = flapfarm_rpc::ready::parse("bench-agent", &first)
+            .unwrap_or_else(|| panic!("first stdout line {first:?}"));
         AgentProc {
             child,
             port: addr.port(),
+            metrics,
         }
     }
+
+    /// The port the agent's metrics endpoint bound (`metrics_listen` with port 0).
+    fn metrics_port(&self) -> u16 {
+        self.metrics
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the agent logged its metrics endpoint")
+            .port()
+    }
+}
+
+/// `$RUST_LOG` as the developer set it, with the agent's `metrics endpoint` line kept.
+fn log_filter() -> String {
+    let keep = "bench_agent::cli=info";
+    match std::env::var("RUST_LOG") {
+        Ok(f) if !f.is_empty() => format!("{f},{keep}"),
+        _ => format!("info,{keep}"),
+    }
+}
+
+/// Copy the child's stderr to the test's and pick out the metrics address. The agent
+/// announces only its gRPC address on stdout (one ready line); the metrics endpoint's
+/// bound address is in its `metrics endpoint bound=ADDR` log line.
+fn forward_stderr(child: &mut Child) -> mpsc::Receiver<SocketAddr> {
+    let stderr = child.stderr.take().expect("stderr piped");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines() {
+            let Ok(line) = line else { return };
+            eprintln!("{line}");
+            if let Some(addr) = metrics_addr(&line) {
+                let _ = tx.send(addr);
+            }
+        }
+    });
+    rx
+}
+
+fn metrics_addr(log_line: &str) -> Option<SocketAddr> {
+    if !log_line.contains("metrics endpoint") {
+        return None;
+    }
+    log_line
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix("bound="))
+        .and_then(|a| a.parse().ok())
 }
 
 impl Drop for AgentProc {
@@ -136,14 +185,6 @@ impl Drop for AgentProc {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .expect("bind")
-        .local_addr()
-        .expect("addr")
-        .port()
 }
 
 fn http_get(port: u16, path: &str) -> String {
@@ -237,13 +278,13 @@ fn wait_for_metric(port: u16, line: &str) -> String {
 async fn tokens_and_roles_guard_every_method_and_the_actor_is_the_token_name() {
     let dir = tempfile::tempdir().expect("tempdir");
     let tokens = write_tokens(dir.path());
-    let metrics_port = free_port();
     let config = write_config(
         dir.path(),
-        &format!("metrics_listen = \"127.0.0.1:{metrics_port}\""),
+        "metrics_listen = \"127.0.0.1:0\"",
         &format!("tokens_file = {:?}", tokens),
     );
     let agent = AgentProc::start(&config);
+    let metrics_port = agent.metrics_port();
     let url = format!("http://127.0.0.1:{}", agent.port);
     let mut c = BenchServiceClient::new(channel(&url, None).await.expect("connect"));
 
@@ -398,10 +439,9 @@ fn an_exposed_listen_without_protection_is_refused_unless_insecure() {
         .expect("a line");
     let _ = child.kill();
     let _ = child.wait();
-    assert!(
-        first.starts_with(&format!("{LISTENING}0.0.0.0:")),
-        "{first:?}"
-    );
+    let addr = flapfarm_rpc::ready::parse("bench-agent", &first)
+        .unwrap_or_else(|| panic!("not a ready line: {first:?}"));
+    assert!(addr.ip().is_unspecified(), "{addr}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
