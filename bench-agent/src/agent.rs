@@ -1,4 +1,4 @@
-//! The agent's core: the queue, the rig, the scheduler and the runs, behind the gRPC
+//! The agent's core: the job database, the rig, the scheduler and the runs, behind the gRPC
 //! handlers in [`crate::service`].
 //!
 //! * **One rig, one job.** At most one job holds the rig (AWAITING_BUILD,
@@ -9,7 +9,7 @@
 //! * **A run** ([`Agent::spawn_run`]): `Rig::measure` in `spawn_blocking` with an
 //!   [`AbortFlag`] that ABORT and CancelJob set, then `signal::reduce` and
 //!   `archive::write`, then the MEASURED state, the result and its outbox row in one
-//!   transaction ([`Queue::record_measured`]). A rig error (sensor lost, saturated,
+//!   transaction ([`JobDb::record_measured`]). A rig error (sensor lost, saturated,
 //!   garbage, force limit) fails the job with the rig's own sentence.
 //! * **Start-up**: a job found RUNNING is marked INTERRUPTED and the actuator is told to
 //!   stop (an `actuator_stop` event records the rig's answer).
@@ -24,8 +24,8 @@ use tokio::sync::{Notify, broadcast};
 use crate::config::AgentConfig;
 use crate::coordinator::Coordinator;
 use crate::error::Error;
+use crate::jobdb::{DesignRef, JobDb, JobRow, NewJob, ResultRow, Transition, now_ms};
 use crate::jobs::{self, Action, Effect, JobState};
-use crate::queue::{DesignRef, JobRow, NewJob, Queue, ResultRow, Transition, now_ms};
 use crate::rig::{AbortFlag, MeasurePlan, Rig, RigEvent, RigInfo, RigLimits};
 use crate::signal::ReduceConfig;
 
@@ -62,7 +62,7 @@ pub struct Progress {
 
 struct Inner {
     cfg: AgentConfig,
-    queue: Queue,
+    jobdb: JobDb,
     rig: Arc<Mutex<Box<dyn Rig>>>,
     info: RigInfo,
     limits: RigLimits,
@@ -86,20 +86,18 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 }
 
 impl Agent {
-    /// Open the queue and the rig, recover from a previous crash (RUNNING →
+    /// Open the job database and the rig, recover from a previous crash (RUNNING →
     /// INTERRUPTED, actuator stopped), and promote the next job.
     pub async fn start(cfg: AgentConfig) -> Result<Agent, Error> {
         // auto_operator only with the emulated rig, limits, paths: all in one place.
         cfg.validate()?;
-        let queue = Queue::open(&cfg.state_db).await?;
+        let jobdb = JobDb::open(&cfg.state_db).await?;
         let rig_cfg = cfg.rig.clone();
         let limits = cfg.limits;
         let rig =
             tokio::task::spawn_blocking(move || crate::rig::open_with_limits(&rig_cfg, limits))
                 .await
-                .map_err(|e| Error::State {
-                    reason: format!("opening the rig panicked: {e}"),
-                })??;
+                .map_err(|e| Error::internal(format!("opening the rig panicked: {e}")))??;
         let info = rig.info();
         std::fs::create_dir_all(&cfg.archive_dir).map_err(|source| {
             Error::io(
@@ -116,7 +114,7 @@ impl Agent {
         let agent = Agent {
             inner: Arc::new(Inner {
                 cfg,
-                queue,
+                jobdb,
                 rig: Arc::new(Mutex::new(rig)),
                 info,
                 limits,
@@ -137,27 +135,25 @@ impl Agent {
     async fn recover(&self) -> Result<(), Error> {
         let ids = self
             .inner
-            .queue
+            .jobdb
             .interrupt_running(
                 "the agent stopped while this job was running (crash, kill or power loss); \
                  no result was stored",
             )
             .await?;
-        // Stop the actuator whatever the queue says: the previous process may have died
+        // Stop the actuator whatever the job database says: the previous process may have died
         // with the rig moving. Idempotent on every driver.
         let rig = self.inner.rig.clone();
         let stopped = tokio::task::spawn_blocking(move || lock(&rig).stop_actuator())
             .await
-            .map_err(|e| Error::State {
-                reason: format!("stopping the actuator panicked: {e}"),
-            })?;
+            .map_err(|e| Error::internal(format!("stopping the actuator panicked: {e}")))?;
         let detail = match &stopped {
             Ok(()) => "actuator stop issued at agent start: ok".to_string(),
             Err(e) => format!("actuator stop issued at agent start: FAILED: {e}"),
         };
         for id in &ids {
             self.inner
-                .queue
+                .jobdb
                 .note(*id, "actuator_stop", "agent", &detail)
                 .await?;
             tracing::warn!(
@@ -176,9 +172,9 @@ impl Agent {
         &self.inner.cfg
     }
 
-    /// The queue.
-    pub fn queue(&self) -> &Queue {
-        &self.inner.queue
+    /// The job database.
+    pub fn jobdb(&self) -> &JobDb {
+        &self.inner.jobdb
     }
 
     /// The coordinator client, if configured.
@@ -222,13 +218,8 @@ impl Agent {
     }
 
     fn plan(&self, job: &JobRow) -> Result<MeasurePlan, Error> {
-        let stroke: wing::stroke::Stroke =
-            serde_json::from_str(&job.stroke_json).map_err(|e| Error::Invalid {
-                field: "jobs.stroke_json".into(),
-                reason: e.to_string(),
-            })?;
         Ok(MeasurePlan {
-            stroke,
+            stroke: job.stroke()?,
             cycles: job.cycles,
             settle_cycles: self.inner.cfg.measure.settle_cycles,
             tare_s: self.inner.cfg.measure.tare_s,
@@ -240,27 +231,13 @@ impl Agent {
     /// `name/role`, or [`ACTOR_CLIENT`]); the stored job (an existing one for a
     /// repeated `client_key`).
     pub async fn submit(&self, req: &v1::SubmitJobRequest, actor: &str) -> Result<JobRow, Error> {
-        let client_key = match req.client_key.as_str() {
-            "" => None,
-            k if k.len() > MAX_TEXT_BYTES => {
-                return Err(Error::Invalid {
-                    field: "client_key".into(),
-                    reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", k.len()),
-                });
-            }
-            k => Some(k.to_string()),
-        };
+        let client_key = client_key_of(req)?;
         if let Some(key) = &client_key
-            && let Some(existing) = self.inner.queue.by_client_key(key).await?
+            && let Some(existing) = self.inner.jobdb.by_client_key(key).await?
         {
             return Ok(existing);
         }
-        if req.label.len() > MAX_TEXT_BYTES {
-            return Err(Error::Invalid {
-                field: "label".into(),
-                reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", req.label.len()),
-            });
-        }
+        check_text("label", &req.label)?;
         let stroke = flapfarm_proto::bench::stroke_from_spec(req.stroke.as_ref()).map_err(|e| {
             Error::Invalid {
                 field: "stroke".into(),
@@ -268,67 +245,76 @@ impl Agent {
             }
         })?;
         let cycles = if req.cycles == 0 { 5 } else { req.cycles };
-        let (design, wing, sim_lift_n, source, c_ms) = match &req.design {
-            None => {
-                return Err(Error::Invalid {
-                    field: "design".into(),
-                    reason: "give either campaign (campaign_id, generation, index) or wing_json"
-                        .into(),
-                });
-            }
-            Some(v1::submit_job_request::Design::Campaign(c)) => {
-                if c.campaign_id <= 0 {
-                    return Err(Error::Invalid {
-                        field: "campaign.campaign_id".into(),
-                        reason: format!("{} is not a campaign id (> 0)", c.campaign_id),
-                    });
-                }
-                let d = DesignRef {
-                    campaign_id: c.campaign_id,
-                    generation: c.generation,
-                    index: c.index,
-                };
-                let coord = self.inner.coordinator.as_ref().ok_or_else(|| Error::Unavailable {
-                    reason: "this agent has no coordinator configured, so it cannot read campaign \
-                             designs; submit the wing as wing_json, or set `coordinator` in its config"
-                        .into(),
-                })?;
-                let r = coord.resolve(d).await?;
-                let c_ms = match r.c_ms {
-                    Some(x) => x,
-                    None => paper_c_ms(&r.wing)?,
-                };
-                (Some(d), r.wing, r.sim_lift_n, "campaign", c_ms)
-            }
+        let design = self.resolve_design(req, stroke, cycles).await?;
+        self.check_measurable(&design.wing, stroke, cycles)?;
+        let new = new_job(req, client_key, design, stroke, cycles)?;
+        self.insert_and_advance(&new, actor).await
+    }
+
+    /// The wing and its L_S, from the coordinator's store or from the request.
+    async fn resolve_design(
+        &self,
+        req: &v1::SubmitJobRequest,
+        stroke: wing::stroke::Stroke,
+        cycles: u32,
+    ) -> Result<SubmittedDesign, Error> {
+        match &req.design {
+            None => Err(Error::Invalid {
+                field: "design".into(),
+                reason: "give either campaign (campaign_id, generation, index) or wing_json".into(),
+            }),
+            Some(v1::submit_job_request::Design::Campaign(c)) => self.campaign_design(c).await,
             Some(v1::submit_job_request::Design::WingJson(text)) => {
-                let wing = wing::Wing::from_json(text).map_err(|e| match e {
-                    wing::Error::Invalid { field, reason } => Error::Invalid {
-                        field: format!("wing_json.{field}"),
-                        reason,
-                    },
-                    other => Error::Invalid {
-                        field: "wing_json".into(),
-                        reason: other.to_string(),
-                    },
-                })?;
-                let c_ms = paper_c_ms(&wing)?;
-                match req.sim_lift_n {
-                    Some(l) if l.is_finite() => (None, wing, l, "given", c_ms),
-                    Some(l) => {
-                        return Err(Error::Invalid {
-                            field: "sim_lift_n".into(),
-                            reason: format!("{l} is not a finite lift in N"),
-                        });
-                    }
-                    None => {
-                        let l = simulate_lift(&wing, stroke, cycles).await?;
-                        (None, wing, l, "simulated", c_ms)
-                    }
-                }
+                explicit_design(text, req.sim_lift_n, stroke, cycles).await
             }
+        }
+    }
+
+    /// A campaign design: its wing, C_MS and L_S as the coordinator stored them.
+    async fn campaign_design(&self, c: &v1::CampaignDesign) -> Result<SubmittedDesign, Error> {
+        if c.campaign_id <= 0 {
+            return Err(Error::Invalid {
+                field: "campaign.campaign_id".into(),
+                reason: format!("{} is not a campaign id (> 0)", c.campaign_id),
+            });
+        }
+        let d = DesignRef {
+            campaign_id: c.campaign_id,
+            generation: c.generation,
+            index: c.index,
         };
-        // The wing must be buildable: the build sheet is what the operator works from.
-        wing::fabrication::build_sheet(&wing).map_err(|e| Error::State {
+        let coord = self
+            .inner
+            .coordinator
+            .as_ref()
+            .ok_or_else(|| Error::Unavailable {
+                reason: "this agent has no coordinator configured, so it cannot read campaign \
+                     designs; submit the wing as wing_json, or set `coordinator` in its config"
+                    .into(),
+            })?;
+        let r = coord.resolve(d).await?;
+        let c_ms = match r.c_ms {
+            Some(x) => x,
+            None => paper_c_ms(&r.wing)?,
+        };
+        Ok(SubmittedDesign {
+            design: Some(d),
+            wing: r.wing,
+            sim_lift_n: r.sim_lift_n,
+            sim_lift_source: "campaign",
+            c_ms,
+        })
+    }
+
+    /// Refuse, before anything is stored, a wing the operator cannot build (the build
+    /// sheet is what they work from) or the rig cannot measure.
+    fn check_measurable(
+        &self,
+        wing: &wing::Wing,
+        stroke: wing::stroke::Stroke,
+        cycles: u32,
+    ) -> Result<(), Error> {
+        wing::fabrication::build_sheet(wing).map_err(|e| Error::State {
             reason: format!("the wing cannot be built from the catalogue: {e}"),
         })?;
         let plan = MeasurePlan {
@@ -339,41 +325,20 @@ impl Agent {
             build_seed: 0,
         };
         plan.validate()?;
-        self.inner.limits.check(&wing, &plan)?;
-        let label = if !req.label.is_empty() {
-            req.label.clone()
-        } else if !wing.label.is_empty() {
-            wing.label.clone()
-        } else if let Some(d) = design {
-            format!("{}/{}/{}", d.campaign_id, d.generation, d.index)
-        } else {
-            "wing".into()
-        };
-        let new = NewJob {
-            client_key,
-            design,
-            label,
-            wing_json: serde_json::to_string(&wing).map_err(|e| Error::Invalid {
-                field: "wing_json".into(),
-                reason: e.to_string(),
-            })?,
-            stroke_json: serde_json::to_string(&stroke).map_err(|e| Error::Invalid {
-                field: "stroke".into(),
-                reason: e.to_string(),
-            })?,
-            cycles,
-            sim_lift_n,
-            sim_lift_source: source,
-            c_ms,
-        };
+        self.inner.limits.check(wing, &plan)
+    }
+
+    /// Store `new` (under the scheduler's lock) and, if it is new, let the scheduler
+    /// give it the rig; the stored job as it is then.
+    async fn insert_and_advance(&self, new: &NewJob, actor: &str) -> Result<JobRow, Error> {
         let (job, created) = {
             let _g = self.inner.sched.lock().await;
-            self.inner.queue.insert(&new, actor).await?
+            self.inner.jobdb.insert(new, actor).await?
         };
         if created {
             self.notify(job.id);
             self.advance().await?;
-            return self.inner.queue.get(job.id).await;
+            return self.inner.jobdb.get(job.id).await;
         }
         Ok(job)
     }
@@ -387,15 +352,15 @@ impl Agent {
 
     async fn advance_locked(&self) -> Result<(), Error> {
         loop {
-            let active = self.inner.queue.active().await?;
+            let active = self.inner.jobdb.active().await?;
             let job = match active {
                 Some(j) => j,
-                None => match self.inner.queue.next_queued().await? {
+                None => match self.inner.jobdb.next_queued().await? {
                     None => return Ok(()),
                     Some(j) => {
                         let j = self
                             .inner
-                            .queue
+                            .jobdb
                             .transition(
                                 j.id,
                                 &Transition {
@@ -443,11 +408,11 @@ impl Agent {
         }
         {
             let _g = self.inner.sched.lock().await;
-            let job = self.inner.queue.get(id).await?;
+            let job = self.inner.jobdb.get(id).await?;
             self.step_locked(&job, action, note, actor).await?;
             self.advance_locked().await?;
         }
-        self.inner.queue.get(id).await
+        self.inner.jobdb.get(id).await
     }
 
     async fn step_locked(
@@ -462,7 +427,7 @@ impl Agent {
         match effect {
             Effect::Mount => {
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -483,7 +448,7 @@ impl Agent {
                     Some(r) if r.job_id == id => {
                         r.abort.abort();
                         self.inner
-                            .queue
+                            .jobdb
                             .note(
                                 id,
                                 action.kind(),
@@ -493,21 +458,19 @@ impl Agent {
                             .await?;
                     }
                     _ => {
-                        return Err(Error::State {
-                            reason: format!(
-                                "job {id} is RUNNING in the queue but no run is active"
-                            ),
-                        });
+                        return Err(Error::internal(format!(
+                            "job {id} is RUNNING in the job database but no run is active"
+                        )));
                     }
                 }
             }
             Effect::To(JobState::Running) => {
                 let plan = self.plan(job)?;
-                let wing: wing::Wing = wing::Wing::from_json(&job.wing_json)?;
+                let wing = job.wing()?;
                 if let Err(e) = self.inner.limits.check(&wing, &plan) {
                     let reason = format!("refused at START: {e}");
                     self.inner
-                        .queue
+                        .jobdb
                         .transition(
                             id,
                             &Transition {
@@ -527,7 +490,7 @@ impl Agent {
                     });
                 }
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -549,7 +512,7 @@ impl Agent {
                     _ => &[job.state],
                 };
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -584,7 +547,7 @@ impl Agent {
         }
         {
             let _g = self.inner.sched.lock().await;
-            let job = self.inner.queue.get(id).await?;
+            let job = self.inner.jobdb.get(id).await?;
             if jobs::cancel(job.state)? {
                 let mut run = lock(&self.inner.run);
                 match run.as_mut() {
@@ -596,16 +559,14 @@ impl Agent {
                         r.abort.abort();
                     }
                     _ => {
-                        return Err(Error::State {
-                            reason: format!(
-                                "job {id} is RUNNING in the queue but no run is active"
-                            ),
-                        });
+                        return Err(Error::internal(format!(
+                            "job {id} is RUNNING in the job database but no run is active"
+                        )));
                     }
                 }
             } else {
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -627,7 +588,7 @@ impl Agent {
                 self.advance_locked().await?;
             }
         }
-        self.inner.queue.get(id).await
+        self.inner.jobdb.get(id).await
     }
 
     fn spawn_run(&self, id: i64, wing: wing::Wing, plan: MeasurePlan) {
@@ -695,9 +656,7 @@ impl Agent {
             r.map(|rec| (rec, plan))
         })
         .await
-        .map_err(|e| Error::State {
-            reason: format!("the measurement task panicked: {e}"),
-        })??;
+        .map_err(|e| Error::internal(format!("the measurement task panicked: {e}")))??;
         lock(&self.inner.progress).insert(
             id,
             Progress {
@@ -730,9 +689,7 @@ impl Agent {
             })
         })
         .await
-        .map_err(|e| Error::State {
-            reason: format!("the reduction task panicked: {e}"),
-        })?
+        .map_err(|e| Error::internal(format!("the reduction task panicked: {e}")))?
     }
 
     /// Store the outcome of a run: MEASURED + result + outbox, or FAILED / CANCELLED.
@@ -743,7 +700,7 @@ impl Agent {
         let end = handle.and_then(|h| h.end);
         let stored = match outcome {
             Ok(r) => {
-                let job = self.inner.queue.record_measured(id, &r).await;
+                let job = self.inner.jobdb.record_measured(id, &r).await;
                 if job.is_ok() {
                     self.wake_delivery();
                 }
@@ -764,7 +721,7 @@ impl Agent {
                 };
                 tracing::warn!(job = id, %reason, "run ended without a result");
                 self.inner
-                    .queue
+                    .jobdb
                     .transition(
                         id,
                         &Transition {
@@ -818,6 +775,108 @@ impl Agent {
     }
 }
 
+/// A submitted job's design, resolved: where the wing and its L_S come from.
+#[derive(Debug, Clone)]
+struct SubmittedDesign {
+    /// The campaign design, for a campaign job.
+    design: Option<DesignRef>,
+    /// The wing to build and measure.
+    wing: wing::Wing,
+    /// L_S, N.
+    sim_lift_n: f64,
+    /// `campaign`, `given` or `simulated`.
+    sim_lift_source: &'static str,
+    /// C_MS.
+    c_ms: f64,
+}
+
+/// A request's idempotency key (`None` when empty), at most [`MAX_TEXT_BYTES`].
+fn client_key_of(req: &v1::SubmitJobRequest) -> Result<Option<String>, Error> {
+    check_text("client_key", &req.client_key)?;
+    Ok(Some(req.client_key.clone()).filter(|k| !k.is_empty()))
+}
+
+/// INVALID_ARGUMENT naming `field` if `text` is longer than [`MAX_TEXT_BYTES`].
+fn check_text(field: &str, text: &str) -> Result<(), Error> {
+    if text.len() > MAX_TEXT_BYTES {
+        return Err(Error::Invalid {
+            field: field.into(),
+            reason: format!("{} bytes is longer than {MAX_TEXT_BYTES}", text.len()),
+        });
+    }
+    Ok(())
+}
+
+/// An explicit wing: validated, with the L_S the request gives or, without one, the
+/// simulator's on this stroke.
+async fn explicit_design(
+    text: &str,
+    sim_lift_n: Option<f64>,
+    stroke: wing::stroke::Stroke,
+    cycles: u32,
+) -> Result<SubmittedDesign, Error> {
+    let wing = wing::Wing::from_json(text).map_err(|e| match e {
+        wing::Error::Invalid { field, reason } => Error::Invalid {
+            field: format!("wing_json.{field}"),
+            reason,
+        },
+        other => Error::Invalid {
+            field: "wing_json".into(),
+            reason: other.to_string(),
+        },
+    })?;
+    let c_ms = paper_c_ms(&wing)?;
+    let (sim_lift_n, sim_lift_source) = match sim_lift_n {
+        Some(l) if l.is_finite() => (l, "given"),
+        Some(l) => {
+            return Err(Error::Invalid {
+                field: "sim_lift_n".into(),
+                reason: format!("{l} is not a finite lift in N"),
+            });
+        }
+        None => (simulate_lift(&wing, stroke, cycles).await?, "simulated"),
+    };
+    Ok(SubmittedDesign {
+        design: None,
+        wing,
+        sim_lift_n,
+        sim_lift_source,
+        c_ms,
+    })
+}
+
+/// The row to insert for a checked request.
+fn new_job(
+    req: &v1::SubmitJobRequest,
+    client_key: Option<String>,
+    d: SubmittedDesign,
+    stroke: wing::stroke::Stroke,
+    cycles: u32,
+) -> Result<NewJob, Error> {
+    let label = if !req.label.is_empty() {
+        req.label.clone()
+    } else if !d.wing.label.is_empty() {
+        d.wing.label.clone()
+    } else if let Some(c) = d.design {
+        format!("{}/{}/{}", c.campaign_id, c.generation, c.index)
+    } else {
+        "wing".into()
+    };
+    Ok(NewJob {
+        client_key,
+        design: d.design,
+        label,
+        wing_json: serde_json::to_string(&d.wing)
+            .map_err(|e| Error::internal(format!("encoding the wing: {e}")))?,
+        stroke_json: serde_json::to_string(&stroke)
+            .map_err(|e| Error::internal(format!("encoding the stroke: {e}")))?,
+        cycles,
+        sim_lift_n: d.sim_lift_n,
+        sim_lift_source: d.sim_lift_source,
+        c_ms: d.c_ms,
+    })
+}
+
 /// C_MS with the paper's normalisers (B_max = 6, S_max = 0.526 m).
 pub fn paper_c_ms(wing: &wing::Wing) -> Result<f64, Error> {
     Ok(wing::metrics::wing_c_ms(
@@ -844,9 +903,7 @@ async fn simulate_lift(
         wing::sim::simulate(wing::sim::EngineKind::default(), &wing, &opts)
     })
     .await
-    .map_err(|e| Error::State {
-        reason: format!("the simulation task panicked: {e}"),
-    })?
+    .map_err(|e| Error::internal(format!("the simulation task panicked: {e}")))?
     .map_err(|e| Error::State {
         reason: format!("simulating the wing for its L_S failed: {e}"),
     })?;

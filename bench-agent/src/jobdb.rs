@@ -1,4 +1,5 @@
-//! The agent's durable job queue: its own SQLite file (`state_db`), schema in
+//! The agent's job database: jobs, their events, results and the outbox (each
+//! result's delivery record), in the agent's own SQLite file (`state_db`), schema in
 //! `bench-agent/migrations/`. Every state change is one transaction that updates the
 //! job only if it is still in the state the caller saw, and appends a `job_events` row;
 //! a measured result, its outbox row and the MEASURED state are one transaction, so a
@@ -98,7 +99,8 @@ pub struct ResultRow {
     pub measured_unix_ms: i64,
 }
 
-/// The delivery state of a result (the `outbox` table).
+/// A result's durable delivery record (the `outbox` table): what [`crate::delivery`]
+/// sends and how far it got.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct OutboxRow {
     /// The job.
@@ -154,6 +156,21 @@ pub struct JobRow {
     pub outbox: Option<OutboxRow>,
 }
 
+impl JobRow {
+    /// The stored wing. It was validated at submission, so a failure is the job
+    /// database's fault, not the caller's.
+    pub fn wing(&self) -> Result<wing::Wing, Error> {
+        wing::Wing::from_json(&self.wing_json)
+            .map_err(|e| Error::internal(format!("job {}'s stored wing_json: {e}", self.id)))
+    }
+
+    /// The stored stroke (the wing crate's JSON); as [`JobRow::wing`].
+    pub fn stroke(&self) -> Result<wing::stroke::Stroke, Error> {
+        serde_json::from_str(&self.stroke_json)
+            .map_err(|e| Error::internal(format!("job {}'s stored stroke_json: {e}", self.id)))
+    }
+}
+
 /// One `job_events` row.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct EventRow {
@@ -202,10 +219,13 @@ const JOB_FROM: &str = "FROM jobs j LEFT JOIN results r ON r.job_id = j.job_id \
 
 fn u32_col(r: &SqliteRow, col: &str) -> Result<u32, Error> {
     let v: i64 = r.try_get(col).map_err(db("decoding a job"))?;
-    u32::try_from(v).map_err(|_| Error::Invalid {
-        field: format!("jobs.{col}"),
-        reason: format!("{v} is out of range"),
-    })
+    u32::try_from(v).map_err(|_| Error::internal(format!("stored {col} = {v} is out of range")))
+}
+
+/// A state read back from the database; one it does not know is the database's fault.
+fn stored_state(text: &str) -> Result<JobState, Error> {
+    text.parse()
+        .map_err(|_| Error::internal(format!("stored job state {text:?} is not a job state")))
 }
 
 fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
@@ -234,18 +254,15 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
             Some(ResultRow {
                 lift_mean_n,
                 lift_sd_n: r.try_get("lift_sd_n").map_err(db("decoding a result"))?,
-                per_cycle_lift_n: serde_json::from_str(&per_cycle).map_err(|e| Error::Invalid {
-                    field: "results.per_cycle_lift_json".into(),
-                    reason: e.to_string(),
+                per_cycle_lift_n: serde_json::from_str(&per_cycle).map_err(|e| {
+                    Error::internal(format!("stored results.per_cycle_lift_json: {e}"))
                 })?,
                 drive_power_mean_w: r
                     .try_get("drive_power_mean_w")
                     .map_err(db("decoding a result"))?,
                 cycles: u32_col(r, "r_cycles")?,
-                bias_ft: serde_json::from_str(&bias).map_err(|e| Error::Invalid {
-                    field: "results.bias_ft_json".into(),
-                    reason: e.to_string(),
-                })?,
+                bias_ft: serde_json::from_str(&bias)
+                    .map_err(|e| Error::internal(format!("stored results.bias_ft_json: {e}")))?,
                 artefact_path: r
                     .try_get("artefact_path")
                     .map_err(db("decoding a result"))?,
@@ -280,7 +297,7 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
     Ok(JobRow {
         id: get_i64("job_id")?,
         client_key: r.try_get("client_key").map_err(db("decoding a job"))?,
-        state: state.parse()?,
+        state: stored_state(&state)?,
         reason: r.try_get("reason").map_err(db("decoding a job"))?,
         design,
         label: r.try_get("label").map_err(db("decoding a job"))?,
@@ -322,15 +339,15 @@ async fn insert_event(
     Ok(())
 }
 
-/// The queue: a handle on the agent's SQLite file. Cheap to clone.
+/// The job database: a handle on the agent's SQLite file. Cheap to clone.
 #[derive(Debug, Clone)]
-pub struct Queue {
+pub struct JobDb {
     pool: SqlitePool,
 }
 
-impl Queue {
+impl JobDb {
     /// Open (creating if absent) the state file at `path` and apply the migrations.
-    pub async fn open(path: &Path) -> Result<Queue, Error> {
+    pub async fn open(path: &Path) -> Result<JobDb, Error> {
         if let Some(dir) = path.parent()
             && !dir.as_os_str().is_empty()
         {
@@ -358,7 +375,7 @@ impl Queue {
                 cause,
             })?;
         MIGRATOR.run(&pool).await?;
-        Ok(Queue { pool })
+        Ok(JobDb { pool })
     }
 
     /// Insert a job (QUEUED) with its `submitted` event. With a `client_key` already
@@ -462,7 +479,7 @@ impl Queue {
                 let state: String = r.try_get("state").map_err(db("decoding an event"))?;
                 Ok(EventRow {
                     at_unix_ms: r.try_get("at_unix_ms").map_err(db("decoding an event"))?,
-                    state: state.parse()?,
+                    state: stored_state(&state)?,
                     kind: r.try_get("kind").map_err(db("decoding an event"))?,
                     actor: r.try_get("actor").map_err(db("decoding an event"))?,
                     detail: r.try_get("detail").map_err(db("decoding an event"))?,
@@ -486,7 +503,7 @@ impl Queue {
                 what: format!("job {id}"),
             });
         };
-        let current: JobState = current.parse()?;
+        let current = stored_state(&current)?;
         if !t.from.contains(&current) {
             return Err(Error::State {
                 reason: format!("job {id} is {current}, not {}", list_states(t.from)),
@@ -545,7 +562,7 @@ impl Queue {
         let row = sqlx::query(sqlx::AssertSqlSafe(sql))
             .fetch_optional(&self.pool)
             .await
-            .map_err(db("reading the queue"))?;
+            .map_err(db("reading the next queued job"))?;
         row.as_ref().map(decode_job).transpose()
     }
 
@@ -595,10 +612,7 @@ impl Queue {
 
     /// RUNNING → MEASURED with the result and its outbox row, in one transaction.
     pub async fn record_measured(&self, id: i64, r: &ResultRow) -> Result<JobRow, Error> {
-        let json_err = |e: serde_json::Error| Error::Invalid {
-            field: "result".into(),
-            reason: e.to_string(),
-        };
+        let json_err = |e: serde_json::Error| Error::internal(format!("encoding a result: {e}"));
         let per_cycle = serde_json::to_string(&r.per_cycle_lift_n).map_err(json_err)?;
         let bias = serde_json::to_string(&r.bias_ft).map_err(json_err)?;
         let mut tx = self.pool.begin().await.map_err(db("storing a result"))?;
