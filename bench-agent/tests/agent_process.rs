@@ -32,14 +32,14 @@ impl AgentProc {
             .expect("spawn the agent");
         let stdout = child.stdout.take().expect("stdout piped");
         let mut lines = BufReader::new(stdout).lines();
-        let first = lines
-            .next()
-            .expect("the agent printed a line")
-            .expect("utf-8 line");
+        // Its ready line among what it prints (a metrics endpoint announces itself too).
+        let addr = lines
+            .by_ref()
+            .map_while(Result::ok)
+            .find_map(|l| flapfarm_rpc::ready::parse("bench-agent", &l))
+            .expect("the agent printed its ready line");
         // Keep draining stdout so the pipe never fills.
         std::thread::spawn(move || for _ in lines {});
-        let addr = flapfarm_rpc::ready::parse("bench-agent", &first)
-            .unwrap_or_else(|| panic!("first stdout line {first:?}"));
         AgentProc {
             child,
             url: format!("http://{addr}"),

@@ -104,80 +104,71 @@ fn serve_cmd(config: &Path, listen: &str) -> Command {
 struct AgentProc {
     child: Child,
     port: u16,
-    /// The metrics endpoint's address, once the agent logs it.
-    metrics: mpsc::Receiver<SocketAddr>,
+    /// The ready lines the agent printed after its gRPC one, by role.
+    ready: mpsc::Receiver<(String, SocketAddr)>,
+    /// A metrics address announced before the gRPC one.
+    metrics: Option<SocketAddr>,
 }
 
 impl AgentProc {
     /// Start `serve` on port 0 and read the port from its ready line.
     fn start(config: &Path) -> AgentProc {
         let mut child = serve_cmd(config, "127.0.0.1:0")
-            // Plain text, and the info line that names the metrics address.
-            .env("NO_COLOR", "1")
-            .env("RUST_LOG", log_filter())
+            .stderr(Stdio::inherit())
             .spawn()
             .expect("spawn the agent");
-        let metrics = forward_stderr(&mut child);
-        let stdout = child.stdout.take().expect("stdout piped");
-        let mut lines = BufReader::new(stdout).lines();
-        let first = lines
-            .next()
-            .expect("the agent printed a line")
-            .expect("utf-8 line");
-        std::thread::spawn(move || for _ in lines {});
-        let addr = flapfarm_rpc::ready::parse("bench-agent", &first)
-            .unwrap_or_else(|| panic!("first stdout line {first:?}"));
+        let ready = ready_lines(&mut child);
+        let mut metrics = None;
+        let port = loop {
+            match ready.recv_timeout(Duration::from_secs(60)) {
+                Ok((role, addr)) if role == "bench-agent" => break addr.port(),
+                Ok((_, addr)) => metrics = Some(addr),
+                Err(e) => panic!("the agent never said where it serves: {e}"),
+            }
+        };
         AgentProc {
             child,
-            port: addr.port(),
+            port,
+            ready,
             metrics,
         }
     }
 
-    /// The port the agent's metrics endpoint bound (`metrics_listen` with port 0).
-    fn metrics_port(&self) -> u16 {
-        self.metrics
-            .recv_timeout(Duration::from_secs(30))
-            .expect("the agent logged its metrics endpoint")
-            .port()
+    /// The port the agent's metrics endpoint bound (`metrics_listen` with port 0), from
+    /// its `flapfarm metrics listening on ADDR` line.
+    fn metrics_port(&mut self) -> u16 {
+        if let Some(addr) = self.metrics {
+            return addr.port();
+        }
+        loop {
+            match self.ready.recv_timeout(Duration::from_secs(30)) {
+                Ok((role, addr)) if role == "metrics" => {
+                    self.metrics = Some(addr);
+                    return addr.port();
+                }
+                Ok(_) => {}
+                Err(e) => panic!("the agent never announced its metrics endpoint: {e}"),
+            }
+        }
     }
 }
 
-/// `$RUST_LOG` as the developer set it, with the agent's `metrics endpoint` line kept.
-fn log_filter() -> String {
-    let keep = "bench_agent::cli=info";
-    match std::env::var("RUST_LOG") {
-        Ok(f) if !f.is_empty() => format!("{f},{keep}"),
-        _ => format!("info,{keep}"),
-    }
-}
-
-/// Copy the child's stderr to the test's and pick out the metrics address. The agent
-/// announces only its gRPC address on stdout (one ready line); the metrics endpoint's
-/// bound address is in its `metrics endpoint bound=ADDR` log line.
-fn forward_stderr(child: &mut Child) -> mpsc::Receiver<SocketAddr> {
-    let stderr = child.stderr.take().expect("stderr piped");
+/// The ready lines (`flapfarm ROLE listening on ADDR`) of the child's stdout as they
+/// come, for the agent's gRPC server and its metrics endpoint; the rest is drained.
+fn ready_lines(child: &mut Child) -> mpsc::Receiver<(String, SocketAddr)> {
+    let stdout = child.stdout.take().expect("stdout piped");
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines() {
+        for line in BufReader::new(stdout).lines() {
             let Ok(line) = line else { return };
-            eprintln!("{line}");
-            if let Some(addr) = metrics_addr(&line) {
-                let _ = tx.send(addr);
+            for role in ["bench-agent", "metrics"] {
+                if let Some(addr) = flapfarm_rpc::ready::parse(role, &line) {
+                    let _ = tx.send((role.to_string(), addr));
+                }
             }
         }
     });
     rx
-}
-
-fn metrics_addr(log_line: &str) -> Option<SocketAddr> {
-    if !log_line.contains("metrics endpoint") {
-        return None;
-    }
-    log_line
-        .split_whitespace()
-        .find_map(|w| w.strip_prefix("bound="))
-        .and_then(|a| a.parse().ok())
 }
 
 impl Drop for AgentProc {
@@ -283,7 +274,7 @@ async fn tokens_and_roles_guard_every_method_and_the_actor_is_the_token_name() {
         "metrics_listen = \"127.0.0.1:0\"",
         &format!("tokens_file = {:?}", tokens),
     );
-    let agent = AgentProc::start(&config);
+    let mut agent = AgentProc::start(&config);
     let metrics_port = agent.metrics_port();
     let url = format!("http://127.0.0.1:{}", agent.port);
     let mut c = BenchServiceClient::new(channel(&url, None).await.expect("connect"));
@@ -433,14 +424,11 @@ fn an_exposed_listen_without_protection_is_refused_unless_insecure() {
         .stderr(Stdio::null())
         .spawn()
         .expect("spawn");
-    let mut first = String::new();
-    BufReader::new(child.stdout.take().expect("stdout"))
-        .read_line(&mut first)
-        .expect("a line");
+    let ready = ready_lines(&mut child);
+    let served = ready.recv_timeout(Duration::from_secs(60));
     let _ = child.kill();
     let _ = child.wait();
-    let addr = flapfarm_rpc::ready::parse("bench-agent", &first)
-        .unwrap_or_else(|| panic!("not a ready line: {first:?}"));
+    let (_, addr) = served.expect("a ready line");
     assert!(addr.ip().is_unspecified(), "{addr}");
 }
 
