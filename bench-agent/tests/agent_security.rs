@@ -3,7 +3,7 @@
 //! token's name recorded as the actor of the job's events), the operator CLI with a
 //! token (`$FLAPFARM_TOKEN`) and TLS (`--tls-ca`), an exposed address refused without
 //! protection, a plaintext client refused by a TLS agent, and `/metrics` with the rig
-//! state gauge. Certificates are made here with rcgen.
+//! state gauge. Certificates come from the test support library.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::SocketAddr;
@@ -14,65 +14,41 @@ use std::time::{Duration, Instant};
 
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
-use flapfarm_rpc::security::tokens::token_sha256_hex;
-use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
+use flapfarm_tests::pki::{self, Pki, TestToken};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint};
 use tonic::{Code, Request};
 
 const BIN: &str = env!("CARGO_BIN_EXE_flapfarm-bench-agent");
 
-/// The tokens of the tests: (name, role, token).
-const TOKENS: &[(&str, &str, &str)] = &[
-    ("alice", "submitter", "tok-submitter-0123456789abcdef"),
-    ("op", "operator", "tok-operator-0123456789abcdef"),
-    ("r", "reader", "tok-reader-0123456789abcdef"),
+/// The tokens of the tests.
+const TOKENS: &[TestToken] = &[
+    TestToken {
+        name: "alice",
+        roles: &["submitter"],
+        token: "tok-submitter-0123456789abcdef",
+    },
+    TestToken {
+        name: "op",
+        roles: &["operator"],
+        token: "tok-operator-0123456789abcdef",
+    },
+    TestToken {
+        name: "r",
+        roles: &["reader"],
+        token: "tok-reader-0123456789abcdef",
+    },
 ];
 
 fn token(name: &str) -> &'static str {
     TOKENS
         .iter()
-        .find(|t| t.0 == name)
-        .map(|t| t.2)
+        .find(|t| t.name == name)
+        .map(|t| t.token)
         .expect("a test token")
 }
 
 fn write_tokens(dir: &Path) -> PathBuf {
-    let mut text = String::new();
-    for (name, role, tok) in TOKENS {
-        text.push_str(&format!(
-            "[[token]]\nname = \"{name}\"\nroles = [\"{role}\"]\nsha256 = \"{}\"\n\n",
-            token_sha256_hex(tok)
-        ));
-    }
-    let p = dir.join("tokens.toml");
-    std::fs::write(&p, text).expect("write tokens");
-    p
-}
-
-/// A CA and a server certificate for `localhost` / 127.0.0.1, as PEM files in `dir`:
-/// (ca, cert, key).
-fn pki(dir: &Path, ca_name: &str) -> (PathBuf, PathBuf, PathBuf) {
-    let ca_key = KeyPair::generate().expect("ca key");
-    let mut params = CertificateParams::new(Vec::<String>::new()).expect("ca params");
-    params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    params.distinguished_name.push(DnType::CommonName, ca_name);
-    let ca_pem = params.self_signed(&ca_key).expect("ca cert").pem();
-    let issuer = Issuer::new(params, ca_key);
-    let key = KeyPair::generate().expect("server key");
-    let cert = CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
-        .expect("server params")
-        .signed_by(&key, &issuer)
-        .expect("server cert");
-    let w = |name: &str, text: &str| {
-        let p = dir.join(name);
-        std::fs::write(&p, text).expect("write pem");
-        p
-    };
-    (
-        w("ca.crt", &ca_pem),
-        w("server.crt", &cert.pem()),
-        w("server.key", &key.serialize_pem()),
-    )
+    pki::write_tokens(dir, TOKENS, &[])
 }
 
 fn write_config(dir: &Path, extra: &str, security: &str) -> PathBuf {
@@ -435,7 +411,8 @@ fn an_exposed_listen_without_protection_is_refused_unless_insecure() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_tls_agent_refuses_plaintext_and_serves_the_cli_with_its_ca() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let (ca, cert, key) = pki(dir.path(), "flapfarm test CA");
+    let certs = Pki::new();
+    let (ca, cert, key) = (&certs.ca, &certs.server_cert, &certs.server_key);
     let tokens = write_tokens(dir.path());
     let config = write_config(
         dir.path(),
@@ -453,8 +430,8 @@ async fn a_tls_agent_refuses_plaintext_and_serves_the_cli_with_its_ca() {
         assert!(r.is_err(), "a plaintext call must fail");
     }
     // A client trusting another CA: refused.
-    let other_dir = tempfile::tempdir().expect("tempdir");
-    let (other_ca, _, _) = pki(other_dir.path(), "someone else's CA");
+    let other = Pki::new();
+    let other_ca = &other.ca;
     let https = format!("https://localhost:{}", agent.port);
     let tls_with = |ca: &Path| {
         ClientTlsConfig::new()

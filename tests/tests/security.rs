@@ -16,111 +16,56 @@ use flapfarm_proto::v1;
 use flapfarm_proto::v1::campaign_service_client::CampaignServiceClient;
 use flapfarm_proto::v1::query_service_client::QueryServiceClient;
 use flapfarm_proto::v1::worker_service_client::WorkerServiceClient;
-use flapfarm_rpc::security::tokens::token_sha256_hex;
 use flapfarm_rpc::security::{
     Access, BENCH_AGENT_ACCESS, COORDINATOR_ACCESS, ClientSecurity, ClientSecurityArgs,
 };
 use flapfarm_tests::campaigns;
+use flapfarm_tests::pki::{self, Pki, TestToken};
 use flapfarm_tests::process::{Coordinator, CoordinatorOptions, Proc};
 use flapfarm_tests::store;
-use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
 use tonic::{Code, Request};
 
-/// Certificates and keys of one test, as PEM files in a temporary directory.
-struct Pki {
-    dir: tempfile::TempDir,
-    ca: PathBuf,
-    server_cert: PathBuf,
-    server_key: PathBuf,
-    client_cert: PathBuf,
-    client_key: PathBuf,
-    rogue_cert: PathBuf,
-    rogue_key: PathBuf,
-}
-
-fn ca(name: &str) -> (CertificateParams, KeyPair, String) {
-    let key = KeyPair::generate().expect("ca key");
-    let mut params = CertificateParams::new(Vec::<String>::new()).expect("ca params");
-    params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    params.distinguished_name.push(DnType::CommonName, name);
-    let pem = params.self_signed(&key).expect("ca cert").pem();
-    (params, key, pem)
-}
-
-fn leaf(names: &[&str], issuer: &Issuer<'_, KeyPair>) -> (String, String) {
-    let key = KeyPair::generate().expect("leaf key");
-    let params = CertificateParams::new(names.iter().map(|s| s.to_string()).collect::<Vec<_>>())
-        .expect("leaf params");
-    let cert = params.signed_by(&key, issuer).expect("leaf cert");
-    (cert.pem(), key.serialize_pem())
-}
-
-impl Pki {
-    fn new() -> Pki {
-        let dir = tempfile::tempdir().expect("tempdir");
-        let (params, key, ca_pem) = ca("flapfarm test CA");
-        let issuer = Issuer::new(params, key);
-        let (server_pem, server_key) = leaf(&["localhost", "127.0.0.1"], &issuer);
-        let (client_pem, client_key) = leaf(&["worker-1"], &issuer);
-        let (rparams, rkey, _) = ca("someone else's CA");
-        let rogue_issuer = Issuer::new(rparams, rkey);
-        let (rogue_pem, rogue_key) = leaf(&["worker-1"], &rogue_issuer);
-        let w = |name: &str, text: &str| {
-            let p = dir.path().join(name);
-            std::fs::write(&p, text).expect("write pem");
-            p
-        };
-        Pki {
-            ca: w("ca.crt", &ca_pem),
-            server_cert: w("server.crt", &server_pem),
-            server_key: w("server.key", &server_key),
-            client_cert: w("client.crt", &client_pem),
-            client_key: w("client.key", &client_key),
-            rogue_cert: w("rogue.crt", &rogue_pem),
-            rogue_key: w("rogue.key", &rogue_key),
-            dir,
-        }
-    }
-
-    fn path(&self, name: &str) -> PathBuf {
-        self.dir.path().join(name)
-    }
-}
-
-/// The tokens of the tests: (name, roles, token).
-const TOKENS: &[(&str, &str, &str)] = &[
-    ("w", "\"worker\"", "tok-worker-0123456789abcdef"),
-    ("alice", "\"submitter\"", "tok-submitter-0123456789abcdef"),
-    ("op", "\"operator\"", "tok-operator-0123456789abcdef"),
-    ("r", "\"reader\"", "tok-reader-0123456789abcdef"),
-    ("root", "\"admin\"", "tok-admin-0123456789abcdef"),
+/// The tokens of the tests.
+const TOKENS: &[TestToken] = &[
+    TestToken {
+        name: "w",
+        roles: &["worker"],
+        token: "tok-worker-0123456789abcdef",
+    },
+    TestToken {
+        name: "alice",
+        roles: &["submitter"],
+        token: "tok-submitter-0123456789abcdef",
+    },
+    TestToken {
+        name: "op",
+        roles: &["operator"],
+        token: "tok-operator-0123456789abcdef",
+    },
+    TestToken {
+        name: "r",
+        roles: &["reader"],
+        token: "tok-reader-0123456789abcdef",
+    },
+    TestToken {
+        name: "root",
+        roles: &["admin"],
+        token: "tok-admin-0123456789abcdef",
+    },
 ];
 const EXPIRED: &str = "tok-expired-0123456789abcdef";
 
 fn token(name: &str) -> &'static str {
     TOKENS
         .iter()
-        .find(|t| t.0 == name)
-        .map(|t| t.2)
+        .find(|t| t.name == name)
+        .map(|t| t.token)
         .expect("a test token")
 }
 
 fn write_tokens(dir: &Path) -> PathBuf {
-    let mut text = String::new();
-    for (name, roles, tok) in TOKENS {
-        text.push_str(&format!(
-            "[[token]]\nname = \"{name}\"\nroles = [{roles}]\nsha256 = \"{}\"\n\n",
-            token_sha256_hex(tok)
-        ));
-    }
-    text.push_str(&format!(
-        "[[token]]\nname = \"old\"\nroles = [\"admin\"]\nsha256 = \"{}\"\nnot_after = 2020-01-01T00:00:00Z\n",
-        token_sha256_hex(EXPIRED)
-    ));
-    let p = dir.join("tokens.toml");
-    std::fs::write(&p, text).expect("write tokens");
-    p
+    pki::write_tokens(dir, TOKENS, &[EXPIRED])
 }
 
 /// A coordinator with TLS and tokens (and mutual TLS if `mtls`), `extra` appended to

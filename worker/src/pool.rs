@@ -5,22 +5,22 @@
 //!
 //! Bookkeeping is shared through atomics: `in_flight` counts jobs leased and not yet
 //! finished (exact: incremented before a chunk is queued, decremented by the thread
-//! once the chunk's results are in the outbox), so "every leased job is done" and
+//! once the chunk's results are in the done list), so "every leased job is done" and
 //! "there is room for another lease" need no locks; `epoch` names the current
 //! registration, and a chunk of an older one is discarded unevaluated (its leases
 //! belong to a worker id the coordinator has forgotten); `stopping` makes the threads
 //! skip jobs not yet started when the worker leaves; a job the coordinator reports
 //! *cancelled* (its result was stored from another worker's backup copy) is skipped if
-//! it has not started. The threads hand the reporter finished chunks through an outbox
+//! it has not started. The threads hand the reporter finished chunks through a done list
 //! (below), not a channel, so a chunk costs no hand-off wake-up either.
 //!
 //! # Waking the I/O thread only when it has something to do
 //!
-//! A finished chunk goes into the *outbox* (a mutex-guarded list), not down a channel:
+//! A finished chunk goes into the *done list* (a mutex-guarded list), not down a channel:
 //! waking the worker's I/O thread after every job cost a context switch per job and,
 //! on a machine whose cores all run simulations, the woken thread preempted a
 //! simulation thread. A thread wakes the reporter ([`Shared::results_ready`]) only
-//! when the outbox receives its first result since the last report (so the flush
+//! when the done list receives its first result since the last report (so the flush
 //! timer starts), when it holds `report_batch_max` results, or when nothing leased is
 //! left to run. The leaser waits on a semaphore of lease slots
 //! ([`Shared::lease_slots`]): a finished chunk returns its jobs' slots, and the leaser's
@@ -58,7 +58,7 @@ pub(crate) struct Done {
 
 /// Finished chunks the reporter has not collected yet.
 #[derive(Default)]
-struct Outbox {
+struct DoneList {
     done: Vec<Done>,
     /// Results in `done`, and in the reporter's batch since its last report (the
     /// threads wake the reporter again once this reaches `report_batch_max`).
@@ -70,14 +70,14 @@ struct Outbox {
 
 /// Counters and flags shared by the pool, the leaser and the reporter.
 pub(crate) struct Shared {
-    /// Jobs leased and not finished (their results not in the outbox yet).
+    /// Jobs leased and not finished (their results not in the done list yet).
     pub in_flight: AtomicUsize,
     /// Free slots of the lease window: [`LEASE_WINDOW`]`(capacity, max_lease_jobs)`
     /// minus `in_flight`, outside the leaser's hold (see [`lease_window`]).
     pub lease_slots: Semaphore,
     /// Finished chunks waiting for the reporter.
-    outbox: Mutex<Outbox>,
-    /// Results in the outbox that wake the reporter at once, >= 1.
+    done_list: Mutex<DoneList>,
+    /// Results in the done list that wake the reporter at once, >= 1.
     report_batch_max: AtomicUsize,
     /// Signalled when the reporter has something to do (see the module docs).
     pub results_ready: Notify,
@@ -132,7 +132,7 @@ impl Shared {
         Shared {
             in_flight: AtomicUsize::new(0),
             lease_slots: Semaphore::new(window),
-            outbox: Mutex::default(),
+            done_list: Mutex::default(),
             report_batch_max: AtomicUsize::new(1),
             results_ready: Notify::new(),
             epoch: AtomicU64::new(0),
@@ -155,9 +155,9 @@ impl Shared {
         }
     }
 
-    fn outbox(&self) -> std::sync::MutexGuard<'_, Outbox> {
+    fn done_list(&self) -> std::sync::MutexGuard<'_, DoneList> {
         // A poisoned lock only means a thread panicked while pushing; the list is whole.
-        self.outbox.lock().unwrap_or_else(|p| p.into_inner())
+        self.done_list.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     /// A thread finished a chunk: queue it for the reporter, count it off `in_flight`,
@@ -165,14 +165,14 @@ impl Shared {
     fn finish(&self, done: Done) {
         let (jobs, results) = (done.jobs, done.results.len());
         let wake_reporter_early = {
-            let mut o = self.outbox();
+            let mut o = self.done_list();
             o.done.push(done);
             o.held += results;
             let first = results > 0 && !o.armed;
             o.armed |= first;
             first || o.held >= self.report_batch_max.load(Ordering::Relaxed)
         };
-        // After the push: whoever sees in_flight == 0 finds every result in the outbox.
+        // After the push: whoever sees in_flight == 0 finds every result in the done list.
         let left = self.in_flight.fetch_sub(jobs, Ordering::SeqCst) - jobs;
         self.lease_slots.add_permits(jobs);
         if wake_reporter_early || left == 0 {
@@ -183,7 +183,7 @@ impl Shared {
     /// The reporter takes the finished chunks. With `reported`, it is about to send
     /// everything it holds: the count restarts and the next result wakes it again.
     pub fn take_done(&self, reported: bool) -> Vec<Done> {
-        let mut o = self.outbox();
+        let mut o = self.done_list();
         if reported {
             o.held = 0;
             o.armed = false;
@@ -262,7 +262,7 @@ pub(crate) struct Submitter {
 }
 
 impl Pool {
-    /// Start `capacity` threads that put finished chunks in the outbox
+    /// Start `capacity` threads that put finished chunks in the done list
     /// ([`Shared::take_done`]) and wake the reporter once `report_batch_max` results
     /// wait there (or on the other occasions in the module docs).
     pub fn start(capacity: usize, max_lease_jobs: usize, report_batch_max: usize) -> Result<Pool> {
@@ -401,7 +401,7 @@ mod tests {
         }
     }
 
-    /// Chunks from the outbox until `jobs` jobs came back (10 s at most).
+    /// Chunks from the done list until `jobs` jobs came back (10 s at most).
     fn wait_done(shared: &Shared, jobs: usize) -> Vec<Done> {
         let until = Instant::now() + std::time::Duration::from_secs(10);
         let (mut got, mut n) = (Vec::new(), 0);

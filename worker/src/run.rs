@@ -410,7 +410,7 @@ impl Worker<'_> {
         }
     }
 
-    /// Take the finished chunks from the pool's outbox (`reporting`: all of them are
+    /// Take the finished chunks from the pool's done list (`reporting`: all of them are
     /// about to be sent).
     fn collect(&self, s: &mut Session, reporting: bool) {
         for d in self.pool.shared.take_done(reporting) {
