@@ -439,11 +439,11 @@ async fn a_tls_agent_refuses_plaintext_and_serves_the_cli_with_its_ca() {
             .domain_name("localhost")
     };
     assert!(
-        channel(&https, Some(tls_with(&other_ca))).await.is_err(),
+        channel(&https, Some(tls_with(other_ca))).await.is_err(),
         "a client that does not trust the agent's CA must not connect"
     );
     // The proper client: TLS and a token.
-    let ch = channel(&https, Some(tls_with(&ca)))
+    let ch = channel(&https, Some(tls_with(ca)))
         .await
         .expect("TLS connects");
     let status = BenchServiceClient::new(ch)
