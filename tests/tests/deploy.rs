@@ -395,7 +395,7 @@ fn compose_services_use_the_real_commands_configs_ports_and_secrets() {
     }
     assert!(w.metrics_listen.is_some());
 
-    // The bench-agent: the command the brief fixes, its config mounted there.
+    // The bench-agent: the command its docs give, its config mounted there.
     let agent = at(services, &["bench-agent"]);
     assert_eq!(
         strings(at(agent, &["command"])),

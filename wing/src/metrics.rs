@@ -8,8 +8,8 @@
 //!
 //! # Which normalisers did the paper use?
 //!
-//! Checked against every row of its transfer table (`/work/shared/data/
-//! paper_table2_transfers.csv`, 16 designs, C_MS to two decimals): **B_max = 6 and
+//! Checked against every row of its transfer table (`examples/transfers/
+//! paper_table2.csv`, 16 designs, C_MS to two decimals): **B_max = 6 and
 //! S_max = 526 mm** reproduce the C_MS column exactly, and no other pair does (B_max = 5
 //! or 7 fail for every S_max, and with B_max = 6 only S_max = 526 mm fits, searched on a
 //! 0.5 mm grid over 400–700 mm). So S_max is the largest span *among the transferred

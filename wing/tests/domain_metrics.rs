@@ -2,7 +2,7 @@
 
 use wing::metrics::{PAPER_B_MAX, PAPER_S_MAX_M, c_ms, str_gap};
 
-/// A copy of `/work/shared/data/paper_table2_transfers.csv` (the paper's Table 2).
+/// The paper's Table 2 (as `examples/transfers/paper_table2.csv`).
 pub const PAPER_TABLE: &str = "\
 label,origin,c_ms,blades,span_mm,lift_sim_g,lift_real_g,lift_real_sd_g,str
 MIN,hand,0.13,1,50,0.0,0.0,0.1,0.0

@@ -51,7 +51,7 @@ pub const SPRING_SECTION_LENGTH_M: f64 = 0.015;
 ///
 /// Source: ASTM A228 music wire is sold by hobby suppliers (e.g. K&S Precision Metals'
 /// metric music-wire range, and the usual 0.1 mm-step spring-wire assortments) in these
-/// metric sizes; the list is the brief's. Replace the catalogue if your supplier differs.
+/// metric sizes; the list is this project's choice. Replace the catalogue if your supplier differs.
 pub const HOBBY_MUSIC_WIRE_DIAMETERS_MM: [f64; 13] = [
     0.20, 0.25, 0.30, 0.35, 0.40, 0.45, 0.50, 0.55, 0.60, 0.70, 0.80, 0.90, 1.00,
 ];
