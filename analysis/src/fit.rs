@@ -193,10 +193,8 @@ pub fn select_order(x: &[f64], y: &[f64], max_order: usize) -> Result<OrderSelec
             fit: f,
         });
     }
-    let best = candidates
-        .iter()
-        .min_by(|a, b| a.aicc.total_cmp(&b.aicc))
-        .ok_or_else(|| {
+    let chosen_order =
+        smallest_aicc(candidates.iter().map(|c| (c.fit.order, c.aicc))).ok_or_else(|| {
             Error::invalid(
                 "fit",
                 format!(
@@ -206,7 +204,6 @@ pub fn select_order(x: &[f64], y: &[f64], max_order: usize) -> Result<OrderSelec
                 ),
             )
         })?;
-    let chosen_order = best.fit.order;
     let loo_best_order = candidates
         .iter()
         .filter_map(|c| c.loo_mse.map(|l| (c.fit.order, l)))
@@ -217,4 +214,13 @@ pub fn select_order(x: &[f64], y: &[f64], max_order: usize) -> Result<OrderSelec
         chosen_order,
         loo_best_order,
     })
+}
+
+/// The rule of [`select_order`] on `(order, AICc)` pairs: the order with the smallest
+/// AICc, the first (lowest order, as candidates come ascending) on a tie; `None` when
+/// there is no candidate. The bootstrap re-runs exactly this rule.
+pub fn smallest_aicc(candidates: impl Iterator<Item = (usize, f64)>) -> Option<usize> {
+    candidates
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(o, _)| o)
 }

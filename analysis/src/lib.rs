@@ -13,6 +13,7 @@
 //! | --- | --- |
 //! | [`transfers`] | the transfer row, CSV in and out, C_MS and STR recomputed |
 //! | [`fit`] | polynomial least squares (QR), order chosen by AICc, LOO-CV reported |
+//! | [`bootstrap`] | resampling the transfers: order shares, the fit's band, the vertex's interval |
 //! | [`region`] | neighbour bound region, linear-decay prediction, STR > 0 zone |
 //! | [`plots`] | Fig. 4, the front coloured by C_MS (Fig. 1c), hypervolume per generation |
 //! | [`planform`] | top-view thumbnails of transferred wings |
@@ -25,6 +26,7 @@
 //! [`analyse`] runs everything numeric and returns a [`GapAnalysis`]; the formulas and
 //! the order-selection rule are in `docs/analysis.md`.
 
+pub mod bootstrap;
 pub mod campaign;
 mod error;
 pub mod fit;
@@ -41,6 +43,7 @@ use serde::Serialize;
 
 pub use error::{Error, Result};
 
+use bootstrap::{Bootstrap, BootstrapOptions};
 use fit::{OrderSelection, PolyFit};
 use region::{Interval, LinearPrediction, NeighbourRegion};
 use transfers::{Normalisers, Transfer, TransferRecord};
@@ -58,6 +61,9 @@ pub struct GapOptions {
     pub max_order: usize,
     /// Force this order instead of choosing one. Default `None`.
     pub order: Option<usize>,
+    /// The bootstrap of the fit (resamples, seed). Default 2000 resamples, seed 1;
+    /// 0 resamples turns it off.
+    pub bootstrap: BootstrapOptions,
 }
 
 impl Default for GapOptions {
@@ -68,6 +74,7 @@ impl Default for GapOptions {
             evolved_only: false,
             max_order: 4,
             order: None,
+            bootstrap: BootstrapOptions::default(),
         }
     }
 }
@@ -114,6 +121,8 @@ pub struct GapAnalysis {
     pub positive_zone: Vec<Interval>,
     /// Labels of the transfers with STR > 0.
     pub positive_labels: Vec<String>,
+    /// The bootstrap of the fit (`None` when turned off with 0 resamples).
+    pub bootstrap: Option<Bootstrap>,
 }
 
 /// Run the gap analysis on `records` with `opts`.
@@ -162,6 +171,8 @@ pub fn analyse(records: &[TransferRecord], opts: &GapOptions) -> Result<GapAnaly
         .map(|t| (t.record.label.clone(), t.c_ms, t.str_gap))
         .collect();
     let linear = LinearPrediction::fit(&labelled)?;
+    let bootstrap = (opts.bootstrap.resamples > 0)
+        .then(|| bootstrap::run(&x, &y, &fit, opts.max_order, &opts.bootstrap));
     Ok(GapAnalysis {
         normalisers: norm,
         evolved_only: opts.evolved_only,
@@ -180,6 +191,7 @@ pub fn analyse(records: &[TransferRecord], opts: &GapOptions) -> Result<GapAnaly
         vertex,
         region,
         linear,
+        bootstrap,
     })
 }
 

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
+use super::bootstrap::Bootstrap;
 use super::planform::{self, Planform};
 use super::{GapAnalysis, formula, plots, tables};
 
@@ -123,6 +124,9 @@ pub fn summary(a: &GapAnalysis) -> String {
             a.c_ms_range.1
         );
     }
+    if let Some(b) = &a.bootstrap {
+        s.push_str(&bootstrap_summary(a, b));
+    }
     let _ = writeln!(s, "slope of the fit at C_MS = 0.7: {:.2}", a.slope_at_0_7);
     let _ = writeln!(
         s,
@@ -143,6 +147,116 @@ pub fn summary(a: &GapAnalysis) -> String {
             zone.join(" ∪ ")
         }
     );
+    s
+}
+
+/// The bootstrap's lines of [`summary`]: resamples, order shares, band, vertex.
+fn bootstrap_summary(a: &GapAnalysis, b: &Bootstrap) -> String {
+    let mut s = String::new();
+    let pct = |v: f64| format!("{:.1} %", 100.0 * v);
+    let shares: Vec<String> = b
+        .order_shares
+        .iter()
+        .map(|o| format!("{}: {}", o.order, pct(o.share)))
+        .collect();
+    let _ = writeln!(
+        s,
+        "bootstrap: {} resamples (seed {}), {} degenerate skipped; AICc re-run chooses order {}",
+        b.resamples,
+        b.seed,
+        b.degenerate,
+        shares.join(", ")
+    );
+    let (w, at) = b.band.widest();
+    let mid = 0.5 * (a.c_ms_range.0 + a.c_ms_range.1);
+    let _ = writeln!(
+        s,
+        "{:.0} % band of the order-{} fit: {:.3} wide at C_MS = {:.2} (mid-range), widest {:.3} at C_MS = {:.2}",
+        100.0 * b.level,
+        b.order,
+        b.band.width_at(mid),
+        mid,
+        w,
+        at
+    );
+    if let Some(v) = &b.vertex {
+        let ci = |c: Option<(f64, f64)>| {
+            c.map_or("n/a".to_string(), |(l, h)| format!("[{l:.3}, {h:.3}]"))
+        };
+        let _ = writeln!(
+            s,
+            "vertex: a maximum in {} of resamples, inside the C_MS range in {}; {:.0} % CI C_MS {}, STR {}",
+            pct(v.maximum_share),
+            pct(v.inside_share),
+            100.0 * b.level,
+            ci(v.c_ms_ci),
+            ci(v.str_ci)
+        );
+    }
+    s
+}
+
+/// The bootstrap as a Markdown section (`gap.md` and `report.md`), or "" without one.
+pub fn bootstrap_markdown(a: &GapAnalysis) -> String {
+    let Some(b) = &a.bootstrap else {
+        return String::new();
+    };
+    let mut s = String::from(
+        "## Bootstrap of the fit
+
+",
+    );
+    let _ = writeln!(
+        s,
+        "{} resamples of the {} transfers with replacement (seed {}; {} degenerate, \
+         skipped). Each resample re-runs the AICc order selection (the shares below) and \
+         refits the order-{} fit (the band and the vertex). Percentile intervals, {:.0} %.\n",
+        b.resamples,
+        a.transfers.len(),
+        b.seed,
+        b.degenerate,
+        b.order,
+        100.0 * b.level
+    );
+    s.push_str("| order | resamples choosing it | share |\n| ---: | ---: | ---: |\n");
+    for o in &b.order_shares {
+        let _ = writeln!(
+            s,
+            "| {}{} | {} | {:.1} % |",
+            o.order,
+            if o.order == b.order { " (fitted)" } else { "" },
+            o.count,
+            100.0 * o.share
+        );
+    }
+    if let Some(v) = &b.vertex {
+        let ci = |c: Option<(f64, f64)>| {
+            c.map_or("n/a".to_string(), |(l, h)| format!("[{l:.3}, {h:.3}]"))
+        };
+        let _ = writeln!(
+            s,
+            "\nVertex: the refit has a maximum in {:.1} % of the resamples and a maximum \
+             inside the observed C_MS range [{:.2}, {:.2}] in {:.1} %; over the resamples \
+             with a maximum its C_MS is in {} and its STR in {} ({:.0} %).",
+            100.0 * v.maximum_share,
+            a.c_ms_range.0,
+            a.c_ms_range.1,
+            100.0 * v.inside_share,
+            ci(v.c_ms_ci),
+            ci(v.str_ci),
+            100.0 * b.level
+        );
+    }
+    s.push_str("\n| C_MS | fit | band lower | band upper |\n| ---: | ---: | ---: | ---: |\n");
+    let n = b.band.c_ms.len();
+    for i in (0..n).step_by((n / 10).max(1)) {
+        let _ = writeln!(
+            s,
+            "| {:.3} | {:+.3} | {:+.3} | {:+.3} |",
+            b.band.c_ms[i], b.band.fit[i], b.band.lower[i], b.band.upper[i]
+        );
+    }
+    s.push('\n');
     s
 }
 
@@ -174,8 +288,10 @@ fn markdown(a: &GapAnalysis, table: &str) -> String {
             coeffs.join(", ")
         );
     }
+    s.push('\n');
+    s.push_str(&bootstrap_markdown(a));
     s.push_str(
-        "\n## Neighbour bound region\n\n| C_MS | lower STR | upper STR |\n| ---: | ---: | ---: |\n",
+        "## Neighbour bound region\n\n| C_MS | lower STR | upper STR |\n| ---: | ---: | ---: |\n",
     );
     for i in 0..a.region.c_ms.len() {
         let _ = writeln!(

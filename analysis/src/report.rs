@@ -970,6 +970,7 @@ fn fig4_section(s: &mut String, r: &CampaignReport, f: &ReportFiles) {
             );
             let _ = writeln!(s, "```text\n{}```\n", super::output::summary(a));
             let _ = writeln!(s, "Fit: {} (R² = {:.3}).\n", formula(&a.fit), a.fit.r2);
+            s.push_str(&super::output::bootstrap_markdown(a));
         }
         _ => {
             let _ = writeln!(

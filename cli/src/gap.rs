@@ -1,5 +1,5 @@
-//! `flapfarm gap TRANSFERS.csv [--b-max N --s-max-mm X] [--evolved-only] --out DIR
-//! [--json]`: the sim2real gap analysis of a CSV of transfers (see
+//! `flapfarm gap TRANSFERS.csv [--b-max N --s-max-mm X] [--evolved-only] [--bootstrap N
+//! --bootstrap-seed S] --out DIR [--json]`: the sim2real gap analysis of a CSV of transfers (see
 //! [`analysis`] and `docs/analysis.md`).
 //!
 //! Writes `DIR/gap.md`, `DIR/gap.json`, `DIR/fig4_str_vs_cms.{svg,png}`,
@@ -42,6 +42,13 @@ pub struct Args {
     /// Output directory (created if needed).
     #[arg(long)]
     pub out: PathBuf,
+    /// Bootstrap resamples of the fit (its band, order shares, vertex interval); 0 turns
+    /// the bootstrap off.
+    #[arg(long, default_value_t = analysis::bootstrap::DEFAULT_RESAMPLES)]
+    pub bootstrap: usize,
+    /// Seed of the bootstrap's resampling.
+    #[arg(long, default_value_t = analysis::bootstrap::DEFAULT_SEED)]
+    pub bootstrap_seed: u64,
     /// Print gap.json on stdout instead of the summary.
     #[arg(long)]
     pub json: bool,
@@ -56,6 +63,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         evolved_only: args.evolved_only,
         max_order: args.max_order,
         order: args.order,
+        bootstrap: analysis::bootstrap::BootstrapOptions {
+            resamples: args.bootstrap,
+            seed: args.bootstrap_seed,
+        },
     };
     let a = analysis::analyse(&records, &opts)?;
     let csv_dir = args
