@@ -5,9 +5,14 @@
 //! the PNG is printed at 3.5 in. Text in PNGs is rasterised with DejaVu Sans, shipped in
 //! `src/fonts/` and registered for plotters' pure-Rust `ab_glyph` path (with
 //! plotters' default `ttf` feature the system's sans-serif font is used instead).
+//! Subscripts are Unicode subscript letters (Cₘₛ, Lᵣ, Lₛ; DejaVu Sans has them), as
+//! plotters has no rich text.
 //!
-//! * [`fig4`]: STR vs C_MS with the labelled points, the chosen fit, the neighbour bound
+//! * [`fig4`]: STR vs C_MS with the labelled points and their error bars (the measured
+//!   sd of L_R over L_max), the chosen fit with its bootstrap band, the neighbour bound
 //!   region, the linear-decay prediction and the zone where reality beats simulation;
+//!   the legend sits in a strip under the plot, never over the data, and the labels are
+//!   placed greedily so that they hit no point, error bar nor other label;
 //! * [`front`]: a non-dominated front, lift vs a cost (power or torque), coloured by C_MS
 //!   (the paper's Fig. 1c); [`front_marked`] also rings and labels chosen designs (the
 //!   transferred ones);
@@ -18,6 +23,7 @@ use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::error::{Error, Result};
 
@@ -97,12 +103,26 @@ pub fn fig4_labelled(
     render_both!(stem, (WIDTH_PX, HEIGHT_PX), draw_fig4, a, points_legend)
 }
 
+/// Height of the legend strip under Fig. 4's plot area, in pixels.
+const FIG4_LEGEND_PX: u32 = 128;
+
+/// One legend entry of Fig. 4: its sample and text.
+enum Sample {
+    /// A filled box.
+    Fill(RGBAColor),
+    /// A thick line.
+    Line(RGBColor),
+    /// A point with an error bar.
+    Point,
+}
+
 fn draw_fig4<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     a: &GapAnalysis,
     points_legend: &str,
 ) -> Result<()> {
     root.fill(&WHITE).map_err(fig_err)?;
+    let (plot_area, legend_area) = root.split_vertically(HEIGHT_PX - FIG4_LEGEND_PX);
     let (lo, hi) = a.c_ms_range;
     let x0 = (lo - 0.05).min(0.0);
     let x1 = (hi + 0.05).max(1.0);
@@ -114,10 +134,15 @@ fn draw_fig4<DB: DrawingBackend>(
         .iter()
         .map(|x| (*x, a.linear.eval(*x)))
         .collect();
+    let l_max = a.normalisers.l_max_g;
+    // Error bar of each transfer: the measured sd of L_R as STR, sd / L_max.
+    let err = |t: &super::Transfer| t.record.lift_real_sd_g.map_or(0.0, |sd| sd / l_max);
+    // The y range holds the points with their error bars, the fit and the linear
+    // prediction; the band is clipped to it (it can be far wider where data are sparse).
     let ys = a
         .transfers
         .iter()
-        .map(|t| t.str_gap)
+        .flat_map(|t| [t.str_gap - err(t), t.str_gap + err(t)])
         .chain(curve.iter().map(|p| p.1))
         .chain(lin.iter().map(|p| p.1));
     let (mut y0, mut y1) = ys.fold((f64::MAX, f64::MIN), |(l, h), v| (l.min(v), h.max(v)));
@@ -126,16 +151,17 @@ fn draw_fig4<DB: DrawingBackend>(
     y1 += pad;
     // Eight ticks over the range: enough decimals that neighbouring ticks differ.
     let y_decimals = decimals_for_step((y1 - y0) / 8.0);
-    let mut chart = ChartBuilder::on(root)
+    let mut chart = ChartBuilder::on(&plot_area)
         .margin(24)
+        .margin_bottom(0)
         .x_label_area_size(90)
         .y_label_area_size(110)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(fig_err)?;
     chart
         .configure_mesh()
-        .x_desc("morphological simulation complexity C_MS (–)")
-        .y_desc("STR = (L_R − L_S) / L_max (–)")
+        .x_desc("morphological simulation complexity Cₘₛ (–)")
+        .y_desc("STR = (Lᵣ − Lₛ) / Lₘₐₓ (–)")
         .axis_desc_style((FONT, AXIS_PX))
         .label_style((FONT, TICK_PX))
         .x_labels(6)
@@ -146,20 +172,21 @@ fn draw_fig4<DB: DrawingBackend>(
         .y_label_formatter(&|v| tick_label(*v, y_decimals))
         .draw()
         .map_err(fig_err)?;
+    let mut legend: Vec<(Sample, String)> = Vec::new();
     let blue = RGBColor(70, 130, 220);
-    for (i, z) in a.positive_zone.iter().enumerate() {
-        let s = chart
+    for z in &a.positive_zone {
+        chart
             .draw_series(std::iter::once(Rectangle::new(
                 [(z.lo, y0), (z.hi, y1)],
                 blue.mix(0.15).filled(),
             )))
             .map_err(fig_err)?;
-        if i == 0 {
-            s.label("fit STR > 0: reality beats sim")
-                .legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 10), (x + 30, y + 10)], blue.mix(0.3).filled())
-                });
-        }
+    }
+    if !a.positive_zone.is_empty() {
+        legend.push((
+            Sample::Fill(blue.mix(0.3)),
+            "fit STR > 0: reality beats sim".into(),
+        ));
     }
     let pink = RGBColor(240, 110, 170);
     chart
@@ -167,40 +194,98 @@ fn draw_fig4<DB: DrawingBackend>(
             a.region.polygon(),
             pink.mix(0.3).filled(),
         )))
-        .map_err(fig_err)?
-        .label("neighbour bound region")
-        .legend(move |(x, y)| {
-            Rectangle::new([(x, y - 10), (x + 30, y + 10)], pink.mix(0.5).filled())
-        });
+        .map_err(fig_err)?;
+    legend.push((Sample::Fill(pink.mix(0.5)), "neighbour bound region".into()));
+    let green = RGBColor(0, 140, 60);
+    if let Some(b) = &a.bootstrap {
+        let clamp = |v: f64| v.clamp(y0, y1);
+        let band: Vec<(f64, f64)> = b
+            .band
+            .c_ms
+            .iter()
+            .zip(&b.band.upper)
+            .map(|(c, u)| (*c, clamp(*u)))
+            .chain(
+                b.band
+                    .c_ms
+                    .iter()
+                    .zip(&b.band.lower)
+                    .rev()
+                    .map(|(c, l)| (*c, clamp(*l))),
+            )
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(
+                band,
+                green.mix(0.18).filled(),
+            )))
+            .map_err(fig_err)?;
+        legend.push((
+            Sample::Fill(green.mix(0.3)),
+            format!(
+                "{:.0} % bootstrap band ({} resamples)",
+                100.0 * b.level,
+                b.resamples
+            ),
+        ));
+    }
     chart
         .draw_series(LineSeries::new(
             [(x0, 0.0), (x1, 0.0)],
             BLACK.mix(0.5).stroke_width(1),
         ))
         .map_err(fig_err)?;
-    let green = RGBColor(0, 140, 60);
     chart
         .draw_series(DashedLineSeries::new(curve, 14, 8, green.stroke_width(4)))
-        .map_err(fig_err)?
-        .label(format!("order-{} least-squares fit", a.fit.order))
-        .legend(move |(x, y)| PathElement::new([(x, y), (x + 30, y)], green.stroke_width(4)));
+        .map_err(fig_err)?;
+    legend.push((
+        Sample::Line(green),
+        format!("order-{} least-squares fit", a.fit.order),
+    ));
     let red = RGBColor(210, 30, 30);
     chart
         .draw_series(DashedLineSeries::new(lin, 4, 6, red.stroke_width(4)))
-        .map_err(fig_err)?
-        .label(format!("linear decay from {}", a.linear.anchor_label))
-        .legend(move |(x, y)| PathElement::new([(x, y), (x + 30, y)], red.stroke_width(4)));
+        .map_err(fig_err)?;
+    legend.push((
+        Sample::Line(red),
+        format!("linear decay from {}", a.linear.anchor_label),
+    ));
+    // Error bars (± sd of L_R / L_max) with 6 px caps, then the points over them.
+    for t in a.transfers.iter().filter(|t| err(t) > 0.0) {
+        let (e, x, y) = (err(t), t.c_ms, t.str_gap);
+        let bar = BLACK.mix(0.7).stroke_width(2);
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                [(x, (y - e).max(y0)), (x, (y + e).min(y1))],
+                bar,
+            )))
+            .map_err(fig_err)?;
+        for end in [y - e, y + e].into_iter().filter(|v| (y0..=y1).contains(v)) {
+            chart
+                .draw_series(std::iter::once(
+                    EmptyElement::at((x, end)) + PathElement::new([(-6, 0), (6, 0)], bar),
+                ))
+                .map_err(fig_err)?;
+        }
+    }
     chart
         .draw_series(
             a.transfers
                 .iter()
                 .map(|t| Circle::new((t.c_ms, t.str_gap), 7, BLACK.filled())),
         )
-        .map_err(fig_err)?
-        .label(points_legend)
-        .legend(|(x, y)| Circle::new((x + 15, y), 7, BLACK.filled()));
-    // Labels: greedy placement in pixels, first of eight offsets around the point whose
-    // box hits no other point nor an already placed label.
+        .map_err(fig_err)?;
+    let any_sd = a.transfers.iter().any(|t| err(t) > 0.0);
+    legend.push((
+        Sample::Point,
+        if any_sd {
+            format!("{points_legend} ± sd of Lᵣ")
+        } else {
+            points_legend.to_string()
+        },
+    ));
+    // Labels: greedy placement in pixels (see `place_labels`), avoiding every point and
+    // error bar, earlier labels and the plot area's edges.
     let mut order: Vec<&super::Transfer> = a.transfers.iter().collect();
     order.sort_by(|p, q| p.c_ms.total_cmp(&q.c_ms));
     let style = TextStyle::from((FONT, POINT_LABEL_PX).into_font()).color(&BLACK);
@@ -208,52 +293,145 @@ fn draw_fig4<DB: DrawingBackend>(
         .iter()
         .map(|t| chart.backend_coord(&(t.c_ms, t.str_gap)))
         .collect();
-    let h = POINT_LABEL_PX as i32;
-    let mut boxes: Vec<(i32, i32, i32, i32)> = px
+    let mut obstacles: Vec<Box4> = px
         .iter()
-        .map(|(x, y)| (x - 8, y - 8, x + 8, y + 8))
+        .map(|(x, y)| (x - 9, y - 9, x + 9, y + 9))
         .collect();
-    let hit = |b: &(i32, i32, i32, i32), o: &(i32, i32, i32, i32)| {
-        b.0 < o.2 && o.0 < b.2 && b.1 < o.3 && o.1 < b.3
-    };
-    for (t, (x, y)) in order.iter().zip(&px) {
-        let w = (t.record.label.chars().count() as f64 * 0.62 * h as f64) as i32;
-        let offsets = [
-            (10, -h - 8),
-            (10, 8),
-            (-w - 10, -h - 8),
-            (-w - 10, 8),
-            (12, -h / 2),
-            (-w - 12, -h / 2),
-            (-w / 2, -h - 14),
-            (-w / 2, 14),
-        ];
-        let pick = offsets
-            .iter()
-            .map(|(dx, dy)| (x + dx, y + dy, x + dx + w, y + dy + h))
-            .find(|b| !boxes.iter().any(|o| hit(b, o)))
-            .unwrap_or((x + 10, y - h - 8, x + 10 + w, y - 8));
-        boxes.push(pick);
+    for t in a.transfers.iter().filter(|t| err(t) > 0.0) {
+        let (top, bottom) = (
+            chart.backend_coord(&(t.c_ms, (t.str_gap + err(t)).min(y1))),
+            chart.backend_coord(&(t.c_ms, (t.str_gap - err(t)).max(y0))),
+        );
+        obstacles.push((top.0 - 7, top.1 - 2, top.0 + 7, bottom.1 + 2));
+    }
+    let (xr, yr) = chart.plotting_area().get_pixel_range();
+    let bounds = (xr.start, yr.start, xr.end, yr.end);
+    let labels: Vec<String> = order.iter().map(|t| t.record.label.clone()).collect();
+    let sizes: Vec<(i32, i32)> = labels.iter().map(|l| label_size(root, l, &style)).collect();
+    let offsets = place_labels_in(&px, &sizes, &obstacles, bounds);
+    for (t, off) in order.iter().zip(offsets) {
         chart
             .draw_series(std::iter::once(
                 EmptyElement::at((t.c_ms, t.str_gap))
-                    + Text::new(
-                        t.record.label.clone(),
-                        (pick.0 - x, pick.1 - y),
-                        style.clone(),
-                    ),
+                    + Text::new(t.record.label.clone(), off, style.clone()),
             ))
             .map_err(fig_err)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
-        .label_font((FONT, LEGEND_PX))
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK.mix(0.4))
-        .margin(12)
-        .draw()
-        .map_err(fig_err)?;
+    draw_legend_strip(&legend_area, &legend)?;
+    Ok(())
+}
+
+/// A pixel box (left, top, right, bottom).
+type Box4 = (i32, i32, i32, i32);
+
+fn overlap(b: &Box4, o: &Box4) -> i64 {
+    let w = (b.2.min(o.2) - b.0.max(o.0)).max(0) as i64;
+    let h = (b.3.min(o.3) - b.1.max(o.1)).max(0) as i64;
+    w * h
+}
+
+/// A label's box size in pixels: the font's estimate, never below 0.62 em per
+/// character (the SVG viewer's font may be wider than the one measured), plus 2 px.
+fn label_size<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    label: &str,
+    style: &TextStyle<'_>,
+) -> (i32, i32) {
+    let h = POINT_LABEL_PX as i32;
+    let rough = (label.chars().count() as f64 * 0.62 * h as f64) as i32;
+    let w = area
+        .estimate_text_size(label, style)
+        .map_or(rough, |(w, _)| (w as i32).max(rough));
+    (w + 2, h + 2)
+}
+
+/// Greedy label placement: for each point in turn, the first of 24 offsets (eight
+/// directions at three distances) whose box lies inside `bounds` and hits no obstacle
+/// nor an earlier label; when none is free, the candidate with the least overlap.
+/// Returns each label's top-left offset from its point, in pixels.
+fn place_labels_in(
+    px: &[(i32, i32)],
+    sizes: &[(i32, i32)],
+    obstacles: &[Box4],
+    bounds: Box4,
+) -> Vec<(i32, i32)> {
+    let mut placed: Vec<Box4> = Vec::with_capacity(px.len());
+    let mut out = Vec::with_capacity(px.len());
+    for ((x, y), (w, h)) in px.iter().zip(sizes) {
+        let (w, h) = (*w, *h);
+        let candidates: Vec<Box4> = [10, 28, 50]
+            .iter()
+            .flat_map(|d| {
+                [
+                    (*d, -h - d + 4),
+                    (*d, d - 4),
+                    (-w - d, -h - d + 4),
+                    (-w - d, d - 4),
+                    (d + 2, -h / 2),
+                    (-w - d - 2, -h / 2),
+                    (-w / 2, -h - d - 4),
+                    (-w / 2, d + 4),
+                ]
+            })
+            .map(|(dx, dy)| (x + dx, y + dy, x + dx + w, y + dy + h))
+            .collect();
+        let inside =
+            |b: &Box4| b.0 >= bounds.0 && b.1 >= bounds.1 && b.2 <= bounds.2 && b.3 <= bounds.3;
+        let cost = |b: &Box4| -> i64 {
+            let hits: i64 = obstacles.iter().chain(&placed).map(|o| overlap(b, o)).sum();
+            hits + if inside(b) { 0 } else { 1_000_000 }
+        };
+        let pick = candidates
+            .iter()
+            .find(|b| cost(b) == 0)
+            .copied()
+            .unwrap_or_else(|| {
+                *candidates
+                    .iter()
+                    .min_by_key(|b| cost(b))
+                    .expect("24 candidates")
+            });
+        placed.push(pick);
+        out.push((pick.0 - x, pick.1 - y));
+    }
+    out
+}
+
+/// Fig. 4's legend, in two columns in the strip under the plot (off the data).
+fn draw_legend_strip<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    entries: &[(Sample, String)],
+) -> Result<()> {
+    let style = TextStyle::from((FONT, LEGEND_PX).into_font())
+        .color(&BLACK)
+        .pos(Pos::new(HPos::Left, VPos::Center));
+    let rows = entries.len().div_ceil(2) as i32;
+    let row_h = 36;
+    let top = (FIG4_LEGEND_PX as i32 - rows * row_h) / 2 + row_h / 2;
+    let col_x = [40, WIDTH_PX as i32 / 2 + 10];
+    for (i, (sample, text)) in entries.iter().enumerate() {
+        let (x, y) = (col_x[i % 2], top + (i / 2) as i32 * row_h);
+        match sample {
+            Sample::Fill(c) => area
+                .draw(&Rectangle::new([(x, y - 11), (x + 36, y + 11)], c.filled()))
+                .map_err(fig_err)?,
+            Sample::Line(c) => area
+                .draw(&PathElement::new([(x, y), (x + 36, y)], c.stroke_width(4)))
+                .map_err(fig_err)?,
+            Sample::Point => {
+                let bar = BLACK.mix(0.7).stroke_width(2);
+                area.draw(&PathElement::new([(x + 18, y - 14), (x + 18, y + 14)], bar))
+                    .map_err(fig_err)?;
+                for e in [y - 14, y + 14] {
+                    area.draw(&PathElement::new([(x + 12, e), (x + 24, e)], bar))
+                        .map_err(fig_err)?;
+                }
+                area.draw(&Circle::new((x + 18, y), 7, BLACK.filled()))
+                    .map_err(fig_err)?;
+            }
+        }
+        area.draw_text(text, &style, (x + 48, y)).map_err(fig_err)?;
+    }
     Ok(())
 }
 
@@ -375,7 +553,7 @@ fn draw_front<DB: DrawingBackend>(
         .map_err(fig_err)?;
     chart
         .configure_mesh()
-        .x_desc("mean lift L_S (g)")
+        .x_desc("mean lift Lₛ (g)")
         .y_desc(f.cost_label)
         .axis_desc_style((FONT, AXIS_PX))
         .label_style((FONT, TICK_PX))
@@ -455,7 +633,7 @@ fn draw_front<DB: DrawingBackend>(
     cb.configure_mesh()
         .disable_x_axis()
         .disable_mesh()
-        .y_desc("C_MS (–)")
+        .y_desc("Cₘₛ (–)")
         .axis_desc_style((FONT, AXIS_PX))
         .label_style((FONT, TICK_PX))
         .y_labels(6)

@@ -31,7 +31,7 @@ fn front_and_hypervolume_from_synthetic_data() {
     let (svg, png) = plots::front(&pts, "mean drive power (W)", &dir.join("front")).unwrap();
     assert_eq!(png_size(&png), (WIDTH_PX, HEIGHT_PX));
     let svg = std::fs::read_to_string(svg).unwrap();
-    assert!(svg.contains("mean drive power (W)") && svg.contains("C_MS"));
+    assert!(svg.contains("mean drive power (W)") && svg.contains("Cₘₛ"));
     let hv: Vec<(u64, f64)> = (0..40)
         .map(|g| (g, 1.0 - (-0.1 * g as f64).exp()))
         .collect();
@@ -73,4 +73,73 @@ fn planform_geometry() {
             .iter()
             .all(|r| (r.3 - NOMINAL_CHORD_MM).abs() < 1e-12)
     );
+}
+
+#[test]
+fn fig4_has_real_subscripts_and_labels_that_do_not_collide() {
+    let p = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../examples/transfers/paper_table2.csv"
+    );
+    let recs = analysis::transfers::read_csv_path(std::path::Path::new(p)).unwrap();
+    let a = analysis::analyse(&recs, &analysis::GapOptions::default()).unwrap();
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("analysis_fig4");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (svg, png) = plots::fig4(&a, &dir.join("fig4")).unwrap();
+    assert_eq!(png_size(&png), (WIDTH_PX, HEIGHT_PX));
+    let text = std::fs::read_to_string(svg).unwrap();
+    let doc = roxmltree::Document::parse(&text).unwrap();
+    // (content, x, y, font size) of every text element.
+    let texts: Vec<(String, f64, f64, f64)> = doc
+        .descendants()
+        .filter(|n| n.has_tag_name("text"))
+        .map(|n| {
+            let num = |k: &str| n.attribute(k).unwrap().parse::<f64>().unwrap();
+            (
+                n.text().unwrap_or("").trim().to_string(),
+                num("x"),
+                num("y"),
+                num("font-size"),
+            )
+        })
+        .collect();
+    for (t, ..) in &texts {
+        for bad in ["C_MS", "L_R", "L_S", "L_max"] {
+            assert!(!t.contains(bad), "{t:?} prints {bad} with an underscore");
+        }
+    }
+    assert!(texts.iter().any(|t| t.0.contains("Cₘₛ")));
+    assert!(texts.iter().any(|t| t.0.contains("Lᵣ − Lₛ")));
+    // Point labels: one per transfer; boxes (top-left x, y; 0.55 em per character,
+    // 1 em high) pairwise disjoint and anchors at least 12 px apart.
+    let labels: Vec<&(String, f64, f64, f64)> = texts
+        .iter()
+        .filter(|t| a.transfers.iter().any(|tr| tr.record.label == t.0))
+        .collect();
+    assert_eq!(labels.len(), a.transfers.len());
+    let boxed = |t: &(String, f64, f64, f64)| {
+        let w = t.0.chars().count() as f64 * 0.55 * t.3;
+        (t.1, t.2, t.1 + w, t.2 + t.3)
+    };
+    for (i, p) in labels.iter().enumerate() {
+        for q in &labels[i + 1..] {
+            let (b, c) = (boxed(p), boxed(q));
+            let disjoint = b.2 <= c.0 || c.2 <= b.0 || b.3 <= c.1 || c.3 <= b.1;
+            assert!(disjoint, "labels {} and {} overlap", p.0, q.0);
+            let d = ((p.1 - q.1).powi(2) + (p.2 - q.2).powi(2)).sqrt();
+            assert!(d > 12.0, "labels {} and {} {d} px apart", p.0, q.0);
+        }
+    }
+    // The legend (its "reality beats sim" entry included) lies under every point label
+    // and every point: in the strip below the plot, off the data and the STR > 0 zone.
+    let legend_y = texts
+        .iter()
+        .find(|t| t.0.contains("reality beats sim"))
+        .unwrap()
+        .2;
+    assert!(labels.iter().all(|l| l.2 + l.3 < legend_y));
+    assert!(legend_y > f64::from(HEIGHT_PX) - 140.0);
+    // The band and the error bars are drawn: a legend entry for each.
+    assert!(texts.iter().any(|t| t.0.contains("bootstrap band")));
+    assert!(texts.iter().any(|t| t.0.contains("± sd of Lᵣ")));
 }
