@@ -180,3 +180,69 @@ fn degenerate_resamples_are_counted_not_fatal() {
     assert_eq!(b.valid + b.degenerate, b.resamples);
     assert!(b.vertex.is_none());
 }
+
+#[test]
+fn gap_json_and_report_json_hold_the_same_bootstrap() {
+    let a = analyse(&paper(), &GapOptions::default()).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    analysis::output::write_dir(&a, &dir.path().join("gap"), |_| None).unwrap();
+    let read = |p: std::path::PathBuf| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let gap = read(dir.path().join("gap/gap.json"));
+    // A report of a (test-problem) campaign whose gap analysis is `a`, written by the
+    // report's own writer.
+    let r = analysis::report::CampaignReport {
+        campaign: analysis::report::CampaignSummary {
+            id: 1,
+            name: "paper".into(),
+            status: "finished".into(),
+            seed: 1,
+            sim_version: "test".into(),
+            created_at: "2025-01-01T00:00:00Z".into(),
+            finished_at: None,
+            problem: "zdt1".into(),
+            objectives: vec![],
+            population_size: 0,
+            generations: 0,
+            stats: store::CampaignStats {
+                generations_completed: 0,
+                evaluations_ok: 0,
+                evaluations_failed: 0,
+                simulation_time_s: 0.0,
+                elapsed_s: None,
+                first_started_at: None,
+                last_completed_at: None,
+            },
+            config_toml: String::new(),
+        },
+        front: vec![],
+        hypervolume: vec![],
+        selection: None,
+        selection_note: None,
+        transfers: vec![],
+        normalisers: Some(a.normalisers),
+        any_emulated: false,
+        gap: Some(a.clone()),
+        gap_note: None,
+    };
+    let config = eval::ProblemConfig::Test {
+        name: "zdt1".into(),
+        inject_panic_below_x0: None,
+    };
+    let rdir = dir.path().join("report");
+    analysis::report::write_dir(&r, &rdir, &config).unwrap();
+    let report = read(rdir.join("report.json"));
+    assert!(gap["bootstrap"]["vertex"]["inside_share"].is_number());
+    assert_eq!(report["gap"]["bootstrap"], gap["bootstrap"]);
+    assert_eq!(report["gap"], gap);
+    // And the same text in both Markdown files.
+    let section = analysis::output::bootstrap_markdown(&a);
+    assert!(section.contains("inside the observed C_MS range"));
+    for md in [dir.path().join("gap/gap.md"), rdir.join("report.md")] {
+        assert!(
+            std::fs::read_to_string(&md).unwrap().contains(&section),
+            "{md:?}"
+        );
+    }
+}
