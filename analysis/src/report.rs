@@ -237,6 +237,15 @@ fn record_of(t: &ReportTransfer) -> Option<TransferRecord> {
     })
 }
 
+/// Give a transfer the analysis' STR: L_max is the largest L_S of every design in the
+/// analysis, hand designs included (the paper's definition), so the report's Transfers
+/// table, Table II, Fig. 4 and `report.json` show one STR per transfer.
+fn one_str(row: &mut TransferGapRow, n: &Normalisers) {
+    let l_max_n = n.l_max_g / grams_of_newtons(1.0);
+    row.l_max_n = Some(l_max_n);
+    row.str_gap = row.l_r_n.map(|l_r| (l_r - row.l_s_n) / l_max_n);
+}
+
 /// Read everything of campaign `id` and analyse its transfers.
 pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Result<CampaignReport> {
     let sc = StoredCampaign::load(store, id).await?;
@@ -297,7 +306,7 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
         }
     }
     rows.sort_by_key(|r| r.transfer_id);
-    let transfers = label_transfers(rows, &front);
+    let mut transfers = label_transfers(rows, &front);
     let any_emulated = transfers
         .iter()
         .any(|t| t.analysed && t.row.emulated == Some(true));
@@ -318,6 +327,11 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
     } else {
         Normalisers::for_records(&records, b_max, s_max_mm).ok()
     };
+    if let Some(n) = &normalisers {
+        for t in &mut transfers {
+            one_str(&mut t.row, n);
+        }
+    }
     let (gap, gap_note) = if records.is_empty() {
         (
             None,

@@ -369,6 +369,134 @@ async fn full_report(url: &str) {
     store.close().await;
 }
 
+/// One STR everywhere: with hand designs in the analysis, and one of them the largest
+/// L_S of all, the report's transfers (report.json and the Transfers table), Table II
+/// and the `transfer_gap` view give every transfer the same STR, with L_max the
+/// largest L_S of every design, hand designs included.
+async fn one_str_everywhere(url: &str) {
+    let store = Store::open(url).await.unwrap();
+    let c = build(&store, 13).await;
+    // The paper's hand designs, CD-B made the largest L_S of the whole set (20 g).
+    let hand = [
+        ("MIN", 1, 50.0, 0.0, 0.0),
+        ("CD-A", 2, 250.0, 0.0, -0.5),
+        ("CD-B", 3, 250.0, 20.0, 6.4),
+    ];
+    for (label, b, s_mm, l_s, l_r) in hand {
+        let t = store
+            .create_transfer(&NewTransfer {
+                source: None,
+                design_wing: wing_json(label, b, s_mm),
+                sim_lift_mean_n: l_s * G0 / 1000.0,
+                c_ms: Some(c_ms(b, s_mm)),
+                rig: "emulated".into(),
+            })
+            .await
+            .unwrap();
+        store
+            .record_transfer_result(
+                t,
+                &TransferResult {
+                    lift_mean_n: l_r * G0 / 1000.0,
+                    lift_sd_n: 0.1 * G0 / 1000.0,
+                    artefact_path: format!("raw/{label}.npz"),
+                    artefact_sha256: "cd".repeat(32),
+                    emulated: true,
+                },
+            )
+            .await
+            .unwrap();
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = run_ok(
+        flapfarm()
+            .args([
+                "report",
+                "--campaign",
+                &c.0.to_string(),
+                "--db",
+                url,
+                "--all-hand-transfers",
+                "--out",
+            ])
+            .arg(dir.path())
+            .arg("--json"),
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let l_max_g = 20.0;
+    assert!(
+        (v["normalisers"]["l_max_g"].as_f64().unwrap() - l_max_g).abs() < 1e-9,
+        "{}",
+        v["normalisers"]
+    );
+    // The view's STR of every transfer.
+    let q = store
+        .query_read_only("SELECT transfer_id, str, l_max_n FROM transfer_gap ORDER BY transfer_id")
+        .await
+        .unwrap();
+    let view: std::collections::HashMap<i64, (f64, f64)> = q
+        .rows
+        .iter()
+        .map(|r| {
+            (
+                num(&r[0]).unwrap() as i64,
+                (num(&r[1]).unwrap(), num(&r[2]).unwrap()),
+            )
+        })
+        .collect();
+    assert_eq!(view.len(), 16);
+    // Table II's STR by label.
+    let csv = std::fs::read_to_string(dir.path().join("table2.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).unwrap();
+    let table2: std::collections::HashMap<String, f64> = lines
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[col("label")].to_string(), f[col("str")].parse().unwrap())
+        })
+        .collect();
+    assert_eq!(table2.len(), 16);
+    let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    let ts = v["transfers"].as_array().unwrap();
+    assert_eq!(ts.len(), 16);
+    for t in ts {
+        let id = t["transfer_id"].as_i64().unwrap();
+        let label = t["label"].as_str().unwrap();
+        let report_str = t["str_gap"].as_f64().unwrap();
+        let (view_str, view_l_max_n) = view[&id];
+        let expect =
+            (t["l_r_n"].as_f64().unwrap() - t["l_s_n"].as_f64().unwrap()) / (l_max_g * G0 / 1000.0);
+        assert!(
+            (report_str - expect).abs() < 1e-9,
+            "{label}: report {report_str} vs {expect}"
+        );
+        assert!(
+            (view_str - expect).abs() < 1e-9,
+            "{label}: view {view_str} vs {expect}"
+        );
+        assert!(
+            (view_l_max_n - l_max_g * G0 / 1000.0).abs() < 1e-12,
+            "{label}: L_max {view_l_max_n}"
+        );
+        assert!(
+            (table2[label] - expect).abs() < 1e-6,
+            "{label}: Table II {} vs {expect}",
+            table2[label]
+        );
+        // The Transfers table prints the same number (3 decimals).
+        let row = md
+            .lines()
+            .find(|l| l.starts_with(&format!("| {id} | {label} |")))
+            .unwrap_or_else(|| panic!("no Transfers row for {label}"));
+        assert!(
+            row.contains(&format!("| {expect:.3} |")),
+            "{row} vs {expect:.3}"
+        );
+    }
+    store.close().await;
+}
+
 async fn too_few_and_no_transfers(url: &str) {
     let store = Store::open(url).await.unwrap();
     // Three transfers: Table II, but no fit, and a note saying so.
@@ -464,4 +592,9 @@ async fn bad_requests(url: &str) {
     store.close().await;
 }
 
-both_backends!(full_report, too_few_and_no_transfers, bad_requests);
+both_backends!(
+    full_report,
+    one_str_everywhere,
+    too_few_and_no_transfers,
+    bad_requests
+);
