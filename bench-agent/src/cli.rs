@@ -549,6 +549,7 @@ async fn watch(c: &mut AgentClient, id: i64) -> Result<(), Error> {
         .await
         .map_err(rpc("watching the job"))?
         .into_inner();
+    let mut last = None;
     while let Some(j) = s.message().await.map_err(rpc("watching the job"))? {
         let p = j.progress.as_ref().map_or_else(String::new, |p| {
             format!(" {} {}/{}", p.phase, p.cycles_done, p.cycles_total)
@@ -568,8 +569,26 @@ async fn watch(c: &mut AgentClient, id: i64) -> Result<(), Error> {
                 j.transfer_id
             );
         }
+        last = Some((j.state, j.reason));
     }
-    Ok(())
+    // A job that ended anything but reported is a failed watch for a script.
+    match last {
+        Some((state, _)) if state == v1::JobState::Reported as i32 => Ok(()),
+        Some((state, reason)) => Err(Error::State {
+            reason: format!(
+                "job {id} ended {}{}",
+                state_name(state),
+                if reason.is_empty() {
+                    String::new()
+                } else {
+                    format!(": {reason}")
+                }
+            ),
+        }),
+        None => Err(Error::State {
+            reason: format!("the agent closed the watch of job {id} before it ended"),
+        }),
+    }
 }
 
 /// `status`: the rig, its limits, the active job, the queued jobs and the outbox.

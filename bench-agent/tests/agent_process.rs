@@ -263,3 +263,35 @@ async fn an_agent_killed_mid_run_marks_the_job_interrupted_and_stores_nothing() 
     assert!(!status.running, "the rig is idle after the restart");
     assert_eq!(status.outbox_pending, 0);
 }
+
+/// `watch` exits 1, naming the state, when the job ends anything but reported (here:
+/// cancelled by the operator), so a script waiting on it sees the failure.
+#[test]
+fn watch_exits_non_zero_when_the_job_did_not_end_reported() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let config = write_config(dir.path(), "", 0.0);
+    let agent = AgentProc::start(&config);
+    let url = agent.url.as_str();
+    let wing = example_wing("cd-a");
+    let wing = wing.to_str().expect("utf-8 path");
+    ok(
+        url,
+        &[
+            "submit",
+            "--wing",
+            wing,
+            "--sim-lift-n",
+            "0.02",
+            "--label",
+            "CD-A",
+        ],
+    );
+    ok(url, &["cancel", "1", "--reason", "the spar cracked"]);
+    let out = cli(url, &["watch", "1"]);
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("job 1 ended cancelled") && err.contains("the spar cracked"),
+        "{err}"
+    );
+}

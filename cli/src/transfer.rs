@@ -622,7 +622,40 @@ fn submit_cmd(args: SubmitArgs) -> anyhow::Result<ExitCode> {
         write!(out, "{}", render_submitted(&jobs))?;
     }
     out.flush()?;
+    if args.wait {
+        return Ok(waited_exit_code(&jobs));
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// After `--wait`: success only when every job ended reported; otherwise one sentence
+/// on stderr naming the jobs that did not, and exit code 1, so a script sees a failed
+/// measurement.
+fn waited_exit_code(jobs: &[Submitted]) -> ExitCode {
+    let unreported: Vec<String> = jobs
+        .iter()
+        .filter(|j| j.state != "reported")
+        .map(|j| {
+            if j.reason.is_empty() {
+                format!("job {} ({}) ended {}", j.job_id, j.label, j.state)
+            } else {
+                format!(
+                    "job {} ({}) ended {}: {}",
+                    j.job_id, j.label, j.state, j.reason
+                )
+            }
+        })
+        .collect();
+    if unreported.is_empty() {
+        return ExitCode::SUCCESS;
+    }
+    eprintln!(
+        "flapfarm: {} of {} jobs did not end reported: {}",
+        unreported.len(),
+        jobs.len(),
+        unreported.join("; ")
+    );
+    ExitCode::from(1)
 }
 
 fn select(args: SelectArgs) -> anyhow::Result<ExitCode> {

@@ -350,3 +350,51 @@ async fn bad_input_is_one_sentence_and_a_failure_exit() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("999"));
 }
+
+/// `transfer submit --wait` exits 1 with one sentence naming each job that did not end
+/// reported (here: a saturated sensor failed EV-B), and still prints every job.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submit_wait_exits_non_zero_when_a_job_failed() {
+    let db = store_support::sqlite();
+    let store = Store::open(&db.url).await.unwrap();
+    let c = build(&store).await;
+    store.close().await;
+    let (fake, url) = start_fake().await;
+    fake.failing.lock().unwrap().push("EV-B".into());
+    let mut cmd = flapfarm();
+    cmd.args([
+        "transfer",
+        "submit",
+        "--campaign",
+        &c.0.to_string(),
+        "-k",
+        "5",
+    ])
+    .args(["--agent", &url, "--db", &db.url, "--wait", "--json"]);
+    let out = output(cmd).await;
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("1 of 5 jobs did not end reported")
+            && stderr.contains("(EV-B) ended failed: ")
+            && stderr.contains(flapfarm_tests::fake_agent::FAKE_FAILURE),
+        "{stderr}"
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let states: Vec<&str> = v["jobs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|j| j["state"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        states.iter().filter(|s| **s == "reported").count(),
+        4,
+        "{states:?}"
+    );
+    assert_eq!(
+        states.iter().filter(|s| **s == "failed").count(),
+        1,
+        "{states:?}"
+    );
+}

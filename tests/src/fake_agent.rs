@@ -12,14 +12,20 @@ use flapfarm_proto::v1::bench_service_server::{BenchService, BenchServiceServer}
 use tonic::{Request, Response, Status};
 
 /// A bench-agent that records requests and keeps one job per client key; WatchJob
-/// shows each job running, then reported (transfer id 1000 + job id).
+/// shows each job running, then reported (transfer id 1000 + job id), or failed when
+/// its label is in [`FakeAgent::failing`].
 #[derive(Default, Clone)]
 pub struct FakeAgent {
     /// Every SubmitJob request, in arrival order.
     pub requests: Arc<Mutex<Vec<v1::SubmitJobRequest>>>,
     /// The jobs by client key.
     pub jobs: Arc<Mutex<HashMap<String, v1::BenchJob>>>,
+    /// Labels of designs whose jobs end FAILED (as a saturated sensor would fail them).
+    pub failing: Arc<Mutex<Vec<String>>>,
 }
+
+/// The reason a failing job of the fake agent gives.
+pub const FAKE_FAILURE: &str = "force sensor saturated on Ty";
 
 type JobStream = Pin<Box<dyn tokio_stream::Stream<Item = Result<v1::BenchJob, Status>> + Send>>;
 
@@ -81,10 +87,19 @@ impl BenchService for FakeAgent {
             state: v1::JobState::Running.into(),
             ..job.clone()
         };
-        let reported = v1::BenchJob {
-            state: v1::JobState::Reported.into(),
-            transfer_id: 1000 + id,
-            ..job
+        let fails = self.failing.lock().unwrap().contains(&job.label);
+        let reported = if fails {
+            v1::BenchJob {
+                state: v1::JobState::Failed.into(),
+                reason: FAKE_FAILURE.into(),
+                ..job
+            }
+        } else {
+            v1::BenchJob {
+                state: v1::JobState::Reported.into(),
+                transfer_id: 1000 + id,
+                ..job
+            }
         };
         Ok(Response::new(Box::pin(tokio_stream::iter([
             Ok(running),
