@@ -16,13 +16,7 @@ use store::{CampaignId, CampaignRow, LatestFrontRow, Store};
 
 use super::select::{self, Candidate, Selection};
 
-/// Standard gravity used to express lift in grams-force, m/s².
-pub const G0_M_PER_S2: f64 = 9.80665;
-
-/// Newtons to grams-force.
-pub fn grams_of_newtons(n: f64) -> f64 {
-    n * 1000.0 / G0_M_PER_S2
-}
+pub use wing::metrics::{G0_M_PER_S2, grams_of_newtons};
 
 /// A stored campaign with its config parsed.
 #[derive(Debug, Clone)]

@@ -28,6 +28,7 @@ use crate::agent::Agent;
 use crate::config::AgentConfig;
 use crate::error::Error;
 use crate::jobs::JobState;
+use wing::metrics::grams_of_newtons;
 
 /// flapfarm bench-agent: transfer jobs on the force rig's host.
 #[derive(Debug, Parser)]
@@ -299,6 +300,23 @@ fn state_name(n: i32) -> String {
     JobState::from_wire(n).map_or_else(|| format!("?{n}"), |s| s.as_str().to_string())
 }
 
+/// A lift as the paper gives it, in grams-force, with newtons beside.
+fn lift(n: f64) -> String {
+    format!("{:.3} g ({n:.6} N)", grams_of_newtons(n))
+}
+
+/// An event time as ISO-8601 UTC (RFC 3339; the wire carries Unix ms).
+fn iso_utc(unix_ms: i64) -> String {
+    let nanos = i128::from(unix_ms) * 1_000_000;
+    time::OffsetDateTime::from_unix_timestamp_nanos(nanos)
+        .ok()
+        .and_then(|t| {
+            t.format(&time::format_description::well_known::Rfc3339)
+                .ok()
+        })
+        .unwrap_or_else(|| format!("{unix_ms} ms since 1970"))
+}
+
 fn print_job(j: &v1::BenchJob) {
     let design = j.campaign.as_ref().map_or_else(
         || "explicit wing".to_string(),
@@ -323,8 +341,11 @@ fn print_job(j: &v1::BenchJob) {
         );
     }
     println!(
-        "  L_S = {:.6} N ({}), C_MS = {:.4}, mounted = {}",
-        j.sim_lift_n, j.sim_lift_source, j.c_ms, j.mounted
+        "  L_S = {} ({}), C_MS = {:.4}, mounted = {}",
+        lift(j.sim_lift_n),
+        j.sim_lift_source,
+        j.c_ms,
+        j.mounted
     );
     if !j.reason.is_empty() {
         println!("  reason: {}", j.reason);
@@ -337,9 +358,9 @@ fn print_job(j: &v1::BenchJob) {
     }
     if let Some(r) = &j.result {
         println!(
-            "  L_R = {:.6} ± {:.6} N over {} cycles{}; archive {} (sha256 {})",
-            r.lift_mean_n,
-            r.lift_sd_n,
+            "  L_R = {} ± {:.3} g over {} cycles{}; archive {} (sha256 {})",
+            lift(r.lift_mean_n),
+            grams_of_newtons(r.lift_sd_n),
             r.cycles,
             if r.emulated { " — EMULATED rig" } else { "" },
             r.artefact_path,
@@ -357,7 +378,7 @@ fn print_job(j: &v1::BenchJob) {
     for e in &j.events {
         println!(
             "  {} {:<14} {:<14} {:<13} {}",
-            e.at_unix_ms,
+            iso_utc(e.at_unix_ms),
             state_name(e.state),
             e.kind,
             e.actor,
@@ -424,21 +445,20 @@ async fn list_jobs(c: &mut AgentClient, states: &[String], limit: u32) -> Result
         .map_err(rpc("listing jobs"))?
         .into_inner();
     println!(
-        "{:>6}  {:<14}  {:<20}  {:>6}  {:>10}  {:>10}  reason",
-        "job", "state", "label", "C_MS", "L_S (N)", "L_R (N)"
+        "{:>6}  {:<14}  {:<20}  {:>6}  {:>8}  {:>8}  reason",
+        "job", "state", "label", "C_MS", "L_S (g)", "L_R (g)"
     );
     for j in r.jobs {
-        let lr = j
-            .result
-            .as_ref()
-            .map_or_else(String::new, |r| format!("{:.6}", r.lift_mean_n));
+        let lr = j.result.as_ref().map_or_else(String::new, |r| {
+            format!("{:.3}", grams_of_newtons(r.lift_mean_n))
+        });
         println!(
-            "{:>6}  {:<14}  {:<20}  {:>6.3}  {:>10.6}  {:>10}  {}",
+            "{:>6}  {:<14}  {:<20}  {:>6.3}  {:>8.3}  {:>8}  {}",
             j.job_id,
             state_name(j.state),
             j.label,
             j.c_ms,
-            j.sim_lift_n,
+            grams_of_newtons(j.sim_lift_n),
             lr,
             j.reason
         );
@@ -562,9 +582,9 @@ async fn watch(c: &mut AgentClient, id: i64) -> Result<(), Error> {
             && j.state == v1::JobState::Reported as i32
         {
             println!(
-                "  L_R = {:.6} ± {:.6} N{}; coordinator transfer {}",
-                r.lift_mean_n,
-                r.lift_sd_n,
+                "  L_R = {} ± {:.3} g{}; coordinator transfer {}",
+                lift(r.lift_mean_n),
+                grams_of_newtons(r.lift_sd_n),
                 if r.emulated { " (EMULATED)" } else { "" },
                 j.transfer_id
             );
@@ -644,4 +664,20 @@ fn print_status(s: &v1::RigStatus) {
             &s.coordinator
         }
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn event_times_print_as_iso_8601_utc() {
+        assert_eq!(iso_utc(0), "1970-01-01T00:00:00Z");
+        assert_eq!(iso_utc(1_798_089_936_123), "2026-12-24T05:25:36.123Z");
+    }
+
+    #[test]
+    fn lifts_print_in_grams_with_newtons_beside() {
+        assert_eq!(lift(0.0637432), "6.500 g (0.063743 N)");
+    }
 }

@@ -21,8 +21,7 @@ use wing::Wing;
 use wing::sim::{self, Diagnostics, EngineKind, SimOptions, SimResult};
 use wing::stroke::Stroke;
 
-/// Standard gravity used to express lift in grams, m/s².
-const G0_M_PER_S2: f64 = 9.80665;
+use wing::metrics::grams_of_newtons;
 
 /// Arguments of `flapfarm sim`.
 #[derive(Debug, clap::Args)]
@@ -254,7 +253,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         mean_power_w: res.mean_power_w,
                         peak_torque_nm: res.peak_torque_nm,
                         peak_twist_rad: res.peak_twist_rad,
-                        mean_lift_g: res.mean_lift_n / G0_M_PER_S2 * 1000.0,
+                        mean_lift_g: grams_of_newtons(res.mean_lift_n),
                         cycle_lift_n: &res.cycle_lift_n,
                         engine: kind.name(),
                         sim_version: sim::SIM_VERSION,
@@ -393,7 +392,7 @@ fn write_summary(
         out,
         "  mean lift {:.5} N ({:.3} g), cycle sd {:.2e} N; mean power {:.4} W; peak torque {:.5} N·m; peak twist {:.1}°",
         r.mean_lift_n,
-        r.mean_lift_n / G0_M_PER_S2 * 1000.0,
+        grams_of_newtons(r.mean_lift_n),
         r.lift_cycle_sd_n,
         r.mean_power_w,
         r.peak_torque_nm,

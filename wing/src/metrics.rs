@@ -20,6 +20,15 @@
 use crate::error::{Error, Result};
 use crate::model::Wing;
 
+/// Standard gravity (CGPM 1901), m/s²: the paper and flapfarm express lift in
+/// grams-force, 1 gf = 9.80665 mN.
+pub const G0_M_PER_S2: f64 = 9.80665;
+
+/// Newtons to grams-force.
+pub fn grams_of_newtons(n: f64) -> f64 {
+    n * 1000.0 / G0_M_PER_S2
+}
+
 /// The paper's B_max: the morphospace's largest blade count.
 pub const PAPER_B_MAX: usize = 6;
 /// The paper's S_max in metres: the largest span of the transferred designs (EV-M).
