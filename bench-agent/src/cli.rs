@@ -501,7 +501,7 @@ async fn write_sheet(c: &mut AgentClient, id: i64, out: &std::path::Path) -> Res
         .into_inner();
     std::fs::create_dir_all(out).map_err(|e| Error::io(format!("create {}", out.display()), e))?;
     let md = out.join(format!("job-{id}-sheet.md"));
-    let svg = out.join(format!("job-{id}-template.svg"));
+    let svg = out.join(crate::service::template_file_name(id));
     std::fs::write(&md, &sheet.markdown)
         .map_err(|e| Error::io(format!("write {}", md.display()), e))?;
     std::fs::write(&svg, &sheet.svg)

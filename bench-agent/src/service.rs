@@ -166,11 +166,21 @@ pub fn job_to_wire(agent: &Agent, j: &JobRow, events: &[EventRow]) -> v1::BenchJ
     }
 }
 
-/// The build sheet of a wing on the wire.
-pub fn sheet_to_wire(job_id: i64, wing: &wing::Wing) -> Result<v1::BuildSheet, Error> {
-    let s = wing::fabrication::build_sheet(wing).map_err(|e| Error::State {
+/// The file name `sheet` (the operator CLI) writes a job's 1:1 template under.
+pub fn template_file_name(job_id: i64) -> String {
+    format!("job-{job_id}-template.svg")
+}
+
+/// The build sheet of a job's wing on the wire, titled with the job's label when the
+/// wing itself has none (a campaign design), and naming the template file as the
+/// operator CLI writes it.
+pub fn sheet_to_wire(job_id: i64, label: &str, wing: &wing::Wing) -> Result<v1::BuildSheet, Error> {
+    let mut s = wing::fabrication::build_sheet(wing).map_err(|e| Error::State {
         reason: format!("the wing cannot be built from the catalogue: {e}"),
     })?;
+    if s.label.is_empty() {
+        s.label = label.to_string();
+    }
     Ok(v1::BuildSheet {
         job_id,
         label: s.label.clone(),
@@ -198,7 +208,7 @@ pub fn sheet_to_wire(job_id: i64, wing: &wing::Wing) -> Result<v1::BuildSheet, E
         estimated_mass_kg: s.estimated_mass_kg,
         design_mass_kg: s.design_mass_kg,
         notes: s.notes.clone(),
-        markdown: s.to_markdown(),
+        markdown: s.to_markdown_naming(&template_file_name(job_id)),
         svg: s.to_svg(),
         root_offset_m: s.root_offset_m,
     })
@@ -369,7 +379,7 @@ impl BenchService for BenchSvc {
         let id = job_id(req.get_ref().job_id)?;
         let job = self.0.jobdb().get(id).await?;
         let wing = job.wing()?;
-        Ok(Response::new(sheet_to_wire(id, &wing)?))
+        Ok(Response::new(sheet_to_wire(id, &job.label, &wing)?))
     }
 
     async fn get_rig_status(

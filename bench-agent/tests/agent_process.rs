@@ -136,7 +136,9 @@ fn the_operator_cli_walks_a_job_through_built_mounted_start() {
     let svg = std::fs::read_to_string(sheet_dir.join("job-1-template.svg")).expect("svg");
     assert!(svg.contains("<svg"), "{svg}");
     let md = std::fs::read_to_string(sheet_dir.join("job-1-sheet.md")).expect("markdown");
-    assert!(!md.is_empty());
+    // Titled with the design, naming the template as it was written beside it.
+    assert!(md.starts_with("# Build sheet: CD-A"), "{md}");
+    assert!(md.contains("`job-1-template.svg` at 100 %"), "{md}");
 
     assert!(ok(url, &["built", "1"]).contains("awaiting_mount"));
     assert!(ok(url, &["mounted", "1", "--note", "clamped at the root"]).contains("mounted = true"));

@@ -209,8 +209,15 @@ pub fn build_sheet_with(
 }
 
 impl BuildSheet {
-    /// The sheet as Markdown: summary, cut list, rib table, mass breakdown, notes.
+    /// The sheet as Markdown: summary, cut list, rib table, mass breakdown, notes; it
+    /// names its 1:1 template `planform.svg` (as `flapfarm wing build-sheet` writes it).
     pub fn to_markdown(&self) -> String {
+        self.to_markdown_naming("planform.svg")
+    }
+
+    /// [`to_markdown`](Self::to_markdown) naming the 1:1 template as it is written
+    /// beside the sheet (`template`, e.g. `job-7-template.svg`).
+    pub fn to_markdown_naming(&self, template: &str) -> String {
         use std::fmt::Write;
         let mut s = String::new();
         let title = if self.label.is_empty() {
@@ -222,7 +229,7 @@ impl BuildSheet {
         let _ = writeln!(
             s,
             "Span {:.1} mm, {} blades, estimated mass {:.3} g (simulated {:.3} g). Print \
-             `planform.svg` at 100 % (no fit-to-page) and check the 50 mm scale bar.\n",
+             `{template}` at 100 % (no fit-to-page) and check the 50 mm scale bar.\n",
             self.spar_length_m * 1e3,
             self.ribs.len(),
             self.estimated_mass_kg * 1e3,
