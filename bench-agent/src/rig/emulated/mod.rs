@@ -37,7 +37,11 @@
 //! [`Error::SensorGarbage`]), `force_spike_after_s` (Fz jumps by 1.2 × `max_force_n`:
 //! [`Error::ForceLimit`]).
 
+pub mod actuator;
+pub mod physical;
+pub mod physics;
 pub mod reality;
+pub mod vortex;
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha12Rng;
