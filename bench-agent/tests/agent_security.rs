@@ -113,10 +113,16 @@ impl AgentProc {
             .expect("spawn the agent");
         let stdout = child.stdout.take().expect("stdout piped");
         let mut lines = BufReader::new(stdout).lines();
-        let first = lines
-            .next()
-            .expect("the agent printed a line")
-            .expect("utf-8 line");
+        // The metrics listener may announce itself first: skip to the agent's line.
+        let first = loop {
+            let line = lines
+                .next()
+                .expect("the agent printed a line")
+                .expect("utf-8 line");
+            if line.starts_with(LISTENING) {
+                break line;
+            }
+        };
         std::thread::spawn(move || for _ in lines {});
         let addr: std::net::SocketAddr = first
             .strip_prefix(LISTENING)

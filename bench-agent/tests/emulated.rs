@@ -4,7 +4,9 @@
 //! actuator with a clear error.
 
 use bench_agent::Error;
-use bench_agent::rig::emulated::{EmulatedConfig, EmulatedRig, Faults, RealityModel, SensorModel};
+use bench_agent::rig::emulated::{
+    EmulatedConfig, EmulatedRig, Faults, RealityKind, RealityModel, SensorModel,
+};
 use bench_agent::rig::{AbortFlag, MeasurePlan, Rig, RigConfig, RigEvent, RigLimits};
 use bench_agent::signal::{ReduceConfig, reduce};
 use std::time::{Duration, Instant};
@@ -106,7 +108,10 @@ fn lift_is_a_bounded_explainable_distance_from_the_simulator() {
     assert!(l_s > 1e-3, "CD-B lifts in simulation: {l_s}");
 
     // Every effect off and an ideal sensor: the rig measures the simulator's lift.
+    // (The quasi-steady reality, selected explicitly: the default is the physical one,
+    // tested in tests/emulated_physics.rs.)
     let none = EmulatedConfig {
+        reality: RealityKind::QuasiSteady,
         model: RealityModel::none(),
         sensor: SensorModel::ideal(),
         ..fast(3)
@@ -121,6 +126,7 @@ fn lift_is_a_bounded_explainable_distance_from_the_simulator() {
 
     // Only tip loss and wake capture: L_R = η L_S + wake mean.
     let deterministic = EmulatedConfig {
+        reality: RealityKind::QuasiSteady,
         model: RealityModel {
             stiffness_tolerance: 0.0,
             mass_tolerance: 0.0,
@@ -157,7 +163,10 @@ fn lift_is_a_bounded_explainable_distance_from_the_simulator() {
             build_seed,
             ..MeasurePlan::default()
         };
-        let mut r = rig(fast(5));
+        let mut r = rig(EmulatedConfig {
+            reality: RealityKind::QuasiSteady,
+            ..fast(5)
+        });
         let expected = r.reality(&w, &plan).unwrap().expected_mean_lift_n();
         let rec = measure(&mut r, &w, &plan).unwrap();
         let m = reduce(&rec, &plan.stroke, &ReduceConfig::default()).unwrap();

@@ -351,6 +351,8 @@ pub trait Rig: Send {
 /// `{ kind = "emulated", seed = 7 }` or `{ kind = "hardware", controller = {..}, sensor = {..} }`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+// Built once per agent: the emulated variant's size (its physics parameters) is harmless.
+#[allow(clippy::large_enum_variant)]
 pub enum RigConfig {
     /// The emulated rig (no hardware).
     Emulated(EmulatedConfig),

@@ -30,7 +30,9 @@ use crate::error::{Error, Result};
 pub struct ActuatorModel {
     /// Force constant k_f, N/A, in [0.1, 100]. Default 4.
     pub force_constant_n_per_a: f64,
-    /// Current limit of the driver I_max, A, in [0.01, 50]. Default 3 (F_max = 12 N).
+    /// Current limit of the driver I_max, A, in [0.01, 50]. Default 2.2 (F_max = 8.8 N,
+    /// 0.106 N·m through the crank: set so the shaft torque stays inside the Nano17's
+    /// Tz range of 0.12 N·m with the magnet's tolerance; this project's assumption).
     pub current_limit_a: f64,
     /// Coil resistance R, Ω, in [0.1, 100]. Default 3.
     pub resistance_ohm: f64,
@@ -49,7 +51,10 @@ pub struct ActuatorModel {
     /// Closed-loop position bandwidth at the reference load, Hz, in [1, 500]. Default 40.
     pub bandwidth_hz: f64,
     /// Reference load the gains are placed for, kg at the plunger, in [1e-3, 10].
-    /// Default 0.05 (the plunger plus a wing of ≈ 5e-6 kg·m² about the stroke axis).
+    /// Default 0.25: gains tuned, as an operator would, on a mid-size mounted wing: the
+    /// plunger (2.2e-6 kg·m² through the crank), the hub (2e-6) and a CD-B-class wing
+    /// with its added mass (≈ 1.5e-5 + 1.8e-5 kg·m²), ≈ 3.6e-5 kg·m² / ℓ² (this
+    /// project's assumption; the paper reports accurate position control).
     pub reference_mass_kg: f64,
     /// Integral action, as a fraction of the bandwidth, in [0, 1]. Default 0 (PD: with
     /// integral action a fixed-gain loop goes unstable for wings much heavier than the
@@ -69,7 +74,7 @@ impl Default for ActuatorModel {
     fn default() -> Self {
         ActuatorModel {
             force_constant_n_per_a: 4.0,
-            current_limit_a: 3.0,
+            current_limit_a: 2.2,
             resistance_ohm: 3.0,
             inductance_h: 1.5e-3,
             supply_v: 24.0,
@@ -78,7 +83,7 @@ impl Default for ActuatorModel {
             crank_radius_m: 0.012,
             hub_inertia_kg_m2: 2e-6,
             bandwidth_hz: 40.0,
-            reference_mass_kg: 0.05,
+            reference_mass_kg: 0.25,
             integral_fraction: 0.0,
             control_rate_hz: 5000.0,
             bearing_coulomb_nm: 2e-4,
@@ -338,7 +343,9 @@ mod tests {
         // A drag load whose peak torque needs more than F_max ℓ: saturation, lost amplitude.
         let tau_max = m.force_limit_n() * m.crank_radius_m;
         let w = 0.698 * TAU * 5.0;
-        let heavy = 3.0 * tau_max / (w * w); // peak drag 3 × the torque limit
+        // Peak drag 5 × the torque limit (a bang-bang drive's fundamental is 4/π of the
+        // limit, so the stroke must shrink to ≈ √(1.27/5) ≈ 0.5 of the command).
+        let heavy = 5.0 * tau_max / (w * w);
         let (g2, sat2) = amplitude(m, 5e-6, heavy);
         assert!(sat2 > 0.1, "heavy load saturates: {sat2}");
         assert!(g2 < 0.8, "heavy load loses amplitude: gain {g2}");

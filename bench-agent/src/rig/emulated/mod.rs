@@ -1,5 +1,8 @@
-//! The emulated rig: no hardware, a "reality" distinct from the worker's simulator
-//! ([`reality`]), a force/torque sensor with bias, drift and noise, a position sensor, a
+//! The emulated rig: no hardware, a "reality" distinct from the worker's simulator (by
+//! default its own physics, [`physics`]: unsteady blade-element strips, ribs on their
+//! own springs, membrane camber, the solenoid actuator; or, with `reality =
+//! "quasi_steady"`, the simulator plus documented corrections, [`reality`]), a
+//! force/torque sensor with bias, drift and noise, a position sensor, a
 //! drive with measured voltage and current, and fault injection for tests.
 //!
 //! Every [`Recording`] it produces has `emulated: true`, and its [`RigInfo`] says so: its
@@ -38,7 +41,6 @@
 //! [`Error::ForceLimit`]).
 
 pub mod actuator;
-pub mod physical;
 pub mod physics;
 pub mod reality;
 pub mod vortex;
@@ -51,6 +53,7 @@ use std::time::{Duration, Instant};
 use super::safety::{Guard, GuardConfig};
 use super::{AbortFlag, MeasurePlan, Recording, Rig, RigEvent, RigInfo, RigLimits};
 use crate::error::{Error, Result};
+pub use physics::{MechanismBreakdown, PhysicalRun, PhysicsModel};
 use reality::normal;
 pub use reality::{Reality, RealityModel};
 use wing::Wing;
@@ -164,6 +167,18 @@ pub struct Faults {
     pub force_spike_after_s: Option<f64>,
 }
 
+/// Which reality the emulated rig measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RealityKind {
+    /// The rig's own physics ([`physics`]): unsteady strips, ribs on springs, membrane
+    /// camber, the solenoid actuator. The default.
+    #[default]
+    Physical,
+    /// The simulator plus documented corrections ([`reality`]), parameters `[rig.model]`.
+    QuasiSteady,
+}
+
 /// Configuration of the emulated rig (`kind = "emulated"` in the agent's config).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -178,7 +193,11 @@ pub struct EmulatedConfig {
     pub time_scale: f64,
     /// The simulator engine inside the reality model. Default chain.
     pub engine: EngineKind,
-    /// The effects the simulator leaves out.
+    /// Which reality: `"physical"` (default) or `"quasi_steady"`.
+    pub reality: RealityKind,
+    /// The physical reality's parameters (used when `reality = "physical"`).
+    pub physics: PhysicsModel,
+    /// The quasi-steady reality's corrections (used when `reality = "quasi_steady"`).
     pub model: RealityModel,
     /// The sensor and drive.
     pub sensor: SensorModel,
@@ -195,6 +214,8 @@ impl Default for EmulatedConfig {
             sample_rate_hz: 10_000.0,
             time_scale: 1.0,
             engine: EngineKind::Chain,
+            reality: RealityKind::Physical,
+            physics: PhysicsModel::default(),
             model: RealityModel::default(),
             sensor: SensorModel::default(),
             guard: GuardConfig::default(),
@@ -220,6 +241,7 @@ impl EmulatedConfig {
             ));
         }
         self.model.validate()?;
+        self.physics.validate()?;
         self.sensor.validate()?;
         self.guard.validate()?;
         for (name, v) in [
@@ -259,6 +281,12 @@ fn stream(parts: &[u64]) -> ChaCha12Rng {
 
 const PURPOSE_BUILD: u64 = 1;
 const PURPOSE_RUN: u64 = 2;
+
+/// The reality of one run.
+enum Truth {
+    Physical(Box<PhysicalRun>),
+    QuasiSteady(Box<Reality>),
+}
 
 /// The emulated rig.
 #[derive(Debug)]
@@ -312,6 +340,40 @@ impl EmulatedRig {
         )
     }
 
+    /// The physical reality this rig evaluates for `wing` under `plan` (the same build
+    /// draw [`Rig::measure`] uses when `reality = "physical"`), over the plan's stroke.
+    pub fn physical(&self, wing: &Wing, plan: &MeasurePlan) -> Result<PhysicalRun> {
+        let mut rng = stream(&[self.cfg.seed, plan.build_seed, PURPOSE_BUILD]);
+        PhysicalRun::evaluate(
+            wing,
+            &plan.stroke,
+            &self.cfg.physics,
+            plan.settle_cycles,
+            plan.cycles,
+            plan.stroke_duration_s(),
+            &mut rng,
+        )
+    }
+
+    /// The mean lift of this build of `wing` (the plan's build draw) with each
+    /// mechanism of the physical reality switched off in turn (see
+    /// [`physics::mechanism_breakdown`]).
+    pub fn mechanism_breakdown(
+        &self,
+        wing: &Wing,
+        plan: &MeasurePlan,
+    ) -> Result<MechanismBreakdown> {
+        let mut rng = stream(&[self.cfg.seed, plan.build_seed, PURPOSE_BUILD]);
+        let built = physics::build(wing, &self.cfg.physics, &mut rng);
+        physics::mechanism_breakdown(
+            &built,
+            &plan.stroke,
+            &self.cfg.physics,
+            plan.settle_cycles,
+            plan.cycles,
+        )
+    }
+
     fn run(
         &mut self,
         wing: &Wing,
@@ -320,7 +382,14 @@ impl EmulatedRig {
         progress: &mut dyn FnMut(RigEvent),
     ) -> Result<Recording> {
         self.limits.check(wing, plan)?;
-        let reality = self.reality(wing, plan)?;
+        let truth = match self.cfg.reality {
+            RealityKind::Physical => Truth::Physical(Box::new(self.physical(wing, plan)?)),
+            RealityKind::QuasiSteady => Truth::QuasiSteady(Box::new(self.reality(wing, plan)?)),
+        };
+        let r2_m = match &truth {
+            Truth::Physical(p) => p.r2_m,
+            Truth::QuasiSteady(q) => q.r2_m,
+        };
         let run_index = self.runs;
         self.runs += 1;
         let mut rng = stream(&[self.cfg.seed, plan.build_seed, PURPOSE_RUN, run_index]);
@@ -362,7 +431,10 @@ impl EmulatedRig {
         let t_on = tare_n as f64 * dt;
         let t_off = (tare_n + stroke_n) as f64 * dt;
         let lag = self.cfg.model.actuator_lag_s;
-        let start_error = -reality.actual_stroke.angle_rad(0.0);
+        let start_error = match &truth {
+            Truth::QuasiSteady(q) => -q.actual_stroke.angle_rad(0.0),
+            Truth::Physical(_) => 0.0,
+        };
 
         let mut rec = Recording {
             sample_rate_hz: fs,
@@ -422,29 +494,34 @@ impl EmulatedRig {
             // The true state of the rig.
             let (lift, torque, phi, phi_dot) = if running {
                 let u = t - t_on;
-                let (l, tq) = reality.at(u);
-                let transient = if lag > 0.0 {
-                    start_error * (-u / lag).exp()
-                } else {
-                    0.0
-                };
-                (
-                    l,
-                    tq,
-                    reality.actual_stroke.angle_rad(u) + transient,
-                    reality.actual_stroke.rate_rad_per_s(u),
-                )
+                match &truth {
+                    Truth::Physical(p) => p.at(u),
+                    Truth::QuasiSteady(reality) => {
+                        let (l, tq) = reality.at(u);
+                        let transient = if lag > 0.0 {
+                            start_error * (-u / lag).exp()
+                        } else {
+                            0.0
+                        };
+                        (
+                            l,
+                            tq,
+                            reality.actual_stroke.angle_rad(u) + transient,
+                            reality.actual_stroke.rate_rad_per_s(u),
+                        )
+                    }
+                }
             } else {
                 (0.0, 0.0, 0.0, 0.0)
             };
-            let f_tan = torque / reality.r2_m;
+            let f_tan = torque / r2_m;
             let (sp, cp) = phi.sin_cos();
             let load = [
                 -f_tan * sp,
                 f_tan * cp,
                 lift,
-                reality.r2_m * sp * lift,
-                -reality.r2_m * cp * lift,
+                r2_m * sp * lift,
+                -r2_m * cp * lift,
                 torque,
             ];
             let mut ft: [f64; 6] = std::array::from_fn(|c| {
