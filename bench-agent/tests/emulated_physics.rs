@@ -33,6 +33,28 @@ fn nominal(w: &Wing) -> BuiltWing {
 }
 
 #[test]
+#[ignore = "report: prints L_S, L_R and the CPU time of a transfer for the example wings"]
+fn report_transfers() {
+    for name in ALL {
+        let w = wing(name);
+        let opts = wing::sim::SimOptions::default();
+        let l_s = wing::sim::simulate(wing::sim::EngineKind::Chain, &w, &opts)
+            .unwrap()
+            .mean_lift_n
+            / (G * 1e-3);
+        let t0 = std::time::Instant::now();
+        let builds: Vec<f64> = (0..4).map(|b| rig_lift_g(name, 100 + b).0).collect();
+        let cpu = t0.elapsed().as_secs_f64() / 4.0;
+        let l_r = builds.iter().sum::<f64>() / 4.0;
+        let sd = (builds.iter().map(|x| (x - l_r).powi(2)).sum::<f64>() / 3.0).sqrt();
+        println!(
+            "{name:5} L_S {l_s:6.2} g  L_R {l_r:6.2} ± {sd:.2} g  L_R/L_S {:6.2}  {cpu:.2} s per transfer",
+            l_r / l_s
+        );
+    }
+}
+
+#[test]
 #[ignore = "report: prints the mechanism table for the example wings"]
 fn report() {
     let m = PhysicsModel::nominal();
