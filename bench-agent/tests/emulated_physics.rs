@@ -427,3 +427,16 @@ fn anchor_cd_b() {
 fn anchor_cd_a() {
     anchor("cd-a", -0.5, 0.2);
 }
+
+#[test]
+fn mean_lift_does_not_depend_on_the_sign_of_the_stroke() {
+    let model = PhysicsModel::nominal();
+    let bw = nominal(&wing("cd-b"));
+    let stroke = Stroke::default();
+    let p = stroke.period_s();
+    let a = physics::simulate(&bw, &stroke, &model, Switches::ALL, 8.0 * p).unwrap();
+    let b = physics::simulate(&bw, &stroke.mirrored(), &model, Switches::ALL, 8.0 * p).unwrap();
+    let (la, lb) = (a.mean_lift(3.0 * p, 5.0 * p), b.mean_lift(3.0 * p, 5.0 * p));
+    assert!(la > 0.01, "CD-B lifts: {la} N");
+    assert!((la - lb).abs() < 0.02 * la, "{la} vs mirrored {lb} N");
+}
