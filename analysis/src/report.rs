@@ -753,6 +753,7 @@ fn markdown(r: &CampaignReport, f: &ReportFiles, captions: &Captions<'_>) -> Str
     hypervolume_section(&mut s, r, f, captions.hv_label);
     selection_section(&mut s, r);
     transfers_section(&mut s, r);
+    hand_designs_section(&mut s, r);
     table2_section(&mut s, r, captions.table_md);
     fig4_section(&mut s, r, f);
     s
@@ -905,7 +906,7 @@ fn transfers_section(s: &mut String, r: &CampaignReport) {
         s.push_str("_No transfers of this campaign in the store._\n\n");
     } else {
         s.push_str(
-            "| id | label | design | rig | status | measured on | L_S (g) | L_R (g) | STR (view) | in analysis |\n\
+            "| id | label | design | rig | status | measured on | L_S (g) | L_R (g) | STR | in analysis |\n\
              | ---: | --- | --- | --- | --- | --- | ---: | ---: | ---: | --- |\n",
         );
         for t in &r.transfers {
@@ -935,6 +936,71 @@ fn transfers_section(s: &mut String, r: &CampaignReport) {
         }
         s.push('\n');
     }
+}
+
+/// The paper's hand designs as its Table II gives them: label, simulated lift L_S,
+/// measured lift L_R and the sd of L_R, all in grams-force (also in
+/// `examples/transfers/paper_table2.csv`).
+pub const PAPER_HAND_DESIGNS: [(&str, f64, f64, f64); 3] = [
+    ("MIN", 0.0, 0.0, 0.1),
+    ("CD-A", 0.0, -0.5, 0.2),
+    ("CD-B", 3.8, 6.4, 0.1),
+];
+
+/// The analysed hand designs beside the paper's values for the same designs: the
+/// anchors of a rig (emulated or real) against the paper's rig.
+fn hand_designs_section(s: &mut String, r: &CampaignReport) {
+    let hand: Vec<&ReportTransfer> = r.analysed().filter(|t| t.origin == "hand").collect();
+    if hand.is_empty() {
+        return;
+    }
+    s.push_str(
+        "## Hand designs against the paper
+
+",
+    );
+    s.push_str(
+        "| design | L_S here (g) | L_R here (g) | measured on | paper L_S (g) | paper L_R (g) | \
+         L_R within 2 sd of the paper |\n| --- | ---: | ---: | --- | ---: | ---: | --- |\n",
+    );
+    for t in hand {
+        let x = &t.row;
+        let l_r = x.l_r_n.map(grams_of_newtons);
+        let paper = PAPER_HAND_DESIGNS
+            .iter()
+            .find(|(label, ..)| label.eq_ignore_ascii_case(&t.label));
+        let (paper_ls, paper_lr, within) = match (paper, l_r) {
+            (Some((_, ls, lr, sd)), Some(here)) => (
+                format!("{ls:.1}"),
+                format!("{lr:.1} ± {sd:.1}"),
+                if (here - lr).abs() <= 2.0 * sd {
+                    "yes"
+                } else {
+                    "no"
+                }
+                .to_string(),
+            ),
+            (Some((_, ls, lr, sd)), None) => (
+                format!("{ls:.1}"),
+                format!("{lr:.1} ± {sd:.1}"),
+                "–".to_string(),
+            ),
+            (None, _) => ("–".into(), "–".into(), "not a design of the paper".into()),
+        };
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} | {} | {} | {paper_ls} | {paper_lr} | {within} |",
+            t.label,
+            grams_of_newtons(x.l_s_n),
+            fmt_opt(l_r, 2),
+            match x.emulated {
+                Some(true) => "emulated rig",
+                Some(false) => "physical rig",
+                None => "–",
+            },
+        );
+    }
+    s.push('\n');
 }
 
 /// Table II of the analysed transfers, with its normalisers.

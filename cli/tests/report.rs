@@ -458,6 +458,16 @@ async fn one_str_everywhere(url: &str) {
         .collect();
     assert_eq!(table2.len(), 16);
     let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
+    // The hand designs beside the paper's values (Table II): CD-B's L_R of 6.4 g is the
+    // paper's within 2 sd, CD-A's too; the L_S here is this store's (20 g for CD-B).
+    assert!(md.contains("## Hand designs against the paper"), "{md}");
+    for row in [
+        "| MIN | 0.00 | 0.00 | emulated rig | 0.0 | 0.0 ± 0.1 | yes |",
+        "| CD-A | 0.00 | -0.50 | emulated rig | 0.0 | -0.5 ± 0.2 | yes |",
+        "| CD-B | 20.00 | 6.40 | emulated rig | 3.8 | 6.4 ± 0.1 | yes |",
+    ] {
+        assert!(md.contains(row), "no row {row:?} in\n{md}");
+    }
     let ts = v["transfers"].as_array().unwrap();
     assert_eq!(ts.len(), 16);
     for t in ts {
