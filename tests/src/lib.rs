@@ -103,8 +103,8 @@ pub type Result<T> = std::result::Result<T, Error>;
 /// `cargo test --workspace` builds every workspace binary before it runs any test (each
 /// binary's package has tests of its own), so the binaries beside the test executable
 /// are the current source's. A binary older than the newest file it is built from
-/// (`*.rs`, `*.proto`, `*.sql`, `Cargo.toml` outside tests, benches and examples) is
-/// refused with a panic saying
+/// (`*.rs`, `*.proto`, `*.sql`, `Cargo.toml` of its crate and the workspace crates it
+/// depends on, outside tests, benches and examples) is refused with a panic saying
 /// how to rebuild it: a test must never judge a stale build. Benches run from
 /// `target/release/deps`, so a bench finds the release binaries.
 pub fn binary(name: &str) -> PathBuf {
@@ -114,7 +114,7 @@ pub fn binary(name: &str) -> PathBuf {
         dir.pop();
     }
     let path = dir.join(format!("{name}{}", std::env::consts::EXE_SUFFIX));
-    if let Err(why) = check_fresh(&path) {
+    if let Err(why) = check_fresh(&path, name) {
         panic!(
             "{why}: build the current source first, e.g. `cargo build --workspace --bins` \
              (`cargo test --workspace` does it)"
@@ -124,12 +124,11 @@ pub fn binary(name: &str) -> PathBuf {
 }
 
 /// Why `binary` is not a build of the current source, if it is not.
-fn check_fresh(binary: &std::path::Path) -> std::result::Result<(), String> {
+fn check_fresh(binary: &std::path::Path, name: &str) -> std::result::Result<(), String> {
     let built = std::fs::metadata(binary)
         .and_then(|m| m.modified())
         .map_err(|e| format!("{} cannot be used ({e})", binary.display()))?;
-    let newest = newest_source();
-    match newest {
+    match newest_source_of(name) {
         Some((when, file)) if when > built => Err(format!(
             "{} is older than {}",
             binary.display(),
@@ -139,21 +138,100 @@ fn check_fresh(binary: &std::path::Path) -> std::result::Result<(), String> {
     }
 }
 
-/// The newest source file of the workspace and its modification time (computed once).
-fn newest_source() -> Option<(std::time::SystemTime, PathBuf)> {
-    static NEWEST: std::sync::OnceLock<Option<(std::time::SystemTime, PathBuf)>> =
-        std::sync::OnceLock::new();
-    NEWEST
-        .get_or_init(|| {
-            let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-            let mut newest = None;
-            walk_sources(&root, &mut newest);
-            newest
-        })
-        .clone()
+type Newest = Option<(std::time::SystemTime, PathBuf)>;
+
+/// The newest file the binary `name` is built from: the sources of its package and of
+/// every workspace crate it depends on (normal and build dependencies, from
+/// `cargo metadata`), the workspace manifest, and the migrations when the store is among
+/// them. Without `cargo metadata`, every source of the workspace.
+fn newest_source_of(name: &str) -> Newest {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut newest = None;
+    match crate_dirs_of_binary(name) {
+        Some(dirs) => {
+            let store = root.join("store");
+            for dir in &dirs {
+                walk_sources(dir, &mut newest);
+            }
+            note_file(&root.join("Cargo.toml"), &mut newest);
+            if dirs.iter().any(|d| d.ends_with("store") || *d == store) {
+                walk_sources(&root.join("migrations"), &mut newest);
+            }
+        }
+        None => walk_sources(&root, &mut newest),
+    }
+    newest
 }
 
-fn walk_sources(dir: &std::path::Path, newest: &mut Option<(std::time::SystemTime, PathBuf)>) {
+/// The directories of the workspace crates the binary `name` is built from.
+fn crate_dirs_of_binary(name: &str) -> Option<Vec<PathBuf>> {
+    static METADATA: std::sync::OnceLock<Option<serde_json::Value>> = std::sync::OnceLock::new();
+    let m = METADATA
+        .get_or_init(|| {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let out = std::process::Command::new(cargo)
+                .args([
+                    "metadata",
+                    "--format-version",
+                    "1",
+                    "--no-deps",
+                    "--offline",
+                ])
+                .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+                .output()
+                .ok()?;
+            serde_json::from_slice(&out.stdout).ok()
+        })
+        .as_ref()?;
+    let packages = m["packages"].as_array()?;
+    let by_name = |n: &str| packages.iter().find(|p| p["name"] == n);
+    let owner = packages.iter().find(|p| {
+        p["targets"].as_array().is_some_and(|ts| {
+            ts.iter().any(|t| {
+                t["name"] == name
+                    && t["kind"]
+                        .as_array()
+                        .is_some_and(|k| k.iter().any(|k| k == "bin"))
+            })
+        })
+    })?;
+    let mut seen = std::collections::BTreeSet::new();
+    let mut todo = vec![owner["name"].as_str()?.to_string()];
+    let mut dirs = Vec::new();
+    while let Some(n) = todo.pop() {
+        if !seen.insert(n.clone()) {
+            continue;
+        }
+        let p = by_name(&n)?;
+        dirs.push(
+            PathBuf::from(p["manifest_path"].as_str()?)
+                .parent()?
+                .to_path_buf(),
+        );
+        for d in p["dependencies"].as_array()? {
+            let kind = d["kind"].as_str();
+            if kind == Some("dev") {
+                continue;
+            }
+            if let Some(dn) = d["name"].as_str()
+                && by_name(dn).is_some()
+            {
+                todo.push(dn.to_string());
+            }
+        }
+    }
+    Some(dirs)
+}
+
+fn note_file(path: &std::path::Path, newest: &mut Newest) {
+    if let Ok(modified) = std::fs::metadata(path).and_then(|m| m.modified())
+        && newest.as_ref().is_none_or(|(t, _)| modified > *t)
+    {
+        *newest = Some((modified, path.to_path_buf()));
+    }
+}
+
+fn walk_sources(dir: &std::path::Path, newest: &mut Newest) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
@@ -177,10 +255,8 @@ fn walk_sources(dir: &std::path::Path, newest: &mut Option<(std::time::SystemTim
             || [".rs", ".proto", ".sql"]
                 .iter()
                 .any(|ext| name.ends_with(ext));
-        if let (true, Ok(modified)) = (is_source, meta.modified())
-            && newest.as_ref().is_none_or(|(t, _)| modified > *t)
-        {
-            *newest = Some((modified, path));
+        if is_source {
+            note_file(&path, newest);
         }
     }
 }
