@@ -18,6 +18,7 @@
 //! | [`plots`] | Fig. 4, the front coloured by C_MS (Fig. 1c), hypervolume per generation |
 //! | [`planform`] | top-view thumbnails of transferred wings |
 //! | [`tables`] | Table II as Markdown and CSV |
+//! | [`magnitudes`] | a campaign's absolute figures against the paper's, and the bounds its front presses |
 //! | [`output`] | writing an analysis to a directory (figures, tables, gap.md, gap.json) |
 //! | [`select`] | transfer selection: k designs of a front spread over C_MS and lift |
 //! | [`campaign`] | a stored campaign for analysis: config, front candidates, hand designs |
@@ -30,6 +31,7 @@ pub mod bootstrap;
 pub mod campaign;
 mod error;
 pub mod fit;
+pub mod magnitudes;
 pub mod output;
 pub mod planform;
 pub mod plots;

@@ -29,6 +29,7 @@ use store::{
 };
 
 use super::campaign::{self, CampaignSelection, StoredCampaign, grams_of_newtons};
+use super::magnitudes::Magnitudes;
 use super::output::slug;
 use super::planform::{self, Planform};
 use super::plots::{self, FrontFigure, FrontPoint};
@@ -140,6 +141,8 @@ pub struct CampaignReport {
     pub gap: Option<GapAnalysis>,
     /// Why there is no gap analysis, if so.
     pub gap_note: Option<String>,
+    /// A wing campaign's absolute figures against the paper's.
+    pub magnitudes: Option<Magnitudes>,
 }
 
 impl CampaignReport {
@@ -361,8 +364,10 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
             ),
         }
     };
+    let magnitudes = wing.map(|w| crate::magnitudes::compare(&front, &transfers, &w.morphospace));
     Ok(CampaignReport {
         campaign: summary,
+        magnitudes,
         front,
         hypervolume,
         selection,
@@ -754,6 +759,8 @@ fn markdown(r: &CampaignReport, f: &ReportFiles, captions: &Captions<'_>) -> Str
     selection_section(&mut s, r);
     transfers_section(&mut s, r);
     hand_designs_section(&mut s, r);
+    mechanisms_section(&mut s, r);
+    magnitudes_section(&mut s, r);
     table2_section(&mut s, r, captions.table_md);
     fig4_section(&mut s, r, f);
     s
@@ -946,6 +953,119 @@ pub const PAPER_HAND_DESIGNS: [(&str, f64, f64, f64); 3] = [
     ("CD-A", 0.0, -0.5, 0.2),
     ("CD-B", 3.8, 6.4, 0.1),
 ];
+
+/// The emulated rig's per-mechanism breakdown of one transfer, as the agent delivers it
+/// (`transfers.mechanisms_json`): mean lifts in N with each mechanism off in turn.
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+struct Mechanisms {
+    all_n: f64,
+    no_wake_memory_n: f64,
+    no_camber_n: f64,
+    no_friction_n: f64,
+    no_actuator_n: f64,
+    no_span_correction_n: f64,
+    no_induced_inflow_n: f64,
+    commanded_amplitude_rad: f64,
+    achieved_amplitude_rad: f64,
+    saturation_fraction: f64,
+}
+
+impl Mechanisms {
+    /// (name, all − without it, g) for each mechanism.
+    fn contributions_g(&self) -> [(&'static str, f64); 6] {
+        let c = |without: f64| grams_of_newtons(self.all_n - without);
+        [
+            ("wake memory", c(self.no_wake_memory_n)),
+            ("membrane camber", c(self.no_camber_n)),
+            ("friction", c(self.no_friction_n)),
+            ("actuator", c(self.no_actuator_n)),
+            ("finite-span lift slope", c(self.no_span_correction_n)),
+            ("induced inflow", c(self.no_induced_inflow_n)),
+        ]
+    }
+
+    /// The mechanism with the largest effect, in words.
+    fn largest(&self) -> String {
+        let (name, g) = self
+            .contributions_g()
+            .into_iter()
+            .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+            .unwrap_or(("none", 0.0));
+        let mut text = format!("{name} ({g:+.2} g)");
+        if name == "actuator" {
+            let _ = write!(
+                text,
+                ": reached ±{:.0}° of ±{:.0}°, at its current limit {:.0} % of the time",
+                self.achieved_amplitude_rad.to_degrees(),
+                self.commanded_amplitude_rad.to_degrees(),
+                self.saturation_fraction * 100.0
+            );
+        }
+        text
+    }
+}
+
+/// Per analysed transfer with a breakdown: what each mechanism of the emulated rig's
+/// physics adds to its lift (the lift with everything on minus the lift without it),
+/// and the largest, so the report names why L_R departs from L_S design by design.
+fn mechanisms_section(s: &mut String, r: &CampaignReport) {
+    let rows: Vec<(&ReportTransfer, Mechanisms)> = r
+        .analysed()
+        .filter_map(|t| {
+            let m = serde_json::from_value(t.row.mechanisms.clone()?).ok()?;
+            Some((t, m))
+        })
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    s.push_str(
+        "## Why reality differs, design by design\n\nThe emulated rig's physics run again on \
+         the same build with one mechanism switched off at a time, noise-free: each column \
+         is the lift with everything on minus the lift without that mechanism (g). The \
+         simulator has none of these mechanisms in this form (`docs/rig.md`).\n\n\
+         | design | L_S (g) | L_R (g) | L_R / L_S | wake memory | camber | friction | \
+         actuator | span slope | inflow | amplitude | largest effect |\n\
+         | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n",
+    );
+    for (t, m) in rows {
+        let l_s = grams_of_newtons(t.row.l_s_n);
+        let l_r = t.row.l_r_n.map(grams_of_newtons);
+        let ratio = match l_r {
+            Some(l_r) if l_s.abs() > 1e-9 => format!("{:.2}", l_r / l_s),
+            _ => "–".into(),
+        };
+        let _ = write!(
+            s,
+            "| {} | {l_s:.2} | {} | {ratio} |",
+            t.label,
+            l_r.map_or_else(|| "–".into(), |g| format!("{g:.2}"))
+        );
+        for (_, g) in m.contributions_g() {
+            let _ = write!(s, " {g:+.2} |");
+        }
+        let _ = writeln!(
+            s,
+            " {:.0}° / {:.0}° | {} |",
+            m.achieved_amplitude_rad.to_degrees(),
+            m.commanded_amplitude_rad.to_degrees(),
+            m.largest()
+        );
+    }
+    s.push('\n');
+}
+
+/// The campaign's magnitudes against the paper's (`flapfarm magnitudes` prints the same).
+fn magnitudes_section(s: &mut String, r: &CampaignReport) {
+    let Some(m) = &r.magnitudes else { return };
+    s.push_str(
+        "## Magnitudes against the paper\n\nThe paper's absolute figures beside this \
+         campaign's (`docs/physics.md`, \"Magnitudes against the paper\", says which choices \
+         make them differ):\n\n",
+    );
+    s.push_str(&crate::magnitudes::markdown(m));
+    s.push('\n');
+}
 
 /// The analysed hand designs beside the paper's values for the same designs: the
 /// anchors of a rig (emulated or real) against the paper's rig.

@@ -26,7 +26,7 @@ use crate::coordinator::Coordinator;
 use crate::error::Error;
 use crate::jobdb::{DesignRef, JobDb, JobRow, NewJob, ResultRow, Transition, now_ms};
 use crate::jobs::{self, Action, Effect, JobState};
-use crate::rig::{AbortFlag, MeasurePlan, Rig, RigEvent, RigInfo, RigLimits};
+use crate::rig::{AbortFlag, MeasurePlan, Rig, RigEvent, RigInfo, RigLimits, loads};
 use crate::signal::ReduceConfig;
 
 /// Longest accepted label / client key, bytes.
@@ -247,8 +247,36 @@ impl Agent {
         let cycles = if req.cycles == 0 { 5 } else { req.cycles };
         let design = self.resolve_design(req, stroke, cycles).await?;
         self.check_measurable(&design.wing, stroke, cycles)?;
-        let new = new_job(req, client_key, design, stroke, cycles)?;
+        let label = job_label(req, &design);
+        let warnings = self
+            .check_loads(&label, &design.wing, stroke, cycles)
+            .await?;
+        let new = new_job(client_key, label, design, stroke, cycles, warnings)?;
         self.insert_and_advance(&new, actor).await
+    }
+
+    /// Refuse a design whose predicted peak loads exceed the sensor's ranges or the
+    /// force limit (and, if configured, the actuator's capacity): it would be built for
+    /// nothing. Returns the warnings to keep with the job.
+    async fn check_loads(
+        &self,
+        label: &str,
+        wing: &wing::Wing,
+        stroke: wing::stroke::Stroke,
+        cycles: u32,
+    ) -> Result<Vec<String>, Error> {
+        let info = &self.inner.info;
+        let limits = loads::LoadLimits {
+            sensor_range: info.sensor_range,
+            max_force_n: self.inner.limits.max_force_n,
+            actuator_torque_nm: info.actuator_torque_nm,
+            refuse_actuator_overload: self.inner.limits.refuse_actuator_overload,
+        };
+        let wing = wing.clone();
+        let peaks = tokio::task::spawn_blocking(move || loads::predict(&wing, stroke, cycles))
+            .await
+            .map_err(|e| Error::internal(format!("the load prediction panicked: {e}")))??;
+        loads::check(label, &peaks, &limits)
     }
 
     /// The wing and its L_S, from the coordinator's store or from the request.
@@ -625,7 +653,7 @@ impl Agent {
     ) -> Result<ResultRow, Error> {
         let rig = self.inner.rig.clone();
         let agent = self.clone();
-        let (rec, plan) = tokio::task::spawn_blocking(move || {
+        let (rec, plan, mechanisms) = tokio::task::spawn_blocking(move || {
             let mut progress = |ev: RigEvent| {
                 let p = match ev {
                     RigEvent::Taring => Progress {
@@ -652,8 +680,13 @@ impl Agent {
                 lock(&agent.inner.progress).insert(id, p);
                 agent.notify(id);
             };
-            let r = lock(&rig).measure(&wing, &plan, &abort, &mut progress);
-            r.map(|rec| (rec, plan))
+            let rec = lock(&rig).measure(&wing, &plan, &abort, &mut progress)?;
+            let mechanisms = lock(&rig).mechanisms(&wing, &plan).unwrap_or_else(|e| {
+                // The measurement stands without its breakdown.
+                tracing::warn!(job = id, error = %e, "the mechanism breakdown failed");
+                None
+            });
+            Ok::<_, Error>((rec, plan, mechanisms))
         })
         .await
         .map_err(|e| Error::internal(format!("the measurement task panicked: {e}")))??;
@@ -686,6 +719,7 @@ impl Agent {
                 emulated: rec.emulated,
                 rig: rig_name,
                 measured_unix_ms: now_ms(),
+                mechanisms,
             })
         })
         .await
@@ -845,15 +879,10 @@ async fn explicit_design(
     })
 }
 
-/// The row to insert for a checked request.
-fn new_job(
-    req: &v1::SubmitJobRequest,
-    client_key: Option<String>,
-    d: SubmittedDesign,
-    stroke: wing::stroke::Stroke,
-    cycles: u32,
-) -> Result<NewJob, Error> {
-    let label = if !req.label.is_empty() {
+/// The operator's name for a job: the request's label, else the wing's, else the
+/// campaign design's `campaign/generation/index`.
+fn job_label(req: &v1::SubmitJobRequest, d: &SubmittedDesign) -> String {
+    if !req.label.is_empty() {
         req.label.clone()
     } else if !d.wing.label.is_empty() {
         d.wing.label.clone()
@@ -861,7 +890,18 @@ fn new_job(
         format!("{}/{}/{}", c.campaign_id, c.generation, c.index)
     } else {
         "wing".into()
-    };
+    }
+}
+
+/// The row to insert for a checked request.
+fn new_job(
+    client_key: Option<String>,
+    label: String,
+    d: SubmittedDesign,
+    stroke: wing::stroke::Stroke,
+    cycles: u32,
+    warnings: Vec<String>,
+) -> Result<NewJob, Error> {
     Ok(NewJob {
         client_key,
         design: d.design,
@@ -874,6 +914,7 @@ fn new_job(
         sim_lift_n: d.sim_lift_n,
         sim_lift_source: d.sim_lift_source,
         c_ms: d.c_ms,
+        warnings,
     })
 }
 

@@ -272,6 +272,32 @@ mod tests {
     const MINIMAL: &str = "agent_id = \"rig-a\"\n[rig]\nkind = \"emulated\"\n";
 
     #[test]
+    fn every_shipped_agent_config_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(&dir).expect("examples/") {
+            let path = entry.expect("entry").path();
+            let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+            if name.starts_with("bench-agent") && name.ends_with(".toml") {
+                AgentConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                seen += 1;
+            }
+        }
+        assert!(seen >= 3, "only {seen} agent configs in examples/");
+    }
+
+    #[test]
+    fn the_mini40_config_takes_its_sensor_ranges() {
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/bench-agent-mini40.toml");
+        let cfg = AgentConfig::load(&path).expect("load");
+        let crate::rig::RigConfig::Emulated(rig) = &cfg.rig else {
+            panic!("the mini40 example is an emulated rig")
+        };
+        assert_eq!(rig.guard.range, [40.0, 40.0, 120.0, 2.0, 2.0, 2.0]);
+    }
+
+    #[test]
     fn a_minimal_config_takes_the_defaults_and_resolves_paths() {
         let cfg = AgentConfig::from_toml(MINIMAL, Path::new("/srv/agent")).expect("parse");
         assert_eq!(cfg.listen, "127.0.0.1:7070");

@@ -68,6 +68,8 @@ pub struct NewJob {
     pub sim_lift_source: &'static str,
     /// C_MS.
     pub c_ms: f64,
+    /// What the submit check noticed but allowed (kept in the `submitted` event).
+    pub warnings: Vec<String>,
 }
 
 /// A measured result (the `results` table).
@@ -93,6 +95,9 @@ pub struct ResultRow {
     pub artefact_bytes: u64,
     /// Emulated rig.
     pub emulated: bool,
+    /// What each mechanism of the emulated rig's physics contributed (`None` for a real
+    /// rig).
+    pub mechanisms: Option<crate::rig::emulated::MechanismBreakdown>,
     /// Rig name.
     pub rig: String,
     /// When measured, ms since epoch.
@@ -210,7 +215,7 @@ const JOB_COLUMNS: &str = "j.job_id, j.client_key, j.state, j.reason, j.campaign
     j.sim_lift_source, j.c_ms, j.mounted, j.created_unix_ms, j.updated_unix_ms, \
     r.lift_mean_n, r.lift_sd_n, r.per_cycle_lift_json, r.drive_power_mean_w, \
     r.cycles AS r_cycles, r.bias_ft_json, r.artefact_path, r.artefact_sha256, \
-    r.artefact_bytes, r.emulated, r.rig, r.measured_unix_ms, o.attempts, \
+    r.artefact_bytes, r.emulated, r.rig, r.measured_unix_ms, r.mechanisms_json, o.attempts, \
     o.next_attempt_unix_ms, o.last_error, o.delivered_unix_ms, o.transfer_id, \
     o.job_id AS o_job_id";
 
@@ -275,6 +280,12 @@ fn decode_job(r: &SqliteRow) -> Result<JobRow, Error> {
                 measured_unix_ms: r
                     .try_get("measured_unix_ms")
                     .map_err(db("decoding a result"))?,
+                mechanisms: r
+                    .try_get::<Option<String>, _>("mechanisms_json")
+                    .map_err(db("decoding a result"))?
+                    .map(|text| serde_json::from_str(&text))
+                    .transpose()
+                    .map_err(|e| Error::internal(format!("stored results.mechanisms_json: {e}")))?,
             })
         }
     };
@@ -410,10 +421,14 @@ impl JobDb {
         .fetch_one(&mut *tx)
         .await
         .map_err(db("submitting a job"))?;
-        let detail = format!(
+        let mut detail = format!(
             "L_S = {:.6} N ({}), {} cycles",
             j.sim_lift_n, j.sim_lift_source, j.cycles
         );
+        for w in &j.warnings {
+            detail.push_str("; warning: ");
+            detail.push_str(w);
+        }
         insert_event(&mut tx, id, JobState::Queued, "submitted", actor, &detail).await?;
         tx.commit().await.map_err(db("submitting a job"))?;
         Ok((self.get(id).await?, true))
@@ -615,6 +630,12 @@ impl JobDb {
         let json_err = |e: serde_json::Error| Error::internal(format!("encoding a result: {e}"));
         let per_cycle = serde_json::to_string(&r.per_cycle_lift_n).map_err(json_err)?;
         let bias = serde_json::to_string(&r.bias_ft).map_err(json_err)?;
+        let mechanisms = r
+            .mechanisms
+            .as_ref()
+            .map(serde_json::to_string)
+            .transpose()
+            .map_err(json_err)?;
         let mut tx = self.pool.begin().await.map_err(db("storing a result"))?;
         let done = sqlx::query(
             "UPDATE jobs SET state = 'measured', reason = NULL, updated_unix_ms = $1 \
@@ -634,8 +655,8 @@ impl JobDb {
         sqlx::query(
             "INSERT INTO results (job_id, lift_mean_n, lift_sd_n, per_cycle_lift_json, \
              drive_power_mean_w, cycles, bias_ft_json, artefact_path, artefact_sha256, \
-             artefact_bytes, emulated, rig, measured_unix_ms) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
+             artefact_bytes, emulated, rig, measured_unix_ms, mechanisms_json) \
+             VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14)",
         )
         .bind(id)
         .bind(r.lift_mean_n)
@@ -650,6 +671,7 @@ impl JobDb {
         .bind(r.emulated)
         .bind(&r.rig)
         .bind(r.measured_unix_ms)
+        .bind(mechanisms)
         .execute(&mut *tx)
         .await
         .map_err(db("storing a result"))?;

@@ -105,6 +105,23 @@ pub fn result_to_wire(r: &ResultRow) -> v1::BenchResult {
         rig: r.rig.clone(),
         measured_unix_ms: r.measured_unix_ms,
         bias_ft: r.bias_ft.to_vec(),
+        mechanisms: r.mechanisms.as_ref().map(mechanisms_to_wire),
+    }
+}
+
+/// The emulated rig's breakdown on the wire.
+fn mechanisms_to_wire(m: &crate::rig::emulated::MechanismBreakdown) -> v1::EmulatedMechanisms {
+    v1::EmulatedMechanisms {
+        all_n: m.all_n,
+        no_wake_memory_n: m.no_wake_memory_n,
+        no_camber_n: m.no_camber_n,
+        no_friction_n: m.no_friction_n,
+        no_actuator_n: m.no_actuator_n,
+        no_span_correction_n: m.no_span_correction_n,
+        no_induced_inflow_n: m.no_induced_inflow_n,
+        commanded_amplitude_rad: m.commanded_amplitude_rad,
+        achieved_amplitude_rad: m.achieved_amplitude_rad,
+        saturation_fraction: m.saturation_fraction,
     }
 }
 

@@ -184,6 +184,99 @@ async fn jobs_beyond_the_rigs_limits_are_refused_at_submit_naming_the_limit() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_design_whose_predicted_loads_exceed_the_sensor_is_refused_in_one_sentence() {
+    // A sensor whose Ty range (2 mN·m) CD-B's lift at r₂ exceeds; every other range a
+    // Nano17's.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text = "agent_id = \"small-sensor\"\nlisten = \"127.0.0.1:0\"\n\
+                [rig]\nkind = \"emulated\"\ntime_scale = 0.0\n\
+                [rig.guard]\nrange = [12.0, 12.0, 17.0, 0.12, 0.002, 0.12]\n";
+    let mut s = Served::start_with(dir.path(), text).await;
+    let e = s
+        .client
+        .submit_job(v1::SubmitJobRequest {
+            label: "CD-B".into(),
+            ..explicit("cd-b", "")
+        })
+        .await
+        .expect_err("over the sensor's range");
+    assert_eq!(e.code(), Code::FailedPrecondition, "{e:?}");
+    let m = e.message();
+    for want in [
+        "\"CD-B\"",
+        "predicted peak Ty",
+        "N·m exceeds the sensor's Ty range 0.002 N·m",
+    ] {
+        assert!(m.contains(want), "{want:?} missing in {m:?}");
+    }
+    assert_eq!(m.lines().count(), 1, "one sentence: {m:?}");
+    // MIN (50 mm, no lift) fits the same sensor; nothing refused was queued.
+    let ok = s
+        .client
+        .submit_job(explicit("min", ""))
+        .await
+        .expect("MIN fits")
+        .into_inner();
+    let jobs = s
+        .client
+        .list_jobs(v1::ListJobsRequest::default())
+        .await
+        .expect("list")
+        .into_inner()
+        .jobs;
+    assert_eq!(
+        jobs.iter().map(|j| j.job_id).collect::<Vec<_>>(),
+        vec![ok.job_id]
+    );
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_result_of_the_emulated_physics_carries_what_each_mechanism_contributed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text = "agent_id = \"physics-rig\"\nlisten = \"127.0.0.1:0\"\nauto_operator = true\n\
+                [rig]\nkind = \"emulated\"\ntime_scale = 0.0\n";
+    let mut s = Served::start_with(dir.path(), text).await;
+    let j = s
+        .client
+        .submit_job(explicit("cd-b", ""))
+        .await
+        .expect("submit")
+        .into_inner();
+    let j = wait_for(
+        &mut s.client,
+        j.job_id,
+        &[v1::JobState::Measured, v1::JobState::Failed],
+    )
+    .await;
+    assert_eq!(state(&j), v1::JobState::Measured, "{}", j.reason);
+    let r = j.result.expect("a result");
+    let m = r
+        .mechanisms
+        .expect("the physical reality explains its result");
+    // The breakdown is of the same build, noise-free: its lift is the measured one up to
+    // the sensor chain's noise (3 mN per sample, averaged over tens of thousands).
+    assert!(
+        (m.all_n - r.lift_mean_n).abs() < 0.1 * m.all_n.abs() + 0.003,
+        "{m:?} vs {}",
+        r.lift_mean_n
+    );
+    assert!((m.commanded_amplitude_rad - 40f64.to_radians()).abs() < 1e-9);
+    assert!(
+        m.achieved_amplitude_rad > 0.0
+            && m.achieved_amplitude_rad <= 1.2 * m.commanded_amplitude_rad
+    );
+    assert!((0.0..=1.0).contains(&m.saturation_fraction));
+    // And it survives a restart: it is stored with the result.
+    let id = j.job_id;
+    s.stop().await;
+    let mut s = Served::start_with(dir.path(), text).await;
+    let again = get(&mut s.client, id).await.result.expect("stored result");
+    assert_eq!(again.mechanisms, Some(m));
+    s.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_requests_are_invalid_arguments_naming_the_field() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut s = Served::start(dir.path(), "").await;

@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 
 pub mod coordinator;
 pub mod gap;
+pub mod magnitudes;
 pub mod optimize;
 pub mod query;
 pub mod report;
@@ -58,6 +59,9 @@ pub enum Command {
     Query(query::Args),
     /// Every figure and table of a campaign and its transfers, from the store.
     Report(report::Args),
+    /// A wing campaign's absolute figures (lift range, largest transferred L_S, B, C_MS,
+    /// hand designs) beside the paper's, and the genotype bounds its front presses.
+    Magnitudes(magnitudes::Args),
     /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
     #[command(subcommand)]
     Transfer(transfer::Command),
@@ -79,6 +83,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
         Command::Report(a) => report::run(a),
+        Command::Magnitudes(a) => magnitudes::run(a),
         Command::Transfer(c) => transfer::run(c),
         Command::BenchAgent(c) => {
             let runtime = tokio::runtime::Runtime::new()?;

@@ -224,7 +224,7 @@ pub struct Submitted {
     pub source: Option<(u32, u32)>,
     /// The idempotency key it was submitted with.
     pub client_key: String,
-    /// The agent's job id.
+    /// The agent's job id (0 for a design the agent refused at submit).
     pub job_id: i64,
     /// The job's state (as the agent answered, or after `--wait`).
     pub state: String,
@@ -306,7 +306,9 @@ pub async fn connect(agent: &str, security: &ClientSecurityArgs) -> anyhow::Resu
 
 /// Submit `picked` (of campaign `campaign`) to the agent; `stroke` and `cycles` go with
 /// every job. Returns the jobs in submission order (evolved picks in label order, then
-/// hand designs).
+/// hand designs). A design the agent refuses (its limits or predicted loads, or an
+/// invalid wing) is returned as `refused` with the agent's sentence, and the others go
+/// on; any other error ends the submission.
 pub async fn submit(
     client: &mut AgentClient,
     campaign: i64,
@@ -330,20 +332,9 @@ pub async fn submit(
             label: p.label.clone(),
             stroke,
             cycles,
-            client_key: key.clone(),
+            client_key: key,
         };
-        let job = client
-            .submit_job(req)
-            .await
-            .map_err(|s| {
-                anyhow::anyhow!(
-                    "the bench-agent refused {} ({g}/{i}): {}",
-                    p.label,
-                    s.message()
-                )
-            })?
-            .into_inner();
-        out.push(submitted_of(&p.label, Some((g, i)), &key, &job));
+        out.push(submit_one(client, req, Some((g, i))).await?);
     }
     for h in &picked.hand {
         let wing_json = serde_json::to_string(&h.wing)?;
@@ -354,22 +345,48 @@ pub async fn submit(
             label: h.label.clone(),
             stroke,
             cycles,
-            client_key: key.clone(),
+            client_key: key,
         };
-        let job = client
-            .submit_job(req)
-            .await
-            .map_err(|s| {
-                anyhow::anyhow!(
-                    "the bench-agent refused hand design {}: {}",
-                    h.label,
-                    s.message()
-                )
-            })?
-            .into_inner();
-        out.push(submitted_of(&h.label, None, &key, &job));
+        out.push(submit_one(client, req, None).await?);
     }
     Ok(out)
+}
+
+/// The state of a design the agent refused at submit (no job was created).
+pub const REFUSED: &str = "refused";
+
+/// Submit one job; a refusal of this design (FAILED_PRECONDITION, INVALID_ARGUMENT) is
+/// a `refused` entry with job id 0.
+async fn submit_one(
+    client: &mut AgentClient,
+    req: v1::SubmitJobRequest,
+    source: Option<(u32, u32)>,
+) -> anyhow::Result<Submitted> {
+    let (label, key) = (req.label.clone(), req.client_key.clone());
+    let what = source.map_or_else(
+        || format!("hand design {label}"),
+        |(g, i)| format!("{label} ({g}/{i})"),
+    );
+    match client.submit_job(req).await {
+        Ok(job) => Ok(submitted_of(&label, source, &key, job.get_ref())),
+        Err(s)
+            if matches!(
+                s.code(),
+                tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument
+            ) =>
+        {
+            Ok(Submitted {
+                label,
+                source,
+                client_key: key,
+                job_id: 0,
+                state: REFUSED.to_string(),
+                reason: s.message().to_string(),
+                transfer_id: None,
+            })
+        }
+        Err(s) => anyhow::bail!("the bench-agent did not take {what}: {}", s.message()),
+    }
 }
 
 /// Follow every job of `jobs` (`WatchJob`) until it is terminal, updating its state,
@@ -380,7 +397,7 @@ pub async fn wait(
     timeout: std::time::Duration,
 ) -> anyhow::Result<()> {
     let deadline = tokio::time::Instant::now() + timeout;
-    for j in jobs.iter_mut() {
+    for j in jobs.iter_mut().filter(|j| j.state != REFUSED) {
         let follow = async {
             let mut stream = client
                 .watch_job(v1::WatchJobRequest { job_id: j.job_id })
@@ -636,7 +653,9 @@ fn waited_exit_code(jobs: &[Submitted]) -> ExitCode {
         .iter()
         .filter(|j| j.state != "reported")
         .map(|j| {
-            if j.reason.is_empty() {
+            if j.state == REFUSED {
+                format!("{} was refused at submit: {}", j.label, j.reason)
+            } else if j.reason.is_empty() {
                 format!("job {} ({}) ended {}", j.job_id, j.label, j.state)
             } else {
                 format!(

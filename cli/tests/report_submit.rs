@@ -398,3 +398,51 @@ async fn submit_wait_exits_non_zero_when_a_job_failed() {
         "{states:?}"
     );
 }
+
+/// A design the agent refuses at submit (its predicted loads exceed the sensor) is listed
+/// as `refused` with the agent's sentence; the other designs are submitted and followed,
+/// and `--wait` exits 1 naming the refused one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submit_lists_a_refused_design_and_goes_on_with_the_others() {
+    let db = store_support::sqlite();
+    let store = Store::open(&db.url).await.unwrap();
+    let c = build(&store).await;
+    store.close().await;
+    let (fake, url) = start_fake().await;
+    fake.refusing.lock().unwrap().push("EV-C".into());
+    let mut cmd = flapfarm();
+    cmd.args([
+        "transfer",
+        "submit",
+        "--campaign",
+        &c.0.to_string(),
+        "-k",
+        "5",
+    ])
+    .args(["--agent", &url, "--db", &db.url, "--wait", "--json"]);
+    let out = output(cmd).await;
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("1 of 5 jobs did not end reported: EV-C was refused at submit: ")
+            && stderr.contains(flapfarm_tests::fake_agent::FAKE_REFUSAL),
+        "{stderr}"
+    );
+    let v: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let jobs = v["jobs"].as_array().unwrap();
+    assert_eq!(jobs.len(), 5, "{jobs:?}");
+    let refused: Vec<&Value> = jobs.iter().filter(|j| j["state"] == "refused").collect();
+    assert_eq!(refused.len(), 1, "{jobs:?}");
+    assert_eq!(refused[0]["label"], "EV-C");
+    assert_eq!(refused[0]["job_id"], 0);
+    assert_eq!(
+        jobs.iter().filter(|j| j["state"] == "reported").count(),
+        4,
+        "{jobs:?}"
+    );
+    assert_eq!(
+        fake.jobs.lock().unwrap().len(),
+        4,
+        "no job for the refused design"
+    );
+}

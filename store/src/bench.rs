@@ -315,9 +315,9 @@ impl Store {
             "INSERT INTO transfers (campaign_id, generation, idx, design_wing_json, \
              sim_lift_mean_n, c_ms, rig, status, lift_mean_n, lift_sd_n, artefact_path, \
              artefact_sha256, emulated, agent_id, agent_job_id, label, stroke_json, cycles, \
-             per_cycle_lift_json, drive_power_mean_w, measured_at, updated_at) \
+             per_cycle_lift_json, drive_power_mean_w, mechanisms_json, measured_at, updated_at) \
              VALUES ($1, $2, $3, $4, $5, $6, $7, 'measured', $8, $9, $10, $11, $12, $13, $14, \
-             $15, $16, $17, $18, $19, {now}, {now}) \
+             $15, $16, $17, $18, $19, $20, {now}, {now}) \
              ON CONFLICT (agent_id, agent_job_id) DO NOTHING RETURNING transfer_id"
         );
         let inserted: Option<i64> = with_pool!(self, pool => sqlx::query_scalar(AssertSqlSafe(sql))
@@ -340,6 +340,7 @@ impl Store {
             .bind(i64::from(t.cycles))
             .bind(Json(&t.per_cycle_lift_n))
             .bind(t.drive_power_mean_w)
+            .bind(t.mechanisms.as_ref().map(Json))
             .fetch_optional(pool)
             .await)
         .map_err(|e| db_err("recording a delivered transfer", e))?;

@@ -61,6 +61,9 @@ pub struct LatestFrontRow {
     /// The expressed wing (not in the view; from `individuals`).
     #[serde(skip)]
     pub wing: Option<Value>,
+    /// The genes (not in the view; from `individuals`).
+    #[serde(skip)]
+    pub genotype: Option<Vec<f64>>,
 }
 
 /// One row of the `hypervolume_by_generation` view.
@@ -116,6 +119,9 @@ pub struct TransferGapRow {
     pub blades: Option<u32>,
     /// S of the source individual (or of the design wing), m.
     pub span_m: Option<f64>,
+    /// The emulated rig's per-mechanism breakdown (`transfers.mechanisms_json`), if any.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mechanisms: Option<Value>,
 }
 
 fn status_text<S: serde::Serializer>(s: &TransferStatus, ser: S) -> Result<S::Ok, S::Error> {
@@ -176,7 +182,7 @@ impl Store {
     pub async fn latest_front_rows(&self, campaign: CampaignId) -> Result<Vec<LatestFrontRow>> {
         let sql = "SELECT lf.generation, lf.member_generation, lf.member_idx, lf.genotype_hash, \
                    lf.objectives_json, lf.lift_mean_n, lf.power_mean_w, lf.peak_torque_nm, \
-                   lf.blades, lf.span_m, lf.c_ms, i.wing_json \
+                   lf.blades, lf.span_m, lf.c_ms, i.wing_json, i.genotype_json \
                    FROM latest_front lf JOIN individuals i ON i.campaign_id = lf.campaign_id \
                    AND i.generation = lf.member_generation AND i.idx = lf.member_idx \
                    WHERE lf.campaign_id = $1 ORDER BY lf.member_generation, lf.member_idx";
@@ -212,6 +218,11 @@ impl Store {
                             .try_get::<Option<Json<Value>>, _>("wing_json")
                             .map_err(dec)?
                             .map(|j| j.0),
+                        genotype: Some(
+                            r.try_get::<Json<Vec<f64>>, _>("genotype_json")
+                                .map_err(dec)?
+                                .0,
+                        ),
                     })
                 })
                 .collect()
@@ -253,7 +264,7 @@ impl Store {
     ) -> Result<Vec<TransferGapRow>> {
         let sql = "SELECT g.transfer_id, g.generation, g.idx, g.rig, g.status, g.emulated, \
                    g.l_s_n, g.l_r_n, g.l_r_sd_n, g.l_max_n, g.str, g.c_ms, t.reason, t.label, \
-                   t.design_wing_json, i.blades, i.span_m \
+                   t.design_wing_json, t.mechanisms_json, i.blades, i.span_m \
                    FROM transfer_gap g JOIN transfers t ON t.transfer_id = g.transfer_id \
                    LEFT JOIN individuals i ON i.campaign_id = g.campaign_id \
                    AND i.generation = g.generation AND i.idx = g.idx \
@@ -309,6 +320,10 @@ impl Store {
                         design_wing,
                         blades,
                         span_m,
+                        mechanisms: r
+                            .try_get::<Option<Json<Value>>, _>("mechanisms_json")
+                            .map_err(dec)?
+                            .map(|j| j.0),
                     })
                 })
                 .collect()

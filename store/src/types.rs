@@ -379,6 +379,9 @@ pub struct DeliveredTransfer {
     pub per_cycle_lift_n: Vec<f64>,
     /// Mean electrical drive power, W, if measured.
     pub drive_power_mean_w: Option<f64>,
+    /// The emulated rig's per-mechanism breakdown (JSON, `transfers.mechanisms_json`),
+    /// if the rig gave one.
+    pub mechanisms: Option<Value>,
     /// The measured result (L_R ± sd, artefact, emulated).
     pub result: TransferResult,
 }

@@ -29,6 +29,7 @@ fn delivered(agent_job_id: i64, source: Option<store::JobKey>) -> DeliveredTrans
         cycles: 3,
         per_cycle_lift_n: vec![1.4, 1.5, 1.6],
         drive_power_mean_w: Some(0.3),
+        mechanisms: None,
         result: TransferResult {
             lift_mean_n: 1.5,
             lift_sd_n: 0.1,

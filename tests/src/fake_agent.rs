@@ -22,7 +22,14 @@ pub struct FakeAgent {
     pub jobs: Arc<Mutex<HashMap<String, v1::BenchJob>>>,
     /// Labels of designs whose jobs end FAILED (as a saturated sensor would fail them).
     pub failing: Arc<Mutex<Vec<String>>>,
+    /// Labels of designs refused at submit with FAILED_PRECONDITION [`FAKE_REFUSAL`] (as
+    /// a design over the sensor's range would be); no job is created for them.
+    pub refusing: Arc<Mutex<Vec<String>>>,
 }
+
+/// The sentence a refused submit of the fake agent gives.
+pub const FAKE_REFUSAL: &str =
+    "predicted peak Ty 0.153 N·m exceeds the sensor's Ty range 0.120 N·m";
 
 /// The reason a failing job of the fake agent gives.
 pub const FAKE_FAILURE: &str = "force sensor saturated on Ty";
@@ -37,6 +44,12 @@ impl BenchService for FakeAgent {
     ) -> Result<Response<v1::BenchJob>, Status> {
         let r = req.into_inner();
         self.requests.lock().unwrap().push(r.clone());
+        if self.refusing.lock().unwrap().contains(&r.label) {
+            return Err(Status::failed_precondition(format!(
+                "refused by the rig's limit sensor_range: design {:?}: {FAKE_REFUSAL}",
+                r.label
+            )));
+        }
         let mut jobs = self.jobs.lock().unwrap();
         let n = jobs.len() as i64;
         let job = jobs

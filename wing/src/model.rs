@@ -95,6 +95,27 @@ impl Wing {
         self.blades.iter().map(|b| b.span_m * b.chord_m).sum()
     }
 
+    /// Second-moment radius r₂ = √(∫ c r² dr / ∫ c dr) of the planform about the stroke
+    /// axis, metres (Ellington 1984's r̂₂·R): the radius at which the whole area would
+    /// give the same translational force, so the lever arm of the lift's moment about
+    /// the axis. 0 for a wing of no area.
+    pub fn second_moment_radius_m(&self) -> f64 {
+        let area = self.area_m2();
+        if area <= 0.0 {
+            return 0.0;
+        }
+        let m2: f64 = self
+            .blades
+            .iter()
+            .zip(self.blade_root_radii_m())
+            .map(|(b, r0)| {
+                let r1 = r0 + b.span_m;
+                b.chord_m * (r1.powi(3) - r0.powi(3)) / 3.0
+            })
+            .sum();
+        (m2 / area).sqrt()
+    }
+
     /// Total mass in kg.
     pub fn mass_kg(&self) -> f64 {
         self.blades.iter().map(|b| b.mass_kg).sum()

@@ -322,6 +322,8 @@ impl Rig for HardwareRig {
             emulated: false,
             sample_rate_hz: self.sensor.sample_rate_hz(),
             limits: self.limits,
+            sensor_range: self.cfg.guard.range,
+            actuator_torque_nm: None,
         }
     }
 

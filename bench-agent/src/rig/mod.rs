@@ -8,6 +8,8 @@
 //!   produces is labelled `emulated: true`.
 //! * [`hardware`] — the real rig: the serial rig controller ([`serial`]) plus a
 //!   force/torque sensor ([`netft`] over UDP, or [`daq`] voltages with the ATI matrix).
+//! * [`loads`] — a design's predicted peak loads on the sensor and actuator, checked
+//!   at submit, and the mounting geometry every rig's channels follow.
 //! * [`safety`] — the per-sample guard every rig runs inside [`Rig::measure`]: force
 //!   limit, saturation, garbage, sensor timeout.
 //! * [`sensor`] — the [`sensor::ForceSensor`] trait the hardware rig reads, shared by the
@@ -29,6 +31,7 @@
 pub mod daq;
 pub mod emulated;
 pub mod hardware;
+pub mod loads;
 pub mod netft;
 pub mod safety;
 pub mod sensor;
@@ -66,6 +69,11 @@ pub struct RigLimits {
     pub max_force_n: f64,
     /// Largest number of measured cycles (settle cycles included). Default 1000.
     pub max_cycles: u32,
+    /// Refuse, at submit, a design whose predicted drive torque exceeds the actuator's
+    /// capacity (when the rig knows it). Default false: the job is accepted with a
+    /// warning, since a saturating actuator loses amplitude and that is part of the
+    /// gap the rig measures ([`loads`]).
+    pub refuse_actuator_overload: bool,
 }
 
 impl Default for RigLimits {
@@ -76,6 +84,7 @@ impl Default for RigLimits {
             max_span_m: 0.55,
             max_force_n: 10.0,
             max_cycles: 1000,
+            refuse_actuator_overload: false,
         }
     }
 }
@@ -240,6 +249,10 @@ pub struct RigInfo {
     pub sample_rate_hz: f64,
     /// The limits this rig enforces.
     pub limits: RigLimits,
+    /// The sensor's calibrated range per channel (Fx, Fy, Fz in N; Tx, Ty, Tz in N·m).
+    pub sensor_range: [f64; 6],
+    /// The actuator's peak torque at the stroke shaft, N·m, when the rig knows it.
+    pub actuator_torque_nm: Option<f64>,
 }
 
 /// Progress of a run, reported through the `progress` callback of [`Rig::measure`].
@@ -345,6 +358,17 @@ pub trait Rig: Send {
     /// Stop the actuator now (idempotent). The agent calls it at start-up for a job found
     /// running, and whenever in doubt.
     fn stop_actuator(&mut self) -> Result<()>;
+
+    /// What each mechanism of the rig's reality contributed to a run of `plan` on `wing`,
+    /// when the rig can tell: the emulated rig's own physics can, a real rig cannot
+    /// (`None`, the default). Blocking, like [`Rig::measure`].
+    fn mechanisms(
+        &self,
+        _wing: &Wing,
+        _plan: &MeasurePlan,
+    ) -> Result<Option<emulated::MechanismBreakdown>> {
+        Ok(None)
+    }
 }
 
 /// Which rig the agent drives. TOML/JSON tagged by `kind`:

@@ -26,6 +26,50 @@ const MAX_LIMIT: u32 = 100_000;
 #[derive(Clone)]
 pub struct TransferSvc(pub Store);
 
+/// The emulated rig's mechanism breakdown as stored (`transfers.mechanisms_json`, the
+/// wire's field names): every lift finite, amplitudes ≥ 0, the saturated share in [0, 1].
+fn mechanisms_from_wire(m: &v1::EmulatedMechanisms) -> Result<serde_json::Value> {
+    let lifts = [
+        ("all_n", m.all_n),
+        ("no_wake_memory_n", m.no_wake_memory_n),
+        ("no_camber_n", m.no_camber_n),
+        ("no_friction_n", m.no_friction_n),
+        ("no_actuator_n", m.no_actuator_n),
+        ("no_span_correction_n", m.no_span_correction_n),
+        ("no_induced_inflow_n", m.no_induced_inflow_n),
+    ];
+    let mut out = serde_json::Map::new();
+    for (name, v) in lifts {
+        if !v.is_finite() {
+            return Err(Error::invalid(
+                format!("result.mechanisms.{name}"),
+                format!("{v} is not a finite lift in N"),
+            ));
+        }
+        out.insert(name.into(), v.into());
+    }
+    for (name, v) in [
+        ("commanded_amplitude_rad", m.commanded_amplitude_rad),
+        ("achieved_amplitude_rad", m.achieved_amplitude_rad),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Error::invalid(
+                format!("result.mechanisms.{name}"),
+                format!("{v} is not an amplitude (finite, >= 0 rad)"),
+            ));
+        }
+        out.insert(name.into(), v.into());
+    }
+    if !(0.0..=1.0).contains(&m.saturation_fraction) {
+        return Err(Error::invalid(
+            "result.mechanisms.saturation_fraction",
+            format!("{} is outside [0, 1]", m.saturation_fraction),
+        ));
+    }
+    out.insert("saturation_fraction".into(), m.saturation_fraction.into());
+    Ok(serde_json::Value::Object(out))
+}
+
 /// Validate a wire request into the store's row (nothing is written here).
 pub fn delivered_from_wire(r: &v1::RecordTransferRequest) -> Result<DeliveredTransfer> {
     if r.agent_id.is_empty() || r.agent_id.len() > 200 {
@@ -89,6 +133,11 @@ pub fn delivered_from_wire(r: &v1::RecordTransferRequest) -> Result<DeliveredTra
         cycles: result.cycles,
         per_cycle_lift_n: result.per_cycle_lift_n.clone(),
         drive_power_mean_w: result.drive_power_mean_w,
+        mechanisms: result
+            .mechanisms
+            .as_ref()
+            .map(mechanisms_from_wire)
+            .transpose()?,
         result: TransferResult {
             lift_mean_n: result.lift_mean_n,
             lift_sd_n: result.lift_sd_n,

@@ -143,6 +143,12 @@ impl ActuatorModel {
     pub fn force_limit_n(&self) -> f64 {
         self.force_constant_n_per_a * self.current_limit_a
     }
+
+    /// The nominal peak torque at the stroke shaft, F_max·ℓ (at φ = 0, where the crank
+    /// transmits the whole plunger force), N·m.
+    pub fn torque_limit_nm(&self) -> f64 {
+        self.force_limit_n() * self.crank_radius_m
+    }
 }
 
 /// The actuator's state.

@@ -513,16 +513,7 @@ impl EmulatedRig {
             } else {
                 (0.0, 0.0, 0.0, 0.0)
             };
-            let f_tan = torque / r2_m;
-            let (sp, cp) = phi.sin_cos();
-            let load = [
-                -f_tan * sp,
-                f_tan * cp,
-                lift,
-                r2_m * sp * lift,
-                -r2_m * cp * lift,
-                torque,
-            ];
+            let load = super::loads::sensor_load(lift, torque, phi, r2_m);
             let mut ft: [f64; 6] = std::array::from_fn(|c| {
                 load[c] + bias[c] + drift[c] * t + sd_noise[c] * normal(&mut rng)
             });
@@ -583,6 +574,18 @@ impl Rig for EmulatedRig {
             emulated: true,
             sample_rate_hz: self.cfg.sample_rate_hz,
             limits: self.limits,
+            sensor_range: self.cfg.guard.range,
+            actuator_torque_nm: match self.cfg.reality {
+                RealityKind::Physical => Some(self.cfg.physics.actuator.torque_limit_nm()),
+                RealityKind::QuasiSteady => None,
+            },
+        }
+    }
+
+    fn mechanisms(&self, wing: &Wing, plan: &MeasurePlan) -> Result<Option<MechanismBreakdown>> {
+        match self.cfg.reality {
+            RealityKind::Physical => self.mechanism_breakdown(wing, plan).map(Some),
+            RealityKind::QuasiSteady => Ok(None),
         }
     }
 

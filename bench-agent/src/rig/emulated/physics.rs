@@ -792,7 +792,7 @@ pub fn stroke_amplitude(s: &Stroke) -> f64 {
 }
 
 /// The mean lift with each mechanism switched off in turn, for one build.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MechanismBreakdown {
     /// Everything on, N.
     pub all_n: f64,
@@ -894,19 +894,13 @@ impl PhysicalRun {
         model.validate()?;
         let built = build(wing, model, rng);
         let series = simulate(&built, stroke, model, Switches::ALL, duration_s)?;
-        let area = wing.area_m2();
-        let mut m2 = 0.0;
-        for (b, r0) in wing.blades.iter().zip(wing.blade_root_radii_m()) {
-            let r1 = r0 + b.span_m;
-            m2 += b.chord_m * (r1.powi(3) - r0.powi(3)) / 3.0;
-        }
         Ok(PhysicalRun {
             built,
             series,
             period_s: stroke.period_s(),
             settle_cycles,
             cycles,
-            r2_m: if area > 0.0 { (m2 / area).sqrt() } else { 1.0 },
+            r2_m: wing.second_moment_radius_m(),
         })
     }
 

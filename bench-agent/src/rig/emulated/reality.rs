@@ -297,17 +297,7 @@ impl Reality {
             wake_sum += p;
             lift_n.push(eta * l + p);
         }
-        let area = built.area_m2();
-        let r2_m = if area > 0.0 {
-            let mut m2 = 0.0;
-            for (b, r0) in built.blades.iter().zip(built.blade_root_radii_m()) {
-                let r1 = r0 + b.span_m;
-                m2 += b.chord_m * (r1.powi(3) - r0.powi(3)) / 3.0;
-            }
-            (m2 / area).sqrt()
-        } else {
-            1.0
-        };
+        let r2_m = built.second_moment_radius_m();
         Ok(Reality {
             built,
             draw,
