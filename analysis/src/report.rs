@@ -984,13 +984,22 @@ impl Mechanisms {
         ]
     }
 
-    /// The mechanism with the largest effect, in words.
-    fn largest(&self) -> String {
-        let (name, g) = self
-            .contributions_g()
+    /// What moves the rig's lift away from the simulator's L_S most, in words: the
+    /// switchable mechanism with the largest effect, or the rest of the rig's model
+    /// (its unsteady strips, rib dynamics and build) when that part, the gap the
+    /// mechanisms leave unexplained, is larger. Effects under [`NEGLIGIBLE_G`] are none.
+    fn largest(&self, l_s_n: f64) -> String {
+        let contributions = self.contributions_g();
+        let explained: f64 = contributions.iter().map(|c| c.1).sum();
+        let structural = grams_of_newtons(self.all_n - l_s_n) - explained;
+        let (name, g) = contributions
             .into_iter()
+            .chain([("the rest of the rig's model", structural)])
             .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
             .unwrap_or(("none", 0.0));
+        if g.abs() < NEGLIGIBLE_G {
+            return format!("none above {NEGLIGIBLE_G} g");
+        }
         let mut text = format!("{name} ({g:+.2} g)");
         if name == "actuator" {
             let _ = write!(
@@ -1004,6 +1013,10 @@ impl Mechanisms {
         text
     }
 }
+
+/// An effect on lift smaller than this is shown as none, g: a Nano17's Fz resolution
+/// (1/320 N ≈ 0.3 g) averaged over a run is about a tenth of it.
+const NEGLIGIBLE_G: f64 = 0.05;
 
 /// Per analysed transfer with a breakdown: what each mechanism of the emulated rig's
 /// physics adds to its lift (the lift with everything on minus the lift without it),
@@ -1023,7 +1036,10 @@ fn mechanisms_section(s: &mut String, r: &CampaignReport) {
         "## Why reality differs, design by design\n\nThe emulated rig's physics run again on \
          the same build with one mechanism switched off at a time, noise-free: each column \
          is the lift with everything on minus the lift without that mechanism (g). The \
-         simulator has none of these mechanisms in this form (`docs/rig.md`).\n\n\
+         simulator has none of these mechanisms in this form (`docs/rig.md`); what they \
+         leave of L_R − L_S is the rest of the rig's model (unsteady strips, rib dynamics, \
+         the build), named when it is the largest part. L_R / L_S is shown where L_S is at \
+         least 0.5 g.\n\n\
          | design | L_S (g) | L_R (g) | L_R / L_S | wake memory | camber | friction | \
          actuator | span slope | inflow | amplitude | largest effect |\n\
          | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |\n",
@@ -1032,7 +1048,7 @@ fn mechanisms_section(s: &mut String, r: &CampaignReport) {
         let l_s = grams_of_newtons(t.row.l_s_n);
         let l_r = t.row.l_r_n.map(grams_of_newtons);
         let ratio = match l_r {
-            Some(l_r) if l_s.abs() > 1e-9 => format!("{:.2}", l_r / l_s),
+            Some(l_r) if l_s.abs() >= 10.0 * NEGLIGIBLE_G => format!("{:.2}", l_r / l_s),
             _ => "–".into(),
         };
         let _ = write!(
@@ -1049,7 +1065,7 @@ fn mechanisms_section(s: &mut String, r: &CampaignReport) {
             " {:.0}° / {:.0}° | {} |",
             m.achieved_amplitude_rad.to_degrees(),
             m.commanded_amplitude_rad.to_degrees(),
-            m.largest()
+            m.largest(t.row.l_s_n)
         );
     }
     s.push('\n');
@@ -1179,5 +1195,51 @@ fn fig4_section(s: &mut String, r: &CampaignReport, f: &ReportFiles) {
                 r.gap_note.as_deref().unwrap_or("no gap analysis")
             );
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mechanisms(all_n: f64, no_actuator_n: f64) -> Mechanisms {
+        Mechanisms {
+            all_n,
+            no_wake_memory_n: all_n,
+            no_camber_n: all_n,
+            no_friction_n: all_n,
+            no_actuator_n,
+            no_span_correction_n: all_n,
+            no_induced_inflow_n: all_n,
+            commanded_amplitude_rad: 40f64.to_radians(),
+            achieved_amplitude_rad: 15f64.to_radians(),
+            saturation_fraction: 0.9,
+        }
+    }
+
+    #[test]
+    fn the_largest_effect_is_named_with_the_actuators_amplitude() {
+        // A saturated actuator takes 0.5 N of the 0.6 N the rig would make with the
+        // commanded stroke; the simulator predicted that 0.6 N.
+        let m = mechanisms(0.1, 0.6);
+        let text = m.largest(0.6);
+        assert!(text.starts_with("actuator (-50.99 g)"), "{text}");
+        assert!(
+            text.contains("reached ±15° of ±40°") && text.contains("90 %"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn a_gap_the_mechanisms_leave_unexplained_is_the_rest_of_the_model() {
+        // No mechanism matters, yet the rig makes 0.2 N less than the simulator.
+        let m = mechanisms(0.1, 0.1);
+        let text = m.largest(0.3);
+        assert!(
+            text.starts_with("the rest of the rig's model (-20.39 g)"),
+            "{text}"
+        );
+        // And nothing to speak of when the rig and the simulator agree.
+        assert_eq!(mechanisms(0.1, 0.1).largest(0.1), "none above 0.05 g");
     }
 }
