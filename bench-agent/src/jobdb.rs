@@ -17,6 +17,7 @@ use sqlx::sqlite::{
     SqliteSynchronous,
 };
 use sqlx::{Row, Sqlite, Transaction};
+use wing::metrics::grams_of_newtons;
 
 use crate::error::Error;
 use crate::jobs::JobState;
@@ -422,8 +423,11 @@ impl JobDb {
         .await
         .map_err(db("submitting a job"))?;
         let mut detail = format!(
-            "L_S = {:.6} N ({}), {} cycles",
-            j.sim_lift_n, j.sim_lift_source, j.cycles
+            "L_S = {:.3} g ({:.6} N, {}), {} cycles",
+            grams_of_newtons(j.sim_lift_n),
+            j.sim_lift_n,
+            j.sim_lift_source,
+            j.cycles
         );
         for w in &j.warnings {
             detail.push_str("; warning: ");
@@ -682,7 +686,9 @@ impl JobDb {
             .await
             .map_err(db("queueing a result for delivery"))?;
         let detail = format!(
-            "L_R = {:.6} ± {:.6} N over {} cycles{}; archive {} (sha256 {})",
+            "L_R = {:.3} ± {:.3} g ({:.6} ± {:.6} N) over {} cycles{}; archive {} (sha256 {})",
+            grams_of_newtons(r.lift_mean_n),
+            grams_of_newtons(r.lift_sd_n),
             r.lift_mean_n,
             r.lift_sd_n,
             r.cycles,

@@ -351,16 +351,17 @@ async fn bad_input_is_one_sentence_and_a_failure_exit() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("999"));
 }
 
-/// `transfer submit --wait` exits 1 with one sentence naming each job that did not end
-/// reported (here: a saturated sensor failed EV-B), and still prints every job.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn submit_wait_exits_non_zero_when_a_job_failed() {
+/// `transfer submit -k 5 --wait --json` of a fresh campaign against a fake agent that
+/// `setup` configured.
+async fn submit_five_and_wait(
+    setup: impl FnOnce(&fake_agent::FakeAgent),
+) -> (fake_agent::FakeAgent, Output) {
     let db = store_support::sqlite();
     let store = Store::open(&db.url).await.unwrap();
     let c = build(&store).await;
     store.close().await;
     let (fake, url) = start_fake().await;
-    fake.failing.lock().unwrap().push("EV-B".into());
+    setup(&fake);
     let mut cmd = flapfarm();
     cmd.args([
         "transfer",
@@ -372,6 +373,15 @@ async fn submit_wait_exits_non_zero_when_a_job_failed() {
     ])
     .args(["--agent", &url, "--db", &db.url, "--wait", "--json"]);
     let out = output(cmd).await;
+    (fake, out)
+}
+
+/// `transfer submit --wait` exits 1 with one sentence naming each job that did not end
+/// reported (here: a saturated sensor failed EV-B), and still prints every job.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn submit_wait_exits_non_zero_when_a_job_failed() {
+    let (_, out) =
+        submit_five_and_wait(|fake| fake.failing.lock().unwrap().push("EV-B".into())).await;
     assert_eq!(out.status.code(), Some(1), "{out:?}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -404,23 +414,8 @@ async fn submit_wait_exits_non_zero_when_a_job_failed() {
 /// and `--wait` exits 1 naming the refused one.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn submit_lists_a_refused_design_and_goes_on_with_the_others() {
-    let db = store_support::sqlite();
-    let store = Store::open(&db.url).await.unwrap();
-    let c = build(&store).await;
-    store.close().await;
-    let (fake, url) = start_fake().await;
-    fake.refusing.lock().unwrap().push("EV-C".into());
-    let mut cmd = flapfarm();
-    cmd.args([
-        "transfer",
-        "submit",
-        "--campaign",
-        &c.0.to_string(),
-        "-k",
-        "5",
-    ])
-    .args(["--agent", &url, "--db", &db.url, "--wait", "--json"]);
-    let out = output(cmd).await;
+    let (fake, out) =
+        submit_five_and_wait(|fake| fake.refusing.lock().unwrap().push("EV-C".into())).await;
     assert_eq!(out.status.code(), Some(1), "{out:?}");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
