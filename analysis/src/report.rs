@@ -286,6 +286,53 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
             Err(e) => (None, Some(e.to_string())),
         },
     };
+    let TransferSection {
+        transfers,
+        normalisers,
+        any_emulated,
+        gap,
+        gap_note,
+    } = transfer_section(store, &sc, &front, opts).await?;
+    Ok(CampaignReport {
+        campaign: summary,
+        front,
+        hypervolume,
+        selection,
+        selection_note,
+        transfers,
+        normalisers,
+        any_emulated,
+        gap,
+        gap_note,
+    })
+}
+
+/// The transfers part of a report: the campaign's transfers (and the hand designs
+/// `opts` names) labelled, with one STR, and the gap analysis of the measured ones.
+#[derive(Debug, Clone, Serialize)]
+pub struct TransferSection {
+    /// The transfers, every status.
+    pub transfers: Vec<ReportTransfer>,
+    /// The normalisers of C_MS and STR (`None` with no measured transfer).
+    pub normalisers: Option<Normalisers>,
+    /// Whether any analysed result comes from the emulated rig.
+    pub any_emulated: bool,
+    /// The gap analysis (`None` with `gap_note` when there are too few transfers).
+    pub gap: Option<GapAnalysis>,
+    /// Why there is no gap analysis, if so.
+    pub gap_note: Option<String>,
+}
+
+/// The [`TransferSection`] of campaign `sc` whose latest front is `front`: reads only
+/// the transfers, so it stays cheap however many evaluations the campaign has.
+pub async fn transfer_section(
+    store: &Store,
+    sc: &StoredCampaign,
+    front: &[LatestFrontRow],
+    opts: &ReportOptions,
+) -> Result<TransferSection> {
+    let id = sc.row.id;
+    let wing = sc.wing().ok();
     let mut rows = store.campaign_transfers(Some(id)).await?;
     match &opts.hand {
         HandTransfers::None => {}
@@ -306,7 +353,7 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
         }
     }
     rows.sort_by_key(|r| r.transfer_id);
-    let mut transfers = label_transfers(rows, &front);
+    let mut transfers = label_transfers(rows, front);
     let any_emulated = transfers
         .iter()
         .any(|t| t.analysed && t.row.emulated == Some(true));
@@ -361,18 +408,37 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
             ),
         }
     };
-    Ok(CampaignReport {
-        campaign: summary,
-        front,
-        hypervolume,
-        selection,
-        selection_note,
+    Ok(TransferSection {
         transfers,
         normalisers,
         any_emulated,
         gap,
         gap_note,
     })
+}
+
+/// Table II of the analysed transfers of `transfers` under `norm`, each row saying where
+/// it was measured; `planform(label)` gives each thumbnail's file.
+pub fn table2_rows(
+    transfers: &[ReportTransfer],
+    norm: &Normalisers,
+    planform: impl Fn(&str) -> Option<String>,
+) -> Result<Vec<tables::Table2Row>> {
+    let measured_on = |t: &ReportTransfer| match t.row.emulated {
+        Some(true) => "emulated".to_string(),
+        _ => format!("{} (physical rig)", t.row.rig),
+    };
+    let analysed: Vec<&ReportTransfer> = transfers.iter().filter(|t| t.analysed).collect();
+    let records: Vec<TransferRecord> = analysed.iter().filter_map(|t| record_of(t)).collect();
+    let computed = transfers::compute(&records, norm)?;
+    let mut rows = tables::table2(&computed, planform);
+    for row in &mut rows {
+        row.measured_on = analysed
+            .iter()
+            .find(|t| t.label == row.label)
+            .map(|t| measured_on(t));
+    }
+    Ok(rows)
 }
 
 /// What [`write_dir`] wrote, paths relative to the output directory.
@@ -644,13 +710,7 @@ fn write_table2(r: &CampaignReport, dir: &Path) -> Result<Table2> {
             planforms,
         });
     };
-    let measured_on = |t: &ReportTransfer| match t.row.emulated {
-        Some(true) => "emulated".to_string(),
-        _ => format!("{} (physical rig)", t.row.rig),
-    };
     let analysed: Vec<&ReportTransfer> = r.analysed().collect();
-    let records: Vec<TransferRecord> = analysed.iter().filter_map(|t| record_of(t)).collect();
-    let computed = transfers::compute(&records, norm)?;
     for t in &analysed {
         let p = match serde_json::from_value::<wing::Wing>(t.row.design_wing.clone()) {
             Ok(w) => Planform::of_wing(&w),
@@ -663,15 +723,9 @@ fn write_table2(r: &CampaignReport, dir: &Path) -> Result<Table2> {
         planform::thumbnail(&p, &dir.join(&stem))?;
         planforms.insert(t.label.clone(), stem.with_extension("png"));
     }
-    let mut rows = tables::table2(&computed, |l| {
+    let rows = table2_rows(&r.transfers, norm, |l| {
         planforms.get(l).map(|p| p.display().to_string())
-    });
-    for row in &mut rows {
-        row.measured_on = analysed
-            .iter()
-            .find(|t| t.label == row.label)
-            .map(|t| measured_on(t));
-    }
+    })?;
     let markdown = tables::markdown(&rows);
     let csv = tables::csv(&rows)?;
     std::fs::write(dir.join("table2.md"), &markdown)

@@ -48,6 +48,11 @@ pub struct Args {
     /// Serve Prometheus metrics on http://ADDR/metrics (e.g. 0.0.0.0:9100).
     #[arg(long, env = "FLAPFARM_METRICS_LISTEN", value_name = "ADDR")]
     pub metrics_listen: Option<String>,
+    /// Serve the web dashboard (read-only over this store) on the metrics port too;
+    /// its API calls need the reader role (operator for bench steps) when the
+    /// `[security]` section has tokens.
+    #[arg(long)]
+    pub dashboard: bool,
     /// Leasing and message-size settings of the coordinator.
     #[command(flatten)]
     pub farm: FarmArgs,
@@ -115,6 +120,31 @@ impl FarmArgs {
     }
 }
 
+/// The dashboard's routes for the metrics port at `metrics_listen`, with the
+/// coordinator's tokens. The metrics port is plain HTTP, so on a non-loopback address
+/// the exposure rule asks for `insecure = true` (and tokens should be configured).
+fn dashboard_routes(
+    file: &CoordinatorConfig,
+    metrics_listen: &str,
+    store: &Store,
+) -> anyhow::Result<dashboard::Router> {
+    let addr: std::net::SocketAddr = metrics_listen
+        .parse()
+        .with_context(|| format!("--metrics-listen {metrics_listen:?} is not HOST:PORT with an IP address"))?;
+    let plain_http = flapfarm_rpc::security::ServerSecurityConfig {
+        tls_cert: None,
+        tls_key: None,
+        tls_client_ca: None,
+        ..file.security.clone()
+    };
+    let security = dashboard::DashboardSecurity::load(&plain_http, addr)
+        .context("the dashboard on the metrics port")?;
+    Ok(dashboard::router(
+        dashboard::Dashboard::new(store.clone()),
+        security.tokens,
+    ))
+}
+
 /// Run `flapfarm coordinator`.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let file = match &args.config {
@@ -160,10 +190,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let readiness = Readiness::new();
         if let Some(m) = &metrics_listen {
             let (registry, hook) = coordinator::farm::metrics::registry(&farm);
-            let bound = telemetry::spawn_metrics_server(m, registry, Some(hook), readiness.clone())
-                .await
-                .with_context(|| format!("cannot serve metrics on {m}"))?;
-            tracing::info!(%bound, "metrics endpoint");
+            let extra = match args.dashboard {
+                true => Some(dashboard_routes(&file, m, &query_store)?),
+                false => None,
+            };
+            let bound = telemetry::spawn_metrics_server_with(
+                m,
+                registry,
+                Some(hook),
+                readiness.clone(),
+                extra,
+            )
+            .await
+            .with_context(|| format!("cannot serve metrics on {m}"))?;
+            tracing::info!(%bound, dashboard = args.dashboard, "metrics endpoint");
+        } else if args.dashboard {
+            anyhow::bail!(
+                "--dashboard serves on the metrics port: give --metrics-listen ADDR (or metrics_listen in the config) too"
+            );
         }
         let health = not_ready().await;
         let config = ServerConfig {

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 pub mod coordinator;
+pub mod dashboard;
 pub mod gap;
 pub mod optimize;
 pub mod query;
@@ -56,6 +57,8 @@ pub enum Command {
     Optimize(optimize::Args),
     /// Run a read-only SQL query against the store.
     Query(query::Args),
+    /// Serve the live web dashboard over a store (read-only), with bench-agents.
+    Dashboard(dashboard::Args),
     /// Every figure and table of a campaign and its transfers, from the store.
     Report(report::Args),
     /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
@@ -78,6 +81,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Gap(a) => gap::run(a),
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
+        Command::Dashboard(a) => dashboard::run(a),
         Command::Report(a) => report::run(a),
         Command::Transfer(c) => transfer::run(c),
         Command::BenchAgent(c) => {

@@ -140,6 +140,19 @@ pub async fn spawn_metrics_server(
     hook: Option<ScrapeHook>,
     readiness: Readiness,
 ) -> std::io::Result<SocketAddr> {
+    spawn_metrics_server_with(addr, registry, hook, readiness, None).await
+}
+
+/// [`spawn_metrics_server`] with `extra` routes served beside `/metrics`, `/healthz`
+/// and `/ready` on the same port (the coordinator's dashboard); `extra` does its own
+/// access checks.
+pub async fn spawn_metrics_server_with(
+    addr: &str,
+    registry: Arc<Registry>,
+    hook: Option<ScrapeHook>,
+    readiness: Readiness,
+    extra: Option<axum::Router>,
+) -> std::io::Result<SocketAddr> {
     let listener = TcpListener::bind(addr).await?;
     let bound = listener.local_addr()?;
     let app = axum::Router::new()
@@ -169,7 +182,8 @@ pub async fn spawn_metrics_server(
                     }
                 }
             }),
-        );
+        )
+        .merge(extra.unwrap_or_default());
     tokio::spawn(async move {
         if let Err(e) = axum::serve(listener, app).await {
             tracing::error!(error = %e, "the metrics endpoint stopped");

@@ -13,6 +13,7 @@
 //! | `ingest` | batched, idempotent evaluation ingest; evaluation reads; the cache |
 //! | `bench` | workers, transfers (bench jobs), the event log |
 //! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
+//! | `dashboard` | reads behind the web dashboard: progress from tallies, designs, keyset pages |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
 //!
 //! # Backends
@@ -41,6 +42,7 @@ use sqlx::sqlite::{
 
 mod bench;
 mod campaigns;
+mod dashboard;
 mod error;
 mod farm;
 mod ingest;
@@ -49,6 +51,9 @@ mod report;
 pub mod types;
 pub mod writer;
 
+pub use dashboard::{
+    CampaignOverview, DesignRow, EvaluationBrief, TransferCounts, WorkerActivity,
+};
 pub use error::{Error, Result};
 pub use eval::JsonText;
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};

@@ -167,6 +167,12 @@ impl ServerSecurity {
         self.mutual_tls
     }
 
+    /// The token store, if tokens are checked (for servers that are not tonic ones,
+    /// such as the dashboard's, which call [`auth::authorize`] themselves).
+    pub fn tokens(&self) -> Option<Arc<TokenStore>> {
+        self.tokens.clone()
+    }
+
     /// Whether bearer tokens are checked.
     pub fn tokens_enabled(&self) -> bool {
         self.tokens.is_some()

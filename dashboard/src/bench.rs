@@ -1,0 +1,261 @@
+//! The bench page: each bench-agent's rig state and its jobs by state with their
+//! history, read over gRPC (`BenchService`), and the operator's steps (built, mounted,
+//! start, abort, remeasure) forwarded to the agent for a caller with the operator role.
+//!
+//! The dashboard calls each agent with its own credentials (the TLS CA and token file
+//! of its `--agent-*` options, through flapfarm-rpc's [`ClientSecurity`]); the browser's
+//! caller is checked here (role `operator`, see [`crate::access`]), logged, and written
+//! into the step's note, so the agent's job history says who pressed the button.
+
+use std::time::Duration;
+
+use axum::extract::{Path, State};
+use axum::{Extension, Json};
+use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
+use flapfarm_proto::v1::{self, BenchJob};
+use flapfarm_rpc::security::{Caller, ClientSecurity, ClientSecurityArgs, TokenInterceptor};
+use serde::Deserialize;
+use serde_json::{Value, json};
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+use crate::AppState;
+use crate::error::{Error, Result};
+
+/// Jobs listed per agent (newest first).
+pub const JOBS_PER_AGENT: u32 = 200;
+
+/// A bench-agent the dashboard shows.
+#[derive(Debug, Clone)]
+pub struct AgentLink {
+    /// Its gRPC address, `http://HOST:PORT` (or `https://` with a CA).
+    pub url: String,
+    /// The TLS and token settings the dashboard calls it with.
+    pub security: ClientSecurityArgs,
+}
+
+type AgentClient = BenchServiceClient<InterceptedService<Channel, TokenInterceptor>>;
+
+impl AgentLink {
+    /// An agent at `url` called with `security`.
+    pub fn new(url: impl Into<String>, security: ClientSecurityArgs) -> AgentLink {
+        AgentLink {
+            url: url.into(),
+            security,
+        }
+    }
+
+    async fn connect(&self) -> Result<AgentClient> {
+        let unreachable = |message: String| Error::Agent {
+            agent: self.url.clone(),
+            message,
+            status: http::StatusCode::BAD_GATEWAY,
+        };
+        let security = ClientSecurity::load(&self.security, &self.url)
+            .map_err(|e| unreachable(e.to_string()))?;
+        let endpoint = security
+            .endpoint(&self.url)
+            .map_err(|e| unreachable(e.to_string()))?
+            .connect_timeout(Duration::from_secs(3))
+            .timeout(Duration::from_secs(10));
+        let token = security
+            .interceptor()
+            .map_err(|e| unreachable(e.to_string()))?;
+        let channel = endpoint
+            .connect()
+            .await
+            .map_err(|e| unreachable(format!("cannot be reached: {e}")))?;
+        Ok(BenchServiceClient::with_interceptor(channel, token))
+    }
+}
+
+/// `GET /api/bench`: every agent's rig status and jobs (an unreachable agent is listed
+/// with its error, the others still show).
+pub async fn overview(State(d): State<AppState>) -> Result<Json<Value>> {
+    let mut agents = Vec::with_capacity(d.agents.len());
+    for (i, a) in d.agents.iter().enumerate() {
+        agents.push(match agent_view(a).await {
+            Ok(v) => json!({ "index": i, "url": a.url, "status": v.0, "jobs": v.1 }),
+            Err(e) => json!({ "index": i, "url": a.url, "error": e.to_string() }),
+        });
+    }
+    Ok(Json(json!({ "agents": agents })))
+}
+
+async fn agent_view(a: &AgentLink) -> Result<(Value, Vec<Value>)> {
+    let mut c = a.connect().await?;
+    let status = c
+        .get_rig_status(v1::GetRigStatusRequest {})
+        .await
+        .map_err(|s| Error::agent(&a.url, &s))?
+        .into_inner();
+    let jobs = c
+        .list_jobs(v1::ListJobsRequest {
+            states: Vec::new(),
+            limit: JOBS_PER_AGENT,
+        })
+        .await
+        .map_err(|s| Error::agent(&a.url, &s))?
+        .into_inner()
+        .jobs;
+    let mut views = Vec::with_capacity(jobs.len());
+    for j in jobs {
+        // ListJobs leaves the history out; the active and recent jobs get theirs.
+        let full = if is_open(j.state) {
+            c.get_job(v1::GetJobRequest { job_id: j.job_id })
+                .await
+                .map(|r| r.into_inner())
+                .unwrap_or(j)
+        } else {
+            j
+        };
+        views.push(job_json(&full));
+    }
+    Ok((rig_json(&status), views))
+}
+
+fn is_open(state: i32) -> bool {
+    matches!(
+        v1::JobState::try_from(state),
+        Ok(v1::JobState::Queued
+            | v1::JobState::AwaitingBuild
+            | v1::JobState::AwaitingMount
+            | v1::JobState::Running
+            | v1::JobState::Measured)
+    )
+}
+
+/// `queued`, `awaiting_build`, ... for a job state.
+pub fn state_name(state: i32) -> String {
+    v1::JobState::try_from(state)
+        .map(|s| {
+            s.as_str_name()
+                .trim_start_matches("JOB_STATE_")
+                .to_ascii_lowercase()
+        })
+        .unwrap_or_else(|_| format!("state-{state}"))
+}
+
+fn rig_json(s: &v1::RigStatus) -> Value {
+    json!({
+        "agent_id": s.agent_id,
+        "rig": s.rig,
+        "emulated": s.emulated,
+        "active_job_id": (s.active_job_id > 0).then_some(s.active_job_id),
+        "running": s.running,
+        "phase": s.progress.as_ref().map(|p| p.phase.clone()),
+        "auto_operator": s.auto_operator,
+        "queued_jobs": s.queued_jobs,
+        "outbox_pending": s.outbox_pending,
+        "last_delivery_error": s.last_delivery_error,
+        "coordinator": s.coordinator,
+    })
+}
+
+fn job_json(j: &BenchJob) -> Value {
+    json!({
+        "job_id": j.job_id,
+        "state": state_name(j.state),
+        "reason": j.reason,
+        "label": j.label,
+        "campaign": j.campaign.as_ref().map(|c| json!({
+            "campaign_id": c.campaign_id, "generation": c.generation, "index": c.index,
+        })),
+        "sim_lift_n": j.sim_lift_n,
+        "c_ms": j.c_ms,
+        "mounted": j.mounted,
+        "cycles": j.cycles,
+        "lift_mean_n": j.result.as_ref().map(|r| r.lift_mean_n),
+        "lift_sd_n": j.result.as_ref().map(|r| r.lift_sd_n),
+        "transfer_id": (j.transfer_id > 0).then_some(j.transfer_id),
+        "created_unix_ms": j.created_unix_ms,
+        "updated_unix_ms": j.updated_unix_ms,
+        "events": j.events.iter().map(|e| json!({
+            "at_unix_ms": e.at_unix_ms,
+            "state": state_name(e.state),
+            "kind": e.kind,
+            "actor": e.actor,
+            "detail": e.detail,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// The body of an operator step.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepRequest {
+    /// `built`, `mounted`, `start`, `abort` or `remeasure`.
+    pub action: String,
+    /// A note stored with the step.
+    #[serde(default)]
+    pub note: String,
+}
+
+/// The wire action of a step's name.
+pub fn parse_action(action: &str) -> Result<v1::OperatorAction> {
+    Ok(match action {
+        "built" => v1::OperatorAction::Built,
+        "mounted" => v1::OperatorAction::Mounted,
+        "start" => v1::OperatorAction::Start,
+        "abort" => v1::OperatorAction::Abort,
+        "remeasure" => v1::OperatorAction::Remeasure,
+        other => {
+            return Err(Error::bad(
+                "action",
+                format!("{other:?} is not one of built, mounted, start, abort, remeasure"),
+            ));
+        }
+    })
+}
+
+/// `POST /api/bench/{agent}/jobs/{job}/step` with `{"action": "built", "note": ""}`:
+/// the job after the step.
+pub async fn step(
+    State(d): State<AppState>,
+    Path((agent, job)): Path<(usize, i64)>,
+    Extension(caller): Extension<Caller>,
+    Json(body): Json<StepRequest>,
+) -> Result<Json<Value>> {
+    let action = parse_action(&body.action)?;
+    let link = d.agents.get(agent).ok_or_else(|| {
+        Error::NotFound(format!(
+            "bench-agent {agent} (this dashboard has {})",
+            d.agents.len()
+        ))
+    })?;
+    let actor = caller.actor();
+    let note = if body.note.is_empty() {
+        format!("via the dashboard by {actor}")
+    } else {
+        format!("{} (via the dashboard by {actor})", body.note)
+    };
+    tracing::info!(%actor, agent = %link.url, job, action = %body.action, "operator step");
+    let mut c = link.connect().await?;
+    let j = c
+        .operator_step(v1::OperatorStepRequest {
+            job_id: job,
+            action: action as i32,
+            note,
+        })
+        .await
+        .map_err(|s| Error::agent(&link.url, &s))?
+        .into_inner();
+    Ok(Json(job_json(&j)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn actions_parse_and_unknown_ones_are_named() {
+        assert_eq!(parse_action("built").unwrap(), v1::OperatorAction::Built);
+        assert_eq!(
+            parse_action("remeasure").unwrap(),
+            v1::OperatorAction::Remeasure
+        );
+        let e = parse_action("explode").unwrap_err().to_string();
+        assert!(e.contains("explode") && e.contains("built"), "{e}");
+        assert_eq!(state_name(v1::JobState::AwaitingBuild as i32), "awaiting_build");
+    }
+}
