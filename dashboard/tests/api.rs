@@ -9,7 +9,7 @@ use std::time::Duration;
 use dashboard::{AgentLink, Dashboard, DashboardSecurity};
 use flapfarm_rpc::security::{ClientSecurityArgs, Role, ServerSecurityConfig, TokenStore};
 use flapfarm_tests::http::{self, Response};
-use flapfarm_tests::testdb::{individual, key, ok_eval, populate};
+use flapfarm_tests::testdb::{individual, key, ok_eval, parsable_campaign, populate_campaign};
 use flapfarm_tests::{both_backends, pki};
 use store::{CampaignId, Store, WorkerRegistration};
 
@@ -45,7 +45,7 @@ async fn post(addr: SocketAddr, path: &str, token: Option<&'static str>, body: &
 
 async fn filled(url: &str) -> CampaignId {
     let store = Store::open(url).await.expect("open");
-    let c = populate(&store).await;
+    let c = populate_campaign(&store, &parsable_campaign("demo")).await;
     store.close().await;
     c
 }
@@ -117,7 +117,7 @@ async fn bad_requests_get_one_sentence_and_the_right_status(url: &str) {
         (format!("/api/campaigns/{}/evaluations?limit=0", c.0), 400, "limit"),
         ("/api/live/campaigns/999".to_string(), 404, "campaign 999"),
         ("/api/nothing".to_string(), 404, "/api/nothing"),
-        (format!("/api/campaigns/{}/designs/0/0/series", c.0), 400, "config"),
+        (format!("/api/campaigns/{}/designs/0/0/series", c.0), 400, "no wing"),
     ];
     for (path, status, needle) in cases {
         let r = get(addr, &path, None).await;
@@ -194,7 +194,9 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
 async fn transfers_give_table_ii_and_the_gap(url: &str) {
     let c = filled(url).await;
     let addr = start(url, None, Vec::new()).await;
-    let t = get(addr, &format!("/api/transfers?campaign={}", c.0), None).await.json();
+    let r = get(addr, &format!("/api/transfers?campaign={}", c.0), None).await;
+    assert_eq!(r.status, 200, "{}", r.body);
+    let t = r.json();
     assert_eq!(t["transfers"].as_array().unwrap().len(), 3, "{t}");
     let table2 = t["table2"].as_array().unwrap();
     assert_eq!(table2.len(), 3, "{t}");
@@ -217,8 +219,8 @@ const OPERATOR: &str = "operator-secret-0123456789";
 
 fn tokens() -> TokenStore {
     let mut t = TokenStore::new();
-    t.insert("alice", &[Role::Reader], READER, None).unwrap();
-    t.insert("olga", &[Role::Operator], OPERATOR, None).unwrap();
+    t.insert("alice", &[Role::Reader], READER, None);
+    t.insert("olga", &[Role::Operator], OPERATOR, None);
     t
 }
 

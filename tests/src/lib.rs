@@ -21,6 +21,7 @@
 //! - [`testdb`]: a fresh SQLite or PostgreSQL store per test, and rows to fill it
 //!   ([`both_backends!`] runs a test on both);
 //! - [`fake_agent`]: an in-test bench-agent that records what it is sent;
+//! - [`browser`]: headless Chromium over the DevTools protocol (dashboard tests);
 //! - [`http`]: a minimal HTTP/1.1 client and event-stream reader for the dashboard;
 //! - [`pki`]: certificates, keys and token files for the TLS and token tests;
 //! - [`rng`]: SplitMix64, the seeded generator of random designs in tests and checks.
@@ -30,6 +31,7 @@
 
 use std::path::PathBuf;
 
+pub mod browser;
 pub mod campaigns;
 pub mod fake_agent;
 pub mod farm;

@@ -165,7 +165,8 @@ pub fn individual(generation: u32, i: u32) -> IndividualRow {
     let span_m = 0.02 + 0.005 * f64::from(i);
     IndividualRow {
         index: i,
-        genotype: json!({"span": span_m, "ribs": i}),
+        // Genes as every campaign stores them: an array of numbers.
+        genotype: json!([span_m, f64::from(i)]),
         genotype_hash: format!("h{generation}-{i}"),
         wing: Some(json!({"span_m": span_m})),
         blades: Some(blades),
@@ -207,8 +208,33 @@ pub fn key(campaign: CampaignId, generation: u32, index: u32) -> JobKey {
 /// is `g + i + 1` N), fronts, and three measured transfers with L_S 1, 2, 4 N and L_R
 /// 0.8, 2.2, 1.0 N (the last emulated).
 pub async fn populate(store: &Store) -> CampaignId {
+    populate_campaign(store, &new_campaign("demo")).await
+}
+
+/// A campaign whose config this flapfarm parses (ZDT1, population 4, two generations),
+/// for readers that interpret the config (the report, the dashboard).
+pub fn parsable_campaign(name: &str) -> NewCampaign {
+    let toml = format!(
+        "name = \"{name}\"\nseed = 7\n[problem]\ntype = \"test\"\nname = \"zdt1\"\n\
+         [nsga]\npopulation_size = 4\ngenerations = 1\n"
+    );
+    NewCampaign {
+        name: name.to_string(),
+        config_json: json!({
+            "name": name, "seed": 7,
+            "problem": {"type": "test", "name": "zdt1"},
+            "nsga": {"population_size": 4, "generations": 1},
+        }),
+        config_toml: toml,
+        seed: 7,
+        sim_version: "sim-1".to_string(),
+    }
+}
+
+/// [`populate`] with the campaign `campaign`.
+pub async fn populate_campaign(store: &Store, campaign: &NewCampaign) -> CampaignId {
     let c = store
-        .create_campaign(&new_campaign("demo"))
+        .create_campaign(campaign)
         .await
         .expect("create campaign");
     for g in 0..2u32 {

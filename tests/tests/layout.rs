@@ -5,6 +5,9 @@
 //! - `wing`, the domain, depends on no crate of ours;
 //! - only the CLI crate, which builds the one `flapfarm` binary, depends on all three
 //!   process crates;
+//! - the `dashboard` is a shared library: it depends on no process crate (it reads the
+//!   store and calls bench-agents over gRPC), and no process crate depends on it (the
+//!   CLI merges it into the coordinator's metrics port);
 //! - `flapfarm-proto` holds wire types and conversions only: it depends on no process,
 //!   store or transport crate;
 //! - `rapier3d` is the crates.io package, not a patched copy (read from `Cargo.lock`).
@@ -118,6 +121,19 @@ fn only_the_cli_depends_on_every_process_crate() {
         .filter(|c| PROCESSES.iter().all(|p| ws.deps[*c].contains(*p)))
         .collect();
     assert_eq!(bundlers, vec!["flapfarm-cli"]);
+}
+
+#[test]
+fn the_dashboard_is_shared_and_no_process_depends_on_it() {
+    let ws = workspace();
+    let reaches = closure(&ws, "dashboard");
+    for p in PROCESSES {
+        assert!(!reaches.contains(p), "dashboard depends on {p}");
+        assert!(
+            !closure(&ws, p).contains("dashboard"),
+            "{p} depends on the dashboard: the CLI composes them"
+        );
+    }
 }
 
 #[test]
