@@ -128,9 +128,9 @@ fn dashboard_routes(
     metrics_listen: &str,
     store: &Store,
 ) -> anyhow::Result<dashboard::Router> {
-    let addr: std::net::SocketAddr = metrics_listen
-        .parse()
-        .with_context(|| format!("--metrics-listen {metrics_listen:?} is not HOST:PORT with an IP address"))?;
+    let addr: std::net::SocketAddr = metrics_listen.parse().with_context(|| {
+        format!("--metrics-listen {metrics_listen:?} is not HOST:PORT with an IP address")
+    })?;
     let plain_http = flapfarm_rpc::security::ServerSecurityConfig {
         tls_cert: None,
         tls_key: None,

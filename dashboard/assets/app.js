@@ -197,8 +197,8 @@ async function campaignsPage() {
   const draw = list => {
     const rows = list.campaigns.map(c => `<tr class="link" data-id="${c.id}" onclick="location.hash='#/campaign/${c.id}'">
       <td>${c.id}</td><td>${esc(c.name)}</td><td>${badge(c.status)}</td>
-      <td>${bar(c.generations ? c.generations_done / (c.generations + 1) : 0)}</td>
-      <td class="num">${c.generations_done} / ${c.generations + 1}</td>
+      <td>${bar(c.generations ? c.generations_done / c.generations : 0)}</td>
+      <td class="num">${c.generations_done} / ${c.generations}</td>
       <td class="num">${c.evaluations.toLocaleString()}</td><td class="num">${fmt(c.hypervolume)}</td>
       <td><code>${esc(c.sim_version.slice(0, 24))}</code></td><td>${time(c.created_at)}</td><td>${time(c.finished_at)}</td></tr>`);
     $("#campaigns tbody").innerHTML = rows.join("") || `<tr><td colspan="10" class="muted">No campaign in the store yet: start one with <code>flapfarm run examples/paper.toml</code>.</td></tr>`;
@@ -242,7 +242,7 @@ function drawStats(st) {
     : "–";
   $("#stats").innerHTML = [
     ["status", badge(c.status)],
-    ["generations done", `<span id="stat-generations">${c.generations_done}</span> / ${c.generations + 1}`],
+    ["generations done", `<span id="stat-generations">${c.generations_done}</span> / ${c.generations}`],
     ["evaluations", `<span id="stat-evaluations">${c.evaluations.toLocaleString()}</span>`],
     ["failed", c.failed],
     ["generation running", c.running_generation ?? "–"],
@@ -315,7 +315,7 @@ function drawParallel(st) {
   const members = st.front && st.front.members || [];
   const names = st.campaign.genes.length ? st.campaign.genes : (members[0] ? members[0].genes.map((_, i) => `x${i}`) : []);
   if (!members.length || !names.length) { host.innerHTML = `<p class="muted">No front yet.</p>`; return; }
-  const w = 520, h = 300, m = { l: 20, r: 20, t: 14, b: 70 };
+  const w = 520, h = 320, m = { l: 48, r: 20, t: 14, b: 90 };
   const svg = el("svg", { width: w, height: h, viewBox: `0 0 ${w} ${h}` }, host);
   const n = names.length;
   const X = i => m.l + (n === 1 ? 0 : i / (n - 1)) * (w - m.l - m.r);

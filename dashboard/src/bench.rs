@@ -256,6 +256,9 @@ mod tests {
         );
         let e = parse_action("explode").unwrap_err().to_string();
         assert!(e.contains("explode") && e.contains("built"), "{e}");
-        assert_eq!(state_name(v1::JobState::AwaitingBuild as i32), "awaiting_build");
+        assert_eq!(
+            state_name(v1::JobState::AwaitingBuild as i32),
+            "awaiting_build"
+        );
     }
 }

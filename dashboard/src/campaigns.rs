@@ -6,8 +6,8 @@ use axum::extract::{Path, Query, State};
 use serde::{Deserialize, Serialize};
 use store::{CampaignId, CampaignOverview, EvaluationBrief, HypervolumeRow};
 
-use crate::error::{Error, Result};
 use crate::AppState;
+use crate::error::{Error, Result};
 
 /// Largest page of campaigns or evaluations one call returns.
 pub const MAX_PAGE: u32 = 1000;
@@ -162,7 +162,9 @@ pub async fn front(
     let id = CampaignId(id);
     d.store.get_campaign(id).await?;
     let Some(front) = d.store.front_details(id, p.generation).await? else {
-        return Ok(Json(serde_json::json!({ "generation": null, "members": [] })));
+        return Ok(Json(
+            serde_json::json!({ "generation": null, "members": [] }),
+        ));
     };
     let members: Vec<FrontPoint> = front
         .members
@@ -210,12 +212,19 @@ pub async fn evaluations(
         .last()
         .map(|e| format!("{}:{}", e.generation, e.index))
         .or(p.after);
-    Ok(Json(serde_json::json!({ "evaluations": rows, "next_after": next })))
+    Ok(Json(
+        serde_json::json!({ "evaluations": rows, "next_after": next }),
+    ))
 }
 
 /// Parse `generation:index`.
 pub fn parse_key(s: &str) -> Result<(u32, u32)> {
-    let bad = || Error::bad("after", format!("{s:?} is not GENERATION:INDEX (two whole numbers)"));
+    let bad = || {
+        Error::bad(
+            "after",
+            format!("{s:?} is not GENERATION:INDEX (two whole numbers)"),
+        )
+    };
     let (g, i) = s.split_once(':').ok_or_else(bad)?;
     Ok((g.parse().map_err(|_| bad())?, i.parse().map_err(|_| bad())?))
 }
@@ -225,7 +234,10 @@ pub fn page_limit(limit: Option<u32>, default: u32) -> Result<u32> {
     match limit {
         None => Ok(default),
         Some(n) if (1..=MAX_PAGE).contains(&n) => Ok(n),
-        Some(n) => Err(Error::bad("limit", format!("{n} is outside 1..={MAX_PAGE}"))),
+        Some(n) => Err(Error::bad(
+            "limit",
+            format!("{n} is outside 1..={MAX_PAGE}"),
+        )),
     }
 }
 

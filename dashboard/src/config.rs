@@ -45,8 +45,7 @@ impl DashboardConfig {
     pub fn load(path: &Path) -> Result<DashboardConfig> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::Serve(format!("cannot read {}: {e}", path.display())))?;
-        DashboardConfig::parse(&text)
-            .map_err(|e| Error::Serve(format!("{}: {e}", path.display())))
+        DashboardConfig::parse(&text).map_err(|e| Error::Serve(format!("{}: {e}", path.display())))
     }
 
     /// Parse TOML text.

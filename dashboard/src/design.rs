@@ -36,7 +36,8 @@ pub async fn card(
     State(d): State<AppState>,
     Path((id, g, i)): Path<(i64, u32, u32)>,
 ) -> Result<Json<Card>> {
-    let campaign = crate::campaigns::CampaignView::of(d.store.campaign_overview(CampaignId(id)).await?);
+    let campaign =
+        crate::campaigns::CampaignView::of(d.store.campaign_overview(CampaignId(id)).await?);
     let design = d.store.design(CampaignId(id), g, i).await?;
     let (build_sheet_md, build_sheet_error) = match sheet_of(&design) {
         Ok(s) => (Some(s.to_markdown()), None),
@@ -114,8 +115,8 @@ pub async fn series(
 
 /// Simulate `design` as its campaign evaluates it, recording the series.
 pub fn simulate_series(config: &eval::CampaignConfig, design: &DesignRow) -> Result<SeriesView> {
-    let evaluator = eval::Evaluator::new(config)
-        .map_err(|e| Error::bad("campaign", e.to_string()))?;
+    let evaluator =
+        eval::Evaluator::new(config).map_err(|e| Error::bad("campaign", e.to_string()))?;
     let task = evaluator
         .domain_task(&design.genes, None)
         .map_err(Error::Simulation)?;

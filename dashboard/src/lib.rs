@@ -91,9 +91,15 @@ pub fn router(dashboard: Dashboard, tokens: Option<Arc<TokenStore>>) -> Router {
     let api = Router::new()
         .route("/api/campaigns", get(campaigns::list))
         .route("/api/campaigns/{id}", get(campaigns::one))
-        .route("/api/campaigns/{id}/hypervolume", get(campaigns::hypervolume))
+        .route(
+            "/api/campaigns/{id}/hypervolume",
+            get(campaigns::hypervolume),
+        )
         .route("/api/campaigns/{id}/front", get(campaigns::front))
-        .route("/api/campaigns/{id}/evaluations", get(campaigns::evaluations))
+        .route(
+            "/api/campaigns/{id}/evaluations",
+            get(campaigns::evaluations),
+        )
         .route("/api/campaigns/{id}/designs/{g}/{i}", get(design::card))
         .route(
             "/api/campaigns/{id}/designs/{g}/{i}/series",

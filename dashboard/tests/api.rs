@@ -23,7 +23,12 @@ async fn start(url: &str, tokens: Option<TokenStore>, agents: Vec<AgentLink>) ->
         .expect("bind");
     let addr = listener.local_addr().expect("address");
     let router = dashboard::router(d, tokens.map(Arc::new));
-    tokio::spawn(dashboard::serve(listener, router, None, std::future::pending()));
+    tokio::spawn(dashboard::serve(
+        listener,
+        router,
+        None,
+        std::future::pending(),
+    ));
     addr
 }
 
@@ -59,7 +64,11 @@ async fn pages_read_progress_curves_fronts_and_designs(url: &str) {
     assert!(page.body.contains("/assets/app.js"), "{}", page.body);
     let js = get(addr, "/assets/app.js", None).await;
     assert_eq!(js.status, 200);
-    assert!(js.header("content-type").unwrap_or("").contains("javascript"));
+    assert!(
+        js.header("content-type")
+            .unwrap_or("")
+            .contains("javascript")
+    );
 
     let list = get(addr, "/api/campaigns", None).await.json();
     let first = &list["campaigns"][0];
@@ -69,22 +78,36 @@ async fn pages_read_progress_curves_fronts_and_designs(url: &str) {
     assert_eq!(first["hypervolume"], 2.5);
     assert_eq!(first["status"], "pending");
 
-    let hv = get(addr, &format!("/api/campaigns/{}/hypervolume", c.0), None).await.json();
-    assert_eq!(hv.as_array().unwrap().len(), 2);
-    let newer = get(addr, &format!("/api/campaigns/{}/hypervolume?after=0", c.0), None)
+    let hv = get(addr, &format!("/api/campaigns/{}/hypervolume", c.0), None)
         .await
         .json();
+    assert_eq!(hv.as_array().unwrap().len(), 2);
+    let newer = get(
+        addr,
+        &format!("/api/campaigns/{}/hypervolume?after=0", c.0),
+        None,
+    )
+    .await
+    .json();
     assert_eq!(newer.as_array().unwrap().len(), 1, "{newer}");
     assert_eq!(newer[0]["generation"], 1);
 
-    let front = get(addr, &format!("/api/campaigns/{}/front", c.0), None).await.json();
+    let front = get(addr, &format!("/api/campaigns/{}/front", c.0), None)
+        .await
+        .json();
     assert_eq!(front["generation"], 1);
     let members = front["members"].as_array().unwrap();
     assert_eq!(members.len(), 2);
     assert!(members.iter().all(|m| m["c_ms"].is_number()));
 
     // The evaluation feed pages on from the last key it gave.
-    let p1 = get(addr, &format!("/api/campaigns/{}/evaluations?limit=3", c.0), None).await.json();
+    let p1 = get(
+        addr,
+        &format!("/api/campaigns/{}/evaluations?limit=3", c.0),
+        None,
+    )
+    .await
+    .json();
     assert_eq!(p1["evaluations"].as_array().unwrap().len(), 3);
     assert_eq!(p1["next_after"], "0:2");
     let p2 = get(
@@ -96,14 +119,24 @@ async fn pages_read_progress_curves_fronts_and_designs(url: &str) {
     .json();
     let rest = p2["evaluations"].as_array().unwrap();
     assert_eq!(rest.len(), 5);
-    assert_eq!((rest[0]["generation"].clone(), rest[0]["index"].clone()), (0.into(), 3.into()));
+    assert_eq!(
+        (rest[0]["generation"].clone(), rest[0]["index"].clone()),
+        (0.into(), 3.into())
+    );
 
     // A design card; this test wing is not buildable, which the card says.
-    let card = get(addr, &format!("/api/campaigns/{}/designs/1/3", c.0), None).await.json();
+    let card = get(addr, &format!("/api/campaigns/{}/designs/1/3", c.0), None)
+        .await
+        .json();
     assert_eq!(card["lift_mean_n"], 5.0);
     assert_eq!(card["blades"], 4);
     assert!(card["build_sheet_error"].is_string(), "{card}");
-    let svg = get(addr, &format!("/api/campaigns/{}/designs/1/3/planform.svg", c.0), None).await;
+    let svg = get(
+        addr,
+        &format!("/api/campaigns/{}/designs/1/3/planform.svg", c.0),
+        None,
+    )
+    .await;
     assert_eq!(svg.status, 400, "{}", svg.body);
 }
 
@@ -111,13 +144,29 @@ async fn bad_requests_get_one_sentence_and_the_right_status(url: &str) {
     let c = filled(url).await;
     let addr = start(url, None, Vec::new()).await;
     let cases = [
-        (format!("/api/campaigns/{}/designs/9/9", c.0), 404, "design (9, 9)"),
+        (
+            format!("/api/campaigns/{}/designs/9/9", c.0),
+            404,
+            "design (9, 9)",
+        ),
         ("/api/campaigns/999".to_string(), 404, "campaign 999"),
-        (format!("/api/campaigns/{}/evaluations?after=x", c.0), 400, "GENERATION:INDEX"),
-        (format!("/api/campaigns/{}/evaluations?limit=0", c.0), 400, "limit"),
+        (
+            format!("/api/campaigns/{}/evaluations?after=x", c.0),
+            400,
+            "GENERATION:INDEX",
+        ),
+        (
+            format!("/api/campaigns/{}/evaluations?limit=0", c.0),
+            400,
+            "limit",
+        ),
         ("/api/live/campaigns/999".to_string(), 404, "campaign 999"),
         ("/api/nothing".to_string(), 404, "/api/nothing"),
-        (format!("/api/campaigns/{}/designs/0/0/series", c.0), 400, "no wing"),
+        (
+            format!("/api/campaigns/{}/designs/0/0/series", c.0),
+            400,
+            "no wing",
+        ),
     ];
     for (path, status, needle) in cases {
         let r = get(addr, &path, None).await;
@@ -125,9 +174,21 @@ async fn bad_requests_get_one_sentence_and_the_right_status(url: &str) {
         let msg = r.json()["error"].as_str().unwrap_or_default().to_string();
         assert!(msg.contains(needle), "{path}: {msg}");
     }
-    let r = post(addr, "/api/bench/0/jobs/1/step", None, r#"{"action":"explode"}"#).await;
+    let r = post(
+        addr,
+        "/api/bench/0/jobs/1/step",
+        None,
+        r#"{"action":"explode"}"#,
+    )
+    .await;
     assert_eq!(r.status, 400, "{}", r.body);
-    let r = post(addr, "/api/bench/3/jobs/1/step", None, r#"{"action":"built"}"#).await;
+    let r = post(
+        addr,
+        "/api/bench/3/jobs/1/step",
+        None,
+        r#"{"action":"built"}"#,
+    )
+    .await;
     assert_eq!(r.status, 404, "{}", r.body);
     assert!(r.body.contains("bench-agent 3"), "{}", r.body);
 }
@@ -164,8 +225,13 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
         .await
         .unwrap();
     let inds: Vec<_> = (0..4).map(|i| individual(2, i)).collect();
-    store.insert_generation_individuals(c, 2, &inds).await.unwrap();
-    let evals: Vec<_> = (0..2).map(|i| ok_eval(key(c, 2, i), 1.0, Some(w))).collect();
+    store
+        .insert_generation_individuals(c, 2, &inds)
+        .await
+        .unwrap();
+    let evals: Vec<_> = (0..2)
+        .map(|i| ok_eval(key(c, 2, i), 1.0, Some(w)))
+        .collect();
     store.ingest_evaluations(&evals).await.unwrap();
 
     let next = tokio::task::spawn_blocking(move || {
@@ -232,21 +298,33 @@ async fn reads_need_the_reader_role_and_steps_the_operator_role() {
     let dead = AgentLink::new("http://127.0.0.1:9", ClientSecurityArgs::default());
     let addr = start(&db.url, Some(tokens()), vec![dead]).await;
 
-    assert_eq!(get(addr, "/", None).await.status, 200, "the page itself is open");
+    assert_eq!(
+        get(addr, "/", None).await.status,
+        200,
+        "the page itself is open"
+    );
     let r = get(addr, "/api/campaigns", None).await;
     assert_eq!(r.status, 401, "{}", r.body);
     assert!(r.body.contains("bearer token"), "{}", r.body);
     assert_eq!(get(addr, "/api/campaigns", Some("wrong")).await.status, 401);
     assert_eq!(get(addr, "/api/campaigns", Some(READER)).await.status, 200);
     let r = get(addr, "/api/campaigns", Some(OPERATOR)).await;
-    assert_eq!(r.status, 403, "an operator token is not a reader token: {}", r.body);
+    assert_eq!(
+        r.status, 403,
+        "an operator token is not a reader token: {}",
+        r.body
+    );
 
     let step = r#"{"action":"built"}"#;
     let r = post(addr, "/api/bench/0/jobs/1/step", Some(READER), step).await;
     assert_eq!(r.status, 403, "{}", r.body);
     assert!(r.body.contains("operator"), "{}", r.body);
     let r = post(addr, "/api/bench/0/jobs/1/step", Some(OPERATOR), step).await;
-    assert_eq!(r.status, 502, "past the access check, the agent is unreachable: {}", r.body);
+    assert_eq!(
+        r.status, 502,
+        "past the access check, the agent is unreachable: {}",
+        r.body
+    );
     assert!(r.body.contains("127.0.0.1:9"), "{}", r.body);
 }
 
@@ -297,7 +375,12 @@ async fn over_tls_a_client_that_trusts_the_ca_reads_the_api() {
         .expect("TLS and tokens satisfy the exposure rule");
     let store = Store::open_read_only(&db.url).await.unwrap();
     let router = dashboard::router(Dashboard::new(store), security.tokens.clone());
-    tokio::spawn(dashboard::serve(listener, router, security.tls, std::future::pending()));
+    tokio::spawn(dashboard::serve(
+        listener,
+        router,
+        security.tls,
+        std::future::pending(),
+    ));
 
     let mut roots = rustls::RootCertStore::empty();
     let ca = std::fs::read(&pki.ca).unwrap();
@@ -308,7 +391,9 @@ async fn over_tls_a_client_that_trusts_the_ca_reads_the_api() {
         .with_root_certificates(roots)
         .with_no_client_auth();
     let connector = tokio_rustls::TlsConnector::from(Arc::new(client));
-    let tcp = tokio::net::TcpStream::connect(("127.0.0.1", port)).await.unwrap();
+    let tcp = tokio::net::TcpStream::connect(("127.0.0.1", port))
+        .await
+        .unwrap();
     let mut tls = connector
         .connect(ServerName::try_from("localhost").unwrap(), tcp)
         .await

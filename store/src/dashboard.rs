@@ -378,7 +378,9 @@ where
         evaluations: u64::try_from(evals).unwrap_or(0),
         failed: u64::try_from(failed).unwrap_or(0),
         hypervolume: r.try_get("hv").map_err(dec)?,
-        running_generation: running.map(|g| to_u32("generations.generation", g)).transpose()?,
+        running_generation: running
+            .map(|g| to_u32("generations.generation", g))
+            .transpose()?,
         running_population: running_pop
             .map(|p| to_u32("generations.population_size", p))
             .transpose()?,
@@ -400,15 +402,23 @@ where
     let dec = |e| db_err("decoding a design", e);
     let blades: Option<i64> = r.try_get("blades").map_err(dec)?;
     Ok(DesignRow {
-        generation: to_u32("individuals.generation", r.try_get("generation").map_err(dec)?)?,
+        generation: to_u32(
+            "individuals.generation",
+            r.try_get("generation").map_err(dec)?,
+        )?,
         index: to_u32("individuals.idx", r.try_get("idx").map_err(dec)?)?,
-        genes: r.try_get::<Json<Vec<f64>>, _>("genotype_json").map_err(dec)?.0,
+        genes: r
+            .try_get::<Json<Vec<f64>>, _>("genotype_json")
+            .map_err(dec)?
+            .0,
         genotype_hash: r.try_get("genotype_hash").map_err(dec)?,
         wing: r
             .try_get::<Option<Json<Value>>, _>("wing_json")
             .map_err(dec)?
             .map(|j| j.0),
-        blades: blades.map(|b| to_u32("individuals.blades", b)).transpose()?,
+        blades: blades
+            .map(|b| to_u32("individuals.blades", b))
+            .transpose()?,
         span_m: r.try_get("span_m").map_err(dec)?,
         c_ms: r.try_get("c_ms").map_err(dec)?,
         status: r.try_get("status").map_err(dec)?,

@@ -51,9 +51,7 @@ mod report;
 pub mod types;
 pub mod writer;
 
-pub use dashboard::{
-    CampaignOverview, DesignRow, EvaluationBrief, TransferCounts, WorkerActivity,
-};
+pub use dashboard::{CampaignOverview, DesignRow, EvaluationBrief, TransferCounts, WorkerActivity};
 pub use error::{Error, Result};
 pub use eval::JsonText;
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};

@@ -30,10 +30,15 @@ pub fn chromium_binary() -> Option<PathBuf> {
         return Some(PathBuf::from(p));
     }
     let path = std::env::var_os("PATH")?;
-    ["chromium", "chromium-browser", "google-chrome", "google-chrome-stable"]
-        .iter()
-        .flat_map(|name| std::env::split_paths(&path).map(move |d| d.join(name)))
-        .find(|p| p.is_file())
+    [
+        "chromium",
+        "chromium-browser",
+        "google-chrome",
+        "google-chrome-stable",
+    ]
+    .iter()
+    .flat_map(|name| std::env::split_paths(&path).map(move |d| d.join(name)))
+    .find(|p| p.is_file())
 }
 
 /// A headless browser with one page, killed on drop.
@@ -114,7 +119,10 @@ impl Browser {
     /// Load `url` and wait until its document is complete.
     pub fn navigate(&mut self, url: &str) -> Result<()> {
         self.call("Page.navigate", json!({ "url": url }))?;
-        self.wait_for("document.readyState === 'complete'", Duration::from_secs(20))?;
+        self.wait_for(
+            "document.readyState === 'complete'",
+            Duration::from_secs(20),
+        )?;
         Ok(())
     }
 
@@ -135,9 +143,8 @@ impl Browser {
         let deadline = Instant::now() + timeout;
         loop {
             let v = self.eval(expression)?;
-            let truthy = !matches!(&v, Value::Null | Value::Bool(false))
-                && v != json!(0)
-                && v != json!("");
+            let truthy =
+                !matches!(&v, Value::Null | Value::Bool(false)) && v != json!(0) && v != json!("");
             if truthy {
                 return Ok(v);
             }
@@ -169,7 +176,9 @@ impl Browser {
             "Page.captureScreenshot",
             json!({ "format": "png", "captureBeyondViewport": true }),
         )?;
-        let data = r["data"].as_str().ok_or_else(|| cdp_err("no screenshot data"))?;
+        let data = r["data"]
+            .as_str()
+            .ok_or_else(|| cdp_err("no screenshot data"))?;
         let png = base64::engine::general_purpose::STANDARD
             .decode(data)
             .map_err(cdp_err)?;

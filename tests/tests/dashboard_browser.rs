@@ -56,7 +56,11 @@ fn announcing(name: &str, role: &str, mut cmd: Command) -> (Proc, SocketAddr) {
 /// few seconds.
 fn campaign_config(dir: &Path) -> PathBuf {
     let text = campaigns::paper_slow("browser", 12, 25, 4).expect("config");
-    let text = text.split("[transfers]").next().unwrap_or_default().to_string();
+    let text = text
+        .split("[transfers]")
+        .next()
+        .unwrap_or_default()
+        .to_string();
     let path = dir.join("campaign.toml");
     std::fs::write(&path, text).expect("write the config");
     path
@@ -72,8 +76,14 @@ fn agent(dir: &Path) -> (Proc, SocketAddr) {
     let path = dir.join("agent.toml");
     std::fs::write(&path, config).expect("write the agent config");
     let mut cmd = Command::new(binary("flapfarm"));
-    cmd.args(["bench-agent", "serve", "--listen", "127.0.0.1:0", "--config"])
-        .arg(&path);
+    cmd.args([
+        "bench-agent",
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--config",
+    ])
+    .arg(&path);
     announcing("bench-agent", "bench-agent", cmd)
 }
 
@@ -100,7 +110,10 @@ async fn submit_job(agent: SocketAddr) -> i64 {
 fn wait_for_store(db: &str) {
     let deadline = Instant::now() + Duration::from_secs(60);
     while store::scalar(db, "SELECT COUNT(*) FROM evaluations").unwrap_or(0) == 0 {
-        assert!(Instant::now() < deadline, "the campaign stored no evaluation in 60 s");
+        assert!(
+            Instant::now() < deadline,
+            "the campaign stored no evaluation in 60 s"
+        );
         std::thread::sleep(Duration::from_millis(100));
     }
 }
@@ -124,8 +137,11 @@ fn use_token(b: &mut Browser, token: &str) {
     ))
     .expect("set the token");
     std::thread::sleep(Duration::from_millis(300));
-    b.wait_for("document.readyState === 'complete'", Duration::from_secs(10))
-        .expect("reloaded");
+    b.wait_for(
+        "document.readyState === 'complete'",
+        Duration::from_secs(10),
+    )
+    .expect("reloaded");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -160,10 +176,17 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
     )
     .unwrap();
     let mut cmd = Command::new(binary("flapfarm"));
-    cmd.args(["dashboard", "--listen", "127.0.0.1:0", "--db", &db, "--config"])
-        .arg(&config)
-        .arg("--agent")
-        .arg(format!("http://{agent_addr}"));
+    cmd.args([
+        "dashboard",
+        "--listen",
+        "127.0.0.1:0",
+        "--db",
+        &db,
+        "--config",
+    ])
+    .arg(&config)
+    .arg("--agent")
+    .arg(format!("http://{agent_addr}"));
     let (_dash, addr) = announcing("dashboard", "dashboard", cmd);
     let base = format!("http://{addr}/");
 
@@ -172,8 +195,11 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
     tokio::task::block_in_place(|| {
         b.navigate(&base).unwrap();
         use_token(&mut b, READER.token);
-        b.wait_for("document.querySelector('#campaigns tr.link')", Duration::from_secs(20))
-            .expect("the campaigns list shows the run");
+        b.wait_for(
+            "document.querySelector('#campaigns tr.link')",
+            Duration::from_secs(20),
+        )
+        .expect("the campaigns list shows the run");
         b.screenshot(&shots.join("campaigns.png")).unwrap();
 
         // The campaign page: its evaluation count rises while the run goes on.
@@ -189,8 +215,11 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
             .expect("the count rises while the campaign runs, without a reload");
 
         // Clicking a point of the front opens its card, planform drawn.
-        b.wait_for("document.querySelector('#front circle.pt')", Duration::from_secs(60))
-            .expect("a front is drawn");
+        b.wait_for(
+            "document.querySelector('#front circle.pt')",
+            Duration::from_secs(60),
+        )
+        .expect("a front is drawn");
         b.click("#front circle.pt").unwrap();
         let title = b
             .wait_for(
@@ -199,17 +228,27 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
             )
             .unwrap();
         assert!(title.as_str().unwrap().starts_with("Design ("), "{title}");
-        b.wait_for("document.querySelector('#planform img')", Duration::from_secs(20))
-            .expect("the card draws the planform");
+        b.wait_for(
+            "document.querySelector('#planform img')",
+            Duration::from_secs(20),
+        )
+        .expect("the card draws the planform");
         b.click("#series-go").unwrap();
-        b.wait_for("document.querySelector('#series-lift')", Duration::from_secs(60))
-            .expect("the lift series is simulated on demand");
+        b.wait_for(
+            "document.querySelector('#series-lift')",
+            Duration::from_secs(60),
+        )
+        .expect("the lift series is simulated on demand");
         b.screenshot(&shots.join("campaign.png")).unwrap();
 
         for page in ["transfers", "workers"] {
-            b.eval(&format!("location.hash = '#/{page}'; true")).unwrap();
-            b.wait_for("document.querySelector('main h1')?.textContent", Duration::from_secs(10))
+            b.eval(&format!("location.hash = '#/{page}'; true"))
                 .unwrap();
+            b.wait_for(
+                "document.querySelector('main h1')?.textContent",
+                Duration::from_secs(10),
+            )
+            .unwrap();
             std::thread::sleep(Duration::from_millis(800));
             b.screenshot(&shots.join(format!("{page}.png"))).unwrap();
         }
@@ -217,8 +256,11 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
         // The bench: a reader's step is refused, the job stays awaiting_build.
         b.eval("location.hash = '#/bench'; true").unwrap();
         let built = format!("button[data-action='built'][data-job='{job}']");
-        b.wait_for(&format!("document.querySelector(\"{built}\")"), Duration::from_secs(20))
-            .expect("the awaiting_build job offers `built`");
+        b.wait_for(
+            &format!("document.querySelector(\"{built}\")"),
+            Duration::from_secs(20),
+        )
+        .expect("the awaiting_build job offers `built`");
         b.click(&built).unwrap();
         let flash = b
             .wait_for(
@@ -233,11 +275,17 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
 
         // An operator's click moves it on.
         use_token(&mut b, OPERATOR.token);
-        b.wait_for(&format!("document.querySelector(\"{built}\")"), Duration::from_secs(20))
-            .unwrap();
+        b.wait_for(
+            &format!("document.querySelector(\"{built}\")"),
+            Duration::from_secs(20),
+        )
+        .unwrap();
         b.click(&built).unwrap();
-        b.wait_for(&format!("{state} === 'awaiting_mount'"), Duration::from_secs(20))
-            .expect("the operator's step moved the job");
+        b.wait_for(
+            &format!("{state} === 'awaiting_mount'"),
+            Duration::from_secs(20),
+        )
+        .expect("the operator's step moved the job");
         b.screenshot(&shots.join("bench.png")).unwrap();
     });
     eprintln!("screenshots in {}", shots.display());

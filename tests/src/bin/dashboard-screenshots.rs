@@ -36,8 +36,10 @@ fn shoot(url: &str, out: &std::path::Path, token_file: Option<&String>) -> Resul
     if let Some(f) = token_file {
         let token = std::fs::read_to_string(f).map_err(|err| format!("{f}: {err}"))?;
         let token = serde_json::to_string(token.trim()).map_err(|err| err.to_string())?;
-        b.eval(&format!("sessionStorage.setItem('flapfarm-token', {token}); location.reload(); true"))
-            .map_err(e)?;
+        b.eval(&format!(
+            "sessionStorage.setItem('flapfarm-token', {token}); location.reload(); true"
+        ))
+        .map_err(e)?;
         std::thread::sleep(Duration::from_millis(500));
     }
     let settle = Duration::from_millis(1500);
@@ -47,15 +49,22 @@ fn shoot(url: &str, out: &std::path::Path, token_file: Option<&String>) -> Resul
         .eval("document.querySelector('#campaigns tr.link')?.dataset.id || ''")
         .map_err(e)?;
     if let Some(id) = newest.as_str().filter(|s| !s.is_empty()) {
-        b.eval(&format!("location.hash = '#/campaign/{id}'; true")).map_err(e)?;
-        if b.wait_for("document.querySelector('#front circle.pt')", Duration::from_secs(20)).is_ok() {
+        b.eval(&format!("location.hash = '#/campaign/{id}'; true"))
+            .map_err(e)?;
+        if b.wait_for(
+            "document.querySelector('#front circle.pt')",
+            Duration::from_secs(20),
+        )
+        .is_ok()
+        {
             b.click("#front circle.pt").map_err(e)?;
         }
         std::thread::sleep(settle);
         b.screenshot(&out.join("campaign.png")).map_err(e)?;
     }
     for page in ["transfers", "workers", "bench"] {
-        b.eval(&format!("location.hash = '#/{page}'; true")).map_err(e)?;
+        b.eval(&format!("location.hash = '#/{page}'; true"))
+            .map_err(e)?;
         std::thread::sleep(settle);
         b.screenshot(&out.join(format!("{page}.png"))).map_err(e)?;
     }
