@@ -121,8 +121,21 @@ pub fn request(
     let s = send(addr, method, path, token, body)?;
     let mut r = BufReader::new(s);
     let (status, headers) = read_head(&mut r)?;
+    let length = headers
+        .iter()
+        .find(|(k, _)| k == "content-length")
+        .and_then(|(_, v)| v.parse::<usize>().ok());
     let mut raw = Vec::new();
-    r.read_to_end(&mut raw).map_err(io("read a body"))?;
+    match length {
+        // Some servers (Chromium's DevTools) keep the connection open after the body.
+        Some(n) => {
+            raw.resize(n, 0);
+            r.read_exact(&mut raw).map_err(io("read a body"))?;
+        }
+        None => {
+            r.read_to_end(&mut raw).map_err(io("read a body"))?;
+        }
+    }
     let chunked = headers
         .iter()
         .any(|(k, v)| k == "transfer-encoding" && v.contains("chunked"));
