@@ -123,5 +123,5 @@ pub fn router(dashboard: Dashboard, tokens: Option<Arc<TokenStore>>) -> Router {
 }
 
 async fn api_not_found(uri: http::Uri) -> Error {
-    Error::NotFound(format!("{}", uri.path()))
+    Error::NotFound(uri.path().to_string())
 }

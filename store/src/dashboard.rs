@@ -168,7 +168,7 @@ impl Store {
                 .fetch_all(pool)
                 .await
                 .map_err(|e| db_err("listing campaigns with progress", e))?;
-            rows.iter().map(|r| overview_from_row(r)).collect::<Result<Vec<_>>>()?
+            rows.iter().map(overview_from_row).collect::<Result<Vec<_>>>()?
         });
         for c in &mut out {
             self.count_running(c).await?;
