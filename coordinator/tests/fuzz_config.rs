@@ -195,8 +195,13 @@ proptest! {
             wall_time_ms: 1.0,
             outcome,
         };
-        if let Err(e) = evaluator.from_result(&r) {
-            prop_assert!(!e.is_empty());
+        // Judged against a real design of the campaign (wing campaigns) and without one.
+        let genes: Vec<f64> = evaluator.spec().vars.iter().map(|v| v.lo).collect();
+        let design = evaluator.express(&genes).map(|e| e.model);
+        for d in [design.as_ref(), None] {
+            if let Err(e) = evaluator.from_result(&r, d) {
+                prop_assert!(!e.is_empty());
+            }
         }
     }
 

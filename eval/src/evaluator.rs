@@ -16,6 +16,7 @@ use wing::sim::{self, EngineKind, SimOptions};
 
 use nsga::{Outcome as EngineOutcome, Problem, ProblemSpec, TestProblem, VarSpec};
 
+use crate::bounds::{self, WingBounds};
 use crate::config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};
 use crate::task::{TestTask, WingTask};
 use crate::{Error, JsonText, Outcome, Result, Task, WingFigures};
@@ -178,9 +179,14 @@ impl Evaluator {
         let start = Instant::now();
         let mut e = match self.domain_task(genes, None) {
             Err(reason) => Evaluation::failed(reason),
-            Ok(task) => self
-                .from_outcome(&crate::evaluate(&task))
-                .unwrap_or_else(Evaluation::failed),
+            Ok(task) => {
+                let design = match &task {
+                    Task::Wing(t) => Some(&t.wing),
+                    Task::Test(_) => None,
+                };
+                self.from_outcome(&crate::evaluate(&task), design)
+                    .unwrap_or_else(Evaluation::failed)
+            }
         };
         e.wall_time_ms = start.elapsed().as_secs_f64() * 1e3;
         e
@@ -221,11 +227,18 @@ impl Evaluator {
         }
     }
 
-    /// The evaluation an [`Outcome`] gives in this campaign: objectives read off a
-    /// wing's figures (a non-finite figure is a failed simulation), a test problem's
-    /// values checked for count and finiteness. `Err` names an outcome of the wrong
-    /// kind for this campaign (a worker's report is then refused, not stored).
-    pub fn from_outcome(&self, outcome: &Outcome) -> std::result::Result<Evaluation, String> {
+    /// The evaluation an [`Outcome`] gives in this campaign, checked against the
+    /// problem's bounds ([`crate::bounds`]): objectives read off a wing's figures, which
+    /// must be finite and possible for `design` (the wing the job was for); a test
+    /// problem's values checked for count, finiteness and declared ranges. A figure out
+    /// of bounds is a failed evaluation naming the bound. `Err` names an outcome that
+    /// cannot be judged at all: of the wrong kind for this campaign, or a wing's figures
+    /// without the design (a worker's report is then refused, not stored).
+    pub fn from_outcome(
+        &self,
+        outcome: &Outcome,
+        design: Option<&wing::model::Wing>,
+    ) -> std::result::Result<Evaluation, String> {
         match (outcome, self) {
             (Outcome::Failed(reason), _) => Ok(Evaluation::failed(reason.clone())),
             (Outcome::Objectives(values), Evaluator::Test { problem, .. }) => {
@@ -238,6 +251,9 @@ impl Evaluator {
                 }
                 Ok(if values.iter().any(|v| !v.is_finite()) {
                     Evaluation::failed("non-finite objective value")
+                } else if let Err(why) = bounds::check_ranges(values, &problem.objective_ranges())
+                {
+                    Evaluation::failed(out_of_bounds(&why))
                 } else {
                     Evaluation::plain(EngineOutcome::Evaluated {
                         objectives: values.clone(),
@@ -245,16 +261,58 @@ impl Evaluator {
                     })
                 })
             }
-            (Outcome::Wing(f), Evaluator::Wing { .. }) => Ok(if f.is_finite() {
-                self.objectives_of(f)
-            } else {
-                Evaluation::failed("the simulation produced non-finite figures")
-            }),
+            (Outcome::Wing(f), Evaluator::Wing { sim, .. }) => {
+                let design = design.ok_or("wing figures without the design they are for")?;
+                Ok(if !f.is_finite() {
+                    Evaluation::failed("the simulation produced non-finite figures")
+                } else if let Err(why) = WingBounds::of(design, sim).check(f) {
+                    Evaluation::failed(out_of_bounds(&why))
+                } else {
+                    self.objectives_of(f)
+                })
+            }
             (Outcome::Objectives(_), Evaluator::Wing { .. }) => {
                 Err("objectives reported for a wing campaign (expected wing figures)".into())
             }
             (Outcome::Wing(_), Evaluator::Test { .. }) => {
                 Err("wing figures reported for a test-problem campaign".into())
+            }
+        }
+    }
+
+    /// Check an evaluation stored earlier (the evaluation cache's hit) as a fresh result
+    /// would be: a test problem's objectives within their declared ranges; a wing's
+    /// figures present, within `design`'s bounds, and its objectives exactly the ones
+    /// its figures give. `Err` says why it must not be reused.
+    pub fn check_stored(
+        &self,
+        e: &Evaluation,
+        design: Option<&wing::model::Wing>,
+    ) -> std::result::Result<(), String> {
+        let EngineOutcome::Evaluated { objectives, .. } = &e.outcome else {
+            return Ok(());
+        };
+        match self {
+            Evaluator::Test { problem, .. } => {
+                if objectives.len() != problem.spec().objectives.len() {
+                    return Err("the stored objective count is not the problem's".into());
+                }
+                bounds::check_ranges(objectives, &problem.objective_ranges())
+            }
+            Evaluator::Wing {
+                sim,
+                objectives: wanted,
+                ..
+            } => {
+                let design = design.ok_or("a stored wing evaluation without its design")?;
+                let f = e.figures().ok_or("the stored evaluation lacks figures")?;
+                WingBounds::of(design, sim).check_scalars(&bounds::Scalars::of(&f))?;
+                let implied: Vec<u64> = wanted.iter().map(|o| o.of(&f).to_bits()).collect();
+                let stored: Vec<u64> = objectives.iter().map(|v| v.to_bits()).collect();
+                if implied != stored {
+                    return Err("the stored objectives are not the ones its figures give".into());
+                }
+                Ok(())
             }
         }
     }
@@ -335,12 +393,17 @@ impl Evaluator {
         }
     }
 
-    /// The evaluation a worker reported, checked against this campaign: the objective
-    /// count of a test problem, finiteness of every figure. `Err` names what is wrong
-    /// with the report itself (it is then refused, not stored).
-    pub fn from_result(&self, r: &v1::JobResult) -> std::result::Result<Evaluation, String> {
+    /// The evaluation a worker reported for `design` (the job's wing; `None` for a test
+    /// problem), checked against this campaign as [`from_outcome`](Self::from_outcome)
+    /// does. `Err` names what is wrong with the report itself (it is then refused, not
+    /// stored).
+    pub fn from_result(
+        &self,
+        r: &v1::JobResult,
+        design: Option<&wing::model::Wing>,
+    ) -> std::result::Result<Evaluation, String> {
         let outcome = crate::wire::decode_outcome(r.outcome.as_ref())?;
-        let mut e = self.from_outcome(&outcome)?;
+        let mut e = self.from_outcome(&outcome, design)?;
         if !(r.wall_time_ms.is_finite() && r.wall_time_ms >= 0.0) {
             return Err(format!("wall_time_ms {} is not a duration", r.wall_time_ms));
         }
@@ -370,7 +433,28 @@ fn diagnostics_json(engine: &str, f: &WingFigures) -> JsonText {
     JsonText::from_canonical(text)
 }
 
+/// How the reason of a failed evaluation for a result outside its bounds begins.
+pub const OUT_OF_BOUNDS: &str = "result out of bounds: ";
+
+/// The reason a failed evaluation records for a result outside its bounds.
+fn out_of_bounds(why: &str) -> String {
+    format!("{OUT_OF_BOUNDS}{why}")
+}
+
 impl Evaluation {
+    /// The scalar figures of a wing's evaluation, if it has them all.
+    fn figures(&self) -> Option<WingFigures> {
+        Some(WingFigures {
+            mean_lift_n: self.lift_mean_n?,
+            lift_cycle_sd_n: self.lift_cycle_sd_n?,
+            mean_power_w: self.power_mean_w?,
+            peak_torque_nm: self.peak_torque_nm?,
+            peak_twist_rad: self.peak_twist_rad?,
+            cycle_lift_n: Vec::new(),
+            diagnostics: None,
+        })
+    }
+
     /// A failed evaluation with its reason and no figures.
     pub fn failed(reason: impl Into<String>) -> Self {
         Evaluation::plain(EngineOutcome::Failed {

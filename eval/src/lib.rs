@@ -8,12 +8,14 @@
 //! # Layout
 //! | module | what it is for |
 //! | --- | --- |
+//! | [`bounds`] | what a result may be before it is believed: a design's physical bounds, a problem's declared ranges |
 //! | [`config`] | the campaign config a user writes (`CAMPAIGN.toml`): problem, NSGA-II settings, limits, transfers |
 //! | [`task`] | [`Task`], [`Outcome`], [`WingFigures`] and the panic-guarded [`evaluate`] |
 //! | [`evaluator`] | a campaign's view: genotype → task, outcome → [`Evaluation`] (objectives and stored figures) |
 //! | [`wire`] | the worker's boundary: a leased job → task, an outcome → the job's result |
 //! | [`json_text`] | JSON kept as text from where it is made to the column it is stored in |
 
+pub mod bounds;
 pub mod config;
 mod error;
 pub mod evaluator;

@@ -45,6 +45,15 @@ pub fn decode_task(job: &Job) -> Result<Task> {
     }
 }
 
+/// The wing a leased job is for, as the coordinator made it: what a reported result is
+/// checked against ([`crate::Evaluator::from_result`]). `None` for a test-problem job.
+pub fn job_design(job: &Job) -> Option<wing::Wing> {
+    match &job.task {
+        Some(job::Task::Wing(t)) => t.wing.clone().and_then(|w| wing::Wing::try_from(w).ok()),
+        _ => None,
+    }
+}
+
 /// Decode a wire wing task: the wing through `flapfarm-proto`'s `TryFrom`, the engine
 /// by name, the options from JSON (unknown keys refused, as `SimOptions` denies them).
 pub fn decode_wing_task(task: &v1::WingTask) -> Result<WingTask> {

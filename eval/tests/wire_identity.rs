@@ -54,7 +54,10 @@ fn worker_and_in_process_evaluations_are_bit_identical() {
             task: Some(ev.task(&genes).expect("the design can be built")),
         };
         let result = eval::wire::evaluate_job(&job);
-        let remote = ev.from_result(&result).expect("a well-formed result");
+        let design = eval::wire::job_design(&job);
+        let remote = ev
+            .from_result(&result, design.as_ref())
+            .expect("a well-formed result");
         assert_eq!(
             objective_bits(&local.outcome),
             objective_bits(&remote.outcome),

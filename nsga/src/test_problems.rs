@@ -78,6 +78,23 @@ impl TestProblem {
         }
     }
 
+    /// The declared range `(lo, hi)` of each objective over the whole decision space:
+    /// what any correct evaluation of any point within [`bounds`](Self::bounds) gives,
+    /// so a reported value outside it is wrong, not a design. Derived from the
+    /// definitions: ZDT's f1 ∈ [0, 1] and g ∈ [1, 10] (ZDT4: g ∈ [1, 1 + 9·35]), with
+    /// h ∈ [0, 1] (ZDT3: h ∈ [−1, 1], since √r ≥ r on [0, 1]); DTLZ2's
+    /// fᵢ ∈ [0, 1 + g] with g ≤ 10 · 0.5².
+    pub fn objective_ranges(self) -> Vec<(f64, f64)> {
+        match self {
+            TestProblem::Zdt1 | TestProblem::Zdt2 | TestProblem::Zdt6 => {
+                vec![(0.0, 1.0), (0.0, 10.0)]
+            }
+            TestProblem::Zdt3 => vec![(0.0, 1.0), (-10.0, 10.0)],
+            TestProblem::Zdt4 => vec![(0.0, 1.0), (0.0, 1.0 + 9.0 * 35.0)],
+            TestProblem::Dtlz2 => vec![(0.0, 3.5); 3],
+        }
+    }
+
     /// The simulator-version string a campaign of this problem carries
     /// (`test-problem/<name>`), which a job's `sim_version` must equal.
     pub fn sim_version(self) -> String {
@@ -178,6 +195,37 @@ impl FromStr for TestProblem {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Random points, the corners and the centre of each decision space evaluate
+    /// inside the declared objective ranges.
+    #[test]
+    fn every_point_evaluates_within_the_declared_ranges() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for p in TestProblem::ALL {
+            let ranges = p.objective_ranges();
+            assert_eq!(ranges.len(), p.n_objs(), "{}", p.name());
+            let n = p.n_vars();
+            let at = |t: &dyn Fn(usize) -> f64| -> Vec<f64> {
+                (0..n)
+                    .map(|i| {
+                        let (lo, hi) = p.bounds(i);
+                        lo + t(i) * (hi - lo)
+                    })
+                    .collect()
+            };
+            let mut points = vec![at(&|_| 0.0), at(&|_| 1.0), at(&|_| 0.5)];
+            for _ in 0..2000 {
+                let u: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
+                points.push(at(&|i| u[i]));
+            }
+            for x in &points {
+                for (f, (lo, hi)) in p.objectives(x).iter().zip(&ranges) {
+                    assert!(lo <= f && f <= hi, "{}: {f} outside [{lo}, {hi}]", p.name());
+                }
+            }
+        }
+    }
 
     #[test]
     fn optimal_points_lie_on_the_analytic_fronts() {

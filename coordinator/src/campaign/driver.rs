@@ -375,7 +375,7 @@ impl CampaignDriver {
             Some(hits) => hits,
             None => self.look_up_cache(&rows, &done).await?,
         };
-        let copies = self.cache_copies(generation, &rows, &hits, &mut done);
+        let copies = self.cache_copies(generation, &rows, &wings, &hits, &mut done);
         if deferred {
             self.queue_individuals(generation, rows, &wings).await?;
         }
@@ -514,11 +514,14 @@ impl CampaignDriver {
     }
 
     /// This generation's evaluation rows copied from the cache's `hits`, for the designs
-    /// not `done` (then marked in `done`).
+    /// not `done` (then marked in `done`). A hit is reused only if it passes the checks a
+    /// fresh result gets against its design (`wings`, by index): one stored before
+    /// results were checked, or altered in the store since, is simulated again instead.
     fn cache_copies(
         &self,
         generation: u32,
         rows: &[IndividualRow],
+        wings: &[Option<wing::model::Wing>],
         hits: &HashMap<String, StoredEvaluation>,
         done: &mut [bool],
     ) -> Vec<EvaluationRow> {
@@ -528,7 +531,9 @@ impl CampaignDriver {
             if done[i] {
                 continue;
             }
-            if let Some(hit) = hits.get(&r.genotype_hash) {
+            if let Some(hit) = hits.get(&r.genotype_hash)
+                && self.reusable(hit, wings.get(i).and_then(Option::as_ref))
+            {
                 let mut row = hit.row.clone();
                 let from = hit.row.key;
                 row.key = JobKey {
@@ -555,6 +560,33 @@ impl CampaignDriver {
             }
         }
         copies
+    }
+
+    /// Whether the cache's `hit` for a design (expressed as `wing`) may be reused.
+    fn reusable(&self, hit: &StoredEvaluation, wing: Option<&wing::model::Wing>) -> bool {
+        let row = &hit.row;
+        let stored = Evaluation {
+            outcome: stored_outcome(row),
+            lift_mean_n: row.lift_mean_n,
+            lift_cycle_sd_n: row.lift_cycle_sd_n,
+            power_mean_w: row.power_mean_w,
+            peak_torque_nm: row.peak_torque_nm,
+            peak_twist_rad: row.peak_twist_rad,
+            diagnostics: None,
+            wall_time_ms: row.wall_time_ms,
+        };
+        match self.evaluator.check_stored(&stored, wing) {
+            Ok(()) => true,
+            Err(why) => {
+                tracing::warn!(
+                    campaign = %self.campaign,
+                    cached = %row.key,
+                    %why,
+                    "a cached evaluation fails its checks; evaluating the design again"
+                );
+                false
+            }
+        }
     }
 
     /// With deferred writes, behind the cache lookup (the store's one connection was free

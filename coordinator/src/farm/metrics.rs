@@ -11,6 +11,7 @@
 //! | `flapfarm_lease_expiries_total` | counter | leases lost to a deadline or a silent worker |
 //! | `flapfarm_backup_leases_total` | counter | second leases of jobs other workers held, given to idle workers |
 //! | `flapfarm_campaigns_running` | gauge | campaigns running in this coordinator |
+//! | `flapfarm_results_out_of_bounds_total` | counter | reported results outside their design's physical or declared bounds, stored as failed |
 
 use std::sync::{Arc, Mutex};
 
@@ -27,6 +28,7 @@ pub fn registry(farm: &Farm) -> (Arc<Registry>, ScrapeHook) {
     let evaluations: Counter = Counter::default();
     let expiries: Counter = Counter::default();
     let backups: Counter = Counter::default();
+    let out_of_bounds: Counter = Counter::default();
     let depth: Gauge = Gauge::default();
     let leased: Gauge = Gauge::default();
     let workers: Gauge = Gauge::default();
@@ -58,6 +60,11 @@ pub fn registry(farm: &Farm) -> (Arc<Registry>, ScrapeHook) {
         backups.clone(),
     );
     r.register(
+        "results_out_of_bounds",
+        "Reported results outside their design's bounds, stored as failed",
+        out_of_bounds.clone(),
+    );
+    r.register(
         "campaigns_running",
         "Campaigns running in this coordinator",
         campaigns.clone(),
@@ -76,6 +83,7 @@ pub fn registry(farm: &Farm) -> (Arc<Registry>, ScrapeHook) {
         evaluations.inc_by(s.evaluations_stored.saturating_sub(evaluations.get()));
         expiries.inc_by(s.lease_expiries.saturating_sub(expiries.get()));
         backups.inc_by(s.backup_leases.saturating_sub(backups.get()));
+        out_of_bounds.inc_by(s.out_of_bounds.saturating_sub(out_of_bounds.get()));
     });
     (Arc::new(r), hook)
 }

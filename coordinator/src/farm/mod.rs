@@ -92,6 +92,17 @@ pub enum Event {
     Finished(CampaignStatus, Option<String>),
 }
 
+/// A reported result outside its bounds is stored as a failed evaluation; say so in
+/// the log (with the worker, whose honesty is in question) and count it.
+fn note_out_of_bounds(inner: &Inner, worker: WorkerId, key: JobKey, ev: &Evaluation) {
+    if let Outcome::Failed { reason } = &ev.outcome
+        && reason.starts_with(eval::evaluator::OUT_OF_BOUNDS)
+    {
+        inner.out_of_bounds.fetch_add(1, Ordering::Relaxed);
+        tracing::warn!(%worker, job = %key, %reason, "a worker reported a result out of bounds");
+    }
+}
+
 /// How a campaign task ended, for [`Farm::wait`].
 type Done = Option<std::result::Result<RunSummary, String>>;
 
@@ -146,6 +157,8 @@ struct Inner {
     stopping: watch::Sender<bool>,
     /// Results stored from Reports since the start (a metric).
     evaluations_stored: AtomicU64,
+    /// Reported results outside their bounds since the start (a metric).
+    out_of_bounds: AtomicU64,
 }
 
 /// The farm: shared by the gRPC handlers, cheap to clone.
@@ -171,6 +184,8 @@ pub struct FarmStats {
     pub lease_expiries: u64,
     /// Backup leases handed to idle workers since the start.
     pub backup_leases: u64,
+    /// Reported results outside their design's bounds (stored as failed) since the start.
+    pub out_of_bounds: u64,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -194,6 +209,7 @@ impl Farm {
                 names: AtomicU64::new(0),
                 stopping,
                 evaluations_stored: AtomicU64::new(0),
+                out_of_bounds: AtomicU64::new(0),
             }),
         };
         tokio::spawn(sweeper(Arc::downgrade(&farm.inner)));
@@ -254,6 +270,7 @@ impl Farm {
             evaluations_stored: self.inner.evaluations_stored.load(Ordering::Relaxed),
             lease_expiries: q.lease_expiries(),
             backup_leases: q.backups(),
+            out_of_bounds: self.inner.out_of_bounds.load(Ordering::Relaxed),
         }
     }
 
@@ -709,27 +726,31 @@ impl Farm {
                 match q.begin_report(id, key, res.attempt) {
                     Verdict::Accept => {
                         q.observe_job_ms(id, res.wall_time_ms);
-                        accepted.push((key, res));
+                        let design = q.job(key).and_then(eval::wire::job_design);
+                        accepted.push((key, res, design));
                     }
                     Verdict::Duplicate => duplicates += 1,
                     Verdict::Reject(why) => rejected.push(why),
                 }
             }
         }
-        // Convert with each campaign's evaluator; a result that does not fit its
-        // campaign is refused (its lease then expires and the job is retried).
+        // Convert with each campaign's evaluator, checking each result against its
+        // design's bounds (a violation is stored as a failed evaluation naming the
+        // bound, with this worker's id); a result that does not fit its campaign at all
+        // is refused (its lease then expires and the job is retried).
         let mut rows = Vec::with_capacity(accepted.len());
         let mut told = Vec::with_capacity(accepted.len());
         let mut bad = Vec::new();
         {
             let campaigns = lock(&self.inner.campaigns);
-            for (key, res) in accepted {
+            for (key, res, design) in accepted {
                 let Some(a) = campaigns.get(&key.campaign) else {
                     bad.push((key, format!("job {key}: campaign is not running")));
                     continue;
                 };
-                match a.evaluator.from_result(res) {
+                match a.evaluator.from_result(res, design.as_ref()) {
                     Ok(ev) => {
+                        note_out_of_bounds(&self.inner, id, key, &ev);
                         let row = crate::campaign::driver::evaluation_row(
                             key.campaign,
                             key.generation,

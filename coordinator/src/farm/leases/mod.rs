@@ -352,6 +352,12 @@ impl LeaseTable {
         }
     }
 
+    /// The job of `key`, while it is in the table (pending, leased or being reported).
+    pub fn job(&self, key: JobKey) -> Option<&v1::Job> {
+        self.jobs.get(&key).map(|e| &e.job)
+    }
+
+
     /// Jobs waiting for a lease.
     pub fn pending_len(&self) -> usize {
         self.pending.len()
