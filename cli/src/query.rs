@@ -1,5 +1,6 @@
-//! `flapfarm query "SELECT ..." [--db URL] [--format table|csv|json]`: run one read-only
-//! SQL statement against the store and print its result.
+//! `flapfarm query "SELECT ..." [--db URL] [--format table|csv|json] [--timeout-s S]`:
+//! run one read-only SQL statement against the store and print its result. The
+//! statement is stopped after `--timeout-s` (default 60 s).
 //!
 //! The store is opened with [`Store::open_read_only`] and the statement goes through
 //! [`Store::query_read_only`], so a write is refused ("the query path is read-only: ...")
@@ -10,7 +11,9 @@ use std::fmt::Write as _;
 use std::io::Write as _;
 use std::process::ExitCode;
 
-use store::{Cell, QueryResult, Store};
+use std::time::Duration;
+
+use store::{Cell, QueryOptions, QueryResult, Store};
 
 /// Output formats.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -26,7 +29,9 @@ pub enum Format {
 /// Arguments of `flapfarm query`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// One SQL statement: SELECT, WITH, VALUES, EXPLAIN or TABLE.
+    /// One SQL statement: SELECT, WITH, VALUES, EXPLAIN or TABLE (it may begin with a
+    /// `--` comment: it is never taken for a flag).
+    #[arg(allow_hyphen_values = true)]
     pub sql: String,
     /// The store: `sqlite://path`, a plain path, or `postgres://...`.
     #[arg(long, env = "FLAPFARM_DB", default_value = store::DEFAULT_URL)]
@@ -34,6 +39,17 @@ pub struct Args {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
+    /// Statement timeout, seconds, > 0: the database stops a query running longer
+    /// (exit 1, naming the timeout).
+    #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
+    pub timeout_s: f64,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e6 => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds in (0, 1000000]")),
+    }
 }
 
 /// Run `flapfarm query`.
@@ -43,10 +59,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .build()?;
     let result = rt.block_on(async {
         let store = Store::open_read_only(&args.db).await?;
-        let result = store.query_read_only(&args.sql).await;
+        let opts = QueryOptions {
+            max_rows: None,
+            timeout: Some(Duration::from_secs_f64(args.timeout_s)),
+        };
+        let result = store.query_read_only_with(&args.sql, opts).await;
         store.close().await;
         result
-    })?;
+    })?
+    .0;
     let text = render(&result, args.format)?;
     let mut out = std::io::stdout().lock();
     out.write_all(text.as_bytes())?;

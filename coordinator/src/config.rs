@@ -20,6 +20,8 @@
 //! max_generations = 100000
 //! max_jobs_per_campaign = 10000000
 //! max_watch_streams_per_client = 16
+//! query_timeout_ms = 30000
+//! max_queries_per_client = 2
 //!
 //! [security]
 //! tls_cert = "/etc/flapfarm/tls/tls.crt"
@@ -87,6 +89,12 @@ pub struct ServerLimits {
     /// `WatchCampaign` streams one client identity (token name, or `anonymous`) may
     /// hold open at once. Default 16.
     pub max_watch_streams_per_client: u32,
+    /// Statement timeout of every `Query`, ms, in [1, 3600000]: the database stops a
+    /// query running longer (`DEADLINE_EXCEEDED`). Default 30000.
+    pub query_timeout_ms: u64,
+    /// `Query` calls one client identity may have running at once; one more is
+    /// `RESOURCE_EXHAUSTED`. Default 2.
+    pub max_queries_per_client: u32,
 }
 
 impl Default for ServerLimits {
@@ -97,6 +105,8 @@ impl Default for ServerLimits {
             max_generations: 100_000,
             max_jobs_per_campaign: 10_000_000,
             max_watch_streams_per_client: 16,
+            query_timeout_ms: 30_000,
+            max_queries_per_client: 2,
         }
     }
 }
@@ -118,10 +128,20 @@ impl ServerLimits {
                 "limits.max_watch_streams_per_client",
                 u64::from(self.max_watch_streams_per_client),
             ),
+            (
+                "limits.max_queries_per_client",
+                u64::from(self.max_queries_per_client),
+            ),
         ] {
             if v == 0 {
                 return Err(Error::invalid(name, "must be at least 1"));
             }
+        }
+        if !(1..=3_600_000).contains(&self.query_timeout_ms) {
+            return Err(Error::invalid(
+                "limits.query_timeout_ms",
+                format!("{} is outside [1, 3600000]", self.query_timeout_ms),
+            ));
         }
         Ok(())
     }

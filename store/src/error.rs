@@ -71,6 +71,13 @@ pub enum Error {
         /// Why it was refused.
         reason: String,
     },
+    /// A user's query ran past its statement timeout (or its caller went away) and was
+    /// stopped by the database.
+    #[error("the query was stopped after {limit_s} s (its statement timeout); narrow it or raise the timeout")]
+    QueryTimeout {
+        /// The timeout, s.
+        limit_s: f64,
+    },
     /// The request is well-formed but the system is not in a state to serve it (e.g. a
     /// worker whose simulator version cannot run the campaign).
     #[error("{reason}")]
@@ -113,6 +120,7 @@ impl From<Error> for tonic::Status {
             Error::NotFound { .. } => Code::NotFound,
             Error::ReadOnlyQuery { .. } => Code::PermissionDenied,
             Error::StoreFull { .. } => Code::ResourceExhausted,
+            Error::QueryTimeout { .. } => Code::DeadlineExceeded,
             Error::StoreReadOnly { .. } | Error::StoreOpen { .. } => Code::Unavailable,
             Error::Database { cause, .. } => match cause {
                 // A statement the database itself refused (a user's query): their error.

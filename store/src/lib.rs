@@ -52,7 +52,7 @@ pub mod writer;
 pub use error::{Error, Result};
 pub use eval::JsonText;
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
-pub use readonly::{Cell, QueryResult};
+pub use readonly::{Cell, QueryOptions, QueryResult};
 pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};
 pub use types::*;
 
@@ -209,6 +209,11 @@ pub(crate) fn is_read_only_error(e: &sqlx::Error) -> bool {
     }
 }
 
+/// Connections of a read-only store (the coordinator's pool for user queries): twice a
+/// caller's default `max_queries_per_client`, so one caller's slow queries leave
+/// connections for everyone else.
+pub const READ_ONLY_CONNECTIONS: u32 = 4;
+
 impl Store {
     /// Open (creating and migrating if needed) the store at `url` with default options.
     pub async fn open(url: &str) -> Result<Store> {
@@ -284,7 +289,7 @@ impl Store {
         Ok(store)
     }
 
-    /// Open an existing store for reading only: SQLite with `mode=ro` and
+    /// Open an existing store for reading only ([`READ_ONLY_CONNECTIONS`] connections): SQLite with `mode=ro` and
     /// `PRAGMA query_only=ON` (never created, readable while a writer runs, thanks to
     /// WAL); PostgreSQL with `default_transaction_read_only=on`. No migration is run.
     pub async fn open_read_only(url: &str) -> Result<Store> {
@@ -298,7 +303,7 @@ impl Store {
                 })?
                 .options([("default_transaction_read_only", "on")]);
             let pool = PgPoolOptions::new()
-                .max_connections(2)
+                .max_connections(READ_ONLY_CONNECTIONS)
                 .acquire_timeout(timeout)
                 .connect_with(connect)
                 .await
@@ -320,7 +325,7 @@ impl Store {
                 });
             }
             let pool = SqlitePoolOptions::new()
-                .max_connections(2)
+                .max_connections(READ_ONLY_CONNECTIONS)
                 .acquire_timeout(timeout)
                 .connect_with(connect)
                 .await

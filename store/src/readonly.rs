@@ -12,8 +12,17 @@
 //! 3. a write that passes layer 1 (e.g. `WITH d AS (DELETE ... RETURNING *) SELECT ...`)
 //!    is refused by the database, and reported as read-only, not as a generic error.
 //!
+//! A user's query cannot hurt the service: every statement has a timeout
+//! ([`QueryOptions::timeout`]; on SQLite a progress handler interrupts it, on PostgreSQL
+//! `SET LOCAL statement_timeout`), a query whose future is dropped (its client's
+//! deadline passed, or it went away) is interrupted at once on SQLite, and on PostgreSQL
+//! the connection is reset around every user query (advisory locks released, settings
+//! reset, temporary tables dropped) so nothing a query leaves behind reaches the next.
+//!
 //! Results are typed: integers, reals, text, NULL, JSON (PostgreSQL `json`/`jsonb`
 //! columns, and on SQLite text in a column whose name ends in `_json`), booleans.
+
+use std::time::{Duration, Instant};
 
 use serde_json::Value;
 use sqlx::postgres::PgRow;
@@ -50,6 +59,26 @@ pub struct QueryResult {
     /// Rows, each with one cell per column.
     pub rows: Vec<Vec<Cell>>,
 }
+
+/// How a user's query may run.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct QueryOptions {
+    /// Read at most this many rows (all with `None`); the result says whether there
+    /// were more.
+    pub max_rows: Option<usize>,
+    /// Stop the statement after this long (`None`: no limit, for trusted callers).
+    pub timeout: Option<Duration>,
+}
+
+/// How often (in SQLite virtual-machine instructions) the progress handler looks at
+/// the deadline: often enough to stop within milliseconds, rarely enough to cost
+/// nothing measurable.
+const PROGRESS_OPS: i32 = 10_000;
+
+/// What PostgreSQL runs around every user query so a pooled connection carries nothing
+/// of one query into the next. Sent as one simple-protocol batch (no prepared
+/// statements, which `DISCARD ALL` would also drop from under sqlx's cache).
+const PG_RESET: &str = "SELECT pg_advisory_unlock_all(); RESET ALL; DISCARD TEMP";
 
 /// Statement kinds the query path accepts.
 const READ_KEYWORDS: [&str; 5] = ["SELECT", "WITH", "VALUES", "EXPLAIN", "TABLE"];
@@ -185,27 +214,76 @@ impl Store {
         sql: &str,
         max_rows: Option<usize>,
     ) -> Result<(QueryResult, bool)> {
+        self.query_read_only_with(
+            sql,
+            QueryOptions {
+                max_rows,
+                timeout: None,
+            },
+        )
+        .await
+    }
+
+    /// [`Store::query_read_only_rows`] with a statement timeout: a user's query.
+    pub async fn query_read_only_with(
+        &self,
+        sql: &str,
+        opts: QueryOptions,
+    ) -> Result<(QueryResult, bool)> {
         check_read_statement(sql)?;
+        let timed_out = |e: Error| match (e, opts.timeout) {
+            (Error::Database { cause, .. }, Some(limit)) if is_timeout_error(&cause) => {
+                Error::QueryTimeout {
+                    limit_s: limit.as_secs_f64(),
+                }
+            }
+            (e, _) => e,
+        };
         match &self.pool {
             Pool::Sqlite(pool) => {
                 let mut conn = pool.acquire().await.map_err(query_err)?;
+                let interrupt = Interrupt::arm(&mut conn, opts.timeout).await?;
+                let result = self.sqlite_query(&mut conn, sql, opts.max_rows).await;
+                interrupt.disarm(&mut conn).await;
+                result.map_err(timed_out)
+            }
+            Pool::Postgres(pool) => {
+                let mut conn = pool.acquire().await.map_err(query_err)?;
+                pg_reset(&mut conn).await?;
+                let result = pg_query(&mut conn, sql, opts).await;
+                // A connection that cannot be reset must not serve another query.
+                if pg_reset(&mut conn).await.is_err() {
+                    conn.close_on_drop();
+                }
+                result.map_err(timed_out)
+            }
+        }
+    }
+
+    async fn sqlite_query(
+        &self,
+        conn: &mut sqlx::pool::PoolConnection<sqlx::Sqlite>,
+        sql: &str,
+        max_rows: Option<usize>,
+    ) -> Result<(QueryResult, bool)> {
+        {
                 // Belt and braces on a writable store too.
                 sqlx::query("PRAGMA query_only = ON")
-                    .execute(&mut *conn)
+                    .execute(&mut **conn)
                     .await
                     .map_err(query_err)?;
                 let result =
-                    first_rows(sqlx::query(AssertSqlSafe(sql)).fetch(&mut *conn), max_rows).await;
+                    first_rows(sqlx::query(AssertSqlSafe(sql)).fetch(&mut **conn), max_rows).await;
                 let reset = sqlx::query(if self.read_only {
                     "PRAGMA query_only = ON"
                 } else {
                     "PRAGMA query_only = OFF"
                 })
-                .execute(&mut *conn)
+                .execute(&mut **conn)
                 .await;
                 let (rows, truncated) = result.map_err(query_err)?;
                 reset.map_err(query_err)?;
-                let columns = sqlite_columns(&mut conn, sql, &rows).await?;
+                let columns = sqlite_columns(conn, sql, &rows).await?;
                 Ok((
                     QueryResult {
                         rows: rows.iter().map(|r| sqlite_cells(r, &columns)).collect(),
@@ -213,13 +291,30 @@ impl Store {
                     },
                     truncated,
                 ))
-            }
-            Pool::Postgres(pool) => {
-                let mut tx = pool.begin().await.map_err(query_err)?;
+        }
+    }
+}
+
+/// Run a user's `sql` on PostgreSQL in a read-only transaction with its timeout.
+async fn pg_query(
+    conn: &mut sqlx::pool::PoolConnection<sqlx::Postgres>,
+    sql: &str,
+    opts: QueryOptions,
+) -> Result<(QueryResult, bool)> {
+    let max_rows = opts.max_rows;
+                let mut tx = sqlx::Connection::begin(&mut **conn).await.map_err(query_err)?;
                 sqlx::query("SET TRANSACTION READ ONLY")
                     .execute(&mut *tx)
                     .await
                     .map_err(query_err)?;
+                if let Some(t) = opts.timeout {
+                    // SET LOCAL: it ends with the transaction. Integers only, not user text.
+                    let ms = t.as_millis().clamp(1, i32::MAX as u128);
+                    sqlx::raw_sql(AssertSqlSafe(format!("SET LOCAL statement_timeout = {ms}")))
+                        .execute(&mut *tx)
+                        .await
+                        .map_err(query_err)?;
+                }
                 // Preparing proves to PostgreSQL's own parser that this is one statement
                 // ("cannot insert multiple commands into a prepared statement").
                 let described = (&mut *tx)
@@ -242,8 +337,73 @@ impl Store {
                     out.push(pg_cells(r)?);
                 }
                 Ok((QueryResult { columns, rows: out }, truncated))
-            }
+}
+
+/// Reset a PostgreSQL connection of the query pool (see [`PG_RESET`]).
+async fn pg_reset(conn: &mut sqlx::pool::PoolConnection<sqlx::Postgres>) -> Result<()> {
+    sqlx::raw_sql(PG_RESET)
+        .execute(&mut **conn)
+        .await
+        .map_err(|e| db_err("resetting the query connection", e))?;
+    Ok(())
+}
+
+/// Whether the database stopped a statement for its timeout or an interrupt (SQLite
+/// `SQLITE_INTERRUPT`, PostgreSQL `query_canceled`).
+fn is_timeout_error(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Database(d) => {
+            matches!(d.code().as_deref(), Some("9") | Some("57014"))
+                || d.message().contains("interrupted")
         }
+        _ => false,
+    }
+}
+
+/// The SQLite progress handler that stops a user's statement at its deadline, or at
+/// once when the query's future is dropped (the flag is raised by `Drop`).
+struct Interrupt {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Interrupt {
+    async fn arm(
+        conn: &mut sqlx::pool::PoolConnection<sqlx::Sqlite>,
+        timeout: Option<Duration>,
+    ) -> Result<Interrupt> {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let deadline = timeout.map(|t| Instant::now() + t);
+        let flag = stop.clone();
+        let mut handle = conn
+            .lock_handle()
+            .await
+            .map_err(|e| db_err("setting the query's timeout", e))?;
+        handle.set_progress_handler(PROGRESS_OPS, move || {
+            !(flag.load(std::sync::atomic::Ordering::Relaxed)
+                || deadline.is_some_and(|d| Instant::now() >= d))
+        });
+        Ok(Interrupt { stop })
+    }
+
+    /// The query ended: remove the handler so the connection serves others unlimited.
+    async fn disarm(self, conn: &mut sqlx::pool::PoolConnection<sqlx::Sqlite>) {
+        let removed = match conn.lock_handle().await {
+            Ok(mut handle) => {
+                handle.remove_progress_handler();
+                true
+            }
+            Err(_) => false,
+        };
+        // A connection whose handler cannot be removed must not serve again.
+        if !removed {
+            conn.close_on_drop();
+        }
+    }
+}
+
+impl Drop for Interrupt {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
     }
 }
 

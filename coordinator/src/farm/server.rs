@@ -127,7 +127,7 @@ pub async fn serve(
             .max_encoding_message_size(n),
     )
     .add_service(
-        QueryServiceServer::new(QuerySvc(query_store))
+        QueryServiceServer::new(QuerySvc::new(query_store, config.limits))
             .max_decoding_message_size(n)
             .max_encoding_message_size(n),
     );

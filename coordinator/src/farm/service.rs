@@ -10,6 +10,7 @@
 use std::collections::HashMap;
 use std::pin::Pin;
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::campaign_service_server::CampaignService;
@@ -23,7 +24,7 @@ use crate::campaign::Progress;
 use crate::config::ServerLimits;
 use crate::{Error, Result};
 use eval::{CampaignConfig, Evaluator};
-use store::{CampaignId, CampaignStatus, Cell, Store};
+use store::{CampaignId, CampaignStatus, Cell, QueryOptions, Store};
 
 /// `flapfarm.v1.WorkerService`.
 #[derive(Clone)]
@@ -49,35 +50,67 @@ impl CampaignSvc {
     }
 }
 
-/// One open `WatchCampaign` stream of a caller; released when dropped.
-struct WatchSlot {
+/// One of a caller's limited slots (an open `WatchCampaign` stream, a running
+/// `Query`); released when dropped.
+struct CallerSlot {
     watchers: Arc<Mutex<HashMap<String, u32>>>,
     name: String,
 }
 
-impl WatchSlot {
+/// What a caller holds slots of, for the refusal's sentence: the things and the limit.
+struct SlotKind {
+    what: &'static str,
+    limit: &'static str,
+}
+
+const WATCH_STREAMS: SlotKind = SlotKind {
+    what: "WatchCampaign streams",
+    limit: "max_watch_streams_per_client",
+};
+
+const RUNNING_QUERIES: SlotKind = SlotKind {
+    what: "running queries",
+    limit: "max_queries_per_client",
+};
+
+/// Whose quota a call counts against: its token's name; on a server without tokens
+/// (every caller `anonymous`) its connection, so that one client cannot use up the
+/// quota of every other.
+fn quota_owner<T>(req: &Request<T>) -> String {
+    let caller = flapfarm_rpc::security::caller(req);
+    let anonymous = flapfarm_rpc::security::Caller::anonymous();
+    match req.remote_addr() {
+        Some(peer) if caller.role.is_none() && caller.name == anonymous.name => {
+            format!("{}@{peer}", caller.name)
+        }
+        _ => caller.name,
+    }
+}
+
+impl CallerSlot {
     fn take(
         watchers: &Arc<Mutex<HashMap<String, u32>>>,
         name: &str,
         max: u32,
-    ) -> Result<WatchSlot, Status> {
+        kind: &SlotKind,
+    ) -> Result<CallerSlot, Status> {
         let mut w = watchers.lock().unwrap_or_else(|p| p.into_inner());
         let n = w.entry(name.to_string()).or_insert(0);
         if *n >= max {
             return Err(Status::resource_exhausted(format!(
-                "{name:?} already holds {n} WatchCampaign streams, the limit \
-                 max_watch_streams_per_client = {max}; close one first"
+                "{name:?} already holds {n} {}, the limit {} = {max}; wait for one to end",
+                kind.what, kind.limit
             )));
         }
         *n += 1;
-        Ok(WatchSlot {
+        Ok(CallerSlot {
             watchers: watchers.clone(),
             name: name.to_string(),
         })
     }
 }
 
-impl Drop for WatchSlot {
+impl Drop for CallerSlot {
     fn drop(&mut self) {
         let mut w = self.watchers.lock().unwrap_or_else(|p| p.into_inner());
         if let Some(n) = w.get_mut(&self.name) {
@@ -91,7 +124,24 @@ impl Drop for WatchSlot {
 
 /// `flapfarm.v1.QueryService`: read-only SQL, on its own read-only connection pool.
 #[derive(Clone)]
-pub struct QuerySvc(pub Store);
+pub struct QuerySvc {
+    store: Store,
+    limits: ServerLimits,
+    /// Running queries per caller name.
+    running: Arc<Mutex<HashMap<String, u32>>>,
+}
+
+impl QuerySvc {
+    /// The service over the read-only `store`, holding callers to `limits`
+    /// (`query_timeout_ms`, `max_queries_per_client`).
+    pub fn new(store: Store, limits: ServerLimits) -> QuerySvc {
+        QuerySvc {
+            store,
+            limits,
+            running: Arc::default(),
+        }
+    }
+}
 
 #[tonic::async_trait]
 impl WorkerService for WorkerSvc {
@@ -308,11 +358,11 @@ impl CampaignService for CampaignSvc {
         &self,
         req: Request<v1::WatchCampaignRequest>,
     ) -> Result<Response<Self::WatchCampaignStream>, Status> {
-        let caller = flapfarm_rpc::security::caller(&req);
-        let slot = WatchSlot::take(
+        let slot = CallerSlot::take(
             &self.watchers,
-            &caller.name,
+            &quota_owner(&req),
             self.limits.max_watch_streams_per_client,
+            &WATCH_STREAMS,
         )?;
         let id = CampaignId(req.get_ref().campaign_id);
         let row = self.farm.store().get_campaign(id).await?;
@@ -455,6 +505,12 @@ impl QueryService for QuerySvc {
         &self,
         req: Request<v1::QueryRequest>,
     ) -> Result<Response<v1::QueryResponse>, Status> {
+        let _slot = CallerSlot::take(
+            &self.running,
+            &quota_owner(&req),
+            self.limits.max_queries_per_client,
+            &RUNNING_QUERIES,
+        )?;
         let r = req.get_ref();
         let max = match r.max_rows {
             0 => DEFAULT_ROWS,
@@ -463,7 +519,11 @@ impl QueryService for QuerySvc {
             }
             n => n,
         } as usize;
-        let (result, truncated) = self.0.query_read_only_rows(&r.sql, Some(max)).await?;
+        let opts = QueryOptions {
+            max_rows: Some(max),
+            timeout: Some(Duration::from_millis(self.limits.query_timeout_ms)),
+        };
+        let (result, truncated) = self.store.query_read_only_with(&r.sql, opts).await?;
         let rows = result
             .rows
             .into_iter()
