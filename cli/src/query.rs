@@ -57,17 +57,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let result = rt.block_on(async {
-        let store = Store::open_read_only(&args.db).await?;
-        let opts = QueryOptions {
-            max_rows: None,
-            timeout: Some(Duration::from_secs_f64(args.timeout_s)),
-        };
-        let result = store.query_read_only_with(&args.sql, opts).await;
-        store.close().await;
-        result
-    })?
-    .0;
+    let result = rt
+        .block_on(async {
+            let store = Store::open_read_only(&args.db).await?;
+            let opts = QueryOptions {
+                max_rows: None,
+                timeout: Some(Duration::from_secs_f64(args.timeout_s)),
+            };
+            let result = store.query_read_only_with(&args.sql, opts).await;
+            store.close().await;
+            result
+        })?
+        .0;
     let text = render(&result, args.format)?;
     let mut out = std::io::stdout().lock();
     out.write_all(text.as_bytes())?;

@@ -11,7 +11,12 @@ use serde_json::Value;
 use store::Store;
 use store_support::{individual, key, new_campaign, ok_eval, populate};
 
-both_backends!(formats, writes_are_refused, syntax_errors_are_shown);
+both_backends!(
+    formats,
+    writes_are_refused,
+    syntax_errors_are_shown,
+    a_slow_query_stops_at_the_timeout_flag,
+);
 
 fn flapfarm(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_flapfarm"))
@@ -137,6 +142,28 @@ async fn syntax_errors_are_shown(url: &str) {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("syntax error"), "{err}");
+}
+
+async fn a_slow_query_stops_at_the_timeout_flag(url: &str) {
+    let _store = Store::open(url).await.expect("open");
+    let url = url.to_string();
+    let endless =
+        "WITH RECURSIVE c(n) AS (SELECT 1 UNION ALL SELECT n + 1 FROM c) SELECT count(*) FROM c";
+    let (slow, commented) = tokio::task::spawn_blocking(move || {
+        (
+            flapfarm(&["query", endless, "--db", &url, "--timeout-s", "0.5"]),
+            flapfarm(&["query", "-- a comment first\nSELECT 42", "--db", &url]),
+        )
+    })
+    .await
+    .expect("join");
+    let err = String::from_utf8_lossy(&slow.stderr);
+    assert!(!slow.status.success());
+    assert!(err.contains("stopped after 0.5 s"), "{err}");
+    assert!(
+        stdout(&commented).contains("42"),
+        "SQL starting with -- is not a flag"
+    );
 }
 
 #[test]

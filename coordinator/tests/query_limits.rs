@@ -73,18 +73,34 @@ async fn slow_queries_neither_block_others_nor_outlive_their_timeout() {
     let other = channel(&url).await;
     let asked = Instant::now();
     let one = query(other, "SELECT 1").await.expect("SELECT 1");
-    assert_eq!(one.rows[0].values[0].kind, Some(v1::value::Kind::Integer(1)));
-    assert!(asked.elapsed() < Duration::from_secs(1), "{:?}", asked.elapsed());
+    assert_eq!(
+        one.rows[0].values[0].kind,
+        Some(v1::value::Kind::Integer(1))
+    );
+    assert!(
+        asked.elapsed() < Duration::from_secs(1),
+        "{:?}",
+        asked.elapsed()
+    );
 
     let mut codes = Vec::new();
     for q in slow {
         codes.push(q.await.unwrap().expect_err("an endless query").code());
     }
     let took = started.elapsed();
-    let timed_out = codes.iter().filter(|c| **c == Code::DeadlineExceeded).count();
-    let refused = codes.iter().filter(|c| **c == Code::ResourceExhausted).count();
+    let timed_out = codes
+        .iter()
+        .filter(|c| **c == Code::DeadlineExceeded)
+        .count();
+    let refused = codes
+        .iter()
+        .filter(|c| **c == Code::ResourceExhausted)
+        .count();
     assert_eq!((timed_out, refused), (2, 10), "{codes:?}");
-    assert!(took < Duration::from_secs(10), "the slow queries took {took:?}");
+    assert!(
+        took < Duration::from_secs(10),
+        "the slow queries took {took:?}"
+    );
 
     farm.shutdown();
     let _ = stop.send(());

@@ -140,7 +140,12 @@ async fn run_on_farm(url: &str, config_toml: String, worker_name: &str, lie: boo
         .unwrap_or_else(|e| panic!("{e}"));
     let mut c = CampaignServiceClient::new(ch);
     let req = v1::SubmitCampaignRequest { config_toml };
-    let id = c.submit_campaign(req).await.unwrap().into_inner().campaign_id;
+    let id = c
+        .submit_campaign(req)
+        .await
+        .unwrap()
+        .into_inner()
+        .campaign_id;
     let worker_id = worker(url, worker_name, lie).await;
     let mut watch = c
         .watch_campaign(v1::WatchCampaignRequest { campaign_id: id })
@@ -196,10 +201,16 @@ async fn a_lying_worker_cannot_poison_a_later_campaign() {
     assert_eq!(lie.get::<String, _>("status"), "failed");
     let error: String = lie.get("error");
     assert!(
-        error.starts_with("result out of bounds: |mean_lift_n| = 1e300 N exceeds this design's bound"),
+        error.starts_with(
+            "result out of bounds: |mean_lift_n| = 1e300 N exceeds this design's bound"
+        ),
         "{error}"
     );
-    assert_eq!(lie.get::<Option<i64>, _>("worker_id"), Some(liar), "the liar's record");
+    assert_eq!(
+        lie.get::<Option<i64>, _>("worker_id"),
+        Some(liar),
+        "the liar's record"
+    );
     assert_eq!(farm.stats().out_of_bounds, 1);
     let mut c = CampaignServiceClient::new(
         flapfarm_tests::rpc::connect(&url, Duration::from_secs(5))
@@ -243,7 +254,11 @@ async fn a_lying_worker_cannot_poison_a_later_campaign() {
             .get::<Option<i64>, _>("worker_id")
         }
     };
-    assert_eq!(by(0).await, Some(honest), "the refused design is simulated again");
+    assert_eq!(
+        by(0).await,
+        Some(honest),
+        "the refused design is simulated again"
+    );
     assert_eq!(by(1).await, Some(honest), "the altered row is not reused");
     assert_eq!(by(2).await, None, "a checked row is reused from the cache");
 

@@ -83,7 +83,8 @@ impl WingBounds {
             let added = PI / 4.0 * rho * blade.chord_m.powi(2) * blade.span_m * (a + w * w) * r1;
             let inertial = blade.mass_kg * (g + (a + w * w) * r1);
             force += translational + added + inertial;
-            torque += r1 * (translational + added) + blade.mass_kg * (r1 + blade.chord_m).powi(2) * a;
+            torque +=
+                r1 * (translational + added) + blade.mass_kg * (r1 + blade.chord_m).powi(2) * a;
         }
         WingBounds {
             lift_abs_max_n: FORCE_MARGIN * force,
@@ -237,7 +238,10 @@ fn non_negative(name: &str, v: f64, unit: &str) -> Result<(), String> {
     if v >= 0.0 {
         Ok(())
     } else {
-        Err(format!("{name} = {} {unit} is below its bound 0 {unit}", num(v)))
+        Err(format!(
+            "{name} = {} {unit} is below its bound 0 {unit}",
+            num(v)
+        ))
     }
 }
 
@@ -290,13 +294,31 @@ mod tests {
         let b = bounds();
         assert_eq!(b.check(&figures()), Ok(()));
         let cases: [(fn(&mut WingFigures), &str); 7] = [
-            (|f| f.mean_power_w = -5.0, "mean_power_w = -5 W is below its bound 0 W"),
+            (
+                |f| f.mean_power_w = -5.0,
+                "mean_power_w = -5 W is below its bound 0 W",
+            ),
             (|f| f.mean_lift_n = 1e300, "|mean_lift_n| = 1e300 N exceeds"),
-            (|f| f.peak_torque_nm = -1.0, "peak_torque_nm = -1 N·m is below"),
-            (|f| f.peak_torque_nm = 0.6, "peak_torque_nm = 0.6 N·m exceeds this design's bound 5.0000e-1"),
-            (|f| f.mean_power_w = 0.5, "mean_power_w (peak torque × peak stroke rate) = 0.5 W exceeds"),
-            (|f| f.cycle_lift_n[1] = 2.0, "|cycle_lift_n[1]| = 2 N exceeds"),
-            (|f| f.cycle_lift_n[1] = 0.02, "is not the mean of the cycles' lifts"),
+            (
+                |f| f.peak_torque_nm = -1.0,
+                "peak_torque_nm = -1 N·m is below",
+            ),
+            (
+                |f| f.peak_torque_nm = 0.6,
+                "peak_torque_nm = 0.6 N·m exceeds this design's bound 5.0000e-1",
+            ),
+            (
+                |f| f.mean_power_w = 0.5,
+                "mean_power_w (peak torque × peak stroke rate) = 0.5 W exceeds",
+            ),
+            (
+                |f| f.cycle_lift_n[1] = 2.0,
+                "|cycle_lift_n[1]| = 2 N exceeds",
+            ),
+            (
+                |f| f.cycle_lift_n[1] = 0.02,
+                "is not the mean of the cycles' lifts",
+            ),
         ];
         for (edit, want) in cases {
             let mut f = figures();
@@ -308,7 +330,10 @@ mod tests {
 
     #[test]
     fn objectives_outside_their_declared_ranges_are_named() {
-        assert_eq!(check_ranges(&[0.5, 3.0], &[(0.0, 1.0), (0.0, 10.0)]), Ok(()));
+        assert_eq!(
+            check_ranges(&[0.5, 3.0], &[(0.0, 1.0), (0.0, 10.0)]),
+            Ok(())
+        );
         assert_eq!(
             check_ranges(&[0.5, -3.0], &[(0.0, 1.0), (0.0, 10.0)]),
             Err("objective f2 = -3 is outside its declared range [0, 10]".into())
@@ -318,9 +343,8 @@ mod tests {
     #[test]
     fn stroke_peaks_are_the_sinusoids() {
         let (w, a) = stroke_peaks(&SimOptions::default());
-        let expected = TAU
-            * wing::stroke::DEFAULT_FREQUENCY_HZ
-            * wing::stroke::DEFAULT_AMPLITUDE_RAD;
+        let expected =
+            TAU * wing::stroke::DEFAULT_FREQUENCY_HZ * wing::stroke::DEFAULT_AMPLITUDE_RAD;
         assert!((w - expected).abs() < 1e-9 * expected, "{w}");
         let accel = expected * TAU * wing::stroke::DEFAULT_FREQUENCY_HZ;
         assert!((a - accel).abs() < 1e-9 * accel, "{a}");

@@ -251,8 +251,7 @@ impl Evaluator {
                 }
                 Ok(if values.iter().any(|v| !v.is_finite()) {
                     Evaluation::failed("non-finite objective value")
-                } else if let Err(why) = bounds::check_ranges(values, &problem.objective_ranges())
-                {
+                } else if let Err(why) = bounds::check_ranges(values, &problem.objective_ranges()) {
                     Evaluation::failed(out_of_bounds(&why))
                 } else {
                     Evaluation::plain(EngineOutcome::Evaluated {

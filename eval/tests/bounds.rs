@@ -46,7 +46,11 @@ fn simulate_random_designs(ev: &Evaluator, n: usize) -> Use {
             continue;
         };
         let b = WingBounds::of(&task.wing, &task.options);
-        assert_eq!(b.check(&f), Ok(()), "a simulated design is within its bounds");
+        assert_eq!(
+            b.check(&f),
+            Ok(()),
+            "a simulated design is within its bounds"
+        );
         used.lift = used.lift.max(f.mean_lift_n.abs() / b.lift_abs_max_n);
         used.torque = used.torque.max(f.peak_torque_nm / b.torque_max_nm);
         used.power = used
@@ -68,7 +72,10 @@ fn simulated_designs_sit_well_inside_their_bounds() {
     assert!(used.lift < 1.0 / FORCE_MARGIN, "{used:?}");
     assert!(used.torque < 1.0 / FORCE_MARGIN, "{used:?}");
     assert!(used.power <= 1.0, "{used:?}");
-    assert!(used.lift > 1e-4 && used.torque > 1e-3, "bounds far too loose: {used:?}");
+    assert!(
+        used.lift > 1e-4 && used.torque > 1e-3,
+        "bounds far too loose: {used:?}"
+    );
 }
 
 #[test]
@@ -92,7 +99,9 @@ fn figures_past_a_bound_are_a_failed_evaluation_naming_it() {
         panic!("a lie is not a design: {lie:?}");
     };
     assert!(
-        reason.starts_with("result out of bounds: |mean_lift_n| = 1e300 N exceeds this design's bound"),
+        reason.starts_with(
+            "result out of bounds: |mean_lift_n| = 1e300 N exceeds this design's bound"
+        ),
         "{reason}"
     );
     assert!(

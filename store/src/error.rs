@@ -73,7 +73,9 @@ pub enum Error {
     },
     /// A user's query ran past its statement timeout (or its caller went away) and was
     /// stopped by the database.
-    #[error("the query was stopped after {limit_s} s (its statement timeout); narrow it or raise the timeout")]
+    #[error(
+        "the query was stopped after {limit_s} s (its statement timeout); narrow it or raise the timeout"
+    )]
     QueryTimeout {
         /// The timeout, s.
         limit_s: f64,

@@ -267,30 +267,30 @@ impl Store {
         max_rows: Option<usize>,
     ) -> Result<(QueryResult, bool)> {
         {
-                // Belt and braces on a writable store too.
-                sqlx::query("PRAGMA query_only = ON")
-                    .execute(&mut **conn)
-                    .await
-                    .map_err(query_err)?;
-                let result =
-                    first_rows(sqlx::query(AssertSqlSafe(sql)).fetch(&mut **conn), max_rows).await;
-                let reset = sqlx::query(if self.read_only {
-                    "PRAGMA query_only = ON"
-                } else {
-                    "PRAGMA query_only = OFF"
-                })
+            // Belt and braces on a writable store too.
+            sqlx::query("PRAGMA query_only = ON")
                 .execute(&mut **conn)
-                .await;
-                let (rows, truncated) = result.map_err(query_err)?;
-                reset.map_err(query_err)?;
-                let columns = sqlite_columns(conn, sql, &rows).await?;
-                Ok((
-                    QueryResult {
-                        rows: rows.iter().map(|r| sqlite_cells(r, &columns)).collect(),
-                        columns,
-                    },
-                    truncated,
-                ))
+                .await
+                .map_err(query_err)?;
+            let result =
+                first_rows(sqlx::query(AssertSqlSafe(sql)).fetch(&mut **conn), max_rows).await;
+            let reset = sqlx::query(if self.read_only {
+                "PRAGMA query_only = ON"
+            } else {
+                "PRAGMA query_only = OFF"
+            })
+            .execute(&mut **conn)
+            .await;
+            let (rows, truncated) = result.map_err(query_err)?;
+            reset.map_err(query_err)?;
+            let columns = sqlite_columns(conn, sql, &rows).await?;
+            Ok((
+                QueryResult {
+                    rows: rows.iter().map(|r| sqlite_cells(r, &columns)).collect(),
+                    columns,
+                },
+                truncated,
+            ))
         }
     }
 }
@@ -302,41 +302,43 @@ async fn pg_query(
     opts: QueryOptions,
 ) -> Result<(QueryResult, bool)> {
     let max_rows = opts.max_rows;
-                let mut tx = sqlx::Connection::begin(&mut **conn).await.map_err(query_err)?;
-                sqlx::query("SET TRANSACTION READ ONLY")
-                    .execute(&mut *tx)
-                    .await
-                    .map_err(query_err)?;
-                if let Some(t) = opts.timeout {
-                    // SET LOCAL: it ends with the transaction. Integers only, not user text.
-                    let ms = t.as_millis().clamp(1, i32::MAX as u128);
-                    sqlx::raw_sql(AssertSqlSafe(format!("SET LOCAL statement_timeout = {ms}")))
-                        .execute(&mut *tx)
-                        .await
-                        .map_err(query_err)?;
-                }
-                // Preparing proves to PostgreSQL's own parser that this is one statement
-                // ("cannot insert multiple commands into a prepared statement").
-                let described = (&mut *tx)
-                    .describe(AssertSqlSafe(sql).into_sql_str())
-                    .await
-                    .map_err(query_err)?;
-                let columns: Vec<String> = described
-                    .columns()
-                    .iter()
-                    .map(|c| c.name().to_string())
-                    .collect();
-                // The simple protocol returns every value as text, whatever its type.
-                let (rows, truncated): (Vec<PgRow>, bool) =
-                    first_rows(sqlx::raw_sql(AssertSqlSafe(sql)).fetch(&mut *tx), max_rows)
-                        .await
-                        .map_err(query_err)?;
-                tx.rollback().await.map_err(query_err)?;
-                let mut out = Vec::with_capacity(rows.len());
-                for r in &rows {
-                    out.push(pg_cells(r)?);
-                }
-                Ok((QueryResult { columns, rows: out }, truncated))
+    let mut tx = sqlx::Connection::begin(&mut **conn)
+        .await
+        .map_err(query_err)?;
+    sqlx::query("SET TRANSACTION READ ONLY")
+        .execute(&mut *tx)
+        .await
+        .map_err(query_err)?;
+    if let Some(t) = opts.timeout {
+        // SET LOCAL: it ends with the transaction. Integers only, not user text.
+        let ms = t.as_millis().clamp(1, i32::MAX as u128);
+        sqlx::raw_sql(AssertSqlSafe(format!("SET LOCAL statement_timeout = {ms}")))
+            .execute(&mut *tx)
+            .await
+            .map_err(query_err)?;
+    }
+    // Preparing proves to PostgreSQL's own parser that this is one statement
+    // ("cannot insert multiple commands into a prepared statement").
+    let described = (&mut *tx)
+        .describe(AssertSqlSafe(sql).into_sql_str())
+        .await
+        .map_err(query_err)?;
+    let columns: Vec<String> = described
+        .columns()
+        .iter()
+        .map(|c| c.name().to_string())
+        .collect();
+    // The simple protocol returns every value as text, whatever its type.
+    let (rows, truncated): (Vec<PgRow>, bool) =
+        first_rows(sqlx::raw_sql(AssertSqlSafe(sql)).fetch(&mut *tx), max_rows)
+            .await
+            .map_err(query_err)?;
+    tx.rollback().await.map_err(query_err)?;
+    let mut out = Vec::with_capacity(rows.len());
+    for r in &rows {
+        out.push(pg_cells(r)?);
+    }
+    Ok((QueryResult { columns, rows: out }, truncated))
 }
 
 /// Reset a PostgreSQL connection of the query pool (see [`PG_RESET`]).

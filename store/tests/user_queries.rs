@@ -52,7 +52,11 @@ async fn a_slow_query_stops_at_its_timeout(url: &str) {
         tonic::Code::DeadlineExceeded
     );
     assert!(took < Duration::from_secs(10), "stopped after {took:?}");
-    assert_eq!(one(&reader).await, Cell::Int(1), "the connection serves again");
+    assert_eq!(
+        one(&reader).await,
+        Cell::Int(1),
+        "the connection serves again"
+    );
 }
 
 async fn an_abandoned_query_frees_its_connection(url: &str) {
@@ -83,7 +87,10 @@ async fn an_advisory_lock_does_not_outlive_its_query(url: &str) {
         return; // SQLite has no advisory locks
     }
     reader
-        .query_read_only_with("SELECT pg_advisory_lock(42)", within(Duration::from_secs(5)))
+        .query_read_only_with(
+            "SELECT pg_advisory_lock(42)",
+            within(Duration::from_secs(5)),
+        )
         .await
         .expect("a reader may take an advisory lock for its query");
     let held = writer
@@ -93,7 +100,11 @@ async fn an_advisory_lock_does_not_outlive_its_query(url: &str) {
         )
         .await
         .expect("pg_locks");
-    assert_eq!(held.rows[0][0], Cell::Int(0), "the lock went with its query");
+    assert_eq!(
+        held.rows[0][0],
+        Cell::Int(0),
+        "the lock went with its query"
+    );
     // And a setting a query changes for its session is gone for the next one.
     reader
         .query_read_only_with(
@@ -104,7 +115,10 @@ async fn an_advisory_lock_does_not_outlive_its_query(url: &str) {
         .expect("set_config");
     for _ in 0..3 {
         let (r, _) = reader
-            .query_read_only_with("SELECT current_setting('work_mem')", within(Duration::from_secs(5)))
+            .query_read_only_with(
+                "SELECT current_setting('work_mem')",
+                within(Duration::from_secs(5)),
+            )
             .await
             .expect("current_setting");
         assert_ne!(r.rows[0][0], Cell::Text("77kB".into()));

@@ -357,7 +357,6 @@ impl LeaseTable {
         self.jobs.get(&key).map(|e| &e.job)
     }
 
-
     /// Jobs waiting for a lease.
     pub fn pending_len(&self) -> usize {
         self.pending.len()
