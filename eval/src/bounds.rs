@@ -289,11 +289,14 @@ mod tests {
         assert!(peak <= RESULTANT_CF_MAX && peak > 3.4, "{peak}");
     }
 
+    /// A change to honest figures.
+    type Edit = fn(&mut WingFigures);
+
     #[test]
     fn each_violation_names_its_bound() {
         let b = bounds();
         assert_eq!(b.check(&figures()), Ok(()));
-        let cases: [(fn(&mut WingFigures), &str); 7] = [
+        let cases: [(Edit, &str); 7] = [
             (
                 |f| f.mean_power_w = -5.0,
                 "mean_power_w = -5 W is below its bound 0 W",
