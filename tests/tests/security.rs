@@ -835,6 +835,7 @@ async fn a_tls_token_worker_runs_a_campaign_and_metrics_count_it() {
     ] {
         let _ = metric(&text, name);
     }
+    assert_eq!(metric(&text, "flapfarm_results_out_of_bounds_total"), 0.0);
     assert_eq!(metric(&text, "flapfarm_workers_connected"), 1.0);
     let wtext = scrape(wport);
     assert_eq!(
