@@ -287,6 +287,7 @@ impl Store {
                         .rows_affected();
                 }
                 tx.commit().await.map_err(|e| db_err(op, e))?;
+                super::stats::after_ingest(pool, &self.stats, inserted);
                 inserted
             }
         };
@@ -360,55 +361,149 @@ impl Store {
     /// `ok` evaluation of an individual with that `genotype_hash` by this simulator
     /// version, from any campaign (the earliest stored). Hashes without one are absent.
     ///
-    /// The hashes go in as one bind, a JSON array (read by `json_each` on SQLite and
-    /// `jsonb_array_elements_text` on PostgreSQL), so the statement has two parameters
-    /// whatever the generation's size. SQLite re-prepares this statement at every call;
-    /// with an `IN ($2, ..., $501)` list that parse would resolve 500 named parameters,
-    /// which is quadratic in the generation's size.
+    /// The lookup is driven from the keys: each hash is one probe of
+    /// `individuals_by_genotype_hash`, each individual found one probe of the evaluations'
+    /// primary key, so its cost is the number of hashes and matches, whatever the size of
+    /// the store. The hashes go in as one bind, so the statement has two parameters
+    /// whatever the generation's size (SQLite re-prepares it at every call, and an
+    /// `IN ($2, ..., $501)` list would make that parse quadratic).
     pub async fn cached_evaluations(
         &self,
         sim_version: &str,
         hashes: &[String],
     ) -> Result<HashMap<String, StoredEvaluation>> {
         let mut out = HashMap::new();
-        if hashes.is_empty() {
+        let mut keys: Vec<&str> = hashes.iter().map(String::as_str).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        if keys.is_empty() {
             return Ok(out);
         }
-        let member = match self.backend() {
-            super::Backend::Sqlite => "IN (SELECT value FROM json_each($2))",
-            super::Backend::Postgres => "IN (SELECT jsonb_array_elements_text($2::jsonb))",
-        };
-        let sql = format!(
-            // CROSS JOIN makes SQLite drive the join from the genotype-hash index (a few
-            // probes) rather than from evaluations_by_sim_version (a scan of every
-            // evaluation of that simulator); PostgreSQL plans it as it likes.
-            "{}, i.genotype_hash AS cache_key FROM individuals i CROSS JOIN evaluations e \
-             WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation AND e.idx = i.idx \
-             AND e.sim_version = $1 AND e.status = 'ok' AND i.genotype_hash {member} \
-             ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx",
-            self.evaluation_select("e.")
-        );
-        let list = serde_json::to_string(hashes).map_err(|e| {
-            crate::Error::invalid("genotype hashes", format!("cannot be encoded: {e}"))
-        })?;
-        with_pool!(self, pool => {
-            let rows = sqlx::query(AssertSqlSafe(sql))
-                .bind(sim_version)
-                .bind(list)
-                .fetch_all(pool)
-                .await
-                .map_err(|e| db_err("looking up the evaluation cache", e))?;
-            for r in &rows {
-                let key: String = r
-                    .try_get("cache_key")
-                    .map_err(|e| db_err("decoding a cache hit", e))?;
-                if let Entry::Vacant(v) = out.entry(key) {
-                    v.insert(evaluation_from_row(r)?);
-                }
+        let sql = self.cache_lookup_sql();
+        let op = "looking up the evaluation cache";
+        let rows = match &self.pool {
+            super::Pool::Sqlite(pool) => {
+                let list = serde_json::to_string(&keys).map_err(|e| {
+                    crate::Error::invalid("genotype hashes", format!("cannot be encoded: {e}"))
+                })?;
+                let rows = sqlx::query(AssertSqlSafe(sql))
+                    .bind(sim_version)
+                    .bind(list)
+                    .fetch_all(pool)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                cache_hits(&rows)?
             }
-        });
+            super::Pool::Postgres(pool) => {
+                let rows = sqlx::query(AssertSqlSafe(sql))
+                    .bind(sim_version)
+                    .bind(keys)
+                    .fetch_all(pool)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                cache_hits(&rows)?
+            }
+        };
+        for (key, hit) in rows {
+            if let Entry::Vacant(v) = out.entry(key) {
+                v.insert(hit);
+            }
+        }
         Ok(out)
     }
+
+    /// The SQL of [`Store::cached_evaluations`]: `$1` the simulator version, `$2` the
+    /// hashes (a JSON array on SQLite, a `text[]` on PostgreSQL). Every match, earliest
+    /// stored first, `cache_key` naming its hash.
+    pub(crate) fn cache_lookup_sql(&self) -> String {
+        let cols = self.evaluation_select("e.");
+        match self.backend() {
+            // CROSS JOIN fixes SQLite's join order: individuals first, found through the
+            // genotype-hash index for each listed hash, then each one's evaluation by
+            // primary key (never a scan of evaluations_by_sim_version, which holds every
+            // evaluation of that simulator).
+            super::Backend::Sqlite => format!(
+                "{cols}, i.genotype_hash AS cache_key FROM individuals i CROSS JOIN evaluations e \
+                 WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation \
+                 AND e.idx = i.idx AND e.sim_version = $1 AND e.status = 'ok' \
+                 AND i.genotype_hash IN (SELECT value FROM json_each($2)) \
+                 ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx"
+            ),
+            // Two LATERAL subqueries the planner may not flatten into joins (OFFSET 0,
+            // LIMIT 1), so it runs them as written whatever its statistics say: per
+            // hash, the individuals with it through the hash index; per individual,
+            // its evaluation by primary key. Written as plain joins, a planner without
+            // statistics (a fresh or bulk-loaded store) hash-joins a sequential scan of
+            // every individual, or walks evaluations_by_sim_version, every evaluation
+            // of that simulator.
+            super::Backend::Postgres => format!(
+                "{cols}, k.hash AS cache_key FROM unnest($2::text[]) AS k(hash) \
+                 CROSS JOIN LATERAL (SELECT i.campaign_id, i.generation, i.idx \
+                 FROM individuals i WHERE i.genotype_hash = k.hash OFFSET 0) i \
+                 CROSS JOIN LATERAL (SELECT * FROM evaluations e \
+                 WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation \
+                 AND e.idx = i.idx AND e.sim_version = $1 AND e.status = 'ok' LIMIT 1) e \
+                 ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx"
+            ),
+        }
+    }
+}
+
+impl Store {
+    /// The plan the database chooses for [`Store::cached_evaluations`] with these
+    /// arguments, one line per plan row (`EXPLAIN QUERY PLAN` on SQLite, `EXPLAIN` on
+    /// PostgreSQL): what shows that the lookup is driven from its keys through indexes.
+    pub async fn cache_lookup_plan(&self, sim_version: &str, hashes: &[String]) -> Result<String> {
+        let op = "explaining the evaluation-cache lookup";
+        let lines: Vec<String> = match &self.pool {
+            super::Pool::Sqlite(pool) => {
+                let sql = format!("EXPLAIN QUERY PLAN {}", self.cache_lookup_sql());
+                let list = serde_json::to_string(hashes).map_err(|e| {
+                    crate::Error::invalid("genotype hashes", format!("cannot be encoded: {e}"))
+                })?;
+                let rows = sqlx::query(AssertSqlSafe(sql))
+                    .bind(sim_version)
+                    .bind(list)
+                    .fetch_all(pool)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+                rows.iter()
+                    .map(|r| r.try_get::<String, _>("detail"))
+                    .collect::<std::result::Result<_, _>>()
+                    .map_err(|e| db_err(op, e))?
+            }
+            super::Pool::Postgres(pool) => {
+                let sql = format!("EXPLAIN {}", self.cache_lookup_sql());
+                sqlx::query_scalar(AssertSqlSafe(sql))
+                    .bind(sim_version)
+                    .bind(hashes)
+                    .fetch_all(pool)
+                    .await
+                    .map_err(|e| db_err(op, e))?
+            }
+        };
+        Ok(lines.join("\n"))
+    }
+}
+
+/// Decode the rows of the cache lookup as (hash, evaluation) pairs.
+fn cache_hits<R>(rows: &[R]) -> Result<Vec<(String, StoredEvaluation)>>
+where
+    R: Row,
+    for<'a> &'a str: sqlx::ColumnIndex<R>,
+    i64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    f64: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    String: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+    Json<Value>: for<'a> sqlx::Decode<'a, R::Database> + sqlx::Type<R::Database>,
+{
+    rows.iter()
+        .map(|r| {
+            let key: String = r
+                .try_get("cache_key")
+                .map_err(|e| db_err("decoding a cache hit", e))?;
+            Ok((key, evaluation_from_row(r)?))
+        })
+        .collect()
 }
 
 fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>

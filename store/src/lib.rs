@@ -14,6 +14,7 @@
 //! | `bench` | workers, transfers (bench jobs), the event log |
 //! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
+//! | `stats` | PostgreSQL's planner statistics, refreshed when the store has grown |
 //!
 //! # Backends
 //!
@@ -46,6 +47,7 @@ mod farm;
 mod ingest;
 pub mod readonly;
 mod report;
+mod stats;
 pub mod types;
 pub mod writer;
 
@@ -129,6 +131,7 @@ pub struct Store {
     pool: Pool,
     url: String,
     read_only: bool,
+    stats: std::sync::Arc<stats::PlannerStats>,
 }
 
 /// Run `$body` with `$pool` bound to the backend's pool; the body is compiled once per
@@ -278,9 +281,13 @@ impl Store {
             pool,
             url: shown,
             read_only: false,
+            stats: Default::default(),
         };
         store.check_writable().await?;
         store.migrate().await?;
+        if let Pool::Postgres(pool) = &store.pool {
+            stats::refresh_if_stale(pool, &store.stats).await?;
+        }
         Ok(store)
     }
 
@@ -334,6 +341,7 @@ impl Store {
             pool,
             url: shown,
             read_only: true,
+            stats: Default::default(),
         })
     }
 

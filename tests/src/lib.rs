@@ -20,6 +20,7 @@
 //!   workers;
 //! - [`testdb`]: a fresh SQLite or PostgreSQL store per test, and rows to fill it
 //!   ([`both_backends!`] runs a test on both);
+//! - [`preload`]: a store filled with millions of evaluations by the database itself;
 //! - [`fake_agent`]: an in-test bench-agent that records what it is sent;
 //! - [`pki`]: certificates, keys and token files for the TLS and token tests;
 //! - [`rng`]: SplitMix64, the seeded generator of random designs in tests and checks.
@@ -34,6 +35,7 @@ pub mod fake_agent;
 pub mod farm;
 pub mod load;
 pub mod pki;
+pub mod preload;
 pub mod process;
 pub mod rng;
 pub mod rpc;
