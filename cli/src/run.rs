@@ -128,33 +128,55 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             p.evaluations_per_s, p.hypervolume
         ));
     };
-    let summary = rt.block_on(async {
+    let ended = rt.block_on(async {
+        // From here on SIGTERM and SIGINT are caught: the run stops its workers, waits
+        // for them and exits, instead of dying and leaving them behind.
+        let stop = flapfarm_rpc::stop_signals().context("cannot catch SIGTERM and SIGINT")?;
         let store = Store::open(&args.db).await?;
         let result = if args.in_process {
             let opts = RunOptions {
                 threads: workers,
                 ..RunOptions::default()
             };
-            run_campaign(&store, &text, &opts, show)
-                .await
-                .map(|s| (s, None))
+            tokio::select! {
+                r = run_campaign(&store, &text, &opts, show) => r.map(|s| FarmEnd::Campaign(s, None)),
+                signal = stop => Ok(FarmEnd::Stopped(signal)),
+            }
         } else {
             run_farm(
                 &store,
                 &args,
                 &text,
-                workers,
+                FarmStart {
+                    workers,
+                    transfers: transfers.as_ref(),
+                    stop,
+                },
                 &bar,
                 show,
-                transfers.as_ref(),
             )
             .await
         };
         store.close().await;
-        result
+        anyhow::Ok(result?)
     });
     bar.finish_and_clear();
-    let (summary, transferred) = summary?;
+    let (summary, transferred) = match ended? {
+        FarmEnd::Campaign(summary, transferred) => (summary, transferred),
+        FarmEnd::Stopped(signal) => {
+            eprintln!(
+                "flapfarm run: stopped by {}{}; what was stored is kept, and the same command \
+                 resumes the campaign",
+                signal.name(),
+                if args.in_process {
+                    ""
+                } else {
+                    ", after its workers exited"
+                }
+            );
+            return Ok(ExitCode::from(128 + signal.number()));
+        }
+    };
     write_front(&out, &summary)?;
     let transferred = transferred
         .transpose()
@@ -200,6 +222,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// How `flapfarm run`'s campaign ended.
+enum FarmEnd {
+    /// It finished; with the transfers step's outcome when there was one (its error
+    /// beside the campaign's summary: the campaign is stored either way).
+    Campaign(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>),
+    /// A signal stopped the run before the end; every worker has exited.
+    Stopped(flapfarm_rpc::StopSignal),
+}
+
+/// What the farm run starts and what stops it.
+struct FarmStart<'a, S> {
+    /// Worker processes to start.
+    workers: usize,
+    /// The transfers step, after the campaign.
+    transfers: Option<&'a TransferStep<'a>>,
+    /// Resolves on SIGTERM or SIGINT.
+    stop: S,
+}
+
 /// The `[transfers]` step of a farm run.
 struct TransferStep<'a> {
     config: &'a eval::config::TransfersConfig,
@@ -234,18 +275,23 @@ fn print_transfers(t: &AfterCampaignOutcome, out: &std::path::Path) {
     );
 }
 
-/// The farm on loopback: a coordinator in this process, `workers` worker processes;
-/// then, with `transfers`, the transfers step while the coordinator still serves (its
-/// error is returned beside the campaign's summary: the campaign is stored either way).
+/// The farm on loopback: a coordinator in this process, `start.workers` worker
+/// processes; then, with `start.transfers`, the transfers step while the coordinator
+/// still serves. On `start.stop` (SIGTERM or SIGINT) the workers are sent SIGTERM, as
+/// at the campaign's end, and waited for.
 async fn run_farm(
     store: &Store,
     args: &Args,
     text: &str,
-    workers: usize,
+    start: FarmStart<'_, impl Future<Output = flapfarm_rpc::StopSignal>>,
     bar: &ProgressBar,
     show: impl Fn(&Progress),
-    transfers: Option<&TransferStep<'_>>,
-) -> ::coordinator::Result<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>)> {
+) -> ::coordinator::Result<FarmEnd> {
+    let FarmStart {
+        workers,
+        transfers,
+        stop,
+    } = start;
     let farm = Farm::start(store.clone(), args.farm.farm_config(false)).await?;
     let query_store = Store::open_read_only(&args.db).await?;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
@@ -279,6 +325,7 @@ async fn run_farm(
     for i in 0..workers {
         let child = tokio::process::Command::new(&exe)
             .args(["worker", "--coordinator", &url, "--capacity", "1"])
+            .args(["--exit-with-parent", &std::process::id().to_string()])
             .args(["--name", &format!("local-{}-{i}", std::process::id())])
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -312,8 +359,13 @@ async fn run_farm(
         }
         exits
     };
+    let mut stopped = None;
     let result = tokio::select! {
         r = handle.wait() => r,
+        signal = stop => {
+            stopped = Some(signal);
+            Err(::coordinator::Error::Internal { reason: format!("stopped by {}", signal.name()) })
+        }
         _ = progress => unreachable!("the progress loop never returns"),
         exits = watch_workers => {
             let codes: Vec<String> = exits
@@ -330,23 +382,11 @@ async fn run_farm(
     };
     bar.set_message("stopping workers");
     farm.shutdown();
-    for c in &mut children {
-        // SIGTERM: the worker finishes what it runs, reports, drains.
-        if let Some(pid) = c
-            .id()
-            .and_then(|p| i32::try_from(p).ok())
-            .and_then(rustix::process::Pid::from_raw)
-        {
-            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
-        }
-    }
-    for c in &mut children {
-        if tokio::time::timeout(std::time::Duration::from_secs(5), c.wait())
-            .await
-            .is_err()
-        {
-            let _ = c.kill().await;
-        }
+    stop_workers(&mut children).await;
+    if let Some(signal) = stopped {
+        let _ = stop_tx.send(());
+        let _ = server.await;
+        return Ok(FarmEnd::Stopped(signal));
     }
     let transferred = match (&result, transfers) {
         (Ok(summary), Some(t)) => {
@@ -370,7 +410,29 @@ async fn run_farm(
     };
     let _ = stop_tx.send(());
     let _ = server.await;
-    result.map(|s| (s, transferred))
+    result.map(|s| FarmEnd::Campaign(s, transferred))
+}
+
+/// SIGTERM to every worker (each finishes what it runs, reports and drains), then wait
+/// for them all; one still running after 5 s is killed.
+async fn stop_workers(children: &mut [tokio::process::Child]) {
+    for c in children.iter() {
+        if let Some(pid) = c
+            .id()
+            .and_then(|p| i32::try_from(p).ok())
+            .and_then(rustix::process::Pid::from_raw)
+        {
+            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        }
+    }
+    for c in children.iter_mut() {
+        if tokio::time::timeout(std::time::Duration::from_secs(5), c.wait())
+            .await
+            .is_err()
+        {
+            let _ = c.kill().await;
+        }
+    }
 }
 
 fn sanitise(name: &str) -> String {

@@ -9,7 +9,7 @@
 //! | [`security`] | TLS, bearer tokens per role, the server auth layer, the client token attach |
 //! | [`server`] | the gRPC server builder: health, reflection, message limits, TCP_NODELAY, graceful shutdown |
 //! | [`backoff`] | exponential backoff with jitter, for clients that redial |
-//! | [`shutdown`] | a future that resolves on SIGTERM or SIGINT |
+//! | [`shutdown`] | a future that resolves on SIGTERM or SIGINT (and says which) |
 //! | [`ready`] | the one-line "listening on ADDR" announcement a parent process reads |
 //! | [`telemetry`] | logging, the Prometheus endpoint, systemd notifications |
 
@@ -29,4 +29,6 @@ pub const DEFAULT_MAX_MESSAGE_BYTES: usize = 16 * 1024 * 1024;
 
 pub use backoff::Backoff;
 pub use error::Error;
-pub use shutdown::terminated;
+#[cfg(unix)]
+pub use shutdown::stop_signals;
+pub use shutdown::{StopSignal, stop_signal, terminated};

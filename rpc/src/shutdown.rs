@@ -1,30 +1,73 @@
 //! Graceful shutdown on a signal: every process stops on SIGTERM (what Kubernetes,
 //! systemd and Slurm send) or SIGINT (a terminal's Ctrl-C), and drains before it exits.
 
+/// The signal that asked a process to stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StopSignal {
+    /// SIGTERM (`kill`, Kubernetes, systemd, Slurm).
+    Term,
+    /// SIGINT (Ctrl-C).
+    Int,
+}
+
+impl StopSignal {
+    /// The signal's number on Linux (15 or 2), e.g. for the `128 + n` exit code of a
+    /// process that stopped because of it.
+    pub fn number(self) -> u8 {
+        match self {
+            StopSignal::Term => 15,
+            StopSignal::Int => 2,
+        }
+    }
+
+    /// `"SIGTERM"` or `"SIGINT"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StopSignal::Term => "SIGTERM",
+            StopSignal::Int => "SIGINT",
+        }
+    }
+}
+
 /// Resolves on SIGTERM or SIGINT (SIGINT only off Unix, or when the SIGTERM handler
 /// cannot be installed; that is logged, since such a process ignores `kill`).
 pub async fn terminated() {
+    stop_signal().await;
+}
+
+/// Like [`terminated`], and says which signal it was.
+pub async fn stop_signal() -> StopSignal {
     #[cfg(unix)]
-    {
-        use tokio::signal::unix::{SignalKind, signal};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = term.recv() => {}
-                    _ = tokio::signal::ctrl_c() => {}
-                }
-            }
-            Err(e) => {
-                tracing::error!(
-                    "cannot listen for SIGTERM ({e}); only SIGINT will stop this process"
-                );
-                let _ = tokio::signal::ctrl_c().await;
-            }
+    let signal = match stop_signals() {
+        Ok(first) => first.await,
+        Err(e) => {
+            tracing::error!("cannot listen for SIGTERM ({e}); only SIGINT will stop this process");
+            let _ = tokio::signal::ctrl_c().await;
+            StopSignal::Int
         }
-    }
+    };
     #[cfg(not(unix))]
-    {
+    let signal = {
         let _ = tokio::signal::ctrl_c().await;
-    }
-    tracing::info!("shutting down");
+        StopSignal::Int
+    };
+    tracing::info!(signal = signal.name(), "shutting down");
+    signal
+}
+
+/// Catch SIGTERM and SIGINT from now on (they no longer end the process at once), and
+/// the future that resolves on the first one to arrive. A process that must clean up
+/// after something it starts (its worker processes) calls this before it starts it,
+/// so no signal can slip in between. Call it inside a tokio runtime.
+#[cfg(unix)]
+pub fn stop_signals() -> std::io::Result<impl Future<Output = StopSignal>> {
+    use tokio::signal::unix::{SignalKind, signal};
+    let mut term = signal(SignalKind::terminate())?;
+    let mut int = signal(SignalKind::interrupt())?;
+    Ok(async move {
+        tokio::select! {
+            _ = term.recv() => StopSignal::Term,
+            _ = int.recv() => StopSignal::Int,
+        }
+    })
 }

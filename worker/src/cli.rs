@@ -47,6 +47,11 @@ pub struct WorkerArgs {
     /// TLS and bearer-token settings (the token: --token-file or $FLAPFARM_TOKEN).
     #[command(flatten)]
     pub security: flapfarm_rpc::security::ClientSecurityArgs,
+    /// Die with the process of this id, this worker's parent (`flapfarm run` passes its
+    /// own): on Linux the kernel kills the worker when its parent ends, however it ends
+    /// (even SIGKILL), so no local worker outlives the run that started it.
+    #[arg(long, value_name = "PID", hide = true)]
+    pub exit_with_parent: Option<u32>,
 }
 
 impl WorkerArgs {
@@ -74,6 +79,12 @@ impl WorkerArgs {
 /// its own tokio runtime, so it must not be called from inside one; async callers use
 /// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`flapfarm_rpc::terminated`].
 pub fn main(args: WorkerArgs) -> ExitCode {
+    if let Some(parent) = args.exit_with_parent
+        && let Err(why) = die_with_parent(parent)
+    {
+        eprintln!("flapfarm-worker: {why}");
+        return ExitCode::from(1);
+    }
     let config = args.to_config();
     if let Err(e) = config.validate() {
         eprintln!("flapfarm-worker: {e}");
@@ -105,4 +116,27 @@ pub fn main(args: WorkerArgs) -> ExitCode {
             ExitCode::from(1)
         }
     }
+}
+
+/// Ask the kernel to SIGKILL this process when its parent ends (Linux), then check the
+/// parent is still `parent`: if it ended before the request, the request never fires.
+/// SIGKILL, not SIGTERM: the coordinator a local worker reports to lived in that
+/// parent, so there is nothing left to drain to, and what it had not stored is
+/// recomputed when the campaign resumes.
+fn die_with_parent(parent: u32) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        use rustix::process::{Signal, getppid, set_parent_process_death_signal};
+        set_parent_process_death_signal(Some(Signal::KILL))
+            .map_err(|e| format!("cannot ask to exit with the parent process: {e}"))?;
+        let now = getppid().map_or(0, |p| p.as_raw_nonzero().get());
+        if u32::try_from(now).ok() != Some(parent) {
+            return Err(format!(
+                "the parent process {parent} that started this worker has already exited"
+            ));
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = parent;
+    Ok(())
 }
