@@ -139,7 +139,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 ..RunOptions::default()
             };
             tokio::select! {
-                r = run_campaign(&store, &text, &opts, show) => r.map(|s| FarmEnd::Campaign(s, None)),
+                r = run_campaign(&store, &text, &opts, show) => r.map(|s| FarmEnd::Campaign(Box::new((s, None)))),
                 signal = stop => Ok(FarmEnd::Stopped(signal)),
             }
         } else {
@@ -162,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     });
     bar.finish_and_clear();
     let (summary, transferred) = match ended? {
-        FarmEnd::Campaign(summary, transferred) => (summary, transferred),
+        FarmEnd::Campaign(done) => *done,
         FarmEnd::Stopped(signal) => {
             eprintln!(
                 "flapfarm run: stopped by {}{}; what was stored is kept, and the same command \
@@ -226,7 +226,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 enum FarmEnd {
     /// It finished; with the transfers step's outcome when there was one (its error
     /// beside the campaign's summary: the campaign is stored either way).
-    Campaign(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>),
+    /// (Boxed: a summary is hundreds of bytes, a signal one.)
+    Campaign(Box<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>)>),
     /// A signal stopped the run before the end; every worker has exited.
     Stopped(flapfarm_rpc::StopSignal),
 }
@@ -410,7 +411,7 @@ async fn run_farm(
     };
     let _ = stop_tx.send(());
     let _ = server.await;
-    result.map(|s| FarmEnd::Campaign(s, transferred))
+    result.map(|s| FarmEnd::Campaign(Box::new((s, transferred))))
 }
 
 /// SIGTERM to every worker (each finishes what it runs, reports and drains), then wait

@@ -155,12 +155,14 @@ fn flapfarm_run_with_two_workers_finishes_and_matches_in_process() {
 }
 
 /// `flapfarm run` of a campaign far too long to finish during the test, tagged, with
-/// its stderr piped; returns once its workers are storing evaluations.
+/// its stderr piped; returns once its workers are storing evaluations. The caller
+/// waits for the child (clippy cannot see through the returned tuple).
+#[allow(clippy::zombie_processes)]
 fn start_long_run(dir: &std::path::Path, tag: &str) -> (std::process::Child, String) {
     let config = campaigns::zdt1("e2e-run-signal", 3, 100, 100_000);
     let path = write_config(dir, &config).expect("config");
     let db = store::db_arg(&dir.join("run.db"));
-    let child = Command::new(binary("flapfarm"))
+    let mut child = Command::new(binary("flapfarm"))
         .arg("run")
         .arg(&path)
         .args(["--workers", "2", "--json", "--db", &db, "--out"])
@@ -179,6 +181,7 @@ fn start_long_run(dir: &std::path::Path, tag: &str) -> (std::process::Child, Str
         }
         if std::time::Instant::now() > deadline {
             kill_tagged(tag);
+            let _ = child.wait();
             panic!("flapfarm run stored nothing in 60 s");
         }
         std::thread::sleep(Duration::from_millis(50));
