@@ -20,6 +20,7 @@
 //!   workers;
 //! - [`testdb`]: a fresh SQLite or PostgreSQL store per test, and rows to fill it
 //!   ([`both_backends!`] runs a test on both);
+//! - [`preload`]: a store filled with millions of evaluations by the database itself;
 //! - [`fake_agent`]: an in-test bench-agent that records what it is sent;
 //! - [`browser`]: headless Chromium over the DevTools protocol (dashboard tests);
 //! - [`http`]: a minimal HTTP/1.1 client and event-stream reader for the dashboard;
@@ -38,6 +39,7 @@ pub mod farm;
 pub mod http;
 pub mod load;
 pub mod pki;
+pub mod preload;
 pub mod process;
 pub mod rng;
 pub mod rpc;
