@@ -14,6 +14,7 @@
 //! | [`transfers`] | the transfer row, CSV in and out, C_MS and STR recomputed |
 //! | [`fit`] | polynomial least squares (QR), order chosen by AICc, LOO-CV reported |
 //! | [`bootstrap`] | resampling the transfers: order shares, the fit's band, the vertex's interval |
+//! | [`calibrate`] | simulator profiles fitted to transfers: Laplace uncertainty, leave-one-design-out L_R |
 //! | [`region`] | neighbour bound region, linear-decay prediction, STR > 0 zone |
 //! | [`plots`] | Fig. 4, the front coloured by C_MS (Fig. 1c), hypervolume per generation |
 //! | [`planform`] | top-view thumbnails of transferred wings |
@@ -27,6 +28,7 @@
 //! the order-selection rule are in `docs/analysis.md`.
 
 pub mod bootstrap;
+pub mod calibrate;
 pub mod campaign;
 mod error;
 pub mod fit;

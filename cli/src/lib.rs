@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod calibrate;
 pub mod coordinator;
 pub mod gap;
 pub mod optimize;
@@ -58,6 +59,8 @@ pub enum Command {
     Query(query::Args),
     /// Every figure and table of a campaign and its transfers, from the store.
     Report(report::Args),
+    /// Fit a simulator profile to a campaign's measured transfers and store it.
+    Calibrate(calibrate::Args),
     /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
     #[command(subcommand)]
     Transfer(transfer::Command),
@@ -79,6 +82,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
         Command::Report(a) => report::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
         Command::Transfer(c) => transfer::run(c),
         Command::BenchAgent(c) => {
             let runtime = tokio::runtime::Runtime::new()?;

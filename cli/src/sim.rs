@@ -18,7 +18,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use anyhow::{Context, bail};
 use serde::Serialize;
 use wing::Wing;
-use wing::sim::{self, Diagnostics, EngineKind, SimOptions, SimResult};
+use wing::sim::{self, Diagnostics, EngineKind, ProfileChoice, SimOptions, SimProfile, SimResult};
 use wing::stroke::Stroke;
 
 use wing::metrics::grams_of_newtons;
@@ -53,6 +53,13 @@ pub struct Args {
     /// Simulate the stiffness as given instead of snapping it to the wire catalogue.
     #[arg(long)]
     pub no_snap: bool,
+    /// Simulate under a stored simulator profile (`flapfarm calibrate`): its id, or a
+    /// name for that name's latest version.
+    #[arg(long)]
+    pub profile: Option<String>,
+    /// The store holding `--profile`: `sqlite://path`, a plain path, or `postgres://...`.
+    #[arg(long, env = "FLAPFARM_DB", default_value = store::DEFAULT_URL)]
+    pub db: String,
 }
 
 /// One result line.
@@ -70,6 +77,8 @@ struct Output<'a> {
     engine: &'static str,
     sim_version: &'static str,
     config_hash: &'a str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    profile: Option<SimProfile>,
     snapped: bool,
     diagnostics: &'a Diagnostics,
 }
@@ -193,8 +202,28 @@ fn options(args: &Args) -> anyhow::Result<SimOptions> {
         opts.dt_s = dt / 1000.0;
     }
     opts.record_series = args.series.is_some();
+    if let Some(p) = &args.profile {
+        opts.profile = Some(ProfileChoice::Resolved(stored_profile(&args.db, p)?));
+    }
     opts.validate()?;
     Ok(opts)
+}
+
+/// The stored profile `spec` names: an id, or a name (its latest version).
+fn stored_profile(db: &str, spec: &str) -> anyhow::Result<SimProfile> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let row = rt.block_on(async {
+        let store = store::Store::open_read_only(db).await?;
+        let row = match spec.parse::<i64>() {
+            Ok(id) => store.get_profile(id).await,
+            Err(_) => store.latest_profile(spec).await,
+        };
+        store.close().await;
+        anyhow::Ok(row?)
+    })?;
+    Ok(coordinator::campaign::profile::simulator_profile(&row)?)
 }
 
 /// Parse, snap and simulate one wing.
@@ -238,6 +267,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
+    if let (false, Some(ProfileChoice::Resolved(p))) = (args.json, &opts.profile) {
+        writeln!(
+            out,
+            "profile {}: stroke gain {:.4}, aero force scale {:.4}, twist stiffness scale {:.4}",
+            p.id, p.stroke_gain, p.aero_force_scale, p.twist_stiffness_scale
+        )?;
+    }
     let mut failures = 0usize;
     for (i, r) in results.iter().enumerate() {
         let number = i + 1;
@@ -258,6 +294,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         engine: kind.name(),
                         sim_version: sim::SIM_VERSION,
                         config_hash: &hash,
+                        profile: opts.profile.and_then(|p| p.resolved().ok().copied()),
                         snapped: snap,
                         diagnostics: &res.diagnostics,
                     };

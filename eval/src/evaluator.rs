@@ -82,7 +82,20 @@ pub enum Evaluator {
 
 impl Evaluator {
     /// The evaluator of a validated config.
+    /// A profile still named by id is refused: the coordinator looks it up in the store
+    /// first, so that every job carries the profile's parameters.
     pub fn new(config: &CampaignConfig) -> Result<Self> {
+        if let ProblemConfig::Wing(w) = &config.problem
+            && let Some(wing::sim::ProfileChoice::Stored(id)) = w.sim.profile
+        {
+            return Err(Error::invalid(
+                "problem.sim.profile",
+                format!(
+                    "profile {id} has not been looked up in the store; run the campaign \
+                     through a coordinator on the store that holds it"
+                ),
+            ));
+        }
         Ok(match &config.problem {
             ProblemConfig::Wing(WingProblem {
                 morphospace,

@@ -12,6 +12,7 @@
 //! | `campaigns` | campaigns, generations, individuals, fronts, engine state |
 //! | `ingest` | batched, idempotent evaluation ingest; evaluation reads; the cache |
 //! | `bench` | workers, transfers (bench jobs), the event log |
+//! | `profiles` | simulator profiles (`sim_profiles`) and the measured transfers calibration reads |
 //! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
 //!
@@ -44,6 +45,7 @@ mod campaigns;
 mod error;
 mod farm;
 mod ingest;
+mod profiles;
 pub mod readonly;
 mod report;
 pub mod types;
@@ -52,6 +54,7 @@ pub mod writer;
 pub use error::{Error, Result};
 pub use eval::JsonText;
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
+pub use profiles::{MeasuredTransfer, NewProfile, ProfileRow};
 pub use readonly::{Cell, QueryResult};
 pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};
 pub use types::*;

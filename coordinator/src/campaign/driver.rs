@@ -164,7 +164,11 @@ pub struct CampaignDriver {
 impl CampaignDriver {
     /// Find the campaign with this name, config text and simulator version in the store
     /// (resuming it; a completed one resumes to its end) or create it.
+    /// A profile named by id (`[problem.sim] profile = ID`) is looked up first
+    /// ([`super::profile`]), so the campaign found or created carries its parameters.
     pub async fn open(store: &Store, config_toml: &str) -> Result<CampaignDriver> {
+        let resolved = super::profile::resolve_profile(store, config_toml).await?;
+        let config_toml = resolved.as_str();
         let config = CampaignConfig::from_toml(config_toml)?;
         let evaluator = Evaluator::new(&config)?;
         let sim_version = evaluator.sim_version();
@@ -184,8 +188,11 @@ impl CampaignDriver {
         Ok(d)
     }
 
-    /// Validate a config and store it as a new campaign (status pending); its id.
+    /// Validate a config and store it as a new campaign (status pending), its profile
+    /// looked up ([`super::profile`]); its id.
     pub async fn create(store: &Store, config_toml: &str) -> Result<CampaignId> {
+        let resolved = super::profile::resolve_profile(store, config_toml).await?;
+        let config_toml = resolved.as_str();
         let config = CampaignConfig::from_toml(config_toml)?;
         let evaluator = Evaluator::new(&config)?;
         let config_json = serde_json::to_value(&config)

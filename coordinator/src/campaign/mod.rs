@@ -9,9 +9,11 @@
 //! | module | what it is for |
 //! | --- | --- |
 //! | [`driver`] | one campaign's generation loop over the store: individuals, resume, cache, fronts |
+//! | [`profile`] | a campaign's simulator profile, looked up in the store by id |
 //! | [`runner`] | the in-process run loop over the store, resumable after a crash |
 
 pub mod driver;
+pub mod profile;
 pub mod runner;
 
 pub use driver::{CampaignDriver, Pending, Progress, RunSummary};

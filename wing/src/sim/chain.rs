@@ -754,6 +754,9 @@ impl Engine for ChainEngine {
     /// bit-identical either way (tested below); the fused build is the faster one
     /// (BENCHMARKS.md, Simulator).
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
+        // A profile is applied to the inputs; the engine itself never sees one.
+        let (wing, opts) = super::profile::applied(wing, opts)?;
+        let (wing, opts) = (&*wing, &opts);
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {

@@ -11,6 +11,8 @@
 //!   where both are converged in dt (`tests/physics_rapier.rs`).
 //! * [`stop`] — the skin's pitch end-stops ([`PitchStop`]), which keep soft ribs from
 //!   tumbling at stroke reversal.
+//! * [`profile`] — simulator profiles ([`SimProfile`]): scale factors fitted to a rig's
+//!   transfers, applied to a run's inputs.
 //! * [`record`] — the per-step recorder both engines feed, which turns the time history
 //!   into a [`SimResult`] identically for both.
 //!
@@ -39,6 +41,7 @@
 //!   relative to the root (the sum of the twist angles from the root to it).
 
 pub mod chain;
+pub mod profile;
 pub mod rapier;
 pub mod record;
 pub mod stop;
@@ -49,6 +52,7 @@ use crate::aero::AeroParams;
 use crate::error::{Error, Result};
 use crate::model::Wing;
 use crate::stroke::Stroke;
+pub use profile::{ProfileChoice, SimProfile};
 pub use stop::PitchStop;
 
 /// Version of the simulator's physics; part of every evaluation's config hash. Bump it
@@ -116,6 +120,10 @@ pub struct SimOptions {
     pub gravity_m_per_s2: f64,
     /// The skin's pitch end-stops (both engines). Default [`PitchStop::default`].
     pub pitch_stop: PitchStop,
+    /// A simulator profile ([`profile`]): a stored profile's id (`profile = 3`) or its
+    /// parameters. Default none: the unprofiled simulator, whose hash it leaves as is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<ProfileChoice>,
 }
 
 impl Default for SimOptions {
@@ -129,6 +137,7 @@ impl Default for SimOptions {
             aero: AeroParams::default(),
             gravity_m_per_s2: DEFAULT_GRAVITY_M_PER_S2,
             pitch_stop: PitchStop::default(),
+            profile: None,
         }
     }
 }
@@ -139,6 +148,9 @@ impl SimOptions {
         self.stroke.validate()?;
         self.aero.validate()?;
         self.pitch_stop.validate()?;
+        if let Some(p) = &self.profile {
+            p.validate()?;
+        }
         if !(self.dt_s.is_finite() && (1e-6..=0.01).contains(&self.dt_s)) {
             return Err(Error::invalid(
                 "dt_s",
@@ -278,9 +290,15 @@ pub fn config_hash(kind: EngineKind, opts: &SimOptions) -> String {
 
 /// The simulator-version tag of an evaluation: `SIM_VERSION + "+" + config_hash(kind,
 /// opts)`. The coordinator records it per campaign and on every evaluation, a worker
-/// runs a job only if it would produce the same tag, and the cache matches on it.
+/// runs a job only if it would produce the same tag, and the cache matches on it. Under a
+/// profile the tag ends in `+profile-ID`, so it says which (the hash alone already
+/// differs).
 pub fn sim_version(kind: EngineKind, opts: &SimOptions) -> String {
-    format!("{SIM_VERSION}+{}", config_hash(kind, opts))
+    let hash = config_hash(kind, opts);
+    match &opts.profile {
+        None => format!("{SIM_VERSION}+{hash}"),
+        Some(p) => format!("{SIM_VERSION}+{hash}+profile-{}", p.id()),
+    }
 }
 
 #[cfg(test)]

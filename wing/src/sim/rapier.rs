@@ -1001,6 +1001,9 @@ impl<'a> Run<'a> {
 
 impl Engine for RapierEngine {
     fn simulate(&self, wing: &Wing, opts: &SimOptions) -> Result<SimResult> {
+        // A profile is applied to the inputs; the engine itself never sees one.
+        let (wing, opts) = super::profile::applied(wing, opts)?;
+        let (wing, opts) = (&*wing, &opts);
         wing.validate()?;
         let steps_per_cycle = opts.validate()?;
         let h = opts.effective_dt_s(steps_per_cycle);
