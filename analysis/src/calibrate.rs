@@ -228,7 +228,10 @@ pub fn calibrate(obs: &[Observation], opts: &CalibrationOptions) -> Result<Calib
         lift_sd_n: noise.lift_sd_n,
         amplitude_sd_rad: problem.with_amplitude().then_some(noise.amplitude_sd_rad),
         transfers: obs.iter().map(|o| o.transfer_id).collect(),
-        with_amplitude: obs.iter().filter(|o| o.stroke_amplitude_rad.is_some()).count(),
+        with_amplitude: obs
+            .iter()
+            .filter(|o| o.stroke_amplitude_rad.is_some())
+            .count(),
         iterations,
         loo,
         rmse_unprofiled_n,
@@ -391,7 +394,9 @@ impl<'a> Problem<'a> {
         let amps: Vec<f64> = self
             .obs
             .iter()
-            .filter_map(|o| Some(o.stroke_amplitude_rad? - g * commanded_amplitude_rad(&o.options.stroke)?))
+            .filter_map(|o| {
+                Some(o.stroke_amplitude_rad? - g * commanded_amplitude_rad(&o.options.stroke)?)
+            })
             .collect();
         let amp_rss: f64 = amps.iter().map(|r| r * r).sum();
         Noise {
@@ -412,7 +417,13 @@ impl<'a> Problem<'a> {
     }
 
     /// Whitened residuals at θ given the designs' simulated lifts.
-    fn residuals(&self, theta: &[f64; 3], lifts: &[f64], noise: &Noise, skip: Option<usize>) -> Vec<f64> {
+    fn residuals(
+        &self,
+        theta: &[f64; 3],
+        lifts: &[f64],
+        noise: &Noise,
+        skip: Option<usize>,
+    ) -> Vec<f64> {
         let used: Vec<&Observation> = self.used(skip).collect();
         let mut r: Vec<f64> = used
             .iter()
@@ -443,7 +454,11 @@ impl<'a> Problem<'a> {
         for j in 0..3 {
             let mut t = *theta;
             // Step inwards at the upper bound so the trial stays in range.
-            let h = if t[j] + STEP > self.bounds[j].1 { -STEP } else { STEP };
+            let h = if t[j] + STEP > self.bounds[j].1 {
+                -STEP
+            } else {
+                STEP
+            };
             t[j] += h;
             let l = self.lifts(&t, skip)?;
             let r = self.residuals(&t, &l, noise, skip);
@@ -459,10 +474,19 @@ impl<'a> Problem<'a> {
 
     /// Levenberg–Marquardt from `theta`, at most `max_iterations` steps; always returns
     /// the Jacobian at the point it ends on.
-    fn fit(&self, mut theta: [f64; 3], noise: &Noise, max_iterations: usize, skip: Option<usize>) -> Result<Fit> {
+    fn fit(
+        &self,
+        mut theta: [f64; 3],
+        noise: &Noise,
+        max_iterations: usize,
+        skip: Option<usize>,
+    ) -> Result<Fit> {
         let mut lifts = self.lifts(&theta, skip)?;
         let cost = |t: &[f64; 3], l: &[f64]| -> f64 {
-            self.residuals(t, l, noise, skip).iter().map(|r| r * r).sum()
+            self.residuals(t, l, noise, skip)
+                .iter()
+                .map(|r| r * r)
+                .sum()
         };
         let mut c = cost(&theta, &lifts);
         let mut lambda = 1e-2;
@@ -575,7 +599,9 @@ fn laplace_covariance(jac: &[[f64; 3]]) -> Result<[[f64; 3]; 3]> {
                  profile"
             .to_string(),
     })?;
-    Ok(std::array::from_fn(|i| std::array::from_fn(|j| inv[(i, j)])))
+    Ok(std::array::from_fn(|i| {
+        std::array::from_fn(|j| inv[(i, j)])
+    }))
 }
 
 fn quad(g: &[f64; 3], cov: &[[f64; 3]; 3]) -> f64 {

@@ -59,7 +59,11 @@ fn designs() -> Vec<Wing> {
             .iter()
             .map(|s| {
                 let v = s.lo + u.uniform() * (s.hi - s.lo);
-                if s.integer { v.round().clamp(s.lo, s.hi) } else { v }
+                if s.integer {
+                    v.round().clamp(s.lo, s.hi)
+                } else {
+                    v
+                }
             })
             .collect();
         if let Ok(w) = space.express(&g) {
@@ -92,9 +96,7 @@ fn measure(wings: &[Wing], hidden: SimProfile, seed: u64) -> Vec<Observation> {
                 wing: w.clone(),
                 options: options(),
                 lift_mean_n: lift,
-                stroke_amplitude_rad: Some(
-                    hidden.stroke_gain * amplitude + 3e-3 * noise.next(),
-                ),
+                stroke_amplitude_rad: Some(hidden.stroke_gain * amplitude + 3e-3 * noise.next()),
             }
         })
         .collect()

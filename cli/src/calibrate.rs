@@ -72,7 +72,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let store = Store::open_read_only(&args.db).await?;
         let result = async {
             let sc = StoredCampaign::load(&store, campaign).await?;
-            let t = store.measured_transfers(Some(campaign), !args.no_hand).await?;
+            let t = store
+                .measured_transfers(Some(campaign), !args.no_hand)
+                .await?;
             anyhow::Ok((sc, t))
         }
         .await;
@@ -236,7 +238,10 @@ fn print_summary(
             cal.with_amplitude
         )?,
     }
-    writeln!(out, "\n| parameter | value ± sd | 95 % interval |\n| --- | --- | --- |")?;
+    writeln!(
+        out,
+        "\n| parameter | value ± sd | 95 % interval |\n| --- | --- | --- |"
+    )?;
     for (n, e) in PARAMETER_NAMES.iter().zip(&cal.estimates) {
         writeln!(
             out,

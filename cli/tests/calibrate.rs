@@ -40,7 +40,12 @@ fn paper_config(dir: &Path) -> PathBuf {
         .replace("generations = 200", "generations = 2");
     let wings = repo().join("examples/wings");
     let hand = ["min", "cd-a", "cd-b"]
-        .map(|n| format!("{:?}", wings.join(format!("{n}.json")).display().to_string()))
+        .map(|n| {
+            format!(
+                "{:?}",
+                wings.join(format!("{n}.json")).display().to_string()
+            )
+        })
         .join(", ");
     let path = dir.join("paper.toml");
     std::fs::write(
@@ -74,7 +79,10 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
         "--json",
     ]));
     let summary: Value = serde_json::from_str(run.lines().last().expect("a line")).expect("JSON");
-    let campaign = summary["campaign_id"].as_i64().expect("campaign id").to_string();
+    let campaign = summary["campaign_id"]
+        .as_i64()
+        .expect("campaign id")
+        .to_string();
     let measured = query(
         &db,
         "SELECT COUNT(*) AS n FROM transfers WHERE status = 'measured'",
@@ -105,7 +113,10 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
         "every recording is on this host: {cal}"
     );
     for e in c["estimates"].as_array().expect("estimates") {
-        let (v, sd) = (e["value"].as_f64().expect("v"), e["sd"].as_f64().expect("sd"));
+        let (v, sd) = (
+            e["value"].as_f64().expect("v"),
+            e["sd"].as_f64().expect("sd"),
+        );
         assert!(v > 0.0 && sd.is_finite() && sd >= 0.0, "{e}");
     }
     // The emulated solenoid loses amplitude under load: the fitted stroke gain is below 1.
@@ -120,7 +131,14 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
 
     // The readable output: parameters ± sd and the leave-one-out table; version 2.
     let text = ok(&flapfarm(&[
-        "calibrate", "--campaign", &campaign, "--name", "emulated", "--db", &db, "--no-loo",
+        "calibrate",
+        "--campaign",
+        &campaign,
+        "--name",
+        "emulated",
+        "--db",
+        &db,
+        "--no-loo",
     ]));
     assert!(text.contains("(emulated v2)"), "{text}");
     assert!(text.contains("| stroke_gain | "), "{text}");
@@ -144,10 +162,20 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
     assert_ne!(plain["mean_lift_n"], profiled["mean_lift_n"]);
     assert_ne!(plain["config_hash"], profiled["config_hash"]);
     let by_name: Value = serde_json::from_str(&ok(&flapfarm(&[
-        "sim", wing, "--json", "--profile", "emulated", "--db", &db,
+        "sim",
+        wing,
+        "--json",
+        "--profile",
+        "emulated",
+        "--db",
+        &db,
     ])))
     .expect("sim JSON");
-    assert_ne!(by_name["profile"]["id"].as_i64(), Some(id), "the latest version");
+    assert_ne!(
+        by_name["profile"]["id"].as_i64(),
+        Some(id),
+        "the latest version"
+    );
 
     // A campaign on the profile: its sim version names it, its stored config holds the
     // numbers.
@@ -162,7 +190,16 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
     )
     .expect("write");
     let p = profiled_cfg.to_str().expect("path");
-    ok(&flapfarm(&["run", p, "--in-process", "--db", &db, "--out", &out_dir, "--json"]));
+    ok(&flapfarm(&[
+        "run",
+        p,
+        "--in-process",
+        "--db",
+        &db,
+        "--out",
+        &out_dir,
+        "--json",
+    ]));
     let rows = query(
         &db,
         "SELECT sim_version, config_toml FROM campaigns WHERE name = 'on-profile'",
@@ -170,7 +207,10 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
     let version = rows[0]["sim_version"].as_str().expect("version");
     assert!(version.ends_with(&format!("+profile-{id}")), "{version}");
     assert!(
-        rows[0]["config_toml"].as_str().expect("toml").contains("stroke_gain"),
+        rows[0]["config_toml"]
+            .as_str()
+            .expect("toml")
+            .contains("stroke_gain"),
         "{rows}"
     );
 
@@ -184,7 +224,13 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
             .replace("on-profile", "bad-profile"),
     )
     .expect("write");
-    let out = flapfarm(&["run", bad.to_str().expect("path"), "--in-process", "--db", &db]);
+    let out = flapfarm(&[
+        "run",
+        bad.to_str().expect("path"),
+        "--in-process",
+        "--db",
+        &db,
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no simulator profile 999"), "{err}");

@@ -147,11 +147,7 @@ impl Store {
     }
 
     /// Profiles with id `id` and name `name` (each `None`: any), by id.
-    async fn profiles_where(
-        &self,
-        id: Option<i64>,
-        name: Option<&str>,
-    ) -> Result<Vec<ProfileRow>> {
+    async fn profiles_where(&self, id: Option<i64>, name: Option<&str>) -> Result<Vec<ProfileRow>> {
         let sql = format!(
             "SELECT {PROFILE_COLUMNS}, {} AS created_at FROM sim_profiles \
              WHERE ($1 IS NULL OR profile_id = $1) AND ($2 IS NULL OR name = $2) \
@@ -246,7 +242,10 @@ fn check_profile(p: &NewProfile) -> Result<()> {
     if name.is_empty() || p.name.chars().count() > 100 || name != p.name {
         return Err(Error::invalid(
             "profile name",
-            format!("{:?} must be 1 to 100 characters without surrounding spaces", p.name),
+            format!(
+                "{:?} must be 1 to 100 characters without surrounding spaces",
+                p.name
+            ),
         ));
     }
     for (i, (v, sd)) in p.values.iter().zip(&p.sds).enumerate() {

@@ -42,7 +42,10 @@ async fn profiles_are_versioned_per_name_and_immutable(url: &str) {
     assert_eq!((a1.version, b1.version, a2.version), (1, 1, 2));
     assert_eq!(a1.profile, profile("rig-a"), "reads back as written");
     assert_eq!(store.get_profile(a2.id).await.expect("get"), a2);
-    assert_eq!(store.latest_profile("rig-a").await.expect("latest").id, a2.id);
+    assert_eq!(
+        store.latest_profile("rig-a").await.expect("latest").id,
+        a2.id
+    );
     assert_eq!(store.list_profiles().await.expect("list").len(), 3);
     assert!(matches!(
         store.get_profile(999).await,
@@ -76,7 +79,11 @@ async fn profiles_are_versioned_per_name_and_immutable(url: &str) {
             "{bad:?}"
         );
     }
-    assert_eq!(store.list_profiles().await.expect("list").len(), 3, "nothing written");
+    assert_eq!(
+        store.list_profiles().await.expect("list").len(),
+        3,
+        "nothing written"
+    );
     store.close().await;
 
     // A stored profile cannot be changed, even with SQL.
@@ -86,7 +93,10 @@ async fn profiles_are_versioned_per_name_and_immutable(url: &str) {
         a1.id
     );
     assert!(raw_execute(&store, &sql).await.is_err(), "immutable");
-    assert_eq!(store.get_profile(a1.id).await.expect("get").profile, profile("rig-a"));
+    assert_eq!(
+        store.get_profile(a1.id).await.expect("get").profile,
+        profile("rig-a")
+    );
     store.close().await;
 }
 
@@ -96,7 +106,9 @@ async fn raw_execute(store: &Store, sql: &str) -> Result<(), String> {
     let url = store.url().to_string();
     if url.starts_with("postgres") {
         use sqlx::Connection;
-        let mut c = sqlx::PgConnection::connect(&url).await.map_err(|e| e.to_string())?;
+        let mut c = sqlx::PgConnection::connect(&url)
+            .await
+            .map_err(|e| e.to_string())?;
         sqlx::raw_sql(sqlx::AssertSqlSafe(sql.to_string()))
             .execute(&mut c)
             .await
@@ -190,7 +202,10 @@ async fn calibration_reads_only_measured_transfers(url: &str) {
     );
     assert_eq!(ids(with_hand), vec![measured.0, hand.0]);
     assert_eq!(
-        ids(store.measured_transfers(Some(c), false).await.expect("read")),
+        ids(store
+            .measured_transfers(Some(c), false)
+            .await
+            .expect("read")),
         vec![measured.0],
         "failed, cancelled and queued jobs are not results"
     );

@@ -329,6 +329,29 @@ mod tests {
         );
         let o2 = SimOptions { dt_s: 5e-4, ..o };
         assert_ne!(a, config_hash(EngineKind::Chain, &o2));
+        // A profile changes the hash and names itself in the tag; none leaves both as
+        // they were (the serialised options carry no profile key).
+        assert!(!serde_json::to_string(&o).expect("json").contains("profile"));
+        let p = SimOptions {
+            profile: Some(ProfileChoice::Resolved(SimProfile::from_values(
+                7,
+                [0.9, 1.0, 1.0],
+            ))),
+            ..o
+        };
+        assert_ne!(config_hash(EngineKind::Chain, &p), a);
+        assert!(sim_version(EngineKind::Chain, &p).ends_with("+profile-7"));
+        let same_numbers_other_id = SimOptions {
+            profile: Some(ProfileChoice::Resolved(SimProfile::from_values(
+                8,
+                [0.9, 1.0, 1.0],
+            ))),
+            ..o
+        };
+        assert_ne!(
+            config_hash(EngineKind::Chain, &p),
+            config_hash(EngineKind::Chain, &same_numbers_other_id)
+        );
         assert!("rapier".parse::<EngineKind>().is_ok());
         assert!("bullet".parse::<EngineKind>().is_err());
     }

@@ -121,7 +121,11 @@ impl SimProfile {
     /// The wing and options the engines simulate under this profile: the stroke's
     /// amplitude, the air density and the twist springs scaled. The returned options
     /// carry no profile.
-    pub fn apply<'w>(&self, wing: &'w Wing, opts: &SimOptions) -> Result<(Cow<'w, Wing>, SimOptions)> {
+    pub fn apply<'w>(
+        &self,
+        wing: &'w Wing,
+        opts: &SimOptions,
+    ) -> Result<(Cow<'w, Wing>, SimOptions)> {
         self.validate()?;
         let mut o = *opts;
         o.profile = None;
@@ -241,7 +245,13 @@ mod tests {
         let (w2, o2) = SimProfile::identity().apply(&w, &o).expect("apply");
         assert_eq!((&*w2, o2), (&w, o));
         let parsed: SimProfile = serde_json::from_str(r#"{"id": 4}"#).expect("parse");
-        assert_eq!(parsed, SimProfile { id: 4, ..SimProfile::identity() });
+        assert_eq!(
+            parsed,
+            SimProfile {
+                id: 4,
+                ..SimProfile::identity()
+            }
+        );
     }
 
     #[test]
