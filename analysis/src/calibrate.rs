@@ -168,7 +168,10 @@ impl Calibration {
 /// The first-harmonic amplitude of `angle_rad` sampled at `t_s`, at `frequency_hz`,
 /// over a window of whole periods (the caller chooses it): 2/N · |Σ φ e^(−iωt)|.
 pub fn stroke_amplitude_rad(t_s: &[f64], angle_rad: &[f64], frequency_hz: f64) -> Option<f64> {
-    if t_s.len() != angle_rad.len() || t_s.len() < 8 || !(frequency_hz > 0.0) {
+    if t_s.len() != angle_rad.len()
+        || t_s.len() < 8
+        || !(frequency_hz.is_finite() && frequency_hz > 0.0)
+    {
         return None;
     }
     let w = std::f64::consts::TAU * frequency_hz;

@@ -89,16 +89,14 @@ impl Store {
     /// Store a profile as the next version of its name; returns the stored row.
     pub async fn create_profile(&self, p: &NewProfile) -> Result<ProfileRow> {
         check_profile(p)?;
-        let sql = format!(
-            "INSERT INTO sim_profiles (name, version, base_sim_version, engine, stroke_gain, \
-             stroke_gain_sd, aero_force_scale, aero_force_scale_sd, twist_stiffness_scale, \
-             twist_stiffness_scale_sd, covariance_log_json, lift_sd_n, rmse_unprofiled_n, \
-             rmse_loo_n, transfers_json, loo_json, method) \
-             SELECT $1, COALESCE(MAX(version), 0) + 1, $2, $3, $4, $5, $6, $7, $8, $9, $10, \
-             $11, $12, $13, $14, $15, $16 FROM sim_profiles WHERE name = $1 \
-             RETURNING profile_id"
-        );
-        let id: i64 = with_pool!(self, pool => sqlx::query_scalar(AssertSqlSafe(sql))
+        let sql = "INSERT INTO sim_profiles (name, version, base_sim_version, engine, stroke_gain, \
+         stroke_gain_sd, aero_force_scale, aero_force_scale_sd, twist_stiffness_scale, \
+         twist_stiffness_scale_sd, covariance_log_json, lift_sd_n, rmse_unprofiled_n, \
+         rmse_loo_n, transfers_json, loo_json, method) \
+         SELECT $1, COALESCE(MAX(version), 0) + 1, $2, $3, $4, $5, $6, $7, $8, $9, $10, \
+         $11, $12, $13, $14, $15, $16 FROM sim_profiles WHERE name = $1 \
+         RETURNING profile_id";
+        let id: i64 = with_pool!(self, pool => sqlx::query_scalar(sql)
             .bind(&p.name)
             .bind(&p.base_sim_version)
             .bind(&p.engine)
