@@ -288,6 +288,9 @@ fn estimate(theta: f64, var: f64) -> Estimate {
     }
 }
 
+/// One row of a Jacobian: the derivatives by the three log factors.
+type Row3 = [f64; 3];
+
 /// The noise scales the residuals are divided by.
 #[derive(Debug, Clone, Copy)]
 struct Noise {
@@ -450,7 +453,7 @@ impl<'a> Problem<'a> {
         lifts: &[f64],
         noise: &Noise,
         skip: Option<usize>,
-    ) -> Result<(Vec<[f64; 3]>, Vec<[f64; 3]>)> {
+    ) -> Result<(Vec<Row3>, Vec<Row3>)> {
         let base = self.residuals(theta, lifts, noise, skip);
         let mut jac = vec![[0.0; 3]; base.len()];
         let mut grads = vec![[0.0; 3]; lifts.len()];

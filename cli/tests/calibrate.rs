@@ -119,9 +119,13 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
         );
         assert!(v > 0.0 && sd.is_finite() && sd >= 0.0, "{e}");
     }
-    // The emulated solenoid loses amplitude under load: the fitted stroke gain is below 1.
+    // The recordings pin the stroke gain: a tight estimate near the command.
     let gain = c["estimates"][0]["value"].as_f64().expect("gain");
-    assert!(gain < 1.0, "stroke gain {gain}");
+    let gain_sd = c["estimates"][0]["sd"].as_f64().expect("sd");
+    assert!(
+        (0.8..1.2).contains(&gain) && gain_sd < 0.05,
+        "stroke gain {gain} ± {gain_sd}"
+    );
     let rows = query(
         &db,
         &format!("SELECT name, version, stroke_gain FROM sim_profiles WHERE profile_id = {id}"),
@@ -140,6 +144,7 @@ fn calibrate_stores_a_profile_that_sim_and_campaigns_use() {
         &db,
         "--no-loo",
     ]));
+    eprintln!("{text}");
     assert!(text.contains("(emulated v2)"), "{text}");
     assert!(text.contains("| stroke_gain | "), "{text}");
 
