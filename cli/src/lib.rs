@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+pub mod calibrate;
 pub mod coordinator;
 pub mod dashboard;
 pub mod gap;
@@ -65,6 +66,8 @@ pub enum Command {
     /// A wing campaign's absolute figures (lift range, largest transferred L_S, B, C_MS,
     /// hand designs) beside the paper's, and the genotype bounds its front presses.
     Magnitudes(magnitudes::Args),
+    /// Fit a simulator profile to a campaign's measured transfers and store it.
+    Calibrate(calibrate::Args),
     /// Pick designs of a campaign's front for the rig (and submit them as bench jobs).
     #[command(subcommand)]
     Transfer(transfer::Command),
@@ -88,6 +91,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Dashboard(a) => dashboard::run(a),
         Command::Report(a) => report::run(a),
         Command::Magnitudes(a) => magnitudes::run(a),
+        Command::Calibrate(a) => calibrate::run(a),
         Command::Transfer(c) => transfer::run(c),
         Command::BenchAgent(c) => {
             let runtime = tokio::runtime::Runtime::new()?;

@@ -12,6 +12,7 @@
 //! | `campaigns` | campaigns, generations, individuals, fronts, engine state |
 //! | `ingest` | batched, idempotent evaluation ingest; evaluation reads; the cache |
 //! | `bench` | workers, transfers (bench jobs), the event log |
+//! | `profiles` | simulator profiles (`sim_profiles`) and the measured transfers calibration reads |
 //! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
 //! | `dashboard` | reads behind the web dashboard: progress from tallies, designs, keyset pages |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
@@ -47,6 +48,7 @@ mod dashboard;
 mod error;
 mod farm;
 mod ingest;
+mod profiles;
 pub mod readonly;
 mod report;
 mod stats;
@@ -57,6 +59,7 @@ pub use dashboard::{CampaignOverview, DesignRow, EvaluationBrief, TransferCounts
 pub use error::{Error, Result};
 pub use eval::JsonText;
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
+pub use profiles::{MeasuredTransfer, NewProfile, ProfileRow};
 pub use readonly::{Cell, QueryOptions, QueryResult};
 pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};
 pub use types::*;
