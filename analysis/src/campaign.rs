@@ -50,6 +50,12 @@ impl StoredCampaign {
                     self.row.id
                 ),
             }),
+            ProblemConfig::External(p) => Err(Error::Precondition {
+                reason: format!(
+                    "campaign {} optimises the external problem {}, not wings: it has no designs to transfer",
+                    self.row.id, p.name
+                ),
+            }),
         }
     }
 }

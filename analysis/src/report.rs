@@ -153,6 +153,7 @@ fn objective_names(config: &eval::CampaignConfig) -> Vec<String> {
     match &config.problem {
         ProblemConfig::Wing(w) => w.objectives.iter().map(|o| o.name().to_string()).collect(),
         ProblemConfig::Test { .. } => Vec::new(),
+        ProblemConfig::External(p) => p.objectives.iter().map(|o| o.name.clone()).collect(),
     }
 }
 
@@ -264,6 +265,7 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
         problem: match &cfg.problem {
             ProblemConfig::Wing(_) => "wing".to_string(),
             ProblemConfig::Test { name, .. } => name.clone(),
+            ProblemConfig::External(p) => p.name.clone(),
         },
         objectives: objective_names(cfg),
         population_size: cfg.nsga.population_size,

@@ -64,6 +64,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let text = std::fs::read_to_string(&args.config)
         .with_context(|| format!("cannot read the campaign config {}", args.config.display()))?;
     let config = eval::CampaignConfig::from_toml(&text)?;
+    if let eval::ProblemConfig::External(p) = &config.problem {
+        anyhow::bail!(
+            "{} is an external problem ({}): its workers are yours, so start `flapfarm \
+             coordinator`, your workers (e.g. flapfarm.Worker in Python) and submit it there",
+            args.config.display(),
+            p.name
+        );
+    }
     let workers = match args.workers {
         Some(0) => anyhow::bail!("--workers must be at least 1"),
         Some(n) => n,

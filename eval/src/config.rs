@@ -8,6 +8,7 @@ use wing::sim::{EngineKind, SimOptions};
 
 use nsga::{Sense, TestProblem};
 
+use crate::external::ExternalProblem;
 use crate::{Error, Result};
 
 /// A whole campaign.
@@ -166,6 +167,9 @@ pub enum ProblemConfig {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         inject_panic_below_x0: Option<f64>,
     },
+    /// A problem evaluated by the workers that declare its name (bring-your-own
+    /// evaluator, e.g. a Python `flapfarm.Worker`): genes and objectives declared here.
+    External(ExternalProblem),
 }
 
 /// One objective of a wing campaign.
@@ -339,12 +343,13 @@ impl CampaignConfig {
                 }
             }
             ProblemConfig::Wing(w) => w.validate()?,
+            ProblemConfig::External(p) => p.validate()?,
         }
         if let Some(t) = &self.transfers {
-            if matches!(self.problem, ProblemConfig::Test { .. }) {
+            if !matches!(self.problem, ProblemConfig::Wing(_)) {
                 return Err(Error::invalid(
                     "transfers",
-                    "a test-problem campaign has no wings to transfer",
+                    "only a wing campaign has wings to transfer",
                 ));
             }
             t.validate()?;

@@ -17,6 +17,7 @@ use wing::sim::{self, EngineKind, SimOptions};
 use nsga::{Outcome as EngineOutcome, Problem, ProblemSpec, TestProblem, VarSpec};
 
 use crate::config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};
+use crate::external::ExternalProblem;
 use crate::task::{TestTask, WingTask};
 use crate::{Error, JsonText, Outcome, Result, Task, WingFigures};
 
@@ -78,6 +79,11 @@ pub enum Evaluator {
         /// Fault injection (see [`TestTask::panic_below_x0`]); `None` in real campaigns.
         panic_below_x0: Option<f64>,
     },
+    /// An external problem, evaluated by the workers that serve it.
+    External {
+        /// The validated declaration.
+        problem: ExternalProblem,
+    },
 }
 
 impl Evaluator {
@@ -108,6 +114,7 @@ impl Evaluator {
                     .map_err(|e| Error::invalid("problem.name", e.to_string()))?,
                 panic_below_x0: *inject_panic_below_x0,
             },
+            ProblemConfig::External(p) => Evaluator::External { problem: p.clone() },
         })
     }
 
@@ -132,6 +139,7 @@ impl Evaluator {
                 constraints: 0,
             },
             Evaluator::Test { problem, .. } => problem.spec(),
+            Evaluator::External { problem } => problem.spec(),
         }
     }
 
@@ -144,6 +152,9 @@ impl Evaluator {
             Evaluator::Test { problem, .. } => (1..=problem.spec().objectives.len())
                 .map(|i| format!("f{i}"))
                 .collect(),
+            Evaluator::External { problem } => {
+                problem.objectives.iter().map(|o| o.name.clone()).collect()
+            }
         }
     }
 
@@ -152,6 +163,7 @@ impl Evaluator {
         match self {
             Evaluator::Wing { engine, sim, .. } => sim::sim_version(*engine, sim),
             Evaluator::Test { problem, .. } => problem.sim_version(),
+            Evaluator::External { problem } => problem.sim_version(),
         }
     }
 
@@ -202,6 +214,11 @@ impl Evaluator {
                 x: genes.to_vec(),
                 panic_below_x0: *panic_below_x0,
             })),
+            Evaluator::External { problem } => Err(format!(
+                "the external problem {} is evaluated by the workers that serve it, not in \
+                 this process",
+                problem.name
+            )),
             Evaluator::Wing {
                 morphospace,
                 engine,
@@ -244,6 +261,18 @@ impl Evaluator {
                         violations: Vec::new(),
                     })
                 })
+            }
+            (Outcome::Objectives(values), Evaluator::External { problem }) => {
+                Ok(match problem.check(values)? {
+                    Some(reason) => Evaluation::failed(reason),
+                    None => Evaluation::plain(EngineOutcome::Evaluated {
+                        objectives: values.clone(),
+                        violations: Vec::new(),
+                    }),
+                })
+            }
+            (Outcome::Wing(_), Evaluator::External { .. }) => {
+                Err("wing figures reported for an external-problem campaign".into())
             }
             (Outcome::Wing(f), Evaluator::Wing { .. }) => Ok(if f.is_finite() {
                 self.objectives_of(f)
@@ -309,6 +338,10 @@ impl Evaluator {
                 problem: problem.name().to_string(),
                 x: genes.to_vec(),
                 panic_below_x0: *panic_below_x0,
+            })),
+            Evaluator::External { problem } => Ok(v1::job::Task::External(v1::ExternalTask {
+                problem: problem.name.clone(),
+                x: genes.to_vec(),
             })),
             Evaluator::Wing {
                 morphospace,

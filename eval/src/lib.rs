@@ -9,6 +9,7 @@
 //! | module | what it is for |
 //! | --- | --- |
 //! | [`config`] | the campaign config a user writes (`CAMPAIGN.toml`): problem, NSGA-II settings, limits, transfers |
+//! | [`external`] | bring-your-own evaluators: a problem whose genes and objectives the config declares, evaluated by the workers that serve it |
 //! | [`task`] | [`Task`], [`Outcome`], [`WingFigures`] and the panic-guarded [`evaluate`] |
 //! | [`evaluator`] | a campaign's view: genotype → task, outcome → [`Evaluation`] (objectives and stored figures) |
 //! | [`wire`] | the worker's boundary: a leased job → task, an outcome → the job's result |
@@ -17,6 +18,7 @@
 pub mod config;
 mod error;
 pub mod evaluator;
+pub mod external;
 pub mod json_text;
 pub mod task;
 pub mod wire;
@@ -24,5 +26,6 @@ pub mod wire;
 pub use config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};
 pub use error::{Error, Result};
 pub use evaluator::{Evaluation, Evaluator, Expressed};
+pub use external::ExternalProblem;
 pub use json_text::JsonText;
 pub use task::{Outcome, Task, WingFigures, evaluate};

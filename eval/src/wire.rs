@@ -41,6 +41,7 @@ pub fn decode_task(job: &Job) -> Result<Task> {
             x: t.x.clone(),
             panic_below_x0: t.panic_below_x0,
         })),
+        Some(job::Task::External(t)) => Err(not_served(t)),
         None => Err(Error::invalid("task", "missing")),
     }
 }
@@ -143,8 +144,22 @@ pub fn expected_sim_version(job: &Job) -> Result<String> {
             Ok(sim::sim_version(engine, &options))
         }
         Some(job::Task::TestProblem(t)) => Ok(t.problem.parse::<TestProblem>()?.sim_version()),
+        Some(job::Task::External(t)) => Err(not_served(t)),
         None => Err(Error::invalid("task", "missing")),
     }
+}
+
+/// A flapfarm worker serves the built-in problems only: an external problem's job
+/// (leased to it only by a coordinator that ignores registrations) fails naming it.
+fn not_served(t: &v1::ExternalTask) -> Error {
+    Error::invalid(
+        "task",
+        format!(
+            "the external problem {} is not served by this worker (it evaluates wings and \
+             test problems)",
+            t.problem
+        ),
+    )
 }
 
 /// [`expected_sim_version`] with the last wing settings remembered: every job of a

@@ -154,6 +154,7 @@ pub fn register_request(name: &str, sim_version: &str) -> v1::RegisterRequest {
         capacity: 1,
         hostname: "localhost".into(),
         name: name.into(),
+        problems: Vec::new(),
     }
 }
 

@@ -45,6 +45,7 @@ async fn register(clients: &mut Clients, sim_version: &str, name: &str) -> v1::R
             capacity: 2,
             hostname: "localhost".into(),
             name: name.into(),
+            problems: Vec::new(),
         })
         .await
         .expect("register")
@@ -289,6 +290,7 @@ async fn malformed_worker_requests_are_invalid_argument_naming_the_field() {
             capacity: 0,
             hostname: "h".into(),
             name: "zero".into(),
+            problems: Vec::new(),
         })
         .await,
         Code::InvalidArgument,
@@ -328,6 +330,7 @@ async fn a_wrong_protocol_is_failed_precondition_and_unknown_workers_not_found()
             capacity: 1,
             hostname: "h".into(),
             name: "future".into(),
+            problems: Vec::new(),
         })
         .await,
         Code::FailedPrecondition,

@@ -45,6 +45,7 @@ async fn a_silent_workers_leases_expire_and_are_re_leased() {
             capacity: 8,
             hostname: "localhost".into(),
             name: "ghost".into(),
+            problems: Vec::new(),
         })
         .await
         .expect("register")

@@ -250,6 +250,8 @@ impl Worker<'_> {
                 capacity: u32::try_from(self.config.capacity).unwrap_or(u32::MAX),
                 hostname: self.config.hostname.clone(),
                 name: self.config.name.clone(),
+                // None declared: this worker serves the built-in problems.
+                problems: Vec::new(),
             };
             let mut request = Request::new(req);
             request.set_timeout(CALL_TIMEOUT);

@@ -785,6 +785,7 @@ fn reference_point(config: &CampaignConfig, evaluator: &Evaluator) -> Vec<f64> {
                 .reference_point()
                 .unwrap_or_else(|| vec![1.1; problem.spec().objectives.len()])
         }
+        (ProblemConfig::External(p), _) => p.reference_point(),
         (ProblemConfig::Test { .. }, _) => Vec::new(),
     }
 }

@@ -43,6 +43,7 @@ use tokio::sync::{Notify, broadcast, mpsc, watch};
 use crate::campaign::{CampaignDriver, Pending, Progress, RunSummary};
 use crate::{Error, Result};
 use eval::{Evaluation, Evaluator};
+use leases::serves::{Serves, declared_problems};
 use nsga::{Key, Outcome};
 use store::{
     CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
@@ -569,7 +570,11 @@ impl Farm {
                 "must name the worker's simulator version",
             ));
         }
-        lock(&self.inner.leases).can_serve(&r.sim_version)?;
+        let problems = declared_problems(&r.problems)?;
+        lock(&self.inner.leases).can_serve(&Serves {
+            sim_version: r.sim_version.clone(),
+            problems: problems.clone(),
+        })?;
         let name = if r.name.trim().is_empty() {
             format!(
                 "{}/{}-{}",
@@ -599,7 +604,7 @@ impl Farm {
             .await?;
         lock(&self.inner.leases).register(
             id,
-            LeaseTable::session(&r.sim_version, r.capacity, &name),
+            LeaseTable::session(&r.sim_version, r.capacity, &name).serving(problems),
             Instant::now(),
         );
         self.inner.work.notify_waiters();

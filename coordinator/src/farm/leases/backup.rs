@@ -15,19 +15,19 @@ use std::time::Instant;
 use flapfarm_proto::v1;
 use store::{JobKey, WorkerId};
 
-use super::{Backup, JobEntry, JobState, LeaseTable, compatible};
+use super::{Backup, JobEntry, JobState, LeaseTable, Serves};
 
 /// A running job is backed up only once it has been held this many typical job times.
 pub(super) const STRAGGLER_FACTOR: f64 = 16.0;
 
 impl LeaseTable {
-    /// Nothing worker `id` (of `sim_version`) can run is pending and it holds nothing:
+    /// Nothing worker `id` (which `serves`) can run is pending and it holds nothing:
     /// back up the jobs other workers will reach last, at most one per evaluation thread
     /// of it and `max` in all, into `out`.
     pub(super) fn lease_backups(
         &mut self,
         id: WorkerId,
-        sim_version: &str,
+        serves: &Serves,
         max: usize,
         now: Instant,
         deadline: Instant,
@@ -37,7 +37,7 @@ impl LeaseTable {
             return;
         };
         let want = max.min(session.capacity.max(1) as usize);
-        let chosen = self.choose_backups(id, sim_version, want, now);
+        let chosen = self.choose_backups(id, serves, want, now);
         let Some(session) = self.workers.get_mut(&id) else {
             return;
         };
@@ -62,13 +62,13 @@ impl LeaseTable {
     fn choose_backups(
         &self,
         id: WorkerId,
-        sim_version: &str,
+        serves: &Serves,
         want: usize,
         now: Instant,
     ) -> Vec<JobKey> {
         let mut not_started = self.not_started(now);
         let mut chosen = Vec::with_capacity(want);
-        for (_, key) in self.backup_candidates(id, sim_version) {
+        for (_, key) in self.backup_candidates(id, serves) {
             if chosen.len() == want {
                 break;
             }
@@ -117,8 +117,8 @@ impl LeaseTable {
     }
 
     /// Jobs leased to another worker than `id`, not backed up yet, of campaigns
-    /// `sim_version` can run: (lease order, key), the most recently leased first.
-    fn backup_candidates(&self, id: WorkerId, sim_version: &str) -> Vec<(u64, JobKey)> {
+    /// it can run: (lease order, key), the most recently leased first.
+    fn backup_candidates(&self, id: WorkerId, serves: &Serves) -> Vec<(u64, JobKey)> {
         let mut newest: Vec<(u64, JobKey)> = self
             .jobs
             .iter()
@@ -128,7 +128,7 @@ impl LeaseTable {
                     && self
                         .campaigns
                         .get(&k.campaign)
-                        .is_some_and(|c| compatible(sim_version, &c.sim_version))
+                        .is_some_and(|c| serves.runs(&c.sim_version))
             })
             .map(|(k, e)| (e.leased_seq, *k))
             .collect();

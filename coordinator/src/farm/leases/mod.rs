@@ -7,8 +7,9 @@
 //! store). It leaves the table only when its result is committed
 //! ([`LeaseTable::commit`]).
 //!
-//! - Leases go out in batches, oldest job first, only to a worker whose simulator
-//!   version can run the job's campaign; every lease bumps the job's attempt number.
+//! - Leases go out in batches, oldest job first, only to a worker that can run the
+//!   job's campaign (its simulator version, or the external problem it declared:
+//!   [`serves`]); every lease bumps the job's attempt number.
 //! - A heartbeat extends all of a worker's leases. A worker silent for longer than the
 //!   lease timeout loses its session; its leases, and any lease past its deadline,
 //!   return to the front of the queue.
@@ -54,6 +55,9 @@ use crate::{Error, Result};
 use store::{CampaignId, JobKey, WorkerId};
 
 mod backup;
+pub mod serves;
+
+pub use serves::Serves;
 
 /// Leasing rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -138,8 +142,8 @@ impl JobEntry {
 /// A connected worker.
 #[derive(Debug, Clone)]
 pub struct Session {
-    /// Its simulator version (`wing::sim::SIM_VERSION` of its build).
-    pub sim_version: String,
+    /// What it can run: its simulator version and the external problems it declared.
+    pub serves: Serves,
     /// Simulations it runs at once.
     pub capacity: u32,
     /// Display name.
@@ -158,6 +162,15 @@ pub struct Session {
     /// Was the queue drained when it last asked for jobs? (See
     /// [`LeaseTable::note_drained`].)
     queue_was_drained: bool,
+}
+
+impl Session {
+    /// This session, of a worker that declared the external `problems` (non-empty:
+    /// it then runs those problems' campaigns and no built-in one).
+    pub fn serving(mut self, problems: Vec<String>) -> Session {
+        self.serves.problems = problems;
+        self
+    }
 }
 
 #[derive(Debug)]
@@ -367,13 +380,9 @@ impl LeaseTable {
         &self.workers
     }
 
-    /// Is there a running campaign this simulator version can work for (or none at all)?
-    pub fn can_serve(&self, sim_version: &str) -> Result<()> {
-        if self.campaigns.is_empty()
-            || self
-                .campaigns
-                .values()
-                .any(|c| compatible(sim_version, &c.sim_version))
+    /// Is there a running campaign this worker can work for (or none at all)?
+    pub fn can_serve(&self, serves: &Serves) -> Result<()> {
+        if self.campaigns.is_empty() || self.campaigns.values().any(|c| serves.runs(&c.sim_version))
         {
             return Ok(());
         }
@@ -386,8 +395,9 @@ impl LeaseTable {
         needed.dedup();
         Err(Error::Precondition {
             reason: format!(
-                "worker simulator version {sim_version} cannot run any running campaign \
-                 (they need {}); start a worker built from the same flapfarm version",
+                "{} cannot run any running campaign (they need {}); start a worker built \
+                 from the same flapfarm version, or one that serves their problem",
+                serves.describe(),
                 needed.join(", ")
             ),
         })
@@ -411,10 +421,11 @@ impl LeaseTable {
         );
     }
 
-    /// A new session value for [`register`](Self::register).
+    /// A new session value for [`register`](Self::register), of a worker of the
+    /// built-in problems (see [`Session::serving`]).
     pub fn session(sim_version: &str, capacity: u32, name: &str) -> Session {
         Session {
-            sim_version: sim_version.to_string(),
+            serves: Serves::builtin(sim_version),
             capacity,
             name: name.to_string(),
             last_seen: Instant::now(),
@@ -505,15 +516,15 @@ impl LeaseTable {
             return Ok(None);
         };
         session.last_seen = now;
-        let sim_version = session.sim_version.clone();
+        let serves = session.serves.clone();
         let idle = session.leases.is_empty();
         let deadline = now + self.config.lease_timeout;
-        let mut out = self.lease_pending(id, &sim_version, max, now, deadline);
+        let mut out = self.lease_pending(id, &serves, max, now, deadline);
         if out.is_empty() && idle && self.config.backup_leases {
-            self.lease_backups(id, &sim_version, max, now, deadline, &mut out);
+            self.lease_backups(id, &serves, max, now, deadline, &mut out);
         }
         if out.is_empty() && !self.pending.is_empty() {
-            self.can_serve(&sim_version)?;
+            self.can_serve(&serves)?;
         }
         Ok(Some(out))
     }
@@ -527,12 +538,12 @@ impl LeaseTable {
         max.min(share.max(1)).clamp(1, self.config.max_lease_batch)
     }
 
-    /// Lease up to `max` pending jobs, oldest first, to worker `id` (of `sim_version`).
+    /// Lease up to `max` pending jobs, oldest first, to worker `id` (which `serves`).
     /// Jobs it cannot run stay pending, in their order.
     fn lease_pending(
         &mut self,
         id: WorkerId,
-        sim_version: &str,
+        serves: &Serves,
         max: usize,
         now: Instant,
         deadline: Instant,
@@ -549,7 +560,7 @@ impl LeaseTable {
             let runnable = self
                 .campaigns
                 .get(&key.campaign)
-                .is_some_and(|c| compatible(sim_version, &c.sim_version));
+                .is_some_and(|c| serves.runs(&c.sim_version));
             let Some(entry) = self.jobs.get_mut(&key) else {
                 continue;
             };
