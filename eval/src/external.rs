@@ -407,7 +407,7 @@ max = 10.0
             (
                 "sense = \"minimize\"\nmin",
                 "sense = \"lower\"\nmin",
-                "sense",
+                "expected `minimize` or `maximize`",
             ),
             ("count = 30", "count = 30\ncolour = 1", "colour"),
         ] {
