@@ -11,7 +11,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import threading
-from pathlib import Path
 from typing import Iterator, List
 
 import grpc
@@ -131,13 +130,13 @@ def test_evaluator_failures_are_stored_failed_evaluations(
     )
     assert len(rows) == POP * 3
     for _, r in rows.iterrows():
-        x0 = json.loads(r["genotype_json"])[0] if r["genotype_json"].startswith("[") else None
+        x = json.loads(r["genotype_json"])
         if r["status"] == "ok":
-            assert json.loads(r["objectives_json"]) == zdt1(json.loads(r["genotype_json"]))
+            assert json.loads(r["objectives_json"]) == zdt1(x), "stored as reported, to the bit"
             continue
         assert ("evaluate raised RuntimeError: solver diverged" in r["error"]
                 or "outside its declared bounds [0, 10]" in r["error"]
-                or "not a sequence of numbers" in r["error"]), (x0, r["error"])
+                or "not a sequence of numbers" in r["error"]), (x[0], r["error"])
     errors = " ".join(rows["error"].dropna())
     assert "solver diverged" in errors and "declared bounds" in errors
 
