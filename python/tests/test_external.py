@@ -173,3 +173,17 @@ def test_bad_external_declarations_name_the_field(client: flapfarm.Client) -> No
     with pytest.raises(flapfarm.FlapfarmError) as err:
         client.submit(external_config("bad-ext").replace("count = 30", "count = 0"))
     assert err.value.code is grpc.StatusCode.INVALID_ARGUMENT and "problem.genes[0].count" in err.value.message
+
+
+def test_flapfarm_run_refuses_an_external_problem(tmp_path) -> None:  # noqa: ANN001
+    import subprocess
+
+    from farm import flapfarm_bin
+
+    run = subprocess.run(
+        [flapfarm_bin(), "run", str(REPO / "examples" / "external-zdt1.toml"), "--db", str(tmp_path / "x.db")],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )
+    assert run.returncode != 0
+    assert "external problem (zdt1-py)" in run.stderr and "flapfarm coordinator" in run.stderr, run.stderr
+    assert not (tmp_path / "x.db").exists(), "refused before a store is made"
