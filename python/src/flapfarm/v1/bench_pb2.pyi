@@ -103,7 +103,7 @@ class RunProgress(_message.Message):
     def __init__(self, phase: _Optional[str] = ..., cycles_done: _Optional[int] = ..., cycles_total: _Optional[int] = ...) -> None: ...
 
 class BenchResult(_message.Message):
-    __slots__ = ("lift_mean_n", "lift_sd_n", "per_cycle_lift_n", "drive_power_mean_w", "cycles", "artefact_path", "artefact_sha256", "emulated", "rig", "measured_unix_ms", "bias_ft")
+    __slots__ = ("lift_mean_n", "lift_sd_n", "per_cycle_lift_n", "drive_power_mean_w", "cycles", "artefact_path", "artefact_sha256", "emulated", "rig", "measured_unix_ms", "bias_ft", "mechanisms")
     LIFT_MEAN_N_FIELD_NUMBER: _ClassVar[int]
     LIFT_SD_N_FIELD_NUMBER: _ClassVar[int]
     PER_CYCLE_LIFT_N_FIELD_NUMBER: _ClassVar[int]
@@ -115,6 +115,7 @@ class BenchResult(_message.Message):
     RIG_FIELD_NUMBER: _ClassVar[int]
     MEASURED_UNIX_MS_FIELD_NUMBER: _ClassVar[int]
     BIAS_FT_FIELD_NUMBER: _ClassVar[int]
+    MECHANISMS_FIELD_NUMBER: _ClassVar[int]
     lift_mean_n: float
     lift_sd_n: float
     per_cycle_lift_n: _containers.RepeatedScalarFieldContainer[float]
@@ -126,7 +127,32 @@ class BenchResult(_message.Message):
     rig: str
     measured_unix_ms: int
     bias_ft: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, lift_mean_n: _Optional[float] = ..., lift_sd_n: _Optional[float] = ..., per_cycle_lift_n: _Optional[_Iterable[float]] = ..., drive_power_mean_w: _Optional[float] = ..., cycles: _Optional[int] = ..., artefact_path: _Optional[str] = ..., artefact_sha256: _Optional[str] = ..., emulated: _Optional[bool] = ..., rig: _Optional[str] = ..., measured_unix_ms: _Optional[int] = ..., bias_ft: _Optional[_Iterable[float]] = ...) -> None: ...
+    mechanisms: EmulatedMechanisms
+    def __init__(self, lift_mean_n: _Optional[float] = ..., lift_sd_n: _Optional[float] = ..., per_cycle_lift_n: _Optional[_Iterable[float]] = ..., drive_power_mean_w: _Optional[float] = ..., cycles: _Optional[int] = ..., artefact_path: _Optional[str] = ..., artefact_sha256: _Optional[str] = ..., emulated: _Optional[bool] = ..., rig: _Optional[str] = ..., measured_unix_ms: _Optional[int] = ..., bias_ft: _Optional[_Iterable[float]] = ..., mechanisms: _Optional[_Union[EmulatedMechanisms, _Mapping]] = ...) -> None: ...
+
+class EmulatedMechanisms(_message.Message):
+    __slots__ = ("all_n", "no_wake_memory_n", "no_camber_n", "no_friction_n", "no_actuator_n", "no_span_correction_n", "no_induced_inflow_n", "commanded_amplitude_rad", "achieved_amplitude_rad", "saturation_fraction")
+    ALL_N_FIELD_NUMBER: _ClassVar[int]
+    NO_WAKE_MEMORY_N_FIELD_NUMBER: _ClassVar[int]
+    NO_CAMBER_N_FIELD_NUMBER: _ClassVar[int]
+    NO_FRICTION_N_FIELD_NUMBER: _ClassVar[int]
+    NO_ACTUATOR_N_FIELD_NUMBER: _ClassVar[int]
+    NO_SPAN_CORRECTION_N_FIELD_NUMBER: _ClassVar[int]
+    NO_INDUCED_INFLOW_N_FIELD_NUMBER: _ClassVar[int]
+    COMMANDED_AMPLITUDE_RAD_FIELD_NUMBER: _ClassVar[int]
+    ACHIEVED_AMPLITUDE_RAD_FIELD_NUMBER: _ClassVar[int]
+    SATURATION_FRACTION_FIELD_NUMBER: _ClassVar[int]
+    all_n: float
+    no_wake_memory_n: float
+    no_camber_n: float
+    no_friction_n: float
+    no_actuator_n: float
+    no_span_correction_n: float
+    no_induced_inflow_n: float
+    commanded_amplitude_rad: float
+    achieved_amplitude_rad: float
+    saturation_fraction: float
+    def __init__(self, all_n: _Optional[float] = ..., no_wake_memory_n: _Optional[float] = ..., no_camber_n: _Optional[float] = ..., no_friction_n: _Optional[float] = ..., no_actuator_n: _Optional[float] = ..., no_span_correction_n: _Optional[float] = ..., no_induced_inflow_n: _Optional[float] = ..., commanded_amplitude_rad: _Optional[float] = ..., achieved_amplitude_rad: _Optional[float] = ..., saturation_fraction: _Optional[float] = ...) -> None: ...
 
 class JobEvent(_message.Message):
     __slots__ = ("at_unix_ms", "state", "kind", "actor", "detail")
