@@ -320,9 +320,10 @@ impl Store {
         let sql = "SELECT e.worker_id, COUNT(*) AS n, \
             CAST(SUM(CASE WHEN e.status = 'failed' THEN 1 ELSE 0 END) AS BIGINT) AS failed, \
             COALESCE(SUM(e.wall_time_ms), 0.0) AS wall \
-            FROM generations g JOIN evaluations e ON e.campaign_id = g.campaign_id \
-              AND e.generation = g.generation \
-            WHERE g.completed_at IS NULL AND e.worker_id IS NOT NULL \
+            FROM evaluations e \
+            WHERE (e.campaign_id, e.generation) IN \
+              (SELECT campaign_id, generation FROM generations WHERE completed_at IS NULL) \
+              AND e.worker_id IS NOT NULL \
             GROUP BY e.worker_id ORDER BY e.worker_id";
         with_pool!(self, pool => {
             let rows = sqlx::query(sql)
