@@ -270,5 +270,27 @@ pub async fn populate(store: &Store) -> CampaignId {
             .await
             .expect("transfer result");
     }
+    store
+        .create_profile(&demo_profile())
+        .await
+        .expect("simulator profile");
     c
+}
+
+/// The demo's simulator profile (as `flapfarm calibrate` would store one).
+fn demo_profile() -> store::NewProfile {
+    store::NewProfile {
+        name: "demo".into(),
+        base_sim_version: "wing-sim/1.2.0+0000000000000000".into(),
+        engine: "chain".into(),
+        values: [0.98, 0.85, 1.2],
+        sds: [0.005, 0.03, 0.2],
+        covariance_log: json!([[2.6e-5, 0.0, 0.0], [0.0, 1.2e-3, 0.0], [0.0, 0.0, 0.028]]),
+        lift_sd_n: 0.004,
+        rmse_unprofiled_n: 0.012,
+        rmse_loo_n: Some(0.006),
+        transfers: vec![1, 2, 3],
+        loo: json!([]),
+        method: "demo".into(),
+    }
 }
