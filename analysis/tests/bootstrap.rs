@@ -225,6 +225,7 @@ fn gap_json_and_report_json_hold_the_same_bootstrap() {
         any_emulated: false,
         gap: Some(a.clone()),
         gap_note: None,
+        magnitudes: None,
     };
     let config = eval::ProblemConfig::Test {
         name: "zdt1".into(),

@@ -45,6 +45,10 @@ impl CampaignView {
                 w.morphospace.genes().into_iter().map(|g| g.name).collect(),
             ),
             Some(eval::ProblemConfig::Test { name, .. }) => (name.clone(), Vec::new()),
+            Some(eval::ProblemConfig::External(p)) => (
+                format!("external/{}", p.name),
+                p.genes.iter().map(|g| g.name.clone()).collect(),
+            ),
             None => ("unknown".to_string(), Vec::new()),
         };
         let maximise = evaluator

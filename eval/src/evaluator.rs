@@ -355,6 +355,10 @@ impl Evaluator {
                 }
                 Ok(())
             }
+            Evaluator::External { problem } => match problem.check(objectives)? {
+                Some(reason) => Err(reason),
+                None => Ok(()),
+            },
         }
     }
 

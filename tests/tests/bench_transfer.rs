@@ -410,6 +410,18 @@ async fn record_transfer_refuses_bad_requests_naming_the_field_and_writes_nothin
             rig: "emulated (seed 1)".into(),
             measured_unix_ms: 1,
             bias_ft: vec![0.0; 6],
+            mechanisms: Some(v1::EmulatedMechanisms {
+                all_n: 0.018,
+                no_wake_memory_n: 0.019,
+                no_camber_n: 0.017,
+                no_friction_n: 0.018,
+                no_actuator_n: 0.018,
+                no_span_correction_n: 0.02,
+                no_induced_inflow_n: 0.019,
+                commanded_amplitude_rad: 0.698,
+                achieved_amplitude_rad: 0.69,
+                saturation_fraction: 0.0,
+            }),
         }),
     };
     let cases: Vec<(v1::RecordTransferRequest, Code, &str)> = vec![
@@ -466,6 +478,34 @@ async fn record_transfer_refuses_bad_requests_naming_the_field_and_writes_nothin
         ),
         (
             v1::RecordTransferRequest {
+                result: good.result.clone().map(|r| v1::BenchResult {
+                    mechanisms: r.mechanisms.map(|m| v1::EmulatedMechanisms {
+                        saturation_fraction: 2.0,
+                        ..m
+                    }),
+                    ..r
+                }),
+                ..good.clone()
+            },
+            Code::InvalidArgument,
+            "mechanisms.saturation_fraction",
+        ),
+        (
+            v1::RecordTransferRequest {
+                result: good.result.clone().map(|r| v1::BenchResult {
+                    mechanisms: r.mechanisms.map(|m| v1::EmulatedMechanisms {
+                        no_camber_n: f64::NAN,
+                        ..m
+                    }),
+                    ..r
+                }),
+                ..good.clone()
+            },
+            Code::InvalidArgument,
+            "mechanisms.no_camber_n",
+        ),
+        (
+            v1::RecordTransferRequest {
                 campaign: Some(v1::CampaignDesign {
                     campaign_id: 77,
                     generation: 0,
@@ -489,6 +529,15 @@ async fn record_transfer_refuses_bad_requests_naming_the_field_and_writes_nothin
     );
     let ok = t.record_transfer(good).await.expect("good").into_inner();
     assert!(ok.created);
+    assert_eq!(
+        store::scalar(
+            &db,
+            "SELECT COUNT(*) FROM transfers WHERE mechanisms_json IS NOT NULL"
+        )
+        .expect("count"),
+        1,
+        "the emulated rig's breakdown is stored with the transfer"
+    );
     let gap = store::query(
         &db,
         "SELECT emulated, l_s_n, l_r_n, str, c_ms FROM transfer_gap",
