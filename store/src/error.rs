@@ -46,6 +46,18 @@ pub enum Error {
         /// Highest migration version this binary embeds.
         binary_version: i64,
     },
+    /// A read-only open of a store whose schema predates this binary's: its queries would
+    /// name columns and views the store does not have yet.
+    #[error(
+        "the store's schema is version {database_version}, older than this binary's {binary_version}; \
+         open it once with a command that writes (`flapfarm run`, `flapfarm coordinator`) to migrate it"
+    )]
+    SchemaTooOld {
+        /// Highest migration version recorded in the database.
+        database_version: i64,
+        /// Highest migration version this binary embeds.
+        binary_version: i64,
+    },
     /// Applying the embedded migrations failed.
     #[error("migrating the store failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
@@ -118,7 +130,9 @@ impl From<Error> for tonic::Status {
         use tonic::Code;
         let code = match &e {
             Error::Invalid { .. } => Code::InvalidArgument,
-            Error::Precondition { .. } | Error::SchemaTooNew { .. } => Code::FailedPrecondition,
+            Error::Precondition { .. }
+            | Error::SchemaTooNew { .. }
+            | Error::SchemaTooOld { .. } => Code::FailedPrecondition,
             Error::NotFound { .. } => Code::NotFound,
             Error::ReadOnlyQuery { .. } => Code::PermissionDenied,
             Error::StoreFull { .. } => Code::ResourceExhausted,

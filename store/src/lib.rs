@@ -348,12 +348,29 @@ impl Store {
                 })?;
             Pool::Sqlite(pool)
         };
-        Ok(Store {
+        let store = Store {
             pool,
             url: shown,
             read_only: true,
             stats: Default::default(),
-        })
+        };
+        store.refuse_an_older_schema().await?;
+        Ok(store)
+    }
+
+    /// A reader cannot migrate: refuse a store whose schema predates this binary's, in
+    /// one sentence, rather than fail later on a column it does not have yet.
+    async fn refuse_an_older_schema(&self) -> Result<()> {
+        let binary_version = self.binary_schema_version();
+        match self.database_schema_version().await? {
+            Some(database_version) if database_version < binary_version => {
+                Err(Error::SchemaTooOld {
+                    database_version,
+                    binary_version,
+                })
+            }
+            _ => Ok(()),
+        }
     }
 
     /// Which backend this store talks to.

@@ -13,7 +13,10 @@ use store::Error;
 use store::{Cell, EvaluationRow, OpenOptions, Store};
 use store_support::{individual, key, new_campaign, ok_eval, populate};
 
-both_backends!(newer_schema_is_refused);
+both_backends!(
+    newer_schema_is_refused,
+    an_older_schema_is_refused_by_a_reader
+);
 
 async fn count(store: &Store, sql: &str) -> i64 {
     match store.query_read_only(sql).await.expect("count").rows[0][0] {
@@ -62,6 +65,55 @@ async fn newer_schema_is_refused(url: &str) {
     let ro = Store::open_read_only(url).await.expect("read-only");
     assert_eq!(count(&ro, "SELECT COUNT(*) FROM evaluations").await, 8);
     assert_eq!(count(&ro, "SELECT COUNT(*) FROM transfers").await, 3);
+}
+
+/// A reader cannot migrate, so it refuses a store whose newest migration is missing, in
+/// one sentence; with the migration back in place it opens the store, nothing lost.
+async fn an_older_schema_is_refused_by_a_reader(url: &str) {
+    let store = Store::open(url).await.expect("open");
+    populate(&store).await;
+    let binary = store.binary_schema_version();
+    store.close().await;
+    // Hide the newest migration, as in a store written by the previous flapfarm.
+    set_version(url, binary, -binary).await;
+    let err = Store::open_read_only(url)
+        .await
+        .expect_err("an older schema");
+    let msg = err.to_string();
+    assert!(matches!(err, Error::SchemaTooOld { .. }), "{msg}");
+    assert!(
+        msg.contains(&binary.to_string()) && msg.contains("flapfarm run"),
+        "{msg}"
+    );
+    set_version(url, -binary, binary).await;
+    let ro = Store::open_read_only(url)
+        .await
+        .expect("read-only once current");
+    assert_eq!(count(&ro, "SELECT COUNT(*) FROM evaluations").await, 8);
+}
+
+/// Renumber one recorded migration.
+async fn set_version(url: &str, from: i64, to: i64) {
+    let sql = "UPDATE _sqlx_migrations SET version = $1 WHERE version = $2";
+    if url.starts_with("postgres") {
+        let pool = sqlx::PgPool::connect(url).await.expect("connect");
+        sqlx::query(sql)
+            .bind(to)
+            .bind(from)
+            .execute(&pool)
+            .await
+            .expect("renumber");
+        pool.close().await;
+    } else {
+        let pool = sqlx::SqlitePool::connect(url).await.expect("connect");
+        sqlx::query(sql)
+            .bind(to)
+            .bind(from)
+            .execute(&pool)
+            .await
+            .expect("renumber");
+        pool.close().await;
+    }
 }
 
 #[tokio::test]
