@@ -76,6 +76,22 @@ pub struct TransfersConfig {
 /// The `agent` value that makes `flapfarm run` spawn its own emulated bench-agent.
 pub const SPAWN_AGENT: &str = "spawn";
 
+/// `problem.hypervolume_reference`, if given, has one finite value per objective.
+pub(crate) fn check_hypervolume_reference(
+    reference: Option<&[f64]>,
+    objectives: usize,
+) -> Result<()> {
+    match reference {
+        Some(r) if r.len() != objectives || r.iter().any(|v| !v.is_finite()) => {
+            Err(Error::invalid(
+                "problem.hypervolume_reference",
+                format!("needs {objectives} finite values, one per objective"),
+            ))
+        }
+        _ => Ok(()),
+    }
+}
+
 fn default_transfer_k() -> usize {
     13
 }
@@ -408,18 +424,7 @@ impl WingProblem {
                 ));
             }
         }
-        if let Some(r) = &self.hypervolume_reference
-            && (r.len() != self.objectives.len() || r.iter().any(|v| !v.is_finite()))
-        {
-            return Err(Error::invalid(
-                "problem.hypervolume_reference",
-                format!(
-                    "needs {} finite values, one per objective",
-                    self.objectives.len()
-                ),
-            ));
-        }
-        Ok(())
+        check_hypervolume_reference(self.hypervolume_reference.as_deref(), self.objectives.len())
     }
 
     /// The hypervolume reference point in the objectives' senses.

@@ -119,18 +119,10 @@ impl ExternalProblem {
         }
         self.validate_genes()?;
         self.validate_objectives()?;
-        if let Some(r) = &self.hypervolume_reference
-            && (r.len() != self.objectives.len() || r.iter().any(|v| !v.is_finite()))
-        {
-            return Err(Error::invalid(
-                "problem.hypervolume_reference",
-                format!(
-                    "needs {} finite values, one per objective",
-                    self.objectives.len()
-                ),
-            ));
-        }
-        Ok(())
+        crate::config::check_hypervolume_reference(
+            self.hypervolume_reference.as_deref(),
+            self.objectives.len(),
+        )
     }
 
     fn validate_genes(&self) -> Result<()> {
