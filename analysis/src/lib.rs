@@ -15,6 +15,7 @@
 //! | [`fit`] | polynomial least squares (QR), order chosen by AICc, LOO-CV reported |
 //! | [`bootstrap`] | resampling the transfers: order shares, the fit's band, the vertex's interval |
 //! | [`calibrate`] | simulator profiles fitted to transfers: Laplace uncertainty, leave-one-design-out L_R |
+//! | [`guided`] | a guided campaign's rounds: picks, predictions, measurements, the surrogate's error |
 //! | [`region`] | neighbour bound region, linear-decay prediction, STR > 0 zone |
 //! | [`plots`] | Fig. 4, the front coloured by C_MS (Fig. 1c), hypervolume per generation |
 //! | [`planform`] | top-view thumbnails of transferred wings |
@@ -33,6 +34,7 @@ pub mod calibrate;
 pub mod campaign;
 mod error;
 pub mod fit;
+pub mod guided;
 pub mod magnitudes;
 pub mod output;
 pub mod planform;

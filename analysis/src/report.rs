@@ -143,6 +143,8 @@ pub struct CampaignReport {
     pub gap_note: Option<String>,
     /// A wing campaign's absolute figures against the paper's.
     pub magnitudes: Option<Magnitudes>,
+    /// A guided campaign's rig rounds (empty for an open-loop one).
+    pub guided_rounds: Vec<crate::guided::RoundReport>,
 }
 
 impl CampaignReport {
@@ -302,7 +304,9 @@ pub async fn gather(store: &Store, id: CampaignId, opts: &ReportOptions) -> Resu
         .wing()
         .ok()
         .map(|w| crate::magnitudes::compare(&front, &transfers, &w.morphospace));
+    let guided_rounds = crate::guided::rounds(&store.guided_rounds(id).await?);
     Ok(CampaignReport {
+        guided_rounds,
         campaign: summary,
         magnitudes,
         front,
@@ -815,6 +819,7 @@ fn markdown(r: &CampaignReport, f: &ReportFiles, captions: &Captions<'_>) -> Str
     summary_section(&mut s, r);
     fig1c_section(&mut s, r, f, captions);
     hypervolume_section(&mut s, r, f, captions.hv_label);
+    guided_section(&mut s, r);
     selection_section(&mut s, r);
     transfers_section(&mut s, r);
     hand_designs_section(&mut s, r);
@@ -1131,6 +1136,20 @@ fn mechanisms_section(s: &mut String, r: &CampaignReport) {
 }
 
 /// The campaign's magnitudes against the paper's (`flapfarm magnitudes` prints the same).
+/// A guided campaign's rounds, one table each.
+fn guided_section(s: &mut String, r: &CampaignReport) {
+    if r.guided_rounds.is_empty() {
+        return;
+    }
+    s.push_str(
+        "## Transferability-guided rounds\n\nThe designs each round built, why, what the \
+         surrogate predicted and what the rig measured (`docs/transferability.md`); the \
+         surrogate fitted after a round constrained every later generation. The rows are \
+         `guided_picks` and `guided_round_summary` in the store.\n\n",
+    );
+    s.push_str(&crate::guided::markdown(&r.guided_rounds));
+}
+
 fn magnitudes_section(s: &mut String, r: &CampaignReport) {
     let Some(m) = &r.magnitudes else { return };
     s.push_str(

@@ -226,6 +226,7 @@ fn gap_json_and_report_json_hold_the_same_bootstrap() {
         gap: Some(a.clone()),
         gap_note: None,
         magnitudes: None,
+        guided_rounds: Vec::new(),
     };
     let config = eval::ProblemConfig::Test {
         name: "zdt1".into(),

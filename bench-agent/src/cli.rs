@@ -127,6 +127,10 @@ pub struct ServeArgs {
     /// Override `state_db`.
     #[arg(long)]
     pub state_db: Option<PathBuf>,
+    /// Stop (as on SIGTERM) when the process of this id, this agent's parent, ends:
+    /// `flapfarm run` passes its own for the agent it spawns, so none outlives it.
+    #[arg(long, value_name = "PID", hide = true)]
+    pub exit_with_parent: Option<u32>,
 }
 
 /// An operator step's arguments.
@@ -193,6 +197,10 @@ pub async fn run(cli: Cli) -> i32 {
 /// token options (flags or `FLAPFARM_TLS_CA`, `FLAPFARM_TOKEN_FILE`, ...) given to
 /// `serve` override `[coordinator_client]`: they are the agent's own client settings.
 async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error> {
+    if let Some(parent) = args.exit_with_parent {
+        flapfarm_rpc::shutdown::exit_with_parent(parent, flapfarm_rpc::shutdown::ParentDeathSignal::Term)
+            .map_err(Error::internal)?;
+    }
     let mut cfg = AgentConfig::load(&args.config)?;
     let cc = &mut cfg.coordinator_client;
     let over = |to: &mut Option<PathBuf>, from: &Option<PathBuf>| {

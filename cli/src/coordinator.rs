@@ -92,6 +92,7 @@ impl FarmArgs {
                 ..defaults
             },
             resume,
+            ..FarmConfig::default()
         }
     }
 

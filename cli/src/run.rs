@@ -29,6 +29,7 @@ use serde_json::json;
 
 use super::coordinator::FarmArgs;
 use super::transfer::{AfterCampaign, AfterCampaignOutcome};
+use analysis::report::ReportOptions;
 use coordinator::campaign::runner::{Progress, RunOptions, RunSummary, run_campaign};
 use coordinator::farm::server::serve;
 use coordinator::farm::{Event, Farm};
@@ -81,6 +82,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(sanitise(&config.name)));
+    if config.transferability.is_some() && args.in_process {
+        anyhow::bail!(
+            "{} is a guided campaign ([transferability]): its rounds go to a bench-agent over \
+             gRPC, so it runs on the farm; run it without --in-process",
+            args.config.display()
+        );
+    }
+    let guided = match &config.transferability {
+        Some(t) if t.spawns_agent() => Some(GuidedAgent {
+            binary: super::transfer::spawn::agent_binary()?,
+            rig: t.into(),
+            dir: out.join("bench-agent"),
+            agent_id: format!("flapfarm-run-{}", sanitise(&config.name)),
+        }),
+        _ => None,
+    };
     let transfers = match &config.transfers {
         Some(_) if args.in_process => {
             eprintln!(
@@ -147,7 +164,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 ..RunOptions::default()
             };
             tokio::select! {
-                r = run_campaign(&store, &text, &opts, show) => r.map(|s| FarmEnd::Campaign(Box::new((s, None)))),
+                r = run_campaign(&store, &text, &opts, show) => r.map(|s| FarmEnd::Campaign(Box::new((s, None, None)))),
                 signal = stop => Ok(FarmEnd::Stopped(signal)),
             }
         } else {
@@ -158,6 +175,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 FarmStart {
                     workers,
                     transfers: transfers.as_ref(),
+                    guided: guided.as_ref(),
+                    guided_report: (config.transferability.is_some() && config.transfers.is_none())
+                        .then_some(out.as_path()),
                     stop,
                 },
                 &bar,
@@ -169,7 +189,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         anyhow::Ok(result?)
     });
     bar.finish_and_clear();
-    let (summary, transferred) = match ended? {
+    let (summary, transferred, guided_report) = match ended? {
         FarmEnd::Campaign(done) => *done,
         FarmEnd::Stopped(signal) => {
             eprintln!(
@@ -189,6 +209,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let transferred = transferred
         .transpose()
         .context("the transfers step failed (the campaign itself is stored; run again to retry)")?;
+    let guided_report = guided_report
+        .transpose()
+        .context("the guided campaign's report could not be written (the campaign is stored)")?;
     if args.json {
         println!(
             "{}",
@@ -222,6 +245,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if let Some(t) = &transferred {
             print_transfers(t, &out);
         }
+        if let Some(path) = &guided_report {
+            println!("guided rounds and report written to {}", path.display());
+        }
         println!(
             "query it: flapfarm query --db {} \"SELECT * FROM latest_front WHERE campaign_id = {}\"",
             args.db, summary.campaign
@@ -235,10 +261,14 @@ enum FarmEnd {
     /// It finished; with the transfers step's outcome when there was one (its error
     /// beside the campaign's summary: the campaign is stored either way).
     /// (Boxed: a summary is hundreds of bytes, a signal one.)
-    Campaign(Box<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>)>),
+    Campaign(Box<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>, GuidedReport)>),
     /// A signal stopped the run before the end; every worker has exited.
     Stopped(flapfarm_rpc::StopSignal),
 }
+
+/// A guided campaign's report, written by `flapfarm run` when no `[transfers]` step
+/// writes one: its path, or why it could not be written.
+type GuidedReport = Option<anyhow::Result<PathBuf>>;
 
 /// What the farm run starts and what stops it.
 struct FarmStart<'a, S> {
@@ -246,8 +276,20 @@ struct FarmStart<'a, S> {
     workers: usize,
     /// The transfers step, after the campaign.
     transfers: Option<&'a TransferStep<'a>>,
+    /// The bench-agent a guided campaign's rounds use, spawned before it starts.
+    guided: Option<&'a GuidedAgent>,
+    /// Where a guided campaign's report goes (without a `[transfers]` step).
+    guided_report: Option<&'a std::path::Path>,
     /// Resolves on SIGTERM or SIGINT.
     stop: S,
+}
+
+/// The emulated bench-agent `[transferability] agent = "spawn"` asks for.
+struct GuidedAgent {
+    binary: super::transfer::spawn::AgentCommand,
+    rig: super::transfer::spawn::RigSpawn,
+    dir: PathBuf,
+    agent_id: String,
 }
 
 /// The `[transfers]` step of a farm run.
@@ -299,6 +341,8 @@ async fn run_farm(
     let FarmStart {
         workers,
         transfers,
+        guided,
+        guided_report,
         stop,
     } = start;
     let farm = Farm::start(store.clone(), args.farm.farm_config(false)).await?;
@@ -323,13 +367,28 @@ async fn run_farm(
             let _ = stop_rx.await;
         },
     ));
+    let url = format!("http://{addr}");
+    // The guided rounds' agent delivers to this coordinator, so it starts once it serves;
+    // its state persists in the output directory, so a rerun after a crash finds the
+    // jobs it already has (by their client keys) instead of building twice.
+    let guided_agent = match guided {
+        Some(g) => {
+            let a = super::transfer::spawn::spawn(&g.binary, &g.dir, &g.agent_id, &url, &g.rig)
+                .await
+                .map_err(|e| ::coordinator::Error::Precondition {
+                    reason: format!("cannot start the guided campaign's bench-agent: {e:#}"),
+                })?;
+            farm.set_spawned_agent(a.url.clone());
+            Some(a)
+        }
+        None => None,
+    };
     let handle = farm.submit_or_resume(text).await?;
     let subscription = farm.subscribe(handle.id);
 
     let exe = std::env::current_exe().map_err(|e| ::coordinator::Error::Internal {
         reason: format!("cannot find the flapfarm executable to start workers: {e}"),
     })?;
-    let url = format!("http://{addr}");
     let mut children = Vec::with_capacity(workers);
     for i in 0..workers {
         let child = tokio::process::Command::new(&exe)
@@ -392,6 +451,9 @@ async fn run_farm(
     bar.set_message("stopping workers");
     farm.shutdown();
     stop_workers(&mut children).await;
+    if let Some(a) = guided_agent {
+        a.stop().await;
+    }
     if let Some(signal) = stopped {
         let _ = stop_tx.send(());
         let _ = server.await;
@@ -417,9 +479,17 @@ async fn run_farm(
         }
         _ => None,
     };
+    let report = match (&result, guided_report) {
+        (Ok(summary), Some(dir)) => Some(
+            super::report::make(store, summary.campaign, dir, &ReportOptions::default())
+                .await
+                .map(|(_, files)| dir.join(files.markdown)),
+        ),
+        _ => None,
+    };
     let _ = stop_tx.send(());
     let _ = server.await;
-    result.map(|s| FarmEnd::Campaign(Box::new((s, transferred))))
+    result.map(|s| FarmEnd::Campaign(Box::new((s, transferred, report))))
 }
 
 /// SIGTERM to every worker (each finishes what it runs, reports and drains), then wait

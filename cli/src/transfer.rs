@@ -234,23 +234,7 @@ pub struct Submitted {
     pub transfer_id: Option<i64>,
 }
 
-/// The client key of an evolved design: `campaign-C/gG/iI`, stable per (campaign,
-/// generation, index).
-pub fn client_key(campaign: i64, generation: u32, index: u32) -> String {
-    format!("campaign-{campaign}/g{generation}/i{index}")
-}
-
-/// The client key of a hand design: `campaign-C/hand/LABEL/HASH`, stable per (campaign,
-/// label, wing JSON).
-pub fn hand_client_key(campaign: i64, label: &str, wing_json: &str) -> String {
-    // FNV-1a 64 of the wing JSON: a changed wing is a new job.
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in wing_json.bytes() {
-        h ^= u64::from(b);
-        h = h.wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    format!("campaign-{campaign}/hand/{label}/{h:016x}")
-}
+pub use flapfarm_proto::bench::{client_key, hand_client_key};
 
 fn state_name(state: i32) -> String {
     v1::JobState::try_from(state)
@@ -528,7 +512,7 @@ pub async fn after_campaign(
                 &a.out.join("bench-agent"),
                 a.agent_id,
                 a.coordinator_url,
-                cfg,
+                &cfg.into(),
             )
             .await?,
         )

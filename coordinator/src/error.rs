@@ -59,6 +59,13 @@ impl Error {
             reason: reason.into(),
         }
     }
+
+    /// Shorthand for [`Error::Internal`].
+    pub fn internal(reason: impl Into<String>) -> Self {
+        Error::Internal {
+            reason: reason.into(),
+        }
+    }
 }
 
 impl From<Error> for tonic::Status {

@@ -55,6 +55,7 @@ impl Coordinator {
                     ..LeaseConfig::default()
                 },
                 resume: true,
+                ..FarmConfig::default()
             },
         )
         .await

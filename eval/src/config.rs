@@ -32,6 +32,11 @@ pub struct CampaignConfig {
     /// none. See [`TransfersConfig`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transfers: Option<TransfersConfig>,
+    /// Rig rounds while the campaign runs, steering the search by what they teach
+    /// (wing campaigns); absent = an open-loop campaign. See
+    /// [`crate::guided::TransferabilityConfig`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transferability: Option<crate::guided::TransferabilityConfig>,
 }
 
 /// `[transfers]`: after the campaign, `flapfarm run` takes `k` designs of the final
@@ -369,6 +374,15 @@ impl CampaignConfig {
                 ));
             }
             t.validate()?;
+        }
+        if let Some(t) = &self.transferability {
+            if !matches!(self.problem, ProblemConfig::Wing(_)) {
+                return Err(Error::invalid(
+                    "transferability",
+                    "only a wing campaign has designs to build and measure",
+                ));
+            }
+            t.validate(self.nsga.generations)?;
         }
         Ok(())
     }

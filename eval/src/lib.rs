@@ -10,6 +10,7 @@
 //! | --- | --- |
 //! | [`bounds`] | what a result may be before it is believed: a design's physical bounds, a problem's declared ranges |
 //! | [`config`] | the campaign config a user writes (`CAMPAIGN.toml`): problem, NSGA-II settings, limits, transfers |
+//! | [`guided`] | `[transferability]`: rig rounds during a campaign, the surrogate's settings |
 //! | [`external`] | bring-your-own evaluators: a problem whose genes and objectives the config declares, evaluated by the workers that serve it |
 //! | [`task`] | [`Task`], [`Outcome`], [`WingFigures`] and the panic-guarded [`evaluate`] |
 //! | [`evaluator`] | a campaign's view: genotype → task, outcome → [`Evaluation`] (objectives and stored figures) |
@@ -21,6 +22,7 @@ pub mod config;
 mod error;
 pub mod evaluator;
 pub mod external;
+pub mod guided;
 pub mod json_text;
 pub mod task;
 pub mod wire;

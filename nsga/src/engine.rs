@@ -171,6 +171,40 @@ impl Engine {
         Ok(engine)
     }
 
+    /// Replace the total constraint violation of every evaluated member of the
+    /// population by `violation(member)`, then redo the ranks, the crowding and the next
+    /// generation's genotypes from them: for a constraint that changes between
+    /// generations (a transferability surrogate refitted on new rig results). Members
+    /// whose evaluation failed keep [`FAILED_VIOLATION`]. Only between generations (no
+    /// result of the next one told yet); deterministic, like everything else here.
+    pub fn reconstrain(&mut self, mut violation: impl FnMut(&Individual) -> f64) -> Result<()> {
+        if self.told.iter().any(Option::is_some) {
+            return Err(Error::invalid(
+                "reconstrain",
+                "results of the generation in progress were already told",
+            ));
+        }
+        if self.state.population.is_empty() {
+            return Ok(());
+        }
+        for ind in &mut self.state.population {
+            if ind.objectives.is_some() {
+                let v = violation(ind);
+                ind.violation = if v.is_nan() {
+                    FAILED_VIOLATION
+                } else {
+                    v.clamp(0.0, FAILED_VIOLATION)
+                };
+            }
+        }
+        let all: Vec<usize> = (0..self.state.population.len()).collect();
+        let (rank, crowding) = self.rank_and_crowding(&self.state.population, &all);
+        self.rank = rank;
+        self.crowding = crowding;
+        self.prepare_batch();
+        Ok(())
+    }
+
     /// The resumable snapshot after the last completed generation.
     pub fn state(&self) -> &EngineState {
         &self.state

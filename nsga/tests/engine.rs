@@ -309,3 +309,32 @@ fn tampered_state_is_refused() {
     s.population.pop();
     assert!(matches!(Engine::from_state(s), Err(Error::Invalid { .. })));
 }
+
+#[test]
+fn a_changed_constraint_steers_the_next_generation_and_resumes_identically() {
+    let p = TestProblem::Zdt1;
+    let mut e = Engine::new(p.spec(), small_config(), 5).unwrap();
+    drive(&mut e, &p, |g, idx| {
+        if g >= 4 {
+            idx.clear();
+        }
+    });
+    let before = e.ask().unwrap();
+    // Forbid the left half of the front (x0 < 0.5) from now on.
+    let forbid = |ind: &nsga::Individual| if ind.genes[0] < 0.5 { 1.0 } else { 0.0 };
+    let mut resumed = Engine::from_state(e.state().clone()).unwrap();
+    e.reconstrain(forbid).unwrap();
+    resumed.reconstrain(forbid).unwrap();
+    let after = e.ask().unwrap();
+    assert_ne!(before, after, "the offspring are bred from the re-ranked population");
+    assert_eq!(after, resumed.ask().unwrap(), "deterministic from the state");
+    let feasible: Vec<bool> = e.population().iter().map(|i| i.is_feasible()).collect();
+    assert!(feasible.iter().any(|f| !f) && feasible.iter().any(|f| *f));
+    for ind in e.front() {
+        assert!(ind.genes[0] >= 0.5, "the front keeps only allowed designs");
+    }
+    // Once a result of the new generation is told, the constraint cannot change.
+    let (key, genes) = &after.designs[0];
+    e.tell(*key, p.evaluate(genes)).unwrap();
+    assert!(e.reconstrain(forbid).is_err());
+}

@@ -90,6 +90,26 @@ pub fn stroke_to_spec(stroke: &Stroke) -> Option<v1::StrokeSpec> {
     }
 }
 
+/// The bench job's idempotency key of an evolved design (every submitter uses it, so a
+/// design is built once however many times it is picked): `campaign-C/gG/iI`, stable per (campaign,
+/// generation, index).
+pub fn client_key(campaign: i64, generation: u32, index: u32) -> String {
+    format!("campaign-{campaign}/g{generation}/i{index}")
+}
+
+/// The client key of a hand design: `campaign-C/hand/LABEL/HASH`, stable per (campaign,
+/// label, wing JSON).
+pub fn hand_client_key(campaign: i64, label: &str, wing_json: &str) -> String {
+    // FNV-1a 64 of the wing JSON: a changed wing is a new job.
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in wing_json.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("campaign-{campaign}/hand/{label}/{h:016x}")
+}
+
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -71,3 +71,40 @@ pub fn stop_signals() -> std::io::Result<impl Future<Output = StopSignal>> {
         }
     })
 }
+
+/// Ask the kernel to send this process `signal` when its parent ends (Linux; elsewhere a
+/// no-op), then check that the parent is still `parent`: if it ended before the request,
+/// the request never fires. `flapfarm run` passes its own id to the processes it starts
+/// (workers with SIGKILL: the coordinator they report to lived in the parent, so there
+/// is nothing to drain to; its bench-agent with SIGTERM, so the actuator stops first),
+/// so none outlives the run that started it, however the run ends (even SIGKILL).
+pub fn exit_with_parent(parent: u32, signal: ParentDeathSignal) -> Result<(), String> {
+    #[cfg(target_os = "linux")]
+    {
+        use rustix::process::{Signal, getppid, set_parent_process_death_signal};
+        let sig = match signal {
+            ParentDeathSignal::Kill => Signal::KILL,
+            ParentDeathSignal::Term => Signal::TERM,
+        };
+        set_parent_process_death_signal(Some(sig))
+            .map_err(|e| format!("cannot ask to exit with the parent process: {e}"))?;
+        let now = getppid().map_or(0, |p| p.as_raw_nonzero().get());
+        if u32::try_from(now).ok() != Some(parent) {
+            return Err(format!(
+                "the parent process {parent} that started this process has already exited"
+            ));
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = (parent, signal);
+    Ok(())
+}
+
+/// The signal [`exit_with_parent`] asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParentDeathSignal {
+    /// SIGKILL: nothing to clean up.
+    Kill,
+    /// SIGTERM: stop gracefully (the process's own SIGTERM handling).
+    Term,
+}

@@ -80,7 +80,8 @@ impl WorkerArgs {
 /// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`flapfarm_rpc::terminated`].
 pub fn main(args: WorkerArgs) -> ExitCode {
     if let Some(parent) = args.exit_with_parent
-        && let Err(why) = die_with_parent(parent)
+        && let Err(why) =
+            flapfarm_rpc::shutdown::exit_with_parent(parent, flapfarm_rpc::shutdown::ParentDeathSignal::Kill)
     {
         eprintln!("flapfarm-worker: {why}");
         return ExitCode::from(1);
@@ -118,25 +119,3 @@ pub fn main(args: WorkerArgs) -> ExitCode {
     }
 }
 
-/// Ask the kernel to SIGKILL this process when its parent ends (Linux), then check the
-/// parent is still `parent`: if it ended before the request, the request never fires.
-/// SIGKILL, not SIGTERM: the coordinator a local worker reports to lived in that
-/// parent, so there is nothing left to drain to, and what it had not stored is
-/// recomputed when the campaign resumes.
-fn die_with_parent(parent: u32) -> Result<(), String> {
-    #[cfg(target_os = "linux")]
-    {
-        use rustix::process::{Signal, getppid, set_parent_process_death_signal};
-        set_parent_process_death_signal(Some(Signal::KILL))
-            .map_err(|e| format!("cannot ask to exit with the parent process: {e}"))?;
-        let now = getppid().map_or(0, |p| p.as_raw_nonzero().get());
-        if u32::try_from(now).ok() != Some(parent) {
-            return Err(format!(
-                "the parent process {parent} that started this worker has already exited"
-            ));
-        }
-    }
-    #[cfg(not(target_os = "linux"))]
-    let _ = parent;
-    Ok(())
-}

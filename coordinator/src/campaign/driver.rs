@@ -49,7 +49,9 @@ use std::time::Instant;
 
 use serde_json::{Value, json};
 
+use super::guide::{self, Guide};
 use crate::{Error, Result};
+use transferability::surrogate::Surrogate;
 use eval::{CampaignConfig, Evaluation, Evaluator, ProblemConfig};
 use nsga::indicators::hypervolume;
 use nsga::{Batch, Engine, EngineState, Individual, Key, Outcome, Sense};
@@ -159,6 +161,8 @@ pub struct CampaignDriver {
     unsaved: Option<(u32, GenerationSummary)>,
     /// Deferred writes not yet handed to the caller ([`CampaignDriver::take_acks`]).
     acks: Vec<Ack>,
+    /// A guided campaign's surrogates ([`super::guide`]); `None` for an open-loop one.
+    guide: Option<Guide>,
 }
 
 impl CampaignDriver {
@@ -222,7 +226,15 @@ impl CampaignDriver {
                 ),
             });
         }
-        let spec = evaluator.spec();
+        let guide = if config.transferability.is_some() {
+            Guide::load(&config, &store.guided_rounds(row.id).await?)?
+        } else {
+            None
+        };
+        let mut spec = evaluator.spec();
+        if guide.is_some() {
+            spec.constraints += 1;
+        }
         let engine = match store.latest_engine_state(row.id).await? {
             Some((_, state)) => {
                 let state: EngineState = serde_json::from_value(state).map_err(|e| {
@@ -264,7 +276,12 @@ impl CampaignDriver {
             recorded_through: store.last_recorded_generation(row.id).await?,
             unsaved: None,
             acks: Vec::new(),
+            guide,
         };
+        // A stored state is taken before the round that may follow its generation.
+        if let Some(g) = d.engine.generation().checked_sub(1) {
+            d.reconstrain_after(to_u32(g)?)?;
+        }
         d.hypervolume = d.front_hypervolume()?;
         Ok(d)
     }
@@ -492,7 +509,7 @@ impl CampaignDriver {
             let idx = stored.row.key.index as usize;
             if idx < done.len() && !done[idx] {
                 done[idx] = true;
-                self.engine.tell(
+                self.tell_engine(
                     Key::new(u64::from(generation), stored.row.key.index),
                     stored_outcome(&stored.row),
                 )?;
@@ -638,7 +655,7 @@ impl CampaignDriver {
             }
         }
         for row in &copies {
-            self.engine.tell(
+            self.tell_engine(
                 Key::new(u64::from(generation), row.key.index),
                 stored_outcome(row),
             )?;
@@ -668,12 +685,13 @@ impl CampaignDriver {
 
     /// Tell the engine the (already stored) outcome of a design of the open generation.
     pub fn tell(&mut self, key: Key, outcome: Outcome) -> Result<()> {
-        let open = self
-            .open
-            .as_mut()
-            .ok_or_else(|| Error::invalid("generation", "no generation is open"))?;
-        self.engine.tell(key, outcome)?;
-        open.remaining = open.remaining.saturating_sub(1);
+        if self.open.is_none() {
+            return Err(Error::invalid("generation", "no generation is open"));
+        }
+        self.tell_engine(key, outcome)?;
+        if let Some(open) = self.open.as_mut() {
+            open.remaining = open.remaining.saturating_sub(1);
+        }
         self.computed += 1;
         Ok(())
     }
@@ -727,6 +745,7 @@ impl CampaignDriver {
             .map(|i| bits(&i.genes))
             .collect();
         self.keys.retain(|k, _| alive.contains(k));
+        self.reconstrain_after(open.generation)?;
         let secs = open.started.elapsed().as_secs_f64();
         let n = self.computed - open.computed_before;
         Ok(Progress {
@@ -739,6 +758,97 @@ impl CampaignDriver {
             hypervolume: self.hypervolume,
             best_first_objective: self.best_first(),
         })
+    }
+
+    /// Tell the engine an outcome, with a guided campaign's constraint appended.
+    fn tell_engine(&mut self, key: Key, outcome: Outcome) -> Result<()> {
+        let outcome = match (&self.guide, outcome) {
+            (
+                Some(gd),
+                Outcome::Evaluated {
+                    objectives,
+                    mut violations,
+                },
+            ) => {
+                let genes = self
+                    .engine
+                    .batch_genes()
+                    .get(key.index as usize)
+                    .ok_or_else(|| Error::invalid("key", format!("{key:?} is not in the batch")))?;
+                violations.push(guide::violation(
+                    gd.surrogate_for(key.generation),
+                    &self.evaluator,
+                    genes,
+                    gd.sim_lift(&objectives),
+                ));
+                Outcome::Evaluated {
+                    objectives,
+                    violations,
+                }
+            }
+            (_, outcome) => outcome,
+        };
+        self.engine.tell(key, outcome)?;
+        Ok(())
+    }
+
+    /// Re-constrain the population with the surrogate fitted after generation `g`, if
+    /// there is one ([`super::guide`]).
+    fn reconstrain_after(&mut self, g: u32) -> Result<()> {
+        let Some(gd) = &self.guide else {
+            return Ok(());
+        };
+        let Some(s) = gd.fitted_after(g).cloned() else {
+            return Ok(());
+        };
+        if self.engine.is_finished() {
+            return Ok(());
+        }
+        let evaluator = Arc::clone(&self.evaluator);
+        self.engine.reconstrain(|ind| {
+            let lift = ind.objectives.as_deref().map_or(0.0, |o| gd.sim_lift(o));
+            guide::violation(Some(&s), &evaluator, &ind.genes, lift)
+        })?;
+        Ok(())
+    }
+
+    /// A guided campaign's guide, if this is one.
+    pub fn guide(&self) -> Option<&Guide> {
+        self.guide.as_ref()
+    }
+
+    /// The round due now: the campaign is guided, the last completed generation is
+    /// followed by a round, and that round is not fitted yet. Returns (round, generation).
+    pub fn due_round(&self) -> Option<(u32, u32)> {
+        let t = self.config.transferability.as_ref()?;
+        let guide = self.guide.as_ref()?;
+        let g = self.engine.generation().checked_sub(1)?;
+        let round = t.round_at(g, self.config.nsga.generations)?;
+        (!guide.is_fitted(round)).then_some((round, u32::try_from(g).ok()?))
+    }
+
+    /// Install the surrogate fitted by round `round` after generation `g` and re-constrain
+    /// the population with it.
+    pub fn install_surrogate(&mut self, g: u32, round: u32, s: Surrogate) -> Result<()> {
+        let guide = self
+            .guide
+            .as_mut()
+            .ok_or_else(|| Error::invalid("transferability", "the campaign is not guided"))?;
+        guide.install(g, round, s);
+        self.reconstrain_after(g)
+    }
+
+    /// The current population's evaluated members: (generation, index) of the individual
+    /// first stored with these genes, its genes and its objectives.
+    pub fn population_members(&self) -> Vec<(FrontMember, Vec<f64>, Vec<f64>)> {
+        self.engine
+            .population()
+            .iter()
+            .filter_map(|ind| {
+                let key = *self.keys.get(&bits(&ind.genes))?;
+                Some((key, ind.genes.clone(), ind.objectives.clone()?))
+            })
+            .collect()
     }
 
     /// Progress as of the last completed generation (for a watcher that just joined).

@@ -9,10 +9,12 @@
 //! | module | what it is for |
 //! | --- | --- |
 //! | [`driver`] | one campaign's generation loop over the store: individuals, resume, cache, fronts |
+//! | [`guide`] | a guided campaign's constraint: the surrogates of its rig rounds, applied live and on replay |
 //! | [`profile`] | a campaign's simulator profile, looked up in the store by id |
 //! | [`runner`] | the in-process run loop over the store, resumable after a crash |
 
 pub mod driver;
+pub mod guide;
 pub mod profile;
 pub mod runner;
 

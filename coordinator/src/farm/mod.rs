@@ -13,6 +13,7 @@
 //! | [`service`] | the tonic handlers of the worker, campaign and query services |
 //! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
 //! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
+//! | [`rounds`] | a guided campaign's rig rounds: pick, submit, follow, refit, between generations |
 //!
 //! Every row a running campaign writes goes through the store's one [`Writer`] task
 //! (group commit of reported results, the generation bookkeeping in order behind them).
@@ -51,11 +52,13 @@ use store::{
 
 pub mod leases;
 pub mod metrics;
+pub mod rounds;
 pub mod server;
 pub mod service;
 pub mod transfers;
 
 pub use leases::{DrainNotice, LeaseConfig, LeaseTable, Verdict};
+pub use rounds::BenchLink;
 use store::writer::{Ack, Writer};
 
 /// How the farm runs.
@@ -66,6 +69,8 @@ pub struct FarmConfig {
     /// Resume every unfinished campaign of the store at start (a lone coordinator);
     /// `flapfarm run` resumes only its own.
     pub resume: bool,
+    /// How guided campaigns reach their bench-agent (`[transferability]`).
+    pub bench: BenchLink,
 }
 
 impl Default for FarmConfig {
@@ -73,6 +78,7 @@ impl Default for FarmConfig {
         FarmConfig {
             queue: LeaseConfig::default(),
             resume: true,
+            bench: BenchLink::default(),
         }
     }
 }
@@ -160,6 +166,8 @@ struct Inner {
     evaluations_stored: AtomicU64,
     /// Reported results outside their bounds since the start (a metric).
     out_of_bounds: AtomicU64,
+    /// The bench-agent `agent = "spawn"` means, once `flapfarm run` has spawned it.
+    spawned_agent: Mutex<Option<String>>,
 }
 
 /// The farm: shared by the gRPC handlers, cheap to clone.
@@ -211,6 +219,7 @@ impl Farm {
                 stopping,
                 evaluations_stored: AtomicU64::new(0),
                 out_of_bounds: AtomicU64::new(0),
+                spawned_agent: Mutex::new(None),
             }),
         };
         tokio::spawn(sweeper(Arc::downgrade(&farm.inner)));
@@ -218,6 +227,22 @@ impl Farm {
             farm.resume_unfinished().await?;
         }
         Ok(farm)
+    }
+
+    /// The bench-agent that guided campaigns with `agent = "spawn"` use (`flapfarm run`
+    /// spawns it once the coordinator serves, so it is known only then).
+    pub fn set_spawned_agent(&self, url: impl Into<String>) {
+        *lock(&self.inner.spawned_agent) = Some(url.into());
+    }
+
+    /// The bench link of the guided campaigns: the config's, with the spawned agent.
+    fn bench_link(&self) -> BenchLink {
+        BenchLink {
+            spawned_url: lock(&self.inner.spawned_agent)
+                .clone()
+                .or_else(|| self.inner.config.bench.spawned_url.clone()),
+            security: self.inner.config.bench.security.clone(),
+        }
     }
 
     /// Start every pending or running campaign of the store that is not running here
@@ -457,6 +482,21 @@ impl Farm {
         loop {
             if inbox.interrupted() {
                 return Ok(None);
+            }
+            if let Some(due) = driver.due_round() {
+                // The picks reference this campaign's stored individuals, and the agent
+                // reads them from the store: every queued write must be in first.
+                for ack in acks.drain(..) {
+                    ack.await?;
+                }
+                for ack in driver.take_acks() {
+                    ack.await?;
+                }
+                let link = self.bench_link();
+                if !rounds::run_round(&self.inner.store, &mut driver, due, &link, &mut inbox).await? {
+                    return Ok(None);
+                }
+                continue;
             }
             let t0 = Instant::now();
             // The generation about to begin (a replayed or fully cached one is complete
@@ -901,6 +941,12 @@ impl CampaignInbox {
     /// Is the campaign cancelled or the coordinator stopping?
     fn interrupted(&self) -> bool {
         *self.cancel.borrow() || *self.stopping.borrow()
+    }
+}
+
+impl rounds::Interrupt for CampaignInbox {
+    fn interrupted(&mut self) -> bool {
+        CampaignInbox::interrupted(self)
     }
 }
 
