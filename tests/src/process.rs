@@ -428,3 +428,46 @@ pub fn cpu_seconds(pid: u32) -> Option<f64> {
     let stime: f64 = fields.get(12)?.parse().ok()?;
     Some((utime + stime) / 100.0)
 }
+
+/// The first line a `flapfarm-bench-agent serve` prints.
+const AGENT_LISTENING: &str = "flapfarm bench-agent listening on ";
+
+/// A `flapfarm-bench-agent serve` process (killed on drop) and its URL.
+#[derive(Debug)]
+pub struct BenchAgent {
+    /// The process.
+    pub proc: Proc,
+    /// Its gRPC URL.
+    pub url: String,
+}
+
+/// Start a bench-agent with `config` (agent TOML without `listen`; it listens on a
+/// loopback port) in `dir`, once it says where it listens. Panics with its stderr if it
+/// does not start: a test cannot go on without it.
+pub fn start_bench_agent(dir: &std::path::Path, config: &str) -> BenchAgent {
+    let path = dir.join("agent.toml");
+    std::fs::write(&path, config).expect("write the agent config");
+    let mut cmd = Command::new(binary("flapfarm-bench-agent"));
+    cmd.args(["serve", "--listen", "127.0.0.1:0", "--config"])
+        .arg(&path)
+        .current_dir(dir)
+        .stdout(Stdio::piped());
+    let mut proc = Proc::spawn("bench-agent", cmd)
+        .expect("spawn flapfarm-bench-agent (build it first: cargo build --workspace --bins)");
+    let stdout = proc.child_mut().stdout.take().expect("stdout piped");
+    let mut lines = BufReader::new(stdout).lines();
+    let first = match lines.next() {
+        Some(Ok(l)) => l,
+        _ => panic!("the agent printed no line; stderr:\n{}", proc.stderr_tail()),
+    };
+    std::thread::spawn(move || for _ in lines {});
+    let addr = first
+        .strip_prefix(AGENT_LISTENING)
+        .unwrap_or_else(|| panic!("agent's first line {first:?}"))
+        .trim()
+        .to_string();
+    BenchAgent {
+        proc,
+        url: format!("http://{addr}"),
+    }
+}

@@ -9,57 +9,19 @@
 //! Run `cargo build --workspace --bins` first (as `.ci/run` does): the agent binary is
 //! found beside the test executable.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use flapfarm_proto::v1::transfer_service_client::TransferServiceClient;
 use flapfarm_tests::farm::Farm;
-use flapfarm_tests::process::{Coordinator, CoordinatorOptions, Proc};
+use flapfarm_tests::process::{Coordinator, CoordinatorOptions, start_bench_agent as start_agent};
 use flapfarm_tests::rpc::wait_until_done;
-use flapfarm_tests::{binary, campaigns, store};
+use flapfarm_tests::{campaigns, store};
 use serde_json::Value;
 use tonic::Code;
 use tonic::transport::Channel;
-
-const AGENT_LISTENING: &str = "flapfarm bench-agent listening on ";
-
-/// A `flapfarm-bench-agent serve` process (killed on drop) and its URL.
-struct Agent {
-    _proc: Proc,
-    url: String,
-}
-
-/// Start an emulated agent with `config` (TOML without `listen`), in `dir`.
-fn start_agent(dir: &Path, config: &str) -> Agent {
-    let path = dir.join("agent.toml");
-    std::fs::write(&path, config).expect("write the agent config");
-    let mut cmd = Command::new(binary("flapfarm-bench-agent"));
-    cmd.args(["serve", "--listen", "127.0.0.1:0", "--config"])
-        .arg(&path)
-        .stdout(Stdio::piped());
-    let mut proc = Proc::spawn("bench-agent", cmd)
-        .expect("spawn flapfarm-bench-agent (build it first: cargo build --workspace --bins)");
-    let stdout = proc.child_mut().stdout.take().expect("stdout piped");
-    let mut lines = BufReader::new(stdout).lines();
-    let first = match lines.next() {
-        Some(Ok(l)) => l,
-        _ => panic!("the agent printed no line; stderr:\n{}", proc.stderr_tail()),
-    };
-    std::thread::spawn(move || for _ in lines {});
-    let addr = first
-        .strip_prefix(AGENT_LISTENING)
-        .unwrap_or_else(|| panic!("agent's first line {first:?}"))
-        .trim()
-        .to_string();
-    Agent {
-        _proc: proc,
-        url: format!("http://{addr}"),
-    }
-}
 
 async fn bench(url: &str) -> BenchServiceClient<Channel> {
     BenchServiceClient::connect(url.to_string())

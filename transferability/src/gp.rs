@@ -91,7 +91,8 @@ impl Gp {
 
     /// Fit the hyperparameters to `x`, `y` by the grid search of the module docs.
     /// `prior_mean` and `prior_sd` stand in for the data's mean and spread when there are
-    /// fewer than two observations; `noise_floor_sd` is the measurement sd every
+    /// fewer than two observations (and a quarter of `prior_sd` is the least spread
+    /// assumed with more); `noise_floor_sd` is the measurement sd every
     /// observation has at least.
     pub fn fit(
         x: Vec<Vec<f64>>,
@@ -109,8 +110,9 @@ impl Gp {
         let (mean, scale) = if n >= 2 {
             let m = y.iter().sum::<f64>() / n as f64;
             let var = y.iter().map(|v| (v - m).powi(2)).sum::<f64>() / (n - 1) as f64;
-            // Identical observations must not collapse the prior to nothing.
-            (m, var.sqrt().max(0.1 * prior_sd))
+            // A quarter of the prior sd at least: a few similar designs cannot tell how
+            // much the gap varies elsewhere, and an overconfident surrogate stops looking.
+            (m, var.sqrt().max(0.25 * prior_sd))
         } else {
             (y.first().copied().unwrap_or(prior_mean), prior_sd)
         };

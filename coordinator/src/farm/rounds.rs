@@ -12,8 +12,8 @@
 //!    (a crash between the agent's reply and the store's write) return the job already
 //!    made, and the job id is stored;
 //! 3. **follow** each job until it is terminal; a reported job's stored transfer is the
-//!    result, a failed, cancelled or interrupted one is recorded as not a result and is
-//!    never fitted;
+//!    result, a failed or cancelled one is recorded as not a result and is never fitted;
+//!    one the agent was stopped in the middle of (interrupted) is measured again;
 //! 4. **fit** the surrogate on every measured pick of the campaign so far, store it with
 //!    its predictions for the population (which closes the round) and install it in
 //!    the driver, which re-constrains the population before the next generation.
@@ -356,6 +356,8 @@ async fn follow_all(
     this: &mut GuidedRound,
     stop: &mut (dyn Interrupt + Send),
 ) -> Result<bool> {
+    // Jobs this process asked to measure again after an interruption: once each.
+    let mut remeasured: Vec<i64> = Vec::new();
     loop {
         let mut open = 0;
         for p in this.picks.iter_mut().filter(|p| p.status == PickStatus::Submitted) {
@@ -375,15 +377,36 @@ async fn follow_all(
             let job = answer.map_err(|m| Error::Precondition {
                 reason: format!("the bench-agent lost job {job_id}: {m}"),
             })?;
-            match outcome(store, this.campaign, &job).await? {
-                Some((status, measured, reason)) => {
+            match next_step(store, this.campaign, &job, remeasured.contains(&job_id)).await? {
+                Next::Final((status, measured, reason)) => {
                     store
                         .set_guided_pick_outcome(this.campaign, this.round, p.pick, status, measured, reason.as_deref())
                         .await?;
                     p.status = status;
                     p.real_lift_n = measured.map(|m| m.1);
                 }
-                None => open += 1,
+                Next::Wait => open += 1,
+                Next::Remeasure => {
+                    let step = v1::OperatorStepRequest {
+                        job_id,
+                        action: v1::OperatorAction::Remeasure.into(),
+                        note: "the campaign's round measures its interrupted build again".into(),
+                    };
+                    let Some(answer) = retrying(stop, || {
+                        let mut c = client.clone();
+                        let step = step.clone();
+                        async move { c.operator_step(step).await.map(tonic::Response::into_inner) }
+                    })
+                    .await?
+                    else {
+                        return Ok(false);
+                    };
+                    if let Err(m) = answer {
+                        tracing::warn!(job_id, reason = %m, "the agent would not measure an interrupted build again");
+                    }
+                    remeasured.push(job_id);
+                    open += 1;
+                }
             }
         }
         if open == 0 {
@@ -398,9 +421,25 @@ async fn follow_all(
 
 type Outcome = (PickStatus, Option<(i64, f64)>, Option<String>);
 
-/// A terminal job's outcome for its pick; `None` while it is not final (or reported but
-/// its transfer not yet stored).
-async fn outcome(store: &Store, campaign: CampaignId, job: &v1::BenchJob) -> Result<Option<Outcome>> {
+/// What to do about a followed job.
+enum Next {
+    /// It ended: the pick's outcome.
+    Final(Outcome),
+    /// Not terminal yet (or reported, its transfer not yet stored).
+    Wait,
+    /// The agent stopped while measuring it: the wing exists, so measure it again.
+    Remeasure,
+}
+
+/// The next step for a pick whose job is `job`. A reported job's stored transfer is the
+/// result; a failed or cancelled one is not; an interrupted one is measured again once
+/// (then it is not a result either).
+async fn next_step(
+    store: &Store,
+    campaign: CampaignId,
+    job: &v1::BenchJob,
+    remeasured: bool,
+) -> Result<Next> {
     let reason = (!job.reason.is_empty()).then(|| job.reason.clone());
     Ok(match v1::JobState::try_from(job.state) {
         Ok(v1::JobState::Reported) if job.transfer_id > 0 => store
@@ -408,12 +447,14 @@ async fn outcome(store: &Store, campaign: CampaignId, job: &v1::BenchJob) -> Res
             .await?
             .into_iter()
             .find(|m| m.transfer_id == job.transfer_id)
-            .map(|m| (PickStatus::Measured, Some((m.transfer_id, m.lift_mean_n)), None)),
-        Ok(v1::JobState::Failed) => Some((PickStatus::Failed, None, reason)),
-        Ok(v1::JobState::Cancelled | v1::JobState::Interrupted) => {
-            Some((PickStatus::Cancelled, None, reason))
-        }
-        _ => None,
+            .map_or(Next::Wait, |m| {
+                Next::Final((PickStatus::Measured, Some((m.transfer_id, m.lift_mean_n)), None))
+            }),
+        Ok(v1::JobState::Failed) => Next::Final((PickStatus::Failed, None, reason)),
+        Ok(v1::JobState::Cancelled) => Next::Final((PickStatus::Cancelled, None, reason)),
+        Ok(v1::JobState::Interrupted) if !remeasured => Next::Remeasure,
+        Ok(v1::JobState::Interrupted) => Next::Final((PickStatus::Cancelled, None, reason)),
+        _ => Next::Wait,
     })
 }
 
