@@ -122,7 +122,8 @@ pub fn markdown(rounds: &[RoundReport]) -> String {
                 p.predicted_sd_g,
                 p.real_lift_g.map_or("–".into(), |l| format!("{l:.2}")),
                 match (&p.reason, p.status.as_str()) {
-                    (Some(why), st) if st != PickStatus::Measured.as_str() => format!("{st}: {why}"),
+                    (Some(why), st) if st != PickStatus::Measured.as_str() =>
+                        format!("{st}: {why}"),
                     (_, st) => st.to_string(),
                 }
             ));

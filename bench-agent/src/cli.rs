@@ -198,8 +198,11 @@ pub async fn run(cli: Cli) -> i32 {
 /// `serve` override `[coordinator_client]`: they are the agent's own client settings.
 async fn serve(args: ServeArgs, client: &ClientSecurityArgs) -> Result<(), Error> {
     if let Some(parent) = args.exit_with_parent {
-        flapfarm_rpc::shutdown::exit_with_parent(parent, flapfarm_rpc::shutdown::ParentDeathSignal::Term)
-            .map_err(Error::internal)?;
+        flapfarm_rpc::shutdown::exit_with_parent(
+            parent,
+            flapfarm_rpc::shutdown::ParentDeathSignal::Term,
+        )
+        .map_err(Error::internal)?;
     }
     let mut cfg = AgentConfig::load(&args.config)?;
     let cc = &mut cfg.coordinator_client;

@@ -261,7 +261,13 @@ enum FarmEnd {
     /// It finished; with the transfers step's outcome when there was one (its error
     /// beside the campaign's summary: the campaign is stored either way).
     /// (Boxed: a summary is hundreds of bytes, a signal one.)
-    Campaign(Box<(RunSummary, Option<anyhow::Result<AfterCampaignOutcome>>, GuidedReport)>),
+    Campaign(
+        Box<(
+            RunSummary,
+            Option<anyhow::Result<AfterCampaignOutcome>>,
+            GuidedReport,
+        )>,
+    ),
     /// A signal stopped the run before the end; every worker has exited.
     Stopped(flapfarm_rpc::StopSignal),
 }

@@ -139,7 +139,10 @@ impl TransferabilityConfig {
         {
             return Err(Error::invalid(
                 field("agent"),
-                format!("{:?} must be \"spawn\" or a URL like \"http://127.0.0.1:7070\"", self.agent),
+                format!(
+                    "{:?} must be \"spawn\" or a URL like \"http://127.0.0.1:7070\"",
+                    self.agent
+                ),
             ));
         }
         if !(self.rig_time_scale.is_finite() && (0.0..=100.0).contains(&self.rig_time_scale)) {
@@ -148,7 +151,10 @@ impl TransferabilityConfig {
         if let Some(c) = self.cycles
             && !(1..=1000).contains(&c)
         {
-            return Err(Error::invalid(field("cycles"), format!("{c} must be 1 to 1000")));
+            return Err(Error::invalid(
+                field("cycles"),
+                format!("{c} must be 1 to 1000"),
+            ));
         }
         if !(self.explore.is_finite() && self.explore >= 0.0) {
             return Err(Error::invalid(field("explore"), "must be >= 0"));
@@ -190,7 +196,10 @@ mod tests {
         assert_eq!((t.batch_of(0), t.batch_of(2)), (4, 2));
         t.validate(15).unwrap();
         let e = t.validate(14).unwrap_err().to_string();
-        assert!(e.contains("every_generations") && e.contains("15 generations"), "{e}");
+        assert!(
+            e.contains("every_generations") && e.contains("15 generations"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -201,8 +210,14 @@ mod tests {
             ("every_generations = 0", "every_generations"),
             ("agent = \"ftp://x\"", "agent"),
             ("explore = -1.0", "explore"),
-            ("[build_cost]\nbase_h = 0.0\nper_blade_h = 0.1", "build_cost"),
-            ("[model]\npoor_ratio = 0.0\nconfidence = 1.0\nexclusion_radius = 0.1\nmin_cms_halfwidth = 0.01\nmax_cms_halfwidth = 0.2\nprior_sd_fraction = 0.5\nnoise_floor_n = 0.0", "model"),
+            (
+                "[build_cost]\nbase_h = 0.0\nper_blade_h = 0.1",
+                "build_cost",
+            ),
+            (
+                "[model]\npoor_ratio = 0.0\nconfidence = 1.0\nexclusion_radius = 0.1\nmin_cms_halfwidth = 0.01\nmax_cms_halfwidth = 0.2\nprior_sd_fraction = 0.5\nnoise_floor_n = 0.0",
+                "model",
+            ),
         ] {
             let e = parse(text).validate(200).unwrap_err().to_string();
             assert!(e.contains(name), "{text}: {e}");

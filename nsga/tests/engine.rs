@@ -326,8 +326,15 @@ fn a_changed_constraint_steers_the_next_generation_and_resumes_identically() {
     e.reconstrain(forbid).unwrap();
     resumed.reconstrain(forbid).unwrap();
     let after = e.ask().unwrap();
-    assert_ne!(before, after, "the offspring are bred from the re-ranked population");
-    assert_eq!(after, resumed.ask().unwrap(), "deterministic from the state");
+    assert_ne!(
+        before, after,
+        "the offspring are bred from the re-ranked population"
+    );
+    assert_eq!(
+        after,
+        resumed.ask().unwrap(),
+        "deterministic from the state"
+    );
     let feasible: Vec<bool> = e.population().iter().map(|i| i.is_feasible()).collect();
     assert!(feasible.iter().any(|f| !f) && feasible.iter().any(|f| *f));
     for ind in e.front() {

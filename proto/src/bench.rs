@@ -109,7 +109,6 @@ pub fn hand_client_key(campaign: i64, label: &str, wing_json: &str) -> String {
     format!("campaign-{campaign}/hand/{label}/{h:016x}")
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;

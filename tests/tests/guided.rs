@@ -61,7 +61,10 @@ fn a_guided_run_measures_its_rounds_and_a_rerun_builds_nothing_again() {
         "{stdout}\n{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(stdout.contains("guided rounds and report written"), "{stdout}");
+    assert!(
+        stdout.contains("guided rounds and report written"),
+        "{stdout}"
+    );
     let db = db(dir.path());
     let rounds = store::query(&db, "SELECT * FROM guided_round_summary ORDER BY round").unwrap();
     assert_eq!(rounds.len(), 2, "{rounds:?}");
@@ -81,7 +84,10 @@ fn a_guided_run_measures_its_rounds_and_a_rerun_builds_nothing_again() {
     assert_eq!(picks.len(), 4);
     for p in &picks {
         assert_eq!(p["real_lift_n"], p["lift_mean_n"], "{p}");
-        assert!(p["why"].as_str().unwrap().contains("predicted real lift"), "{p}");
+        assert!(
+            p["why"].as_str().unwrap().contains("predicted real lift"),
+            "{p}"
+        );
     }
     let jobs = store::scalar(&db, "SELECT COUNT(DISTINCT job_id) FROM guided_picks").unwrap();
     assert_eq!(jobs, 4);
@@ -101,13 +107,26 @@ fn a_guided_run_measures_its_rounds_and_a_rerun_builds_nothing_again() {
     assert_eq!(surrogate[0]["n"], 2);
     assert_eq!(surrogate[1]["n"], 4);
     let report = std::fs::read_to_string(dir.path().join("out/report.md")).expect("report");
-    assert!(report.contains("### Round 1 (after generation 2)"), "{report}");
-    assert!(report.contains("### Round 2 (after generation 5)"), "{report}");
+    assert!(
+        report.contains("### Round 1 (after generation 2)"),
+        "{report}"
+    );
+    assert!(
+        report.contains("### Round 2 (after generation 5)"),
+        "{report}"
+    );
 
     // Again: the campaign is complete, and no design is built a second time.
     let again = flapfarm_run(dir.path(), &config).output().expect("rerun");
-    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
-    assert_eq!(store::scalar(&db, "SELECT COUNT(*) FROM transfers").unwrap(), 4);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    assert_eq!(
+        store::scalar(&db, "SELECT COUNT(*) FROM transfers").unwrap(),
+        4
+    );
 }
 
 #[test]
@@ -149,7 +168,11 @@ fn a_sigkill_mid_round_resumes_the_round_without_a_second_job() {
     assert_eq!(open, 1, "killed with the round open");
 
     let out = flapfarm_run(dir.path(), &config).output().expect("rerun");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let measured = store::scalar(
         &db,
         "SELECT COUNT(*) FROM guided_picks WHERE status = 'measured'",
@@ -161,8 +184,14 @@ fn a_sigkill_mid_round_resumes_the_round_without_a_second_job() {
         store::scalar(&db, "SELECT COUNT(DISTINCT job_id) FROM guided_picks").unwrap(),
         4
     );
-    assert_eq!(store::scalar(&db, "SELECT MAX(job_id) FROM guided_picks").unwrap(), 4);
-    assert_eq!(store::scalar(&db, "SELECT COUNT(*) FROM transfers").unwrap(), 4);
+    assert_eq!(
+        store::scalar(&db, "SELECT MAX(job_id) FROM guided_picks").unwrap(),
+        4
+    );
+    assert_eq!(
+        store::scalar(&db, "SELECT COUNT(*) FROM transfers").unwrap(),
+        4
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -195,7 +224,11 @@ async fn a_failed_bench_job_is_not_a_result() {
         .await
         .expect("campaign finishes");
     assert_eq!(done.status, v1::CampaignStatus::Finished as i32, "{done:?}");
-    let picks = store::query(&farm.db, "SELECT status, reason, transfer_id FROM guided_picks").unwrap();
+    let picks = store::query(
+        &farm.db,
+        "SELECT status, reason, transfer_id FROM guided_picks",
+    )
+    .unwrap();
     assert_eq!(picks.len(), 2);
     for p in &picks {
         assert_eq!(p["status"], "failed", "{p}");

@@ -2,7 +2,8 @@
 //!
 //! - the process crates (`coordinator`, `worker`, `bench-agent`) depend on none of one
 //!   another: they talk only over gRPC, and what they share lives in shared crates;
-//! - `wing`, the domain, depends on no crate of ours;
+//! - `wing`, the domain, and `transferability`, the guided campaigns' model, depend on
+//!   no crate of ours;
 //! - only the CLI crate, which builds the one `flapfarm` binary, depends on all three
 //!   process crates;
 //! - the `dashboard` is a shared library: it depends on no process crate (it reads the
@@ -110,6 +111,13 @@ fn process_crates_depend_on_none_of_one_another() {
 fn the_domain_depends_on_no_crate_of_ours() {
     let ws = workspace();
     assert_eq!(ws.deps["wing"], BTreeSet::new(), "wing's dependencies");
+    // The transferability model is numerics only, shared by the coordinator (which runs
+    // the rounds) and the analysis (which reports them).
+    assert_eq!(
+        ws.deps["transferability"],
+        BTreeSet::new(),
+        "transferability's dependencies"
+    );
 }
 
 #[test]

@@ -167,10 +167,13 @@ pub fn pick_batch<K: Clone>(
                 (i, p, hours, score)
             })
             // The first of equal scores wins, so the order of candidates breaks ties.
-            .fold(None, |acc: Option<(usize, RealPrediction, f64, f64)>, x| match acc {
-                Some(a) if a.3 >= x.3 => Some(a),
-                _ => Some(x),
-            });
+            .fold(
+                None,
+                |acc: Option<(usize, RealPrediction, f64, f64)>, x| match acc {
+                    Some(a) if a.3 >= x.3 => Some(a),
+                    _ => Some(x),
+                },
+            );
         let Some((i, believed, hours, score)) = best else {
             break;
         };
@@ -229,7 +232,11 @@ mod tests {
     #[test]
     fn with_no_exploration_the_best_lift_per_hour_comes_first() {
         let s = Surrogate::fit(&[], scales(), Settings::default()).unwrap();
-        let c = cands(&[design(2, 0.3, 0.05), design(6, 0.3, 0.06), design(1, 0.3, 0.04)]);
+        let c = cands(&[
+            design(2, 0.3, 0.05),
+            design(6, 0.3, 0.06),
+            design(1, 0.3, 0.04),
+        ]);
         let p = pick_batch(&s, &c, &[], 3, 0.0, &BuildCost::default()).unwrap();
         // 0.04/1.25 = 0.032, 0.05/1.5 = 0.033, 0.06/2.5 = 0.024 N/h.
         assert_eq!(p.iter().map(|p| p.key).collect::<Vec<_>>(), vec![0, 2, 1]);
@@ -246,7 +253,10 @@ mod tests {
         ]);
         let p = pick_batch(&s, &c, &[], 2, 2.0, &BuildCost::default()).unwrap();
         let keys: Vec<usize> = p.iter().map(|p| p.key).collect();
-        assert!(keys.contains(&2), "{keys:?}: the twin's bonus is gone once one is picked");
+        assert!(
+            keys.contains(&2),
+            "{keys:?}: the twin's bonus is gone once one is picked"
+        );
     }
 
     #[test]
@@ -270,10 +280,17 @@ mod tests {
         };
         let c = cands(&[design(3, 0.8, 0.08), far, design(3, 0.1, 0.05)]);
         assert!(s.violation(&c[0].descriptor) > 0.0);
-        assert_eq!(s.violation(&far), 0.0, "far from every measurement nothing is excluded");
+        assert_eq!(
+            s.violation(&far),
+            0.0,
+            "far from every measurement nothing is excluded"
+        );
         let p = pick_batch(&s, &c, &[], 2, 1.0, &BuildCost::default()).unwrap();
         let keys: Vec<usize> = p.iter().map(|p| p.key).collect();
-        assert!(!keys.contains(&0), "{keys:?}: the design inside the poor region is not a candidate");
+        assert!(
+            !keys.contains(&0),
+            "{keys:?}: the design inside the poor region is not a candidate"
+        );
         assert!(p[0].why().contains("predicted real lift"));
         // With only excluded designs left, the batch still fills, least excluded first.
         let only = cands(&[design(3, 0.8, 0.08), design(3, 0.75, 0.08)]);

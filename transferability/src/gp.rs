@@ -104,7 +104,10 @@ impl Gp {
     ) -> Result<Gp> {
         check(&x, &y, dims)?;
         if !(prior_sd.is_finite() && prior_sd > 0.0) {
-            return Err(Error::invalid("prior_sd", format!("{prior_sd} must be > 0")));
+            return Err(Error::invalid(
+                "prior_sd",
+                format!("{prior_sd} must be > 0"),
+            ));
         }
         let n = y.len();
         let (mean, scale) = if n >= 2 {
@@ -357,7 +360,12 @@ mod tests {
             let xi = xs.remove(i);
             ys.remove(i);
             let p = Gp::with_hyper(xs, ys, h.clone()).unwrap().predict(&xi);
-            assert!((loo.mean - p.mean).abs() < 1e-9, "{i}: {} vs {}", loo.mean, p.mean);
+            assert!(
+                (loo.mean - p.mean).abs() < 1e-9,
+                "{i}: {} vs {}",
+                loo.mean,
+                p.mean
+            );
             let sd = (p.sd.powi(2) + 0.05f64.powi(2)).sqrt();
             assert!((loo.sd - sd).abs() < 1e-9);
         }

@@ -189,11 +189,12 @@ impl ExclusionRegion {
     /// Depth of `z` inside the region: 1 at the centre, 0 at and beyond the border.
     pub fn depth(&self, z: &[f64]) -> f64 {
         let dc = z[C_MS_FEATURE] - self.centre[C_MS_FEATURE];
-        let along = dc / if dc < 0.0 {
-            self.c_ms_below
-        } else {
-            self.c_ms_above
-        };
+        let along = dc
+            / if dc < 0.0 {
+                self.c_ms_below
+            } else {
+                self.c_ms_above
+            };
         let across2: f64 = z
             .iter()
             .zip(&self.centre)
@@ -475,7 +476,10 @@ mod tests {
     #[test]
     fn poor_transfers_exclude_their_side_of_the_gap_only() {
         let s = Surrogate::fit(&stepped_gap(), scales(), Settings::default()).unwrap();
-        assert!(s.violation(&design(0.8, 0.08)) > 0.0, "the poor side is excluded");
+        assert!(
+            s.violation(&design(0.8, 0.08)) > 0.0,
+            "the poor side is excluded"
+        );
         assert_eq!(s.violation(&design(0.2, 0.08)), 0.0, "the good side is not");
         // The regions of poor designs near the step reach less far towards the good
         // side than away from it: their size is tuned along C_MS by the gap's shape.

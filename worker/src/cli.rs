@@ -80,8 +80,10 @@ impl WorkerArgs {
 /// [`run`](crate::run()) with [`WorkerArgs::to_config`] and [`flapfarm_rpc::terminated`].
 pub fn main(args: WorkerArgs) -> ExitCode {
     if let Some(parent) = args.exit_with_parent
-        && let Err(why) =
-            flapfarm_rpc::shutdown::exit_with_parent(parent, flapfarm_rpc::shutdown::ParentDeathSignal::Kill)
+        && let Err(why) = flapfarm_rpc::shutdown::exit_with_parent(
+            parent,
+            flapfarm_rpc::shutdown::ParentDeathSignal::Kill,
+        )
     {
         eprintln!("flapfarm-worker: {why}");
         return ExitCode::from(1);
@@ -118,4 +120,3 @@ pub fn main(args: WorkerArgs) -> ExitCode {
         }
     }
 }
-

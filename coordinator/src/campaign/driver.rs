@@ -51,7 +51,6 @@ use serde_json::{Value, json};
 
 use super::guide::{self, Guide};
 use crate::{Error, Result};
-use transferability::surrogate::Surrogate;
 use eval::{CampaignConfig, Evaluation, Evaluator, ProblemConfig};
 use nsga::indicators::hypervolume;
 use nsga::{Batch, Engine, EngineState, Individual, Key, Outcome, Sense};
@@ -60,6 +59,7 @@ use store::{
     CampaignId, CampaignRow, CampaignStatus, EvalStatus, EvaluationRow, FrontMember,
     GenerationSummary, IndividualRow, JobKey, NewCampaign, Store, StoredEvaluation, WorkerId,
 };
+use transferability::surrogate::Surrogate;
 
 /// The engine state is stored with every this many generations (and the last one); a
 /// resume replays the generations after the newest stored state from their stored

@@ -47,7 +47,10 @@ impl Guide {
                 )
             })?;
             let s = Surrogate::from_snapshot(&snap).map_err(|e| {
-                Error::invalid("guided_rounds.surrogate_json", format!("round {}: {e}", r.round))
+                Error::invalid(
+                    "guided_rounds.surrogate_json",
+                    format!("round {}: {e}", r.round),
+                )
             })?;
             fitted.insert(r.after_generation, (r.round, Arc::new(s)));
         }

@@ -493,7 +493,9 @@ impl Farm {
                     ack.await?;
                 }
                 let link = self.bench_link();
-                if !rounds::run_round(&self.inner.store, &mut driver, due, &link, &mut inbox).await? {
+                if !rounds::run_round(&self.inner.store, &mut driver, due, &link, &mut inbox)
+                    .await?
+                {
                     return Ok(None);
                 }
                 continue;

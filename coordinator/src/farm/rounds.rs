@@ -138,7 +138,10 @@ fn scales(driver: &CampaignDriver) -> Result<Scales> {
         return Ok(*s.scales());
     }
     let ProblemConfig::Wing(w) = &driver.config().problem else {
-        return Err(Error::invalid("transferability", "only wing campaigns are guided"));
+        return Err(Error::invalid(
+            "transferability",
+            "only wing campaigns are guided",
+        ));
     };
     let guide = driver
         .guide()
@@ -264,7 +267,10 @@ async fn submit_all(
     stop: &mut (dyn Interrupt + Send),
 ) -> Result<bool> {
     let ProblemConfig::Wing(w) = &driver.config().problem else {
-        return Err(Error::invalid("transferability", "only wing campaigns are guided"));
+        return Err(Error::invalid(
+            "transferability",
+            "only wing campaigns are guided",
+        ));
     };
     let stroke = flapfarm_proto::bench::stroke_to_spec(&w.sim.stroke).ok_or_else(|| {
         Error::invalid(
@@ -273,13 +279,19 @@ async fn submit_all(
         )
     })?;
     let cycles = t.cycles.unwrap_or(w.sim.cycles);
-    for p in this.picks.iter_mut().filter(|p| p.status == PickStatus::Picked) {
+    for p in this
+        .picks
+        .iter_mut()
+        .filter(|p| p.status == PickStatus::Picked)
+    {
         let req = v1::SubmitJobRequest {
-            design: Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
-                campaign_id: this.campaign.0,
-                generation: p.new.generation,
-                index: p.new.index,
-            })),
+            design: Some(v1::submit_job_request::Design::Campaign(
+                v1::CampaignDesign {
+                    campaign_id: this.campaign.0,
+                    generation: p.new.generation,
+                    index: p.new.index,
+                },
+            )),
             sim_lift_n: None,
             label: p.new.label.clone(),
             stroke: Some(stroke),
@@ -298,7 +310,13 @@ async fn submit_all(
         match answer {
             Ok(job) => {
                 store
-                    .set_guided_pick_job(this.campaign, this.round, p.pick, Some((&job.agent_id, job.job_id)), None)
+                    .set_guided_pick_job(
+                        this.campaign,
+                        this.round,
+                        p.pick,
+                        Some((&job.agent_id, job.job_id)),
+                        None,
+                    )
                     .await?;
                 p.status = PickStatus::Submitted;
                 p.job = Some((job.agent_id, job.job_id));
@@ -332,10 +350,20 @@ where
         }
         match f().await {
             Ok(v) => return Ok(Some(Ok(v))),
-            Err(s) if matches!(s.code(), tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument) => {
+            Err(s)
+                if matches!(
+                    s.code(),
+                    tonic::Code::FailedPrecondition | tonic::Code::InvalidArgument
+                ) =>
+            {
                 return Ok(Some(Err(s.message().to_string())));
             }
-            Err(s) if matches!(s.code(), tonic::Code::Unavailable | tonic::Code::DeadlineExceeded | tonic::Code::Unknown) => {
+            Err(s)
+                if matches!(
+                    s.code(),
+                    tonic::Code::Unavailable | tonic::Code::DeadlineExceeded | tonic::Code::Unknown
+                ) =>
+            {
                 tracing::warn!(status = %s.message(), "the bench-agent is not reachable; retrying");
                 tokio::time::sleep(wait).await;
                 wait = (wait * 2).min(MAX_BACKOFF);
@@ -360,8 +388,14 @@ async fn follow_all(
     let mut remeasured: Vec<i64> = Vec::new();
     loop {
         let mut open = 0;
-        for p in this.picks.iter_mut().filter(|p| p.status == PickStatus::Submitted) {
-            let Some((_, job_id)) = p.job.clone() else { continue };
+        for p in this
+            .picks
+            .iter_mut()
+            .filter(|p| p.status == PickStatus::Submitted)
+        {
+            let Some((_, job_id)) = p.job.clone() else {
+                continue;
+            };
             let Some(answer) = retrying(stop, || {
                 let mut c = client.clone();
                 async move {
@@ -380,7 +414,14 @@ async fn follow_all(
             match next_step(store, this.campaign, &job, remeasured.contains(&job_id)).await? {
                 Next::Final((status, measured, reason)) => {
                     store
-                        .set_guided_pick_outcome(this.campaign, this.round, p.pick, status, measured, reason.as_deref())
+                        .set_guided_pick_outcome(
+                            this.campaign,
+                            this.round,
+                            p.pick,
+                            status,
+                            measured,
+                            reason.as_deref(),
+                        )
                         .await?;
                     p.status = status;
                     p.real_lift_n = measured.map(|m| m.1);
@@ -448,7 +489,11 @@ async fn next_step(
             .into_iter()
             .find(|m| m.transfer_id == job.transfer_id)
             .map_or(Next::Wait, |m| {
-                Next::Final((PickStatus::Measured, Some((m.transfer_id, m.lift_mean_n)), None))
+                Next::Final((
+                    PickStatus::Measured,
+                    Some((m.transfer_id, m.lift_mean_n)),
+                    None,
+                ))
             }),
         Ok(v1::JobState::Failed) => Next::Final((PickStatus::Failed, None, reason)),
         Ok(v1::JobState::Cancelled) => Next::Final((PickStatus::Cancelled, None, reason)),
