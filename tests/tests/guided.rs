@@ -4,7 +4,8 @@
 //! round, its picks and its surrogate, and writes a report with a section per round; a
 //! rerun submits nothing again. Killed with SIGKILL in the middle of a round, the run
 //! resumes the round without a second job for any design. On a lone coordinator with an
-//! agent whose sensor fails, a failed bench job is recorded and never fitted.
+//! agent whose sensor fails, a failed bench job is recorded and never fitted (and a
+//! guided campaign that asks for an agent to be spawned is refused at submit).
 //!
 //! Run `cargo build --workspace --bins` first (as `.ci/run` does).
 
@@ -219,6 +220,15 @@ async fn a_failed_bench_job_is_not_a_result() {
         ),
     );
     let mut clients = farm.clients().await.expect("clients");
+    // A lone coordinator has no agent to spawn: refused at submit, naming the key.
+    let spawning = guided("guided-spawn", 12, 4, "budget = 2\nbatch = 2\nevery_generations = 2");
+    match clients.submit(&spawning).await {
+        Err(flapfarm_tests::Error::Rpc { status, .. }) => {
+            assert_eq!(status.code(), tonic::Code::InvalidArgument, "{status:?}");
+            assert!(status.message().contains("transferability.agent"), "{status:?}");
+        }
+        other => panic!("a spawning guided campaign on a coordinator: {other:?}"),
+    }
     let id = clients.submit(&config).await.expect("submit").campaign_id;
     let done = wait_until_done(&mut clients, id, Duration::from_secs(300))
         .await

@@ -302,11 +302,32 @@ impl Farm {
 
     /// Validate and store a new campaign, and start it.
     pub async fn submit(&self, config_toml: &str) -> Result<CampaignId> {
+        self.check_bench_agent(config_toml)?;
         let id = CampaignDriver::create(&self.inner.store, config_toml).await?;
         let row = self.inner.store.get_campaign(id).await?;
         let driver = CampaignDriver::resume(&self.inner.store, &row).await?;
         self.launch(driver);
         Ok(id)
+    }
+
+    /// A guided campaign whose agent is `"spawn"` needs the agent `flapfarm run` spawns:
+    /// refused up front where there is none, instead of failing at its first round.
+    fn check_bench_agent(&self, config_toml: &str) -> Result<()> {
+        let Ok(config) = eval::CampaignConfig::from_toml(config_toml) else {
+            // The campaign's own validation names what is wrong.
+            return Ok(());
+        };
+        match config.transferability {
+            Some(t) if t.spawns_agent() && self.bench_link().spawned_url.is_none() => {
+                Err(Error::invalid(
+                    "transferability.agent",
+                    "\"spawn\" means the emulated bench-agent that `flapfarm run` starts; \
+                     on a coordinator, give the URL of a bench-agent that delivers to it \
+                     (agent = \"http://HOST:PORT\")",
+                ))
+            }
+            _ => Ok(()),
+        }
     }
 
     /// The campaign with this name, config and simulator version if the store has one
