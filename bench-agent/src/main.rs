@@ -7,6 +7,11 @@ use clap::Parser;
 #[tokio::main]
 async fn main() {
     let cli = bench_agent::cli::Cli::parse();
+    // An operator command piped into `head` ends quietly (the default SIGPIPE action)
+    // instead of panicking in `println!`; the agent itself keeps SIGPIPE ignored.
+    if !cli.serves() {
+        sigpipe::reset();
+    }
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(

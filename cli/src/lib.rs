@@ -77,6 +77,31 @@ pub enum Command {
     BenchAgent(bench_agent::cli::Cli),
 }
 
+impl Command {
+    /// Whether this command is a long-running process (a server, a worker, a campaign
+    /// with child processes) rather than a one-shot command whose output may be piped
+    /// into `head`.
+    pub fn serves(&self) -> bool {
+        match self {
+            Command::Run(_) | Command::Coordinator(_) | Command::Worker(_) => true,
+            Command::Dashboard(_) => true,
+            Command::BenchAgent(c) => c.serves(),
+            _ => false,
+        }
+    }
+}
+
+/// Let a one-shot command end quietly when its stdout's reader goes away
+/// (`flapfarm query ... | head`): the default SIGPIPE action ends the process, as it
+/// does every Unix filter, where Rust's ignored SIGPIPE would make `println!` panic.
+/// Long-running processes keep SIGPIPE ignored: a log reader that dies must not kill
+/// a coordinator (its sockets never raise SIGPIPE either way).
+pub fn quiet_broken_pipe(cli: &Cli) {
+    if !cli.command.serves() {
+        sigpipe::reset();
+    }
+}
+
 /// Run a parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
@@ -101,9 +126,14 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     }
 }
 
-/// Logs go to stderr, filtered by `RUST_LOG` (default `warn`), so stdout stays clean for
+/// Logs go to stderr, filtered by `RUST_LOG` (default `warn`; `info` for `flapfarm
+/// worker`, as for `flapfarm-worker`, the same program), so stdout stays clean for
 /// `--json` output; `--log-format json` (or `FLAPFARM_LOG_FORMAT=json`) writes one JSON
 /// object per line.
-pub fn init_tracing(format: flapfarm_rpc::telemetry::LogFormat) {
-    flapfarm_rpc::telemetry::init_logging(format, "warn");
+pub fn init_tracing(cli: &Cli) {
+    let default = match cli.command {
+        Command::Worker(_) => "info",
+        _ => "warn",
+    };
+    flapfarm_rpc::telemetry::init_logging(cli.log_format, default);
 }

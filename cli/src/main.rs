@@ -7,7 +7,8 @@ use clap::Parser;
 
 fn main() -> ExitCode {
     let cli = flapfarm_cli::Cli::parse();
-    flapfarm_cli::init_tracing(cli.log_format);
+    flapfarm_cli::quiet_broken_pipe(&cli);
+    flapfarm_cli::init_tracing(&cli);
     match flapfarm_cli::run(cli) {
         Ok(code) => code,
         Err(e) => {
