@@ -663,10 +663,7 @@ async fn bad_requests_get_clear_statuses_and_store_nothing() {
         })
         .await
         .unwrap_err();
-    assert!(
-        matches!(e.code(), Code::InvalidArgument | Code::PermissionDenied),
-        "{e:?}"
-    );
+    assert_eq!(e.code(), Code::InvalidArgument, "{e:?}");
     assert_eq!(
         count(&coord.url, "SELECT COUNT(*) FROM campaigns").await,
         1,

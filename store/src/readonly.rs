@@ -83,10 +83,27 @@ const PG_RESET: &str = "SELECT pg_advisory_unlock_all(); RESET ALL; DISCARD TEMP
 /// Statement kinds the query path accepts.
 const READ_KEYWORDS: [&str; 5] = ["SELECT", "WITH", "VALUES", "EXPLAIN", "TABLE"];
 
+/// Statement kinds of SQLite and PostgreSQL that are not reads: a query starting with
+/// one is refused as a write ([`Error::ReadOnlyQuery`], PERMISSION_DENIED); a query
+/// starting with any other word is not SQL (a syntax error, INVALID_ARGUMENT).
+const NON_READ_KEYWORDS: [&str; 50] = [
+    "ABORT", "ALTER", "ANALYSE", "ANALYZE", "ATTACH", "BEGIN", "CALL", "CHECKPOINT", "CLOSE",
+    "CLUSTER", "COMMENT", "COMMIT", "COPY", "CREATE", "DEALLOCATE", "DECLARE", "DELETE",
+    "DETACH", "DISCARD", "DO", "DROP", "END", "EXECUTE", "FETCH", "GRANT", "IMPORT", "INSERT",
+    "LISTEN", "LOAD", "LOCK", "MERGE", "MOVE", "NOTIFY", "PRAGMA", "PREPARE", "REASSIGN",
+    "REFRESH", "REINDEX", "RELEASE", "REPLACE", "RESET", "REVOKE", "ROLLBACK", "SAVEPOINT",
+    "SECURITY", "SET", "SHOW", "START", "TRUNCATE", "UPDATE",
+];
+
 /// Check `sql` is one statement that starts like a read. This is layer 1 of 3: a
 /// convenience that gives a clear message; the database enforces read-only anyway.
+/// What is not a read (a write's keyword, a second statement) is
+/// [`Error::ReadOnlyQuery`]; what is not SQL at all (an empty statement, an unknown first
+/// word, unterminated quotes or comments) is [`Error::Invalid`] naming `sql`, as a syntax
+/// error the database finds is.
 pub fn check_read_statement(sql: &str) -> Result<()> {
     let refuse = |reason: String| Err(Error::ReadOnlyQuery { reason });
+    let syntax = |reason: String| Err(Error::invalid("sql", reason));
     let bytes = sql.as_bytes();
     let mut i = 0;
     let mut first_word: Option<String> = None;
@@ -102,7 +119,7 @@ pub fn check_read_statement(sql: &str) -> Result<()> {
         if c == b'/' && bytes.get(i + 1) == Some(&b'*') {
             match sql[i + 2..].find("*/") {
                 Some(end) => i += 2 + end + 2,
-                None => return refuse("unterminated /* comment".into()),
+                None => return syntax("unterminated /* comment".into()),
             }
             continue;
         }
@@ -119,7 +136,7 @@ pub fn check_read_statement(sql: &str) -> Result<()> {
                 i += 1;
                 loop {
                     match bytes.get(i) {
-                        None => return refuse("unterminated quoted text".into()),
+                        None => return syntax("unterminated quoted text".into()),
                         Some(&b) if b == close => {
                             // a doubled quote is an escaped quote
                             if close != b']' && bytes.get(i + 1) == Some(&close) {
@@ -146,7 +163,7 @@ pub fn check_read_statement(sql: &str) -> Result<()> {
                         let tag = &sql[i..=t];
                         match sql[t + 1..].find(tag) {
                             Some(end) => i = t + 1 + end + tag.len(),
-                            None => return refuse("unterminated dollar-quoted text".into()),
+                            None => return syntax("unterminated dollar-quoted text".into()),
                         }
                     }
                     _ => i += 1,
@@ -167,7 +184,7 @@ pub fn check_read_statement(sql: &str) -> Result<()> {
             }
             _ => {
                 if first_word.is_none() {
-                    return refuse(format!(
+                    return syntax(format!(
                         "a query starts with one of {}",
                         READ_KEYWORDS.join(", ")
                     ));
@@ -177,11 +194,15 @@ pub fn check_read_statement(sql: &str) -> Result<()> {
         }
     }
     match first_word {
-        None => refuse("the statement is empty".into()),
+        None => syntax("the statement is empty".into()),
         Some(w) if READ_KEYWORDS.contains(&w.as_str()) => Ok(()),
-        Some(w) => refuse(format!(
+        Some(w) if NON_READ_KEYWORDS.contains(&w.as_str()) => refuse(format!(
             "{w} statements are not accepted; only a single {} statement",
             READ_KEYWORDS.join("/")
+        )),
+        Some(w) => syntax(format!(
+            "syntax error at {w:?}: a query starts with one of {}",
+            READ_KEYWORDS.join(", ")
         )),
     }
 }

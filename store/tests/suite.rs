@@ -764,6 +764,11 @@ async fn query_refuses_writes(url: &str) {
                 msg.starts_with("the query path is read-only: "),
                 "{sql:?} gave {msg:?}"
             );
+            assert_eq!(
+                tonic::Status::from(err).code(),
+                tonic::Code::PermissionDenied,
+                "{sql:?}"
+            );
         }
     }
     if pg {
@@ -792,11 +797,32 @@ async fn query_shows_syntax_errors(url: &str) {
         .expect_err("syntax error");
     let msg = err.to_string();
     assert!(msg.contains("syntax error"), "{msg}");
+    assert_eq!(tonic::Status::from(err).code(), tonic::Code::InvalidArgument);
     let err = ro
         .query_read_only("SELECT nope FROM campaigns")
         .await
         .expect_err("unknown column");
     assert!(err.to_string().contains("nope"), "{err}");
+    assert_eq!(tonic::Status::from(err).code(), tonic::Code::InvalidArgument);
+    // Text that is not SQL at all is a syntax error too, not a refused write (the proto
+    // promises INVALID_ARGUMENT for it).
+    for (sql, words) in [
+        ("SELEKT 1", "\"SELEKT\""),
+        ("", "empty"),
+        ("  -- only a comment", "empty"),
+        ("SELECT 'unterminated", "unterminated quoted text"),
+        ("SELECT 1 /* open", "unterminated /* comment"),
+        ("(SELECT 1)", "a query starts with one of"),
+    ] {
+        let err = ro.query_read_only(sql).await.expect_err(sql);
+        let msg = err.to_string();
+        assert!(msg.contains(words), "{sql:?} gave {msg:?}");
+        assert_eq!(
+            tonic::Status::from(err).code(),
+            tonic::Code::InvalidArgument,
+            "{sql:?} gave {msg:?}"
+        );
+    }
     store.close().await;
 }
 
