@@ -29,7 +29,8 @@ pub async fn serve(
 ) -> Result<(), Error> {
     let (health, _) = tonic_health::server::health_reporter();
     health.set_serving::<BenchServiceServer<BenchSvc>>().await;
-    let router = flapfarm_rpc::server::router(security, None, health)
+    let services = [<BenchServiceServer<BenchSvc> as tonic::server::NamedService>::NAME];
+    let router = flapfarm_rpc::server::router(security, None, health, &services)
         .map_err(|e| Error::config("security", e.to_string()))?
         .add_service(
             BenchServiceServer::new(BenchSvc(agent))

@@ -19,6 +19,7 @@ use tonic::transport::Channel;
 struct Served {
     agent: Agent,
     client: BenchServiceClient<Channel>,
+    url: String,
     stop: Option<oneshot::Sender<()>>,
     server: tokio::task::JoinHandle<()>,
 }
@@ -49,12 +50,14 @@ impl Served {
             .await
             .expect("server");
         });
-        let client = BenchServiceClient::connect(format!("http://{addr}"))
+        let url = format!("http://{addr}");
+        let client = BenchServiceClient::connect(url.clone())
             .await
             .expect("connect");
         Served {
             agent,
             client,
+            url,
             stop: Some(tx),
             server,
         }
@@ -134,6 +137,28 @@ async fn step(
     })
     .await
     .map(|r| r.into_inner())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reflection_lists_only_the_services_the_agent_serves() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let served = Served::start(dir.path(), "").await;
+    let channel = flapfarm_tests::rpc::connect(&served.url, Duration::from_secs(30))
+        .await
+        .expect("connect");
+    let mut services = flapfarm_tests::rpc::reflection_services(channel)
+        .await
+        .expect("reflection");
+    services.sort();
+    assert_eq!(
+        services,
+        [
+            "flapfarm.v1.BenchService",
+            "grpc.health.v1.Health",
+            "grpc.reflection.v1.ServerReflection",
+        ]
+    );
+    served.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -1,12 +1,18 @@
 //! The gRPC server every flapfarm process runs, built one way: TLS and the auth layer
 //! from [`ServerSecurity`], the standard health service (`grpc.health.v1.Health`) and
-//! reflection (v1 and v1alpha, so `grpcurl` works without the protos), then the
+//! reflection (v1 and v1alpha, so `grpcurl` works without the protos; it lists only the
+//! services the server runs), then the
 //! process's own services, served with TCP_NODELAY until a shutdown future resolves.
 //!
 //! A server takes its listener, so tests bind `127.0.0.1:0` and read the port back:
 //!
 //! ```ignore
-//! let router = flapfarm_rpc::server::router(&security, Some("limits.max_message_mib"), health)?;
+//! let router = flapfarm_rpc::server::router(
+//!     &security,
+//!     Some("limits.max_message_mib"),
+//!     health,
+//!     &["flapfarm.v1.MyService"],
+//! )?;
 //! let router = router.add_service(MyServiceServer::new(svc));
 //! flapfarm_rpc::server::serve(router, listener, shutdown).await?;
 //! ```
@@ -22,32 +28,45 @@ use crate::security::ServerSecurity;
 
 /// The layers [`ServerSecurity::server_builder`] puts over every service.
 pub type SecureLayers = tower_layer::Stack<
-    crate::security::OversizeLayer,
+    crate::security::RefusalLayer,
     tower_layer::Stack<crate::security::AuthLayer, tower_layer::Identity>,
 >;
 
 /// A router with security, health and reflection in place; add services and [`serve`].
 pub type SecureRouter = Router<SecureLayers>;
 
-/// A server builder from `security` (its oversize messages name `size_setting`, the
-/// setting that raises the message limit, if there is one) with health (answering from
-/// `health`) and reflection already added.
+/// The health service's name, listed by reflection on every server.
+const HEALTH_SERVICE: &str = "grpc.health.v1.Health";
+
+/// A server builder from `security` (its refusals of oversized messages name
+/// `size_setting`, the setting that raises the message limit, if there is one) with
+/// health (answering from `health`) and reflection already added. Reflection lists
+/// `services` (the process's own, fully qualified, e.g. `flapfarm.v1.WorkerService`),
+/// health and itself, not every service of the protos: a client must not be shown an
+/// rpc this server answers UNIMPLEMENTED.
 pub fn router(
     security: &ServerSecurity,
     size_setting: Option<&'static str>,
     health: HealthReporter,
+    services: &[&str],
 ) -> Result<SecureRouter, Error> {
     let health_service = tonic_health::pb::health_server::HealthServer::new(
         HealthService::from_health_reporter(health),
     );
-    let reflection = |b: tonic_reflection::server::Builder<'static>| {
-        b.register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
+    let reflection = |reflection_service: &str| {
+        let builder = tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(flapfarm_proto::FILE_DESCRIPTOR_SET)
             .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+            .with_service_name(HEALTH_SERVICE)
+            .with_service_name(reflection_service);
+        services
+            .iter()
+            .fold(builder, |b, name| b.with_service_name(*name))
     };
-    let reflection_v1 = reflection(tonic_reflection::server::Builder::configure())
+    let reflection_v1 = reflection("grpc.reflection.v1.ServerReflection")
         .build_v1()
         .map_err(|e| Error::Reflection(e.to_string()))?;
-    let reflection_v1alpha = reflection(tonic_reflection::server::Builder::configure())
+    let reflection_v1alpha = reflection("grpc.reflection.v1alpha.ServerReflection")
         .build_v1alpha()
         .map_err(|e| Error::Reflection(e.to_string()))?;
     Ok(security

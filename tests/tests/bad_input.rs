@@ -104,19 +104,23 @@ async fn health_is_serving_and_reflection_lists_the_services() {
         clients.health().await.expect("health"),
         ServingStatus::Serving
     );
-    let services = reflection_services(clients.channel.clone())
+    let mut services = reflection_services(clients.channel.clone())
         .await
         .expect("reflection");
-    for s in [
-        "flapfarm.v1.WorkerService",
-        "flapfarm.v1.CampaignService",
-        "flapfarm.v1.QueryService",
-    ] {
-        assert!(
-            services.iter().any(|x| x == s),
-            "{s} missing from {services:?}"
-        );
-    }
+    services.sort();
+    // Exactly what the coordinator serves: not BenchService (the bench-agent's), which
+    // it would answer UNIMPLEMENTED.
+    assert_eq!(
+        services,
+        [
+            "flapfarm.v1.CampaignService",
+            "flapfarm.v1.QueryService",
+            "flapfarm.v1.TransferService",
+            "flapfarm.v1.WorkerService",
+            "grpc.health.v1.Health",
+            "grpc.reflection.v1.ServerReflection",
+        ]
+    );
 }
 
 #[tokio::test]
@@ -575,4 +579,113 @@ async fn the_query_service_is_read_only() {
         1,
         "the DELETE went through"
     );
+}
+
+/// A codec that sends and receives raw bytes, to put what no generated client would
+/// send on the wire.
+#[derive(Default)]
+struct RawCodec;
+
+struct RawBytes;
+
+impl tonic::codec::Encoder for RawBytes {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), tonic::Status> {
+        prost::bytes::BufMut::put_slice(dst, &item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawBytes {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+
+    fn decode(
+        &mut self,
+        src: &mut tonic::codec::DecodeBuf<'_>,
+    ) -> Result<Option<Vec<u8>>, tonic::Status> {
+        let mut v = vec![0; prost::bytes::Buf::remaining(src)];
+        prost::bytes::Buf::copy_to_slice(src, &mut v);
+        Ok(Some(v))
+    }
+}
+
+impl tonic::codec::Codec for RawCodec {
+    type Encode = Vec<u8>;
+    type Decode = Vec<u8>;
+    type Encoder = RawBytes;
+    type Decoder = RawBytes;
+
+    fn encoder(&mut self) -> RawBytes {
+        RawBytes
+    }
+
+    fn decoder(&mut self) -> RawBytes {
+        RawBytes
+    }
+}
+
+/// Send `body` as the request message of `method` (`/package.Service/Method`).
+async fn raw_call(
+    channel: tonic::transport::Channel,
+    method: &'static str,
+    body: Vec<u8>,
+) -> Result<Vec<u8>, tonic::Status> {
+    let mut grpc = tonic::client::Grpc::new(channel);
+    grpc.ready()
+        .await
+        .map_err(|e| tonic::Status::unavailable(e.to_string()))?;
+    let path = tonic::codegen::http::uri::PathAndQuery::from_static(method);
+    Ok(grpc
+        .unary(tonic::Request::new(body), path, RawCodec)
+        .await?
+        .into_inner())
+}
+
+#[tokio::test]
+async fn undecodable_requests_and_invalid_utf8_are_invalid_argument() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    // Field 1 (sql / config_toml / ...) declared 5 bytes long, 1 byte sent.
+    let truncated = vec![0x0a, 0x05, b'S'];
+    // Field 1 as a string of bytes that are not UTF-8.
+    let not_utf8 = vec![0x0a, 0x02, 0xff, 0xfe];
+    // Field 1 with wire type 7, which does not exist.
+    let bad_wire_type = vec![0x0f, 0x00];
+    // (Register's field 1 is a number, so there the first two are wire-type errors.)
+    for method in [
+        "/flapfarm.v1.QueryService/Query",
+        "/flapfarm.v1.CampaignService/SubmitCampaign",
+        "/flapfarm.v1.WorkerService/Register",
+        "/flapfarm.v1.TransferService/RecordTransfer",
+    ] {
+        for (what, body) in [
+            ("truncated", &truncated),
+            ("not UTF-8", &not_utf8),
+            ("a bad wire type", &bad_wire_type),
+        ] {
+            let status = raw_call(clients.channel.clone(), method, body.clone())
+                .await
+                .expect_err(what);
+            assert_eq!(
+                status.code(),
+                Code::InvalidArgument,
+                "{method} with {what}: {status:?}"
+            );
+            assert!(
+                status.message().starts_with(method)
+                    && status.message().contains("not a valid protobuf message"),
+                "{method} with {what}: {:?}",
+                status.message()
+            );
+        }
+    }
+    // The server keeps serving, and a well-formed request still works.
+    submit_small(&mut clients).await;
 }

@@ -107,6 +107,7 @@ pub async fn serve(
         &config.security,
         Some("limits.max_message_mib (--max-message-mib)"),
         health,
+        &SERVICES,
     )
     .map_err(|e| Error::Precondition {
         reason: e.to_string(),

@@ -12,12 +12,13 @@
 //! * [`tls`] — certificate/key loading for servers (optional mutual TLS) and clients;
 //! * [`auth`] — the tower layer that checks every request against the table;
 //! * [`client`] — an endpoint with TLS plus an interceptor that sends the token;
-//! * [`oversize`] — the tower layer that answers a request over the message-size limit
-//!   RESOURCE_EXHAUSTED (tonic says OUT_OF_RANGE).
+//! * [`refusals`] — the tower layer that gives tonic's own refusals the codes the
+//!   protocol promises: a request over the message-size limit RESOURCE_EXHAUSTED (tonic
+//!   says OUT_OF_RANGE), an undecodable request INVALID_ARGUMENT (tonic says INTERNAL).
 //!
 //! Wiring a server is one call: [`ServerSecurity::load`] with the server's config and
 //! table, then [`ServerSecurity::server_builder`] gives a `tonic` server builder with
-//! TLS, the auth layer and the oversize layer applied. Handlers read the [`Caller`]
+//! TLS, the auth layer and the refusal layer applied. Handlers read the [`Caller`]
 //! from the request extensions ([`caller`]).
 //!
 //! **Secure by default**: a server bound to an address that is not loopback refuses to
@@ -25,7 +26,7 @@
 
 pub mod auth;
 pub mod client;
-pub mod oversize;
+pub mod refusals;
 pub mod roles;
 pub mod tls;
 pub mod tokens;
@@ -39,10 +40,10 @@ use serde::Deserialize;
 use crate::Error;
 
 pub use auth::{AuthLayer, AuthService};
-pub use oversize::{OversizeLayer, OversizeService};
+pub use refusals::{RefusalLayer, RefusalService};
 
 /// The `tonic` server builder [`ServerSecurity::server_builder`] gives: TLS if
-/// configured, then the auth layer and the oversize layer over every service.
+/// configured, then the auth layer and the refusal layer over every service.
 pub type SecureServer = tonic::transport::Server<crate::server::SecureLayers>;
 pub use client::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 pub use roles::{
@@ -184,7 +185,7 @@ impl ServerSecurity {
     }
 
     /// A `tonic` server builder with TLS (if configured), the auth layer and the
-    /// oversize layer applied (its messages name `size_setting`, the server setting
+    /// refusal layer applied (its messages name `size_setting`, the server setting
     /// that raises the message-size limit, if there is one); add the services and
     /// serve.
     pub fn server_builder(
@@ -197,6 +198,6 @@ impl ServerSecurity {
         }
         Ok(builder
             .layer(self.auth_layer())
-            .layer(OversizeLayer::new(size_setting)))
+            .layer(RefusalLayer::new(size_setting)))
     }
 }

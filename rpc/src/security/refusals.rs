@@ -1,15 +1,23 @@
-//! Oversized messages answered RESOURCE_EXHAUSTED, the code the gRPC spec gives a
-//! message larger than the limit, instead of tonic's OUT_OF_RANGE.
+//! tonic's own refusals of a request, answered with the codes the gRPC spec and our
+//! protos promise, for every service of a server at once:
 //!
-//! tonic refuses a request message over a service's `max_decoding_message_size` before
-//! any handler runs, with a trailers-only response carrying `grpc-status: 11`
-//! (OUT_OF_RANGE) and the message "Error, decoded message length too large: found N
-//! bytes, the limit is: M bytes"; a response message over `max_encoding_message_size`
-//! ends its stream with the same code in the trailers ("Error, encoded message length
-//! too large: ..."). This layer, over every service of a server, rewrites exactly those
-//! two answers to `grpc-status: 8` (RESOURCE_EXHAUSTED) with a sentence that names the
-//! method, the sizes and the setting that raises the limit. Every other status passes
-//! untouched, and data frames are passed on as they come.
+//! * **too large**: tonic refuses a request message over a service's
+//!   `max_decoding_message_size` before any handler runs, with a trailers-only response
+//!   carrying `grpc-status: 11` (OUT_OF_RANGE) and the message "Error, decoded message
+//!   length too large: found N bytes, the limit is: M bytes"; a response message over
+//!   `max_encoding_message_size` ends its stream with the same code in the trailers
+//!   ("Error, encoded message length too large: ..."). Both become `grpc-status: 8`
+//!   (RESOURCE_EXHAUSTED) with a sentence that names the method, the sizes and the
+//!   setting that raises the limit.
+//! * **undecodable**: a request that is not a valid protobuf encoding of the method's
+//!   message (truncated, wrong wire types, a `string` field that is not UTF-8) is
+//!   refused by tonic's prost codec with `grpc-status: 13` (INTERNAL, "failed to decode
+//!   Protobuf message: ..."), which reads as a server fault. It is the caller's: it
+//!   becomes `grpc-status: 3` (INVALID_ARGUMENT) naming the method and prost's reason
+//!   (which names the field). The codec is shared by our clients, so the rewrite is
+//!   here, on the server side only, where a decode error can only be a request's.
+//!
+//! Every other status passes untouched, and data frames are passed on as they come.
 
 use std::future::Future;
 use std::pin::Pin;
@@ -25,45 +33,48 @@ use tower_service::Service;
 const TONIC_REQUEST_TOO_LARGE: &str = "Error, decoded message length too large: ";
 /// The start of tonic's message for a response over the encoding limit.
 const TONIC_RESPONSE_TOO_LARGE: &str = "Error, encoded message length too large: ";
+/// The start of tonic-prost's message for a message it cannot decode (prost's
+/// `DecodeError` display).
+const PROST_UNDECODABLE: &str = "failed to decode Protobuf message: ";
 
 /// The layer: one per server, given to `Server::builder().layer(..)`.
 #[derive(Debug, Clone, Copy, Default)]
-pub struct OversizeLayer {
+pub struct RefusalLayer {
     setting: Option<&'static str>,
 }
 
-impl OversizeLayer {
+impl RefusalLayer {
     /// `setting`: the server setting that raises its limit, named in the message
     /// (`None`: the limit is fixed).
-    pub fn new(setting: Option<&'static str>) -> OversizeLayer {
-        OversizeLayer { setting }
+    pub fn new(setting: Option<&'static str>) -> RefusalLayer {
+        RefusalLayer { setting }
     }
 }
 
-impl<S> Layer<S> for OversizeLayer {
-    type Service = OversizeService<S>;
+impl<S> Layer<S> for RefusalLayer {
+    type Service = RefusalService<S>;
 
-    fn layer(&self, inner: S) -> OversizeService<S> {
-        OversizeService {
+    fn layer(&self, inner: S) -> RefusalService<S> {
+        RefusalService {
             inner,
             setting: self.setting,
         }
     }
 }
 
-/// The service [`OversizeLayer`] wraps around a server's routes.
+/// The service [`RefusalLayer`] wraps around a server's routes.
 #[derive(Debug, Clone)]
-pub struct OversizeService<S> {
+pub struct RefusalService<S> {
     inner: S,
     setting: Option<&'static str>,
 }
 
-impl<S, ReqBody, ResBody> Service<http::Request<ReqBody>> for OversizeService<S>
+impl<S, ReqBody, ResBody> Service<http::Request<ReqBody>> for RefusalService<S>
 where
     S: Service<http::Request<ReqBody>, Response = http::Response<ResBody>>,
     S::Future: Send + 'static,
 {
-    type Response = http::Response<OversizeBody<ResBody>>;
+    type Response = http::Response<RefusalBody<ResBody>>;
     type Error = S::Error;
     type Future = Pin<Box<dyn Future<Output = Result<Self::Response, Self::Error>> + Send>>;
 
@@ -78,7 +89,7 @@ where
         Box::pin(async move {
             let mut response = fut.await?;
             rewrite(&path, setting, response.headers_mut());
-            Ok(response.map(|inner| OversizeBody {
+            Ok(response.map(|inner| RefusalBody {
                 inner,
                 path,
                 setting,
@@ -90,16 +101,16 @@ where
 /// A response body whose trailers go through the same rewrite as the headers (a
 /// response message over the limit is reported there).
 #[derive(Debug)]
-pub struct OversizeBody<B> {
+pub struct RefusalBody<B> {
     inner: B,
     path: Arc<str>,
     setting: Option<&'static str>,
 }
 
 /// An empty body (what the auth layer answers a refused call with).
-impl<B: Default> Default for OversizeBody<B> {
+impl<B: Default> Default for RefusalBody<B> {
     fn default() -> Self {
-        OversizeBody {
+        RefusalBody {
             inner: B::default(),
             path: Arc::from(""),
             setting: None,
@@ -107,7 +118,7 @@ impl<B: Default> Default for OversizeBody<B> {
     }
 }
 
-impl<B> http_body::Body for OversizeBody<B>
+impl<B> http_body::Body for RefusalBody<B>
 where
     B: http_body::Body + Unpin,
 {
@@ -139,12 +150,20 @@ where
     }
 }
 
-/// Rewrite tonic's OUT_OF_RANGE "too large" status in `headers` (the headers of a
-/// trailers-only answer, or trailers, of a call to `path`) to RESOURCE_EXHAUSTED, naming
-/// `setting` if the limit has one; leave anything else alone.
+/// Rewrite tonic's own refusals in `headers` (the headers of a trailers-only answer, or
+/// trailers, of a call to `path`): OUT_OF_RANGE "too large" to RESOURCE_EXHAUSTED,
+/// naming `setting` if the limit has one; INTERNAL "failed to decode" to
+/// INVALID_ARGUMENT. Leave anything else alone.
 fn rewrite(path: &str, setting: Option<&str>, headers: &mut http::HeaderMap) {
-    let out_of_range = (Code::OutOfRange as i32).to_string();
-    if headers.get("grpc-status").and_then(|v| v.to_str().ok()) != Some(out_of_range.as_str()) {
+    let Some(code) = headers
+        .get("grpc-status")
+        .and_then(|v| v.to_str().ok())
+        .and_then(|v| v.parse::<i32>().ok())
+        .map(Code::from_i32)
+    else {
+        return;
+    };
+    if !matches!(code, Code::OutOfRange | Code::Internal) {
         return;
     }
     let Some(tonic_message) = headers
@@ -154,26 +173,58 @@ fn rewrite(path: &str, setting: Option<&str>, headers: &mut http::HeaderMap) {
     else {
         return;
     };
+    let Some((code, message)) = refusal(path, setting, code, &tonic_message) else {
+        return;
+    };
+    headers.insert("grpc-status", HeaderValue::from(code as i32));
+    if let Ok(v) = HeaderValue::from_str(&encode_percent(&message)) {
+        headers.insert("grpc-message", v);
+    }
+}
+
+/// The code and sentence for tonic's `code` and `tonic_message` on a call to `path`, if
+/// it is one of tonic's own refusals.
+fn refusal(
+    path: &str,
+    setting: Option<&str>,
+    code: Code,
+    tonic_message: &str,
+) -> Option<(Code, String)> {
     let raise = match setting {
         Some(s) => format!(" or raise the server's {s}"),
         None => " (this server's limit is fixed)".to_owned(),
     };
-    let message = if let Some(sizes) = tonic_message.strip_prefix(TONIC_REQUEST_TOO_LARGE) {
-        format!("{path}: the request is too large ({sizes}); send less per call{raise}")
-    } else if let Some(sizes) = tonic_message.strip_prefix(TONIC_RESPONSE_TOO_LARGE) {
-        format!(
-            "{path}: the response would be too large ({sizes}); ask for less per call \
-             (fewer rows, a smaller limit){raise}"
-        )
-    } else {
-        return;
-    };
-    headers.insert(
-        "grpc-status",
-        HeaderValue::from(Code::ResourceExhausted as i32),
-    );
-    if let Ok(v) = HeaderValue::from_str(&encode_percent(&message)) {
-        headers.insert("grpc-message", v);
+    match code {
+        Code::OutOfRange => {
+            if let Some(sizes) = tonic_message.strip_prefix(TONIC_REQUEST_TOO_LARGE) {
+                Some((
+                    Code::ResourceExhausted,
+                    format!("{path}: the request is too large ({sizes}); send less per call{raise}"),
+                ))
+            } else {
+                tonic_message
+                    .strip_prefix(TONIC_RESPONSE_TOO_LARGE)
+                    .map(|sizes| {
+                        (
+                            Code::ResourceExhausted,
+                            format!(
+                                "{path}: the response would be too large ({sizes}); ask for less \
+                                 per call (fewer rows, a smaller limit){raise}"
+                            ),
+                        )
+                    })
+            }
+        }
+        Code::Internal => tonic_message.strip_prefix(PROST_UNDECODABLE).map(|why| {
+            (
+                Code::InvalidArgument,
+                format!(
+                    "{path}: the request is not a valid protobuf message of this method ({why}); \
+                     send one encoded from the flapfarm.v1 protos"
+                ),
+            )
+        }),
+        _ => None,
     }
 }
 
@@ -264,6 +315,20 @@ mod tests {
     }
 
     #[test]
+    fn an_undecodable_request_becomes_invalid_argument() {
+        let mut h = headers(
+            Code::Internal,
+            "failed to decode Protobuf message: RegisterRequest.hostname: invalid string value: data is not UTF-8 encoded",
+        );
+        rewrite("/flapfarm.v1.WorkerService/Register", None, &mut h);
+        assert_eq!(h["grpc-status"], "3");
+        let m = decode_percent(h["grpc-message"].to_str().expect("ascii"));
+        assert!(m.starts_with("/flapfarm.v1.WorkerService/Register: "), "{m}");
+        assert!(m.contains("RegisterRequest.hostname"), "{m}");
+        assert!(m.contains("not UTF-8"), "{m}");
+    }
+
+    #[test]
     fn other_answers_pass_untouched() {
         // A handler's own OUT_OF_RANGE, and the too-large text under another code.
         for (code, msg) in [
@@ -271,6 +336,11 @@ mod tests {
             (
                 Code::Internal,
                 "Error, decoded message length too large: found 9 bytes",
+            ),
+            (Code::Internal, "internal error: a task died"),
+            (
+                Code::Unknown,
+                "failed to decode Protobuf message: buffer underflow",
             ),
             (Code::Ok, ""),
         ] {
