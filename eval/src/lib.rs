@@ -23,6 +23,7 @@ pub mod evaluator;
 pub mod external;
 pub mod json_text;
 pub mod task;
+mod toml_error;
 pub mod wire;
 
 pub use config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};

@@ -689,3 +689,25 @@ async fn undecodable_requests_and_invalid_utf8_are_invalid_argument() {
     // The server keeps serving, and a well-formed request still works.
     submit_small(&mut clients).await;
 }
+
+#[tokio::test]
+async fn a_toml_error_on_a_5_kb_line_is_a_short_invalid_argument() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let config = format!(
+        "{}name = \"{}\" oops = 1\n",
+        campaigns::zdt1("long-line", 3, 8, 3),
+        "n".repeat(5_000)
+    );
+    let status = clients
+        .campaigns
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: config,
+        })
+        .await
+        .expect_err("a TOML syntax error");
+    assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+    let m = status.message();
+    assert!(m.contains("TOML parse error at line"), "{m}");
+    assert!(m.len() < 1_000, "{} bytes: {m}", m.len());
+}
