@@ -16,6 +16,7 @@
 //!
 //! [limits]
 //! max_message_mib = 16
+//! max_config_kib = 256
 //! max_population = 10000
 //! max_generations = 100000
 //! max_jobs_per_campaign = 10000000
@@ -80,6 +81,9 @@ pub struct ServerLimits {
     /// Largest gRPC message accepted or sent, MiB, in [1, 1024]. Default 16
     /// (`--max-message-mib` wins).
     pub max_message_mib: u64,
+    /// Largest campaign config (TOML text) `SubmitCampaign` accepts, KiB, in
+    /// [1, 16384]. Default 256.
+    pub max_config_kib: u64,
     /// Largest `nsga.population_size` of a submitted campaign. Default 10000.
     pub max_population: u64,
     /// Largest `nsga.generations` of a submitted campaign. Default 100000.
@@ -101,6 +105,7 @@ impl Default for ServerLimits {
     fn default() -> Self {
         ServerLimits {
             max_message_mib: (flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES >> 20) as u64,
+            max_config_kib: 256,
             max_population: 10_000,
             max_generations: 100_000,
             max_jobs_per_campaign: 10_000_000,
@@ -118,6 +123,12 @@ impl ServerLimits {
             return Err(Error::invalid(
                 "limits.max_message_mib",
                 format!("{} is outside [1, 1024]", self.max_message_mib),
+            ));
+        }
+        if !(1..=16_384).contains(&self.max_config_kib) {
+            return Err(Error::invalid(
+                "limits.max_config_kib",
+                format!("{} is outside [1, 16384]", self.max_config_kib),
             ));
         }
         for (name, v) in [
@@ -149,6 +160,22 @@ impl ServerLimits {
     /// The largest message, bytes.
     pub fn max_message_bytes(&self) -> usize {
         usize::try_from(self.max_message_mib * 1024 * 1024).unwrap_or(usize::MAX)
+    }
+
+    /// Whether a campaign config of `bytes` may be submitted; the error names the limit.
+    pub fn check_config_size(&self, bytes: usize) -> Result<()> {
+        let max = self.max_config_kib.saturating_mul(1024);
+        if bytes as u64 > max {
+            return Err(Error::invalid(
+                "config_toml",
+                format!(
+                    "the config is {bytes} bytes, more than this coordinator's limit \
+                     max_config_kib = {} KiB ({max} bytes)",
+                    self.max_config_kib
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Whether a campaign of this size may be submitted; the error names the limit.
@@ -240,6 +267,21 @@ mod tests {
         assert!(e.to_string().contains("max_populaton"), "{e}");
         let e = CoordinatorConfig::from_toml("[limits]\nmax_population = 0\n").unwrap_err();
         assert!(e.to_string().contains("max_population"), "{e}");
+    }
+
+    #[test]
+    fn the_config_size_limit_names_itself() {
+        let l = ServerLimits {
+            max_config_kib: 2,
+            ..ServerLimits::default()
+        };
+        l.check_config_size(2048).unwrap();
+        let e = l.check_config_size(2049).unwrap_err().to_string();
+        assert!(e.contains("max_config_kib = 2 KiB"), "{e}");
+        assert!(e.contains("2049 bytes"), "{e}");
+        let e = CoordinatorConfig::from_toml("[limits]\nmax_config_kib = 0\n").unwrap_err();
+        assert!(e.to_string().contains("max_config_kib"), "{e}");
+        assert_eq!(ServerLimits::default().max_config_kib, 256);
     }
 
     #[test]

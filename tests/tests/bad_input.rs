@@ -711,3 +711,90 @@ async fn a_toml_error_on_a_5_kb_line_is_a_short_invalid_argument() {
     assert!(m.contains("TOML parse error at line"), "{m}");
     assert!(m.len() < 1_000, "{} bytes: {m}", m.len());
 }
+
+#[tokio::test]
+async fn a_config_over_the_size_limit_is_refused_naming_it() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let config = format!(
+        "{}# {}\n",
+        campaigns::zdt1("padded", 3, 8, 3),
+        "x".repeat(300 * 1024)
+    );
+    assert_status(
+        clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config,
+            })
+            .await,
+        Code::InvalidArgument,
+        &["config_toml", "max_config_kib = 256 KiB"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count"),
+        0
+    );
+}
+
+#[tokio::test]
+async fn large_stored_configs_do_not_break_the_default_list() {
+    // A coordinator that accepts 10 MiB configs, with the default 16 MiB messages: two
+    // such configs in one ListCampaigns answer would exceed the message limit.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("coordinator.toml");
+    std::fs::write(&path, "[limits]\nmax_config_kib = 16384\n").expect("write config");
+    let farm = Farm::start_with_args(0, None, None, &["--config", &path.display().to_string()])
+        .expect("coordinator");
+    let mut clients = farm.clients().await.expect("connect");
+    let mut large = Vec::new();
+    for name in ["large-a", "large-b"] {
+        let config = format!(
+            "{}# {}\n",
+            campaigns::zdt1(name, 3, 8, 3),
+            "x".repeat(10 << 20)
+        );
+        let c = clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config.clone(),
+            })
+            .await
+            .expect("a 10 MiB config under a 16 MiB limit")
+            .into_inner();
+        large.push((c.campaign_id, config));
+    }
+    let small = submit_small(&mut clients).await;
+    let listed = clients
+        .campaigns
+        .list_campaigns(v1::ListCampaignsRequest { limit: 0 })
+        .await
+        .expect("the default list")
+        .into_inner()
+        .campaigns;
+    assert_eq!(listed.len(), 3);
+    for c in &listed {
+        if c.campaign_id == small.campaign_id {
+            assert_eq!(c.config_toml, small.config_toml, "a small config is listed");
+        } else {
+            assert!(c.config_toml.is_empty(), "a 10 MiB config in the list");
+        }
+    }
+    for (id, config) in large {
+        let got = clients
+            .campaigns
+            .get_campaign(v1::GetCampaignRequest { campaign_id: id })
+            .await
+            .expect("get")
+            .into_inner();
+        assert_eq!(got.config_toml, config, "GetCampaign has the whole config");
+    }
+    assert_status(
+        clients
+            .campaigns
+            .list_campaigns(v1::ListCampaignsRequest { limit: 1001 })
+            .await,
+        Code::InvalidArgument,
+        &["limit", "1000"],
+    );
+}

@@ -102,7 +102,7 @@ pub async fn serve(
             h
         }
     };
-    let campaigns = CampaignSvc::new(farm.clone(), config.limits);
+    let campaigns = CampaignSvc::new(farm.clone(), config.limits, n);
     let router = flapfarm_rpc::server::router(
         &config.security,
         Some("limits.max_message_mib (--max-message-mib)"),

@@ -35,16 +35,21 @@ pub struct WorkerSvc(pub Farm);
 pub struct CampaignSvc {
     farm: Farm,
     limits: ServerLimits,
+    /// Bytes of config text one `ListCampaigns` answer may carry in all.
+    listed_config_budget_bytes: usize,
     /// Open `WatchCampaign` streams per caller name.
     watchers: Arc<Mutex<HashMap<String, u32>>>,
 }
 
 impl CampaignSvc {
-    /// The service over `farm`, holding clients to `limits`.
-    pub fn new(farm: Farm, limits: ServerLimits) -> CampaignSvc {
+    /// The service over `farm`, holding clients to `limits`, its answers within
+    /// `max_message_bytes`.
+    pub fn new(farm: Farm, limits: ServerLimits, max_message_bytes: usize) -> CampaignSvc {
         CampaignSvc {
             farm,
             limits,
+            // Half the message for config text leaves the rest for the other fields.
+            listed_config_budget_bytes: max_message_bytes / 2,
             watchers: Arc::default(),
         }
     }
@@ -294,6 +299,27 @@ fn progress_message(p: &Progress, status: v1::CampaignStatus, lift: bool) -> v1:
     }
 }
 
+/// Default and largest number of campaigns a `ListCampaigns` answers with.
+const DEFAULT_LISTED: u32 = 100;
+const MAX_LISTED: u32 = 1000;
+
+/// Largest config text a `ListCampaigns` answer carries for one campaign, bytes; a
+/// larger one is left empty there (`GetCampaign` has it).
+pub const LISTED_CONFIG_MAX_BYTES: usize = 64 * 1024;
+
+/// In a `ListCampaigns` answer, leave `campaign`'s config text empty if it is larger
+/// than [`LISTED_CONFIG_MAX_BYTES`] or than what is left of `budget` (bytes of config
+/// text the answer may still carry), so that large stored configs cannot make the
+/// default listing exceed the message limit.
+fn omit_large_config(campaign: &mut v1::Campaign, budget: &mut usize) {
+    let n = campaign.config_toml.len();
+    if n > LISTED_CONFIG_MAX_BYTES || n > *budget {
+        campaign.config_toml.clear();
+    } else {
+        *budget -= n;
+    }
+}
+
 type ProgressStream = Pin<Box<dyn Stream<Item = Result<v1::CampaignProgress, Status>> + Send>>;
 
 #[tonic::async_trait]
@@ -305,6 +331,7 @@ impl CampaignService for CampaignSvc {
     ) -> Result<Response<v1::Campaign>, Status> {
         let caller = flapfarm_rpc::security::caller(&req);
         let text = &req.get_ref().config_toml;
+        self.limits.check_config_size(text.len())?;
         if let Ok(c) = CampaignConfig::from_toml(text) {
             self.limits
                 .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
@@ -326,9 +353,14 @@ impl CampaignService for CampaignSvc {
         req: Request<v1::ListCampaignsRequest>,
     ) -> Result<Response<v1::ListCampaignsResponse>, Status> {
         let limit = match req.get_ref().limit {
-            0 => 100,
-            n => n as usize,
-        };
+            0 => DEFAULT_LISTED,
+            n if n > MAX_LISTED => {
+                return Err(
+                    Error::invalid("limit", format!("{n} exceeds {MAX_LISTED}")).into(),
+                );
+            }
+            n => n,
+        } as usize;
         let mut rows = self
             .farm
             .store()
@@ -336,9 +368,12 @@ impl CampaignService for CampaignSvc {
             .await
             .map_err(Status::from)?;
         rows.sort_by_key(|c| std::cmp::Reverse(c.id.0));
+        let mut budget = self.listed_config_budget_bytes;
         let mut campaigns = Vec::new();
         for c in rows.into_iter().take(limit) {
-            campaigns.push(self.campaign(c.id).await?);
+            let mut campaign = self.campaign(c.id).await?;
+            omit_large_config(&mut campaign, &mut budget);
+            campaigns.push(campaign);
         }
         Ok(Response::new(v1::ListCampaignsResponse { campaigns }))
     }
