@@ -107,6 +107,30 @@ pub fn encode_figures(f: WingFigures) -> v1::WingOutcome {
     }
 }
 
+/// Longest failure text of a reported result that is stored, bytes; a longer one is
+/// cut there and says so.
+pub const MAX_FAILURE_BYTES: usize = 4096;
+
+/// A worker's failure text as stored: at most [`MAX_FAILURE_BYTES`] (cut at a
+/// character boundary, with a note of the reported length), never empty.
+pub fn bounded_failure(reason: &str) -> String {
+    if reason.is_empty() {
+        return "the worker reported a failure without a reason".into();
+    }
+    if reason.len() <= MAX_FAILURE_BYTES {
+        return reason.to_string();
+    }
+    let mut end = MAX_FAILURE_BYTES;
+    while !reason.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!(
+        "{}… (truncated: the worker reported {} bytes, the first {end} are kept)",
+        &reason[..end],
+        reason.len()
+    )
+}
+
 /// The outcome a worker reported, decoded: `Err` names what is wrong with the report
 /// itself (it is then refused, not stored).
 pub fn decode_outcome(
@@ -114,11 +138,7 @@ pub fn decode_outcome(
 ) -> std::result::Result<Outcome, String> {
     Ok(match outcome {
         None => return Err("the result has no outcome".into()),
-        Some(job_result::Outcome::Failure(reason)) => Outcome::Failed(if reason.is_empty() {
-            "the worker reported a failure without a reason".into()
-        } else {
-            reason.clone()
-        }),
+        Some(job_result::Outcome::Failure(reason)) => Outcome::Failed(bounded_failure(reason)),
         Some(job_result::Outcome::Objectives(o)) => Outcome::Objectives(o.values.clone()),
         Some(job_result::Outcome::Wing(w)) => Outcome::Wing(WingFigures {
             mean_lift_n: w.mean_lift_n,

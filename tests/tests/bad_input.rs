@@ -798,3 +798,84 @@ async fn large_stored_configs_do_not_break_the_default_list() {
         &["limit", "1000"],
     );
 }
+
+#[tokio::test]
+async fn worker_names_capacities_and_failure_texts_are_bounded() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let campaign = submit_small(&mut clients).await;
+    let registration = |name: String, hostname: String, capacity: u32| v1::RegisterRequest {
+        protocol_version: PROTOCOL_VERSION,
+        sim_version: campaign.sim_version.clone(),
+        capacity,
+        hostname,
+        name,
+        problems: Vec::new(),
+    };
+    let w = &mut clients.workers;
+    assert_status(
+        w.register(registration("n".repeat(1 << 20), "h".into(), 2))
+            .await,
+        Code::InvalidArgument,
+        &["name", "1048576 bytes, at most 200"],
+    );
+    assert_status(
+        w.register(registration("w".into(), "h".repeat(201), 2))
+            .await,
+        Code::InvalidArgument,
+        &["hostname", "at most 200"],
+    );
+    assert_status(
+        w.register(registration("w".into(), "h".into(), 4_000_000_000))
+            .await,
+        Code::InvalidArgument,
+        &["capacity", "4000000000 is outside [1, 4096]"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM workers").expect("count"),
+        0,
+        "a refused registration was stored"
+    );
+    // At the limits, a registration is accepted.
+    let me = w
+        .register(registration("w".repeat(200), "h".repeat(200), 4096))
+        .await
+        .expect("a registration at the limits")
+        .into_inner();
+
+    // A 1 MiB failure text is stored cut to 4 KiB, saying so.
+    let leased = lease(&mut clients, me.worker_id, 1).await;
+    let job = leased.jobs.first().expect("a job");
+    let key = job.key.expect("key");
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: me.worker_id,
+            results: vec![v1::JobResult {
+                key: Some(key),
+                attempt: job.attempt,
+                wall_time_ms: 1.0,
+                outcome: Some(v1::job_result::Outcome::Failure("é".repeat(1 << 19))),
+            }],
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!(r.accepted, 1, "{r:?}");
+    let rows = store::query(
+        &farm.db,
+        &format!(
+            "SELECT status, error FROM evaluations WHERE {}",
+            key_sql(&key)
+        ),
+    )
+    .expect("query");
+    let error = rows[0]["error"].as_str().expect("an error text");
+    assert!(error.len() <= 4096 + 100, "{} bytes stored", error.len());
+    assert!(error.starts_with("éé"), "{error:.40}");
+    assert!(
+        error.ends_with("(truncated: the worker reported 1048576 bytes, the first 4096 are kept)"),
+        "{}",
+        &error[error.len() - 100..]
+    );
+}

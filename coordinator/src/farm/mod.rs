@@ -43,7 +43,7 @@ use tokio::sync::{Notify, broadcast, mpsc, watch};
 use crate::campaign::{CampaignDriver, Pending, Progress, RunSummary};
 use crate::{Error, Result};
 use eval::{Evaluation, Evaluator};
-use leases::serves::{Serves, declared_problems};
+use leases::serves::{MAX_WORKER_CAPACITY, MAX_WORKER_TEXT_BYTES, Serves, declared_problems};
 use nsga::{Key, Outcome};
 use store::{
     CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
@@ -563,7 +563,10 @@ impl Farm {
 
     // ---- the worker protocol -------------------------------------------------------
 
-    /// Register a worker; its id, heartbeat interval and lease timeout.
+    /// Register (or re-register) a worker: its id, heartbeat interval and lease
+    /// timeout. Its name, host name and simulator version
+    /// are at most [`MAX_WORKER_TEXT_BYTES`], its capacity at most
+    /// [`MAX_WORKER_CAPACITY`] (else INVALID_ARGUMENT naming the field).
     pub async fn register(&self, r: &v1::RegisterRequest) -> Result<v1::RegisterResponse> {
         if r.protocol_version != flapfarm_proto::PROTOCOL_VERSION {
             return Err(Error::Precondition {
@@ -575,10 +578,13 @@ impl Farm {
                 ),
             });
         }
-        if r.capacity == 0 {
+        if !(1..=MAX_WORKER_CAPACITY).contains(&r.capacity) {
             return Err(Error::invalid(
                 "capacity",
-                "a worker runs at least 1 evaluation at once",
+                format!(
+                    "{} is outside [1, {MAX_WORKER_CAPACITY}]: evaluations the worker runs at once",
+                    r.capacity
+                ),
             ));
         }
         if r.sim_version.trim().is_empty() {
@@ -586,6 +592,21 @@ impl Farm {
                 "sim_version",
                 "must name the worker's simulator version",
             ));
+        }
+        for (field, text) in [
+            ("name", &r.name),
+            ("hostname", &r.hostname),
+            ("sim_version", &r.sim_version),
+        ] {
+            if text.len() > MAX_WORKER_TEXT_BYTES {
+                return Err(Error::invalid(
+                    field,
+                    format!(
+                        "{} bytes, at most {MAX_WORKER_TEXT_BYTES}",
+                        text.len()
+                    ),
+                ));
+            }
         }
         let problems = declared_problems(&r.problems)?;
         lock(&self.inner.leases).can_serve(&Serves {

@@ -16,6 +16,14 @@ use crate::{Error, Result};
 /// Most external problems one worker may declare.
 pub const MAX_PROBLEMS: usize = 100;
 
+/// Longest name, host name or simulator version a worker may register with, bytes:
+/// each is stored and shown to operators.
+pub const MAX_WORKER_TEXT_BYTES: usize = 200;
+
+/// Largest capacity (evaluations at once) a worker may declare: far above any one
+/// machine's cores, far below what would make lease sizes meaningless.
+pub const MAX_WORKER_CAPACITY: u32 = 4096;
+
 /// The external problems of a registration, checked (names as campaigns give them,
 /// at most [`MAX_PROBLEMS`]) and without repeats.
 pub fn declared_problems(problems: &[String]) -> Result<Vec<String>> {
