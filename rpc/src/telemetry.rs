@@ -30,6 +30,30 @@ pub enum LogFormat {
     Json,
 }
 
+/// Log a handler's failed answer at the level of whose fault it is, and pass it on: a
+/// fault of the server (`INTERNAL`, `UNKNOWN`, `DATA_LOSS`) at ERROR, a passing state
+/// of the service (`UNAVAILABLE`, `RESOURCE_EXHAUSTED`, `DEADLINE_EXCEEDED`, `ABORTED`)
+/// at WARN, and the caller's (a bad argument, an unknown id, a refused write — e.g. a
+/// worker that must register again after a restart) at INFO, as the auth layer logs a
+/// refused call. Handlers use it instead of `#[instrument(err)]`, which logs every
+/// failure at ERROR.
+pub fn logged<T>(result: Result<T, tonic::Status>) -> Result<T, tonic::Status> {
+    use tonic::Code;
+    if let Err(s) = &result {
+        let (code, reason) = (s.code(), s.message());
+        match code {
+            Code::Internal | Code::Unknown | Code::DataLoss => {
+                tracing::error!(?code, reason, "call failed");
+            }
+            Code::Unavailable | Code::ResourceExhausted | Code::DeadlineExceeded | Code::Aborted => {
+                tracing::warn!(?code, reason, "call failed");
+            }
+            _ => tracing::info!(?code, reason, "call refused"),
+        }
+    }
+    result
+}
+
 /// Install the global tracing subscriber: logs to stderr in `format`, filtered by
 /// `RUST_LOG` (else `default_filter`, e.g. `info`). A second call does nothing.
 pub fn init_logging(format: LogFormat, default_filter: &str) {

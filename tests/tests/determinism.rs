@@ -237,6 +237,18 @@ async fn the_coordinator_sigkilled_and_restarted_changes_nothing() {
         "coordinator SIGKILLed and restarted",
     )
     .await;
+    // The workers had to register again with the restarted coordinator: routine, so
+    // neither side logs it (or the refusals that lead to it) as an error.
+    let coordinator_log = farm.coordinator.proc.stderr_all();
+    assert!(
+        !coordinator_log.lines().any(|l| l.contains("ERROR")),
+        "{coordinator_log}"
+    );
+    for w in &farm.workers {
+        let log = w.stderr_all();
+        assert!(log.contains("registering again"), "{}: {log}", w.name());
+        assert!(!log.lines().any(|l| l.contains("ERROR")), "{}: {log}", w.name());
+    }
 }
 
 /// `examples/paper.toml` shrunk: 12 wings, 4 generations, with 1 and with 2 workers

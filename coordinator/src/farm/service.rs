@@ -19,6 +19,8 @@ use flapfarm_proto::v1::worker_service_server::WorkerService;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
+use flapfarm_rpc::telemetry::logged;
+
 use super::{Event, Farm};
 use crate::campaign::Progress;
 use crate::config::ServerLimits;
@@ -146,16 +148,70 @@ impl QuerySvc {
             running: Arc::default(),
         }
     }
+
+    /// `Query`: the caller's slot, the row limit, then the read-only store.
+    async fn run_query(
+        &self,
+        req: Request<v1::QueryRequest>,
+    ) -> Result<Response<v1::QueryResponse>, Status> {
+        let _slot = CallerSlot::take(
+            &self.running,
+            &quota_owner(&req),
+            self.limits.max_queries_per_client,
+            &RUNNING_QUERIES,
+        )?;
+        let r = req.get_ref();
+        let max = match r.max_rows {
+            0 => DEFAULT_ROWS,
+            n if n > MAX_ROWS => {
+                return Err(Error::invalid("max_rows", format!("{n} exceeds {MAX_ROWS}")).into());
+            }
+            n => n,
+        } as usize;
+        let opts = QueryOptions {
+            max_rows: Some(max),
+            timeout: Some(Duration::from_millis(self.limits.query_timeout_ms)),
+        };
+        let (result, truncated) = self.store.query_read_only_with(&r.sql, opts).await?;
+        let rows = result
+            .rows
+            .into_iter()
+            .map(|row| v1::Row {
+                values: row
+                    .into_iter()
+                    .map(|c| v1::Value {
+                        kind: Some(match c {
+                            Cell::Null => v1::value::Kind::Null(true),
+                            Cell::Int(i) => v1::value::Kind::Integer(i),
+                            Cell::Real(x) => v1::value::Kind::Real(x),
+                            Cell::Bool(b) => v1::value::Kind::Integer(i64::from(b)),
+                            Cell::Text(t) => v1::value::Kind::Text(t),
+                            Cell::Json(j) => v1::value::Kind::Text(j.to_string()),
+                            Cell::Blob(b) => v1::value::Kind::Text(
+                                b.iter().map(|x| format!("{x:02x}")).collect(),
+                            ),
+                        }),
+                    })
+                    .collect(),
+            })
+            .collect();
+        Ok(Response::new(v1::QueryResponse {
+            columns: result.columns,
+            rows,
+            truncated,
+        }))
+    }
 }
 
 #[tonic::async_trait]
 impl WorkerService for WorkerSvc {
-    #[tracing::instrument(skip_all, err, fields(hostname = %req.get_ref().hostname))]
+    // No name or host name in the span: they are the caller's text, checked inside.
+    #[tracing::instrument(skip_all)]
     async fn register(
         &self,
         req: Request<v1::RegisterRequest>,
     ) -> Result<Response<v1::RegisterResponse>, Status> {
-        Ok(Response::new(self.0.register(req.get_ref()).await?))
+        logged(self.0.register(req.get_ref()).await.map_err(Status::from)).map(Response::new)
     }
 
     async fn lease(
@@ -165,12 +221,12 @@ impl WorkerService for WorkerSvc {
         Ok(Response::new(self.0.lease(req.get_ref()).await?))
     }
 
-    #[tracing::instrument(skip_all, err, fields(worker = req.get_ref().worker_id, results = req.get_ref().results.len()))]
+    #[tracing::instrument(skip_all, fields(worker = req.get_ref().worker_id, results = req.get_ref().results.len()))]
     async fn report(
         &self,
         req: Request<v1::ReportRequest>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
-        Ok(Response::new(self.0.report(req.get_ref()).await?))
+        logged(self.0.report(req.get_ref()).await.map_err(Status::from)).map(Response::new)
     }
 
     async fn heartbeat(
@@ -210,6 +266,43 @@ fn unix_ms(iso: &str) -> Result<i64, Error> {
 }
 
 impl CampaignSvc {
+    /// `SubmitCampaign`: the limits, then the farm; the caller is the event's actor.
+    async fn submit(
+        &self,
+        req: Request<v1::SubmitCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let text = &req.get_ref().config_toml;
+        self.limits.check_config_size(text.len())?;
+        if let Ok(c) = CampaignConfig::from_toml(text) {
+            self.limits
+                .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
+        }
+        let id = self.farm.submit(text).await?;
+        let campaign = self.campaign(id).await?;
+        self.log(
+            id,
+            &caller,
+            "campaign.submitted",
+            serde_json::json!({ "name": campaign.name, "seed": campaign.seed }),
+        )
+        .await;
+        Ok(Response::new(campaign))
+    }
+
+    /// `CancelCampaign`; the caller is the event's actor.
+    async fn cancel(
+        &self,
+        req: Request<v1::CancelCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let id = CampaignId(req.get_ref().campaign_id);
+        self.farm.cancel(id).await?;
+        self.log(id, &caller, "campaign.cancelled", serde_json::json!({}))
+            .await;
+        Ok(Response::new(self.campaign(id).await?))
+    }
+
     /// Record `kind` with the caller as actor; the campaign itself is already stored,
     /// so a failure here is logged, not returned.
     async fn log(
@@ -324,28 +417,12 @@ type ProgressStream = Pin<Box<dyn Stream<Item = Result<v1::CampaignProgress, Sta
 
 #[tonic::async_trait]
 impl CampaignService for CampaignSvc {
-    #[tracing::instrument(skip_all, err)]
+    #[tracing::instrument(skip_all)]
     async fn submit_campaign(
         &self,
         req: Request<v1::SubmitCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let caller = flapfarm_rpc::security::caller(&req);
-        let text = &req.get_ref().config_toml;
-        self.limits.check_config_size(text.len())?;
-        if let Ok(c) = CampaignConfig::from_toml(text) {
-            self.limits
-                .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
-        }
-        let id = self.farm.submit(text).await?;
-        let campaign = self.campaign(id).await?;
-        self.log(
-            id,
-            &caller,
-            "campaign.submitted",
-            serde_json::json!({ "name": campaign.name, "seed": campaign.seed }),
-        )
-        .await;
-        Ok(Response::new(campaign))
+        logged(self.submit(req).await)
     }
 
     async fn list_campaigns(
@@ -475,17 +552,12 @@ impl CampaignService for CampaignSvc {
         )))
     }
 
-    #[tracing::instrument(skip_all, err, fields(campaign = req.get_ref().campaign_id))]
+    #[tracing::instrument(skip_all, fields(campaign = req.get_ref().campaign_id))]
     async fn cancel_campaign(
         &self,
         req: Request<v1::CancelCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let caller = flapfarm_rpc::security::caller(&req);
-        let id = CampaignId(req.get_ref().campaign_id);
-        self.farm.cancel(id).await?;
-        self.log(id, &caller, "campaign.cancelled", serde_json::json!({}))
-            .await;
-        Ok(Response::new(self.campaign(id).await?))
+        logged(self.cancel(req).await)
     }
 
     async fn get_front(
@@ -535,56 +607,11 @@ const MAX_ROWS: u32 = 1_000_000;
 
 #[tonic::async_trait]
 impl QueryService for QuerySvc {
-    #[tracing::instrument(skip_all, err)]
+    #[tracing::instrument(skip_all)]
     async fn query(
         &self,
         req: Request<v1::QueryRequest>,
     ) -> Result<Response<v1::QueryResponse>, Status> {
-        let _slot = CallerSlot::take(
-            &self.running,
-            &quota_owner(&req),
-            self.limits.max_queries_per_client,
-            &RUNNING_QUERIES,
-        )?;
-        let r = req.get_ref();
-        let max = match r.max_rows {
-            0 => DEFAULT_ROWS,
-            n if n > MAX_ROWS => {
-                return Err(Error::invalid("max_rows", format!("{n} exceeds {MAX_ROWS}")).into());
-            }
-            n => n,
-        } as usize;
-        let opts = QueryOptions {
-            max_rows: Some(max),
-            timeout: Some(Duration::from_millis(self.limits.query_timeout_ms)),
-        };
-        let (result, truncated) = self.store.query_read_only_with(&r.sql, opts).await?;
-        let rows = result
-            .rows
-            .into_iter()
-            .map(|row| v1::Row {
-                values: row
-                    .into_iter()
-                    .map(|c| v1::Value {
-                        kind: Some(match c {
-                            Cell::Null => v1::value::Kind::Null(true),
-                            Cell::Int(i) => v1::value::Kind::Integer(i),
-                            Cell::Real(x) => v1::value::Kind::Real(x),
-                            Cell::Bool(b) => v1::value::Kind::Integer(i64::from(b)),
-                            Cell::Text(t) => v1::value::Kind::Text(t),
-                            Cell::Json(j) => v1::value::Kind::Text(j.to_string()),
-                            Cell::Blob(b) => v1::value::Kind::Text(
-                                b.iter().map(|x| format!("{x:02x}")).collect(),
-                            ),
-                        }),
-                    })
-                    .collect(),
-            })
-            .collect();
-        Ok(Response::new(v1::QueryResponse {
-            columns: result.columns,
-            rows,
-            truncated,
-        }))
+        logged(self.run_query(req).await)
     }
 }
