@@ -3,7 +3,7 @@
 # worker on every allocated core (srun), and optionally one campaign run to its end.
 #
 #   sbatch --nodes=4 --ntasks-per-node=32 deploy/slurm/flapfarm.sbatch
-#   CAMPAIGN=examples/paper.toml sbatch --nodes=4 --ntasks-per-node=32 deploy/slurm/flapfarm.sbatch
+#   CAMPAIGN=examples/paper-torque.toml sbatch --nodes=4 --ntasks-per-node=32 deploy/slurm/flapfarm.sbatch
 #
 # Needs, on a filesystem every node sees, FLAPFARM_SECRETS (default
 # $HOME/.flapfarm/secrets, made by `deploy/gen-secrets.sh DIR $(hostname -s) ...` with

@@ -30,8 +30,9 @@ pub fn examples_dir() -> PathBuf {
 }
 
 /// `examples/paper.toml` (the paper's wing experiment) shrunk to `population`
-/// individuals and `generations` generations, renamed `name`; every other key as
-/// shipped.
+/// individuals and `generations` generations, renamed `name`, without its `[transfers]`
+/// section (only `flapfarm run` runs it; a coordinator refuses a campaign with one);
+/// every other key as shipped.
 pub fn paper_shrunk(name: &str, population: u32, generations: u32) -> Result<String> {
     let path = examples_dir().join("paper.toml");
     let text = std::fs::read_to_string(&path).map_err(|source| Error::Io {
@@ -39,8 +40,16 @@ pub fn paper_shrunk(name: &str, population: u32, generations: u32) -> Result<Str
         source,
     })?;
     let mut seen = [false; 3];
+    let mut in_transfers = false;
     let lines: Vec<String> = text
         .lines()
+        .filter(|l| {
+            let t = l.trim();
+            if t.starts_with('[') {
+                in_transfers = t == "[transfers]" || t.starts_with("[transfers.");
+            }
+            !in_transfers
+        })
         .map(|l| {
             let key = l.split('=').next().unwrap_or("").trim();
             match key {

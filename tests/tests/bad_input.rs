@@ -879,3 +879,30 @@ async fn worker_names_capacities_and_failure_texts_are_bounded() {
         &error[error.len() - 100..]
     );
 }
+
+#[tokio::test]
+async fn a_transfers_section_is_refused_over_grpc_saying_where_it_runs() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    // The paper's config as shipped: its [transfers] section is for `flapfarm run`.
+    let config = std::fs::read_to_string(campaigns::examples_dir().join("paper.toml"))
+        .expect("examples/paper.toml");
+    assert!(config.contains("\n[transfers]\n"), "the example lost its [transfers]");
+    assert_status(
+        clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config,
+            })
+            .await,
+        Code::InvalidArgument,
+        &["transfers", "flapfarm run", "flapfarm transfer submit"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count"),
+        0
+    );
+    // Without the section the same campaign is accepted.
+    let alone = campaigns::paper_shrunk("no-transfers", 8, 2).expect("config");
+    clients.submit(&alone).await.expect("submit without [transfers]");
+}

@@ -277,6 +277,7 @@ impl CampaignSvc {
         if let Ok(c) = CampaignConfig::from_toml(text) {
             self.limits
                 .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
+            refuse_transfers(&c)?;
         }
         let id = self.farm.submit(text).await?;
         let campaign = self.campaign(id).await?;
@@ -390,6 +391,21 @@ fn progress_message(p: &Progress, status: v1::CampaignStatus, lift: bool) -> v1:
         },
         status: status.into(),
     }
+}
+
+/// A submitted campaign must not carry `[transfers]`: that section is run by
+/// `flapfarm run` (which starts or dials a bench-agent when its campaign ends), never by
+/// a coordinator, and accepting it here would drop it without a word.
+fn refuse_transfers(c: &CampaignConfig) -> Result<()> {
+    if c.transfers.is_some() {
+        return Err(Error::invalid(
+            "transfers",
+            "a [transfers] section runs only under `flapfarm run`; a coordinator does not \
+             measure designs on a rig. Remove it, and once the campaign has a front send its \
+             designs to a bench-agent with `flapfarm transfer submit --campaign ID --agent URL`",
+        ));
+    }
+    Ok(())
 }
 
 /// Default and largest number of campaigns a `ListCampaigns` answers with.
