@@ -12,28 +12,61 @@ use super::types::{
 use super::{Store, db_err, to_u32, with_pool};
 use crate::error::{Error, Result};
 
+/// One event of a campaign's lifecycle (`$1` campaign, `$2` actor, `$3` kind, `$4`
+/// detail), written in the transaction of the change it records.
+const EVENT_INSERT: &str =
+    "INSERT INTO events (campaign_id, actor, kind, detail_json) VALUES ($1, $2, $3, $4)";
+
+/// The actor of lifecycle events the store records itself (as the coordinator's own
+/// `campaign.failed` has it).
+const LIFECYCLE_ACTOR: &str = "coordinator";
+
 impl Store {
-    /// Store a new campaign (status `pending`) and return its id.
+    /// Store a new campaign (status `pending`) and return its id; the same transaction
+    /// records its `campaign.created` event, so no campaign exists without one.
     pub async fn create_campaign(&self, c: &NewCampaign) -> Result<CampaignId> {
         let seed = i64::try_from(c.seed)
             .map_err(|_| Error::invalid("seed", format!("{} exceeds {}", c.seed, i64::MAX)))?;
+        let op = "creating a campaign";
         let sql = "INSERT INTO campaigns (name, config_toml, config_json, seed, sim_version) \
                    VALUES ($1, $2, $3, $4, $5) RETURNING campaign_id";
-        let id: i64 = with_pool!(self, pool => sqlx::query_scalar(sql)
-            .bind(&c.name)
-            .bind(&c.config_toml)
-            .bind(Json(&c.config_json))
-            .bind(seed)
-            .bind(&c.sim_version)
-            .fetch_one(pool)
-            .await)
-        .map_err(|e| db_err("creating a campaign", e))?;
+        let detail = Json(serde_json::json!({
+            "name": c.name,
+            "seed": c.seed,
+            "sim_version": c.sim_version,
+        }));
+        let id: i64 = with_pool!(self, pool => {
+            let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+            let id: i64 = sqlx::query_scalar(sql)
+                .bind(&c.name)
+                .bind(&c.config_toml)
+                .bind(Json(&c.config_json))
+                .bind(seed)
+                .bind(&c.sim_version)
+                .fetch_one(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            sqlx::query(EVENT_INSERT)
+                .bind(id)
+                .bind(LIFECYCLE_ACTOR)
+                .bind("campaign.created")
+                .bind(&detail)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            tx.commit().await.map_err(|e| db_err(op, e))?;
+            id
+        });
         Ok(CampaignId(id))
     }
 
     /// Change a campaign's status; a terminal status (completed, failed, cancelled) also
-    /// sets `finished_at`.
+    /// sets `finished_at`. Becoming `completed` records the `campaign.completed` event in
+    /// the same transaction (once: a completed campaign set completed again records
+    /// nothing). The events of failing and cancelling carry what only their callers know
+    /// (the error, the caller) and are recorded by them.
     pub async fn set_campaign_status(&self, id: CampaignId, status: CampaignStatus) -> Result<()> {
+        let op = "setting a campaign's status";
         let now = self.backend().now_sql();
         let terminal = matches!(
             status,
@@ -43,14 +76,38 @@ impl Store {
             "UPDATE campaigns SET status = $1, updated_at = {now}, \
              finished_at = CASE WHEN $2 THEN {now} ELSE NULL END WHERE campaign_id = $3"
         );
-        let done = with_pool!(self, pool => sqlx::query(AssertSqlSafe(sql))
-            .bind(status.as_str())
-            .bind(terminal)
-            .bind(id.0)
-            .execute(pool)
-            .await
-            .map(|d| d.rows_affected()))
-        .map_err(|e| db_err("setting a campaign's status", e))?;
+        let completes = "SELECT status FROM campaigns WHERE campaign_id = $1";
+        let done = with_pool!(self, pool => {
+            let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+            let before: Option<String> = sqlx::query_scalar(completes)
+                .bind(id.0)
+                .fetch_optional(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            let done = sqlx::query(AssertSqlSafe(sql))
+                .bind(status.as_str())
+                .bind(terminal)
+                .bind(id.0)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?
+                .rows_affected();
+            let completed = CampaignStatus::Completed.as_str();
+            if status == CampaignStatus::Completed
+                && before.as_deref().is_some_and(|b| b != completed)
+            {
+                sqlx::query(EVENT_INSERT)
+                    .bind(id.0)
+                    .bind(LIFECYCLE_ACTOR)
+                    .bind("campaign.completed")
+                    .bind(Json(serde_json::json!({})))
+                    .execute(&mut *tx)
+                    .await
+                    .map_err(|e| db_err(op, e))?;
+            }
+            tx.commit().await.map_err(|e| db_err(op, e))?;
+            done
+        });
         if done == 0 {
             return Err(Error::NotFound {
                 what: format!("campaign {id}"),

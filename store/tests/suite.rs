@@ -609,8 +609,8 @@ async fn events_are_append_only(url: &str) {
     let e1 = store
         .log_event(
             Some(c),
-            "coordinator",
-            "campaign.created",
+            "alice/submitter",
+            "campaign.submitted",
             &json!({"by": "test"}),
         )
         .await
@@ -621,10 +621,41 @@ async fn events_are_append_only(url: &str) {
         .expect("log");
     assert!(e2 > e1);
     let mine = store.events(Some(c)).await.expect("events");
-    assert_eq!(mine.len(), 1);
-    assert_eq!(mine[0].kind, "campaign.created");
-    assert_eq!(mine[0].detail, json!({"by": "test"}));
-    assert_eq!(store.events(None).await.expect("events").len(), 2);
+    assert_eq!(mine.len(), 2);
+    // Creating the campaign recorded its own event first.
+    assert_eq!(
+        (mine[0].kind.as_str(), mine[0].actor.as_str()),
+        ("campaign.created", "coordinator")
+    );
+    assert_eq!(
+        mine[0].detail,
+        json!({"name": "a", "seed": 7, "sim_version": "sim-1"})
+    );
+    assert_eq!(mine[1].kind, "campaign.submitted");
+    assert_eq!(mine[1].detail, json!({"by": "test"}));
+    assert_eq!(store.events(None).await.expect("events").len(), 3);
+    // Completing it records campaign.completed, once however often it is set.
+    store
+        .set_campaign_status(c, CampaignStatus::Running)
+        .await
+        .expect("running");
+    for _ in 0..2 {
+        store
+            .set_campaign_status(c, CampaignStatus::Completed)
+            .await
+            .expect("completed");
+    }
+    let kinds: Vec<String> = store
+        .events(Some(c))
+        .await
+        .expect("events")
+        .into_iter()
+        .map(|e| e.kind)
+        .collect();
+    assert_eq!(
+        kinds,
+        ["campaign.created", "campaign.submitted", "campaign.completed"]
+    );
     // Even a writer connection cannot rewrite history.
     let sql_update = "UPDATE events SET kind = 'x'";
     let sql_delete = "DELETE FROM events";
@@ -639,7 +670,7 @@ async fn events_are_append_only(url: &str) {
         let err = r.expect_err("append-only");
         assert!(err.to_string().contains("append-only"), "{err}");
     }
-    assert_eq!(store.events(None).await.expect("events").len(), 2);
+    assert_eq!(store.events(None).await.expect("events").len(), 4);
 }
 
 async fn query_is_typed(url: &str) {

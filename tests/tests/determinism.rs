@@ -109,6 +109,21 @@ async fn one_worker_gives_the_reference_front() {
         "1 worker",
     )
     .await;
+    // The event log tells the campaign's life: created, submitted, completed.
+    let events = flapfarm_tests::store::query(
+        &farm.db,
+        &format!("SELECT actor, kind FROM events WHERE campaign_id = {id} ORDER BY event_id"),
+    )
+    .expect("events");
+    let mut kinds: Vec<&str> = events.iter().filter_map(|e| e["kind"].as_str()).collect();
+    assert_eq!(kinds.first(), Some(&"campaign.created"), "{events:?}");
+    // (submitted is recorded after the submit returns, so it may follow completed)
+    kinds.sort_unstable();
+    assert_eq!(
+        kinds,
+        ["campaign.completed", "campaign.created", "campaign.submitted"],
+        "{events:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
