@@ -1,7 +1,8 @@
 # A whole flapfarm on one Docker host: PostgreSQL, the coordinator (TLS + role tokens),
 # simulation workers (scale with --scale worker=N) and an emulated bench-agent.
 #
-#   deploy/gen-secrets.sh                          # CA, server cert, tokens, .env
+#   deploy/gen-secrets.sh                          # CA, server cert, tokens, .env (0600)
+#   sudo chown 10001:10001 deploy/secrets/{server.key,tokens.toml,worker.token,bench-agent.token}
 #   docker compose -f deploy/compose.yaml up --build -d --scale worker=4
 #
 # Host ports are bound to 127.0.0.1 only; see deploy/README.md.

@@ -9,11 +9,13 @@
 #   ca.crt ca.key              a private CA (keep ca.key offline in production)
 #   server.crt server.key      the coordinator's certificate, signed by the CA
 #   client.crt client.key      a client certificate signed by the CA (for mutual TLS)
-#   <role>.token               one random token per role: worker submitter reader operator
+#   <role>.token               one random token per role: worker submitter reader operator admin
 #   bench-agent.token          the bench-agent's token for the coordinator (worker + reader)
 #   tokens.toml                the coordinator's token file (SHA-256 of each token)
 # and, when DIR is deploy/secrets, deploy/.env with POSTGRES_PASSWORD for compose.
-# Existing files are kept: run it again and nothing changes; delete DIR to start over.
+# Private keys, tokens, the token file and .env are mode 0600 (only you read them),
+# certificates 0644, DIR 0700. Existing files are kept: run it again and nothing
+# changes (the modes are set again); delete DIR to start over.
 set -euo pipefail
 umask 077
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -55,7 +57,7 @@ subjectAltName=DNS:flapfarm-client"
 if [ ! -f tokens.toml ]; then
   {
     echo "# Accepted tokens (SHA-256 only). Made by deploy/gen-secrets.sh."
-    for role in worker submitter reader operator; do
+    for role in worker submitter reader operator admin; do
       openssl rand -hex 32 > "$role.token"
       sha=$(printf %s "$(cat "$role.token")" | sha256sum | cut -d' ' -f1)
       printf '\n[[token]]\nname = "%s"\nroles = ["%s"]\nsha256 = "%s"\n' "$role" "$role" "$sha"
@@ -68,12 +70,15 @@ if [ ! -f tokens.toml ]; then
   } > tokens.toml
 fi
 
-# The containers run as uid 10001 and read these through bind mounts: the files are
-# readable, the directory (mode 700) keeps other users of this host out.
+# Secrets for their owner only; certificates are public. (Compose's containers run as
+# uid 10001 and read their key and tokens through bind mounts: deploy/README.md says
+# which files to give to that uid.)
 chmod 700 .
-chmod 644 ./*.crt server.key client.key ./*.token tokens.toml
+chmod 644 ./*.crt
+chmod 600 ./*.key ./*.token tokens.toml
 
 if [ "$dir" = "$here/secrets" ] && [ ! -f "$here/.env" ]; then
   printf 'POSTGRES_PASSWORD=%s\n' "$(openssl rand -hex 24)" > "$here/.env"
+  chmod 600 "$here/.env"
 fi
 echo "secrets in $dir"

@@ -821,6 +821,34 @@ fn systemd_unit_runs_the_agent_with_a_watchdog_and_restart() {
     }
 }
 
+#[test]
+fn generated_secrets_are_readable_by_their_owner_only() {
+    use std::os::unix::fs::PermissionsExt;
+    let (dir, made) = generated_secrets();
+    let s = dir.path().join("s");
+    let mode = |name: &str| {
+        std::fs::metadata(s.join(name))
+            .unwrap_or_else(|e| panic!("{name}: {e}"))
+            .permissions()
+            .mode()
+            & 0o777
+    };
+    assert_eq!(mode(""), 0o700, "the directory");
+    for name in &made {
+        let private = name.ends_with(".key") || name.ends_with(".token") || name == "tokens.toml";
+        if private {
+            assert_eq!(mode(name), 0o600, "{name}");
+        } else if name.ends_with(".crt") {
+            assert_eq!(mode(name), 0o644, "{name}");
+        } else {
+            assert_eq!(mode(name) & 0o077, 0, "{name} is readable by others");
+        }
+    }
+    for name in ["ca.key", "server.key", "client.key", "admin.token", "tokens.toml"] {
+        assert!(made.contains(name), "gen-secrets.sh does not make {name}");
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn generated_secrets_are_accepted_by_a_real_coordinator() {
     use flapfarm_proto::v1;
@@ -831,7 +859,7 @@ async fn generated_secrets_are_accepted_by_a_real_coordinator() {
     // The token file holds one token per role, each the SHA-256 of its <role>.token,
     // and the bench-agent's (worker + reader: it delivers and reads designs).
     let store = TokenStore::load(&s.join("tokens.toml")).expect("tokens.toml loads");
-    assert_eq!(store.len(), 5);
+    assert_eq!(store.len(), 6);
     let tok = std::fs::read_to_string(s.join("bench-agent.token")).unwrap();
     let e = store
         .verify(&tok, std::time::SystemTime::now())
@@ -845,6 +873,7 @@ async fn generated_secrets_are_accepted_by_a_real_coordinator() {
         ("submitter", Role::Submitter),
         ("reader", Role::Reader),
         ("operator", Role::Operator),
+        ("admin", Role::Admin),
     ] {
         let tok = std::fs::read_to_string(s.join(format!("{name}.token"))).unwrap();
         let e = store
