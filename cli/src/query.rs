@@ -40,7 +40,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Format::Table)]
     pub format: Format,
     /// Statement timeout, seconds, > 0: the database stops a query running longer
-    /// (exit 1, naming the timeout).
+    /// (exit 2, naming the timeout).
     #[arg(long, default_value_t = 60.0, value_parser = positive_seconds)]
     pub timeout_s: f64,
 }

@@ -537,7 +537,8 @@ fn an_exposed_listen_without_protection_exits_nonzero_unless_insecure() {
     let db = dir.path().join("s.db").display().to_string();
     let mut p = start_raw(&["coordinator", "--listen", "0.0.0.0:0", "--db", &db]);
     let status = p.wait_timeout(Duration::from_secs(30)).expect("exits");
-    assert!(!status.success(), "must refuse to start");
+    // Exit 2, as docs/security.md says of a coordinator that refuses to start.
+    assert_eq!(status.code(), Some(2), "must refuse to start");
     let err = p.stderr_all();
     assert!(
         err.contains("refusing to serve") && err.contains("insecure = true"),
@@ -573,7 +574,7 @@ fn an_exposed_listen_without_protection_exits_nonzero_unless_insecure() {
         &cfg_s,
     ]);
     let status = p.wait_timeout(Duration::from_secs(30)).expect("exits");
-    assert!(!status.success());
+    assert_eq!(status.code(), Some(2), "a missing certificate stops it with exit 2");
     assert!(p.stderr_all().contains("/nonexistent/x.crt"));
 }
 
