@@ -297,8 +297,9 @@ impl Default for Limits {
 impl CampaignConfig {
     /// Parse a TOML config and validate it.
     pub fn from_toml(text: &str) -> Result<Self> {
-        let config: CampaignConfig = toml::from_str(text)
-            .map_err(|e| Error::invalid("campaign config", crate::toml_error::describe(text, &e)))?;
+        let config: CampaignConfig = toml::from_str(text).map_err(|e| {
+            Error::invalid("campaign config", crate::toml_error::describe(text, &e))
+        })?;
         config.validate()?;
         Ok(config)
     }

@@ -76,7 +76,10 @@ mod tests {
     #[test]
     fn a_short_line_is_shown_whole_with_a_caret() {
         let m = error_of("name = \"t\"\nseed = = 3\n");
-        assert!(m.starts_with("TOML parse error at line 2, column 8\n"), "{m}");
+        assert!(
+            m.starts_with("TOML parse error at line 2, column 8\n"),
+            "{m}"
+        );
         assert!(m.contains("2 | seed = = 3\n"), "{m}");
         assert!(m.contains("  |        ^"), "{m}");
     }
@@ -85,8 +88,15 @@ mod tests {
     fn a_5_kb_line_is_shown_as_a_bounded_window() {
         let long = format!("name = \"{}\" x = 1\n", "é".repeat(2_500));
         let m = error_of(&long);
-        assert!(m.len() < EXCERPT_BYTES + MESSAGE_BYTES + 200, "{} bytes", m.len());
-        assert!(m.starts_with("TOML parse error at line 1, column 2511\n"), "{m}");
+        assert!(
+            m.len() < EXCERPT_BYTES + MESSAGE_BYTES + 200,
+            "{} bytes",
+            m.len()
+        );
+        assert!(
+            m.starts_with("TOML parse error at line 1, column 2511\n"),
+            "{m}"
+        );
         assert!(m.contains("1 | …"), "{m}");
         // The window shows the error's place: the caret is under the `x`.
         let lines: Vec<&str> = m.lines().collect();
@@ -102,7 +112,11 @@ mod tests {
     fn a_long_quoted_key_does_not_make_the_message_long() {
         let text = format!("[{}\n", "k".repeat(5_000));
         let m = error_of(&text);
-        assert!(m.len() < EXCERPT_BYTES + MESSAGE_BYTES + 200, "{} bytes: {m}", m.len());
+        assert!(
+            m.len() < EXCERPT_BYTES + MESSAGE_BYTES + 200,
+            "{} bytes: {m}",
+            m.len()
+        );
     }
 
     #[test]

@@ -45,7 +45,10 @@ pub fn logged<T>(result: Result<T, tonic::Status>) -> Result<T, tonic::Status> {
             Code::Internal | Code::Unknown | Code::DataLoss => {
                 tracing::error!(?code, reason, "call failed");
             }
-            Code::Unavailable | Code::ResourceExhausted | Code::DeadlineExceeded | Code::Aborted => {
+            Code::Unavailable
+            | Code::ResourceExhausted
+            | Code::DeadlineExceeded
+            | Code::Aborted => {
                 tracing::warn!(?code, reason, "call failed");
             }
             _ => tracing::info!(?code, reason, "call refused"),

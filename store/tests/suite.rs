@@ -654,7 +654,11 @@ async fn events_are_append_only(url: &str) {
         .collect();
     assert_eq!(
         kinds,
-        ["campaign.created", "campaign.submitted", "campaign.completed"]
+        [
+            "campaign.created",
+            "campaign.submitted",
+            "campaign.completed"
+        ]
     );
     // Even a writer connection cannot rewrite history.
     let sql_update = "UPDATE events SET kind = 'x'";
@@ -828,13 +832,19 @@ async fn query_shows_syntax_errors(url: &str) {
         .expect_err("syntax error");
     let msg = err.to_string();
     assert!(msg.contains("syntax error"), "{msg}");
-    assert_eq!(tonic::Status::from(err).code(), tonic::Code::InvalidArgument);
+    assert_eq!(
+        tonic::Status::from(err).code(),
+        tonic::Code::InvalidArgument
+    );
     let err = ro
         .query_read_only("SELECT nope FROM campaigns")
         .await
         .expect_err("unknown column");
     assert!(err.to_string().contains("nope"), "{err}");
-    assert_eq!(tonic::Status::from(err).code(), tonic::Code::InvalidArgument);
+    assert_eq!(
+        tonic::Status::from(err).code(),
+        tonic::Code::InvalidArgument
+    );
     // Text that is not SQL at all is a syntax error too, not a refused write (the proto
     // promises INVALID_ARGUMENT for it).
     for (sql, words) in [

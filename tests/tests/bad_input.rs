@@ -887,7 +887,10 @@ async fn a_transfers_section_is_refused_over_grpc_saying_where_it_runs() {
     // The paper's config as shipped: its [transfers] section is for `flapfarm run`.
     let config = std::fs::read_to_string(campaigns::examples_dir().join("paper.toml"))
         .expect("examples/paper.toml");
-    assert!(config.contains("\n[transfers]\n"), "the example lost its [transfers]");
+    assert!(
+        config.contains("\n[transfers]\n"),
+        "the example lost its [transfers]"
+    );
     assert_status(
         clients
             .campaigns
@@ -904,5 +907,8 @@ async fn a_transfers_section_is_refused_over_grpc_saying_where_it_runs() {
     );
     // Without the section the same campaign is accepted.
     let alone = campaigns::paper_shrunk("no-transfers", 8, 2).expect("config");
-    clients.submit(&alone).await.expect("submit without [transfers]");
+    clients
+        .submit(&alone)
+        .await
+        .expect("submit without [transfers]");
 }

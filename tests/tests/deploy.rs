@@ -844,7 +844,13 @@ fn generated_secrets_are_readable_by_their_owner_only() {
             assert_eq!(mode(name) & 0o077, 0, "{name} is readable by others");
         }
     }
-    for name in ["ca.key", "server.key", "client.key", "admin.token", "tokens.toml"] {
+    for name in [
+        "ca.key",
+        "server.key",
+        "client.key",
+        "admin.token",
+        "tokens.toml",
+    ] {
         assert!(made.contains(name), "gen-secrets.sh does not make {name}");
     }
 }

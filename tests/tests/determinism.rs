@@ -121,7 +121,11 @@ async fn one_worker_gives_the_reference_front() {
     kinds.sort_unstable();
     assert_eq!(
         kinds,
-        ["campaign.completed", "campaign.created", "campaign.submitted"],
+        [
+            "campaign.completed",
+            "campaign.created",
+            "campaign.submitted"
+        ],
         "{events:?}"
     );
 }
@@ -262,7 +266,11 @@ async fn the_coordinator_sigkilled_and_restarted_changes_nothing() {
     for w in &farm.workers {
         let log = w.stderr_all();
         assert!(log.contains("registering again"), "{}: {log}", w.name());
-        assert!(!log.lines().any(|l| l.contains("ERROR")), "{}: {log}", w.name());
+        assert!(
+            !log.lines().any(|l| l.contains("ERROR")),
+            "{}: {log}",
+            w.name()
+        );
     }
 }
 

@@ -574,7 +574,11 @@ fn an_exposed_listen_without_protection_exits_nonzero_unless_insecure() {
         &cfg_s,
     ]);
     let status = p.wait_timeout(Duration::from_secs(30)).expect("exits");
-    assert_eq!(status.code(), Some(2), "a missing certificate stops it with exit 2");
+    assert_eq!(
+        status.code(),
+        Some(2),
+        "a missing certificate stops it with exit 2"
+    );
     assert!(p.stderr_all().contains("/nonexistent/x.crt"));
 }
 

@@ -601,10 +601,7 @@ impl Farm {
             if text.len() > MAX_WORKER_TEXT_BYTES {
                 return Err(Error::invalid(
                     field,
-                    format!(
-                        "{} bytes, at most {MAX_WORKER_TEXT_BYTES}",
-                        text.len()
-                    ),
+                    format!("{} bytes, at most {MAX_WORKER_TEXT_BYTES}", text.len()),
                 ));
             }
         }

@@ -448,9 +448,7 @@ impl CampaignService for CampaignSvc {
         let limit = match req.get_ref().limit {
             0 => DEFAULT_LISTED,
             n if n > MAX_LISTED => {
-                return Err(
-                    Error::invalid("limit", format!("{n} exceeds {MAX_LISTED}")).into(),
-                );
+                return Err(Error::invalid("limit", format!("{n} exceeds {MAX_LISTED}")).into());
             }
             n => n,
         } as usize;

@@ -199,7 +199,9 @@ fn refusal(
             if let Some(sizes) = tonic_message.strip_prefix(TONIC_REQUEST_TOO_LARGE) {
                 Some((
                     Code::ResourceExhausted,
-                    format!("{path}: the request is too large ({sizes}); send less per call{raise}"),
+                    format!(
+                        "{path}: the request is too large ({sizes}); send less per call{raise}"
+                    ),
                 ))
             } else {
                 tonic_message
@@ -323,7 +325,10 @@ mod tests {
         rewrite("/flapfarm.v1.WorkerService/Register", None, &mut h);
         assert_eq!(h["grpc-status"], "3");
         let m = decode_percent(h["grpc-message"].to_str().expect("ascii"));
-        assert!(m.starts_with("/flapfarm.v1.WorkerService/Register: "), "{m}");
+        assert!(
+            m.starts_with("/flapfarm.v1.WorkerService/Register: "),
+            "{m}"
+        );
         assert!(m.contains("RegisterRequest.hostname"), "{m}");
         assert!(m.contains("not UTF-8"), "{m}");
     }

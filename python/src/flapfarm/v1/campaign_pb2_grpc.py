@@ -72,7 +72,9 @@ class CampaignServiceServicer:
     """
 
     def SubmitCampaign(self, request, context):
-        """Submit a campaign from its TOML config. INVALID_ARGUMENT names the offending field.
+        """Submit a campaign from its TOML config. INVALID_ARGUMENT names the offending field
+        (a config larger than the coordinator's limits.max_config_kib, default 256 KiB,
+        names that limit).
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
