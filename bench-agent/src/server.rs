@@ -30,14 +30,15 @@ pub async fn serve(
     let (health, _) = tonic_health::server::health_reporter();
     health.set_serving::<BenchServiceServer<BenchSvc>>().await;
     let services = [<BenchServiceServer<BenchSvc> as tonic::server::NamedService>::NAME];
-    let router = flapfarm_rpc::server::router(security, None, health, &services)
+    let connections = flapfarm_rpc::connections::ConnectionSettings::default();
+    let router = flapfarm_rpc::server::router(security, None, health, &services, connections)
         .map_err(|e| Error::config("security", e.to_string()))?
         .add_service(
             BenchServiceServer::new(BenchSvc(agent))
                 .max_decoding_message_size(DEFAULT_MAX_MESSAGE_BYTES)
                 .max_encoding_message_size(DEFAULT_MAX_MESSAGE_BYTES),
         );
-    flapfarm_rpc::server::serve(router, listener, shutdown)
+    flapfarm_rpc::server::serve(router, listener, connections, shutdown)
         .await
         .map_err(|e| Error::internal(format!("the gRPC server stopped: {e}")))
 }

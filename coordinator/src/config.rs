@@ -23,6 +23,9 @@
 //! max_watch_streams_per_client = 16
 //! query_timeout_ms = 30000
 //! max_queries_per_client = 2
+//! idle_connection_timeout_s = 300
+//! keepalive_interval_s = 30
+//! keepalive_timeout_s = 20
 //!
 //! [security]
 //! tls_cert = "/etc/flapfarm/tls/tls.crt"
@@ -99,6 +102,14 @@ pub struct ServerLimits {
     /// `Query` calls one client identity may have running at once; one more is
     /// `RESOURCE_EXHAUSTED`. Default 2.
     pub max_queries_per_client: u32,
+    /// Close a connection that has had no call in flight for this long, s (0: never).
+    /// Default 300.
+    pub idle_connection_timeout_s: u64,
+    /// Send an HTTP/2 PING on every connection this often, s (0: never). Default 30.
+    pub keepalive_interval_s: u64,
+    /// Drop a connection whose peer has not answered a PING within this long, s, ≥ 1.
+    /// Default 20.
+    pub keepalive_timeout_s: u64,
 }
 
 impl Default for ServerLimits {
@@ -112,6 +123,9 @@ impl Default for ServerLimits {
             max_watch_streams_per_client: 16,
             query_timeout_ms: 30_000,
             max_queries_per_client: 2,
+            idle_connection_timeout_s: 300,
+            keepalive_interval_s: 30,
+            keepalive_timeout_s: 20,
         }
     }
 }
@@ -148,6 +162,12 @@ impl ServerLimits {
                 return Err(Error::invalid(name, "must be at least 1"));
             }
         }
+        if self.keepalive_timeout_s == 0 {
+            return Err(Error::invalid(
+                "limits.keepalive_timeout_s",
+                "must be at least 1",
+            ));
+        }
         if !(1..=3_600_000).contains(&self.query_timeout_ms) {
             return Err(Error::invalid(
                 "limits.query_timeout_ms",
@@ -155,6 +175,16 @@ impl ServerLimits {
             ));
         }
         Ok(())
+    }
+
+    /// How the server treats its connections (idle timeout, keepalive).
+    pub fn connection_settings(&self) -> flapfarm_rpc::connections::ConnectionSettings {
+        let secs = |s: u64| (s > 0).then(|| std::time::Duration::from_secs(s));
+        flapfarm_rpc::connections::ConnectionSettings {
+            idle_timeout: secs(self.idle_connection_timeout_s),
+            keepalive_interval: secs(self.keepalive_interval_s),
+            keepalive_timeout: std::time::Duration::from_secs(self.keepalive_timeout_s.max(1)),
+        }
     }
 
     /// The largest message, bytes.
@@ -282,6 +312,21 @@ mod tests {
         let e = CoordinatorConfig::from_toml("[limits]\nmax_config_kib = 0\n").unwrap_err();
         assert!(e.to_string().contains("max_config_kib"), "{e}");
         assert_eq!(ServerLimits::default().max_config_kib, 256);
+    }
+
+    #[test]
+    fn connection_settings_come_from_the_limits() {
+        let c = ServerLimits::default().connection_settings();
+        assert_eq!(c, flapfarm_rpc::connections::ConnectionSettings::default());
+        let l = CoordinatorConfig::from_toml(
+            "[limits]\nidle_connection_timeout_s = 0\nkeepalive_interval_s = 0\n",
+        )
+        .unwrap()
+        .limits
+        .connection_settings();
+        assert_eq!((l.idle_timeout, l.keepalive_interval), (None, None));
+        let e = CoordinatorConfig::from_toml("[limits]\nkeepalive_timeout_s = 0\n").unwrap_err();
+        assert!(e.to_string().contains("keepalive_timeout_s"), "{e}");
     }
 
     #[test]

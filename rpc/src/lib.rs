@@ -8,12 +8,14 @@
 //! | --- | --- |
 //! | [`security`] | TLS, bearer tokens per role, the server auth layer, the client token attach |
 //! | [`server`] | the gRPC server builder: health, reflection, message limits, TCP_NODELAY, graceful shutdown |
+//! | [`connections`] | idle connections closed, HTTP/2 keepalive |
 //! | [`backoff`] | exponential backoff with jitter, for clients that redial |
 //! | [`shutdown`] | a future that resolves on SIGTERM or SIGINT (and says which) |
 //! | [`ready`] | the one-line "listening on ADDR" announcement a parent process reads |
 //! | [`telemetry`] | logging, the Prometheus endpoint, systemd notifications |
 
 pub mod backoff;
+pub mod connections;
 mod error;
 pub mod ready;
 pub mod security;

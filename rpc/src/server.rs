@@ -1,8 +1,9 @@
 //! The gRPC server every flapfarm process runs, built one way: TLS and the auth layer
 //! from [`ServerSecurity`], the standard health service (`grpc.health.v1.Health`) and
 //! reflection (v1 and v1alpha, so `grpcurl` works without the protos; it lists only the
-//! services the server runs), then the
-//! process's own services, served with TCP_NODELAY until a shutdown future resolves.
+//! services the server runs), then the process's own services, served with TCP_NODELAY,
+//! HTTP/2 keepalive and an idle-connection timeout ([`crate::connections`]) until a
+//! shutdown future resolves.
 //!
 //! A server takes its listener, so tests bind `127.0.0.1:0` and read the port back:
 //!
@@ -12,25 +13,30 @@
 //!     Some("limits.max_message_mib"),
 //!     health,
 //!     &["flapfarm.v1.MyService"],
+//!     ConnectionSettings::default(),
 //! )?;
 //! let router = router.add_service(MyServiceServer::new(svc));
-//! flapfarm_rpc::server::serve(router, listener, shutdown).await?;
+//! flapfarm_rpc::server::serve(router, listener, ConnectionSettings::default(), shutdown).await?;
 //! ```
 
 use std::future::Future;
 
 use tokio::net::TcpListener;
-use tonic::transport::server::{Router, TcpIncoming};
+use tonic::transport::server::Router;
 use tonic_health::server::{HealthReporter, HealthService};
 
 use crate::Error;
+use crate::connections::{ActivityLayer, ConnectionSettings, IdleIncoming};
 use crate::security::ServerSecurity;
 
 /// The layers [`ServerSecurity::server_builder`] puts over every service.
-pub type SecureLayers = tower_layer::Stack<
+pub type SecurityLayers = tower_layer::Stack<
     crate::security::RefusalLayer,
     tower_layer::Stack<crate::security::AuthLayer, tower_layer::Identity>,
 >;
+
+/// Every layer of a [`router`]: security's, and the count of each connection's calls.
+pub type SecureLayers = tower_layer::Stack<crate::connections::ActivityLayer, SecurityLayers>;
 
 /// A router with security, health and reflection in place; add services and [`serve`].
 pub type SecureRouter = Router<SecureLayers>;
@@ -49,6 +55,7 @@ pub fn router(
     size_setting: Option<&'static str>,
     health: HealthReporter,
     services: &[&str],
+    connections: ConnectionSettings,
 ) -> Result<SecureRouter, Error> {
     let health_service = tonic_health::pb::health_server::HealthServer::new(
         HealthService::from_health_reporter(health),
@@ -71,22 +78,25 @@ pub fn router(
         .map_err(|e| Error::Reflection(e.to_string()))?;
     Ok(security
         .server_builder(size_setting)?
+        .http2_keepalive_interval(connections.keepalive_interval)
+        .http2_keepalive_timeout(Some(connections.keepalive_timeout))
+        .layer(ActivityLayer)
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha))
 }
 
-/// Serve `router` on `listener` until `shutdown` resolves.
+/// Serve `router` (from [`router`] with the same `connections`) on `listener` until
+/// `shutdown` resolves, closing connections idle for `connections.idle_timeout`.
 pub async fn serve(
     router: SecureRouter,
     listener: TcpListener,
+    connections: ConnectionSettings,
     shutdown: impl Future<Output = ()> + Send + 'static,
 ) -> Result<(), Error> {
-    // TCP_NODELAY: a lease or a report is one small write; with Nagle's algorithm and the
-    // peer's delayed ACK every exchange would stall by ~40 ms.
     router
         .serve_with_incoming_shutdown(
-            TcpIncoming::from(listener).with_nodelay(Some(true)),
+            IdleIncoming::new(listener, connections.idle_timeout),
             shutdown,
         )
         .await

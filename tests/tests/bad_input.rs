@@ -912,3 +912,44 @@ async fn a_transfers_section_is_refused_over_grpc_saying_where_it_runs() {
         .await
         .expect("submit without [transfers]");
 }
+
+#[tokio::test]
+async fn an_idle_connection_is_closed_and_a_long_call_is_not() {
+    // A coordinator that closes connections idle for 1 s.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("coordinator.toml");
+    std::fs::write(&path, "[limits]\nidle_connection_timeout_s = 1\n").expect("write config");
+    let farm = Farm::start_with_args(0, None, None, &["--config", &path.display().to_string()])
+        .expect("coordinator");
+    // A socket that never sends a byte (not even the HTTP/2 preface) is closed by the
+    // server: the read ends (a hang would fail the test at the guard).
+    let addr = farm.coordinator.addr;
+    let mut idle = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    let mut buf = [0u8; 1024];
+    let closed = tokio::time::timeout(std::time::Duration::from_secs(120), async {
+        loop {
+            match tokio::io::AsyncReadExt::read(&mut idle, &mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(_) => {} // the server's SETTINGS frame
+            }
+        }
+    })
+    .await;
+    assert!(closed.is_ok(), "an idle connection stayed open");
+    // A call in flight for longer than the idle timeout (a 3 s long-poll Lease with
+    // nothing to lease) keeps its connection: it answers.
+    let mut clients = farm.clients().await.expect("connect");
+    let me = register(&mut clients, "any-sim", "long-poll").await;
+    let answer = clients
+        .workers
+        .lease(v1::LeaseRequest {
+            worker_id: me.worker_id,
+            max_jobs: 1,
+            wait_ms: 3_000,
+        })
+        .await
+        .expect("a lease longer than the idle timeout completes");
+    assert!(answer.into_inner().jobs.is_empty());
+    // And the channel reconnects after its idle connection was closed.
+    submit_small(&mut clients).await;
+}

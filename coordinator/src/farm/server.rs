@@ -108,6 +108,7 @@ pub async fn serve(
         Some("limits.max_message_mib (--max-message-mib)"),
         health,
         &SERVICES,
+        config.limits.connection_settings(),
     )
     .map_err(|e| Error::Precondition {
         reason: e.to_string(),
@@ -132,9 +133,14 @@ pub async fn serve(
             .max_decoding_message_size(n)
             .max_encoding_message_size(n),
     );
-    flapfarm_rpc::server::serve(router, listener, shutdown)
-        .await
-        .map_err(|e| Error::Internal {
-            reason: e.to_string(),
-        })
+    flapfarm_rpc::server::serve(
+        router,
+        listener,
+        config.limits.connection_settings(),
+        shutdown,
+    )
+    .await
+    .map_err(|e| Error::Internal {
+        reason: e.to_string(),
+    })
 }

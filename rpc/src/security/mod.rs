@@ -44,7 +44,7 @@ pub use refusals::{RefusalLayer, RefusalService};
 
 /// The `tonic` server builder [`ServerSecurity::server_builder`] gives: TLS if
 /// configured, then the auth layer and the refusal layer over every service.
-pub type SecureServer = tonic::transport::Server<crate::server::SecureLayers>;
+pub type SecureServer = tonic::transport::Server<crate::server::SecurityLayers>;
 pub use client::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
 pub use roles::{
     Access, AccessTable, BENCH_AGENT_ACCESS, COORDINATOR_ACCESS, Caller, Role, caller,
