@@ -16,12 +16,16 @@
 //!
 //! [limits]
 //! max_message_mib = 16
+//! max_config_kib = 256
 //! max_population = 10000
 //! max_generations = 100000
 //! max_jobs_per_campaign = 10000000
 //! max_watch_streams_per_client = 16
 //! query_timeout_ms = 30000
 //! max_queries_per_client = 2
+//! idle_connection_timeout_s = 300
+//! keepalive_interval_s = 30
+//! keepalive_timeout_s = 20
 //!
 //! [security]
 //! tls_cert = "/etc/flapfarm/tls/tls.crt"
@@ -80,6 +84,9 @@ pub struct ServerLimits {
     /// Largest gRPC message accepted or sent, MiB, in [1, 1024]. Default 16
     /// (`--max-message-mib` wins).
     pub max_message_mib: u64,
+    /// Largest campaign config (TOML text) `SubmitCampaign` accepts, KiB, in
+    /// [1, 16384]. Default 256.
+    pub max_config_kib: u64,
     /// Largest `nsga.population_size` of a submitted campaign. Default 10000.
     pub max_population: u64,
     /// Largest `nsga.generations` of a submitted campaign. Default 100000.
@@ -95,18 +102,30 @@ pub struct ServerLimits {
     /// `Query` calls one client identity may have running at once; one more is
     /// `RESOURCE_EXHAUSTED`. Default 2.
     pub max_queries_per_client: u32,
+    /// Close a connection that has had no call in flight for this long, s (0: never).
+    /// Default 300.
+    pub idle_connection_timeout_s: u64,
+    /// Send an HTTP/2 PING on every connection this often, s (0: never). Default 30.
+    pub keepalive_interval_s: u64,
+    /// Drop a connection whose peer has not answered a PING within this long, s, ≥ 1.
+    /// Default 20.
+    pub keepalive_timeout_s: u64,
 }
 
 impl Default for ServerLimits {
     fn default() -> Self {
         ServerLimits {
             max_message_mib: (flapfarm_rpc::DEFAULT_MAX_MESSAGE_BYTES >> 20) as u64,
+            max_config_kib: 256,
             max_population: 10_000,
             max_generations: 100_000,
             max_jobs_per_campaign: 10_000_000,
             max_watch_streams_per_client: 16,
             query_timeout_ms: 30_000,
             max_queries_per_client: 2,
+            idle_connection_timeout_s: 300,
+            keepalive_interval_s: 30,
+            keepalive_timeout_s: 20,
         }
     }
 }
@@ -118,6 +137,12 @@ impl ServerLimits {
             return Err(Error::invalid(
                 "limits.max_message_mib",
                 format!("{} is outside [1, 1024]", self.max_message_mib),
+            ));
+        }
+        if !(1..=16_384).contains(&self.max_config_kib) {
+            return Err(Error::invalid(
+                "limits.max_config_kib",
+                format!("{} is outside [1, 16384]", self.max_config_kib),
             ));
         }
         for (name, v) in [
@@ -137,6 +162,12 @@ impl ServerLimits {
                 return Err(Error::invalid(name, "must be at least 1"));
             }
         }
+        if self.keepalive_timeout_s == 0 {
+            return Err(Error::invalid(
+                "limits.keepalive_timeout_s",
+                "must be at least 1",
+            ));
+        }
         if !(1..=3_600_000).contains(&self.query_timeout_ms) {
             return Err(Error::invalid(
                 "limits.query_timeout_ms",
@@ -146,9 +177,35 @@ impl ServerLimits {
         Ok(())
     }
 
+    /// How the server treats its connections (idle timeout, keepalive).
+    pub fn connection_settings(&self) -> flapfarm_rpc::connections::ConnectionSettings {
+        let secs = |s: u64| (s > 0).then(|| std::time::Duration::from_secs(s));
+        flapfarm_rpc::connections::ConnectionSettings {
+            idle_timeout: secs(self.idle_connection_timeout_s),
+            keepalive_interval: secs(self.keepalive_interval_s),
+            keepalive_timeout: std::time::Duration::from_secs(self.keepalive_timeout_s.max(1)),
+        }
+    }
+
     /// The largest message, bytes.
     pub fn max_message_bytes(&self) -> usize {
         usize::try_from(self.max_message_mib * 1024 * 1024).unwrap_or(usize::MAX)
+    }
+
+    /// Whether a campaign config of `bytes` may be submitted; the error names the limit.
+    pub fn check_config_size(&self, bytes: usize) -> Result<()> {
+        let max = self.max_config_kib.saturating_mul(1024);
+        if bytes as u64 > max {
+            return Err(Error::invalid(
+                "config_toml",
+                format!(
+                    "the config is {bytes} bytes, more than this coordinator's limit \
+                     max_config_kib = {} KiB ({max} bytes)",
+                    self.max_config_kib
+                ),
+            ));
+        }
+        Ok(())
     }
 
     /// Whether a campaign of this size may be submitted; the error names the limit.
@@ -240,6 +297,36 @@ mod tests {
         assert!(e.to_string().contains("max_populaton"), "{e}");
         let e = CoordinatorConfig::from_toml("[limits]\nmax_population = 0\n").unwrap_err();
         assert!(e.to_string().contains("max_population"), "{e}");
+    }
+
+    #[test]
+    fn the_config_size_limit_names_itself() {
+        let l = ServerLimits {
+            max_config_kib: 2,
+            ..ServerLimits::default()
+        };
+        l.check_config_size(2048).unwrap();
+        let e = l.check_config_size(2049).unwrap_err().to_string();
+        assert!(e.contains("max_config_kib = 2 KiB"), "{e}");
+        assert!(e.contains("2049 bytes"), "{e}");
+        let e = CoordinatorConfig::from_toml("[limits]\nmax_config_kib = 0\n").unwrap_err();
+        assert!(e.to_string().contains("max_config_kib"), "{e}");
+        assert_eq!(ServerLimits::default().max_config_kib, 256);
+    }
+
+    #[test]
+    fn connection_settings_come_from_the_limits() {
+        let c = ServerLimits::default().connection_settings();
+        assert_eq!(c, flapfarm_rpc::connections::ConnectionSettings::default());
+        let l = CoordinatorConfig::from_toml(
+            "[limits]\nidle_connection_timeout_s = 0\nkeepalive_interval_s = 0\n",
+        )
+        .unwrap()
+        .limits
+        .connection_settings();
+        assert_eq!((l.idle_timeout, l.keepalive_interval), (None, None));
+        let e = CoordinatorConfig::from_toml("[limits]\nkeepalive_timeout_s = 0\n").unwrap_err();
+        assert!(e.to_string().contains("keepalive_timeout_s"), "{e}");
     }
 
     #[test]

@@ -25,6 +25,7 @@ pub mod external;
 pub mod guided;
 pub mod json_text;
 pub mod task;
+mod toml_error;
 pub mod wire;
 
 pub use config::{CampaignConfig, ProblemConfig, WingObjective, WingProblem};

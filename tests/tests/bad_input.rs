@@ -104,19 +104,23 @@ async fn health_is_serving_and_reflection_lists_the_services() {
         clients.health().await.expect("health"),
         ServingStatus::Serving
     );
-    let services = reflection_services(clients.channel.clone())
+    let mut services = reflection_services(clients.channel.clone())
         .await
         .expect("reflection");
-    for s in [
-        "flapfarm.v1.WorkerService",
-        "flapfarm.v1.CampaignService",
-        "flapfarm.v1.QueryService",
-    ] {
-        assert!(
-            services.iter().any(|x| x == s),
-            "{s} missing from {services:?}"
-        );
-    }
+    services.sort();
+    // Exactly what the coordinator serves: not BenchService (the bench-agent's), which
+    // it would answer UNIMPLEMENTED.
+    assert_eq!(
+        services,
+        [
+            "flapfarm.v1.CampaignService",
+            "flapfarm.v1.QueryService",
+            "flapfarm.v1.TransferService",
+            "flapfarm.v1.WorkerService",
+            "grpc.health.v1.Health",
+            "grpc.reflection.v1.ServerReflection",
+        ]
+    );
 }
 
 #[tokio::test]
@@ -575,4 +579,377 @@ async fn the_query_service_is_read_only() {
         1,
         "the DELETE went through"
     );
+}
+
+/// A codec that sends and receives raw bytes, to put what no generated client would
+/// send on the wire.
+#[derive(Default)]
+struct RawCodec;
+
+struct RawBytes;
+
+impl tonic::codec::Encoder for RawBytes {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+
+    fn encode(
+        &mut self,
+        item: Vec<u8>,
+        dst: &mut tonic::codec::EncodeBuf<'_>,
+    ) -> Result<(), tonic::Status> {
+        prost::bytes::BufMut::put_slice(dst, &item);
+        Ok(())
+    }
+}
+
+impl tonic::codec::Decoder for RawBytes {
+    type Item = Vec<u8>;
+    type Error = tonic::Status;
+
+    fn decode(
+        &mut self,
+        src: &mut tonic::codec::DecodeBuf<'_>,
+    ) -> Result<Option<Vec<u8>>, tonic::Status> {
+        let mut v = vec![0; prost::bytes::Buf::remaining(src)];
+        prost::bytes::Buf::copy_to_slice(src, &mut v);
+        Ok(Some(v))
+    }
+}
+
+impl tonic::codec::Codec for RawCodec {
+    type Encode = Vec<u8>;
+    type Decode = Vec<u8>;
+    type Encoder = RawBytes;
+    type Decoder = RawBytes;
+
+    fn encoder(&mut self) -> RawBytes {
+        RawBytes
+    }
+
+    fn decoder(&mut self) -> RawBytes {
+        RawBytes
+    }
+}
+
+/// Send `body` as the request message of `method` (`/package.Service/Method`).
+async fn raw_call(
+    channel: tonic::transport::Channel,
+    method: &'static str,
+    body: Vec<u8>,
+) -> Result<Vec<u8>, tonic::Status> {
+    let mut grpc = tonic::client::Grpc::new(channel);
+    grpc.ready()
+        .await
+        .map_err(|e| tonic::Status::unavailable(e.to_string()))?;
+    let path = tonic::codegen::http::uri::PathAndQuery::from_static(method);
+    Ok(grpc
+        .unary(tonic::Request::new(body), path, RawCodec)
+        .await?
+        .into_inner())
+}
+
+#[tokio::test]
+async fn undecodable_requests_and_invalid_utf8_are_invalid_argument() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    // Field 1 (sql / config_toml / ...) declared 5 bytes long, 1 byte sent.
+    let truncated = vec![0x0a, 0x05, b'S'];
+    // Field 1 as a string of bytes that are not UTF-8.
+    let not_utf8 = vec![0x0a, 0x02, 0xff, 0xfe];
+    // Field 1 with wire type 7, which does not exist.
+    let bad_wire_type = vec![0x0f, 0x00];
+    // (Register's field 1 is a number, so there the first two are wire-type errors.)
+    for method in [
+        "/flapfarm.v1.QueryService/Query",
+        "/flapfarm.v1.CampaignService/SubmitCampaign",
+        "/flapfarm.v1.WorkerService/Register",
+        "/flapfarm.v1.TransferService/RecordTransfer",
+    ] {
+        for (what, body) in [
+            ("truncated", &truncated),
+            ("not UTF-8", &not_utf8),
+            ("a bad wire type", &bad_wire_type),
+        ] {
+            let status = raw_call(clients.channel.clone(), method, body.clone())
+                .await
+                .expect_err(what);
+            assert_eq!(
+                status.code(),
+                Code::InvalidArgument,
+                "{method} with {what}: {status:?}"
+            );
+            assert!(
+                status.message().starts_with(method)
+                    && status.message().contains("not a valid protobuf message"),
+                "{method} with {what}: {:?}",
+                status.message()
+            );
+        }
+    }
+    // The server keeps serving, and a well-formed request still works.
+    submit_small(&mut clients).await;
+}
+
+#[tokio::test]
+async fn a_toml_error_on_a_5_kb_line_is_a_short_invalid_argument() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let config = format!(
+        "{}name = \"{}\" oops = 1\n",
+        campaigns::zdt1("long-line", 3, 8, 3),
+        "n".repeat(5_000)
+    );
+    let status = clients
+        .campaigns
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: config,
+        })
+        .await
+        .expect_err("a TOML syntax error");
+    assert_eq!(status.code(), Code::InvalidArgument, "{status:?}");
+    let m = status.message();
+    assert!(m.contains("TOML parse error at line"), "{m}");
+    assert!(m.len() < 1_000, "{} bytes: {m}", m.len());
+}
+
+#[tokio::test]
+async fn a_config_over_the_size_limit_is_refused_naming_it() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let config = format!(
+        "{}# {}\n",
+        campaigns::zdt1("padded", 3, 8, 3),
+        "x".repeat(300 * 1024)
+    );
+    assert_status(
+        clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config,
+            })
+            .await,
+        Code::InvalidArgument,
+        &["config_toml", "max_config_kib = 256 KiB"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count"),
+        0
+    );
+}
+
+#[tokio::test]
+async fn large_stored_configs_do_not_break_the_default_list() {
+    // A coordinator that accepts 10 MiB configs, with the default 16 MiB messages: two
+    // such configs in one ListCampaigns answer would exceed the message limit.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("coordinator.toml");
+    std::fs::write(&path, "[limits]\nmax_config_kib = 16384\n").expect("write config");
+    let farm = Farm::start_with_args(0, None, None, &["--config", &path.display().to_string()])
+        .expect("coordinator");
+    let mut clients = farm.clients().await.expect("connect");
+    let mut large = Vec::new();
+    for name in ["large-a", "large-b"] {
+        let config = format!(
+            "{}# {}\n",
+            campaigns::zdt1(name, 3, 8, 3),
+            "x".repeat(10 << 20)
+        );
+        let c = clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config.clone(),
+            })
+            .await
+            .expect("a 10 MiB config under a 16 MiB limit")
+            .into_inner();
+        large.push((c.campaign_id, config));
+    }
+    let small = submit_small(&mut clients).await;
+    let listed = clients
+        .campaigns
+        .list_campaigns(v1::ListCampaignsRequest { limit: 0 })
+        .await
+        .expect("the default list")
+        .into_inner()
+        .campaigns;
+    assert_eq!(listed.len(), 3);
+    for c in &listed {
+        if c.campaign_id == small.campaign_id {
+            assert_eq!(c.config_toml, small.config_toml, "a small config is listed");
+        } else {
+            assert!(c.config_toml.is_empty(), "a 10 MiB config in the list");
+        }
+    }
+    for (id, config) in large {
+        let got = clients
+            .campaigns
+            .get_campaign(v1::GetCampaignRequest { campaign_id: id })
+            .await
+            .expect("get")
+            .into_inner();
+        assert_eq!(got.config_toml, config, "GetCampaign has the whole config");
+    }
+    assert_status(
+        clients
+            .campaigns
+            .list_campaigns(v1::ListCampaignsRequest { limit: 1001 })
+            .await,
+        Code::InvalidArgument,
+        &["limit", "1000"],
+    );
+}
+
+#[tokio::test]
+async fn worker_names_capacities_and_failure_texts_are_bounded() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    let campaign = submit_small(&mut clients).await;
+    let registration = |name: String, hostname: String, capacity: u32| v1::RegisterRequest {
+        protocol_version: PROTOCOL_VERSION,
+        sim_version: campaign.sim_version.clone(),
+        capacity,
+        hostname,
+        name,
+        problems: Vec::new(),
+    };
+    let w = &mut clients.workers;
+    assert_status(
+        w.register(registration("n".repeat(1 << 20), "h".into(), 2))
+            .await,
+        Code::InvalidArgument,
+        &["name", "1048576 bytes, at most 200"],
+    );
+    assert_status(
+        w.register(registration("w".into(), "h".repeat(201), 2))
+            .await,
+        Code::InvalidArgument,
+        &["hostname", "at most 200"],
+    );
+    assert_status(
+        w.register(registration("w".into(), "h".into(), 4_000_000_000))
+            .await,
+        Code::InvalidArgument,
+        &["capacity", "4000000000 is outside [1, 4096]"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM workers").expect("count"),
+        0,
+        "a refused registration was stored"
+    );
+    // At the limits, a registration is accepted.
+    let me = w
+        .register(registration("w".repeat(200), "h".repeat(200), 4096))
+        .await
+        .expect("a registration at the limits")
+        .into_inner();
+
+    // A 1 MiB failure text is stored cut to 4 KiB, saying so.
+    let leased = lease(&mut clients, me.worker_id, 1).await;
+    let job = leased.jobs.first().expect("a job");
+    let key = job.key.expect("key");
+    let r = clients
+        .workers
+        .report(v1::ReportRequest {
+            worker_id: me.worker_id,
+            results: vec![v1::JobResult {
+                key: Some(key),
+                attempt: job.attempt,
+                wall_time_ms: 1.0,
+                outcome: Some(v1::job_result::Outcome::Failure("é".repeat(1 << 19))),
+            }],
+        })
+        .await
+        .expect("report")
+        .into_inner();
+    assert_eq!(r.accepted, 1, "{r:?}");
+    let rows = store::query(
+        &farm.db,
+        &format!(
+            "SELECT status, error FROM evaluations WHERE {}",
+            key_sql(&key)
+        ),
+    )
+    .expect("query");
+    let error = rows[0]["error"].as_str().expect("an error text");
+    assert!(error.len() <= 4096 + 100, "{} bytes stored", error.len());
+    assert!(error.starts_with("éé"), "{error:.40}");
+    assert!(
+        error.ends_with("(truncated: the worker reported 1048576 bytes, the first 4096 are kept)"),
+        "{}",
+        &error[error.len() - 100..]
+    );
+}
+
+#[tokio::test]
+async fn a_transfers_section_is_refused_over_grpc_saying_where_it_runs() {
+    let farm = lone_coordinator();
+    let mut clients = farm.clients().await.expect("connect");
+    // The paper's config as shipped: its [transfers] section is for `flapfarm run`.
+    let config = std::fs::read_to_string(campaigns::examples_dir().join("paper.toml"))
+        .expect("examples/paper.toml");
+    assert!(
+        config.contains("\n[transfers]\n"),
+        "the example lost its [transfers]"
+    );
+    assert_status(
+        clients
+            .campaigns
+            .submit_campaign(v1::SubmitCampaignRequest {
+                config_toml: config,
+            })
+            .await,
+        Code::InvalidArgument,
+        &["transfers", "flapfarm run", "flapfarm transfer submit"],
+    );
+    assert_eq!(
+        store::scalar(&farm.db, "SELECT COUNT(*) FROM campaigns").expect("count"),
+        0
+    );
+    // Without the section the same campaign is accepted.
+    let alone = campaigns::paper_shrunk("no-transfers", 8, 2).expect("config");
+    clients
+        .submit(&alone)
+        .await
+        .expect("submit without [transfers]");
+}
+
+#[tokio::test]
+async fn an_idle_connection_is_closed_and_a_long_call_is_not() {
+    // A coordinator that closes connections idle for 1 s.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("coordinator.toml");
+    std::fs::write(&path, "[limits]\nidle_connection_timeout_s = 1\n").expect("write config");
+    let farm = Farm::start_with_args(0, None, None, &["--config", &path.display().to_string()])
+        .expect("coordinator");
+    // A socket that never sends a byte (not even the HTTP/2 preface) is closed by the
+    // server: the read ends (a hang would fail the test at the guard).
+    let addr = farm.coordinator.addr;
+    let mut idle = tokio::net::TcpStream::connect(addr).await.expect("connect");
+    let mut buf = [0u8; 1024];
+    let closed = tokio::time::timeout(std::time::Duration::from_secs(120), async {
+        loop {
+            match tokio::io::AsyncReadExt::read(&mut idle, &mut buf).await {
+                Ok(0) | Err(_) => return,
+                Ok(_) => {} // the server's SETTINGS frame
+            }
+        }
+    })
+    .await;
+    assert!(closed.is_ok(), "an idle connection stayed open");
+    // A call in flight for longer than the idle timeout (a 3 s long-poll Lease with
+    // nothing to lease) keeps its connection: it answers.
+    let mut clients = farm.clients().await.expect("connect");
+    let me = register(&mut clients, "any-sim", "long-poll").await;
+    let answer = clients
+        .workers
+        .lease(v1::LeaseRequest {
+            worker_id: me.worker_id,
+            max_jobs: 1,
+            wait_ms: 3_000,
+        })
+        .await
+        .expect("a lease longer than the idle timeout completes");
+    assert!(answer.into_inner().jobs.is_empty());
+    // And the channel reconnects after its idle connection was closed.
+    submit_small(&mut clients).await;
 }

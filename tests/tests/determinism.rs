@@ -109,6 +109,25 @@ async fn one_worker_gives_the_reference_front() {
         "1 worker",
     )
     .await;
+    // The event log tells the campaign's life: created, submitted, completed.
+    let events = flapfarm_tests::store::query(
+        &farm.db,
+        &format!("SELECT actor, kind FROM events WHERE campaign_id = {id} ORDER BY event_id"),
+    )
+    .expect("events");
+    let mut kinds: Vec<&str> = events.iter().filter_map(|e| e["kind"].as_str()).collect();
+    assert_eq!(kinds.first(), Some(&"campaign.created"), "{events:?}");
+    // (submitted is recorded after the submit returns, so it may follow completed)
+    kinds.sort_unstable();
+    assert_eq!(
+        kinds,
+        [
+            "campaign.completed",
+            "campaign.created",
+            "campaign.submitted"
+        ],
+        "{events:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -237,6 +256,22 @@ async fn the_coordinator_sigkilled_and_restarted_changes_nothing() {
         "coordinator SIGKILLed and restarted",
     )
     .await;
+    // The workers had to register again with the restarted coordinator: routine, so
+    // neither side logs it (or the refusals that lead to it) as an error.
+    let coordinator_log = farm.coordinator.proc.stderr_all();
+    assert!(
+        !coordinator_log.lines().any(|l| l.contains("ERROR")),
+        "{coordinator_log}"
+    );
+    for w in &farm.workers {
+        let log = w.stderr_all();
+        assert!(log.contains("registering again"), "{}: {log}", w.name());
+        assert!(
+            !log.lines().any(|l| l.contains("ERROR")),
+            "{}: {log}",
+            w.name()
+        );
+    }
 }
 
 /// `examples/paper.toml` shrunk: 12 wings, 4 generations, with 1 and with 2 workers

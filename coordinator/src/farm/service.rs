@@ -19,6 +19,8 @@ use flapfarm_proto::v1::worker_service_server::WorkerService;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
+use flapfarm_rpc::telemetry::logged;
+
 use super::{Event, Farm};
 use crate::campaign::Progress;
 use crate::config::ServerLimits;
@@ -35,16 +37,21 @@ pub struct WorkerSvc(pub Farm);
 pub struct CampaignSvc {
     farm: Farm,
     limits: ServerLimits,
+    /// Bytes of config text one `ListCampaigns` answer may carry in all.
+    listed_config_budget_bytes: usize,
     /// Open `WatchCampaign` streams per caller name.
     watchers: Arc<Mutex<HashMap<String, u32>>>,
 }
 
 impl CampaignSvc {
-    /// The service over `farm`, holding clients to `limits`.
-    pub fn new(farm: Farm, limits: ServerLimits) -> CampaignSvc {
+    /// The service over `farm`, holding clients to `limits`, its answers within
+    /// `max_message_bytes`.
+    pub fn new(farm: Farm, limits: ServerLimits, max_message_bytes: usize) -> CampaignSvc {
         CampaignSvc {
             farm,
             limits,
+            // Half the message for config text leaves the rest for the other fields.
+            listed_config_budget_bytes: max_message_bytes / 2,
             watchers: Arc::default(),
         }
     }
@@ -141,16 +148,70 @@ impl QuerySvc {
             running: Arc::default(),
         }
     }
+
+    /// `Query`: the caller's slot, the row limit, then the read-only store.
+    async fn run_query(
+        &self,
+        req: Request<v1::QueryRequest>,
+    ) -> Result<Response<v1::QueryResponse>, Status> {
+        let _slot = CallerSlot::take(
+            &self.running,
+            &quota_owner(&req),
+            self.limits.max_queries_per_client,
+            &RUNNING_QUERIES,
+        )?;
+        let r = req.get_ref();
+        let max = match r.max_rows {
+            0 => DEFAULT_ROWS,
+            n if n > MAX_ROWS => {
+                return Err(Error::invalid("max_rows", format!("{n} exceeds {MAX_ROWS}")).into());
+            }
+            n => n,
+        } as usize;
+        let opts = QueryOptions {
+            max_rows: Some(max),
+            timeout: Some(Duration::from_millis(self.limits.query_timeout_ms)),
+        };
+        let (result, truncated) = self.store.query_read_only_with(&r.sql, opts).await?;
+        let rows = result
+            .rows
+            .into_iter()
+            .map(|row| v1::Row {
+                values: row
+                    .into_iter()
+                    .map(|c| v1::Value {
+                        kind: Some(match c {
+                            Cell::Null => v1::value::Kind::Null(true),
+                            Cell::Int(i) => v1::value::Kind::Integer(i),
+                            Cell::Real(x) => v1::value::Kind::Real(x),
+                            Cell::Bool(b) => v1::value::Kind::Integer(i64::from(b)),
+                            Cell::Text(t) => v1::value::Kind::Text(t),
+                            Cell::Json(j) => v1::value::Kind::Text(j.to_string()),
+                            Cell::Blob(b) => v1::value::Kind::Text(
+                                b.iter().map(|x| format!("{x:02x}")).collect(),
+                            ),
+                        }),
+                    })
+                    .collect(),
+            })
+            .collect();
+        Ok(Response::new(v1::QueryResponse {
+            columns: result.columns,
+            rows,
+            truncated,
+        }))
+    }
 }
 
 #[tonic::async_trait]
 impl WorkerService for WorkerSvc {
-    #[tracing::instrument(skip_all, err, fields(hostname = %req.get_ref().hostname))]
+    // No name or host name in the span: they are the caller's text, checked inside.
+    #[tracing::instrument(skip_all)]
     async fn register(
         &self,
         req: Request<v1::RegisterRequest>,
     ) -> Result<Response<v1::RegisterResponse>, Status> {
-        Ok(Response::new(self.0.register(req.get_ref()).await?))
+        logged(self.0.register(req.get_ref()).await.map_err(Status::from)).map(Response::new)
     }
 
     async fn lease(
@@ -160,12 +221,12 @@ impl WorkerService for WorkerSvc {
         Ok(Response::new(self.0.lease(req.get_ref()).await?))
     }
 
-    #[tracing::instrument(skip_all, err, fields(worker = req.get_ref().worker_id, results = req.get_ref().results.len()))]
+    #[tracing::instrument(skip_all, fields(worker = req.get_ref().worker_id, results = req.get_ref().results.len()))]
     async fn report(
         &self,
         req: Request<v1::ReportRequest>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
-        Ok(Response::new(self.0.report(req.get_ref()).await?))
+        logged(self.0.report(req.get_ref()).await.map_err(Status::from)).map(Response::new)
     }
 
     async fn heartbeat(
@@ -205,6 +266,44 @@ fn unix_ms(iso: &str) -> Result<i64, Error> {
 }
 
 impl CampaignSvc {
+    /// `SubmitCampaign`: the limits, then the farm; the caller is the event's actor.
+    async fn submit(
+        &self,
+        req: Request<v1::SubmitCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let text = &req.get_ref().config_toml;
+        self.limits.check_config_size(text.len())?;
+        if let Ok(c) = CampaignConfig::from_toml(text) {
+            self.limits
+                .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
+            refuse_transfers(&c)?;
+        }
+        let id = self.farm.submit(text).await?;
+        let campaign = self.campaign(id).await?;
+        self.log(
+            id,
+            &caller,
+            "campaign.submitted",
+            serde_json::json!({ "name": campaign.name, "seed": campaign.seed }),
+        )
+        .await;
+        Ok(Response::new(campaign))
+    }
+
+    /// `CancelCampaign`; the caller is the event's actor.
+    async fn cancel(
+        &self,
+        req: Request<v1::CancelCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let id = CampaignId(req.get_ref().campaign_id);
+        self.farm.cancel(id).await?;
+        self.log(id, &caller, "campaign.cancelled", serde_json::json!({}))
+            .await;
+        Ok(Response::new(self.campaign(id).await?))
+    }
+
     /// Record `kind` with the caller as actor; the campaign itself is already stored,
     /// so a failure here is logged, not returned.
     async fn log(
@@ -294,31 +393,52 @@ fn progress_message(p: &Progress, status: v1::CampaignStatus, lift: bool) -> v1:
     }
 }
 
+/// A submitted campaign must not carry `[transfers]`: that section is run by
+/// `flapfarm run` (which starts or dials a bench-agent when its campaign ends), never by
+/// a coordinator, and accepting it here would drop it without a word.
+fn refuse_transfers(c: &CampaignConfig) -> Result<()> {
+    if c.transfers.is_some() {
+        return Err(Error::invalid(
+            "transfers",
+            "a [transfers] section runs only under `flapfarm run`; a coordinator does not \
+             measure designs on a rig. Remove it, and once the campaign has a front send its \
+             designs to a bench-agent with `flapfarm transfer submit --campaign ID --agent URL`",
+        ));
+    }
+    Ok(())
+}
+
+/// Default and largest number of campaigns a `ListCampaigns` answers with.
+const DEFAULT_LISTED: u32 = 100;
+const MAX_LISTED: u32 = 1000;
+
+/// Largest config text a `ListCampaigns` answer carries for one campaign, bytes; a
+/// larger one is left empty there (`GetCampaign` has it).
+pub const LISTED_CONFIG_MAX_BYTES: usize = 64 * 1024;
+
+/// In a `ListCampaigns` answer, leave `campaign`'s config text empty if it is larger
+/// than [`LISTED_CONFIG_MAX_BYTES`] or than what is left of `budget` (bytes of config
+/// text the answer may still carry), so that large stored configs cannot make the
+/// default listing exceed the message limit.
+fn omit_large_config(campaign: &mut v1::Campaign, budget: &mut usize) {
+    let n = campaign.config_toml.len();
+    if n > LISTED_CONFIG_MAX_BYTES || n > *budget {
+        campaign.config_toml.clear();
+    } else {
+        *budget -= n;
+    }
+}
+
 type ProgressStream = Pin<Box<dyn Stream<Item = Result<v1::CampaignProgress, Status>> + Send>>;
 
 #[tonic::async_trait]
 impl CampaignService for CampaignSvc {
-    #[tracing::instrument(skip_all, err)]
+    #[tracing::instrument(skip_all)]
     async fn submit_campaign(
         &self,
         req: Request<v1::SubmitCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let caller = flapfarm_rpc::security::caller(&req);
-        let text = &req.get_ref().config_toml;
-        if let Ok(c) = CampaignConfig::from_toml(text) {
-            self.limits
-                .check_campaign(c.nsga.population_size as u64, c.nsga.generations)?;
-        }
-        let id = self.farm.submit(text).await?;
-        let campaign = self.campaign(id).await?;
-        self.log(
-            id,
-            &caller,
-            "campaign.submitted",
-            serde_json::json!({ "name": campaign.name, "seed": campaign.seed }),
-        )
-        .await;
-        Ok(Response::new(campaign))
+        logged(self.submit(req).await)
     }
 
     async fn list_campaigns(
@@ -326,9 +446,12 @@ impl CampaignService for CampaignSvc {
         req: Request<v1::ListCampaignsRequest>,
     ) -> Result<Response<v1::ListCampaignsResponse>, Status> {
         let limit = match req.get_ref().limit {
-            0 => 100,
-            n => n as usize,
-        };
+            0 => DEFAULT_LISTED,
+            n if n > MAX_LISTED => {
+                return Err(Error::invalid("limit", format!("{n} exceeds {MAX_LISTED}")).into());
+            }
+            n => n,
+        } as usize;
         let mut rows = self
             .farm
             .store()
@@ -336,9 +459,12 @@ impl CampaignService for CampaignSvc {
             .await
             .map_err(Status::from)?;
         rows.sort_by_key(|c| std::cmp::Reverse(c.id.0));
+        let mut budget = self.listed_config_budget_bytes;
         let mut campaigns = Vec::new();
         for c in rows.into_iter().take(limit) {
-            campaigns.push(self.campaign(c.id).await?);
+            let mut campaign = self.campaign(c.id).await?;
+            omit_large_config(&mut campaign, &mut budget);
+            campaigns.push(campaign);
         }
         Ok(Response::new(v1::ListCampaignsResponse { campaigns }))
     }
@@ -440,17 +566,12 @@ impl CampaignService for CampaignSvc {
         )))
     }
 
-    #[tracing::instrument(skip_all, err, fields(campaign = req.get_ref().campaign_id))]
+    #[tracing::instrument(skip_all, fields(campaign = req.get_ref().campaign_id))]
     async fn cancel_campaign(
         &self,
         req: Request<v1::CancelCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
-        let caller = flapfarm_rpc::security::caller(&req);
-        let id = CampaignId(req.get_ref().campaign_id);
-        self.farm.cancel(id).await?;
-        self.log(id, &caller, "campaign.cancelled", serde_json::json!({}))
-            .await;
-        Ok(Response::new(self.campaign(id).await?))
+        logged(self.cancel(req).await)
     }
 
     async fn get_front(
@@ -500,56 +621,11 @@ const MAX_ROWS: u32 = 1_000_000;
 
 #[tonic::async_trait]
 impl QueryService for QuerySvc {
-    #[tracing::instrument(skip_all, err)]
+    #[tracing::instrument(skip_all)]
     async fn query(
         &self,
         req: Request<v1::QueryRequest>,
     ) -> Result<Response<v1::QueryResponse>, Status> {
-        let _slot = CallerSlot::take(
-            &self.running,
-            &quota_owner(&req),
-            self.limits.max_queries_per_client,
-            &RUNNING_QUERIES,
-        )?;
-        let r = req.get_ref();
-        let max = match r.max_rows {
-            0 => DEFAULT_ROWS,
-            n if n > MAX_ROWS => {
-                return Err(Error::invalid("max_rows", format!("{n} exceeds {MAX_ROWS}")).into());
-            }
-            n => n,
-        } as usize;
-        let opts = QueryOptions {
-            max_rows: Some(max),
-            timeout: Some(Duration::from_millis(self.limits.query_timeout_ms)),
-        };
-        let (result, truncated) = self.store.query_read_only_with(&r.sql, opts).await?;
-        let rows = result
-            .rows
-            .into_iter()
-            .map(|row| v1::Row {
-                values: row
-                    .into_iter()
-                    .map(|c| v1::Value {
-                        kind: Some(match c {
-                            Cell::Null => v1::value::Kind::Null(true),
-                            Cell::Int(i) => v1::value::Kind::Integer(i),
-                            Cell::Real(x) => v1::value::Kind::Real(x),
-                            Cell::Bool(b) => v1::value::Kind::Integer(i64::from(b)),
-                            Cell::Text(t) => v1::value::Kind::Text(t),
-                            Cell::Json(j) => v1::value::Kind::Text(j.to_string()),
-                            Cell::Blob(b) => v1::value::Kind::Text(
-                                b.iter().map(|x| format!("{x:02x}")).collect(),
-                            ),
-                        }),
-                    })
-                    .collect(),
-            })
-            .collect();
-        Ok(Response::new(v1::QueryResponse {
-            columns: result.columns,
-            rows,
-            truncated,
-        }))
+        logged(self.run_query(req).await)
     }
 }
