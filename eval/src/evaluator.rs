@@ -172,6 +172,21 @@ impl Evaluator {
         }
     }
 
+    /// Gene names in genotype order, as the problem names them: a wing morphospace's
+    /// genotype names, an external problem's declared genes (`count` expanded), `x0`,
+    /// `x1`, ... for a test problem.
+    pub fn gene_names(&self) -> Vec<String> {
+        match self {
+            Evaluator::Wing { morphospace, .. } => {
+                morphospace.genes().into_iter().map(|g| g.name).collect()
+            }
+            Evaluator::Test { problem, .. } => (0..problem.spec().vars.len())
+                .map(|i| format!("x{i}"))
+                .collect(),
+            Evaluator::External { problem } => problem.gene_names(),
+        }
+    }
+
     /// The simulator version/config hash every evaluation of this campaign carries.
     pub fn sim_version(&self) -> String {
         match self {

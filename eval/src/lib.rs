@@ -15,6 +15,7 @@
 //! | [`evaluator`] | a campaign's view: genotype → task, outcome → [`Evaluation`] (objectives and stored figures) |
 //! | [`wire`] | the worker's boundary: a leased job → task, an outcome → the job's result |
 //! | [`json_text`] | JSON kept as text from where it is made to the column it is stored in |
+//! | [`overrides`] | `key=value` overrides of a config's TOML (`flapfarm campaign fork --set`) |
 
 pub mod bounds;
 pub mod config;
@@ -22,6 +23,7 @@ mod error;
 pub mod evaluator;
 pub mod external;
 pub mod json_text;
+pub mod overrides;
 pub mod task;
 pub mod wire;
 

@@ -45,10 +45,10 @@ def test_submit_watch_and_front(client: flapfarm.Client, worker: Proc) -> None:
     assert info.evaluations == 12 * 6
 
     front = campaign.front()
-    assert list(front.columns) == ["generation", "index", *[f"gene_{i}" for i in range(30)], "f1", "f2"]
+    assert list(front.columns) == ["generation", "index", *[f"x{i}" for i in range(30)], "f1", "f2"]
     assert len(front) >= 1 and front.attrs["generation"] == 5
     for _, row in front.iterrows():
-        f1, f2 = zdt1([row[f"gene_{i}"] for i in range(30)])
+        f1, f2 = zdt1([row[f"x{i}"] for i in range(30)])
         assert (row["f1"], row["f2"]) == (f1, f2), "the built-in ZDT1, recomputed to the bit"
 
 
@@ -174,3 +174,40 @@ def test_bad_urls_are_refused() -> None:
         flapfarm.Client("http://host")
     with pytest.raises(ValueError, match="https"):
         flapfarm.Client("http://127.0.0.1:1", tls_ca="ca.crt")
+
+
+def _bits(front: pd.DataFrame) -> list:
+    """A front as comparable rows: key, genes and objectives (floats compared exactly)."""
+    return sorted(map(tuple, front.itertuples(index=False)))
+
+
+def test_extend_and_fork_end_with_the_fronts_of_the_equivalent_campaigns(
+    client: flapfarm.Client, worker: Proc
+) -> None:
+    long = client.submit(zdt1_config("py-lineage", population=10, generations=8))
+    assert long.wait().status is flapfarm.Status.FINISHED
+    short = client.submit(zdt1_config("py-lineage", population=10, generations=4))
+    short.wait()
+
+    extended = short.extend(4)
+    info = extended.wait()
+    assert info.status is flapfarm.Status.FINISHED and info.generations_total == 8
+    assert (info.lineage, info.parent_campaign_id, info.parent_generation) == ("extend", short.id, 3)
+    assert _bits(extended.front()) == _bits(long.front()), "extend by 4 of 4 generations vs 8"
+
+    fork = long.fork(5)
+    assert fork.wait().status is flapfarm.Status.FINISHED
+    assert _bits(fork.front()) == _bits(long.front()), "an unchanged fork ends with its parent's front"
+
+    reseeded = long.fork(5, overrides={"seed": 99, "name": "py-reseeded"})
+    info = reseeded.wait()
+    assert (info.seed, info.name, info.lineage) == (99, "py-reseeded", "fork")
+
+    with pytest.raises(flapfarm.FlapfarmError) as err:
+        long.fork(2, overrides={"nsga.population_size": 12})
+    assert err.value.code is grpc.StatusCode.INVALID_ARGUMENT and "population_size" in str(err.value)
+    running = client.submit(zdt1_config("py-lineage-running", population=10, generations=100000))
+    with pytest.raises(flapfarm.FlapfarmError) as err:
+        running.extend(1)
+    assert err.value.code is grpc.StatusCode.FAILED_PRECONDITION
+    running.cancel()

@@ -10,6 +10,7 @@
 //! | --- | --- |
 //! | [`types`] | newtype ids, status enums, row structs (units in field names) |
 //! | `campaigns` | campaigns, generations, individuals, fronts, engine state |
+//! | `lineage` | derived campaigns (extensions, forks): a parent's generations copied, the lineage row |
 //! | `ingest` | batched, idempotent evaluation ingest; evaluation reads; the cache |
 //! | `bench` | workers, transfers (bench jobs), the event log |
 //! | `profiles` | simulator profiles (`sim_profiles`) and the measured transfers calibration reads |
@@ -48,6 +49,7 @@ mod dashboard;
 mod error;
 mod farm;
 mod ingest;
+mod lineage;
 mod profiles;
 pub mod readonly;
 mod report;
@@ -59,6 +61,7 @@ pub use dashboard::{CampaignOverview, DesignRow, EvaluationBrief, TransferCounts
 pub use error::{Error, Result};
 pub use eval::JsonText;
 pub use farm::{CampaignProgressRow, FrontDetail, FrontRow};
+pub use lineage::{Lineage, LineageKind};
 pub use profiles::{MeasuredTransfer, NewProfile, ProfileRow};
 pub use readonly::{Cell, QueryOptions, QueryResult};
 pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};

@@ -9,10 +9,12 @@
 //! | module | what it is for |
 //! | --- | --- |
 //! | [`driver`] | one campaign's generation loop over the store: individuals, resume, cache, fronts |
+//! | [`lineage`] | extensions and forks: new campaigns continuing from a stored generation of another |
 //! | [`profile`] | a campaign's simulator profile, looked up in the store by id |
 //! | [`runner`] | the in-process run loop over the store, resumable after a crash |
 
 pub mod driver;
+pub mod lineage;
 pub mod profile;
 pub mod runner;
 

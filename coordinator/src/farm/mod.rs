@@ -284,6 +284,18 @@ impl Farm {
         Ok(id)
     }
 
+    /// Start a campaign already in the store (an extension or a fork stored by
+    /// [`crate::campaign::lineage`]) unless it is running here.
+    pub async fn start_stored(&self, id: CampaignId) -> Result<()> {
+        if lock(&self.inner.campaigns).contains_key(&id) {
+            return Ok(());
+        }
+        let row = self.inner.store.get_campaign(id).await?;
+        let driver = CampaignDriver::resume(&self.inner.store, &row).await?;
+        self.launch(driver);
+        Ok(())
+    }
+
     /// The campaign with this name, config and simulator version if the store has one
     /// (resumed, or already complete), else a new one; started unless it is running
     /// here already. The handle waits for its end.

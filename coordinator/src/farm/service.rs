@@ -20,7 +20,7 @@ use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
 use super::{Event, Farm};
-use crate::campaign::Progress;
+use crate::campaign::{Progress, lineage};
 use crate::config::ServerLimits;
 use crate::{Error, Result};
 use eval::{CampaignConfig, Evaluator};
@@ -224,6 +224,30 @@ impl CampaignSvc {
         }
     }
 
+    /// Start a stored extension or fork and log `kind`.
+    async fn start_derived(
+        &self,
+        id: CampaignId,
+        parent: CampaignId,
+        caller: &flapfarm_rpc::security::Caller,
+        kind: &str,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        self.farm.start_stored(id).await?;
+        let campaign = self.campaign(id).await?;
+        self.log(
+            id,
+            caller,
+            kind,
+            serde_json::json!({
+                "parent_campaign_id": parent.0,
+                "parent_generation": campaign.parent_generation,
+                "generations": campaign.generations_total,
+            }),
+        )
+        .await;
+        Ok(Response::new(campaign))
+    }
+
     async fn campaign(&self, id: CampaignId) -> Result<v1::Campaign> {
         let store = self.farm.store();
         let row = store.get_campaign(id).await?;
@@ -258,7 +282,11 @@ impl CampaignSvc {
         } else {
             String::new()
         };
+        let lineage = store.campaign_lineage(id).await?;
         Ok(v1::Campaign {
+            parent_campaign_id: lineage.map_or(0, |l| l.parent.0),
+            parent_generation: lineage.map_or(0, |l| l.parent_generation),
+            lineage: lineage.map_or(String::new(), |l| l.kind.as_str().to_string()),
             campaign_id: row.id.0,
             name: row.name,
             status: wire_status(row.status).into(),
@@ -453,6 +481,41 @@ impl CampaignService for CampaignSvc {
         Ok(Response::new(self.campaign(id).await?))
     }
 
+    #[tracing::instrument(skip_all, err, fields(campaign = req.get_ref().campaign_id))]
+    async fn extend_campaign(
+        &self,
+        req: Request<v1::ExtendCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let r = req.get_ref();
+        let parent = CampaignId(r.campaign_id);
+        let id = lineage::extend(self.farm.store(), &self.limits, parent, r.generations).await?;
+        self.start_derived(id, parent, &caller, "campaign.extended")
+            .await
+    }
+
+    #[tracing::instrument(skip_all, err, fields(campaign = req.get_ref().campaign_id))]
+    async fn fork_campaign(
+        &self,
+        req: Request<v1::ForkCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let r = req.get_ref();
+        let parent = CampaignId(r.campaign_id);
+        let config = (!r.config_toml.is_empty()).then_some(r.config_toml.as_str());
+        let id = lineage::fork(
+            self.farm.store(),
+            &self.limits,
+            parent,
+            r.from_generation,
+            config,
+            &r.set,
+        )
+        .await?;
+        self.start_derived(id, parent, &caller, "campaign.forked")
+            .await
+    }
+
     async fn get_front(
         &self,
         req: Request<v1::GetFrontRequest>,
@@ -460,11 +523,14 @@ impl CampaignService for CampaignSvc {
         let id = CampaignId(req.get_ref().campaign_id);
         let store = self.farm.store();
         let row = store.get_campaign(id).await?;
-        let names = CampaignConfig::from_toml(&row.config_toml)
+        let evaluator = CampaignConfig::from_toml(&row.config_toml)
             .ok()
-            .and_then(|c| Evaluator::new(&c).ok())
+            .and_then(|c| Evaluator::new(&c).ok());
+        let names = evaluator
+            .as_ref()
             .map(|e| e.objective_names())
             .unwrap_or_default();
+        let gene_names = evaluator.map(|e| e.gene_names()).unwrap_or_default();
         let Some(front) = store.front_details(id, req.get_ref().generation).await? else {
             return Err(Status::not_found(match req.get_ref().generation {
                 Some(g) => format!("campaign {id} has not completed generation {g}"),
@@ -475,6 +541,7 @@ impl CampaignService for CampaignSvc {
             campaign_id: id.0,
             generation: front.generation,
             objective_names: names,
+            gene_names,
             hypervolume: front.hypervolume.unwrap_or(0.0),
             members: front
                 .members

@@ -22,7 +22,7 @@ import enum
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterator, List, Optional, Sequence, TypeVar, Union
+from typing import Any, Callable, Iterator, List, Mapping, Optional, TypeVar, Union
 
 import grpc
 import pandas as pd
@@ -76,6 +76,12 @@ class CampaignInfo:
     config_toml: str
     error: str
     created_unix_ms: int
+    #: The campaign this one was extended or forked from (``None``: submitted).
+    parent_campaign_id: Optional[int] = None
+    #: The parent's last generation it was seeded with (``None``: submitted).
+    parent_generation: Optional[int] = None
+    #: ``"extend"``, ``"fork"``, or ``None`` for a submitted campaign.
+    lineage: Optional[str] = None
 
     @classmethod
     def from_wire(cls, c: campaign_pb2.Campaign) -> "CampaignInfo":
@@ -92,6 +98,9 @@ class CampaignInfo:
             config_toml=c.config_toml,
             error=c.error,
             created_unix_ms=c.created_unix_ms,
+            parent_campaign_id=c.parent_campaign_id or None,
+            parent_generation=c.parent_generation if c.parent_campaign_id else None,
+            lineage=c.lineage or None,
         )
 
 
@@ -287,6 +296,58 @@ class Campaign:
         )
         return CampaignInfo.from_wire(c)
 
+    def extend(self, generations: int) -> "Campaign":
+        """Run ``generations`` more generations of this finished campaign, continuing
+        from its stored engine state: a new campaign whose config is this one's with
+        ``nsga.generations`` raised, seeded with this one's stored generations, so it
+        ends with the front of a campaign asked for the raised count from the start.
+
+        Returns:
+            A handle on the extension (started on the coordinator).
+
+        Raises:
+            FlapfarmError: ``FAILED_PRECONDITION`` unless this campaign is finished.
+        """
+        c = self.client._call(
+            "ExtendCampaign",
+            self.client._campaigns.ExtendCampaign,
+            campaign_pb2.ExtendCampaignRequest(campaign_id=self.id, generations=generations),
+        )
+        return Campaign(self.client, c.campaign_id)
+
+    def fork(
+        self,
+        from_generation: int,
+        config: Optional[str] = None,
+        overrides: Optional[Mapping[str, Any]] = None,
+    ) -> "Campaign":
+        """A new campaign seeded from generation ``from_generation`` of this one's
+        population, continuing at the next generation.
+
+        Args:
+            from_generation: a completed generation of this campaign.
+            config: a whole config (TOML text) for the fork; default: this one's.
+            overrides: config keys to change (as ``flapfarm campaign fork --set``), e.g. ``{"nsga.mutation_eta": 30, "seed": 7}``
+                (values as TOML: Python numbers, booleans and strings are written so).
+
+        Returns:
+            A handle on the fork (started on the coordinator). With the config
+            unchanged it ends with this campaign's front.
+
+        Raises:
+            FlapfarmError: ``INVALID_ARGUMENT`` if the fork changes the problem, the
+                simulator or the population size; ``FAILED_PRECONDITION`` if the
+                generation is not completed.
+        """
+        request = campaign_pb2.ForkCampaignRequest(
+            campaign_id=self.id,
+            from_generation=from_generation,
+            config_toml=config or "",
+            set=[f"{k}={_toml_value(v)}" for k, v in (overrides or {}).items()],
+        )
+        c = self.client._call("ForkCampaign", self.client._campaigns.ForkCampaign, request)
+        return Campaign(self.client, c.campaign_id)
+
     def front(self, generation: Optional[int] = None) -> pd.DataFrame:
         """The non-dominated front of ``generation`` (default: the latest completed),
         one row per member (see :func:`flapfarm.frames.front_frame`).
@@ -298,29 +359,17 @@ class Campaign:
         if generation is not None:
             request.generation = generation
         f = self.client._call("GetFront", self.client._campaigns.GetFront, request)
-        return front_frame(f, gene_names=_gene_names(self))
+        return front_frame(f)
 
     def transfers(self) -> pd.DataFrame:
         """This campaign's transfers, as :meth:`Client.transfers`."""
         return self.client.transfers(campaign_id=self.id)
 
 
-def _gene_names(campaign: Campaign) -> Optional[Sequence[str]]:
-    """Names of the genes an external problem's config declares (``count`` expanded
-    as the coordinator does: ``x0``, ``x1``, ...), or ``None`` for built-in problems
-    (or where Python cannot read TOML: before 3.11 without ``tomli``)."""
-    try:
-        import tomllib  # Python 3.11+
-    except ImportError:  # pragma: no cover (older Pythons)
-        try:
-            import tomli as tomllib  # type: ignore[no-redef]
-        except ImportError:
-            return None
-    problem = tomllib.loads(campaign.info().config_toml).get("problem", {})
-    if problem.get("type") != "external":
-        return None
-    names: List[str] = []
-    for g in problem.get("genes", []):
-        count = g.get("count")
-        names += [g["name"]] if count is None else [f"{g['name']}{i}" for i in range(count)]
-    return names
+def _toml_value(v: Any) -> str:
+    """A Python value as a TOML value (for :meth:`Campaign.fork`'s ``overrides``)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    return '"' + str(v).replace("\\", "\\\\").replace('"', '\\"') + '"'

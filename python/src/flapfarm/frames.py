@@ -34,14 +34,15 @@ def query_frame(response: query_pb2.QueryResponse) -> pd.DataFrame:
 
 def front_frame(front: campaign_pb2.Front, gene_names: Optional[Sequence[str]] = None) -> pd.DataFrame:
     """The members of a ``Front``: ``generation``, ``index``, one column per gene
-    (``gene_names`` or ``gene_0``, ``gene_1``, ...), one per objective (its name, the
-    value as reported, not negated) and, for wing campaigns, ``blades``, ``span_m``,
-    ``c_ms`` and ``wing_json``. ``df.attrs`` holds the campaign, generation and
-    hypervolume."""
-    n_genes = max((len(m.genes) for m in front.members), default=len(gene_names or ()))
-    genes = list(gene_names) if gene_names and len(gene_names) == n_genes else [
-        f"gene_{i}" for i in range(n_genes)
-    ]
+    (named as the problem names them — the coordinator's ``Front.gene_names``: a wing's
+    genotype names, an external problem's declared genes, ``x0``, ``x1``, ... for a
+    test problem — else ``gene_names``, else ``gene_0``, ``gene_1``, ...), one per
+    objective (its name, the value as reported, not negated) and, for wing campaigns,
+    ``blades``, ``span_m``, ``c_ms`` and ``wing_json``. ``df.attrs`` holds the
+    campaign, generation and hypervolume."""
+    n_genes = max((len(m.genes) for m in front.members), default=len(front.gene_names))
+    names = list(front.gene_names) or list(gene_names or ())
+    genes = names if len(names) == n_genes else [f"gene_{i}" for i in range(n_genes)]
     objectives = list(front.objective_names)
     wing = any(m.wing_json for m in front.members)
     records: List[List[Any]] = []

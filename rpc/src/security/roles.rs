@@ -130,8 +130,8 @@ const OPEN: [(&str, Access); 3] = [
     ("/grpc.reflection.v1alpha.ServerReflection/", Access::Open),
 ];
 
-/// The coordinator's table: WorkerService → worker; SubmitCampaign and CancelCampaign →
-/// submitter; the rest of CampaignService and QueryService → reader;
+/// The coordinator's table: WorkerService → worker; SubmitCampaign, CancelCampaign,
+/// ExtendCampaign and ForkCampaign (each starts or stops work) → submitter; the rest of CampaignService and QueryService → reader;
 /// TransferService.RecordTransfer → worker (the bench-agent delivers with a worker
 /// token), ListTransfers → reader.
 pub static COORDINATOR_ACCESS: AccessTable = AccessTable(&[
@@ -145,6 +145,14 @@ pub static COORDINATOR_ACCESS: AccessTable = AccessTable(&[
     ),
     (
         "/flapfarm.v1.CampaignService/CancelCampaign",
+        Access::Role(Role::Submitter),
+    ),
+    (
+        "/flapfarm.v1.CampaignService/ExtendCampaign",
+        Access::Role(Role::Submitter),
+    ),
+    (
+        "/flapfarm.v1.CampaignService/ForkCampaign",
         Access::Role(Role::Submitter),
     ),
     ("/flapfarm.v1.CampaignService/", Access::Role(Role::Reader)),

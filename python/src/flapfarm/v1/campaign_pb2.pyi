@@ -29,7 +29,7 @@ class SubmitCampaignRequest(_message.Message):
     def __init__(self, config_toml: _Optional[str] = ...) -> None: ...
 
 class Campaign(_message.Message):
-    __slots__ = ("campaign_id", "name", "status", "seed", "sim_version", "generations_done", "generations_total", "evaluations", "hypervolume", "config_toml", "error", "created_unix_ms")
+    __slots__ = ("campaign_id", "name", "status", "seed", "sim_version", "generations_done", "generations_total", "evaluations", "hypervolume", "config_toml", "error", "created_unix_ms", "parent_campaign_id", "parent_generation", "lineage")
     CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
     NAME_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
@@ -42,6 +42,9 @@ class Campaign(_message.Message):
     CONFIG_TOML_FIELD_NUMBER: _ClassVar[int]
     ERROR_FIELD_NUMBER: _ClassVar[int]
     CREATED_UNIX_MS_FIELD_NUMBER: _ClassVar[int]
+    PARENT_CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
+    PARENT_GENERATION_FIELD_NUMBER: _ClassVar[int]
+    LINEAGE_FIELD_NUMBER: _ClassVar[int]
     campaign_id: int
     name: str
     status: CampaignStatus
@@ -54,7 +57,10 @@ class Campaign(_message.Message):
     config_toml: str
     error: str
     created_unix_ms: int
-    def __init__(self, campaign_id: _Optional[int] = ..., name: _Optional[str] = ..., status: _Optional[_Union[CampaignStatus, str]] = ..., seed: _Optional[int] = ..., sim_version: _Optional[str] = ..., generations_done: _Optional[int] = ..., generations_total: _Optional[int] = ..., evaluations: _Optional[int] = ..., hypervolume: _Optional[float] = ..., config_toml: _Optional[str] = ..., error: _Optional[str] = ..., created_unix_ms: _Optional[int] = ...) -> None: ...
+    parent_campaign_id: int
+    parent_generation: int
+    lineage: str
+    def __init__(self, campaign_id: _Optional[int] = ..., name: _Optional[str] = ..., status: _Optional[_Union[CampaignStatus, str]] = ..., seed: _Optional[int] = ..., sim_version: _Optional[str] = ..., generations_done: _Optional[int] = ..., generations_total: _Optional[int] = ..., evaluations: _Optional[int] = ..., hypervolume: _Optional[float] = ..., config_toml: _Optional[str] = ..., error: _Optional[str] = ..., created_unix_ms: _Optional[int] = ..., parent_campaign_id: _Optional[int] = ..., parent_generation: _Optional[int] = ..., lineage: _Optional[str] = ...) -> None: ...
 
 class ListCampaignsRequest(_message.Message):
     __slots__ = ("limit",)
@@ -135,15 +141,37 @@ class FrontMember(_message.Message):
     def __init__(self, generation: _Optional[int] = ..., index: _Optional[int] = ..., genes: _Optional[_Iterable[float]] = ..., objectives: _Optional[_Iterable[float]] = ..., blades: _Optional[int] = ..., span_m: _Optional[float] = ..., c_ms: _Optional[float] = ..., wing_json: _Optional[str] = ...) -> None: ...
 
 class Front(_message.Message):
-    __slots__ = ("campaign_id", "generation", "objective_names", "members", "hypervolume")
+    __slots__ = ("campaign_id", "generation", "objective_names", "members", "hypervolume", "gene_names")
     CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
     GENERATION_FIELD_NUMBER: _ClassVar[int]
     OBJECTIVE_NAMES_FIELD_NUMBER: _ClassVar[int]
     MEMBERS_FIELD_NUMBER: _ClassVar[int]
     HYPERVOLUME_FIELD_NUMBER: _ClassVar[int]
+    GENE_NAMES_FIELD_NUMBER: _ClassVar[int]
     campaign_id: int
     generation: int
     objective_names: _containers.RepeatedScalarFieldContainer[str]
     members: _containers.RepeatedCompositeFieldContainer[FrontMember]
     hypervolume: float
-    def __init__(self, campaign_id: _Optional[int] = ..., generation: _Optional[int] = ..., objective_names: _Optional[_Iterable[str]] = ..., members: _Optional[_Iterable[_Union[FrontMember, _Mapping]]] = ..., hypervolume: _Optional[float] = ...) -> None: ...
+    gene_names: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, campaign_id: _Optional[int] = ..., generation: _Optional[int] = ..., objective_names: _Optional[_Iterable[str]] = ..., members: _Optional[_Iterable[_Union[FrontMember, _Mapping]]] = ..., hypervolume: _Optional[float] = ..., gene_names: _Optional[_Iterable[str]] = ...) -> None: ...
+
+class ExtendCampaignRequest(_message.Message):
+    __slots__ = ("campaign_id", "generations")
+    CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
+    GENERATIONS_FIELD_NUMBER: _ClassVar[int]
+    campaign_id: int
+    generations: int
+    def __init__(self, campaign_id: _Optional[int] = ..., generations: _Optional[int] = ...) -> None: ...
+
+class ForkCampaignRequest(_message.Message):
+    __slots__ = ("campaign_id", "from_generation", "config_toml", "set")
+    CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
+    FROM_GENERATION_FIELD_NUMBER: _ClassVar[int]
+    CONFIG_TOML_FIELD_NUMBER: _ClassVar[int]
+    SET_FIELD_NUMBER: _ClassVar[int]
+    campaign_id: int
+    from_generation: int
+    config_toml: str
+    set: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, campaign_id: _Optional[int] = ..., from_generation: _Optional[int] = ..., config_toml: _Optional[str] = ..., set: _Optional[_Iterable[str]] = ...) -> None: ...

@@ -65,6 +65,16 @@ class CampaignServiceStub:
                 request_serializer=flapfarm_dot_v1_dot_campaign__pb2.GetFrontRequest.SerializeToString,
                 response_deserializer=flapfarm_dot_v1_dot_campaign__pb2.Front.FromString,
                 _registered_method=True)
+        self.ExtendCampaign = channel.unary_unary(
+                '/flapfarm.v1.CampaignService/ExtendCampaign',
+                request_serializer=flapfarm_dot_v1_dot_campaign__pb2.ExtendCampaignRequest.SerializeToString,
+                response_deserializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
+                _registered_method=True)
+        self.ForkCampaign = channel.unary_unary(
+                '/flapfarm.v1.CampaignService/ForkCampaign',
+                request_serializer=flapfarm_dot_v1_dot_campaign__pb2.ForkCampaignRequest.SerializeToString,
+                response_deserializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
+                _registered_method=True)
 
 
 class CampaignServiceServicer:
@@ -114,6 +124,30 @@ class CampaignServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ExtendCampaign(self, request, context):
+        """Run N more generations of a finished campaign, continuing from its stored engine
+        state. The extension is a new campaign (its config the original's with
+        `nsga.generations` raised by N) seeded with the original's stored generations, so
+        its front is the one a campaign asked for the raised count from the start ends
+        with, bit for bit; the original is left as it was. FAILED_PRECONDITION unless the
+        campaign is finished; NOT_FOUND for an unknown id.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def ForkCampaign(self, request, context):
+        """A new campaign seeded from generation G of another's population: the parent's
+        generations 0..=G are copied into it and it continues from there with its own
+        config (the parent's, replaced and/or with keys overridden). With the parent's
+        config unchanged it ends with the parent's front. The problem, the simulator and
+        the population size cannot change (INVALID_ARGUMENT says which did);
+        FAILED_PRECONDITION if generation G is not completed.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_CampaignServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -146,6 +180,16 @@ def add_CampaignServiceServicer_to_server(servicer, server):
                     servicer.GetFront,
                     request_deserializer=flapfarm_dot_v1_dot_campaign__pb2.GetFrontRequest.FromString,
                     response_serializer=flapfarm_dot_v1_dot_campaign__pb2.Front.SerializeToString,
+            ),
+            'ExtendCampaign': grpc.unary_unary_rpc_method_handler(
+                    servicer.ExtendCampaign,
+                    request_deserializer=flapfarm_dot_v1_dot_campaign__pb2.ExtendCampaignRequest.FromString,
+                    response_serializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.SerializeToString,
+            ),
+            'ForkCampaign': grpc.unary_unary_rpc_method_handler(
+                    servicer.ForkCampaign,
+                    request_deserializer=flapfarm_dot_v1_dot_campaign__pb2.ForkCampaignRequest.FromString,
+                    response_serializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.SerializeToString,
             ),
     }
     generic_handler = grpc.method_handlers_generic_handler(
@@ -311,6 +355,60 @@ class CampaignService:
             '/flapfarm.v1.CampaignService/GetFront',
             flapfarm_dot_v1_dot_campaign__pb2.GetFrontRequest.SerializeToString,
             flapfarm_dot_v1_dot_campaign__pb2.Front.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ExtendCampaign(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/flapfarm.v1.CampaignService/ExtendCampaign',
+            flapfarm_dot_v1_dot_campaign__pb2.ExtendCampaignRequest.SerializeToString,
+            flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ForkCampaign(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/flapfarm.v1.CampaignService/ForkCampaign',
+            flapfarm_dot_v1_dot_campaign__pb2.ForkCampaignRequest.SerializeToString,
+            flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
             options,
             channel_credentials,
             insecure,
