@@ -7,8 +7,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 pub mod calibrate;
+pub mod campaign;
+pub mod client;
 pub mod coordinator;
 pub mod dashboard;
+pub mod export;
 pub mod gap;
 pub mod magnitudes;
 pub mod optimize;
@@ -46,6 +49,10 @@ pub enum Command {
     Run(run::Args),
     /// Serve a lone coordinator (worker, campaign and query services) for a cluster.
     Coordinator(coordinator::Args),
+    /// Campaigns on a remote coordinator: submit, list, show, watch, cancel, front,
+    /// extend, fork.
+    #[command(subcommand)]
+    Campaign(campaign::Command),
     /// Run a simulation worker that dials a coordinator (same as `flapfarm-worker`).
     Worker(worker::cli::WorkerArgs),
     /// Simulate one wing (JSON) or many (JSONL, one result line each).
@@ -59,6 +66,8 @@ pub enum Command {
     Optimize(optimize::Args),
     /// Run a read-only SQL query against the store.
     Query(query::Args),
+    /// Export a campaign's evaluations, front or transfers as CSV, JSON lines or Parquet.
+    Export(export::Args),
     /// Serve the live web dashboard over a store (read-only), with bench-agents.
     Dashboard(dashboard::Args),
     /// Every figure and table of a campaign and its transfers, from the store.
@@ -82,12 +91,14 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Run(a) => run::run(a),
         Command::Coordinator(a) => coordinator::run(a),
+        Command::Campaign(c) => campaign::run(c),
         Command::Worker(a) => Ok(worker::cli::main(a)),
         Command::Sim(a) => sim::run(a),
         Command::Wing(c) => wing::run(c),
         Command::Gap(a) => gap::run(a),
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
+        Command::Export(a) => export::run(a),
         Command::Dashboard(a) => dashboard::run(a),
         Command::Report(a) => report::run(a),
         Command::Magnitudes(a) => magnitudes::run(a),

@@ -3,8 +3,9 @@
 //! file `flapfarm.db`) serving gRPC on a loopback port, and `N` local worker processes
 //! (default: one per core) that dial it, exactly as a cluster would; runs (or resumes)
 //! the campaign to the end with a progress bar (generation, evaluations/s,
-//! hypervolume, best lift), and writes the final front to `DIR/front.csv` and
-//! `DIR/front.json`.
+//! hypervolume, best lift), and writes the final front to `DIR/front.csv` (the columns
+//! of `flapfarm export --what front`: one per gene, objective and figure, B, S, C_MS,
+//! the simulator version) and `DIR/front.json`.
 //!
 //! Killing the command loses nothing acknowledged: running it again resumes the
 //! campaign from the store. `--in-process` evaluates on threads of this process
@@ -19,7 +20,6 @@
 //! `DIR/report.md` is written. The spawned agent's binary is checked before the
 //! campaign starts, so a missing `flapfarm-bench-agent` is an error up front.
 
-use std::fmt::Write as _;
 use std::path::PathBuf;
 use std::process::{ExitCode, Stdio};
 
@@ -185,7 +185,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             return Ok(ExitCode::from(128 + signal.number()));
         }
     };
-    write_front(&out, &summary)?;
+    let front_csv = rt.block_on(async {
+        let store = Store::open_read_only(&args.db).await?;
+        let table = crate::export::front_table(&store, summary.campaign).await;
+        store.close().await;
+        table
+    })?;
+    write_front(&out, &summary, &front_csv)?;
     let transferred = transferred
         .transpose()
         .context("the transfers step failed (the campaign itself is stored; run again to retry)")?;
@@ -456,21 +462,18 @@ fn sanitise(name: &str) -> String {
         .collect()
 }
 
-fn write_front(out: &std::path::Path, s: &RunSummary) -> anyhow::Result<()> {
+/// `front.csv` (the columns of `flapfarm export --what front`, from the store) and
+/// `front.json` (the run's summary).
+fn write_front(
+    out: &std::path::Path,
+    s: &RunSummary,
+    front_csv: &crate::export::Table,
+) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut csv = String::from("generation,index");
-    for n in &s.objective_names {
-        let _ = write!(csv, ",{n}");
-    }
-    csv.push_str(",genes\n");
+    let mut csv = Vec::new();
+    front_csv.write_csv(&mut csv)?;
     let mut rows = Vec::new();
     for e in &s.front {
-        let _ = write!(csv, "{},{}", e.member.generation, e.member.index);
-        for v in e.individual.objectives.iter().flatten() {
-            let _ = write!(csv, ",{v}");
-        }
-        let genes: Vec<String> = e.individual.genes.iter().map(|g| g.to_string()).collect();
-        let _ = writeln!(csv, ",\"{}\"", genes.join(" "));
         rows.push(json!({
             "generation": e.member.generation,
             "index": e.member.index,

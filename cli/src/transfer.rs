@@ -26,10 +26,9 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::Context as _;
 use flapfarm_proto::v1;
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
-use flapfarm_rpc::security::{ClientSecurity, ClientSecurityArgs, TokenInterceptor};
+use flapfarm_rpc::security::{ClientSecurityArgs, TokenInterceptor};
 use serde::Serialize;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
@@ -290,17 +289,7 @@ pub type AgentClient = BenchServiceClient<InterceptedService<Channel, TokenInter
 /// Connect to the bench-agent at `agent` (`http://HOST:PORT`, or `https://` with
 /// `security.tls_ca`), sending the token `security` names (else `$FLAPFARM_TOKEN`).
 pub async fn connect(agent: &str, security: &ClientSecurityArgs) -> anyhow::Result<AgentClient> {
-    let security = ClientSecurity::load(security, agent)
-        .with_context(|| format!("the TLS/token settings for the bench-agent at {agent}"))?;
-    let endpoint = security
-        .endpoint(agent)
-        .with_context(|| format!("{agent} is not a gRPC address (expected http://HOST:PORT)"))?
-        .connect_timeout(std::time::Duration::from_secs(10));
-    let token = security.interceptor().context("the bearer token")?;
-    let channel = endpoint
-        .connect()
-        .await
-        .with_context(|| format!("cannot reach the bench-agent at {agent}"))?;
+    let (channel, token) = crate::client::dial(agent, security, "bench-agent").await?;
     Ok(BenchServiceClient::with_interceptor(channel, token))
 }
 
