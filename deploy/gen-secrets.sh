@@ -10,6 +10,7 @@
 #   server.crt server.key      the coordinator's certificate, signed by the CA
 #   client.crt client.key      a client certificate signed by the CA (for mutual TLS)
 #   <role>.token               one random token per role: worker submitter reader operator
+#   campaign.token             a campaign client's token (submitter + reader: submit and watch)
 #   bench-agent.token          the bench-agent's token for the coordinator (worker + reader)
 #   tokens.toml                the coordinator's token file (SHA-256 of each token)
 # and, when DIR is deploy/secrets, deploy/.env with POSTGRES_PASSWORD for compose.
@@ -60,6 +61,11 @@ if [ ! -f tokens.toml ]; then
       sha=$(printf %s "$(cat "$role.token")" | sha256sum | cut -d' ' -f1)
       printf '\n[[token]]\nname = "%s"\nroles = ["%s"]\nsha256 = "%s"\n' "$role" "$role" "$sha"
     done
+    # A campaign client's token (`flapfarm campaign submit --watch`, a batch job): it
+    # submits (submitter) and follows and reads what it submitted (reader).
+    openssl rand -hex 32 > campaign.token
+    sha=$(printf %s "$(cat campaign.token)" | sha256sum | cut -d' ' -f1)
+    printf '\n[[token]]\nname = "campaign"\nroles = ["submitter", "reader"]\nsha256 = "%s"\n' "$sha"
     # The bench-agent's token for the coordinator: it delivers results (worker) and
     # reads campaign designs (reader).
     openssl rand -hex 32 > bench-agent.token

@@ -4,7 +4,7 @@
 //!
 //! | command | what it prints |
 //! | --- | --- |
-//! | `submit CONFIG.toml [--watch]` | the new campaign's id (then follows it) |
+//! | `submit CONFIG.toml [--watch]` | the new campaign's id (then follows it); `-` reads the config from stdin |
 //! | `list [--limit N]` | one line per campaign, newest first |
 //! | `show ID` | the campaign's details, its config last |
 //! | `watch ID` | a progress bar on a terminal, else one line per generation; `--json`: one JSON object per generation |
@@ -65,7 +65,7 @@ pub struct Follow {
 pub enum Command {
     /// Submit a campaign config (TOML); prints its id.
     Submit {
-        /// The campaign config.
+        /// The campaign config (`-`: read it from stdin).
         config: PathBuf,
         /// Follow it to its end (as `watch`).
         #[arg(long)]
@@ -220,8 +220,13 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
             follow,
             conn,
         } => {
-            let text = std::fs::read_to_string(&config)
-                .with_context(|| format!("cannot read {}", config.display()))?;
+            let text = if config.as_os_str() == "-" {
+                std::io::read_to_string(std::io::stdin())
+                    .context("cannot read the config from stdin")?
+            } else {
+                std::fs::read_to_string(&config)
+                    .with_context(|| format!("cannot read {}", config.display()))?
+            };
             let mut c = connect(&conn).await?;
             let campaign = c
                 .submit_campaign(v1::SubmitCampaignRequest { config_toml: text })

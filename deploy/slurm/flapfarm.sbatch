@@ -8,7 +8,7 @@
 # Needs, on a filesystem every node sees, FLAPFARM_SECRETS (default
 # $HOME/.flapfarm/secrets, made by `deploy/gen-secrets.sh DIR $(hostname -s) ...` with
 # the compute nodes' names): ca.crt, server.crt, server.key, tokens.toml, worker.token
-# (and submitter.token, reader.token to submit and follow CAMPAIGN with grpcurl).
+# (and campaign.token to submit and follow CAMPAIGN with `flapfarm campaign`).
 # The store: FLAPFARM_DB (a postgres:// URL, or a SQLite path on local disk of the
 # first node). Without CAMPAIGN the farm serves until the time limit or scancel; submit
 # from the login node as deploy/README.md shows. Every process stops gracefully on
@@ -72,19 +72,20 @@ srun --ntasks="$SLURM_NTASKS" --cpus-per-task=1 --overlap --kill-on-bad-exit=0 \
   2> "$RUN_DIR/workers.log" &
 pids+=($!)
 
-# 3. A campaign, if asked: submit it, follow it to its end, then stop the farm. The
-#    tokens stay out of argv: grpcurl expands ${FLAPFARM_TOKEN} itself.
+# 3. A campaign, if asked: submit it and follow it to its end with `flapfarm campaign
+#    submit --watch` (its id first, then one line per generation), write its front,
+#    then stop the farm. The token comes from a file, never argv: campaign.token holds
+#    the submitter and reader roles (submit, then watch and read).
 if [ -n "${CAMPAIGN:-}" ]; then
-  grpc() { # token-file method json
-    FLAPFARM_TOKEN="$(cat "$SECRETS/$1")" grpcurl -cacert "$SECRETS/ca.crt" \
-      -expand-headers -H 'authorization: Bearer ${FLAPFARM_TOKEN}' \
-      -d "$3" "$HEAD:$PORT" "flapfarm.v1.CampaignService/$2"
-  }
-  id="$(grpc submitter.token SubmitCampaign "$(jq -Rs '{config_toml: .}' < "$CAMPAIGN")" \
-    | jq -r '.campaignId')"
-  echo "campaign $id submitted"
-  grpc reader.token WatchCampaign "{\"campaign_id\": $id}" > "$RUN_DIR/campaign-$id.jsonl"
-  echo "campaign $id finished; front: flapfarm query --db \$FLAPFARM_DB 'SELECT * FROM latest_front WHERE campaign_id = $id'"
+  flapfarm campaign submit "$CAMPAIGN" --watch --coordinator "$URL" \
+    --tls-ca "$SECRETS/ca.crt" --token-file "$SECRETS/campaign.token" \
+    | tee "$RUN_DIR/campaign.log"
+  id="$(head -n 1 "$RUN_DIR/campaign.log")"
+  flapfarm campaign front "$id" --format csv --coordinator "$URL" \
+    --tls-ca "$SECRETS/ca.crt" --token-file "$SECRETS/campaign.token" \
+    > "$RUN_DIR/front.csv"
+  echo "campaign $id finished; its front is in $RUN_DIR/front.csv; all of it:" \
+    "flapfarm export --campaign $id --what evaluations --format parquet --out evaluations.parquet --db \$FLAPFARM_DB"
   exit 0
 fi
 wait "${pids[0]}"

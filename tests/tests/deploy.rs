@@ -679,7 +679,7 @@ fn logical_lines(text: &str) -> Vec<String> {
 fn words(line: &str, vars: &BTreeMap<&str, &str>) -> Vec<String> {
     let mut out = Vec::new();
     for w in line.split_whitespace() {
-        if w.starts_with('>') || w.starts_with("2>") || w == "&" {
+        if w.starts_with('>') || w.starts_with("2>") || w == "&" || w == "|" {
             break;
         }
         let mut w = w.replace('"', "");
@@ -713,10 +713,43 @@ fn slurm_script_is_valid_shell_and_runs_the_real_commands() {
         ("PORT", "50051"),
         ("METRICS_PORT", "9100"),
         ("SLURM_NTASKS", "64"),
+        ("CAMPAIGN", "examples/zdt1.toml"),
+        ("id", "7"),
     ]);
     let mut seen = BTreeSet::new();
     for line in logical_lines(&text) {
         let line = line.trim();
+        if line.starts_with("flapfarm campaign ") {
+            // The campaign is submitted and followed with the real CLI, TLS and a token
+            // file (submitter + reader).
+            let cli = parse(&words(line, &vars), &BTreeMap::new());
+            let conn = match &cli.command {
+                Command::Campaign(flapfarm_cli::campaign::Command::Submit {
+                    config,
+                    watch,
+                    conn,
+                    ..
+                }) => {
+                    assert_eq!(config, Path::new("examples/zdt1.toml"));
+                    assert!(watch, "the job follows its campaign to the end");
+                    seen.insert("submit");
+                    conn
+                }
+                Command::Campaign(flapfarm_cli::campaign::Command::Front { id, conn, .. }) => {
+                    assert_eq!(*id, 7);
+                    seen.insert("front");
+                    conn
+                }
+                other => panic!("unexpected {other:?}"),
+            };
+            assert_eq!(conn.coordinator, vars["URL"]);
+            assert_eq!(
+                conn.security.token_file.as_deref(),
+                Some(Path::new("/shared/secrets/campaign.token"))
+            );
+            assert!(conn.security.tls_ca.is_some());
+            continue;
+        }
         if !line.starts_with("srun ") {
             continue;
         }
@@ -747,7 +780,10 @@ fn slurm_script_is_valid_shell_and_runs_the_real_commands() {
             other => panic!("unexpected {other:?}"),
         }
     }
-    assert_eq!(seen, BTreeSet::from(["coordinator", "worker"]));
+    assert_eq!(
+        seen,
+        BTreeSet::from(["coordinator", "worker", "submit", "front"])
+    );
     // The coordinator config it writes (heredoc) is a real one, with TLS and tokens.
     let body = text
         .split("<<TOML\n")
@@ -829,9 +865,18 @@ async fn generated_secrets_are_accepted_by_a_real_coordinator() {
     let (dir, _) = generated_secrets();
     let s = dir.path().join("s");
     // The token file holds one token per role, each the SHA-256 of its <role>.token,
-    // and the bench-agent's (worker + reader: it delivers and reads designs).
+    // a campaign client's (submitter + reader) and the bench-agent's (worker + reader:
+    // it delivers and reads designs).
     let store = TokenStore::load(&s.join("tokens.toml")).expect("tokens.toml loads");
-    assert_eq!(store.len(), 5);
+    assert_eq!(store.len(), 6);
+    let tok = std::fs::read_to_string(s.join("campaign.token")).unwrap();
+    let e = store
+        .verify(&tok, std::time::SystemTime::now())
+        .expect("the campaign token is in the file");
+    assert_eq!(
+        (e.name.as_str(), e.roles.as_slice()),
+        ("campaign", &[Role::Submitter, Role::Reader][..])
+    );
     let tok = std::fs::read_to_string(s.join("bench-agent.token")).unwrap();
     let e = store
         .verify(&tok, std::time::SystemTime::now())

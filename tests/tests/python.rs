@@ -8,7 +8,7 @@
 //!
 //! The environment is `$FLAPFARM_PYTHON` (a virtual environment's `python`), else
 //! `target/pyvenv/bin/python` (what `.ci/run` makes: the distribution's `python3 -m
-//! venv`, then `pip install ./python pytest grpcio-tools`). Without one the test is
+//! venv`, then `pip install ./python pytest grpcio-tools pyarrow`). Without one the test is
 //! skipped with a message saying how to make it, except in CI (`CI` set), where a
 //! missing environment is a failure: the suite must run there.
 
@@ -57,7 +57,7 @@ fn unusable(python: &Path) -> Option<String> {
 /// No environment outside CI: say how to make one and skip; in CI: fail.
 fn skip_or_fail(why: &str) {
     let how = "make one with `python3 -m venv target/pyvenv && target/pyvenv/bin/pip install \
-               ./python pytest grpcio-tools` (or set FLAPFARM_PYTHON)";
+               ./python pytest grpcio-tools pyarrow` (or set FLAPFARM_PYTHON)";
     if std::env::var_os("CI").is_some() {
         panic!("the Python suite must run in CI: {why}; {how}");
     }
