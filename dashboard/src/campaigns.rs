@@ -39,18 +39,16 @@ impl CampaignView {
         let config: Option<eval::CampaignConfig> =
             serde_json::from_value(overview.config.clone()).ok();
         let evaluator = config.as_ref().and_then(|c| eval::Evaluator::new(c).ok());
-        let (problem, genes) = match config.as_ref().map(|c| &c.problem) {
-            Some(eval::ProblemConfig::Wing(w)) => (
-                "wing".to_string(),
-                w.morphospace.genes().into_iter().map(|g| g.name).collect(),
-            ),
-            Some(eval::ProblemConfig::Test { name, .. }) => (name.clone(), Vec::new()),
-            Some(eval::ProblemConfig::External(p)) => (
-                format!("external/{}", p.name),
-                p.genes.iter().map(|g| g.name.clone()).collect(),
-            ),
-            None => ("unknown".to_string(), Vec::new()),
+        let problem = match config.as_ref().map(|c| &c.problem) {
+            Some(eval::ProblemConfig::Wing(_)) => "wing".to_string(),
+            Some(eval::ProblemConfig::Test { name, .. }) => name.clone(),
+            Some(eval::ProblemConfig::External(p)) => format!("external/{}", p.name),
+            None => "unknown".to_string(),
         };
+        let genes = evaluator
+            .as_ref()
+            .map(eval::Evaluator::gene_names)
+            .unwrap_or_default();
         let maximise = evaluator
             .as_ref()
             .map(|e| {
