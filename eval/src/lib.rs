@@ -16,6 +16,7 @@
 //! | [`evaluator`] | a campaign's view: genotype → task, outcome → [`Evaluation`] (objectives and stored figures) |
 //! | [`wire`] | the worker's boundary: a leased job → task, an outcome → the job's result |
 //! | [`json_text`] | JSON kept as text from where it is made to the column it is stored in |
+//! | [`overrides`] | `key=value` overrides of a config's TOML (`flapfarm campaign fork --set`) |
 
 pub mod bounds;
 pub mod config;
@@ -24,6 +25,7 @@ pub mod evaluator;
 pub mod external;
 pub mod guided;
 pub mod json_text;
+pub mod overrides;
 pub mod task;
 mod toml_error;
 pub mod wire;
