@@ -221,11 +221,19 @@ async fn a_failed_bench_job_is_not_a_result() {
     );
     let mut clients = farm.clients().await.expect("clients");
     // A lone coordinator has no agent to spawn: refused at submit, naming the key.
-    let spawning = guided("guided-spawn", 12, 4, "budget = 2\nbatch = 2\nevery_generations = 2");
+    let spawning = guided(
+        "guided-spawn",
+        12,
+        4,
+        "budget = 2\nbatch = 2\nevery_generations = 2",
+    );
     match clients.submit(&spawning).await {
         Err(flapfarm_tests::Error::Rpc { status, .. }) => {
             assert_eq!(status.code(), tonic::Code::InvalidArgument, "{status:?}");
-            assert!(status.message().contains("transferability.agent"), "{status:?}");
+            assert!(
+                status.message().contains("transferability.agent"),
+                "{status:?}"
+            );
         }
         other => panic!("a spawning guided campaign on a coordinator: {other:?}"),
     }
