@@ -104,7 +104,7 @@ impl TransferabilityConfig {
     pub fn round_at(&self, g: u64, generations: u64) -> Option<u32> {
         let every = self.every(generations);
         let r = (g + 1) / every;
-        ((g + 1) % every == 0 && r >= 1 && r <= u64::from(self.rounds()))
+        ((g + 1).is_multiple_of(every) && r >= 1 && r <= u64::from(self.rounds()))
             .then(|| u32::try_from(r - 1).ok())
             .flatten()
     }
