@@ -101,11 +101,11 @@ fn default_transfer_k() -> usize {
     13
 }
 
-fn default_transfer_agent() -> String {
+pub(crate) fn default_transfer_agent() -> String {
     SPAWN_AGENT.to_string()
 }
 
-fn default_rig_seed() -> u64 {
+pub(crate) fn default_rig_seed() -> u64 {
     1
 }
 

@@ -33,10 +33,10 @@ pub struct TransferabilityConfig {
     /// The bench-agent: `"spawn"` (`flapfarm run` starts one with the emulated rig and
     /// its auto-operator) or `"http://HOST:PORT"` of a running agent that delivers to this
     /// coordinator. Default `"spawn"`.
-    #[serde(default = "default_agent")]
+    #[serde(default = "crate::config::default_transfer_agent")]
     pub agent: String,
     /// Seed of a spawned emulated rig. Default 1.
-    #[serde(default = "default_rig_seed")]
+    #[serde(default = "crate::config::default_rig_seed")]
     pub rig_seed: u64,
     /// Wall-clock seconds per rig second of a spawned emulated rig, 0 to 100. Default 0.
     #[serde(default)]
@@ -61,12 +61,6 @@ fn default_budget() -> u32 {
 }
 fn default_batch() -> u32 {
     4
-}
-fn default_agent() -> String {
-    SPAWN_AGENT.to_string()
-}
-fn default_rig_seed() -> u64 {
-    1
 }
 fn default_explore() -> f64 {
     1.0
