@@ -898,11 +898,11 @@ async fn generated_secrets_are_accepted_by_a_real_coordinator() {
     use flapfarm_rpc::security::{ClientSecurity, ClientSecurityArgs, Role};
     let (dir, _) = generated_secrets();
     let s = dir.path().join("s");
-    // The token file holds one token per role, each the SHA-256 of its <role>.token,
-    // a campaign client's (submitter + reader) and the bench-agent's (worker + reader:
-    // it delivers and reads designs).
+    // The token file holds one token per role (worker, submitter, reader, operator,
+    // admin), each the SHA-256 of its <role>.token, a campaign client's (submitter +
+    // reader) and the bench-agent's (worker + reader: it delivers and reads designs).
     let store = TokenStore::load(&s.join("tokens.toml")).expect("tokens.toml loads");
-    assert_eq!(store.len(), 6);
+    assert_eq!(store.len(), 7);
     let tok = std::fs::read_to_string(s.join("campaign.token")).unwrap();
     let e = store
         .verify(&tok, std::time::SystemTime::now())
