@@ -45,7 +45,7 @@ struct RunHandle {
     job_id: i64,
     abort: AbortFlag,
     /// How the job ends if the run is aborted: set by CancelJob (CANCELLED) and by a
-    /// shutdown (FAILED); `None` = the operator's ABORT (FAILED).
+    /// shutdown (INTERRUPTED); `None` = the operator's ABORT (FAILED).
     end: Option<(JobState, String)>,
 }
 
@@ -784,8 +784,10 @@ impl Agent {
             let mut run = lock(&self.inner.run);
             match run.as_mut() {
                 Some(r) => {
+                    // INTERRUPTED, as a job running when the agent died is at its
+                    // next start: the wing is not at fault, and REMEASURE runs it again.
                     r.end = Some((
-                        JobState::Failed,
+                        JobState::Interrupted,
                         "the agent was shut down during the run; actuator stopped".into(),
                     ));
                     r.abort.abort();
