@@ -59,11 +59,6 @@ impl PickStatus {
             }
         })
     }
-
-    /// Whether nothing more will happen to it.
-    pub fn is_final(self) -> bool {
-        !matches!(self, PickStatus::Picked | PickStatus::Submitted)
-    }
 }
 
 /// A pick to store with its round.

@@ -483,18 +483,22 @@ async fn next_step(
 ) -> Result<Next> {
     let reason = (!job.reason.is_empty()).then(|| job.reason.clone());
     Ok(match v1::JobState::try_from(job.state) {
-        Ok(v1::JobState::Reported) if job.transfer_id > 0 => store
-            .measured_transfers(Some(campaign), false)
-            .await?
-            .into_iter()
-            .find(|m| m.transfer_id == job.transfer_id)
-            .map_or(Next::Wait, |m| {
-                Next::Final((
-                    PickStatus::Measured,
-                    Some((m.transfer_id, m.lift_mean_n)),
-                    None,
-                ))
-            }),
+        Ok(v1::JobState::Reported) if job.transfer_id > 0 => {
+            // One row by key: this runs for every reported pick on every poll.
+            match store.get_transfer(store::TransferId(job.transfer_id)).await {
+                Ok(t) if t.job.source.map(|k| k.campaign) == Some(campaign) => {
+                    t.result.map_or(Next::Wait, |r| {
+                        Next::Final((
+                            PickStatus::Measured,
+                            Some((job.transfer_id, r.lift_mean_n)),
+                            None,
+                        ))
+                    })
+                }
+                Ok(_) | Err(store::Error::NotFound { .. }) => Next::Wait,
+                Err(e) => return Err(e.into()),
+            }
+        }
         Ok(v1::JobState::Failed) => Next::Final((PickStatus::Failed, None, reason)),
         Ok(v1::JobState::Cancelled) => Next::Final((PickStatus::Cancelled, None, reason)),
         Ok(v1::JobState::Interrupted) if !remeasured => Next::Remeasure,
