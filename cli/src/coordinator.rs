@@ -24,7 +24,7 @@ use flapfarm_rpc::telemetry::{self, Readiness};
 
 use coordinator::config::{CoordinatorConfig, ServerLimits};
 use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
-use coordinator::farm::{Farm, FarmConfig, LeaseConfig};
+use coordinator::farm::{Farm, FarmConfig, LeaseConfig, VerifyConfig};
 use store::Store;
 
 /// Default `--listen`.
@@ -76,12 +76,26 @@ pub struct FarmArgs {
     /// `false`) [default: true].
     #[arg(long, value_name = "BOOL")]
     pub backup_leases: Option<bool>,
+    /// The share of jobs computed a second time, by another worker or the
+    /// coordinator, and compared bit for bit; a worker whose result differs is
+    /// quarantined [default: 0.02 for `flapfarm coordinator`, 0 for `flapfarm run`].
+    #[arg(long, value_name = "SHARE", value_parser = parse_share)]
+    pub verify_sample: Option<f64>,
+    /// Reuse a cached result a worker computed only once a second computation gave the
+    /// same bits (`true` or `false`) [default: true for `flapfarm coordinator`, false
+    /// for `flapfarm run`].
+    #[arg(long, value_name = "BOOL")]
+    pub verify_cache: Option<bool>,
 }
 
 impl FarmArgs {
-    /// The farm settings.
-    pub fn farm_config(&self, resume: bool) -> FarmConfig {
+    /// The farm settings, with `verify` where the flags say nothing of verification.
+    pub fn farm_config(&self, resume: bool, verify: VerifyConfig) -> FarmConfig {
         let defaults = LeaseConfig::default();
+        let verify = VerifyConfig {
+            sample: self.verify_sample.unwrap_or(verify.sample),
+            cache: self.verify_cache.unwrap_or(verify.cache),
+        };
         FarmConfig {
             queue: LeaseConfig {
                 lease_timeout: self
@@ -92,6 +106,7 @@ impl FarmArgs {
                 ..defaults
             },
             resume,
+            verify,
             ..FarmConfig::default()
         }
     }
@@ -117,7 +132,17 @@ impl FarmArgs {
             max_attempts: self.max_attempts.or(file.lease.max_attempts),
             max_message_mib: self.max_message_mib.or(Some(file.limits.max_message_mib)),
             backup_leases: self.backup_leases.or(file.lease.backup_leases),
+            verify_sample: self.verify_sample,
+            verify_cache: self.verify_cache,
         }
+    }
+}
+
+/// A share in [0, 1], for `--verify-sample`.
+fn parse_share(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err(format!("{text:?} is not a share in [0, 1]")),
     }
 }
 
@@ -187,7 +212,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let security = ServerSecurity::load(&file.security, addr, &COORDINATOR_ACCESS)?;
         let store = Store::open(&db).await?;
         let query_store = Store::open_read_only(&db).await?;
-        let farm = Farm::start(store.clone(), farm_args.farm_config(false)).await?;
+        let farm = Farm::start(store.clone(), farm_args.farm_config(false, file.verify())).await?;
         let readiness = Readiness::new();
         if let Some(m) = &metrics_listen {
             let (registry, hook) = coordinator::farm::metrics::registry(&farm);

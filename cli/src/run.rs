@@ -357,7 +357,10 @@ async fn run_farm(
         guided_report,
         stop,
     } = start;
-    let farm = Farm::start(store.clone(), args.farm.farm_config(false)).await?;
+    let config = args
+        .farm
+        .farm_config(false, coordinator::farm::VerifyConfig::default());
+    let farm = Farm::start(store.clone(), config).await?;
     let query_store = Store::open_read_only(&args.db).await?;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await

@@ -14,6 +14,10 @@
 //! max_attempts = 3
 //! backup_leases = true
 //!
+//! [verification]
+//! sample = 0.02
+//! cache = true
+//!
 //! [limits]
 //! max_message_mib = 16
 //! max_config_kib = 256
@@ -53,6 +57,9 @@ pub struct CoordinatorConfig {
     /// Leasing.
     #[serde(default)]
     pub lease: LeaseSettings,
+    /// Which results are checked by recomputation.
+    #[serde(default)]
+    pub verification: VerificationSettings,
     /// What a client may ask for.
     #[serde(default)]
     pub limits: ServerLimits,
@@ -73,6 +80,19 @@ pub struct LeaseSettings {
     /// Give workers idle at a generation's end backup leases of jobs other workers
     /// hold (first result stored). Default true.
     pub backup_leases: Option<bool>,
+}
+
+/// `[verification]`: results checked by recomputation (docs/security.md); the flags
+/// `--verify-sample` and `--verify-cache` win over these.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VerificationSettings {
+    /// The share of jobs a second worker (or the coordinator) computes again and
+    /// compares bit for bit, in [0, 1]. Default 0.02.
+    pub sample: Option<f64>,
+    /// Reuse a cached result computed by a worker only once a second computation gave
+    /// the same bits. Default true.
+    pub cache: Option<bool>,
 }
 
 /// `[limits]`: what one request or client may ask for. Excess: INVALID_ARGUMENT (a
@@ -266,7 +286,17 @@ impl CoordinatorConfig {
                 format!("{a} is outside [1, 100]"),
             ));
         }
+        c.verify().validate()?;
         Ok(c)
+    }
+
+    /// The `[verification]` settings over the coordinator's defaults.
+    pub fn verify(&self) -> crate::farm::VerifyConfig {
+        let d = crate::farm::VerifyConfig::COORDINATOR;
+        crate::farm::VerifyConfig {
+            sample: self.verification.sample.unwrap_or(d.sample),
+            cache: self.verification.cache.unwrap_or(d.cache),
+        }
     }
 
     /// Read a config file.

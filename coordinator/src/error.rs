@@ -43,6 +43,16 @@ pub enum Error {
         /// What failed.
         reason: String,
     },
+    /// A worker caught reporting a result that an independent recomputation did not
+    /// reproduce: refused for good.
+    #[error(
+        "worker {worker} is quarantined: a result it reported differed from an independent \
+         recomputation (see the worker.quarantined event)"
+    )]
+    Quarantined {
+        /// The worker's id.
+        worker: store::WorkerId,
+    },
     /// A row the caller named does not exist.
     #[error("{what} not found")]
     NotFound {
@@ -85,6 +95,7 @@ impl From<Error> for tonic::Status {
                 Code::FailedPrecondition
             }
             Error::NotFound { .. } => Code::NotFound,
+            Error::Quarantined { .. } => Code::PermissionDenied,
             Error::Internal { .. } => Code::Internal,
         };
         tonic::Status::new(code, e.to_string())

@@ -506,6 +506,29 @@ fn out_of_bounds(why: &str) -> String {
 }
 
 impl Evaluation {
+    /// Is `other` the same result, bit for bit: the same outcome (objectives compared
+    /// by their bits, a failure by being one) and the same figures? Constraint values are
+    /// not compared: the store keeps none, they follow from the figures. Wall time and diagnostics are not compared: they say how it ran, not what
+    /// it found. Simulations are deterministic, so two honest workers agree exactly.
+    pub fn same_result(&self, other: &Evaluation) -> bool {
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<u64>>();
+        let outcome = match (&self.outcome, &other.outcome) {
+            (
+                EngineOutcome::Evaluated { objectives: a, .. },
+                EngineOutcome::Evaluated { objectives: b, .. },
+            ) => bits(a) == bits(b),
+            (EngineOutcome::Failed { .. }, EngineOutcome::Failed { .. }) => true,
+            _ => false,
+        };
+        let figure = |a: Option<f64>, b: Option<f64>| a.map(f64::to_bits) == b.map(f64::to_bits);
+        outcome
+            && figure(self.lift_mean_n, other.lift_mean_n)
+            && figure(self.lift_cycle_sd_n, other.lift_cycle_sd_n)
+            && figure(self.power_mean_w, other.power_mean_w)
+            && figure(self.peak_torque_nm, other.peak_torque_nm)
+            && figure(self.peak_twist_rad, other.peak_twist_rad)
+    }
+
     /// The scalar figures of a wing's evaluation, if it has them all.
     fn figures(&self) -> Option<WingFigures> {
         Some(WingFigures {

@@ -205,6 +205,44 @@ impl Engine {
         Ok(())
     }
 
+    /// Replace the result of every member of the population for which `revised`
+    /// returns a new outcome, then redo the ranks, the crowding and the next
+    /// generation's genotypes: for results found to be wrong after they were told (a
+    /// worker caught lying, its results recomputed). Returns how many members changed.
+    /// Only between generations, like [`Engine::reconstrain`]; a finished run may be
+    /// revised too (its front changes).
+    pub fn revise(
+        &mut self,
+        mut revised: impl FnMut(&Individual) -> Option<Outcome>,
+    ) -> Result<usize> {
+        if self.told.iter().any(Option::is_some) {
+            return Err(Error::invalid(
+                "revise",
+                "results of the generation in progress were already told",
+            ));
+        }
+        // Every new result is checked before any is applied: an error changes nothing.
+        let mut new = Vec::new();
+        for (i, member) in self.state.population.iter().enumerate() {
+            if let Some(outcome) = revised(member) {
+                new.push((i, self.individual(outcome)?));
+            }
+        }
+        let changed = new.len();
+        for (i, mut ind) in new {
+            ind.genes = std::mem::take(&mut self.state.population[i].genes);
+            self.state.population[i] = ind;
+        }
+        if changed > 0 {
+            let all: Vec<usize> = (0..self.state.population.len()).collect();
+            let (rank, crowding) = self.rank_and_crowding(&self.state.population, &all);
+            self.rank = rank;
+            self.crowding = crowding;
+            self.prepare_batch();
+        }
+        Ok(changed)
+    }
+
     /// The resumable snapshot after the last completed generation.
     pub fn state(&self) -> &EngineState {
         &self.state

@@ -345,3 +345,65 @@ fn a_changed_constraint_steers_the_next_generation_and_resumes_identically() {
     e.tell(*key, p.evaluate(genes)).unwrap();
     assert!(e.reconstrain(forbid).is_err());
 }
+
+#[test]
+fn a_revised_lie_leaves_the_front_and_a_revision_with_the_truth_changes_nothing_else() {
+    let p = TestProblem::Zdt1;
+    let mut honest = Engine::new(p.spec(), small_config(), 9).unwrap();
+    drive(&mut honest, &p, |g, idx| {
+        if g >= 3 {
+            idx.clear();
+        }
+    });
+    // The same run, but one result of generation 2 is a lie that dominates everything.
+    let mut lied = Engine::new(p.spec(), small_config(), 9).unwrap();
+    let mut liar_genes = None;
+    while lied.generation() <= 3 {
+        let batch = lied.ask().unwrap();
+        for (key, genes) in &batch.designs {
+            let outcome = if key.generation == 2 && key.index == 0 {
+                liar_genes = Some(genes.clone());
+                nsga::Outcome::Evaluated {
+                    objectives: vec![-1e300, -1e300],
+                    violations: Vec::new(),
+                }
+            } else {
+                p.evaluate(genes)
+            };
+            lied.tell(*key, outcome).unwrap();
+        }
+    }
+    let liar_genes = liar_genes.unwrap();
+    assert_eq!(
+        lied.front().len(),
+        1,
+        "the lie dominates the whole population"
+    );
+    let n = lied
+        .revise(|ind| (ind.genes == liar_genes).then(|| p.evaluate(&ind.genes)))
+        .unwrap();
+    assert!(
+        n >= 1,
+        "the lied-about design (and any clone of it) is revised"
+    );
+    for ind in lied.front() {
+        let truth = p.evaluate(&ind.genes);
+        let nsga::Outcome::Evaluated { objectives, .. } = truth else {
+            panic!("ZDT1 does not fail");
+        };
+        assert_eq!(ind.objectives.as_deref(), Some(&objectives[..]));
+    }
+    assert!(
+        lied.front().len() > 1,
+        "the front is re-ranked without the lie"
+    );
+    // Revising with the true values of honest results changes nothing.
+    let before = honest.ask().unwrap();
+    let n = honest.revise(|ind| Some(p.evaluate(&ind.genes))).unwrap();
+    assert_eq!(n, honest.population().len());
+    assert_eq!(honest.ask().unwrap(), before, "the same offspring are bred");
+    // Not once a result of the next generation is told.
+    let (key, genes) = &before.designs[0];
+    honest.tell(*key, p.evaluate(genes)).unwrap();
+    assert!(honest.revise(|_| None).is_err());
+}

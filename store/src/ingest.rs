@@ -19,7 +19,7 @@ use sqlx::{AssertSqlSafe, Row};
 
 use super::JsonText;
 use super::types::{
-    CampaignId, EvalStatus, EvaluationRow, IngestReport, JobKey, StoredEvaluation, WorkerId,
+    CampaignId, EvalStatus, EvaluationRow, IngestReport, JobKey, StoredEvaluation, Trust, WorkerId,
 };
 use super::{Store, db_err, to_u32, with_pool};
 use crate::error::Result;
@@ -297,13 +297,13 @@ impl Store {
         })
     }
 
-    fn evaluation_select(&self, prefix: &str) -> String {
+    pub(crate) fn evaluation_select(&self, prefix: &str) -> String {
         let cols: Vec<String> = COLUMNS
             .split(',')
             .map(|c| format!("{prefix}{}", c.trim()))
             .collect();
         format!(
-            "SELECT {}, {} AS evaluated_at",
+            "SELECT {}, {prefix}trust AS trust, {} AS evaluated_at",
             cols.join(", "),
             self.backend().ts_sql(&format!("{prefix}evaluated_at"))
         )
@@ -404,9 +404,16 @@ impl Store {
                 cache_hits(&rows)?
             }
         };
+        // The earliest hit, unless a later one is trusted and it is not.
         for (key, hit) in rows {
-            if let Entry::Vacant(v) = out.entry(key) {
-                v.insert(hit);
+            match out.entry(key) {
+                Entry::Vacant(v) => {
+                    v.insert(hit);
+                }
+                Entry::Occupied(mut o) if !o.get().is_trusted() && hit.is_trusted() => {
+                    o.insert(hit);
+                }
+                Entry::Occupied(_) => {}
             }
         }
         Ok(out)
@@ -426,7 +433,7 @@ impl Store {
                 "{cols}, i.genotype_hash AS cache_key FROM individuals i CROSS JOIN evaluations e \
                  WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation \
                  AND e.idx = i.idx AND e.sim_version = $1 AND e.status = 'ok' \
-                 AND i.genotype_hash IN (SELECT value FROM json_each($2)) \
+                 AND e.trust <> 'invalidated' AND i.genotype_hash IN (SELECT value FROM json_each($2)) \
                  ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx"
             ),
             // Two LATERAL subqueries the planner may not flatten into joins (OFFSET 0,
@@ -442,7 +449,8 @@ impl Store {
                  FROM individuals i WHERE i.genotype_hash = k.hash OFFSET 0) i \
                  CROSS JOIN LATERAL (SELECT * FROM evaluations e \
                  WHERE e.campaign_id = i.campaign_id AND e.generation = i.generation \
-                 AND e.idx = i.idx AND e.sim_version = $1 AND e.status = 'ok' LIMIT 1) e \
+                 AND e.idx = i.idx AND e.sim_version = $1 AND e.status = 'ok' \
+                 AND e.trust <> 'invalidated' LIMIT 1) e \
                  ORDER BY e.evaluated_at, e.campaign_id, e.generation, e.idx"
             ),
         }
@@ -506,7 +514,7 @@ where
         .collect()
 }
 
-fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>
+pub(crate) fn evaluation_from_row<R>(r: &R) -> Result<StoredEvaluation>
 where
     R: Row,
     for<'a> &'a str: sqlx::ColumnIndex<R>,
@@ -555,8 +563,10 @@ where
         wall_time_ms: r.try_get("wall_time_ms").map_err(dec)?,
         sim_version: r.try_get("sim_version").map_err(dec)?,
     };
+    let trust: String = r.try_get("trust").map_err(dec)?;
     Ok(StoredEvaluation {
         row,
+        trust: trust.parse::<Trust>()?,
         evaluated_at: r.try_get("evaluated_at").map_err(dec)?,
     })
 }

@@ -56,6 +56,7 @@ pub mod readonly;
 mod report;
 mod stats;
 pub mod types;
+mod verification;
 pub mod writer;
 
 pub use dashboard::{CampaignOverview, DesignRow, EvaluationBrief, TransferCounts, WorkerActivity};
@@ -68,6 +69,7 @@ pub use profiles::{MeasuredTransfer, NewProfile, ProfileRow};
 pub use readonly::{Cell, QueryOptions, QueryResult};
 pub use report::{CampaignStats, HypervolumeRow, LatestFrontRow, TransferGapRow};
 pub use types::*;
+pub use verification::InvalidatedEvaluation;
 
 /// Migrations for SQLite, embedded at build time.
 pub static SQLITE_MIGRATOR: Migrator = sqlx::migrate!("../migrations/sqlite");

@@ -136,6 +136,18 @@ text_enum!(
 );
 
 text_enum!(
+    /// How far an evaluation is trusted (`evaluations.trust`; docs/security.md).
+    Trust {
+        /// One worker's word.
+        Unverified => "unverified",
+        /// An independent recomputation gave the same bits.
+        Verified => "verified",
+        /// Its worker was caught lying: never reused, recomputed by the coordinator.
+        Invalidated => "invalidated",
+    }
+);
+
+text_enum!(
     /// Where a bench job is (`transfers.status`).
     TransferStatus {
         /// Submitted, not yet picked up by a bench-agent.
@@ -253,8 +265,19 @@ pub struct EvaluationRow {
 pub struct StoredEvaluation {
     /// The stored values.
     pub row: EvaluationRow,
+    /// How far it is trusted.
+    pub trust: Trust,
     /// When it was stored, ISO-8601 UTC.
     pub evaluated_at: String,
+}
+
+impl StoredEvaluation {
+    /// May it be reused without a recomputation: verified, or made by the coordinator
+    /// itself (no worker: computed in process, or copied from a trusted row)?
+    pub fn is_trusted(&self) -> bool {
+        self.trust == Trust::Verified
+            || (self.trust == Trust::Unverified && self.row.worker.is_none())
+    }
 }
 
 /// What [`Store::ingest_evaluations`](super::Store::ingest_evaluations) did with a batch.

@@ -61,6 +61,8 @@ use store::{
 };
 use transferability::surrogate::Surrogate;
 
+mod revise;
+
 /// The engine state is stored with every this many generations (and the last one); a
 /// resume replays the generations after the newest stored state from their stored
 /// evaluations. At population 1,000 the state is ~680 KB of JSON: serialising and
@@ -127,6 +129,21 @@ pub struct Pending {
     pub genes: Vec<f64>,
     /// Its expressed wing (wing campaigns whose genotype could be expressed).
     pub wing: Option<wing::model::Wing>,
+    /// The cached result its evaluation must reproduce before that result is reused
+    /// (with [`CampaignDriver::verify_cache`]).
+    pub verifies: Option<CachedResult>,
+}
+
+/// A cached result not yet verified, reused only once a worker other than the one that
+/// computed it gives the same bits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CachedResult {
+    /// The stored evaluation's job key.
+    pub from: JobKey,
+    /// The worker that computed it.
+    pub worker: WorkerId,
+    /// Its result.
+    pub evaluation: Evaluation,
 }
 
 struct Open {
@@ -163,6 +180,8 @@ pub struct CampaignDriver {
     acks: Vec<Ack>,
     /// A guided campaign's surrogates ([`super::guide`]); `None` for an open-loop one.
     guide: Option<Guide>,
+    /// Reuse a cached result only once verified ([`CampaignDriver::verify_cache`]).
+    verify_cache: bool,
 }
 
 impl CampaignDriver {
@@ -281,6 +300,7 @@ impl CampaignDriver {
             unsaved: None,
             acks: Vec::new(),
             guide,
+            verify_cache: false,
         };
         // A stored state is taken before the round that may follow its generation.
         if let Some(g) = d.engine.generation().checked_sub(1) {
@@ -329,6 +349,13 @@ impl CampaignDriver {
     /// module docs); the caller awaits [`CampaignDriver::take_acks`].
     pub fn defer_writes(&mut self, writer: Writer) {
         self.writer = Some(writer);
+    }
+
+    /// Reuse a cached result computed by a worker only once it is verified: an
+    /// unverified one is computed again, as a job that must give the same bits
+    /// ([`Pending::verifies`]; the farm's checks).
+    pub fn verify_cache(&mut self, on: bool) {
+        self.verify_cache = on;
     }
 
     /// The deferred writes queued since the last call, oldest first: await each (in
@@ -403,7 +430,7 @@ impl CampaignDriver {
             Some(hits) => hits,
             None => self.look_up_cache(&rows, &done).await?,
         };
-        let copies = self.cache_copies(generation, &rows, &wings, &hits, &mut done);
+        let (copies, mut verifies) = self.cache_copies(generation, &rows, &wings, &hits, &mut done);
         if deferred {
             self.queue_individuals(generation, rows, &wings).await?;
         }
@@ -414,7 +441,12 @@ impl CampaignDriver {
             .into_iter()
             .zip(wings)
             .filter(|((k, _), _)| !done[k.index as usize])
-            .map(|((key, genes), wing)| Pending { key, genes, wing })
+            .map(|((key, genes), wing)| Pending {
+                verifies: verifies.remove(&key.index),
+                key,
+                genes,
+                wing,
+            })
             .collect();
         self.open = Some(Open {
             generation,
@@ -545,6 +577,8 @@ impl CampaignDriver {
     /// not `done` (then marked in `done`). A hit is reused only if it passes the checks a
     /// fresh result gets against its design (`wings`, by index): one stored before
     /// results were checked, or altered in the store since, is simulated again instead.
+    /// With [`CampaignDriver::verify_cache`], an unverified hit from a worker is not
+    /// copied: it is returned, by index, as the result that design's job must reproduce.
     fn cache_copies(
         &self,
         generation: u32,
@@ -552,8 +586,9 @@ impl CampaignDriver {
         wings: &[Option<wing::model::Wing>],
         hits: &HashMap<String, StoredEvaluation>,
         done: &mut [bool],
-    ) -> Vec<EvaluationRow> {
+    ) -> (Vec<EvaluationRow>, HashMap<u32, CachedResult>) {
         let mut copies = Vec::new();
+        let mut verifies = HashMap::new();
         for r in rows {
             let i = r.index as usize;
             if done[i] {
@@ -562,6 +597,20 @@ impl CampaignDriver {
             if let Some(hit) = hits.get(&r.genotype_hash)
                 && self.reusable(hit, wings.get(i).and_then(Option::as_ref))
             {
+                if self.verify_cache
+                    && !hit.is_trusted()
+                    && let Some(worker) = hit.row.worker
+                {
+                    verifies.insert(
+                        r.index,
+                        CachedResult {
+                            from: hit.row.key,
+                            worker,
+                            evaluation: stored_evaluation(&hit.row),
+                        },
+                    );
+                    continue;
+                }
                 let mut row = hit.row.clone();
                 let from = hit.row.key;
                 row.key = JobKey {
@@ -587,23 +636,13 @@ impl CampaignDriver {
                 done[i] = true;
             }
         }
-        copies
+        (copies, verifies)
     }
 
     /// Whether the cache's `hit` for a design (expressed as `wing`) may be reused.
     fn reusable(&self, hit: &StoredEvaluation, wing: Option<&wing::model::Wing>) -> bool {
         let row = &hit.row;
-        let stored = Evaluation {
-            outcome: stored_outcome(row),
-            lift_mean_n: row.lift_mean_n,
-            lift_cycle_sd_n: row.lift_cycle_sd_n,
-            power_mean_w: row.power_mean_w,
-            peak_torque_nm: row.peak_torque_nm,
-            peak_twist_rad: row.peak_twist_rad,
-            diagnostics: None,
-            wall_time_ms: row.wall_time_ms,
-        };
-        match self.evaluator.check_stored(&stored, wing) {
+        match self.evaluator.check_stored(&stored_evaluation(row), wing) {
             Ok(()) => true,
             Err(why) => {
                 tracing::warn!(
@@ -984,6 +1023,20 @@ pub fn evaluation_row(
         wall_time_ms: ev.wall_time_ms,
         sim_version: sim_version.to_string(),
     })
+}
+
+/// A stored evaluation's result (without its diagnostics).
+pub fn stored_evaluation(row: &EvaluationRow) -> Evaluation {
+    Evaluation {
+        outcome: stored_outcome(row),
+        lift_mean_n: row.lift_mean_n,
+        lift_cycle_sd_n: row.lift_cycle_sd_n,
+        power_mean_w: row.power_mean_w,
+        peak_torque_nm: row.peak_torque_nm,
+        peak_twist_rad: row.peak_twist_rad,
+        diagnostics: None,
+        wall_time_ms: row.wall_time_ms,
+    }
 }
 
 /// What the engine is told for a stored evaluation.

@@ -20,5 +20,5 @@ pub mod lineage;
 pub mod profile;
 pub mod runner;
 
-pub use driver::{CampaignDriver, Pending, Progress, RunSummary};
+pub use driver::{CachedResult, CampaignDriver, Pending, Progress, RunSummary};
 pub use runner::{RunOptions, run_campaign};

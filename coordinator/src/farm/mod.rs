@@ -14,6 +14,7 @@
 //! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
 //! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
 //! | [`rounds`] | a guided campaign's rig rounds: pick, submit, follow, refit, between generations |
+//! | [`verify`] | verification by recomputation: checked jobs settled, liars quarantined, their results recomputed |
 //!
 //! Every row a running campaign writes goes through the store's one [`Writer`] task
 //! (group commit of reported results, the generation bookkeeping in order behind them).
@@ -56,10 +57,13 @@ pub mod rounds;
 pub mod server;
 pub mod service;
 pub mod transfers;
+pub mod verify;
 
+use leases::{Check, Opinion, Source};
 pub use leases::{DrainNotice, LeaseConfig, LeaseTable, Verdict};
 pub use rounds::BenchLink;
 use store::writer::{Ack, Writer};
+pub use verify::VerifyConfig;
 
 /// How the farm runs.
 #[derive(Debug, Clone)]
@@ -71,6 +75,8 @@ pub struct FarmConfig {
     pub resume: bool,
     /// How guided campaigns reach their bench-agent (`[transferability]`).
     pub bench: BenchLink,
+    /// Which results are checked by recomputation ([`verify`]).
+    pub verify: VerifyConfig,
 }
 
 impl Default for FarmConfig {
@@ -78,6 +84,7 @@ impl Default for FarmConfig {
         FarmConfig {
             queue: LeaseConfig::default(),
             resume: true,
+            verify: VerifyConfig::default(),
             bench: BenchLink::default(),
         }
     }
@@ -168,6 +175,9 @@ struct Inner {
     out_of_bounds: AtomicU64,
     /// The bench-agent `agent = "spawn"` means, once `flapfarm run` has spawned it.
     spawned_agent: Mutex<Option<String>>,
+    /// Counts quarantines: a campaign that sees it change recomputes the invalidated
+    /// results it holds at its next generation boundary.
+    quarantines: watch::Sender<u64>,
 }
 
 /// The farm: shared by the gRPC handlers, cheap to clone.
@@ -210,7 +220,7 @@ impl Farm {
         let farm = Farm {
             inner: Arc::new(Inner {
                 writer: Writer::spawn(store.clone()),
-                leases: Mutex::new(LeaseTable::new(config.queue)),
+                leases: Mutex::new(LeaseTable::new(config.queue).with_sample(config.verify.sample)),
                 store,
                 config,
                 work: Notify::new(),
@@ -220,8 +230,12 @@ impl Farm {
                 evaluations_stored: AtomicU64::new(0),
                 out_of_bounds: AtomicU64::new(0),
                 spawned_agent: Mutex::new(None),
+                quarantines: watch::channel(0).0,
             }),
         };
+        for id in farm.inner.store.quarantined_workers().await? {
+            lock(&farm.inner.leases).quarantine(id);
+        }
         tokio::spawn(sweeper(Arc::downgrade(&farm.inner)));
         if farm.inner.config.resume {
             farm.resume_unfinished().await?;
@@ -511,10 +525,24 @@ impl Farm {
         // The generation bookkeeping is written behind the jobs, in order; a failed
         // write fails the campaign (awaited while the generation runs).
         driver.defer_writes(self.inner.writer.clone());
+        driver.verify_cache(self.inner.config.verify.cache);
+        let mut quarantines = self.inner.quarantines.subscribe();
+        quarantines.mark_changed();
         let mut acks: VecDeque<Ack> = VecDeque::new();
         loop {
             if inbox.interrupted() {
                 return Ok(None);
+            }
+            if quarantines.has_changed().unwrap_or(false) {
+                quarantines.mark_unchanged();
+                // Recomputed results replace rows the queued writes may still hold.
+                for ack in acks.drain(..) {
+                    ack.await?;
+                }
+                for ack in driver.take_acks() {
+                    ack.await?;
+                }
+                driver.revise_invalidated().await?;
             }
             if let Some(due) = driver.due_round() {
                 // The picks reference this campaign's stored individuals, and the agent
@@ -593,14 +621,32 @@ impl Farm {
         });
         let mut unbuildable: Vec<(Key, Evaluation)> = Vec::new();
         let mut chunk = Vec::with_capacity(ENQUEUE_CHUNK);
+        let mut checks = Vec::new();
         let n_todo = todo.len();
-        for (i, p) in todo.iter().enumerate() {
+        for (i, p) in todo.iter_mut().enumerate() {
             match evaluator.task_for(&p.genes, p.wing.as_ref()) {
-                Ok(task) => chunk.push(job(id, generation, p.key.index, sim_version, task)),
+                Ok(task) => {
+                    let (key, job) = job(id, generation, p.key.index, sim_version, task);
+                    if let Some(c) = p.verifies.take() {
+                        checks.push((key, Check::of_cached(c.from, c.worker, c.evaluation)));
+                    }
+                    chunk.push((key, job));
+                }
                 Err(reason) => unbuildable.push((p.key, Evaluation::failed(reason))),
             }
             if !chunk.is_empty() && (chunk.len() == ENQUEUE_CHUNK || i + 1 == n_todo) {
-                lock(&self.inner.leases).enqueue(std::mem::take(&mut chunk));
+                let mut q = lock(&self.inner.leases);
+                let keys: Vec<JobKey> = chunk.iter().map(|(k, _)| *k).collect();
+                q.enqueue(std::mem::take(&mut chunk));
+                for (key, check) in checks.drain(..) {
+                    q.require_check(key, check);
+                }
+                for key in keys {
+                    if !q.is_checked(key) && q.sampled(key) {
+                        q.require_check(key, Check::sampled());
+                    }
+                }
+                drop(q);
                 self.inner.work.notify_waiters();
             }
         }
@@ -712,6 +758,7 @@ impl Farm {
                 threads: r.capacity,
             })
             .await?;
+        lock(&self.inner.leases).refuse_quarantined(id)?;
         lock(&self.inner.leases).register(
             id,
             LeaseTable::session(&r.sim_version, r.capacity, &name).serving(problems),
@@ -756,6 +803,7 @@ impl Farm {
             let now = Instant::now();
             let (got, cancelled, drain) = {
                 let mut q = lock(&self.inner.leases);
+                q.refuse_quarantined(id)?;
                 let got = q.lease(id, r.max_jobs as usize, now)?;
                 (got, q.take_cancelled(id), q.note_drained(id))
             };
@@ -816,6 +864,7 @@ impl Farm {
         let mut rejected = Vec::new();
         {
             let mut q = lock(&self.inner.leases);
+            q.refuse_quarantined(id)?;
             if q.heartbeat(id, now).is_none() {
                 return Err(Self::unknown_worker(id));
             }
@@ -825,7 +874,8 @@ impl Farm {
                     Verdict::Accept => {
                         q.observe_job_ms(id, res.wall_time_ms);
                         let design = q.job(key).and_then(eval::wire::job_design);
-                        accepted.push((key, res, design));
+                        let checked = q.is_checked(key);
+                        accepted.push((key, res, design, checked));
                     }
                     Verdict::Duplicate => duplicates += 1,
                     Verdict::Reject(why) => rejected.push(why),
@@ -839,14 +889,23 @@ impl Farm {
         let mut rows = Vec::with_capacity(accepted.len());
         let mut told = Vec::with_capacity(accepted.len());
         let mut bad = Vec::new();
+        let mut opinions = Vec::new();
         {
             let campaigns = lock(&self.inner.campaigns);
-            for (key, res, design) in accepted {
+            for (key, res, design, checked) in accepted {
                 let Some(a) = campaigns.get(&key.campaign) else {
                     bad.push((key, format!("job {key}: campaign is not running")));
                     continue;
                 };
                 match a.evaluator.from_result(res, design.as_ref()) {
+                    Ok(ev) if checked => opinions.push((
+                        key,
+                        Opinion {
+                            source: Source::Worker(id),
+                            evaluation: ev,
+                            attempt: res.attempt,
+                        },
+                    )),
                     Ok(ev) => {
                         note_out_of_bounds(&self.inner, id, key, &ev);
                         let row = crate::campaign::driver::evaluation_row(
@@ -879,11 +938,12 @@ impl Farm {
             }
             return Err(e.into());
         }
-        let accepted_n = u32::try_from(told.len()).unwrap_or(u32::MAX);
+        let accepted_n = u32::try_from(told.len() + opinions.len()).unwrap_or(u32::MAX);
         self.inner
             .evaluations_stored
             .fetch_add(told.len() as u64, Ordering::Relaxed);
         self.deliver(told);
+        self.settle_opinions(opinions).await?;
         let cancelled = lock(&self.inner.leases).take_cancelled(id);
         Ok(v1::ReportResponse {
             accepted: accepted_n,
@@ -916,7 +976,9 @@ impl Farm {
     /// A heartbeat; whether the worker should drain.
     pub fn heartbeat(&self, r: &v1::HeartbeatRequest) -> Result<v1::HeartbeatResponse> {
         let id = WorkerId(r.worker_id);
-        match lock(&self.inner.leases).heartbeat(id, Instant::now()) {
+        let mut q = lock(&self.inner.leases);
+        q.refuse_quarantined(id)?;
+        match q.heartbeat(id, Instant::now()) {
             Some(drain) => Ok(v1::HeartbeatResponse { drain }),
             None => Err(Self::unknown_worker(id)),
         }
@@ -1109,6 +1171,9 @@ async fn sweeper(inner: std::sync::Weak<Inner>) {
                 }
             }
             Err(e) => tracing::error!(error = %e, "lease sweep failed"),
+        }
+        if let Err(e) = farm.settle_stranded().await {
+            tracing::error!(error = %e, "cannot settle the checked jobs no worker can take");
         }
         drop(farm);
         tokio::time::sleep(period).await;

@@ -55,8 +55,10 @@ use crate::{Error, Result};
 use store::{CampaignId, JobKey, WorkerId};
 
 mod backup;
+pub mod checks;
 pub mod serves;
 
+pub use checks::{Check, Decision, Opinion, Source};
 pub use serves::Serves;
 
 /// Leasing rules.
@@ -127,6 +129,8 @@ struct JobEntry {
     ahead: u32,
     /// The holder that did not report it, told once the result is committed.
     loser: Option<WorkerId>,
+    /// Its opinions so far, if it is checked ([`checks`]).
+    check: Option<Check>,
 }
 
 impl JobEntry {
@@ -232,6 +236,12 @@ pub struct LeaseTable {
     completed: HashSet<CampaignId>,
     /// Moving average of reported jobs' wall time, ms (see [`LeaseTable::observe_job_ms`]).
     job_ms: Option<f64>,
+    /// The share of jobs checked by recomputation ([`checks`]).
+    sample: f64,
+    /// The random key of the hash that samples them.
+    sample_key: std::collections::hash_map::RandomState,
+    /// Workers caught lying: refused for good.
+    quarantined: HashSet<WorkerId>,
 }
 
 /// Can a worker of simulator version `worker` run jobs of a campaign whose evaluations
@@ -263,7 +273,20 @@ impl LeaseTable {
             backups: 0,
             completed: HashSet::new(),
             job_ms: None,
+            sample: 0.0,
+            sample_key: std::collections::hash_map::RandomState::new(),
+            quarantined: HashSet::new(),
         }
+    }
+
+    /// Check this share of jobs by recomputation (0 to 1; see [`checks`]).
+    pub fn with_sample(mut self, sample: f64) -> LeaseTable {
+        self.sample = if sample.is_finite() {
+            sample.clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        self
     }
 
     /// A job's wall time, ms, as reported by worker `id`: the moving averages (weight
@@ -341,6 +364,7 @@ impl LeaseTable {
                     leased_at: None,
                     ahead: 0,
                     loser: None,
+                    check: None,
                 },
             );
             self.pending.push_back(key);
@@ -569,7 +593,8 @@ impl LeaseTable {
             let Some(entry) = self.jobs.get_mut(&key) else {
                 continue;
             };
-            if !runnable {
+            // A checked job goes to a worker that has not computed it yet.
+            if !runnable || entry.check.as_ref().is_some_and(|c| c.heard_from(id)) {
                 skipped.push(key);
                 continue;
             }

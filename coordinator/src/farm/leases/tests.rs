@@ -1,4 +1,5 @@
 use super::*;
+use eval::Evaluation;
 
 const SIM: &str = "wing-sim/1.1.0";
 
@@ -415,4 +416,172 @@ fn incompatible_workers_get_nothing_and_a_reason() {
     assert_eq!(q.lease(WorkerId(2), 1, now).unwrap().unwrap().len(), 1);
     assert!(compatible("wing-sim/2.0.0", "test-problem/zdt1"));
     assert!(!compatible("wing-sim/2.0", "wing-sim/2.0.0+abc"));
+}
+
+fn objectives(values: &[f64]) -> Evaluation {
+    Evaluation {
+        outcome: nsga::Outcome::Evaluated {
+            objectives: values.to_vec(),
+            violations: Vec::new(),
+        },
+        lift_mean_n: None,
+        lift_cycle_sd_n: None,
+        power_mean_w: None,
+        peak_torque_nm: None,
+        peak_twist_rad: None,
+        diagnostics: None,
+        wall_time_ms: 1.0,
+    }
+}
+
+fn opinion(worker: u64, values: &[f64], attempt: u32) -> Opinion {
+    Opinion {
+        source: Source::Worker(WorkerId(worker as i64)),
+        evaluation: objectives(values),
+        attempt,
+    }
+}
+
+#[test]
+fn a_checked_job_goes_to_a_second_worker_and_agreement_settles_it() {
+    let (mut q, now) = queue(1, 1000);
+    q.require_check(key(0), Check::sampled());
+    let a = q.lease(WorkerId(1), 1, now).unwrap().unwrap();
+    assert_eq!(
+        q.begin_report(WorkerId(1), key(0), a[0].attempt),
+        Verdict::Accept
+    );
+    let d = q.add_opinion(key(0), opinion(1, &[0.5, 0.25], a[0].attempt));
+    assert!(
+        matches!(d, Some(Decision::Another { disputed: false })),
+        "{d:?}"
+    );
+    q.requeue_for_opinion(key(0));
+    // Not to the worker that computed it...
+    assert!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().is_empty());
+    assert!(q.another_worker_for(key(0)));
+    // ...to the other, under a new attempt.
+    let b = q.lease(WorkerId(2), 1, now).unwrap().unwrap();
+    assert_eq!(b.len(), 1);
+    assert!(b[0].attempt > a[0].attempt);
+    assert_eq!(
+        q.begin_report(WorkerId(2), key(0), b[0].attempt),
+        Verdict::Accept
+    );
+    let Some(Decision::Agreed {
+        agreed,
+        liars,
+        verifies,
+    }) = q.add_opinion(key(0), opinion(2, &[0.5, 0.25], b[0].attempt))
+    else {
+        panic!("two equal opinions agree");
+    };
+    assert!(liars.is_empty());
+    assert!(verifies.is_none());
+    assert_eq!(agreed.source, Source::Worker(WorkerId(1)));
+    assert!(q.commit(key(0)));
+}
+
+#[test]
+fn a_disagreement_is_decided_by_a_third_opinion_and_names_the_liar() {
+    let (mut q, now) = queue(1, 1000);
+    q.require_check(key(0), Check::sampled());
+    let a = q.lease(WorkerId(1), 1, now).unwrap().unwrap();
+    q.begin_report(WorkerId(1), key(0), a[0].attempt);
+    q.add_opinion(key(0), opinion(1, &[0.5, 0.2], a[0].attempt));
+    q.requeue_for_opinion(key(0));
+    let b = q.lease(WorkerId(2), 1, now).unwrap().unwrap();
+    q.begin_report(WorkerId(2), key(0), b[0].attempt);
+    let d = q.add_opinion(key(0), opinion(2, &[0.5, 0.25], b[0].attempt));
+    assert!(
+        matches!(d, Some(Decision::Another { disputed: true })),
+        "{d:?}"
+    );
+    // Only two workers, both heard: no worker can decide, the coordinator must.
+    assert!(!q.another_worker_for(key(0)));
+    let Some(Decision::Agreed { agreed, liars, .. }) = q.add_opinion(
+        key(0),
+        Opinion {
+            source: Source::Coordinator,
+            evaluation: objectives(&[0.5, 0.25]),
+            attempt: 1,
+        },
+    ) else {
+        panic!("the coordinator's opinion decides");
+    };
+    assert_eq!(liars, vec![WorkerId(1)]);
+    assert_eq!(agreed.source, Source::Worker(WorkerId(2)));
+    // Bits, not values: -0.0 is not 0.0.
+    assert!(!objectives(&[0.0]).same_result(&objectives(&[-0.0])));
+}
+
+#[test]
+fn a_quarantined_worker_is_refused_and_its_opinions_forgotten() {
+    let (mut q, now) = queue(2, 1000);
+    q.require_check(key(0), Check::sampled());
+    let a = q.lease(WorkerId(1), 2, now).unwrap().unwrap();
+    assert_eq!(a.len(), 1, "a fair share of two jobs for two workers");
+    q.begin_report(WorkerId(1), key(0), a[0].attempt);
+    q.add_opinion(key(0), opinion(1, &[0.5, 0.2], a[0].attempt));
+    q.requeue_for_opinion(key(0));
+    q.quarantine(WorkerId(1));
+    assert!(q.is_quarantined(WorkerId(1)));
+    assert!(matches!(
+        q.refuse_quarantined(WorkerId(1)),
+        Err(crate::Error::Quarantined { .. })
+    ));
+    assert!(q.refuse_quarantined(WorkerId(2)).is_ok());
+    assert!(!q.is_registered(WorkerId(1)));
+    // Its opinion is gone: the honest worker's is the first, and another is needed.
+    let b = q.lease(WorkerId(2), 2, now).unwrap().unwrap();
+    assert!(b.iter().any(|j| j.key.unwrap().index == 0));
+    q.begin_report(WorkerId(2), key(0), b[0].attempt);
+    let d = q.add_opinion(key(0), opinion(2, &[0.5, 0.25], b[0].attempt));
+    assert!(
+        matches!(d, Some(Decision::Another { disputed: false })),
+        "{d:?}"
+    );
+}
+
+#[test]
+fn a_cached_result_is_verified_only_by_another_worker_agreeing() {
+    let (mut q, now) = queue(1, 1000);
+    let from = JobKey {
+        campaign: CampaignId(7),
+        generation: 3,
+        index: 4,
+    };
+    q.require_check(
+        key(0),
+        Check::of_cached(from, WorkerId(1), objectives(&[0.1, 0.9])),
+    );
+    // Its author may not verify it.
+    assert!(q.lease(WorkerId(1), 1, now).unwrap().unwrap().is_empty());
+    let b = q.lease(WorkerId(2), 1, now).unwrap().unwrap();
+    q.begin_report(WorkerId(2), key(0), b[0].attempt);
+    let Some(Decision::Agreed {
+        verifies, liars, ..
+    }) = q.add_opinion(key(0), opinion(2, &[0.1, 0.9], b[0].attempt))
+    else {
+        panic!("agreement");
+    };
+    assert_eq!(verifies, Some(from));
+    assert!(liars.is_empty());
+}
+
+#[test]
+fn sampling_takes_about_the_share_asked_and_none_at_zero() {
+    let q = LeaseTable::new(LeaseConfig::default()).with_sample(0.1);
+    let keys = (0..20_000).map(|i| JobKey {
+        campaign: CampaignId(1),
+        generation: i / 100,
+        index: i % 100,
+    });
+    let n = keys.clone().filter(|k| q.sampled(*k)).count();
+    // Binomial(20000, 0.1): sd ≈ 42; 6 sd either side.
+    assert!((1750..=2250).contains(&n), "{n} of 20000 sampled at 0.1");
+    let none = LeaseTable::new(LeaseConfig::default());
+    assert!(keys.clone().all(|k| !none.sampled(k)));
+    let all = LeaseTable::new(LeaseConfig::default()).with_sample(1.0);
+    assert!(keys.clone().all(|k| all.sampled(k)));
 }
