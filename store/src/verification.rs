@@ -102,6 +102,18 @@ impl Store {
         })
     }
 
+    /// Invalidate every result of a quarantined worker not verified (rows of its that were
+    /// still being written when it was quarantined); how many.
+    pub async fn invalidate_quarantined_results(&self) -> Result<u64> {
+        let sql = "UPDATE evaluations SET trust = 'invalidated' WHERE trust = 'unverified' \
+                   AND worker_id IN (SELECT worker_id FROM worker_quarantines)";
+        with_pool!(self, pool => sqlx::query(sql)
+            .execute(pool)
+            .await
+            .map(|r| r.rows_affected()))
+        .map_err(|e| db_err("invalidating the results of quarantined workers", e))
+    }
+
     /// Every quarantined worker.
     pub async fn quarantined_workers(&self) -> Result<Vec<WorkerId>> {
         let sql = "SELECT worker_id FROM worker_quarantines ORDER BY worker_id";

@@ -166,8 +166,14 @@ async fn run_load(connections: usize, seconds: f64) {
         "calls failed under load\n{}",
         farm.logs()
     );
-    // Each stored evaluation was accepted once from a worker, or copied from the cache.
-    assert!(get(&counters.accepted) <= total as u64);
+    // Each stored evaluation was accepted once from a worker, or copied from the cache;
+    // a verified one (checked by recomputation) took a second worker's result too.
+    let verified = flapfarm_tests::store::scalar(
+        &farm.db,
+        "SELECT COUNT(*) FROM evaluations WHERE trust = 'verified'",
+    )
+    .expect("verified count");
+    assert!(get(&counters.accepted) <= (total + verified) as u64);
     assert!(get(&counters.accepted) > 0);
     assert_eq!(mon.health_bad, 0, "health was not SERVING in some checks");
     assert!(mon.health_checks > 0);

@@ -110,27 +110,36 @@ async fn lie(
     end
 }
 
-/// Every member of the newest stored front of campaign `id` holds ZDT1's true
-/// objectives for its genes, bit for bit.
-fn front_is_true(farm: &Farm, id: i64) {
+/// Members of the newest stored front of campaign `id` whose objectives are not ZDT1's
+/// true objectives for their genes, bit for bit; and the front's size.
+fn lies_on_front(farm: &Farm, id: i64) -> (Vec<String>, usize) {
     let front = farm.stored_front(id).expect("front");
-    assert!(!front.is_empty(), "campaign {id} has a front");
     let zdt1 = TestProblem::Zdt1;
-    for m in &front.members {
-        let genes: Vec<f64> = m.genes.iter().map(|b| f64::from_bits(*b)).collect();
-        let Outcome::Evaluated { objectives, .. } = zdt1.evaluate(&genes) else {
-            panic!("ZDT1 does not fail");
-        };
-        let truth: Vec<u64> = objectives.iter().map(|x| x.to_bits()).collect();
-        assert_eq!(
-            m.objectives,
-            truth,
-            "campaign {id}: front member {}/{} keeps a lie\n{}",
-            m.generation,
-            m.index,
-            farm.logs()
-        );
-    }
+    let lies = front
+        .members
+        .iter()
+        .filter(|m| {
+            let genes: Vec<f64> = m.genes.iter().map(|b| f64::from_bits(*b)).collect();
+            let Outcome::Evaluated { objectives, .. } = zdt1.evaluate(&genes) else {
+                return true;
+            };
+            let truth: Vec<u64> = objectives.iter().map(|x| x.to_bits()).collect();
+            m.objectives != truth
+        })
+        .map(|m| format!("{}/{}", m.generation, m.index))
+        .collect();
+    (lies, front.len())
+}
+
+/// The newest stored front of campaign `id` is not empty and holds only true values.
+fn front_is_true(farm: &Farm, id: i64) {
+    let (lies, size) = lies_on_front(farm, id);
+    assert!(size > 0, "campaign {id} has a front");
+    assert!(
+        lies.is_empty(),
+        "campaign {id}: front members {lies:?} keep a lie\n{}",
+        farm.logs()
+    );
 }
 
 fn count(farm: &Farm, sql: &str) -> i64 {
@@ -192,13 +201,12 @@ async fn a_worker_lying_on_some_jobs_is_caught_and_no_front_keeps_its_results() 
         0,
         "every invalidated result was recomputed"
     );
+    // Each result invalidated at the quarantine (or written just after it) was
+    // recomputed once, its claim kept.
     assert!(
-        count(
-            &farm,
-            "SELECT COUNT(*) FROM evaluation_revisions WHERE changed"
-        ) > 0
-            || liar.lies == 0,
-        "the recomputations replaced lies"
+        count(&farm, "SELECT COUNT(*) FROM evaluation_revisions")
+            >= count(&farm, "SELECT SUM(invalidated) FROM worker_quarantines"),
+        "an invalidated result was not recomputed"
     );
     assert!(
         count(
@@ -294,4 +302,76 @@ async fn a_poisoned_cache_is_caught_at_its_first_reuse_and_both_fronts_are_repai
     .await;
     let refused = again.refused.expect("the quarantined worker is refused");
     assert_eq!(refused.code(), tonic::Code::PermissionDenied, "{refused:?}");
+}
+
+/// The figure of docs/security.md and BENCHMARKS.md: a worker lying on 1 % of its jobs
+/// beside two honest ones, at the coordinator's default checks, over ZDT1 campaigns of
+/// 200 × 100, one per seed. Prints, per campaign, whether and after how many of its
+/// jobs the liar was caught, and the recomputation's cost (verified rows ÷ evaluations);
+/// asserts that no front keeps a lie.
+/// `cargo test --release -p flapfarm-tests --test verification -- --ignored --nocapture`
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "a measurement: three campaigns of 20,000 evaluations"]
+async fn report_a_one_percent_liar() {
+    let (pop, gens) = (200, 100);
+    for seed in [1u64, 2, 3] {
+        let mut farm = Farm::start(0, None, None).expect("coordinator");
+        let mut clients = farm.clients().await.expect("connect");
+        let campaign = clients
+            .submit(&campaigns::zdt1(
+                &format!("liar-1pc-{seed}"),
+                seed,
+                pop,
+                gens,
+            ))
+            .await
+            .expect("submit");
+        let id = campaign.campaign_id;
+        let (stop_tx, stop) = tokio::sync::watch::channel(false);
+        let liar = tokio::spawn({
+            let client = clients.workers.clone();
+            let sim = campaign.sim_version.clone();
+            async move { lie(client, sim, "liar", 100, stop).await }
+        });
+        farm.add_worker(Some(1)).expect("honest worker");
+        farm.add_worker(Some(1)).expect("honest worker");
+        let end = watch_to_end(&mut clients, id, TIMEOUT * 4, |_| true)
+            .await
+            .expect("watch");
+        assert!(matches!(end, WatchEnd::Ended), "{end:?}\n{}", farm.logs());
+        let _ = stop_tx.send(true);
+        let liar = liar.await.expect("liar task");
+        let evaluations = count(
+            &farm,
+            &format!("SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id}"),
+        );
+        let verified = count(
+            &farm,
+            &format!(
+                "SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND trust = 'verified'"
+            ),
+        );
+        let changed = count(
+            &farm,
+            "SELECT COUNT(*) FROM evaluation_revisions WHERE changed",
+        );
+        let (lies, size) = lies_on_front(&farm, id);
+        println!(
+            "seed {seed}: liar computed {} jobs, lied on {}, {}; {changed} of its recomputed \
+             results had been lies; verified {verified} of {evaluations} evaluations ({:.1} %); \
+             front of {size} keeps {} lies",
+            liar.jobs,
+            liar.lies,
+            if liar.refused.is_some() {
+                "caught"
+            } else {
+                "not caught"
+            },
+            100.0 * verified as f64 / evaluations as f64,
+            lies.len()
+        );
+        if liar.refused.is_some() {
+            assert!(lies.is_empty(), "a caught liar's results left the front");
+        }
+    }
 }

@@ -26,6 +26,7 @@ impl CampaignDriver {
     /// external problem cannot be recomputed here: its invalidated rows stay
     /// invalidated (never reused) and are reported.
     pub async fn revise_invalidated(&mut self) -> Result<usize> {
+        self.store.invalidate_quarantined_results().await?;
         let invalid = self.store.invalidated_evaluations(self.campaign).await?;
         if invalid.is_empty() {
             return Ok(0);

@@ -46,6 +46,9 @@ impl LeaseTable {
                 continue;
             };
             let job = entry.next_attempt();
+            if let Some(c) = &mut entry.check {
+                c.leased_to(id);
+            }
             entry.backup = Some(Backup {
                 worker: id,
                 attempt: job.attempt,

@@ -51,6 +51,9 @@ pub struct Check {
     opinions: Vec<Opinion>,
     /// The stored evaluation being verified by this job (a cache hit's first reuse).
     verifies: Option<JobKey>,
+    /// Every worker that held a lease of it: a late copy from one of them (a lost
+    /// backup, a lease given up) is a duplicate once the job is back in the queue.
+    held: HashSet<WorkerId>,
 }
 
 impl Check {
@@ -69,12 +72,23 @@ impl Check {
                 attempt: 1,
             }],
             verifies: Some(from),
+            held: HashSet::new(),
         }
     }
 
     /// Has worker `id` given an opinion (so another must be asked)?
     pub fn heard_from(&self, id: WorkerId) -> bool {
         self.opinions.iter().any(|o| o.source == Source::Worker(id))
+    }
+
+    /// Worker `id` is given a lease of the job.
+    pub(super) fn leased_to(&mut self, id: WorkerId) {
+        self.held.insert(id);
+    }
+
+    /// Has worker `id` held a lease of the job, or given an opinion on it?
+    pub(super) fn knows(&self, id: WorkerId) -> bool {
+        self.held.contains(&id) || self.heard_from(id)
     }
 
     /// Workers that gave an opinion.
@@ -195,9 +209,9 @@ impl LeaseTable {
         {
             s.leases.remove(&key);
         }
+        // `loser` stays: its late copy of the job is a duplicate (see `begin_report`).
         if !matches!(entry.state, JobState::Pending) {
             entry.state = JobState::Pending;
-            entry.loser = None;
             self.pending.push_front(key);
         }
     }

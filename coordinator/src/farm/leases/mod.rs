@@ -599,6 +599,9 @@ impl LeaseTable {
                 continue;
             }
             let job = entry.next_attempt();
+            if let Some(c) = &mut entry.check {
+                c.leased_to(id);
+            }
             self.leases_seq += 1;
             entry.leased_seq = self.leases_seq;
             entry.leased_at = Some(now);
@@ -649,6 +652,12 @@ impl LeaseTable {
                     s.cancelled.push(key);
                 }
                 return Verdict::Accept;
+            }
+            // A checked job back in the queue for another opinion: a late copy from the
+            // holder that lost it, or a second one from a worker already heard, adds
+            // nothing.
+            if entry.check.as_ref().is_some_and(|c| c.knows(id)) {
+                return Verdict::Duplicate;
             }
             return match entry.state {
                 // The other copy of a backed-up job is being stored.
