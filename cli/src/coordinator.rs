@@ -24,6 +24,7 @@ use flapfarm_rpc::telemetry::{self, Readiness};
 
 use coordinator::config::{CoordinatorConfig, ServerLimits};
 use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
+use coordinator::farm::leases::{Holding, LeaseSnapshot};
 use coordinator::farm::{Farm, FarmConfig, LeaseConfig};
 use store::Store;
 
@@ -122,12 +123,14 @@ impl FarmArgs {
 }
 
 /// The dashboard's routes for the metrics port at `metrics_listen`, with the
-/// coordinator's tokens. The metrics port is plain HTTP, so on a non-loopback address
-/// the exposure rule asks for `insecure = true` (and tokens should be configured).
+/// coordinator's tokens and the farm's live leases. The metrics port is plain HTTP, so
+/// on a non-loopback address the exposure rule asks for `insecure = true` (and tokens
+/// should be configured).
 fn dashboard_routes(
     file: &CoordinatorConfig,
     metrics_listen: &str,
     store: &Store,
+    farm: &Farm,
 ) -> anyhow::Result<dashboard::Router> {
     let addr: std::net::SocketAddr = metrics_listen.parse().with_context(|| {
         format!("--metrics-listen {metrics_listen:?} is not HOST:PORT with an IP address")
@@ -140,10 +143,44 @@ fn dashboard_routes(
     };
     let security = dashboard::DashboardSecurity::load(&plain_http, addr)
         .context("the dashboard on the metrics port")?;
+    let farm = farm.clone();
     Ok(dashboard::router(
-        dashboard::Dashboard::new(store.clone()),
+        dashboard::Dashboard::new(store.clone())
+            .with_leases(move || live_farm(farm.lease_snapshot())),
         security.tokens,
     ))
+}
+
+/// The lease table as the dashboard shows it.
+fn live_farm(s: LeaseSnapshot) -> dashboard::LiveFarm {
+    let ms = |d: Duration| u64::try_from(d.as_millis()).unwrap_or(u64::MAX);
+    dashboard::LiveFarm {
+        pending: s.pending,
+        workers: s
+            .workers
+            .into_iter()
+            .map(|w| dashboard::LiveWorker {
+                worker_id: w.worker.0,
+                name: w.name,
+                capacity: w.capacity,
+                silent_ms: ms(w.silent_for),
+                jobs: w
+                    .jobs
+                    .into_iter()
+                    .map(|j| dashboard::LiveLease {
+                        key: j.key.to_string(),
+                        attempt: j.attempt,
+                        holding: match j.holding {
+                            Holding::Lease => "lease",
+                            Holding::Backup => "backup",
+                            Holding::Reporting => "reporting",
+                        },
+                        age_ms: j.age.map(ms),
+                    })
+                    .collect(),
+            })
+            .collect(),
+    }
 }
 
 /// Run `flapfarm coordinator`.
@@ -192,7 +229,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if let Some(m) = &metrics_listen {
             let (registry, hook) = coordinator::farm::metrics::registry(&farm);
             let extra = match args.dashboard {
-                true => Some(dashboard_routes(&file, m, &query_store)?),
+                true => Some(dashboard_routes(&file, m, &query_store, &farm)?),
                 false => None,
             };
             let bound = telemetry::spawn_metrics_server_with(

@@ -277,36 +277,21 @@ pub async fn connect(agent: &str, security: &ClientSecurityArgs) -> anyhow::Resu
     Ok(BenchServiceClient::with_interceptor(channel, token))
 }
 
-/// Submit `picked` (of campaign `campaign`) to the agent; `stroke` and `cycles` go with
-/// every job. Returns the jobs in submission order (evolved picks in label order, then
-/// hand designs). A design the agent refuses (its limits or predicted loads, or an
-/// invalid wing) is returned as `refused` with the agent's sentence, and the others go
-/// on; any other error ends the submission.
+/// Submit `picked` (of campaign `campaign`) to the agent, every job measured as `plan`
+/// says ([`flapfarm_proto::bench::measure_plan`]). Returns the jobs in submission order
+/// (evolved picks in label order, then hand designs). A design the agent refuses (its
+/// limits or predicted loads, or an invalid wing) is returned as `refused` with the
+/// agent's sentence, and the others go on; any other error ends the submission.
 pub async fn submit(
     client: &mut AgentClient,
     campaign: i64,
     picked: &Picked,
-    stroke: Option<v1::StrokeSpec>,
-    cycles: u32,
+    plan: (v1::StrokeSpec, u32),
 ) -> anyhow::Result<Vec<Submitted>> {
     let mut out = Vec::new();
     for p in &picked.selection.selection.picks {
         let (g, i) = (p.design.generation, p.design.index);
-        let key = client_key(campaign, g, i);
-        let req = v1::SubmitJobRequest {
-            design: Some(v1::submit_job_request::Design::Campaign(
-                v1::CampaignDesign {
-                    campaign_id: campaign,
-                    generation: g,
-                    index: i,
-                },
-            )),
-            sim_lift_n: None,
-            label: p.label.clone(),
-            stroke,
-            cycles,
-            client_key: key,
-        };
+        let req = flapfarm_proto::bench::campaign_job(campaign, g, i, &p.label, plan);
         out.push(submit_one(client, req, Some((g, i))).await?);
     }
     for h in &picked.hand {
@@ -316,8 +301,8 @@ pub async fn submit(
             design: Some(v1::submit_job_request::Design::WingJson(wing_json)),
             sim_lift_n: Some(h.lift_n),
             label: h.label.clone(),
-            stroke,
-            cycles,
+            stroke: Some(plan.0),
+            cycles: plan.1,
             client_key: key,
         };
         out.push(submit_one(client, req, None).await?);
@@ -409,17 +394,6 @@ pub async fn wait(
     Ok(())
 }
 
-/// The campaign's stroke and cycles, as the rig should measure.
-pub fn measure_plan(
-    problem: &eval::WingProblem,
-    cycles: Option<u32>,
-) -> anyhow::Result<(Option<v1::StrokeSpec>, u32)> {
-    let stroke = flapfarm_proto::bench::stroke_to_spec(&problem.sim.stroke).ok_or_else(|| {
-        anyhow::anyhow!("the campaign's stroke (a revolve) cannot be driven by a flapping rig")
-    })?;
-    Ok((Some(stroke), cycles.unwrap_or(problem.sim.cycles)))
-}
-
 /// Render submitted jobs as text.
 pub fn render_submitted(jobs: &[Submitted]) -> String {
     let mut s = format!(
@@ -492,7 +466,7 @@ pub async fn after_campaign(
     let hand_paths: Vec<PathBuf> = cfg.hand.iter().map(|h| a.config_dir.join(h)).collect();
     let picked = pick(store, a.campaign, cfg.k, &hand_paths).await?;
     let sc = StoredCampaign::load(store, a.campaign).await?;
-    let (stroke, cycles) = measure_plan(sc.wing()?, cfg.cycles)?;
+    let plan = flapfarm_proto::bench::measure_plan(&sc.wing()?.sim, cfg.cycles)?;
     let spawned = if cfg.spawns_agent() {
         let binary = spawn::agent_binary()?;
         Some(
@@ -514,7 +488,7 @@ pub async fn after_campaign(
     let followed = async {
         // A spawned agent is loopback and open; a configured one gets $FLAPFARM_TOKEN.
         let mut client = connect(&url, &ClientSecurityArgs::default()).await?;
-        let mut jobs = submit(&mut client, a.campaign.0, &picked, stroke, cycles).await?;
+        let mut jobs = submit(&mut client, a.campaign.0, &picked, plan).await?;
         let waited = wait(
             &mut client,
             &mut jobs,
@@ -584,9 +558,9 @@ fn submit_cmd(args: SubmitArgs) -> anyhow::Result<ExitCode> {
         let sc = StoredCampaign::load(&store, CampaignId(args.which.campaign)).await;
         store.close().await;
         let (picked, sc) = (picked?, sc?);
-        let (stroke, cycles) = measure_plan(sc.wing()?, args.cycles)?;
+        let plan = flapfarm_proto::bench::measure_plan(&sc.wing()?.sim, args.cycles)?;
         let mut client = connect(&args.agent, &args.security).await?;
-        let mut jobs = submit(&mut client, args.which.campaign, &picked, stroke, cycles).await?;
+        let mut jobs = submit(&mut client, args.which.campaign, &picked, plan).await?;
         if args.wait {
             wait(
                 &mut client,

@@ -357,6 +357,7 @@ async function openCard(st, g, i) {
         <tr><td>worker</td><td class="num">${d.worker_id ?? "–"}</td></tr></tbody></table></div>
     </div>
     <h2>Planform (1:1 build template)</h2><div class="planform" id="planform">${d.wing ? "" : `<p class="muted">No wing (${esc(d.build_sheet_error || "test problem")}).</p>`}</div>
+    <h2>Bench</h2><div id="bench-submit">${benchOffer(d)}</div>
     <h2>Lift and twist over the measured cycles</h2>
     <div id="series">${d.wing ? `<button id="series-go">Simulate now</button>` : `<p class="muted">No wing to simulate.</p>`}</div>
     <details><summary>Build sheet</summary><pre id="sheet">${esc(d.build_sheet_md || d.build_sheet_error || "")}</pre></details>`;
@@ -367,6 +368,37 @@ async function openCard(st, g, i) {
     }).catch(e => { $("#planform").textContent = e.message; });
     $("#series-go").onclick = () => drawSeries(base);
   }
+  const go = $("#bench-go");
+  if (go) go.onclick = () => submitToBench(st.id, g, i);
+}
+
+// "Submit to bench": offered when the dashboard has a bench-agent and the design was
+// simulated (its L_S is what the measurement is compared with). The server decides
+// who may; a refusal is shown here with its reason.
+function benchOffer(d) {
+  if (!d.bench_agents.length) return `<p class="muted">No bench-agent: start the dashboard with <code>--agent URL</code> to submit designs to a rig.</p>`;
+  if (!d.wing || d.status !== "ok") return `<p class="muted">Only an evaluated wing can be built and measured.</p>`;
+  const agents = d.bench_agents.length > 1
+    ? `<label>agent <select id="bench-agent">${d.bench_agents.map((u, k) => `<option value="${k}">${esc(u)}</option>`).join("")}</select></label> `
+    : `<span class="muted">${esc(d.bench_agents[0])}</span> `;
+  return `<div class="controls">${agents}<button id="bench-go">Submit to bench</button></div><p id="bench-result" class="legend">Needs the operator role; submitting again returns the same job.</p>`;
+}
+
+async function submitToBench(campaign, g, i) {
+  const agent = $("#bench-agent") ? +$("#bench-agent").value : 0;
+  const out = $("#bench-result"), btn = $("#bench-go");
+  btn.disabled = true;
+  try {
+    const r = await api(`/api/bench/${agent}/jobs`, {
+      method: "POST", headers: { "content-type": "application/json" },
+      body: JSON.stringify({ campaign: +campaign, generation: g, index: i }),
+    });
+    out.className = "info";
+    out.innerHTML = `Job <b id="bench-job" data-job="${r.job.job_id}">${r.job.job_id}</b> ${badge(r.job.state)} on ${esc(r.url)}: <a href="#/bench">follow it on the Bench page</a>.`;
+  } catch (e) {
+    out.className = "error";
+    out.textContent = e.status === 403 ? `Not submitted: ${e.message}` : e.message;
+  } finally { btn.disabled = false; }
 }
 
 async function drawSeries(base) {
@@ -439,18 +471,26 @@ function drawTransfers(t) {
   host.insertAdjacentHTML("beforeend", `<p class="legend">blue: evolved, orange: hand designs; line: fit${band ? "; band: 95 % bootstrap" : ""}${t.any_emulated ? "; measured on the emulated rig" : ""}</p>`);
 }
 
-// Workers: registered workers, what they stored in the running generations, and the
-// farm's evaluation rate from the live campaigns stream.
+// Workers: registered workers, what they stored in the running generations, the
+// farm's evaluation rate from the live campaigns stream, and, when the coordinator
+// serves the dashboard, who is connected and the leases each holds.
 async function workersPage() {
-  main().innerHTML = `<h1>Workers</h1><div class="stats"><div class="stat"><b id="rate">–</b><span>evaluations/s (all campaigns, live)</span></div></div>
-    <div class="panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th class="num">threads</th><th>last heartbeat</th>
-    <th class="num">evaluations (running generations)</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table>
-    <p class="legend">Leases are held in the coordinator's memory; this page shows what the store records.</p></div>`;
-  const draw = ws => {
-    $("#workers tbody").innerHTML = ws.map(w => `<tr><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td class="num">${w.threads}</td>
-      <td>${time(w.last_heartbeat_at)}</td><td class="num">${w.running_evaluations}</td><td class="num">${w.running_failed}</td>
-      <td class="num">${fmt(w.mean_wall_time_ms, 3)}</td><td><code>${esc(w.sim_version.slice(0, 24))}</code></td></tr>`).join("")
-      || `<tr><td colspan="9" class="muted">No worker has registered.</td></tr>`;
+  main().innerHTML = `<h1>Workers</h1><div class="stats"><div class="stat"><b id="rate">–</b><span>evaluations/s (all campaigns, live)</span></div>
+    <div class="stat"><b id="connected">–</b><span>connected</span></div><div class="stat"><b id="leased">–</b><span>jobs leased</span></div>
+    <div class="stat"><b id="pending">–</b><span>jobs waiting</span></div></div>
+    <p id="leases-note" class="legend" hidden></p>
+    <div class="panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th>state</th><th class="num">threads</th><th>last heartbeat</th>
+    <th class="num">leases</th><th class="num">oldest lease, s</th><th>jobs held</th>
+    <th class="num">evaluations (running generations)</th><th class="num">evaluations/s</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table></div>`;
+  const draw = p => {
+    const note = $("#leases-note");
+    note.hidden = p.live; note.textContent = p.note || "";
+    const connected = p.workers.filter(w => w.live && w.live.connected).length;
+    $("#connected").textContent = p.live ? connected : "–";
+    $("#leased").textContent = p.live ? p.leased : "–";
+    $("#pending").textContent = p.live ? p.pending : "–";
+    $("#workers tbody").innerHTML = p.workers.map(w => workerRow(w)).join("")
+      || `<tr><td colspan="14" class="muted">No worker has registered.</td></tr>`;
   };
   draw(await api("/api/workers"));
   let last = null;
@@ -460,6 +500,18 @@ async function workersPage() {
     last = { total, now };
     draw(await api("/api/workers"));
   });
+}
+
+function workerRow(w) {
+  const l = w.live;
+  const state = !l ? "–" : l.connected ? badge("connected") : `<span class="muted">gone</span>`;
+  const jobs = !l || !l.jobs.length ? "" : `<details><summary>${l.jobs.map(j => esc(j.key)).slice(0, 3).join(", ")}${l.leases > 3 ? ", …" : ""}</summary>
+    ${l.jobs.map(j => `<div><code>${esc(j.key)}</code> attempt ${j.attempt} ${j.holding === "lease" ? "" : badge(j.holding)} ${j.age_ms === null ? "" : fmt(j.age_ms / 1000, 3) + " s"}</div>`).join("")}
+    ${l.leases > l.jobs.length ? `<div class="muted">and ${l.leases - l.jobs.length} more</div>` : ""}</details>`;
+  return `<tr data-worker="${w.id}" data-leases="${l ? l.leases : ""}"><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td>${state}</td><td class="num">${w.threads}</td>
+    <td>${time(w.last_heartbeat_at)}</td><td class="num">${l ? l.leases : "–"}</td><td class="num">${l && l.oldest_lease_ms !== null ? fmt(l.oldest_lease_ms / 1000, 3) : "–"}</td><td>${jobs}</td>
+    <td class="num">${w.running_evaluations}</td><td class="num">${fmt(w.evaluations_per_s, 3)}</td><td class="num">${w.running_failed}</td>
+    <td class="num">${fmt(w.mean_wall_time_ms, 3)}</td><td><code>${esc(w.sim_version.slice(0, 24))}</code></td></tr>`;
 }
 
 // Bench: each agent's rig, its jobs by state with their history, and operator steps.

@@ -5,13 +5,14 @@
 //! | --- | --- |
 //! | the page and its scripts (`/`, `/assets/*`) | nothing (they hold no data) |
 //! | every `GET /api/*` (reads, live streams) | role `reader` |
-//! | `POST /api/bench/*` (operator steps) | role `operator` |
+//! | `POST /api/bench/*/jobs/*/step` (operator steps) | role `operator` |
+//! | `POST /api/bench/*/jobs` (submit a design to the bench) | role `operator` |
 //!
 //! The browser sends `authorization: Bearer <token>` on every API call, live streams
 //! included (they are read with `fetch`, not `EventSource`, so the token never goes into
 //! a URL). Without a token store (a loopback dashboard) every caller is `anonymous` with
 //! every role. The [`Caller`] goes into the request's extensions, so handlers that act
-//! (operator steps) log and pass on who asked.
+//! (operator steps, submissions) log and pass on who asked.
 
 use std::sync::Arc;
 use std::time::SystemTime;
@@ -30,11 +31,15 @@ use crate::error::Error;
 pub const READ: &str = "/flapfarm.dashboard.v1.Dashboard/Read";
 /// Operator steps on a bench job.
 pub const OPERATOR_STEP: &str = "/flapfarm.dashboard.v1.Dashboard/OperatorStep";
+/// Submitting a design to a bench-agent: it asks a person to build a wing, so it is
+/// the operator's, like the steps that follow.
+pub const SUBMIT_TO_BENCH: &str = "/flapfarm.dashboard.v1.Dashboard/SubmitToBench";
 
 /// The method → role table of the dashboard.
 pub static DASHBOARD_ACCESS: AccessTable = AccessTable(&[
     (READ, Access::Role(Role::Reader)),
     (OPERATOR_STEP, Access::Role(Role::Operator)),
+    (SUBMIT_TO_BENCH, Access::Role(Role::Operator)),
 ]);
 
 /// Which logical method an HTTP request is; `None` for the open page and assets.
@@ -43,7 +48,11 @@ pub fn method_of(method: &Method, path: &str) -> Option<&'static str> {
         return None;
     }
     if method == Method::POST && path.starts_with("/api/bench/") {
-        return Some(OPERATOR_STEP);
+        return Some(if path.ends_with("/step") {
+            OPERATOR_STEP
+        } else {
+            SUBMIT_TO_BENCH
+        });
     }
     Some(READ)
 }
@@ -80,6 +89,7 @@ pub async fn check(
 fn refusal(status: &tonic::Status) -> Error {
     let message = status.message().replace(READ, "reading the dashboard");
     let message = message.replace(OPERATOR_STEP, "an operator step");
+    let message = message.replace(SUBMIT_TO_BENCH, "a submission to the bench");
     match status.code() {
         tonic::Code::PermissionDenied => Error::Forbidden(message),
         _ => Error::Unauthenticated(message),
@@ -109,9 +119,15 @@ mod tests {
             Some(OPERATOR_STEP)
         );
         assert_eq!(
-            DASHBOARD_ACCESS.lookup(OPERATOR_STEP),
-            Some(Access::Role(Role::Operator))
+            method_of(&Method::POST, "/api/bench/0/jobs"),
+            Some(SUBMIT_TO_BENCH)
         );
+        for m in [OPERATOR_STEP, SUBMIT_TO_BENCH] {
+            assert_eq!(
+                DASHBOARD_ACCESS.lookup(m),
+                Some(Access::Role(Role::Operator))
+            );
+        }
     }
 
     #[test]
@@ -121,5 +137,9 @@ mod tests {
         )));
         assert!(matches!(e, Error::Forbidden(_)));
         assert!(e.to_string().contains("an operator step"), "{e}");
+        let e = refusal(&tonic::Status::permission_denied(format!(
+            "token \"r\" may not call {SUBMIT_TO_BENCH}: it needs role operator"
+        )));
+        assert!(e.to_string().contains("a submission to the bench"), "{e}");
     }
 }

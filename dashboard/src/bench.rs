@@ -1,14 +1,22 @@
 //! The bench page: each bench-agent's rig state and its jobs by state with their
-//! history, read over gRPC (`BenchService`), and the operator's steps (built, mounted,
-//! start, abort, remeasure) forwarded to the agent for a caller with the operator role.
+//! history, read over gRPC (`BenchService`); the operator's steps (built, mounted,
+//! start, abort, remeasure) forwarded to the agent; and "submit to bench" from a
+//! design card, for a caller with the operator role.
 //!
 //! The dashboard calls each agent with its own credentials (the TLS CA and token file
 //! of its `--agent-*` options, through flapfarm-rpc's [`ClientSecurity`]); the browser's
-//! caller is checked here (role `operator`, see [`crate::access`]), logged, and written
-//! into the step's note, so the agent's job history says who pressed the button.
+//! caller is checked here (role `operator`, see [`crate::access`]) and logged; a step
+//! also carries it in its note, so the agent's job history says who pressed the button.
+//!
+//! A design is submitted as `flapfarm transfer submit` submits it: by campaign reference
+//! (the agent reads wing, C_MS and L_S from the coordinator's store), on the campaign's
+//! simulated stroke and cycles, under the design's client key
+//! ([`flapfarm_proto::bench::campaign_job`]), so a double click, a second operator or a
+//! later `flapfarm transfer submit` of the same design gets the job already created.
 
 use std::time::Duration;
 
+use axum::extract::rejection::JsonRejection;
 use axum::extract::{Path, State};
 use axum::{Extension, Json};
 use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
@@ -21,6 +29,7 @@ use tonic::transport::Channel;
 
 use crate::AppState;
 use crate::error::{Error, Result};
+use store::CampaignId;
 
 /// Jobs listed per agent (newest first).
 pub const JOBS_PER_AGENT: u32 = 200;
@@ -214,15 +223,11 @@ pub async fn step(
     State(d): State<AppState>,
     Path((agent, job)): Path<(usize, i64)>,
     Extension(caller): Extension<Caller>,
-    Json(body): Json<StepRequest>,
+    body: std::result::Result<Json<StepRequest>, JsonRejection>,
 ) -> Result<Json<Value>> {
+    let body = json_body(body)?;
     let action = parse_action(&body.action)?;
-    let link = d.agents.get(agent).ok_or_else(|| {
-        Error::NotFound(format!(
-            "bench-agent {agent} (this dashboard has {})",
-            d.agents.len()
-        ))
-    })?;
+    let link = agent_link(&d, agent)?;
     let actor = caller.actor();
     let note = if body.note.is_empty() {
         format!("via the dashboard by {actor}")
@@ -241,6 +246,91 @@ pub async fn step(
         .map_err(|s| Error::agent(&link.url, &s))?
         .into_inner();
     Ok(Json(job_json(&j)))
+}
+
+/// A request body, or a 400 saying what is wrong with it (in the page's one-sentence
+/// form, not the framework's plain text).
+fn json_body<T>(body: std::result::Result<Json<T>, JsonRejection>) -> Result<T> {
+    body.map(|Json(b)| b)
+        .map_err(|e| Error::bad("body", e.body_text()))
+}
+
+fn agent_link(d: &AppState, agent: usize) -> Result<&AgentLink> {
+    d.agents.get(agent).ok_or_else(|| {
+        Error::NotFound(format!(
+            "bench-agent {agent} (this dashboard has {})",
+            d.agents.len()
+        ))
+    })
+}
+
+/// The body of a submission to the bench: one design of a campaign.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SubmitRequest {
+    /// The campaign.
+    pub campaign: i64,
+    /// The generation the design was born in.
+    pub generation: u32,
+    /// Its index in that generation.
+    pub index: u32,
+}
+
+/// `POST /api/bench/{agent}/jobs` with `{"campaign": 1, "generation": 3, "index": 4}`:
+/// the design submitted to the agent as a bench job; the job (the one already created
+/// when the design was submitted before, by anyone).
+pub async fn submit(
+    State(d): State<AppState>,
+    Path(agent): Path<usize>,
+    Extension(caller): Extension<Caller>,
+    body: std::result::Result<Json<SubmitRequest>, JsonRejection>,
+) -> Result<Json<Value>> {
+    let body = json_body(body)?;
+    let link = agent_link(&d, agent)?;
+    let req = job_request(&d, &body).await?;
+    let actor = caller.actor();
+    tracing::info!(
+        %actor,
+        agent = %link.url,
+        campaign = body.campaign,
+        generation = body.generation,
+        index = body.index,
+        client_key = %req.client_key,
+        "submit to bench"
+    );
+    let mut c = link.connect().await?;
+    let j = c
+        .submit_job(req)
+        .await
+        .map_err(|s| Error::agent(&link.url, &s))?
+        .into_inner();
+    Ok(Json(json!({ "agent": agent, "url": link.url, "job": job_json(&j) })))
+}
+
+/// The agent's request for a stored, evaluated wing design, measured on its campaign's
+/// stroke and cycles.
+async fn job_request(d: &AppState, b: &SubmitRequest) -> Result<v1::SubmitJobRequest> {
+    let id = CampaignId(b.campaign);
+    let design = d.store.design(id, b.generation, b.index).await?;
+    if design.status.as_deref() != Some("ok") {
+        return Err(Error::bad(
+            "design",
+            format!(
+                "design ({}, {}) has no successful evaluation, so there is no simulated lift                  to compare a measurement with",
+                b.generation, b.index
+            ),
+        ));
+    }
+    let sim = crate::design::wing_problem(d, id).await?.sim;
+    let plan = flapfarm_proto::bench::measure_plan(&sim, None)
+        .map_err(|e| Error::bad("campaign", e.to_string()))?;
+    Ok(flapfarm_proto::bench::campaign_job(
+        b.campaign,
+        b.generation,
+        b.index,
+        "",
+        plan,
+    ))
 }
 
 #[cfg(test)]

@@ -1,7 +1,8 @@
 //! A design's card: its genes by name, B, S, C_MS, the simulated figures, the build
 //! sheet (Markdown) and the 1:1 planform (the wing crate's build-sheet SVG), and its
 //! lift and twist over the measured cycles, simulated on demand through the campaign's
-//! own evaluation path (same engine, options and expression as its workers).
+//! own evaluation path (same engine, options and expression as its workers). The card
+//! names the bench-agents a design can be submitted to ([`crate::bench::submit`]).
 
 use axum::Json;
 use axum::extract::{Path, State};
@@ -29,6 +30,9 @@ pub struct Card {
     pub build_sheet_md: Option<String>,
     /// Why there is no build sheet.
     pub build_sheet_error: Option<String>,
+    /// The bench-agents it can be submitted to (`POST /api/bench/{index}/jobs`), by
+    /// index; empty when the dashboard has none.
+    pub bench_agents: Vec<String>,
 }
 
 /// `GET /api/campaigns/{id}/designs/{g}/{i}`.
@@ -49,6 +53,7 @@ pub async fn card(
         objective_names: campaign.objectives,
         build_sheet_md,
         build_sheet_error,
+        bench_agents: d.agents.iter().map(|a| a.url.clone()).collect(),
     }))
 }
 
@@ -103,14 +108,30 @@ pub async fn series(
     State(d): State<AppState>,
     Path((id, g, i)): Path<(i64, u32, u32)>,
 ) -> Result<Json<SeriesView>> {
-    let campaign = d.store.get_campaign(CampaignId(id)).await?;
+    let config = campaign_config(&d, CampaignId(id)).await?;
     let design = d.store.design(CampaignId(id), g, i).await?;
-    let config: eval::CampaignConfig = serde_json::from_value(campaign.config_json)
-        .map_err(|e| Error::bad("campaign", format!("its config does not parse: {e}")))?;
     tokio::task::spawn_blocking(move || simulate_series(&config, &design))
         .await
         .map_err(|e| Error::Simulation(e.to_string()))?
         .map(Json)
+}
+
+/// The stored configuration of campaign `id`.
+pub async fn campaign_config(d: &AppState, id: CampaignId) -> Result<eval::CampaignConfig> {
+    let campaign = d.store.get_campaign(id).await?;
+    serde_json::from_value(campaign.config_json)
+        .map_err(|e| Error::bad("campaign", format!("its config does not parse: {e}")))
+}
+
+/// The wing problem of campaign `id`; a test or external problem has no wings.
+pub async fn wing_problem(d: &AppState, id: CampaignId) -> Result<eval::WingProblem> {
+    match campaign_config(d, id).await?.problem {
+        eval::ProblemConfig::Wing(w) => Ok(w),
+        _ => Err(Error::bad(
+            "campaign",
+            format!("campaign {id} does not optimise wings: it has no design to build"),
+        )),
+    }
 }
 
 /// Simulate `design` as its campaign evaluates it, recording the series.

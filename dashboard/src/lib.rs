@@ -15,8 +15,8 @@
 //! | [`campaigns`] | campaigns, progress, hypervolume, fronts, the evaluation feed |
 //! | [`design`] | a design's card, its time series computed on demand, its build sheet |
 //! | [`transfers`] | transfers, Table II, the gap fit and its band |
-//! | [`farm`] | workers and what they are doing |
-//! | [`bench`] | bench-agents over gRPC: rig state, jobs, operator steps |
+//! | [`farm`] | workers and what they are doing; their leases, from the coordinator |
+//! | [`bench`] | bench-agents over gRPC: rig state, jobs, operator steps, submitting a design |
 //! | [`live`] | server-sent events: a campaign's progress, the campaigns list |
 //! | [`assets`] | the page, its script and style, embedded in the binary |
 //! | [`serve`](mod@serve) | binding, TLS, the exposure rule, graceful shutdown |
@@ -52,6 +52,7 @@ pub use axum::Router;
 pub use bench::AgentLink;
 pub use config::DashboardConfig;
 pub use error::{Error, Result};
+pub use farm::{LeaseSource, LiveFarm, LiveLease, LiveWorker};
 pub use serve::{DashboardSecurity, serve};
 
 /// What a dashboard serves from.
@@ -63,6 +64,8 @@ pub struct Dashboard {
     pub agents: Vec<AgentLink>,
     /// How often the live streams look for changes. Default 1 s.
     pub live_interval: Duration,
+    /// The coordinator's leases, when it serves this dashboard (`None`: a store alone).
+    pub leases: Option<farm::SharedLeaseSource>,
 }
 
 impl Dashboard {
@@ -72,12 +75,19 @@ impl Dashboard {
             store,
             agents: Vec::new(),
             live_interval: Duration::from_secs(1),
+            leases: None,
         }
     }
 
     /// With these bench-agents.
     pub fn with_agents(mut self, agents: Vec<AgentLink>) -> Dashboard {
         self.agents = agents;
+        self
+    }
+
+    /// With the live leases of `source` on the Workers page.
+    pub fn with_leases(mut self, source: impl LeaseSource) -> Dashboard {
+        self.leases = Some(Arc::new(source));
         self
     }
 }
@@ -114,6 +124,7 @@ pub fn router(dashboard: Dashboard, tokens: Option<Arc<TokenStore>>) -> Router {
         .route("/api/transfers", get(transfers::list))
         .route("/api/workers", get(farm::workers))
         .route("/api/bench", get(bench::overview))
+        .route("/api/bench/{agent}/jobs", post(bench::submit))
         .route("/api/bench/{agent}/jobs/{job}/step", post(bench::step))
         .fallback(api_not_found)
         .with_state(Arc::new(dashboard));

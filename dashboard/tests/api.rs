@@ -6,7 +6,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
-use dashboard::{AgentLink, Dashboard, DashboardSecurity};
+use dashboard::{AgentLink, Dashboard, DashboardSecurity, LiveFarm, LiveLease, LiveWorker};
 use flapfarm_rpc::security::{ClientSecurityArgs, Role, ServerSecurityConfig, TokenStore};
 use flapfarm_tests::http::{self, Response};
 use flapfarm_tests::testdb::{individual, key, ok_eval, parsable_campaign, populate_campaign};
@@ -16,7 +16,11 @@ use store::{CampaignId, Store, WorkerRegistration};
 /// Serve a dashboard over `url` (read-only) with `tokens`; its address.
 async fn start(url: &str, tokens: Option<TokenStore>, agents: Vec<AgentLink>) -> SocketAddr {
     let store = Store::open_read_only(url).await.expect("open read-only");
-    let mut d = Dashboard::new(store).with_agents(agents);
+    serve(Dashboard::new(store).with_agents(agents), tokens).await
+}
+
+/// Serve `d` with `tokens`; its address.
+async fn serve(mut d: Dashboard, tokens: Option<TokenStore>) -> SocketAddr {
     d.live_interval = Duration::from_millis(100);
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
         .await
@@ -251,10 +255,174 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
     assert_eq!(next["campaign"]["running_evaluated"], 2);
     assert_eq!(next["campaign"]["running_population"], 4);
 
-    let workers = get(addr, "/api/workers", None).await.json();
+    let page = get(addr, "/api/workers", None).await.json();
+    let workers = &page["workers"];
     assert_eq!(workers[0]["name"], "w1");
     assert_eq!(workers[0]["running_evaluations"], 2);
     assert_eq!(workers[0]["mean_wall_time_ms"], 12.5);
+    // Both results were stored at once: no span to take a rate over yet.
+    assert_eq!(workers[0]["evaluations_per_s"], serde_json::Value::Null);
+    // A store alone knows no leases, and the page says where they are.
+    assert_eq!(page["live"], false);
+    assert!(
+        page["note"].as_str().unwrap_or_default().contains("--dashboard"),
+        "{page}"
+    );
+    assert_eq!(workers[0]["live"], serde_json::Value::Null);
+
+    // Two more results, stored later: its rate is taken over the span of the four.
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    let later: Vec<_> = (2..4)
+        .map(|i| ok_eval(key(c, 2, i), 1.0, Some(w)))
+        .collect();
+    store.ingest_evaluations(&later).await.unwrap();
+    let workers = get(addr, "/api/workers", None).await.json()["workers"].clone();
+    assert_eq!(workers[0]["running_evaluations"], 4);
+    let rate = workers[0]["evaluations_per_s"].as_f64().expect("a rate");
+    assert!(rate > 0.0, "{workers}");
+}
+
+/// A wing campaign (test rows, its config a real wing problem measured over 7 cycles)
+/// and a design of a third generation that was never evaluated.
+async fn wing_campaign(url: &str) -> CampaignId {
+    let text = "name = \"wings\"\nseed = 7\n[problem]\ntype = \"wing\"\n[problem.sim]\n\
+                cycles = 7\n[nsga]\npopulation_size = 4\ngenerations = 3\n";
+    let config = eval::CampaignConfig::from_toml(text).expect("a wing config");
+    let mut campaign = parsable_campaign("wings");
+    campaign.config_toml = text.to_string();
+    campaign.config_json = serde_json::to_value(&config).unwrap();
+    let store = Store::open(url).await.expect("open");
+    let c = populate_campaign(&store, &campaign).await;
+    store
+        .insert_generation_individuals(c, 2, &[individual(2, 0)])
+        .await
+        .unwrap();
+    store.close().await;
+    c
+}
+
+async fn a_design_goes_to_the_bench_once_under_its_client_key(url: &str) {
+    let c = wing_campaign(url).await;
+    let (fake, agent_url) = flapfarm_tests::fake_agent::start_fake().await;
+    let agent = AgentLink::new(agent_url.clone(), ClientSecurityArgs::default());
+    let addr = start(url, Some(tokens()), vec![agent]).await;
+
+    let card = get(
+        addr,
+        &format!("/api/campaigns/{}/designs/1/3", c.0),
+        Some(READER),
+    )
+    .await
+    .json();
+    assert_eq!(card["bench_agents"], serde_json::json!([agent_url]), "{card}");
+
+    let body = format!(r#"{{"campaign":{},"generation":1,"index":3}}"#, c.0);
+    let r = post(addr, "/api/bench/0/jobs", Some(READER), &body).await;
+    assert_eq!(r.status, 403, "{}", r.body);
+    let why = r.json()["error"].as_str().unwrap_or_default().to_string();
+    assert!(
+        why.contains("a submission to the bench") && why.contains("operator"),
+        "{why}"
+    );
+    assert!(fake.requests.lock().unwrap().is_empty(), "a reader reached the agent");
+
+    let first = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &body).await;
+    assert_eq!(first.status, 200, "{}", first.body);
+    let again = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &body).await;
+    assert_eq!(again.status, 200, "{}", again.body);
+    let (first, again) = (first.json(), again.json());
+    assert_eq!(first["job"]["job_id"], again["job"]["job_id"], "one job for two clicks");
+    assert_eq!(first["url"], agent_url.as_str());
+
+    let sent = fake.requests.lock().unwrap().clone();
+    assert_eq!(sent.len(), 2);
+    let expected_key = flapfarm_proto::bench::client_key(c.0, 1, 3);
+    for r in &sent {
+        assert_eq!(r.client_key, expected_key);
+        assert_eq!(r.cycles, 7, "the campaign's simulated cycles");
+        assert!(r.stroke.is_some(), "the campaign's stroke");
+        match &r.design {
+            Some(flapfarm_proto::v1::submit_job_request::Design::Campaign(d)) => {
+                assert_eq!((d.campaign_id, d.generation, d.index), (c.0, 1, 3));
+            }
+            other => panic!("not by campaign reference: {other:?}"),
+        }
+    }
+    assert_eq!(fake.jobs.lock().unwrap().len(), 1);
+
+    // What cannot be measured is refused before the agent is called.
+    let unevaluated = format!(r#"{{"campaign":{},"generation":2,"index":0}}"#, c.0);
+    let r = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &unevaluated).await;
+    assert_eq!(r.status, 400, "{}", r.body);
+    assert!(r.body.contains("no successful evaluation"), "{}", r.body);
+    let missing = format!(r#"{{"campaign":{},"generation":9,"index":9}}"#, c.0);
+    assert_eq!(
+        post(addr, "/api/bench/0/jobs", Some(OPERATOR), &missing)
+            .await
+            .status,
+        404
+    );
+    let test_problem = filled(url).await;
+    let other = format!(r#"{{"campaign":{},"generation":1,"index":3}}"#, test_problem.0);
+    let r = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &other).await;
+    assert_eq!(r.status, 400, "{}", r.body);
+    assert!(r.body.contains("does not optimise wings"), "{}", r.body);
+    let r = post(addr, "/api/bench/1/jobs", Some(OPERATOR), &body).await;
+    assert_eq!(r.status, 404, "{}", r.body);
+    let r = post(addr, "/api/bench/0/jobs", Some(OPERATOR), r#"{"campaign":1}"#).await;
+    assert_eq!(r.status, 400, "{}", r.body);
+    assert!(r.json()["error"].as_str().unwrap_or_default().contains("generation"), "{}", r.body);
+    assert_eq!(fake.requests.lock().unwrap().len(), 2);
+}
+
+async fn workers_show_the_coordinators_leases_when_it_serves_the_dashboard(url: &str) {
+    let c = filled(url).await;
+    let store = Store::open(url).await.unwrap();
+    let registration = |name: &str| WorkerRegistration {
+        name: name.into(),
+        host: "h".into(),
+        sim_version: "sim-1".into(),
+        protocol_version: 1,
+        threads: 2,
+    };
+    let gone = store.upsert_worker(&registration("gone")).await.unwrap();
+    let busy = store.upsert_worker(&registration("busy")).await.unwrap();
+    store.close().await;
+    let lease = |i: u32, holding: &'static str, age: u64| LiveLease {
+        key: format!("{}/2/{i}", c.0),
+        attempt: 1,
+        holding,
+        age_ms: Some(age),
+    };
+    let snapshot = LiveFarm {
+        workers: vec![LiveWorker {
+            worker_id: busy.0,
+            name: "busy".into(),
+            capacity: 2,
+            silent_ms: 15,
+            jobs: vec![lease(0, "lease", 1500), lease(1, "backup", 700)],
+        }],
+        pending: 5,
+    };
+    let d = Dashboard::new(Store::open_read_only(url).await.unwrap())
+        .with_leases(move || snapshot.clone());
+    let addr = serve(d, None).await;
+
+    let page = get(addr, "/api/workers", None).await.json();
+    assert_eq!(page["live"], true, "{page}");
+    assert_eq!(page["note"], serde_json::Value::Null);
+    assert_eq!((page["pending"].clone(), page["leased"].clone()), (5.into(), 2.into()));
+    let workers = page["workers"].as_array().unwrap();
+    assert_eq!(workers.len(), 2);
+    assert_eq!(workers[0]["id"], busy.0, "connected workers first: {page}");
+    let live = &workers[0]["live"];
+    assert_eq!(live["connected"], true);
+    assert_eq!(live["leases"], 2);
+    assert_eq!(live["oldest_lease_ms"], 1500);
+    assert_eq!(live["jobs"][1]["holding"], "backup");
+    assert_eq!(live["jobs"][0]["key"], format!("{}/2/0", c.0));
+    assert_eq!(workers[1]["id"], gone.0);
+    assert_eq!(workers[1]["live"]["connected"], false);
 }
 
 async fn transfers_give_table_ii_and_the_gap(url: &str) {
@@ -278,6 +446,8 @@ both_backends!(
     bad_requests_get_one_sentence_and_the_right_status,
     the_running_generation_counts_and_the_live_stream_follows_it,
     transfers_give_table_ii_and_the_gap,
+    a_design_goes_to_the_bench_once_under_its_client_key,
+    workers_show_the_coordinators_leases_when_it_serves_the_dashboard,
 );
 
 const READER: &str = "reader-secret-0123456789";

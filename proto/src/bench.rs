@@ -90,6 +90,47 @@ pub fn stroke_to_spec(stroke: &Stroke) -> Option<v1::StrokeSpec> {
     }
 }
 
+/// How the rig measures a design simulated with `sim`: the same stroke (so L_R and L_S
+/// are comparable) and `cycles`, else the simulated cycles. A revolving stroke cannot be
+/// driven by a flapping rig: a [`ConvertError`] naming `problem.sim.stroke`.
+pub fn measure_plan(
+    sim: &wing::sim::SimOptions,
+    cycles: Option<u32>,
+) -> Result<(v1::StrokeSpec, u32), ConvertError> {
+    let stroke = stroke_to_spec(&sim.stroke).ok_or_else(|| {
+        wing::Error::invalid(
+            "problem.sim.stroke",
+            "the campaign's stroke (a revolve) cannot be driven by a flapping rig",
+        )
+    })?;
+    Ok((stroke, cycles.unwrap_or(sim.cycles)))
+}
+
+/// The bench job of design (`generation`, `index`) of `campaign`, by reference (the agent
+/// reads its wing, C_MS and L_S from the coordinator's store), measured as `plan` says
+/// ([`measure_plan`]), under its [`client_key`]: however many submitters pick it, and
+/// however often, the agent builds it once. An empty `label` takes the agent's default.
+pub fn campaign_job(
+    campaign: i64,
+    generation: u32,
+    index: u32,
+    label: &str,
+    plan: (v1::StrokeSpec, u32),
+) -> v1::SubmitJobRequest {
+    v1::SubmitJobRequest {
+        design: Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
+            campaign_id: campaign,
+            generation,
+            index,
+        })),
+        sim_lift_n: None,
+        label: label.to_string(),
+        stroke: Some(plan.0),
+        cycles: plan.1,
+        client_key: client_key(campaign, generation, index),
+    }
+}
+
 /// The bench job's idempotency key of an evolved design (every submitter uses it, so a
 /// design is built once however many times it is picked): `campaign-C/gG/iI`, stable per (campaign,
 /// generation, index).
@@ -145,6 +186,33 @@ mod tests {
         let back = stroke_to_spec(&s).expect("drivable");
         assert_eq!(back.kind, spec.kind);
         assert!((back.amplitude_deg - 30.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_campaign_job_is_keyed_by_its_design_and_measured_on_its_stroke() {
+        let sim = wing::sim::SimOptions::default();
+        let plan = measure_plan(&sim, None).expect("a sinusoid is drivable");
+        assert_eq!(plan.1, sim.cycles);
+        let job = campaign_job(3, 12, 4, "", plan);
+        assert_eq!(job.client_key, "campaign-3/g12/i4");
+        assert_eq!(job.cycles, sim.cycles);
+        assert!(matches!(
+            job.design,
+            Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
+                campaign_id: 3,
+                generation: 12,
+                index: 4
+            }))
+        ));
+        assert_eq!(measure_plan(&sim, Some(9)).expect("drivable").1, 9);
+        let revolve = wing::sim::SimOptions {
+            stroke: Stroke::Revolve {
+                rate_rad_per_s: 1.0,
+            },
+            ..sim
+        };
+        let e = measure_plan(&revolve, None).expect_err("a revolve").to_string();
+        assert!(e.contains("problem.sim.stroke"), "{e}");
     }
 
     #[test]

@@ -10,7 +10,7 @@ use sqlx::types::Json;
 use sqlx::{AssertSqlSafe, Row};
 
 use super::types::{CampaignId, CampaignStatus};
-use super::{Store, db_err, to_u32, with_pool};
+use super::{Backend, Store, db_err, to_u32, with_pool};
 use crate::error::{Error, Result};
 
 /// A campaign with its progress, for the campaigns list and the live stream.
@@ -131,6 +131,19 @@ pub struct WorkerActivity {
     pub failed: u64,
     /// Sum of their wall times, ms.
     pub wall_time_ms: f64,
+    /// Seconds from its first to its last of them (0 for one, or for a batch stored at
+    /// once): with `evaluations`, its rate in the running generations.
+    pub active_s: f64,
+}
+
+impl WorkerActivity {
+    /// Evaluations per second it stored in the running generations: the intervals
+    /// between its first and last stored result over that span; `None` until two
+    /// results stored apart.
+    pub fn evaluations_per_s(&self) -> Option<f64> {
+        (self.evaluations >= 2 && self.active_s > 0.0)
+            .then(|| (self.evaluations - 1) as f64 / self.active_s)
+    }
 }
 
 const OVERVIEW_SQL: &str = "SELECT c.campaign_id, c.name, c.status, c.sim_version, c.seed, \
@@ -317,16 +330,27 @@ impl Store {
     /// Per worker, the evaluations of the generations now running (every campaign's
     /// newest uncompleted generation): what the farm is doing now.
     pub async fn worker_activity(&self) -> Result<Vec<WorkerActivity>> {
-        let sql = "SELECT e.worker_id, COUNT(*) AS n, \
+        let span = match self.backend() {
+            Backend::Sqlite => {
+                "(julianday(MAX(e.evaluated_at)) - julianday(MIN(e.evaluated_at))) * 86400.0"
+            }
+            Backend::Postgres => {
+                "EXTRACT(EPOCH FROM (MAX(e.evaluated_at) - MIN(e.evaluated_at)))::float8"
+            }
+        };
+        let sql = format!(
+            "SELECT e.worker_id, COUNT(*) AS n, \
             CAST(SUM(CASE WHEN e.status = 'failed' THEN 1 ELSE 0 END) AS BIGINT) AS failed, \
-            COALESCE(SUM(e.wall_time_ms), 0.0) AS wall \
+            COALESCE(SUM(e.wall_time_ms), 0.0) AS wall, \
+            COALESCE({span}, 0.0) AS span \
             FROM evaluations e \
             WHERE (e.campaign_id, e.generation) IN \
               (SELECT campaign_id, generation FROM generations WHERE completed_at IS NULL) \
               AND e.worker_id IS NOT NULL \
-            GROUP BY e.worker_id ORDER BY e.worker_id";
+            GROUP BY e.worker_id ORDER BY e.worker_id"
+        );
         with_pool!(self, pool => {
-            let rows = sqlx::query(sql)
+            let rows = sqlx::query(AssertSqlSafe(sql))
                 .fetch_all(pool)
                 .await
                 .map_err(|e| db_err("reading worker activity", e))?;
@@ -340,6 +364,7 @@ impl Store {
                         evaluations: u64::try_from(n).unwrap_or(0),
                         failed: u64::try_from(failed).unwrap_or(0),
                         wall_time_ms: r.try_get("wall").map_err(dec)?,
+                        active_s: r.try_get("span").map_err(dec)?,
                     })
                 })
                 .collect()

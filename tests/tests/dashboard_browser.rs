@@ -7,6 +7,12 @@
 //! - clicking a point of the front opens its design card, with its planform;
 //! - a reader's click on "built" is refused and the job stays where it was; an
 //!   operator's click moves it from awaiting_build to awaiting_mount;
+//! - a reader's "Submit to bench" on a design card is refused, the card says why, and
+//!   the agent gets no job;
+//! - once the run is over, with a coordinator serving its store (so an agent can read
+//!   campaign designs) and a second dashboard with that agent: an operator's "Submit to
+//!   bench", clicked twice, makes one job of the design, under its client key, which the
+//!   Bench page lists;
 //! - every page is screenshotted into `$FLAPFARM_SCREENSHOTS` (or a temporary
 //!   directory) on the way.
 //!
@@ -22,7 +28,7 @@ use flapfarm_proto::v1::bench_service_client::BenchServiceClient;
 use flapfarm_proto::v1::{self, submit_job_request::Design};
 use flapfarm_tests::browser::{Browser, chromium_binary};
 use flapfarm_tests::pki::{TestToken, write_tokens};
-use flapfarm_tests::process::Proc;
+use flapfarm_tests::process::{Coordinator, CoordinatorOptions, Proc};
 use flapfarm_tests::{binary, campaigns, store};
 
 const READER: TestToken = TestToken {
@@ -66,12 +72,16 @@ fn campaign_config(dir: &Path) -> PathBuf {
     path
 }
 
-fn agent(dir: &Path) -> (Proc, SocketAddr) {
+/// An emulated bench-agent with manual operator steps, state under `dir`, reading
+/// campaign designs from `coordinator` if given.
+fn agent(dir: &Path, coordinator: Option<&str>) -> (Proc, SocketAddr) {
+    std::fs::create_dir_all(dir).expect("the agent's directory");
     let config = format!(
         "agent_id = \"browser-rig\"\nstate_db = \"{}\"\narchive_dir = \"{}\"\nauto_operator = false\n\
-         [rig]\nkind = \"emulated\"\nseed = 1\ntime_scale = 0.0\n",
+         {}[rig]\nkind = \"emulated\"\nseed = 1\ntime_scale = 0.0\n",
         dir.join("agent.db").display(),
-        dir.join("archive").display()
+        dir.join("archive").display(),
+        coordinator.map_or(String::new(), |c| format!("coordinator = \"{c}\"\n")),
     );
     let path = dir.join("agent.toml");
     std::fs::write(&path, config).expect("write the agent config");
@@ -144,8 +154,63 @@ fn use_token(b: &mut Browser, token: &str) {
     .expect("reloaded");
 }
 
+/// A `flapfarm dashboard` over `db` with the test's tokens (`config`) and `agent`.
+fn dashboard(db: &str, config: &Path, agent: SocketAddr) -> (Proc, SocketAddr) {
+    let mut cmd = Command::new(binary("flapfarm"));
+    cmd.args(["dashboard", "--listen", "127.0.0.1:0", "--db", db, "--config"])
+        .arg(config)
+        .arg("--agent")
+        .arg(format!("http://{agent}"));
+    announcing("dashboard", "dashboard", cmd)
+}
+
+/// Open campaign 1's page and the card of the front member with the least simulated
+/// lift (the lightest loads: an emulated rig takes it); its (generation, index).
+fn open_lightest_card(b: &mut Browser) -> (u32, u32) {
+    b.eval("location.hash = '#/campaign/1'; true").unwrap();
+    b.wait_for(
+        "document.querySelector('#front circle.pt')",
+        Duration::from_secs(60),
+    )
+    .expect("a front is drawn");
+    let key = b
+        .wait_for(
+            "(async () => { const r = await fetch('/api/campaigns/1/front', \
+             { headers: { authorization: 'Bearer ' + sessionStorage.getItem('flapfarm-token') } }); \
+             const f = await r.json(); const m = f.members.filter(m => m.objectives) \
+             .sort((a, b) => Math.abs(a.objectives[0]) - Math.abs(b.objectives[0]))[0]; \
+             return m.generation + ':' + m.index; })()",
+            Duration::from_secs(20),
+        )
+        .expect("the front's members");
+    let key = key.as_str().expect("a key").to_string();
+    b.click(&format!("#front circle.pt[data-key='{key}']"))
+        .unwrap();
+    b.wait_for(
+        "document.querySelector('#bench-go')",
+        Duration::from_secs(20),
+    )
+    .expect("the card offers submit to bench");
+    let (g, i) = key.split_once(':').expect("G:I");
+    (g.parse().unwrap(), i.parse().unwrap())
+}
+
+async fn jobs_of(agent: SocketAddr) -> Vec<v1::BenchJob> {
+    let mut c = BenchServiceClient::connect(format!("http://{agent}"))
+        .await
+        .expect("connect to the agent");
+    c.list_jobs(v1::ListJobsRequest {
+        states: Vec::new(),
+        limit: 100,
+    })
+    .await
+    .expect("list the agent's jobs")
+    .into_inner()
+    .jobs
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() {
+async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_act_on_the_bench() {
     let Some(chromium) = chromium_binary() else {
         eprintln!(
             "SKIPPED: no Chromium binary (install Debian's `chromium`, or set FLAPFARM_CHROMIUM)"
@@ -162,10 +227,10 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
         .args(["--workers", "1", "--db", &db, "--out"])
         .arg(dir.path().join("out"))
         .stdout(Stdio::null());
-    let _run = Proc::spawn("flapfarm run", run).expect("spawn flapfarm run");
+    let mut run = Proc::spawn("flapfarm run", run).expect("spawn flapfarm run");
     wait_for_store(&db);
 
-    let (_agent, agent_addr) = agent(dir.path());
+    let (_agent, agent_addr) = agent(&dir.path().join("agent"), None);
     let job = submit_job(agent_addr).await;
 
     let tokens = write_tokens(dir.path(), &[READER, OPERATOR], &[]);
@@ -175,19 +240,7 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
         format!("[security]\ntokens_file = \"{}\"\n", tokens.display()),
     )
     .unwrap();
-    let mut cmd = Command::new(binary("flapfarm"));
-    cmd.args([
-        "dashboard",
-        "--listen",
-        "127.0.0.1:0",
-        "--db",
-        &db,
-        "--config",
-    ])
-    .arg(&config)
-    .arg("--agent")
-    .arg(format!("http://{agent_addr}"));
-    let (_dash, addr) = announcing("dashboard", "dashboard", cmd);
+    let (_dash, addr) = dashboard(&db, &config, agent_addr);
     let base = format!("http://{addr}/");
 
     let mut b = tokio::task::block_in_place(|| Browser::launch(&chromium, 1360, 1000))
@@ -241,6 +294,25 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
         .expect("the lift series is simulated on demand");
         b.screenshot(&shots.join("campaign.png")).unwrap();
 
+        // A reader's "Submit to bench" is refused, and the card says why.
+        b.wait_for(
+            "document.querySelector('#bench-go')",
+            Duration::from_secs(20),
+        )
+        .expect("with an agent, the card offers submit to bench");
+        b.click("#bench-go").unwrap();
+        let refusal = b
+            .wait_for(
+                "document.querySelector('#bench-result.error')?.textContent",
+                Duration::from_secs(20),
+            )
+            .expect("the card shows the refusal");
+        let refusal = refusal.as_str().unwrap();
+        assert!(
+            refusal.contains("submission to the bench") && refusal.contains("operator"),
+            "{refusal}"
+        );
+
         for page in ["transfers", "workers"] {
             b.eval(&format!("location.hash = '#/{page}'; true"))
                 .unwrap();
@@ -288,5 +360,62 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_step() 
         .expect("the operator's step moved the job");
         b.screenshot(&shots.join("bench.png")).unwrap();
     });
+    let jobs = jobs_of(agent_addr).await;
+    assert_eq!(jobs.len(), 1, "the reader's submission made no job: {jobs:?}");
+
+    // The run is over; a coordinator now serves its store, so an agent can read the
+    // campaign's designs, and a second dashboard shows that agent.
+    let status = tokio::task::block_in_place(|| run.wait_timeout(Duration::from_secs(600)))
+        .expect("the run ends");
+    assert!(status.success(), "flapfarm run failed: {}", run.stderr_tail());
+    let coordinator =
+        Coordinator::start(CoordinatorOptions::new(db.clone())).expect("start a coordinator");
+    let (_reader_agent, agent2) = agent(&dir.path().join("agent2"), Some(&coordinator.url()));
+    let (_dash2, addr2) = dashboard(&db, &config, agent2);
+    tokio::task::block_in_place(|| {
+        b.navigate(&format!("http://{addr2}/")).unwrap();
+        use_token(&mut b, OPERATOR.token);
+        let (g, i) = open_lightest_card(&mut b);
+        let mut submit = || {
+            b.eval("document.querySelector('#bench-result').textContent = ''; true")
+                .unwrap();
+            b.click("#bench-go").unwrap();
+            let job = b
+                .wait_for(
+                    "document.querySelector('#bench-job')?.dataset.job",
+                    Duration::from_secs(60),
+                )
+                .unwrap_or_else(|e| {
+                    let shown = b.eval("document.querySelector('#bench-result')?.textContent");
+                    panic!("no job shown ({e}); the card says {shown:?}")
+                });
+            job.as_str().unwrap().to_string()
+        };
+        // Submitting again (a double click, a second operator) gets the same job: the
+        // design's client key.
+        let job = submit();
+        assert_eq!(submit(), job, "a second submission made another job");
+        b.screenshot(&shots.join("campaign-submitted.png")).unwrap();
+        b.eval("location.hash = '#/bench'; true").unwrap();
+        let row = b
+            .wait_for(
+                &format!("document.querySelector(\"tr[data-job='{job}']\")?.textContent"),
+                Duration::from_secs(20),
+            )
+            .expect("the Bench page lists the submitted job");
+        assert!(
+            row.as_str().unwrap().contains(&format!("1: ({g}, {i})")),
+            "{row}"
+        );
+        b.screenshot(&shots.join("bench-submitted.png")).unwrap();
+    });
+    let jobs = jobs_of(agent2).await;
+    assert_eq!(jobs.len(), 1, "two submissions, one job: {jobs:?}");
+    let j = &jobs[0];
+    let design = j.campaign.as_ref().expect("a campaign design");
+    assert_eq!(
+        j.client_key,
+        flapfarm_proto::bench::client_key(1, design.generation, design.index)
+    );
     eprintln!("screenshots in {}", shots.display());
 }

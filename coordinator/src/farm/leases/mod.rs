@@ -56,8 +56,10 @@ use store::{CampaignId, JobKey, WorkerId};
 
 mod backup;
 pub mod serves;
+pub mod snapshot;
 
 pub use serves::Serves;
+pub use snapshot::{HeldJob, Holding, LeaseSnapshot, WorkerLeases};
 
 /// Leasing rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
