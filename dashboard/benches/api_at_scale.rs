@@ -1,8 +1,10 @@
 //! Every page's API calls on a store of a million evaluations: builds the store (one
 //! campaign of 1000 generations × 1000 designs, its last generation still running,
 //! fronts of 40, 16 measured transfers, 8 workers), serves the dashboard on 127.0.0.1:0
-//! and times each call over HTTP (40 samples after 3 warm-ups), printing p50, p95 and
-//! the largest, and failing if a p95 reaches 300 ms.
+//! with a lease source as the coordinator's (the 8 workers holding the running
+//! generation's 500 unevaluated jobs between them) and times each call over HTTP (40
+//! samples after 3 warm-ups), printing p50, p95 and the largest, and failing if a p95
+//! reaches 300 ms.
 //!
 //! `cargo bench -p dashboard --bench api_at_scale`
 //! (`DASH_BENCH_EVALUATIONS=100000` for a smaller store; `DASH_BENCH_DB=postgres://...`
@@ -11,7 +13,7 @@
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
-use dashboard::Dashboard;
+use dashboard::{Dashboard, LiveFarm, LiveLease, LiveWorker};
 use flapfarm_tests::http;
 use flapfarm_tests::testdb::{individual, key, ok_eval, parsable_campaign};
 use serde_json::json;
@@ -141,6 +143,32 @@ async fn measured_transfers(store: &Store, c: CampaignId, g: u32) {
     }
 }
 
+/// The running generation's unevaluated half, leased round-robin to the 8 workers (ids
+/// 1 to 8, as the store numbers them), as the coordinator's lease table would hold it.
+fn leases(c: CampaignId, running: u32) -> LiveFarm {
+    let workers = (0..8u32)
+        .map(|w| LiveWorker {
+            worker_id: i64::from(w + 1),
+            name: format!("w{w}"),
+            capacity: 4,
+            silent_ms: 120,
+            jobs: (POPULATION / 2..POPULATION)
+                .filter(|i| i % 8 == w)
+                .map(|i| LiveLease {
+                    key: format!("{}/{running}/{i}", c.0),
+                    attempt: 1,
+                    holding: "lease",
+                    age_ms: Some(u64::from(i)),
+                })
+                .collect(),
+        })
+        .collect();
+    LiveFarm {
+        workers,
+        pending: 0,
+    }
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
     sorted[i.min(sorted.len() - 1)]
@@ -208,7 +236,8 @@ fn main() {
     eprintln!("built in {:.0} s", t.elapsed().as_secs_f64());
     let addr = rt.block_on(async {
         let store = Store::open_read_only(&url).await.expect("open read-only");
-        let mut d = Dashboard::new(store);
+        let live = leases(c, generations - 1);
+        let mut d = Dashboard::new(store).with_leases(move || live.clone());
         d.live_interval = Duration::from_millis(1000);
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
