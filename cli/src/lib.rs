@@ -138,12 +138,13 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
 }
 
 /// Logs go to stderr, filtered by `RUST_LOG` (default `warn`; `info` for `flapfarm
-/// worker`, as for `flapfarm-worker`, the same program), so stdout stays clean for
-/// `--json` output; `--log-format json` (or `FLAPFARM_LOG_FORMAT=json`) writes one JSON
-/// object per line.
+/// worker`, as for `flapfarm-worker`, the same program, and for `flapfarm dashboard`,
+/// whose info lines are who acted on the bench), so stdout stays clean for `--json`
+/// output; `--log-format json` (or `FLAPFARM_LOG_FORMAT=json`) writes one JSON object
+/// per line.
 pub fn init_tracing(cli: &Cli) {
     let default = match cli.command {
-        Command::Worker(_) => "info",
+        Command::Worker(_) | Command::Dashboard(_) => "info",
         _ => "warn",
     };
     flapfarm_rpc::telemetry::init_logging(cli.log_format, default);

@@ -131,8 +131,9 @@ function ticks([lo, hi], n = 5) {
   const step = Math.pow(10, Math.floor(Math.log10((hi - lo) / n)));
   const err = (hi - lo) / n / step;
   const s = step * (err >= 7.5 ? 10 : err >= 3.5 ? 5 : err >= 1.5 ? 2 : 1);
+  // Whole multiples of the step, so a tick at zero is 0, not a rounding residue.
   const out = [];
-  for (let t = Math.ceil(lo / s) * s; t <= hi + 1e-12; t += s) out.push(t);
+  for (let k = Math.ceil(lo / s); k * s <= hi + 1e-12; k++) out.push(Number((k * s).toPrecision(12)));
   return out;
 }
 
@@ -481,7 +482,8 @@ async function workersPage() {
     <p id="leases-note" class="legend" hidden></p>
     <div class="panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th>state</th><th class="num">threads</th><th>last heartbeat</th>
     <th class="num">leases</th><th class="num">oldest lease, s</th><th>jobs held</th>
-    <th class="num">evaluations (running generations)</th><th class="num">evaluations/s</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table></div>`;
+    <th class="num">evaluations, running generations</th><th class="num">evaluations/s</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table>
+    <p class="legend">Evaluations, their rate and failures count the generations now running. Jobs are CAMPAIGN/GENERATION/INDEX.</p></div>`;
   const draw = p => {
     const note = $("#leases-note");
     note.hidden = p.live; note.textContent = p.note || "";
@@ -505,7 +507,7 @@ async function workersPage() {
 function workerRow(w) {
   const l = w.live;
   const state = !l ? "–" : l.connected ? badge("connected") : `<span class="muted">gone</span>`;
-  const jobs = !l || !l.jobs.length ? "" : `<details><summary>${l.jobs.map(j => esc(j.key)).slice(0, 3).join(", ")}${l.leases > 3 ? ", …" : ""}</summary>
+  const jobs = !l || !l.jobs.length ? "" : `<details><summary>${l.jobs.map(j => esc(j.key)).slice(0, 2).join(", ")}${l.leases > 2 ? ", …" : ""}</summary>
     ${l.jobs.map(j => `<div><code>${esc(j.key)}</code> attempt ${j.attempt} ${j.holding === "lease" ? "" : badge(j.holding)} ${j.age_ms === null ? "" : fmt(j.age_ms / 1000, 3) + " s"}</div>`).join("")}
     ${l.leases > l.jobs.length ? `<div class="muted">and ${l.leases - l.jobs.length} more</div>` : ""}</details>`;
   return `<tr data-worker="${w.id}" data-leases="${l ? l.leases : ""}"><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td>${state}</td><td class="num">${w.threads}</td>
@@ -541,7 +543,7 @@ function agentPanel(a) {
       <td>${(STEPS[j.state] || []).filter(x => !(x === "mounted" && j.mounted)).map(x => `<button class="step" data-agent="${a.index}" data-job="${j.job_id}" data-action="${x}">${x}</button>`).join("")}</td>
       <td>${j.events.length ? `<details><summary>${j.events.length} events</summary>${j.events.map(e => `<div>${new Date(e.at_unix_ms).toISOString().slice(11, 19)} ${esc(e.kind)} (${esc(e.actor)}) ${esc(e.detail)}</div>`).join("")}</details>` : ""}</td></tr>`).join("")}
     </tbody></table>`).join("");
-  return `<div class="panel"><h2>${esc(s.agent_id)} — rig ${esc(s.rig)} ${s.emulated ? badge("emulated") : ""}</h2>
+  return `<div class="panel"><h2>${esc(s.agent_id)} — ${esc(s.rig)} ${s.emulated ? badge("emulated") : ""}</h2>
     <div class="stats"><div class="stat"><b>${s.running ? badge("running") : "idle"}</b><span>rig</span></div>
     <div class="stat"><b>${s.active_job_id ?? "–"}</b><span>active job</span></div><div class="stat"><b>${s.queued_jobs}</b><span>queued</span></div>
     <div class="stat"><b>${s.outbox_pending}</b><span>results to deliver</span></div><div class="stat"><b>${s.auto_operator ? "auto" : "manual"}</b><span>operator</span></div></div>
