@@ -23,6 +23,25 @@ fn workers_page(addr: SocketAddr) -> Value {
     r.json()
 }
 
+/// The Workers page once `n` workers are connected (they register as they start).
+fn page_with_connected(addr: SocketAddr, n: usize) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        let page = workers_page(addr);
+        let connected = page["workers"]
+            .as_array()
+            .map_or(0, |ws| ws.iter().filter(|w| w["live"]["connected"] == true).count());
+        if connected == n {
+            return page;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{n} workers not connected after 60 s: {page}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 /// The Workers page while some worker holds a lease (polled: leases come and go as
 /// results arrive).
 fn page_with_leases(addr: SocketAddr) -> Value {
@@ -65,8 +84,12 @@ async fn the_coordinators_dashboard_shows_a_running_campaign_its_workers_and_the
         start_worker(&coordinator.url(), Some(1), name).expect("start a worker")
     });
 
+    // Before any campaign: connected, holding nothing.
+    let idle = tokio::task::block_in_place(|| page_with_connected(web, 2));
+    assert_eq!((idle["live"].clone(), idle["leased"].clone()), (true.into(), 0.into()), "{idle}");
+
     let mut clients = Clients::connect(&coordinator.url()).await.unwrap();
-    let config = campaigns::paper_slow("coordinator-dashboard", 8, 4, 4).unwrap();
+    let config = campaigns::paper_slow("coordinator-dashboard", 16, 10, 20).unwrap();
     let id = clients.submit(&config).await.expect("submit").campaign_id;
 
     let page = tokio::task::block_in_place(|| page_with_leases(web));
