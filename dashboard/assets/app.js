@@ -185,7 +185,7 @@ function route() {
   const parts = (location.hash || "#/campaigns").slice(2).split("/");
   const page = pages[parts[0]] ? parts[0] : "campaigns";
   document.querySelectorAll("nav a").forEach(a => a.classList.toggle("active", a.dataset.page === page || (page === "campaign" && a.dataset.page === "campaigns")));
-  main().innerHTML = "";
+  main().innerHTML = ""; main().className = "";
   pages[page](parts.slice(1)).catch(e => { main().innerHTML = `<p class="error">${esc(e.message)}</p>`; flash(e.message); });
 }
 
@@ -316,7 +316,9 @@ function drawParallel(st) {
   const members = st.front && st.front.members || [];
   const names = st.campaign.genes.length ? st.campaign.genes : (members[0] ? members[0].genes.map((_, i) => `x${i}`) : []);
   if (!members.length || !names.length) { host.innerHTML = `<p class="muted">No front yet.</p>`; return; }
-  const w = 520, h = 320, m = { l: 48, r: 20, t: 14, b: 90 };
+  // Many genes: steeper, smaller labels with room below, so neighbours do not overprint.
+  const steep = names.length > 12, angle = steep ? -80 : -45;
+  const w = 520, h = steep ? 400 : 320, m = { l: 48, r: 20, t: 14, b: steep ? 150 : 90 };
   const svg = el("svg", { width: w, height: h, viewBox: `0 0 ${w} ${h}` }, host);
   const n = names.length;
   const X = i => m.l + (n === 1 ? 0 : i / (n - 1)) * (w - m.l - m.r);
@@ -324,7 +326,7 @@ function drawParallel(st) {
   const Y = (i, v) => { const [lo, hi] = doms[i]; return h - m.b - (hi === lo ? 0.5 : (v - lo) / (hi - lo)) * (h - m.t - m.b); };
   for (let i = 0; i < n; i++) {
     el("line", { x1: X(i), x2: X(i), y1: m.t, y2: h - m.b, stroke: "#9aa3ad" }, svg);
-    el("text", { x: X(i), y: h - m.b + 10, "text-anchor": "end", transform: `rotate(-45 ${X(i)} ${h - m.b + 10})` }, svg).textContent = names[i];
+    el("text", { x: X(i), y: h - m.b + 10, "text-anchor": "end", style: steep ? "font-size: 9px" : "", transform: `rotate(${angle} ${X(i)} ${h - m.b + 10})` }, svg).textContent = names[i];
   }
   for (const mm of members) {
     el("polyline", { points: mm.genes.map((v, i) => `${X(i).toFixed(1)},${Y(i, v).toFixed(1)}`).join(" "), fill: "none", stroke: cmsColour(mm.c_ms), "stroke-opacity": 0.7 }, svg);
@@ -477,16 +479,17 @@ function drawTransfers(t) {
 // serves the dashboard, who is connected and the leases each holds.
 async function workersPage() {
   main().innerHTML = `<h1>Workers</h1><div class="stats"><div class="stat"><b id="rate">–</b><span>evaluations/s (all campaigns, live)</span></div>
-    <div class="stat"><b id="connected">–</b><span>connected</span></div><div class="stat"><b id="leased">–</b><span>jobs leased</span></div>
-    <div class="stat"><b id="pending">–</b><span>jobs waiting</span></div></div>
+    <div class="stat live-only"><b id="connected">–</b><span>connected</span></div><div class="stat live-only"><b id="leased">–</b><span>jobs leased</span></div>
+    <div class="stat live-only"><b id="pending">–</b><span>jobs waiting</span></div></div>
     <p id="leases-note" class="legend" hidden></p>
-    <div class="panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th>state</th><th class="num">threads</th><th>last heartbeat</th>
-    <th class="num">leases</th><th class="num">oldest lease, s</th><th>jobs held</th>
+    <div class="panel" id="workers-panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th class="live-only">state</th><th class="num">threads</th><th>last heartbeat</th>
+    <th class="num live-only">leases</th><th class="num live-only">oldest lease, s</th><th class="live-only">jobs held</th>
     <th class="num">evaluations, running generations</th><th class="num">evaluations/s</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table>
     <p class="legend">Evaluations, their rate and failures count the generations now running. Jobs are CAMPAIGN/GENERATION/INDEX.</p></div>`;
   const draw = p => {
     const note = $("#leases-note");
     note.hidden = p.live; note.textContent = p.note || "";
+    main().classList.toggle("store-only", !p.live);
     const connected = p.workers.filter(w => w.live && w.live.connected).length;
     $("#connected").textContent = p.live ? connected : "–";
     $("#leased").textContent = p.live ? p.leased : "–";
@@ -510,8 +513,8 @@ function workerRow(w) {
   const jobs = !l || !l.jobs.length ? "" : `<details><summary>${l.jobs.map(j => esc(j.key)).slice(0, 2).join(", ")}${l.leases > 2 ? ", …" : ""}</summary>
     ${l.jobs.map(j => `<div><code>${esc(j.key)}</code> attempt ${j.attempt} ${j.holding === "lease" ? "" : badge(j.holding)} ${j.age_ms === null ? "" : fmt(j.age_ms / 1000, 3) + " s"}</div>`).join("")}
     ${l.leases > l.jobs.length ? `<div class="muted">and ${l.leases - l.jobs.length} more</div>` : ""}</details>`;
-  return `<tr data-worker="${w.id}" data-leases="${l ? l.leases : ""}"><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td>${state}</td><td class="num">${w.threads}</td>
-    <td>${time(w.last_heartbeat_at)}</td><td class="num">${l ? l.leases : "–"}</td><td class="num">${l && l.oldest_lease_ms !== null ? fmt(l.oldest_lease_ms / 1000, 3) : "–"}</td><td>${jobs}</td>
+  return `<tr data-worker="${w.id}" data-leases="${l ? l.leases : ""}"><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td class="live-only">${state}</td><td class="num">${w.threads}</td>
+    <td>${time(w.last_heartbeat_at)}</td><td class="num live-only">${l ? l.leases : "–"}</td><td class="num live-only">${l && l.oldest_lease_ms !== null ? fmt(l.oldest_lease_ms / 1000, 3) : "–"}</td><td class="live-only">${jobs}</td>
     <td class="num">${w.running_evaluations}</td><td class="num">${fmt(w.evaluations_per_s, 3)}</td><td class="num">${w.running_failed}</td>
     <td class="num">${fmt(w.mean_wall_time_ms, 3)}</td><td><code>${esc(w.sim_version.slice(0, 24))}</code></td></tr>`;
 }
