@@ -260,8 +260,6 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
     assert_eq!(workers[0]["name"], "w1");
     assert_eq!(workers[0]["running_evaluations"], 2);
     assert_eq!(workers[0]["mean_wall_time_ms"], 12.5);
-    // Both results were stored at once: no span to take a rate over yet.
-    assert_eq!(workers[0]["evaluations_per_s"], serde_json::Value::Null);
     // A store alone knows no leases, and the page says where they are.
     assert_eq!(page["live"], false);
     assert!(
@@ -270,7 +268,8 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
     );
     assert_eq!(workers[0]["live"], serde_json::Value::Null);
 
-    // Two more results, stored later: its rate is taken over the span of the four.
+    // Two more results, stored at least 50 ms after the generation started: its rate is
+    // its results over that span.
     tokio::time::sleep(Duration::from_millis(50)).await;
     let later: Vec<_> = (2..4)
         .map(|i| ok_eval(key(c, 2, i), 1.0, Some(w)))
@@ -279,7 +278,7 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
     let workers = get(addr, "/api/workers", None).await.json()["workers"].clone();
     assert_eq!(workers[0]["running_evaluations"], 4);
     let rate = workers[0]["evaluations_per_s"].as_f64().expect("a rate");
-    assert!(rate > 0.0, "{workers}");
+    assert!(rate > 0.0 && rate <= 4.0 / 0.05, "{workers}");
 }
 
 /// A wing campaign (test rows, its config a real wing problem measured over 7 cycles)

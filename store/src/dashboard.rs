@@ -131,18 +131,16 @@ pub struct WorkerActivity {
     pub failed: u64,
     /// Sum of their wall times, ms.
     pub wall_time_ms: f64,
-    /// Seconds from its first to its last of them (0 for one, or for a batch stored at
-    /// once): with `evaluations`, its rate in the running generations.
+    /// Seconds from the start of the running generations to its last result in them:
+    /// with `evaluations`, its rate since they started.
     pub active_s: f64,
 }
 
 impl WorkerActivity {
-    /// Evaluations per second it stored in the running generations: the intervals
-    /// between its first and last stored result over that span; `None` until two
-    /// results stored apart.
+    /// Evaluations per second it stored since the running generations started.
     pub fn evaluations_per_s(&self) -> Option<f64> {
-        (self.evaluations >= 2 && self.active_s > 0.0)
-            .then(|| (self.evaluations - 1) as f64 / self.active_s)
+        (self.evaluations > 0 && self.active_s > 0.0)
+            .then(|| self.evaluations as f64 / self.active_s)
     }
 }
 
@@ -332,21 +330,21 @@ impl Store {
     pub async fn worker_activity(&self) -> Result<Vec<WorkerActivity>> {
         let span = match self.backend() {
             Backend::Sqlite => {
-                "(julianday(MAX(e.evaluated_at)) - julianday(MIN(e.evaluated_at))) * 86400.0"
+                "(julianday(MAX(e.evaluated_at)) - julianday(MIN(g.started_at))) * 86400.0"
             }
             Backend::Postgres => {
-                "EXTRACT(EPOCH FROM (MAX(e.evaluated_at) - MIN(e.evaluated_at)))::float8"
+                "EXTRACT(EPOCH FROM (MAX(e.evaluated_at) - MIN(g.started_at)))::float8"
             }
         };
+        // The running generations are few; their evaluations a primary-key range each.
         let sql = format!(
             "SELECT e.worker_id, COUNT(*) AS n, \
             CAST(SUM(CASE WHEN e.status = 'failed' THEN 1 ELSE 0 END) AS BIGINT) AS failed, \
             COALESCE(SUM(e.wall_time_ms), 0.0) AS wall, \
             COALESCE({span}, 0.0) AS span \
-            FROM evaluations e \
-            WHERE (e.campaign_id, e.generation) IN \
-              (SELECT campaign_id, generation FROM generations WHERE completed_at IS NULL) \
-              AND e.worker_id IS NOT NULL \
+            FROM generations g JOIN evaluations e \
+              ON e.campaign_id = g.campaign_id AND e.generation = g.generation \
+            WHERE g.completed_at IS NULL AND e.worker_id IS NOT NULL \
             GROUP BY e.worker_id ORDER BY e.worker_id"
         );
         with_pool!(self, pool => {

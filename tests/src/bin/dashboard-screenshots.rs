@@ -1,7 +1,8 @@
 //! `dashboard-screenshots URL OUT_DIR [TOKEN_FILE]`: open every page of a running
 //! dashboard in headless Chromium and write `campaigns.png`, `campaign.png` (the newest
-//! campaign, its first front point's card open), `transfers.png`, `workers.png` and
-//! `bench.png` into `OUT_DIR`, to look at before calling a change to the pages done.
+//! campaign, its first front point's card open), `transfers.png` (the newest campaign
+//! with transfers of evolved designs, else the newest), `workers.png` and `bench.png` into `OUT_DIR`, to
+//! look at before calling a change to the pages done.
 //!
 //! `cargo run -p flapfarm-tests --bin dashboard-screenshots -- http://127.0.0.1:8080 shots`
 
@@ -25,6 +26,16 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// In the page: the id of the newest campaign with a transfer of an evolved design (the
+/// first 50 listed; hand designs are listed with every campaign), or null.
+const WITH_TRANSFERS: &str = "(async () => { \
+    const h = { authorization: 'Bearer ' + (sessionStorage.getItem('flapfarm-token') || '') }; \
+    const list = await (await fetch('/api/campaigns?limit=50', { headers: h })).json(); \
+    for (const c of list.campaigns || []) { \
+      const t = await (await fetch('/api/transfers?campaign=' + c.id, { headers: h })).json(); \
+      if ((t.transfers || []).some(r => r.origin !== 'hand')) return c.id; } \
+    return null; })()";
 
 fn shoot(url: &str, out: &std::path::Path, token_file: Option<&String>) -> Result<(), String> {
     let chromium = chromium_binary()
@@ -62,11 +73,17 @@ fn shoot(url: &str, out: &std::path::Path, token_file: Option<&String>) -> Resul
         std::thread::sleep(settle);
         b.screenshot(&out.join("campaign.png")).map_err(e)?;
     }
-    for page in ["transfers", "workers", "bench"] {
+    let with_transfers = b.eval(WITH_TRANSFERS).map_err(e)?;
+    let transfers = match with_transfers.as_i64() {
+        Some(id) => format!("transfers/{id}"),
+        None => "transfers".to_string(),
+    };
+    for page in [transfers.as_str(), "workers", "bench"] {
+        let name = page.split('/').next().unwrap_or(page);
         b.eval(&format!("location.hash = '#/{page}'; true"))
             .map_err(e)?;
         std::thread::sleep(settle);
-        b.screenshot(&out.join(format!("{page}.png"))).map_err(e)?;
+        b.screenshot(&out.join(format!("{name}.png"))).map_err(e)?;
     }
     println!("screenshots in {}", out.display());
     Ok(())
