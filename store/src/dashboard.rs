@@ -337,14 +337,16 @@ impl Store {
             }
         };
         // The running generations are few; their evaluations a primary-key range each.
+        // CROSS JOIN keeps SQLite from scanning every evaluation and probing generations
+        // for each (it joins in the order written); PostgreSQL plans it as an inner join.
         let sql = format!(
             "SELECT e.worker_id, COUNT(*) AS n, \
             CAST(SUM(CASE WHEN e.status = 'failed' THEN 1 ELSE 0 END) AS BIGINT) AS failed, \
             COALESCE(SUM(e.wall_time_ms), 0.0) AS wall, \
             COALESCE({span}, 0.0) AS span \
-            FROM generations g JOIN evaluations e \
-              ON e.campaign_id = g.campaign_id AND e.generation = g.generation \
-            WHERE g.completed_at IS NULL AND e.worker_id IS NOT NULL \
+            FROM generations g CROSS JOIN evaluations e \
+            WHERE e.campaign_id = g.campaign_id AND e.generation = g.generation \
+              AND g.completed_at IS NULL AND e.worker_id IS NOT NULL \
             GROUP BY e.worker_id ORDER BY e.worker_id"
         );
         with_pool!(self, pool => {
