@@ -23,8 +23,8 @@ use flapfarm_rpc::security::{COORDINATOR_ACCESS, ServerSecurity};
 use flapfarm_rpc::telemetry::{self, Readiness};
 
 use coordinator::config::{CoordinatorConfig, ServerLimits};
-use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
 use coordinator::farm::leases::{Holding, LeaseSnapshot};
+use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
 use coordinator::farm::{Farm, FarmConfig, LeaseConfig};
 use store::Store;
 

@@ -304,7 +304,9 @@ pub async fn submit(
         .await
         .map_err(|s| Error::agent(&link.url, &s))?
         .into_inner();
-    Ok(Json(json!({ "agent": agent, "url": link.url, "job": job_json(&j) })))
+    Ok(Json(
+        json!({ "agent": agent, "url": link.url, "job": job_json(&j) }),
+    ))
 }
 
 /// The agent's request for a stored, evaluated wing design, measured on its campaign's

@@ -263,7 +263,10 @@ async fn the_running_generation_counts_and_the_live_stream_follows_it(url: &str)
     // A store alone knows no leases, and the page says where they are.
     assert_eq!(page["live"], false);
     assert!(
-        page["note"].as_str().unwrap_or_default().contains("--dashboard"),
+        page["note"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("--dashboard"),
         "{page}"
     );
     assert_eq!(workers[0]["live"], serde_json::Value::Null);
@@ -313,7 +316,11 @@ async fn a_design_goes_to_the_bench_once_under_its_client_key(url: &str) {
     )
     .await
     .json();
-    assert_eq!(card["bench_agents"], serde_json::json!([agent_url]), "{card}");
+    assert_eq!(
+        card["bench_agents"],
+        serde_json::json!([agent_url]),
+        "{card}"
+    );
 
     let body = format!(r#"{{"campaign":{},"generation":1,"index":3}}"#, c.0);
     let r = post(addr, "/api/bench/0/jobs", Some(READER), &body).await;
@@ -323,14 +330,20 @@ async fn a_design_goes_to_the_bench_once_under_its_client_key(url: &str) {
         why.contains("a submission to the bench") && why.contains("operator"),
         "{why}"
     );
-    assert!(fake.requests.lock().unwrap().is_empty(), "a reader reached the agent");
+    assert!(
+        fake.requests.lock().unwrap().is_empty(),
+        "a reader reached the agent"
+    );
 
     let first = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &body).await;
     assert_eq!(first.status, 200, "{}", first.body);
     let again = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &body).await;
     assert_eq!(again.status, 200, "{}", again.body);
     let (first, again) = (first.json(), again.json());
-    assert_eq!(first["job"]["job_id"], again["job"]["job_id"], "one job for two clicks");
+    assert_eq!(
+        first["job"]["job_id"], again["job"]["job_id"],
+        "one job for two clicks"
+    );
     assert_eq!(first["url"], agent_url.as_str());
 
     let sent = fake.requests.lock().unwrap().clone();
@@ -362,15 +375,31 @@ async fn a_design_goes_to_the_bench_once_under_its_client_key(url: &str) {
         404
     );
     let test_problem = filled(url).await;
-    let other = format!(r#"{{"campaign":{},"generation":1,"index":3}}"#, test_problem.0);
+    let other = format!(
+        r#"{{"campaign":{},"generation":1,"index":3}}"#,
+        test_problem.0
+    );
     let r = post(addr, "/api/bench/0/jobs", Some(OPERATOR), &other).await;
     assert_eq!(r.status, 400, "{}", r.body);
     assert!(r.body.contains("does not optimise wings"), "{}", r.body);
     let r = post(addr, "/api/bench/1/jobs", Some(OPERATOR), &body).await;
     assert_eq!(r.status, 404, "{}", r.body);
-    let r = post(addr, "/api/bench/0/jobs", Some(OPERATOR), r#"{"campaign":1}"#).await;
+    let r = post(
+        addr,
+        "/api/bench/0/jobs",
+        Some(OPERATOR),
+        r#"{"campaign":1}"#,
+    )
+    .await;
     assert_eq!(r.status, 400, "{}", r.body);
-    assert!(r.json()["error"].as_str().unwrap_or_default().contains("generation"), "{}", r.body);
+    assert!(
+        r.json()["error"]
+            .as_str()
+            .unwrap_or_default()
+            .contains("generation"),
+        "{}",
+        r.body
+    );
     assert_eq!(fake.requests.lock().unwrap().len(), 2);
 }
 
@@ -410,7 +439,10 @@ async fn workers_show_the_coordinators_leases_when_it_serves_the_dashboard(url: 
     let page = get(addr, "/api/workers", None).await.json();
     assert_eq!(page["live"], true, "{page}");
     assert_eq!(page["note"], serde_json::Value::Null);
-    assert_eq!((page["pending"].clone(), page["leased"].clone()), (5.into(), 2.into()));
+    assert_eq!(
+        (page["pending"].clone(), page["leased"].clone()),
+        (5.into(), 2.into())
+    );
     let workers = page["workers"].as_array().unwrap();
     assert_eq!(workers.len(), 2);
     assert_eq!(workers[0]["id"], busy.0, "connected workers first: {page}");

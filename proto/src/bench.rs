@@ -118,11 +118,13 @@ pub fn campaign_job(
     plan: (v1::StrokeSpec, u32),
 ) -> v1::SubmitJobRequest {
     v1::SubmitJobRequest {
-        design: Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
-            campaign_id: campaign,
-            generation,
-            index,
-        })),
+        design: Some(v1::submit_job_request::Design::Campaign(
+            v1::CampaignDesign {
+                campaign_id: campaign,
+                generation,
+                index,
+            },
+        )),
         sim_lift_n: None,
         label: label.to_string(),
         stroke: Some(plan.0),
@@ -198,11 +200,13 @@ mod tests {
         assert_eq!(job.cycles, sim.cycles);
         assert!(matches!(
             job.design,
-            Some(v1::submit_job_request::Design::Campaign(v1::CampaignDesign {
-                campaign_id: 3,
-                generation: 12,
-                index: 4
-            }))
+            Some(v1::submit_job_request::Design::Campaign(
+                v1::CampaignDesign {
+                    campaign_id: 3,
+                    generation: 12,
+                    index: 4
+                }
+            ))
         ));
         assert_eq!(measure_plan(&sim, Some(9)).expect("drivable").1, 9);
         let revolve = wing::sim::SimOptions {
@@ -211,7 +215,9 @@ mod tests {
             },
             ..sim
         };
-        let e = measure_plan(&revolve, None).expect_err("a revolve").to_string();
+        let e = measure_plan(&revolve, None)
+            .expect_err("a revolve")
+            .to_string();
         assert!(e.contains("problem.sim.stroke"), "{e}");
     }
 

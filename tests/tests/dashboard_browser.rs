@@ -157,10 +157,17 @@ fn use_token(b: &mut Browser, token: &str) {
 /// A `flapfarm dashboard` over `db` with the test's tokens (`config`) and `agent`.
 fn dashboard(db: &str, config: &Path, agent: SocketAddr) -> (Proc, SocketAddr) {
     let mut cmd = Command::new(binary("flapfarm"));
-    cmd.args(["dashboard", "--listen", "127.0.0.1:0", "--db", db, "--config"])
-        .arg(config)
-        .arg("--agent")
-        .arg(format!("http://{agent}"));
+    cmd.args([
+        "dashboard",
+        "--listen",
+        "127.0.0.1:0",
+        "--db",
+        db,
+        "--config",
+    ])
+    .arg(config)
+    .arg("--agent")
+    .arg(format!("http://{agent}"));
     announcing("dashboard", "dashboard", cmd)
 }
 
@@ -361,13 +368,21 @@ async fn the_dashboard_follows_a_run_opens_cards_and_lets_only_operators_act_on_
         b.screenshot(&shots.join("bench.png")).unwrap();
     });
     let jobs = jobs_of(agent_addr).await;
-    assert_eq!(jobs.len(), 1, "the reader's submission made no job: {jobs:?}");
+    assert_eq!(
+        jobs.len(),
+        1,
+        "the reader's submission made no job: {jobs:?}"
+    );
 
     // The run is over; a coordinator now serves its store, so an agent can read the
     // campaign's designs, and a second dashboard shows that agent.
     let status = tokio::task::block_in_place(|| run.wait_timeout(Duration::from_secs(600)))
         .expect("the run ends");
-    assert!(status.success(), "flapfarm run failed: {}", run.stderr_tail());
+    assert!(
+        status.success(),
+        "flapfarm run failed: {}",
+        run.stderr_tail()
+    );
     let coordinator =
         Coordinator::start(CoordinatorOptions::new(db.clone())).expect("start a coordinator");
     let (_reader_agent, agent2) = agent(&dir.path().join("agent2"), Some(&coordinator.url()));

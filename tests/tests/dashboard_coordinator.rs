@@ -28,9 +28,9 @@ fn page_with_connected(addr: SocketAddr, n: usize) -> Value {
     let deadline = Instant::now() + Duration::from_secs(60);
     loop {
         let page = workers_page(addr);
-        let connected = page["workers"]
-            .as_array()
-            .map_or(0, |ws| ws.iter().filter(|w| w["live"]["connected"] == true).count());
+        let connected = page["workers"].as_array().map_or(0, |ws| {
+            ws.iter().filter(|w| w["live"]["connected"] == true).count()
+        });
         if connected == n {
             return page;
         }
@@ -80,13 +80,16 @@ async fn the_coordinators_dashboard_shows_a_running_campaign_its_workers_and_the
         .proc
         .wait_ready("metrics", Duration::from_secs(30))
         .expect("the metrics address");
-    let _workers = ["w0", "w1"].map(|name| {
-        start_worker(&coordinator.url(), Some(1), name).expect("start a worker")
-    });
+    let _workers = ["w0", "w1"]
+        .map(|name| start_worker(&coordinator.url(), Some(1), name).expect("start a worker"));
 
     // Before any campaign: connected, holding nothing.
     let idle = tokio::task::block_in_place(|| page_with_connected(web, 2));
-    assert_eq!((idle["live"].clone(), idle["leased"].clone()), (true.into(), 0.into()), "{idle}");
+    assert_eq!(
+        (idle["live"].clone(), idle["leased"].clone()),
+        (true.into(), 0.into()),
+        "{idle}"
+    );
 
     let mut clients = Clients::connect(&coordinator.url()).await.unwrap();
     let config = campaigns::paper_slow("coordinator-dashboard", 16, 10, 20).unwrap();
@@ -99,7 +102,10 @@ async fn the_coordinators_dashboard_shows_a_running_campaign_its_workers_and_the
         .iter()
         .filter(|w| w["live"]["connected"] == true)
         .collect();
-    let mut names: Vec<&str> = connected.iter().filter_map(|w| w["name"].as_str()).collect();
+    let mut names: Vec<&str> = connected
+        .iter()
+        .filter_map(|w| w["name"].as_str())
+        .collect();
     names.sort_unstable();
     assert_eq!(names, ["w0", "w1"], "{page}");
     let holding: Vec<&Value> = connected
@@ -109,7 +115,10 @@ async fn the_coordinators_dashboard_shows_a_running_campaign_its_workers_and_the
     assert!(!holding.is_empty(), "{page}");
     for j in &holding {
         let key = j["key"].as_str().unwrap();
-        assert!(key.starts_with(&format!("{id}/")), "{key} is not of campaign {id}");
+        assert!(
+            key.starts_with(&format!("{id}/")),
+            "{key} is not of campaign {id}"
+        );
         assert!(j["attempt"].as_u64().unwrap() >= 1, "{j}");
         assert!(j["age_ms"].is_u64(), "{j}");
     }

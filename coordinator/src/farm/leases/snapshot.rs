@@ -97,9 +97,12 @@ impl LeaseTable {
                     (JobState::Reporting { worker, attempt }, _) if worker == id => {
                         (attempt, Holding::Reporting)
                     }
-                    (JobState::Leased { worker, attempt, .. }, _) if worker == id => {
-                        (attempt, Holding::Lease)
-                    }
+                    (
+                        JobState::Leased {
+                            worker, attempt, ..
+                        },
+                        _,
+                    ) if worker == id => (attempt, Holding::Lease),
                     (_, Some(b)) if b.worker == id => (b.attempt, Holding::Backup),
                     // Held in name only (the other copy is being written): not shown.
                     _ => return None,
@@ -166,7 +169,10 @@ mod tests {
         q.lease(WorkerId(1), 2, t0).unwrap().unwrap();
         let t1 = t0 + Duration::from_millis(500);
         q.lease(WorkerId(2), 1, t1).unwrap().unwrap();
-        assert_eq!(q.begin_report(WorkerId(2), key(2), 1), super::super::Verdict::Accept);
+        assert_eq!(
+            q.begin_report(WorkerId(2), key(2), 1),
+            super::super::Verdict::Accept
+        );
 
         let s = q.snapshot(t1 + Duration::from_millis(100));
         assert_eq!(s.pending, 2);
@@ -181,7 +187,11 @@ mod tests {
             .map(|j| (j.key.index, j.attempt, j.holding))
             .collect();
         assert_eq!(held, [(0, 1, Holding::Lease), (1, 1, Holding::Lease)]);
-        assert!(a.jobs.iter().all(|j| j.age == Some(Duration::from_millis(600))));
+        assert!(
+            a.jobs
+                .iter()
+                .all(|j| j.age == Some(Duration::from_millis(600)))
+        );
         let b = &s.workers[1];
         assert_eq!(b.jobs.len(), 1);
         assert_eq!(b.jobs[0].key, key(2));
