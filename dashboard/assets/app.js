@@ -510,7 +510,7 @@ async function workersPage() {
 function workerRow(w) {
   const l = w.live;
   const state = !l ? "–" : l.connected ? badge("connected") : `<span class="muted">gone</span>`;
-  const jobs = !l || !l.jobs.length ? "" : `<details><summary>${l.jobs.map(j => esc(j.key)).slice(0, 2).join(", ")}${l.leases > 2 ? ", …" : ""}</summary>
+  const jobs = !l || !l.jobs.length ? "" : `<details><summary>${esc(l.jobs[0].key)}${l.leases > 1 ? ", …" : ""}</summary>
     ${l.jobs.map(j => `<div><code>${esc(j.key)}</code> attempt ${j.attempt} ${j.holding === "lease" ? "" : badge(j.holding)} ${j.age_ms === null ? "" : fmt(j.age_ms / 1000, 3) + " s"}</div>`).join("")}
     ${l.leases > l.jobs.length ? `<div class="muted">and ${l.leases - l.jobs.length} more</div>` : ""}</details>`;
   return `<tr data-worker="${w.id}" data-leases="${l ? l.leases : ""}"><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td class="live-only">${state}</td><td class="num">${w.threads}</td>
