@@ -379,7 +379,7 @@ async function openCard(st, g, i) {
 // simulated (its L_S is what the measurement is compared with). The server decides
 // who may; a refusal is shown here with its reason.
 function benchOffer(d) {
-  if (!d.bench_agents.length) return `<p class="muted">No bench-agent: start the dashboard with <code>--agent URL</code> to submit designs to a rig.</p>`;
+  if (!d.bench_agents.length) return `<p class="muted">This dashboard has no bench-agent: <code>flapfarm dashboard --agent URL</code> submits designs to a rig.</p>`;
   if (!d.wing || d.status !== "ok") return `<p class="muted">Only an evaluated wing can be built and measured.</p>`;
   const agents = d.bench_agents.length > 1
     ? `<label>agent <select id="bench-agent">${d.bench_agents.map((u, k) => `<option value="${k}">${esc(u)}</option>`).join("")}</select></label> `
