@@ -131,8 +131,9 @@ function ticks([lo, hi], n = 5) {
   const step = Math.pow(10, Math.floor(Math.log10((hi - lo) / n)));
   const err = (hi - lo) / n / step;
   const s = step * (err >= 7.5 ? 10 : err >= 3.5 ? 5 : err >= 1.5 ? 2 : 1);
+  // Whole multiples of the step, so a tick at zero is 0, not a rounding residue.
   const out = [];
-  for (let t = Math.ceil(lo / s) * s; t <= hi + 1e-12; t += s) out.push(t);
+  for (let k = Math.ceil(lo / s); k * s <= hi + 1e-12; k++) out.push(Number((k * s).toPrecision(12)));
   return out;
 }
 
@@ -184,7 +185,7 @@ function route() {
   const parts = (location.hash || "#/campaigns").slice(2).split("/");
   const page = pages[parts[0]] ? parts[0] : "campaigns";
   document.querySelectorAll("nav a").forEach(a => a.classList.toggle("active", a.dataset.page === page || (page === "campaign" && a.dataset.page === "campaigns")));
-  main().innerHTML = "";
+  main().innerHTML = ""; main().className = "";
   pages[page](parts.slice(1)).catch(e => { main().innerHTML = `<p class="error">${esc(e.message)}</p>`; flash(e.message); });
 }
 
@@ -315,7 +316,9 @@ function drawParallel(st) {
   const members = st.front && st.front.members || [];
   const names = st.campaign.genes.length ? st.campaign.genes : (members[0] ? members[0].genes.map((_, i) => `x${i}`) : []);
   if (!members.length || !names.length) { host.innerHTML = `<p class="muted">No front yet.</p>`; return; }
-  const w = 520, h = 320, m = { l: 48, r: 20, t: 14, b: 90 };
+  // Many genes: steeper, smaller labels with room below, so neighbours do not overprint.
+  const steep = names.length > 12, angle = steep ? -80 : -45;
+  const w = 520, h = steep ? 400 : 320, m = { l: 48, r: 20, t: 14, b: steep ? 150 : 90 };
   const svg = el("svg", { width: w, height: h, viewBox: `0 0 ${w} ${h}` }, host);
   const n = names.length;
   const X = i => m.l + (n === 1 ? 0 : i / (n - 1)) * (w - m.l - m.r);
@@ -323,7 +326,7 @@ function drawParallel(st) {
   const Y = (i, v) => { const [lo, hi] = doms[i]; return h - m.b - (hi === lo ? 0.5 : (v - lo) / (hi - lo)) * (h - m.t - m.b); };
   for (let i = 0; i < n; i++) {
     el("line", { x1: X(i), x2: X(i), y1: m.t, y2: h - m.b, stroke: "#9aa3ad" }, svg);
-    el("text", { x: X(i), y: h - m.b + 10, "text-anchor": "end", transform: `rotate(-45 ${X(i)} ${h - m.b + 10})` }, svg).textContent = names[i];
+    el("text", { x: X(i), y: h - m.b + 10, "text-anchor": "end", style: steep ? "font-size: 9px" : "", transform: `rotate(${angle} ${X(i)} ${h - m.b + 10})` }, svg).textContent = names[i];
   }
   for (const mm of members) {
     el("polyline", { points: mm.genes.map((v, i) => `${X(i).toFixed(1)},${Y(i, v).toFixed(1)}`).join(" "), fill: "none", stroke: cmsColour(mm.c_ms), "stroke-opacity": 0.7 }, svg);
@@ -357,6 +360,7 @@ async function openCard(st, g, i) {
         <tr><td>worker</td><td class="num">${d.worker_id ?? "–"}</td></tr></tbody></table></div>
     </div>
     <h2>Planform (1:1 build template)</h2><div class="planform" id="planform">${d.wing ? "" : `<p class="muted">No wing (${esc(d.build_sheet_error || "test problem")}).</p>`}</div>
+    <h2>Bench</h2><div id="bench-submit">${benchOffer(d)}</div>
     <h2>Lift and twist over the measured cycles</h2>
     <div id="series">${d.wing ? `<button id="series-go">Simulate now</button>` : `<p class="muted">No wing to simulate.</p>`}</div>
     <details><summary>Build sheet</summary><pre id="sheet">${esc(d.build_sheet_md || d.build_sheet_error || "")}</pre></details>`;
@@ -367,6 +371,37 @@ async function openCard(st, g, i) {
     }).catch(e => { $("#planform").textContent = e.message; });
     $("#series-go").onclick = () => drawSeries(base);
   }
+  const go = $("#bench-go");
+  if (go) go.onclick = () => submitToBench(st.id, g, i);
+}
+
+// "Submit to bench": offered when the dashboard has a bench-agent and the design was
+// simulated (its L_S is what the measurement is compared with). The server decides
+// who may; a refusal is shown here with its reason.
+function benchOffer(d) {
+  if (!d.bench_agents.length) return `<p class="muted">This dashboard has no bench-agent: <code>flapfarm dashboard --agent URL</code> submits designs to a rig.</p>`;
+  if (!d.wing || d.status !== "ok") return `<p class="muted">Only an evaluated wing can be built and measured.</p>`;
+  const agents = d.bench_agents.length > 1
+    ? `<label>agent <select id="bench-agent">${d.bench_agents.map((u, k) => `<option value="${k}">${esc(u)}</option>`).join("")}</select></label> `
+    : `<span class="muted">${esc(d.bench_agents[0])}</span> `;
+  return `<div class="controls">${agents}<button id="bench-go">Submit to bench</button></div><p id="bench-result" class="legend">Needs the operator role; submitting again returns the same job.</p>`;
+}
+
+async function submitToBench(campaign, g, i) {
+  const agent = $("#bench-agent") ? +$("#bench-agent").value : 0;
+  const out = $("#bench-result"), btn = $("#bench-go");
+  btn.disabled = true;
+  try {
+    const r = await api(`/api/bench/${agent}/jobs`, {
+      method: "POST", headers: { "content-type": "application/json" },
+      body: JSON.stringify({ campaign: +campaign, generation: g, index: i }),
+    });
+    out.className = "info";
+    out.innerHTML = `Job <b id="bench-job" data-job="${r.job.job_id}">${r.job.job_id}</b> ${badge(r.job.state)} on ${esc(r.url)}: <a href="#/bench">follow it on the Bench page</a>.`;
+  } catch (e) {
+    out.className = "error";
+    out.textContent = e.status === 403 ? `Not submitted: ${e.message}` : e.message;
+  } finally { btn.disabled = false; }
 }
 
 async function drawSeries(base) {
@@ -439,18 +474,28 @@ function drawTransfers(t) {
   host.insertAdjacentHTML("beforeend", `<p class="legend">blue: evolved, orange: hand designs; line: fit${band ? "; band: 95 % bootstrap" : ""}${t.any_emulated ? "; measured on the emulated rig" : ""}</p>`);
 }
 
-// Workers: registered workers, what they stored in the running generations, and the
-// farm's evaluation rate from the live campaigns stream.
+// Workers: registered workers, what they stored in the running generations, the
+// farm's evaluation rate from the live campaigns stream, and, when the coordinator
+// serves the dashboard, who is connected and the leases each holds.
 async function workersPage() {
-  main().innerHTML = `<h1>Workers</h1><div class="stats"><div class="stat"><b id="rate">–</b><span>evaluations/s (all campaigns, live)</span></div></div>
-    <div class="panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th class="num">threads</th><th>last heartbeat</th>
-    <th class="num">evaluations (running generations)</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table>
-    <p class="legend">Leases are held in the coordinator's memory; this page shows what the store records.</p></div>`;
-  const draw = ws => {
-    $("#workers tbody").innerHTML = ws.map(w => `<tr><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td class="num">${w.threads}</td>
-      <td>${time(w.last_heartbeat_at)}</td><td class="num">${w.running_evaluations}</td><td class="num">${w.running_failed}</td>
-      <td class="num">${fmt(w.mean_wall_time_ms, 3)}</td><td><code>${esc(w.sim_version.slice(0, 24))}</code></td></tr>`).join("")
-      || `<tr><td colspan="9" class="muted">No worker has registered.</td></tr>`;
+  main().innerHTML = `<h1>Workers</h1><div class="stats"><div class="stat"><b id="rate">–</b><span>evaluations/s (all campaigns, live)</span></div>
+    <div class="stat live-only"><b id="connected">–</b><span>connected</span></div><div class="stat live-only"><b id="leased">–</b><span>jobs leased</span></div>
+    <div class="stat live-only"><b id="pending">–</b><span>jobs waiting</span></div></div>
+    <p id="leases-note" class="legend" hidden></p>
+    <div class="panel" id="workers-panel"><table id="workers"><thead><tr><th>id</th><th>name</th><th>host</th><th class="live-only">state</th><th class="num">threads</th><th>last heartbeat</th>
+    <th class="num live-only">leases</th><th class="num live-only">oldest lease, s</th><th class="live-only">jobs held</th>
+    <th class="num">evaluations, running generations</th><th class="num">evaluations/s</th><th class="num">failed</th><th class="num">mean sim time, ms</th><th>simulator</th></tr></thead><tbody></tbody></table>
+    <p class="legend">Evaluations, their rate and failures count the generations now running. Jobs are CAMPAIGN/GENERATION/INDEX.</p></div>`;
+  const draw = p => {
+    const note = $("#leases-note");
+    note.hidden = p.live; note.textContent = p.note || "";
+    main().classList.toggle("store-only", !p.live);
+    const connected = p.workers.filter(w => w.live && w.live.connected).length;
+    $("#connected").textContent = p.live ? connected : "–";
+    $("#leased").textContent = p.live ? p.leased : "–";
+    $("#pending").textContent = p.live ? p.pending : "–";
+    $("#workers tbody").innerHTML = p.workers.map(w => workerRow(w)).join("")
+      || `<tr><td colspan="14" class="muted">No worker has registered.</td></tr>`;
   };
   draw(await api("/api/workers"));
   let last = null;
@@ -460,6 +505,18 @@ async function workersPage() {
     last = { total, now };
     draw(await api("/api/workers"));
   });
+}
+
+function workerRow(w) {
+  const l = w.live;
+  const state = !l ? "–" : l.connected ? badge("connected") : `<span class="muted">gone</span>`;
+  const jobs = !l || !l.jobs.length ? "" : `<details><summary>${esc(l.jobs[0].key)}${l.leases > 1 ? ", …" : ""}</summary>
+    ${l.jobs.map(j => `<div><code>${esc(j.key)}</code> attempt ${j.attempt} ${j.holding === "lease" ? "" : badge(j.holding)} ${j.age_ms === null ? "" : fmt(j.age_ms / 1000, 3) + " s"}</div>`).join("")}
+    ${l.leases > l.jobs.length ? `<div class="muted">and ${l.leases - l.jobs.length} more</div>` : ""}</details>`;
+  return `<tr data-worker="${w.id}" data-leases="${l ? l.leases : ""}"><td>${w.id}</td><td>${esc(w.name)}</td><td>${esc(w.host)}</td><td class="live-only">${state}</td><td class="num">${w.threads}</td>
+    <td>${time(w.last_heartbeat_at)}</td><td class="num live-only">${l ? l.leases : "–"}</td><td class="num live-only">${l && l.oldest_lease_ms !== null ? fmt(l.oldest_lease_ms / 1000, 3) : "–"}</td><td class="live-only">${jobs}</td>
+    <td class="num">${w.running_evaluations}</td><td class="num">${fmt(w.evaluations_per_s, 3)}</td><td class="num">${w.running_failed}</td>
+    <td class="num">${fmt(w.mean_wall_time_ms, 3)}</td><td><code>${esc(w.sim_version.slice(0, 24))}</code></td></tr>`;
 }
 
 // Bench: each agent's rig, its jobs by state with their history, and operator steps.
@@ -489,7 +546,7 @@ function agentPanel(a) {
       <td>${(STEPS[j.state] || []).filter(x => !(x === "mounted" && j.mounted)).map(x => `<button class="step" data-agent="${a.index}" data-job="${j.job_id}" data-action="${x}">${x}</button>`).join("")}</td>
       <td>${j.events.length ? `<details><summary>${j.events.length} events</summary>${j.events.map(e => `<div>${new Date(e.at_unix_ms).toISOString().slice(11, 19)} ${esc(e.kind)} (${esc(e.actor)}) ${esc(e.detail)}</div>`).join("")}</details>` : ""}</td></tr>`).join("")}
     </tbody></table>`).join("");
-  return `<div class="panel"><h2>${esc(s.agent_id)} — rig ${esc(s.rig)} ${s.emulated ? badge("emulated") : ""}</h2>
+  return `<div class="panel"><h2>${esc(s.agent_id)} — ${esc(s.rig)} ${s.emulated ? badge("emulated") : ""}</h2>
     <div class="stats"><div class="stat"><b>${s.running ? badge("running") : "idle"}</b><span>rig</span></div>
     <div class="stat"><b>${s.active_job_id ?? "–"}</b><span>active job</span></div><div class="stat"><b>${s.queued_jobs}</b><span>queued</span></div>
     <div class="stat"><b>${s.outbox_pending}</b><span>results to deliver</span></div><div class="stat"><b>${s.auto_operator ? "auto" : "manual"}</b><span>operator</span></div></div>

@@ -57,9 +57,11 @@ use store::{CampaignId, JobKey, WorkerId};
 mod backup;
 pub mod checks;
 pub mod serves;
+pub mod snapshot;
 
 pub use checks::{Check, Decision, Opinion, Source};
 pub use serves::Serves;
+pub use snapshot::{HeldJob, Holding, LeaseSnapshot, WorkerLeases};
 
 /// Leasing rules.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
