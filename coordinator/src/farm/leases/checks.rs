@@ -18,7 +18,7 @@
 //! unchecked.
 
 use std::collections::HashSet;
-use std::hash::{BuildHasher, Hash, Hasher};
+use std::hash::BuildHasher;
 
 use eval::Evaluation;
 use store::{JobKey, WorkerId};
@@ -127,7 +127,7 @@ pub enum Decision {
     /// was right.
     Agreed {
         /// The result two computations agree on.
-        agreed: Opinion,
+        agreed: Box<Opinion>,
         /// Workers whose result differs.
         liars: Vec<WorkerId>,
         /// The stored evaluation this job verified, if it was right.
@@ -147,10 +147,8 @@ impl LeaseTable {
         if self.sample <= 0.0 {
             return false;
         }
-        let mut h = self.sample_key.build_hasher();
-        key.hash(&mut h);
         // The top 53 bits as a uniform number in [0, 1).
-        ((h.finish() >> 11) as f64) / ((1u64 << 53) as f64) < self.sample
+        ((self.sample_key.hash_one(key) >> 11) as f64) / ((1u64 << 53) as f64) < self.sample
     }
 
     /// Check job `key` (queued): its result is stored only once two computations agree.
@@ -189,7 +187,7 @@ impl LeaseTable {
                     .is_some_and(|o| o.evaluation.same_result(&agreed.evaluation))
             });
             return Some(Decision::Agreed {
-                agreed,
+                agreed: Box::new(agreed),
                 liars,
                 verifies,
             });
