@@ -24,6 +24,20 @@ services:
       retries: 30
     restart: unless-stopped
 
+  # The least-privilege role the coordinator's Query service runs user SQL as (SELECT on
+  # the documented tables and views only); the image's POSTGRES_USER is a superuser,
+  # which the coordinator refuses to serve Query as. Idempotent: runs at every `up`.
+  db-setup:
+    image: flapfarm:latest
+    command: ["flapfarm", "db", "create-reader-role", "--role", "flapfarm_reader"]
+    environment:
+      FLAPFARM_DB: postgres://flapfarm:${POSTGRES_PASSWORD:?run deploy/gen-secrets.sh first}@postgres:5432/flapfarm
+      FLAPFARM_READER_PASSWORD: ${READER_DB_PASSWORD:?run deploy/gen-secrets.sh first}
+    depends_on:
+      postgres:
+        condition: service_healthy
+    restart: "no"
+
   coordinator:
     image: flapfarm:latest
     build:
@@ -32,6 +46,7 @@ services:
     command: ["flapfarm", "coordinator", "--config", "/etc/flapfarm/coordinator.toml"]
     environment:
       FLAPFARM_DB: postgres://flapfarm:${POSTGRES_PASSWORD:?run deploy/gen-secrets.sh first}@postgres:5432/flapfarm
+      FLAPFARM_QUERY_DB: postgres://flapfarm_reader:${READER_DB_PASSWORD:?run deploy/gen-secrets.sh first}@postgres:5432/flapfarm
       FLAPFARM_LOG_FORMAT: json
       RUST_LOG: info
     volumes:
@@ -46,6 +61,8 @@ services:
     depends_on:
       postgres:
         condition: service_healthy
+      db-setup:
+        condition: service_completed_successfully
     restart: unless-stopped
 
   worker:

@@ -13,7 +13,8 @@
 #   campaign.token             a campaign client's token (submitter + reader: submit and watch)
 #   bench-agent.token          the bench-agent's token for the coordinator (worker + reader)
 #   tokens.toml                the coordinator's token file (SHA-256 of each token)
-# and, when DIR is deploy/secrets, deploy/.env with POSTGRES_PASSWORD for compose.
+# and, when DIR is deploy/secrets, deploy/.env with POSTGRES_PASSWORD (the store's owner)
+# and READER_DB_PASSWORD (the least-privilege role user SQL runs as) for compose.
 # Private keys, tokens, the token file and .env are mode 0600 (only you read them),
 # certificates 0644, DIR 0700. Existing files are kept: run it again and nothing
 # changes (the modes are set again); delete DIR to start over.
@@ -83,8 +84,12 @@ chmod 700 .
 chmod 644 ./*.crt
 chmod 600 ./*.key ./*.token tokens.toml
 
-if [ "$dir" = "$here/secrets" ] && [ ! -f "$here/.env" ]; then
-  printf 'POSTGRES_PASSWORD=%s\n' "$(openssl rand -hex 24)" > "$here/.env"
+if [ "$dir" = "$here/secrets" ]; then
+  touch "$here/.env"
   chmod 600 "$here/.env"
+  # Each password once: an .env from an older version gains the ones it lacks.
+  for key in POSTGRES_PASSWORD READER_DB_PASSWORD; do
+    grep -q "^$key=" "$here/.env" || printf '%s=%s\n' "$key" "$(openssl rand -hex 24)" >> "$here/.env"
+  done
 fi
 echo "secrets in $dir"

@@ -9,6 +9,7 @@
 //! | `show ID` | the campaign's details, its config last |
 //! | `watch ID` | a progress bar on a terminal, else one line per generation; `--json`: one JSON object per generation |
 //! | `cancel ID` | the cancelled campaign's line |
+//! | `resume ID [--watch]` | the resumed campaign's line: one the database failed starts again from the store |
 //! | `front ID [--generation G] [--format table\|csv\|json]` | the front, one row per member |
 //! | `extend ID --generations N [--watch]` | the extension's id: N more generations of a finished campaign |
 //! | `fork ID --from-generation G [--set key=value]... [--config new.toml] [--watch]` | the fork's id |
@@ -46,7 +47,7 @@ pub struct Conn {
         default_value = "http://127.0.0.1:50051"
     )]
     pub coordinator: String,
-    /// TLS and bearer-token settings (submit, cancel, extend and fork need the
+    /// TLS and bearer-token settings (submit, cancel, resume, extend and fork need the
     /// `submitter` role, the others `reader`).
     #[command(flatten)]
     pub security: ClientSecurityArgs,
@@ -115,6 +116,21 @@ pub enum Command {
     Cancel {
         /// The campaign's id.
         id: i64,
+        /// Output.
+        #[command(flatten)]
+        follow: Follow,
+        /// The coordinator.
+        #[command(flatten)]
+        conn: Conn,
+    },
+    /// Start again a campaign the database failed (or one left unfinished that no
+    /// coordinator runs); it resumes from the store.
+    Resume {
+        /// The campaign's id.
+        id: i64,
+        /// Follow it to its end (as `watch`).
+        #[arg(long)]
+        watch: bool,
         /// Output.
         #[command(flatten)]
         follow: Follow,
@@ -283,6 +299,28 @@ async fn dispatch(command: Command) -> anyhow::Result<ExitCode> {
                 println!("{}", campaign_json(&campaign, false));
             } else {
                 println!("{}", list_line(&campaign));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Resume {
+            id,
+            watch: watch_it,
+            follow,
+            conn,
+        } => {
+            let mut c = connect(&conn).await?;
+            let campaign = c
+                .resume_campaign(v1::ResumeCampaignRequest { campaign_id: id })
+                .await
+                .map_err(refused(&format!("cannot resume campaign {id}")))?
+                .into_inner();
+            if follow.json {
+                println!("{}", campaign_json(&campaign, false));
+            } else {
+                println!("{}", list_line(&campaign));
+            }
+            if watch_it {
+                return watch(&mut c, id, follow).await;
             }
             Ok(ExitCode::SUCCESS)
         }
@@ -490,6 +528,7 @@ fn campaign_json(c: &v1::Campaign, with_config: bool) -> Value {
         "evaluations": c.evaluations,
         "hypervolume": c.hypervolume,
         "error": c.error,
+        "failure_kind": (!c.failure_kind.is_empty()).then_some(&c.failure_kind),
         "created_unix_ms": c.created_unix_ms,
         "parent_campaign_id": (c.parent_campaign_id != 0).then_some(c.parent_campaign_id),
         "parent_generation": (c.parent_campaign_id != 0).then_some(c.parent_generation),

@@ -3,7 +3,12 @@
 //!
 //! Serves the worker, campaign and query services (plus health and reflection) on
 //! `--listen`, over the store at `--db` (a SQLite path, or `postgres://...` so several
-//! machines' users can query it). `--config` names a TOML file
+//! machines' users can query it). User SQL (`Query`) runs on a small pool of its own,
+//! logged in as `--query-db` (default `--db`): on PostgreSQL it refuses to start when
+//! that role is privileged (a superuser, a member of pg_read_server_files, ...) unless
+//! `[query] allow_privileged_role = true`; `flapfarm db create-reader-role` makes the
+//! least-privilege one. Transient database errors are retried for
+//! `--store-retry-budget-s` (60 s) before anything fails. `--config` names a TOML file
 //! ([`coordinator::config::CoordinatorConfig`]: limits, metrics, `[security]` with TLS and
 //! tokens); a flag wins over the file. A non-loopback `--listen` without TLS and tokens
 //! is refused unless the file says `insecure = true`. At start it serves health as
@@ -23,7 +28,7 @@ use flapfarm_rpc::security::{COORDINATOR_ACCESS, ServerSecurity};
 use flapfarm_rpc::telemetry::{self, Readiness};
 
 use coordinator::config::{CoordinatorConfig, ServerLimits};
-use coordinator::farm::server::{ServerConfig, not_ready, serve, set_ready};
+use coordinator::farm::server::{ServerConfig, check_query_role, not_ready, serve, set_ready};
 use coordinator::farm::{Farm, FarmConfig, LeaseConfig};
 use store::Store;
 
@@ -45,6 +50,14 @@ pub struct Args {
     /// The store: a SQLite path or sqlite:// URL, or postgres://... [default: flapfarm.db].
     #[arg(long, env = "FLAPFARM_DB", value_name = "URL")]
     pub db: Option<String>,
+    /// The store as the Query service logs in: on PostgreSQL a least-privilege reader
+    /// role (`flapfarm db create-reader-role`) [default: --db].
+    #[arg(long, env = "FLAPFARM_QUERY_DB", value_name = "URL")]
+    pub query_db: Option<String>,
+    /// Retry transient database errors (a dropped connection, a restarting PostgreSQL,
+    /// a busy SQLite file) for this long before an operation fails, s [default: 60].
+    #[arg(long, value_name = "S", value_parser = retry_budget)]
+    pub store_retry_budget_s: Option<f64>,
     /// Serve Prometheus metrics on http://ADDR/metrics (e.g. 0.0.0.0:9100).
     #[arg(long, env = "FLAPFARM_METRICS_LISTEN", value_name = "ADDR")]
     pub metrics_listen: Option<String>,
@@ -56,6 +69,13 @@ pub struct Args {
     /// Leasing and message-size settings of the coordinator.
     #[command(flatten)]
     pub farm: FarmArgs,
+}
+
+fn retry_budget(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=86_400.0).contains(&v) => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds in [0, 86400]")),
+    }
 }
 
 /// Leasing settings shared by `flapfarm coordinator` and `flapfarm run`.
@@ -162,6 +182,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         .clone()
         .or_else(|| file.db.clone())
         .unwrap_or_else(|| DEFAULT_DB.to_string());
+    let query_db = args
+        .query_db
+        .clone()
+        .or_else(|| file.query.db.clone())
+        .unwrap_or_else(|| db.clone());
+    let store_options = store::OpenOptions {
+        retry_budget_s: args
+            .store_retry_budget_s
+            .or(file.store.retry_budget_s)
+            .unwrap_or(store::retry::DEFAULT_RETRY_BUDGET_S),
+        ..store::OpenOptions::default()
+    };
     let metrics_listen = args
         .metrics_listen
         .clone()
@@ -185,8 +217,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .context("cannot read the bound address")?;
         // Before the store is touched: an exposed server without protection never starts.
         let security = ServerSecurity::load(&file.security, addr, &COORDINATOR_ACCESS)?;
-        let store = Store::open(&db).await?;
-        let query_store = Store::open_read_only(&db).await?;
+        let store = Store::open_with(&db, &store_options).await?;
+        let query_store = Store::open_read_only(&query_db).await?;
+        check_query_role(&query_store, file.query.allow_privileged_role).await?;
         let farm = Farm::start(store.clone(), farm_args.farm_config(false)).await?;
         let readiness = Readiness::new();
         if let Some(m) = &metrics_listen {

@@ -11,6 +11,7 @@ pub mod campaign;
 pub mod client;
 pub mod coordinator;
 pub mod dashboard;
+pub mod db;
 pub mod export;
 pub mod gap;
 pub mod magnitudes;
@@ -66,6 +67,9 @@ pub enum Command {
     Optimize(optimize::Args),
     /// Run a read-only SQL query against the store.
     Query(query::Args),
+    /// Store administration: the least-privilege PostgreSQL role for user SQL.
+    #[command(subcommand)]
+    Db(db::Command),
     /// Export a campaign's evaluations, front or transfers as CSV, JSON lines or Parquet.
     Export(export::Args),
     /// Serve the live web dashboard over a store (read-only), with bench-agents.
@@ -123,6 +127,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Gap(a) => gap::run(a),
         Command::Optimize(a) => optimize::run(a),
         Command::Query(a) => query::run(a),
+        Command::Db(c) => db::run(c),
         Command::Export(a) => export::run(a),
         Command::Dashboard(a) => dashboard::run(a),
         Command::Report(a) => report::run(a),

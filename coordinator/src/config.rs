@@ -1,6 +1,7 @@
 //! The coordinator's config file (`flapfarm coordinator --config coordinator.toml`):
-//! where to serve, the store, the metrics endpoint, leasing, the limits every client is
-//! held to, and the `[security]` section (TLS, tokens, `insecure`). Every key is
+//! where to serve, the store (and how long it rides out database faults), the database
+//! role of user SQL, the metrics endpoint, leasing, the limits every client is held to,
+//! and the `[security]` section (TLS, tokens, `insecure`). Every key is
 //! optional; a command-line flag wins over the file, the file over the default.
 //! Unknown keys are refused (a typo must not silently disable a limit).
 //!
@@ -26,6 +27,13 @@
 //! idle_connection_timeout_s = 300
 //! keepalive_interval_s = 30
 //! keepalive_timeout_s = 20
+//!
+//! [store]
+//! retry_budget_s = 60
+//!
+//! [query]
+//! # prefer $FLAPFARM_QUERY_DB: postgres://flapfarm_reader:PASSWORD@db/flapfarm
+//! allow_privileged_role = false
 //!
 //! [security]
 //! tls_cert = "/etc/flapfarm/tls/tls.crt"
@@ -59,6 +67,53 @@ pub struct CoordinatorConfig {
     /// TLS, tokens, exposure.
     #[serde(default)]
     pub security: ServerSecurityConfig,
+    /// How the store rides out database faults.
+    #[serde(default)]
+    pub store: StoreSettings,
+    /// The database role user SQL (`Query`) runs as.
+    #[serde(default)]
+    pub query: QuerySettings,
+}
+
+/// `[store]`: how the coordinator's store rides out database faults.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StoreSettings {
+    /// How long transient database errors (a dropped connection, a restarting
+    /// PostgreSQL, a busy SQLite file) are retried with backoff before the operation
+    /// fails, s, in [0, 86400]; a campaign failed by one is resumed at the next start or
+    /// by `ResumeCampaign`. Default 60 (`--store-retry-budget-s` wins).
+    pub retry_budget_s: Option<f64>,
+}
+
+/// `[query]`: the database role of the `Query` service's own pool.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct QuerySettings {
+    /// The store's URL as the query pool logs in: on PostgreSQL a least-privilege
+    /// reader role (`flapfarm db create-reader-role`). Default `$FLAPFARM_QUERY_DB`,
+    /// else the coordinator's own `db` (`--query-db` wins).
+    pub db: Option<String>,
+    /// Serve `Query` even when the query pool's PostgreSQL role is privileged (a
+    /// superuser, or a member of pg_read_server_files, pg_execute_server_program,
+    /// pg_signal_backend, ...): user SQL could then read server files. Default false.
+    #[serde(default)]
+    pub allow_privileged_role: bool,
+}
+
+impl StoreSettings {
+    /// Check the retry budget.
+    pub fn validate(&self) -> Result<()> {
+        if let Some(b) = self.retry_budget_s
+            && !(0.0..=86_400.0).contains(&b)
+        {
+            return Err(Error::invalid(
+                "store.retry_budget_s",
+                format!("{b} is outside [0, 86400]"),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// `[lease]`: the flags `--lease-timeout-ms`, `--max-attempts` and `--backup-leases` win
@@ -250,6 +305,7 @@ impl CoordinatorConfig {
             Error::invalid("coordinator config", e.to_string().trim_end().to_string())
         })?;
         c.limits.validate()?;
+        c.store.validate()?;
         if let Some(t) = c.lease.lease_timeout_ms
             && !(50..=3_600_000).contains(&t)
         {
@@ -297,6 +353,23 @@ mod tests {
         assert!(e.to_string().contains("max_populaton"), "{e}");
         let e = CoordinatorConfig::from_toml("[limits]\nmax_population = 0\n").unwrap_err();
         assert!(e.to_string().contains("max_population"), "{e}");
+    }
+
+    #[test]
+    fn store_and_query_sections_are_read_and_checked() {
+        let c = CoordinatorConfig::from_toml(
+            "[store]\nretry_budget_s = 2.5\n[query]\ndb = \"postgres://r@h/db\"\n\
+             allow_privileged_role = true\n",
+        )
+        .unwrap();
+        assert_eq!(c.store.retry_budget_s, Some(2.5));
+        assert_eq!(c.query.db.as_deref(), Some("postgres://r@h/db"));
+        assert!(c.query.allow_privileged_role);
+        assert!(!CoordinatorConfig::default().query.allow_privileged_role);
+        let e = CoordinatorConfig::from_toml("[store]\nretry_budget_s = -1\n").unwrap_err();
+        assert!(e.to_string().contains("store.retry_budget_s"), "{e}");
+        let e = CoordinatorConfig::from_toml("[query]\nallow_privileged = true\n").unwrap_err();
+        assert!(e.to_string().contains("allow_privileged"), "{e}");
     }
 
     #[test]

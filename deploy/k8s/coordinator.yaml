@@ -44,6 +44,14 @@ spec:
                 secretKeyRef:
                   name: flapfarm-db
                   key: url
+            # The least-privilege role of user SQL (`flapfarm db create-reader-role`);
+            # without it Query runs as FLAPFARM_DB's role, refused if that is privileged.
+            - name: FLAPFARM_QUERY_DB
+              valueFrom:
+                secretKeyRef:
+                  name: flapfarm-db
+                  key: query_url
+                  optional: true
             - name: FLAPFARM_LOG_FORMAT
               value: json
             - name: RUST_LOG

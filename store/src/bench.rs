@@ -17,6 +17,12 @@ impl Store {
     /// Register a worker by name, or refresh its registration (and heartbeat) if the
     /// name is known; returns its stable id.
     pub async fn upsert_worker(&self, w: &WorkerRegistration) -> Result<WorkerId> {
+        self.retrying("registering a worker", || self.upsert_worker_once(w))
+            .await
+    }
+
+    /// One attempt of [`Store::upsert_worker`].
+    async fn upsert_worker_once(&self, w: &WorkerRegistration) -> Result<WorkerId> {
         if w.threads == 0 {
             return Err(Error::invalid(
                 "threads",
@@ -472,6 +478,20 @@ impl Store {
     /// Append an event to the log; returns its id. Events are never updated or deleted
     /// (triggers refuse it).
     pub async fn log_event(
+        &self,
+        campaign: Option<CampaignId>,
+        actor: &str,
+        kind: &str,
+        detail: &Value,
+    ) -> Result<i64> {
+        self.retrying("logging an event", || {
+            self.log_event_once(campaign, actor, kind, detail)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::log_event`].
+    async fn log_event_once(
         &self,
         campaign: Option<CampaignId>,
         actor: &str,

@@ -6,8 +6,8 @@ use sqlx::types::Json;
 use sqlx::{AssertSqlSafe, Row};
 
 use super::types::{
-    CampaignId, CampaignRow, CampaignStatus, FrontMember, GenerationSummary, IndividualRow,
-    NewCampaign, finite_opt,
+    CampaignId, CampaignRow, CampaignStatus, FailureKind, FrontMember, GenerationSummary,
+    IndividualRow, NewCampaign, finite_opt,
 };
 use super::{Store, db_err, to_u32, with_pool};
 use crate::error::{Error, Result};
@@ -66,6 +66,14 @@ impl Store {
     /// nothing). The events of failing and cancelling carry what only their callers know
     /// (the error, the caller) and are recorded by them.
     pub async fn set_campaign_status(&self, id: CampaignId, status: CampaignStatus) -> Result<()> {
+        self.retrying("setting a campaign's status", || {
+            self.set_campaign_status_once(id, status)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::set_campaign_status`].
+    async fn set_campaign_status_once(&self, id: CampaignId, status: CampaignStatus) -> Result<()> {
         let op = "setting a campaign's status";
         let now = self.backend().now_sql();
         let terminal = matches!(
@@ -73,7 +81,7 @@ impl Store {
             CampaignStatus::Completed | CampaignStatus::Failed | CampaignStatus::Cancelled
         );
         let sql = format!(
-            "UPDATE campaigns SET status = $1, updated_at = {now}, \
+            "UPDATE campaigns SET status = $1, updated_at = {now}, failure_kind = NULL, \
              finished_at = CASE WHEN $2 THEN {now} ELSE NULL END WHERE campaign_id = $3"
         );
         let completes = "SELECT status FROM campaigns WHERE campaign_id = $1";
@@ -116,11 +124,67 @@ impl Store {
         Ok(())
     }
 
+    /// Mark a campaign failed for `reason`, of `kind`, and record its `campaign.failed`
+    /// event (`error`, `kind`), in one transaction.
+    pub async fn fail_campaign(
+        &self,
+        id: CampaignId,
+        kind: FailureKind,
+        reason: &str,
+    ) -> Result<()> {
+        self.retrying("marking a campaign failed", || {
+            self.fail_campaign_once(id, kind, reason)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::fail_campaign`].
+    async fn fail_campaign_once(
+        &self,
+        id: CampaignId,
+        kind: FailureKind,
+        reason: &str,
+    ) -> Result<()> {
+        let op = "marking a campaign failed";
+        let now = self.backend().now_sql();
+        let sql = format!(
+            "UPDATE campaigns SET status = 'failed', failure_kind = $1, updated_at = {now}, \
+             finished_at = {now} WHERE campaign_id = $2"
+        );
+        let detail = Json(serde_json::json!({ "error": reason, "kind": kind.as_str() }));
+        let done = with_pool!(self, pool => {
+            let mut tx = pool.begin().await.map_err(|e| db_err(op, e))?;
+            let done = sqlx::query(AssertSqlSafe(sql))
+                .bind(kind.as_str())
+                .bind(id.0)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?
+                .rows_affected();
+            sqlx::query(EVENT_INSERT)
+                .bind(id.0)
+                .bind(LIFECYCLE_ACTOR)
+                .bind("campaign.failed")
+                .bind(&detail)
+                .execute(&mut *tx)
+                .await
+                .map_err(|e| db_err(op, e))?;
+            tx.commit().await.map_err(|e| db_err(op, e))?;
+            done
+        });
+        if done == 0 {
+            return Err(Error::NotFound {
+                what: format!("campaign {id}"),
+            });
+        }
+        Ok(())
+    }
+
     fn campaign_select(&self) -> String {
         let b = self.backend();
         format!(
             "SELECT campaign_id, name, config_toml, config_json, seed, sim_version, status, \
-             {} AS created_at, {} AS updated_at, {} AS finished_at FROM campaigns",
+             {} AS created_at, {} AS updated_at, {} AS finished_at, failure_kind FROM campaigns",
             b.ts_sql("created_at"),
             b.ts_sql("updated_at"),
             b.ts_sql("finished_at")
@@ -129,6 +193,12 @@ impl Store {
 
     /// One campaign, or [`Error::NotFound`].
     pub async fn get_campaign(&self, id: CampaignId) -> Result<CampaignRow> {
+        self.retrying("reading a campaign", || self.get_campaign_once(id))
+            .await
+    }
+
+    /// One attempt of [`Store::get_campaign`].
+    async fn get_campaign_once(&self, id: CampaignId) -> Result<CampaignRow> {
         let sql = format!("{} WHERE campaign_id = $1", self.campaign_select());
         let row = with_pool!(self, pool => {
             let row = sqlx::query(AssertSqlSafe(sql))
@@ -145,6 +215,12 @@ impl Store {
 
     /// Every campaign, oldest first.
     pub async fn list_campaigns(&self) -> Result<Vec<CampaignRow>> {
+        self.retrying("listing campaigns", || self.list_campaigns_once())
+            .await
+    }
+
+    /// One attempt of [`Store::list_campaigns`].
+    async fn list_campaigns_once(&self) -> Result<Vec<CampaignRow>> {
         let sql = format!("{} ORDER BY campaign_id", self.campaign_select());
         with_pool!(self, pool => {
             let rows = sqlx::query(AssertSqlSafe(sql))
@@ -159,6 +235,19 @@ impl Store {
     /// individuals, in one transaction. Idempotent: individuals already stored under the
     /// same key are left alone (as on a resume). Returns how many were newly stored.
     pub async fn insert_generation_individuals(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+        individuals: &[IndividualRow],
+    ) -> Result<u64> {
+        self.retrying("storing a generation's individuals", || {
+            self.insert_generation_individuals_once(campaign, generation, individuals)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::insert_generation_individuals`].
+    async fn insert_generation_individuals_once(
         &self,
         campaign: CampaignId,
         generation: u32,
@@ -284,6 +373,18 @@ impl Store {
         campaign: CampaignId,
         generation: u32,
     ) -> Result<Vec<IndividualRow>> {
+        self.retrying("reading a generation's individuals", || {
+            self.individuals_for_generation_once(campaign, generation)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::individuals_for_generation`].
+    async fn individuals_for_generation_once(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+    ) -> Result<Vec<IndividualRow>> {
         let sql = "SELECT idx, genotype_json, genotype_hash, wing_json, blades, span_m, c_ms \
                    FROM individuals WHERE campaign_id = $1 AND generation = $2 ORDER BY idx";
         with_pool!(self, pool => {
@@ -322,6 +423,19 @@ impl Store {
     /// transaction. Calling it again for the same generation replaces what it stored,
     /// except a stored engine state, which a summary without one leaves alone.
     pub async fn complete_generation(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+        summary: &GenerationSummary,
+    ) -> Result<()> {
+        self.retrying("completing a generation", || {
+            self.complete_generation_once(campaign, generation, summary)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::complete_generation`].
+    async fn complete_generation_once(
         &self,
         campaign: CampaignId,
         generation: u32,
@@ -404,6 +518,14 @@ impl Store {
     /// The newest stored engine state and the generation it closed, to resume from;
     /// `None` if no completed generation has one.
     pub async fn latest_engine_state(&self, campaign: CampaignId) -> Result<Option<(u32, Value)>> {
+        self.retrying("reading the engine state", || {
+            self.latest_engine_state_once(campaign)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::latest_engine_state`].
+    async fn latest_engine_state_once(&self, campaign: CampaignId) -> Result<Option<(u32, Value)>> {
         let sql = "SELECT generation, engine_state_json FROM generations \
                    WHERE campaign_id = $1 AND completed_at IS NOT NULL \
                    AND engine_state_json IS NOT NULL \
@@ -429,6 +551,14 @@ impl Store {
     /// The newest generation of `campaign` with its individuals recorded, completed or
     /// not; `None` before generation 0 is recorded.
     pub async fn last_recorded_generation(&self, campaign: CampaignId) -> Result<Option<u32>> {
+        self.retrying("reading the last recorded generation", || {
+            self.last_recorded_generation_once(campaign)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::last_recorded_generation`].
+    async fn last_recorded_generation_once(&self, campaign: CampaignId) -> Result<Option<u32>> {
         let sql = "SELECT MAX(generation) AS g FROM generations WHERE campaign_id = $1";
         with_pool!(self, pool => {
             let r = sqlx::query(sql)
@@ -491,5 +621,10 @@ where
         created_at: r.try_get("created_at").map_err(dec)?,
         updated_at: r.try_get("updated_at").map_err(dec)?,
         finished_at: r.try_get::<Option<String>, _>("finished_at").map_err(dec)?,
+        failure_kind: r
+            .try_get::<Option<String>, _>("failure_kind")
+            .map_err(dec)?
+            .map(|k| k.parse())
+            .transpose()?,
     })
 }

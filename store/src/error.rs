@@ -83,6 +83,16 @@ pub enum Error {
         /// Why it was refused.
         reason: String,
     },
+    /// The database refused a user's query for its role's privileges (a server file, a
+    /// table the reader role may not read).
+    #[error(
+        "the query's database role may not do this ({reason}); user SQL may read only the \
+         tables and views of docs/schema.md"
+    )]
+    QueryDenied {
+        /// The database's own message.
+        reason: String,
+    },
     /// A user's query ran past its statement timeout (or its caller went away) and was
     /// stopped by the database.
     #[error(
@@ -112,6 +122,22 @@ pub enum Error {
         /// What was looked for, e.g. `campaign 7`.
         what: String,
     },
+    /// The database kept failing with transient faults (a dropped connection, a
+    /// restarting server, a busy file) for the whole retry budget.
+    #[error(
+        "the store was unavailable while {op}: gave up after {attempts} attempt(s) in {waited_s:.1} s \
+         (the retry budget, store.retry_budget_s); last error: {cause}"
+    )]
+    Unavailable {
+        /// What the store was doing.
+        op: String,
+        /// Attempts made.
+        attempts: u32,
+        /// Time from the first failure to giving up, s.
+        waited_s: f64,
+        /// The last error (text: it is copied to every request that waited on it).
+        cause: String,
+    },
 }
 
 impl Error {
@@ -121,6 +147,79 @@ impl Error {
             field: field.into(),
             reason: reason.into(),
         }
+    }
+
+    /// Whether trying the same thing again may succeed: the database was unreachable,
+    /// dropped the connection, is restarting, or lost a serialisation race or a lock.
+    pub fn is_transient(&self) -> bool {
+        match self {
+            Error::Database { cause, .. } => is_transient_sqlx(cause),
+            _ => false,
+        }
+    }
+
+    /// Whether this is a fault of the database (unreachable, full, a statement it
+    /// failed) rather than of the request: a campaign that fails for one may be resumed
+    /// once the database is well, and will not fail the same way by itself.
+    pub fn is_store_fault(&self) -> bool {
+        matches!(
+            self,
+            Error::Database { .. }
+                | Error::Unavailable { .. }
+                | Error::StoreFull { .. }
+                | Error::StoreOpen { .. }
+                | Error::StoreReadOnly { .. }
+        )
+    }
+
+    /// The same error for another caller that waited on the same failed write (the
+    /// writer's merged batches, the campaigns whose results it held):
+    /// [`Error::Unavailable`] is copied, anything else becomes [`Error::Internal`] text.
+    pub fn duplicate(&self) -> Error {
+        match self {
+            Error::Unavailable {
+                op,
+                attempts,
+                waited_s,
+                cause,
+            } => Error::Unavailable {
+                op: op.clone(),
+                attempts: *attempts,
+                waited_s: *waited_s,
+                cause: cause.clone(),
+            },
+            other => Error::Internal {
+                reason: format!("a merged write failed: {other}"),
+            },
+        }
+    }
+}
+
+/// PostgreSQL SQLSTATEs worth another try: serialisation failure, deadlock, the server
+/// shutting down or restarting (`admin_shutdown`, `crash_shutdown`, `cannot_connect_now`),
+/// too many connections; and class 08, connection exceptions.
+const PG_TRANSIENT: [&str; 6] = ["40001", "40P01", "57P01", "57P02", "57P03", "53300"];
+
+/// SQLite's primary result codes `SQLITE_BUSY` and `SQLITE_LOCKED` (extended codes keep
+/// them in their low byte).
+const SQLITE_TRANSIENT: [i64; 2] = [5, 6];
+
+/// Whether an sqlx error is a transient fault (see [`Error::is_transient`]).
+pub(crate) fn is_transient_sqlx(e: &sqlx::Error) -> bool {
+    match e {
+        // Reset, refused, broken pipe, unexpected EOF: the connection, not the statement.
+        sqlx::Error::Io(_) | sqlx::Error::PoolTimedOut => true,
+        sqlx::Error::Database(d) => {
+            let code = d.code();
+            let code = code.as_deref().unwrap_or("");
+            if d.try_downcast_ref::<sqlx::sqlite::SqliteError>().is_some() {
+                code.parse::<i64>()
+                    .is_ok_and(|c| SQLITE_TRANSIENT.contains(&(c & 0xff)))
+            } else {
+                PG_TRANSIENT.contains(&code) || code.starts_with("08")
+            }
+        }
+        _ => false,
     }
 }
 
@@ -134,10 +233,12 @@ impl From<Error> for tonic::Status {
             | Error::SchemaTooNew { .. }
             | Error::SchemaTooOld { .. } => Code::FailedPrecondition,
             Error::NotFound { .. } => Code::NotFound,
-            Error::ReadOnlyQuery { .. } => Code::PermissionDenied,
+            Error::ReadOnlyQuery { .. } | Error::QueryDenied { .. } => Code::PermissionDenied,
             Error::StoreFull { .. } => Code::ResourceExhausted,
             Error::QueryTimeout { .. } => Code::DeadlineExceeded,
-            Error::StoreReadOnly { .. } | Error::StoreOpen { .. } => Code::Unavailable,
+            Error::StoreReadOnly { .. } | Error::StoreOpen { .. } | Error::Unavailable { .. } => {
+                Code::Unavailable
+            }
             Error::Database { cause, .. } => match cause {
                 // A statement the database itself refused (a user's query): their error.
                 sqlx::Error::Database(_) => Code::InvalidArgument,

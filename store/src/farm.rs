@@ -147,6 +147,12 @@ impl Store {
 
     /// Record a heartbeat of each of these workers, in one transaction.
     pub async fn heartbeat_many(&self, workers: &[WorkerId]) -> Result<()> {
+        self.retrying("recording heartbeats", || self.heartbeat_many_once(workers))
+            .await
+    }
+
+    /// One attempt of [`Store::heartbeat_many`].
+    async fn heartbeat_many_once(&self, workers: &[WorkerId]) -> Result<()> {
         if workers.is_empty() {
             return Ok(());
         }

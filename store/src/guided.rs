@@ -201,6 +201,21 @@ impl Store {
         job: Option<(&str, i64)>,
         reason: Option<&str>,
     ) -> Result<()> {
+        self.retrying("recording a guided pick's job", || {
+            self.set_guided_pick_job_once(campaign, round, pick, job, reason)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::set_guided_pick_job`].
+    async fn set_guided_pick_job_once(
+        &self,
+        campaign: CampaignId,
+        round: u32,
+        pick: u32,
+        job: Option<(&str, i64)>,
+        reason: Option<&str>,
+    ) -> Result<()> {
         let status = if job.is_some() {
             PickStatus::Submitted
         } else {
@@ -228,6 +243,22 @@ impl Store {
 
     /// Record a pick's outcome: measured (with its transfer and L_R) or not a result.
     pub async fn set_guided_pick_outcome(
+        &self,
+        campaign: CampaignId,
+        round: u32,
+        pick: u32,
+        status: PickStatus,
+        measured: Option<(i64, f64)>,
+        reason: Option<&str>,
+    ) -> Result<()> {
+        self.retrying("recording a guided pick's outcome", || {
+            self.set_guided_pick_outcome_once(campaign, round, pick, status, measured, reason)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::set_guided_pick_outcome`].
+    async fn set_guided_pick_outcome_once(
         &self,
         campaign: CampaignId,
         round: u32,
@@ -274,6 +305,21 @@ impl Store {
         predictions: &Value,
         loo_rmse_n: Option<f64>,
     ) -> Result<()> {
+        self.retrying("closing a guided round", || {
+            self.set_guided_round_fitted_once(campaign, round, surrogate, predictions, loo_rmse_n)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::set_guided_round_fitted`].
+    async fn set_guided_round_fitted_once(
+        &self,
+        campaign: CampaignId,
+        round: u32,
+        surrogate: &Value,
+        predictions: &Value,
+        loo_rmse_n: Option<f64>,
+    ) -> Result<()> {
         let sql = format!(
             "UPDATE guided_rounds SET status = 'fitted', surrogate_json = $1, \
              predictions_json = $2, loo_rmse_n = $3, fitted_at = {} \
@@ -300,6 +346,14 @@ impl Store {
 
     /// Every round of `campaign` with its picks, in order.
     pub async fn guided_rounds(&self, campaign: CampaignId) -> Result<Vec<GuidedRound>> {
+        self.retrying("reading a campaign's guided rounds", || {
+            self.guided_rounds_once(campaign)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::guided_rounds`].
+    async fn guided_rounds_once(&self, campaign: CampaignId) -> Result<Vec<GuidedRound>> {
         let rounds_sql = "SELECT round, after_generation, profile_id, surrogate_json, \
                           predictions_json, loo_rmse_n FROM guided_rounds \
                           WHERE campaign_id = $1 ORDER BY round";

@@ -167,6 +167,14 @@ impl Store {
     /// duplicates. Every row is validated first; an invalid row, or an unknown job key
     /// (no such individual), fails the whole batch and stores nothing.
     pub async fn ingest_evaluations(&self, rows: &[EvaluationRow]) -> Result<IngestReport> {
+        self.retrying("ingesting evaluations", || {
+            self.ingest_evaluations_once(rows)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::ingest_evaluations`].
+    async fn ingest_evaluations_once(&self, rows: &[EvaluationRow]) -> Result<IngestReport> {
         for r in rows {
             r.validate()?;
         }
@@ -315,6 +323,18 @@ impl Store {
         campaign: CampaignId,
         generation: u32,
     ) -> Result<Vec<StoredEvaluation>> {
+        self.retrying("reading evaluations", || {
+            self.evaluations_for_generation_once(campaign, generation)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::evaluations_for_generation`].
+    async fn evaluations_for_generation_once(
+        &self,
+        campaign: CampaignId,
+        generation: u32,
+    ) -> Result<Vec<StoredEvaluation>> {
         let sql = format!(
             "{} FROM evaluations WHERE campaign_id = $1 AND generation = $2 ORDER BY idx",
             self.evaluation_select("")
@@ -368,6 +388,18 @@ impl Store {
     /// whatever the generation's size (SQLite re-prepares it at every call, and an
     /// `IN ($2, ..., $501)` list would make that parse quadratic).
     pub async fn cached_evaluations(
+        &self,
+        sim_version: &str,
+        hashes: &[String],
+    ) -> Result<HashMap<String, StoredEvaluation>> {
+        self.retrying("looking up the evaluation cache", || {
+            self.cached_evaluations_once(sim_version, hashes)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::cached_evaluations`].
+    async fn cached_evaluations_once(
         &self,
         sim_version: &str,
         hashes: &[String],

@@ -17,6 +17,8 @@
 //! | `report` | reads behind `flapfarm report`/`transfer`: stats, latest front, HV, transfers |
 //! | `dashboard` | reads behind the web dashboard: progress from tallies, designs, keyset pages |
 //! | [`readonly`] | the read-only SQL path behind `flapfarm query` |
+//! | [`roles`] | PostgreSQL's least-privilege reader role for user SQL, and the audit of a role |
+//! | [`retry`] | transient faults (dropped connections, restarts, busy files) retried with backoff |
 //! | `stats` | PostgreSQL's planner statistics, refreshed when the store has grown |
 //!
 //! # Backends
@@ -54,6 +56,8 @@ mod lineage;
 mod profiles;
 pub mod readonly;
 mod report;
+pub mod retry;
+pub mod roles;
 mod stats;
 pub mod types;
 pub mod writer;
@@ -117,6 +121,9 @@ pub struct OpenOptions {
     pub sqlite_max_page_count: Option<u64>,
     /// PostgreSQL only: connections in the pool. Default 8.
     pub pg_max_connections: u32,
+    /// How long transient faults (a dropped connection, a restarting server, a busy
+    /// file) are retried before an operation fails, s, ≥ 0 ([`retry`]). Default 60.
+    pub retry_budget_s: f64,
 }
 
 impl Default for OpenOptions {
@@ -125,6 +132,7 @@ impl Default for OpenOptions {
             timeout_s: 10.0,
             sqlite_max_page_count: None,
             pg_max_connections: 8,
+            retry_budget_s: retry::DEFAULT_RETRY_BUDGET_S,
         }
     }
 }
@@ -143,6 +151,8 @@ pub struct Store {
     url: String,
     read_only: bool,
     stats: std::sync::Arc<stats::PlannerStats>,
+    /// How long [`Store::retrying`] retries transient faults.
+    retry_budget: Duration,
 }
 
 /// Run `$body` with `$pool` bound to the backend's pool; the body is compiled once per
@@ -298,6 +308,8 @@ impl Store {
             url: shown,
             read_only: false,
             stats: Default::default(),
+            retry_budget: Duration::try_from_secs_f64(opts.retry_budget_s.clamp(0.0, 86_400.0))
+                .unwrap_or(Duration::ZERO),
         };
         store.check_writable().await?;
         store.migrate().await?;
@@ -358,6 +370,7 @@ impl Store {
             url: shown,
             read_only: true,
             stats: Default::default(),
+            retry_budget: Duration::from_secs_f64(retry::DEFAULT_RETRY_BUDGET_S),
         };
         store.refuse_an_older_schema().await?;
         Ok(store)

@@ -174,6 +174,14 @@ impl Store {
 
     /// Where `campaign` was derived from; `None` for a submitted campaign.
     pub async fn campaign_lineage(&self, campaign: CampaignId) -> Result<Option<Lineage>> {
+        self.retrying("reading a campaign's lineage", || {
+            self.campaign_lineage_once(campaign)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::campaign_lineage`].
+    async fn campaign_lineage_once(&self, campaign: CampaignId) -> Result<Option<Lineage>> {
         let sql = "SELECT parent_campaign_id, parent_generation, kind FROM campaign_lineage \
                    WHERE campaign_id = $1";
         with_pool!(self, pool => {

@@ -12,6 +12,10 @@
 //! 3. a write that passes layer 1 (e.g. `WITH d AS (DELETE ... RETURNING *) SELECT ...`)
 //!    is refused by the database, and reported as read-only, not as a generic error.
 //!
+//! What a statement may read is the database role's business: on PostgreSQL the
+//! coordinator's query pool logs in as a reader role ([`crate::roles`]), and what that
+//! role may not do (`pg_read_file`, an undocumented table) is [`Error::QueryDenied`].
+//!
 //! A user's query cannot hurt the service: every statement has a timeout
 //! ([`QueryOptions::timeout`]; on SQLite a progress handler interrupts it, on PostgreSQL
 //! `SET LOCAL statement_timeout`), a query whose future is dropped (its client's
@@ -258,9 +262,23 @@ fn query_err(e: sqlx::Error) -> Error {
         Error::ReadOnlyQuery {
             reason: format!("the database refused a write ({e})"),
         }
+    } else if is_permission_error(&e) {
+        Error::QueryDenied {
+            reason: e
+                .as_database_error()
+                .map_or_else(|| e.to_string(), |d| d.message().to_string()),
+        }
     } else {
         db_err("running the query", e)
     }
+}
+
+/// Whether the database refused a statement for the role's privileges (PostgreSQL's
+/// `insufficient_privilege`, SQLSTATE 42501).
+fn is_permission_error(e: &sqlx::Error) -> bool {
+    e.as_database_error()
+        .and_then(|d| d.code())
+        .is_some_and(|c| c == "42501")
 }
 
 impl Store {

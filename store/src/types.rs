@@ -126,6 +126,17 @@ text_enum!(
 );
 
 text_enum!(
+    /// Why a campaign failed (`campaigns.failure_kind`).
+    FailureKind {
+        /// The database failed it (unreachable past the retry budget, full, a statement
+        /// it refused): it may be resumed once the database is well.
+        Store => "store",
+        /// Its config, engine or evaluator failed it: it would fail again.
+        Campaign => "campaign",
+    }
+);
+
+text_enum!(
     /// Outcome of one evaluation (`evaluations.status`).
     EvalStatus {
         /// Simulated; metrics are present.
@@ -191,6 +202,8 @@ pub struct CampaignRow {
     pub updated_at: String,
     /// When it reached completed/failed/cancelled, ISO-8601 UTC.
     pub finished_at: Option<String>,
+    /// Why it failed (status `failed` only).
+    pub failure_kind: Option<FailureKind>,
 }
 
 /// One individual of a generation, for

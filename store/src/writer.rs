@@ -9,6 +9,13 @@
 //! combined transaction fails, each request is retried alone, so one bad request cannot
 //! fail its neighbours.
 //!
+//! A transient database fault (a dropped connection, a restarting server) is retried
+//! inside the store ([`crate::retry`]) with the same rows: the insert is idempotent by
+//! job key, so a repeat after a commit whose acknowledgement was lost stores nothing
+//! twice, and no worker hears "stored" before the commit. Only when the retry budget is
+//! spent does every waiting request get [`Error::Unavailable`] (its worker reports again
+//! later; the rows were not stored).
+//!
 //! A campaign driver also sends its generation bookkeeping here — a generation's
 //! individuals ([`Writer::individuals`]) and the completed generation's engine state
 //! and front ([`Writer::complete_generation`]) — without waiting for them: requests are
@@ -248,13 +255,23 @@ async fn run(store: Store, mut rx: mpsc::Receiver<Request>) {
             continue;
         }
         let all: Vec<EvaluationRow> = batch.iter().flat_map(|(r, _)| r.iter().cloned()).collect();
-        if store.ingest_evaluations(&all).await.is_ok() {
-            for (_, done) in batch {
-                let _ = done.send(Ok(()));
+        match store.ingest_evaluations(&all).await {
+            Ok(_) => {
+                for (_, done) in batch {
+                    let _ = done.send(Ok(()));
+                }
             }
-        } else {
-            for (rows, done) in batch {
-                let _ = done.send(store.ingest_evaluations(&rows).await.map(|_| ()));
+            // The database, not a request, is at fault, and it was retried for the whole
+            // budget already: every request fails alike, none is tried again alone.
+            Err(e @ Error::Unavailable { .. }) => {
+                for (_, done) in batch {
+                    let _ = done.send(Err(e.duplicate()));
+                }
+            }
+            Err(_) => {
+                for (rows, done) in batch {
+                    let _ = done.send(store.ingest_evaluations(&rows).await.map(|_| ()));
+                }
             }
         }
     }

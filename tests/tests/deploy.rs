@@ -379,6 +379,34 @@ fn compose_services_use_the_real_commands_configs_ports_and_secrets() {
     let database = &pg["POSTGRES_DB"];
     assert!(db.starts_with(&format!("postgres://{user}:")), "{db}");
     assert!(db.ends_with(&format!("@postgres:5432/{database}")), "{db}");
+    // User SQL runs as the reader role db-setup makes before the coordinator starts.
+    let setup = at(services, &["db-setup"]);
+    let setup_cli = parse(
+        &strings(at(setup, &["command"])),
+        &env_map(setup.get("environment")),
+    );
+    let reader = match &setup_cli.command {
+        Command::Db(flapfarm_cli::db::Command::CreateReaderRole(r)) => r,
+        other => panic!("db-setup runs {other:?}"),
+    };
+    assert_eq!(reader.db, db, "db-setup works on the coordinator's store");
+    assert!(
+        reader.password.is_some(),
+        "db-setup sets the reader's password"
+    );
+    let query_db = args.query_db.clone().expect("FLAPFARM_QUERY_DB");
+    assert!(
+        query_db.starts_with(&format!("postgres://{}:", reader.role)),
+        "{query_db}"
+    );
+    assert!(
+        query_db.ends_with(&format!("@postgres:5432/{database}")),
+        "{query_db}"
+    );
+    assert_eq!(
+        s(at(coord, &["depends_on", "db-setup", "condition"])),
+        "service_completed_successfully"
+    );
 
     // Workers dial the coordinator service over TLS with files from secrets.
     let worker = at(services, &["worker"]);

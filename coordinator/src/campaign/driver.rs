@@ -167,8 +167,8 @@ pub struct CampaignDriver {
 
 impl CampaignDriver {
     /// Find the campaign with this name, config text and simulator version in the store
-    /// (resuming it; a completed one resumes to its end) or create it. Extensions and
-    /// forks are never found.
+    /// (resuming it; a completed one resumes to its end; one the database failed resumes
+    /// too) or create it. Extensions and forks are never found.
     /// A profile named by id (`[problem.sim] profile = ID`) is looked up first
     /// ([`super::profile`]), so the campaign found or created carries its parameters.
     pub async fn open(store: &Store, config_toml: &str) -> Result<CampaignDriver> {
@@ -181,7 +181,7 @@ impl CampaignDriver {
             if c.name == config.name
                 && c.config_toml == config_toml
                 && c.sim_version == sim_version
-                && !matches!(c.status, CampaignStatus::Failed | CampaignStatus::Cancelled)
+                && crate::farm::is_resumable_or_done(&c)
                 // An extension or a fork carries another campaign's history: a config
                 // run from scratch is not it (see `super::lineage`).
                 && store.campaign_lineage(c.id).await?.is_none()

@@ -29,6 +29,11 @@
 //! - A worker that stops heartbeating loses its leases, which return to the queue. A
 //!   job whose worker is lost [`LeaseConfig::max_attempts`] times is stored as a failed
 //!   evaluation (the engine treats it as infeasible) instead of stalling the campaign.
+//! - A database fault is weather: the store retries transient errors (a dropped
+//!   connection, a restarting PostgreSQL, a busy SQLite file) with backoff for its retry
+//!   budget ([`store::retry`]), and the campaign waits. A campaign failed by the store
+//!   all the same is recorded as such ([`FailureKind::Store`]) and resumed at the next
+//!   start or by `ResumeCampaign` ([`Farm::resume`]), ending with the same front.
 //! - A design whose wing cannot even be built is a failed evaluation at once, without a
 //!   worker; identical designs under the same simulator version come from the
 //!   evaluation cache ([`crate::campaign::driver`]).
@@ -47,7 +52,8 @@ use eval::{Evaluation, Evaluator};
 use leases::serves::{MAX_WORKER_CAPACITY, MAX_WORKER_TEXT_BYTES, Serves, declared_problems};
 use nsga::{Key, Outcome};
 use store::{
-    CampaignId, CampaignStatus, EvaluationRow, JobKey, Store, WorkerId, WorkerRegistration,
+    CampaignId, CampaignStatus, EvaluationRow, FailureKind, JobKey, Store, WorkerId,
+    WorkerRegistration,
 };
 
 pub mod leases;
@@ -110,6 +116,18 @@ fn note_out_of_bounds(inner: &Inner, worker: WorkerId, key: JobKey, ev: &Evaluat
     }
 }
 
+/// Why a campaign task's error failed it: the database's fault ([`FailureKind::Store`],
+/// to be resumed once it is well) or the campaign's own.
+fn failure_kind(e: &Error) -> FailureKind {
+    match e {
+        Error::Store(s) if s.is_store_fault() => FailureKind::Store,
+        _ => FailureKind::Campaign,
+    }
+}
+
+/// The wait between attempts to record a campaign's failure while the store is away.
+const FAILURE_RECORD_RETRY: Duration = Duration::from_secs(1);
+
 /// How a campaign task ended, for [`Farm::wait`].
 type Done = Option<std::result::Result<RunSummary, String>>;
 
@@ -150,6 +168,9 @@ struct Active {
     latest: Option<Progress>,
     generations_total: u64,
     cancel: watch::Sender<bool>,
+    /// A store fault met on the campaign's behalf (its results could not be stored for
+    /// the whole retry budget): the campaign task fails with it.
+    fault: watch::Sender<Option<Arc<store::Error>>>,
     done: watch::Receiver<Done>,
 }
 
@@ -249,11 +270,10 @@ impl Farm {
     /// (what [`Farm::start`] does with [`FarmConfig::resume`]; a server that must
     /// answer health checks while it resumes starts with `resume = false` and calls
     /// this, then reports itself ready).
+    /// A campaign the database failed ([`FailureKind::Store`]) is resumed too.
     pub async fn resume_unfinished(&self) -> Result<()> {
         for c in self.inner.store.list_campaigns().await? {
-            if matches!(c.status, CampaignStatus::Pending | CampaignStatus::Running)
-                && !lock(&self.inner.campaigns).contains_key(&c.id)
-            {
+            if is_resumable(&c) && !lock(&self.inner.campaigns).contains_key(&c.id) {
                 match CampaignDriver::resume(&self.inner.store, &c).await {
                     Ok(d) => {
                         self.launch(d);
@@ -265,6 +285,40 @@ impl Farm {
             }
         }
         Ok(())
+    }
+
+    /// Start a stored campaign again ([`is_resumable`]: one the database failed, or one
+    /// left pending or running that is not running here); whether it was started (a
+    /// campaign running here is left alone). FAILED_PRECONDITION for one that
+    /// completed, was cancelled, or failed for a reason of its own.
+    pub async fn resume(&self, id: CampaignId) -> Result<bool> {
+        if lock(&self.inner.campaigns).contains_key(&id) {
+            return Ok(false);
+        }
+        let row = self.inner.store.get_campaign(id).await?;
+        if !is_resumable(&row) {
+            return Err(Error::Precondition {
+                reason: match row.status {
+                    CampaignStatus::Failed => format!(
+                        "campaign {id} failed for a reason of its own (its error says which), \
+                         not the database's, and would fail again; submit a corrected config"
+                    ),
+                    other => format!("campaign {id} is {other}; there is nothing to resume"),
+                },
+            });
+        }
+        let driver = CampaignDriver::resume(&self.inner.store, &row).await?;
+        // Running before it is launched: the answer shows it so.
+        self.inner
+            .store
+            .set_campaign_status(id, CampaignStatus::Running)
+            .await?;
+        if lock(&self.inner.campaigns).contains_key(&id) {
+            return Ok(false);
+        }
+        self.launch(driver);
+        tracing::info!(campaign = %id, "campaign resumed");
+        Ok(true)
     }
 
     /// The store.
@@ -418,6 +472,7 @@ impl Farm {
         let (sink, rx) = mpsc::unbounded_channel();
         let (events, _) = broadcast::channel(4096);
         let (cancel, cancel_rx) = watch::channel(false);
+        let (fault, fault_rx) = watch::channel(None);
         let (done_tx, done) = watch::channel(None);
         let active = Active {
             evaluator: driver.evaluator().clone(),
@@ -427,6 +482,7 @@ impl Farm {
             latest: (driver.generations_done() > 0).then(|| driver.progress()),
             generations_total: driver.config().nsga.generations,
             cancel,
+            fault,
             done,
         };
         let handle = active.done.clone();
@@ -436,6 +492,7 @@ impl Farm {
             let inbox = CampaignInbox {
                 results: rx,
                 cancel: cancel_rx,
+                fault: fault_rx,
                 stopping: farm.inner.stopping.subscribe(),
             };
             let result = farm.drive(driver, inbox).await;
@@ -461,25 +518,9 @@ impl Farm {
             ),
             Err(e) => {
                 let reason = e.to_string();
-                tracing::error!(campaign = %id, error = %reason, "campaign failed");
-                if let Err(e) = self
-                    .inner
-                    .store
-                    .set_campaign_status(id, CampaignStatus::Failed)
-                    .await
-                {
-                    tracing::error!(campaign = %id, error = %e, "cannot mark the campaign failed");
-                }
-                let _ = self
-                    .inner
-                    .store
-                    .log_event(
-                        Some(id),
-                        "coordinator",
-                        "campaign.failed",
-                        &serde_json::json!({ "error": reason }),
-                    )
-                    .await;
+                let kind = failure_kind(&e);
+                tracing::error!(campaign = %id, error = %reason, kind = %kind, "campaign failed");
+                self.record_failure(id, kind, &reason).await;
                 (
                     Some(CampaignStatus::Failed),
                     Some(reason.clone()),
@@ -494,6 +535,30 @@ impl Farm {
             let _ = active.events.send(Event::Finished(status, reason));
         }
         done
+    }
+
+    /// Store that a campaign failed, and why. A store error may be why it failed, and the
+    /// database may still be away: the record is tried again until it is written or the
+    /// coordinator stops (then the campaign stays `running` and is resumed at the next
+    /// start), so a failed campaign never looks like a running one.
+    async fn record_failure(&self, id: CampaignId, kind: FailureKind, reason: &str) {
+        let mut stopping = self.inner.stopping.subscribe();
+        loop {
+            match self.inner.store.fail_campaign(id, kind, reason).await {
+                Ok(()) => return,
+                Err(e) if e.is_store_fault() && !*stopping.borrow() => {
+                    tracing::warn!(campaign = %id, error = %e, "cannot mark the campaign failed yet; trying again");
+                }
+                Err(e) => {
+                    tracing::error!(campaign = %id, error = %e, "cannot mark the campaign failed");
+                    return;
+                }
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(FAILURE_RECORD_RETRY) => {}
+                _ = stopping.changed() => {}
+            }
+        }
     }
 
     /// Run a campaign's generations through the lease table to the end: its summary, or
@@ -877,6 +942,8 @@ impl Farm {
             for (key, _) in &told {
                 q.abort_report(*key, Instant::now());
             }
+            drop(q);
+            self.fault_campaigns(told.iter().map(|(k, _)| k.campaign), &e);
             return Err(e.into());
         }
         let accepted_n = u32::try_from(told.len()).unwrap_or(u32::MAX);
@@ -891,6 +958,22 @@ impl Farm {
             rejected,
             cancelled: cancelled.into_iter().map(v1::JobKey::from).collect(),
         })
+    }
+
+    /// The store gave up on results of these campaigns (unavailable for its whole retry
+    /// budget): each fails with the error, to be resumed once the store is back, rather
+    /// than wait for results that cannot be stored.
+    fn fault_campaigns(&self, campaigns: impl Iterator<Item = CampaignId>, e: &store::Error) {
+        if !matches!(e, store::Error::Unavailable { .. }) {
+            return;
+        }
+        let shared = Arc::new(e.duplicate());
+        let active = lock(&self.inner.campaigns);
+        for id in campaigns.collect::<std::collections::BTreeSet<_>>() {
+            if let Some(a) = active.get(&id) {
+                let _ = a.fault.send(Some(shared.clone()));
+            }
+        }
     }
 
     /// Committed results leave the lease table and go to their campaigns' engines.
@@ -974,7 +1057,10 @@ impl Farm {
                     told.push((e.key, ev.outcome));
                 }
             }
-            self.inner.writer.write(rows).await?;
+            if let Err(e) = self.inner.writer.write(rows).await {
+                self.fault_campaigns(told.iter().map(|(k, _)| k.campaign), &e);
+                return Err(e.into());
+            }
             self.deliver(told);
         }
         let live: Vec<WorkerId> = lock(&self.inner.leases).workers().keys().copied().collect();
@@ -982,11 +1068,34 @@ impl Farm {
     }
 }
 
+/// Whether a stored campaign is one to start again: unfinished (pending or running) or
+/// failed by the database.
+pub fn is_resumable(c: &store::CampaignRow) -> bool {
+    match c.status {
+        CampaignStatus::Pending | CampaignStatus::Running => true,
+        CampaignStatus::Failed => c.failure_kind == Some(FailureKind::Store),
+        _ => false,
+    }
+}
+
+/// Whether a stored campaign is the one to carry on with when its config is run again:
+/// anything but cancelled or failed for a reason of its own (a completed one is read
+/// back to its end).
+pub fn is_resumable_or_done(c: &store::CampaignRow) -> bool {
+    match c.status {
+        CampaignStatus::Cancelled => false,
+        CampaignStatus::Failed => c.failure_kind == Some(FailureKind::Store),
+        _ => true,
+    }
+}
+
 /// What a campaign task listens to while it runs: its results (committed, from
-/// [`Farm::deliver`]), its cancellation, and the coordinator's stopping.
+/// [`Farm::deliver`]), its cancellation, a store fault that fails it, and the
+/// coordinator's stopping.
 struct CampaignInbox {
     results: mpsc::UnboundedReceiver<(Key, Outcome)>,
     cancel: watch::Receiver<bool>,
+    fault: watch::Receiver<Option<Arc<store::Error>>>,
     stopping: watch::Receiver<bool>,
 }
 
@@ -1034,6 +1143,11 @@ async fn await_results(
                 r?;
             }
             _ = inbox.cancel.changed() => return Ok(Waited::Interrupted),
+            _ = inbox.fault.changed() => {
+                if let Some(e) = inbox.fault.borrow().as_deref() {
+                    return Err(Error::Store(e.duplicate()));
+                }
+            }
             _ = inbox.stopping.changed() => return Ok(Waited::Interrupted),
         }
     }

@@ -144,3 +144,47 @@ pub async fn serve(
         reason: e.to_string(),
     })
 }
+
+/// Whether `Query` may be served over `query_store` (see `store::roles`): on
+/// PostgreSQL its role must not be privileged (a superuser, a member of
+/// pg_read_server_files, ...) unless `allow_privileged` (`[query]
+/// allow_privileged_role`) says so; a role that can write the store's tables, or cannot
+/// read some of them, is served with a warning. SQLite has no roles.
+pub async fn check_query_role(query_store: &Store, allow_privileged: bool) -> Result<()> {
+    let Some(audit) = query_store.audit_role().await? else {
+        return Ok(());
+    };
+    let role = &audit.role;
+    if !audit.privileged.is_empty() {
+        let what = audit.privileged.join(", ");
+        if !allow_privileged {
+            return Err(Error::Precondition {
+                reason: format!(
+                    "the Query service's database role {role:?} is privileged ({what}), so \
+                     user SQL could read server files or stop other sessions: give [query] db \
+                     (--query-db, $FLAPFARM_QUERY_DB) a least-privilege role made with \
+                     `flapfarm db create-reader-role` (docs/security.md), or set [query] \
+                     allow_privileged_role = true"
+                ),
+            });
+        }
+        tracing::warn!(%role, privileged = %what, "Query runs as a privileged role ([query] allow_privileged_role = true)");
+    }
+    if !audit.writable.is_empty() {
+        tracing::warn!(
+            %role,
+            writable = %audit.writable.join(", "),
+            "Query runs as a role that may write the store (statements are still read-only); \
+             prefer a reader role (`flapfarm db create-reader-role`)"
+        );
+    }
+    if !audit.unreadable.is_empty() {
+        tracing::warn!(
+            %role,
+            unreadable = %audit.unreadable.join(", "),
+            "the Query role cannot read these documented relations; run \
+             `flapfarm db create-reader-role` again (a migration may have replaced a view)"
+        );
+    }
+    Ok(())
+}

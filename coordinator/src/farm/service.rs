@@ -3,8 +3,8 @@
 //! [`crate::error`]).
 //!
 //! The caller's identity ([`flapfarm_rpc::security::Caller`], put in the request by
-//! the server's auth layer) is the `actor` of the `campaign.submitted` and
-//! `campaign.cancelled` events. [`CampaignSvc`] enforces the campaign-size limits and
+//! the server's auth layer) is the `actor` of the `campaign.submitted`,
+//! `campaign.cancelled` and `campaign.resumed` events. [`CampaignSvc`] enforces the campaign-size limits and
 //! the number of `WatchCampaign` streams each identity may hold ([`ServerLimits`]).
 
 use std::collections::HashMap;
@@ -304,6 +304,21 @@ impl CampaignSvc {
         Ok(Response::new(self.campaign(id).await?))
     }
 
+    /// `ResumeCampaign`; the caller is the `campaign.resumed` event's actor (when it
+    /// did start it).
+    async fn resume(
+        &self,
+        req: Request<v1::ResumeCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        let caller = flapfarm_rpc::security::caller(&req);
+        let id = CampaignId(req.get_ref().campaign_id);
+        if self.farm.resume(id).await? {
+            self.log(id, &caller, "campaign.resumed", serde_json::json!({}))
+                .await;
+        }
+        Ok(Response::new(self.campaign(id).await?))
+    }
+
     /// Record `kind` with the caller as actor; the campaign itself is already stored,
     /// so a failure here is logged, not returned.
     async fn log(
@@ -398,6 +413,9 @@ impl CampaignSvc {
             config_toml: row.config_toml,
             error,
             created_unix_ms: unix_ms(&row.created_at)?,
+            failure_kind: row
+                .failure_kind
+                .map_or(String::new(), |k| k.as_str().to_string()),
         })
     }
 }
@@ -600,6 +618,14 @@ impl CampaignService for CampaignSvc {
         req: Request<v1::CancelCampaignRequest>,
     ) -> Result<Response<v1::Campaign>, Status> {
         logged(self.cancel(req).await)
+    }
+
+    #[tracing::instrument(skip_all, fields(campaign = req.get_ref().campaign_id))]
+    async fn resume_campaign(
+        &self,
+        req: Request<v1::ResumeCampaignRequest>,
+    ) -> Result<Response<v1::Campaign>, Status> {
+        logged(self.resume(req).await)
     }
 
     #[tracing::instrument(skip_all, err, fields(campaign = req.get_ref().campaign_id))]

@@ -131,7 +131,7 @@ const OPEN: [(&str, Access); 3] = [
 ];
 
 /// The coordinator's table: WorkerService → worker; SubmitCampaign, CancelCampaign,
-/// ExtendCampaign and ForkCampaign (each starts or stops work) → submitter; the rest of CampaignService and QueryService → reader;
+/// ExtendCampaign, ForkCampaign and ResumeCampaign (each starts or stops work) → submitter; the rest of CampaignService and QueryService → reader;
 /// TransferService.RecordTransfer → worker (the bench-agent delivers with a worker
 /// token), ListTransfers → reader.
 pub static COORDINATOR_ACCESS: AccessTable = AccessTable(&[
@@ -153,6 +153,10 @@ pub static COORDINATOR_ACCESS: AccessTable = AccessTable(&[
     ),
     (
         "/flapfarm.v1.CampaignService/ForkCampaign",
+        Access::Role(Role::Submitter),
+    ),
+    (
+        "/flapfarm.v1.CampaignService/ResumeCampaign",
         Access::Role(Role::Submitter),
     ),
     ("/flapfarm.v1.CampaignService/", Access::Role(Role::Reader)),

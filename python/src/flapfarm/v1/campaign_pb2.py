@@ -24,41 +24,43 @@ _sym_db = _symbol_database.Default()
 
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1a\x66lapfarm/v1/campaign.proto\x12\x0b\x66lapfarm.v1\",\n\x15SubmitCampaignRequest\x12\x13\n\x0b\x63onfig_toml\x18\x01 \x01(\t\"\xe1\x02\n\x08\x43\x61mpaign\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x0c\n\x04name\x18\x02 \x01(\t\x12+\n\x06status\x18\x03 \x01(\x0e\x32\x1b.flapfarm.v1.CampaignStatus\x12\x0c\n\x04seed\x18\x04 \x01(\x04\x12\x13\n\x0bsim_version\x18\x05 \x01(\t\x12\x18\n\x10generations_done\x18\x06 \x01(\r\x12\x19\n\x11generations_total\x18\x07 \x01(\r\x12\x13\n\x0b\x65valuations\x18\x08 \x01(\x04\x12\x13\n\x0bhypervolume\x18\t \x01(\x01\x12\x13\n\x0b\x63onfig_toml\x18\n \x01(\t\x12\r\n\x05\x65rror\x18\x0b \x01(\t\x12\x17\n\x0f\x63reated_unix_ms\x18\x0c \x01(\x03\x12\x1a\n\x12parent_campaign_id\x18\r \x01(\x03\x12\x19\n\x11parent_generation\x18\x0e \x01(\r\x12\x0f\n\x07lineage\x18\x0f \x01(\t\"%\n\x14ListCampaignsRequest\x12\r\n\x05limit\x18\x01 \x01(\r\"A\n\x15ListCampaignsResponse\x12(\n\tcampaigns\x18\x01 \x03(\x0b\x32\x15.flapfarm.v1.Campaign\")\n\x12GetCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\"+\n\x14WatchCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\"\xdd\x01\n\x10\x43\x61mpaignProgress\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x12\n\ngeneration\x18\x02 \x01(\r\x12\x19\n\x11generations_total\x18\x03 \x01(\r\x12\x13\n\x0b\x65valuations\x18\x04 \x01(\x04\x12\x19\n\x11\x65valuations_per_s\x18\x05 \x01(\x01\x12\x13\n\x0bhypervolume\x18\x06 \x01(\x01\x12\x13\n\x0b\x62\x65st_lift_n\x18\x07 \x01(\x01\x12+\n\x06status\x18\x08 \x01(\x0e\x32\x1b.flapfarm.v1.CampaignStatus\",\n\x15\x43\x61ncelCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\"N\n\x0fGetFrontRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x17\n\ngeneration\x18\x02 \x01(\rH\x00\x88\x01\x01\x42\r\n\x0b_generation\"\x94\x01\n\x0b\x46rontMember\x12\x12\n\ngeneration\x18\x01 \x01(\r\x12\r\n\x05index\x18\x02 \x01(\r\x12\r\n\x05genes\x18\x03 \x03(\x01\x12\x12\n\nobjectives\x18\x04 \x03(\x01\x12\x0e\n\x06\x62lades\x18\x05 \x01(\r\x12\x0e\n\x06span_m\x18\x06 \x01(\x01\x12\x0c\n\x04\x63_ms\x18\x07 \x01(\x01\x12\x11\n\twing_json\x18\x08 \x01(\t\"\x9d\x01\n\x05\x46ront\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x12\n\ngeneration\x18\x02 \x01(\r\x12\x17\n\x0fobjective_names\x18\x03 \x03(\t\x12)\n\x07members\x18\x04 \x03(\x0b\x32\x18.flapfarm.v1.FrontMember\x12\x13\n\x0bhypervolume\x18\x05 \x01(\x01\x12\x12\n\ngene_names\x18\x06 \x03(\t\"A\n\x15\x45xtendCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x13\n\x0bgenerations\x18\x02 \x01(\r\"e\n\x13\x46orkCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x17\n\x0f\x66rom_generation\x18\x02 \x01(\r\x12\x13\n\x0b\x63onfig_toml\x18\x03 \x01(\t\x12\x0b\n\x03set\x18\x04 \x03(\t*\xc4\x01\n\x0e\x43\x61mpaignStatus\x12\x1f\n\x1b\x43\x41MPAIGN_STATUS_UNSPECIFIED\x10\x00\x12\x1b\n\x17\x43\x41MPAIGN_STATUS_PENDING\x10\x01\x12\x1b\n\x17\x43\x41MPAIGN_STATUS_RUNNING\x10\x02\x12\x1c\n\x18\x43\x41MPAIGN_STATUS_FINISHED\x10\x03\x12\x1d\n\x19\x43\x41MPAIGN_STATUS_CANCELLED\x10\x04\x12\x1a\n\x16\x43\x41MPAIGN_STATUS_FAILED\x10\x05\x32\xf3\x04\n\x0f\x43\x61mpaignService\x12K\n\x0eSubmitCampaign\x12\".flapfarm.v1.SubmitCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12V\n\rListCampaigns\x12!.flapfarm.v1.ListCampaignsRequest\x1a\".flapfarm.v1.ListCampaignsResponse\x12\x45\n\x0bGetCampaign\x12\x1f.flapfarm.v1.GetCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12S\n\rWatchCampaign\x12!.flapfarm.v1.WatchCampaignRequest\x1a\x1d.flapfarm.v1.CampaignProgress0\x01\x12K\n\x0e\x43\x61ncelCampaign\x12\".flapfarm.v1.CancelCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12<\n\x08GetFront\x12\x1c.flapfarm.v1.GetFrontRequest\x1a\x12.flapfarm.v1.Front\x12K\n\x0e\x45xtendCampaign\x12\".flapfarm.v1.ExtendCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12G\n\x0c\x46orkCampaign\x12 .flapfarm.v1.ForkCampaignRequest\x1a\x15.flapfarm.v1.Campaignb\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1a\x66lapfarm/v1/campaign.proto\x12\x0b\x66lapfarm.v1\",\n\x15SubmitCampaignRequest\x12\x13\n\x0b\x63onfig_toml\x18\x01 \x01(\t\"\xf7\x02\n\x08\x43\x61mpaign\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x0c\n\x04name\x18\x02 \x01(\t\x12+\n\x06status\x18\x03 \x01(\x0e\x32\x1b.flapfarm.v1.CampaignStatus\x12\x0c\n\x04seed\x18\x04 \x01(\x04\x12\x13\n\x0bsim_version\x18\x05 \x01(\t\x12\x18\n\x10generations_done\x18\x06 \x01(\r\x12\x19\n\x11generations_total\x18\x07 \x01(\r\x12\x13\n\x0b\x65valuations\x18\x08 \x01(\x04\x12\x13\n\x0bhypervolume\x18\t \x01(\x01\x12\x13\n\x0b\x63onfig_toml\x18\n \x01(\t\x12\r\n\x05\x65rror\x18\x0b \x01(\t\x12\x17\n\x0f\x63reated_unix_ms\x18\x0c \x01(\x03\x12\x1a\n\x12parent_campaign_id\x18\r \x01(\x03\x12\x19\n\x11parent_generation\x18\x0e \x01(\r\x12\x0f\n\x07lineage\x18\x0f \x01(\t\x12\x14\n\x0c\x66\x61ilure_kind\x18\x10 \x01(\t\"%\n\x14ListCampaignsRequest\x12\r\n\x05limit\x18\x01 \x01(\r\"A\n\x15ListCampaignsResponse\x12(\n\tcampaigns\x18\x01 \x03(\x0b\x32\x15.flapfarm.v1.Campaign\")\n\x12GetCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\"+\n\x14WatchCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\"\xdd\x01\n\x10\x43\x61mpaignProgress\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x12\n\ngeneration\x18\x02 \x01(\r\x12\x19\n\x11generations_total\x18\x03 \x01(\r\x12\x13\n\x0b\x65valuations\x18\x04 \x01(\x04\x12\x19\n\x11\x65valuations_per_s\x18\x05 \x01(\x01\x12\x13\n\x0bhypervolume\x18\x06 \x01(\x01\x12\x13\n\x0b\x62\x65st_lift_n\x18\x07 \x01(\x01\x12+\n\x06status\x18\x08 \x01(\x0e\x32\x1b.flapfarm.v1.CampaignStatus\",\n\x15\x43\x61ncelCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\",\n\x15ResumeCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\"N\n\x0fGetFrontRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x17\n\ngeneration\x18\x02 \x01(\rH\x00\x88\x01\x01\x42\r\n\x0b_generation\"\x94\x01\n\x0b\x46rontMember\x12\x12\n\ngeneration\x18\x01 \x01(\r\x12\r\n\x05index\x18\x02 \x01(\r\x12\r\n\x05genes\x18\x03 \x03(\x01\x12\x12\n\nobjectives\x18\x04 \x03(\x01\x12\x0e\n\x06\x62lades\x18\x05 \x01(\r\x12\x0e\n\x06span_m\x18\x06 \x01(\x01\x12\x0c\n\x04\x63_ms\x18\x07 \x01(\x01\x12\x11\n\twing_json\x18\x08 \x01(\t\"\x9d\x01\n\x05\x46ront\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x12\n\ngeneration\x18\x02 \x01(\r\x12\x17\n\x0fobjective_names\x18\x03 \x03(\t\x12)\n\x07members\x18\x04 \x03(\x0b\x32\x18.flapfarm.v1.FrontMember\x12\x13\n\x0bhypervolume\x18\x05 \x01(\x01\x12\x12\n\ngene_names\x18\x06 \x03(\t\"A\n\x15\x45xtendCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x13\n\x0bgenerations\x18\x02 \x01(\r\"e\n\x13\x46orkCampaignRequest\x12\x13\n\x0b\x63\x61mpaign_id\x18\x01 \x01(\x03\x12\x17\n\x0f\x66rom_generation\x18\x02 \x01(\r\x12\x13\n\x0b\x63onfig_toml\x18\x03 \x01(\t\x12\x0b\n\x03set\x18\x04 \x03(\t*\xc4\x01\n\x0e\x43\x61mpaignStatus\x12\x1f\n\x1b\x43\x41MPAIGN_STATUS_UNSPECIFIED\x10\x00\x12\x1b\n\x17\x43\x41MPAIGN_STATUS_PENDING\x10\x01\x12\x1b\n\x17\x43\x41MPAIGN_STATUS_RUNNING\x10\x02\x12\x1c\n\x18\x43\x41MPAIGN_STATUS_FINISHED\x10\x03\x12\x1d\n\x19\x43\x41MPAIGN_STATUS_CANCELLED\x10\x04\x12\x1a\n\x16\x43\x41MPAIGN_STATUS_FAILED\x10\x05\x32\xc0\x05\n\x0f\x43\x61mpaignService\x12K\n\x0eSubmitCampaign\x12\".flapfarm.v1.SubmitCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12V\n\rListCampaigns\x12!.flapfarm.v1.ListCampaignsRequest\x1a\".flapfarm.v1.ListCampaignsResponse\x12\x45\n\x0bGetCampaign\x12\x1f.flapfarm.v1.GetCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12S\n\rWatchCampaign\x12!.flapfarm.v1.WatchCampaignRequest\x1a\x1d.flapfarm.v1.CampaignProgress0\x01\x12K\n\x0e\x43\x61ncelCampaign\x12\".flapfarm.v1.CancelCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12<\n\x08GetFront\x12\x1c.flapfarm.v1.GetFrontRequest\x1a\x12.flapfarm.v1.Front\x12K\n\x0e\x45xtendCampaign\x12\".flapfarm.v1.ExtendCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12G\n\x0c\x46orkCampaign\x12 .flapfarm.v1.ForkCampaignRequest\x1a\x15.flapfarm.v1.Campaign\x12K\n\x0eResumeCampaign\x12\".flapfarm.v1.ResumeCampaignRequest\x1a\x15.flapfarm.v1.Campaignb\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
 _builder.BuildTopDescriptorsAndMessages(DESCRIPTOR, 'flapfarm.v1.campaign_pb2', _globals)
 if not _descriptor._USE_C_DESCRIPTORS:
   DESCRIPTOR._loaded_options = None
-  _globals['_CAMPAIGNSTATUS']._serialized_start=1471
-  _globals['_CAMPAIGNSTATUS']._serialized_end=1667
+  _globals['_CAMPAIGNSTATUS']._serialized_start=1539
+  _globals['_CAMPAIGNSTATUS']._serialized_end=1735
   _globals['_SUBMITCAMPAIGNREQUEST']._serialized_start=43
   _globals['_SUBMITCAMPAIGNREQUEST']._serialized_end=87
   _globals['_CAMPAIGN']._serialized_start=90
-  _globals['_CAMPAIGN']._serialized_end=443
-  _globals['_LISTCAMPAIGNSREQUEST']._serialized_start=445
-  _globals['_LISTCAMPAIGNSREQUEST']._serialized_end=482
-  _globals['_LISTCAMPAIGNSRESPONSE']._serialized_start=484
-  _globals['_LISTCAMPAIGNSRESPONSE']._serialized_end=549
-  _globals['_GETCAMPAIGNREQUEST']._serialized_start=551
-  _globals['_GETCAMPAIGNREQUEST']._serialized_end=592
-  _globals['_WATCHCAMPAIGNREQUEST']._serialized_start=594
-  _globals['_WATCHCAMPAIGNREQUEST']._serialized_end=637
-  _globals['_CAMPAIGNPROGRESS']._serialized_start=640
-  _globals['_CAMPAIGNPROGRESS']._serialized_end=861
-  _globals['_CANCELCAMPAIGNREQUEST']._serialized_start=863
-  _globals['_CANCELCAMPAIGNREQUEST']._serialized_end=907
-  _globals['_GETFRONTREQUEST']._serialized_start=909
-  _globals['_GETFRONTREQUEST']._serialized_end=987
-  _globals['_FRONTMEMBER']._serialized_start=990
-  _globals['_FRONTMEMBER']._serialized_end=1138
-  _globals['_FRONT']._serialized_start=1141
-  _globals['_FRONT']._serialized_end=1298
-  _globals['_EXTENDCAMPAIGNREQUEST']._serialized_start=1300
-  _globals['_EXTENDCAMPAIGNREQUEST']._serialized_end=1365
-  _globals['_FORKCAMPAIGNREQUEST']._serialized_start=1367
-  _globals['_FORKCAMPAIGNREQUEST']._serialized_end=1468
-  _globals['_CAMPAIGNSERVICE']._serialized_start=1670
-  _globals['_CAMPAIGNSERVICE']._serialized_end=2297
+  _globals['_CAMPAIGN']._serialized_end=465
+  _globals['_LISTCAMPAIGNSREQUEST']._serialized_start=467
+  _globals['_LISTCAMPAIGNSREQUEST']._serialized_end=504
+  _globals['_LISTCAMPAIGNSRESPONSE']._serialized_start=506
+  _globals['_LISTCAMPAIGNSRESPONSE']._serialized_end=571
+  _globals['_GETCAMPAIGNREQUEST']._serialized_start=573
+  _globals['_GETCAMPAIGNREQUEST']._serialized_end=614
+  _globals['_WATCHCAMPAIGNREQUEST']._serialized_start=616
+  _globals['_WATCHCAMPAIGNREQUEST']._serialized_end=659
+  _globals['_CAMPAIGNPROGRESS']._serialized_start=662
+  _globals['_CAMPAIGNPROGRESS']._serialized_end=883
+  _globals['_CANCELCAMPAIGNREQUEST']._serialized_start=885
+  _globals['_CANCELCAMPAIGNREQUEST']._serialized_end=929
+  _globals['_RESUMECAMPAIGNREQUEST']._serialized_start=931
+  _globals['_RESUMECAMPAIGNREQUEST']._serialized_end=975
+  _globals['_GETFRONTREQUEST']._serialized_start=977
+  _globals['_GETFRONTREQUEST']._serialized_end=1055
+  _globals['_FRONTMEMBER']._serialized_start=1058
+  _globals['_FRONTMEMBER']._serialized_end=1206
+  _globals['_FRONT']._serialized_start=1209
+  _globals['_FRONT']._serialized_end=1366
+  _globals['_EXTENDCAMPAIGNREQUEST']._serialized_start=1368
+  _globals['_EXTENDCAMPAIGNREQUEST']._serialized_end=1433
+  _globals['_FORKCAMPAIGNREQUEST']._serialized_start=1435
+  _globals['_FORKCAMPAIGNREQUEST']._serialized_end=1536
+  _globals['_CAMPAIGNSERVICE']._serialized_start=1738
+  _globals['_CAMPAIGNSERVICE']._serialized_end=2442
 # @@protoc_insertion_point(module_scope)

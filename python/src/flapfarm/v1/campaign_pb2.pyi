@@ -29,7 +29,7 @@ class SubmitCampaignRequest(_message.Message):
     def __init__(self, config_toml: _Optional[str] = ...) -> None: ...
 
 class Campaign(_message.Message):
-    __slots__ = ("campaign_id", "name", "status", "seed", "sim_version", "generations_done", "generations_total", "evaluations", "hypervolume", "config_toml", "error", "created_unix_ms", "parent_campaign_id", "parent_generation", "lineage")
+    __slots__ = ("campaign_id", "name", "status", "seed", "sim_version", "generations_done", "generations_total", "evaluations", "hypervolume", "config_toml", "error", "created_unix_ms", "parent_campaign_id", "parent_generation", "lineage", "failure_kind")
     CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
     NAME_FIELD_NUMBER: _ClassVar[int]
     STATUS_FIELD_NUMBER: _ClassVar[int]
@@ -45,6 +45,7 @@ class Campaign(_message.Message):
     PARENT_CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
     PARENT_GENERATION_FIELD_NUMBER: _ClassVar[int]
     LINEAGE_FIELD_NUMBER: _ClassVar[int]
+    FAILURE_KIND_FIELD_NUMBER: _ClassVar[int]
     campaign_id: int
     name: str
     status: CampaignStatus
@@ -60,7 +61,8 @@ class Campaign(_message.Message):
     parent_campaign_id: int
     parent_generation: int
     lineage: str
-    def __init__(self, campaign_id: _Optional[int] = ..., name: _Optional[str] = ..., status: _Optional[_Union[CampaignStatus, str]] = ..., seed: _Optional[int] = ..., sim_version: _Optional[str] = ..., generations_done: _Optional[int] = ..., generations_total: _Optional[int] = ..., evaluations: _Optional[int] = ..., hypervolume: _Optional[float] = ..., config_toml: _Optional[str] = ..., error: _Optional[str] = ..., created_unix_ms: _Optional[int] = ..., parent_campaign_id: _Optional[int] = ..., parent_generation: _Optional[int] = ..., lineage: _Optional[str] = ...) -> None: ...
+    failure_kind: str
+    def __init__(self, campaign_id: _Optional[int] = ..., name: _Optional[str] = ..., status: _Optional[_Union[CampaignStatus, str]] = ..., seed: _Optional[int] = ..., sim_version: _Optional[str] = ..., generations_done: _Optional[int] = ..., generations_total: _Optional[int] = ..., evaluations: _Optional[int] = ..., hypervolume: _Optional[float] = ..., config_toml: _Optional[str] = ..., error: _Optional[str] = ..., created_unix_ms: _Optional[int] = ..., parent_campaign_id: _Optional[int] = ..., parent_generation: _Optional[int] = ..., lineage: _Optional[str] = ..., failure_kind: _Optional[str] = ...) -> None: ...
 
 class ListCampaignsRequest(_message.Message):
     __slots__ = ("limit",)
@@ -107,6 +109,12 @@ class CampaignProgress(_message.Message):
     def __init__(self, campaign_id: _Optional[int] = ..., generation: _Optional[int] = ..., generations_total: _Optional[int] = ..., evaluations: _Optional[int] = ..., evaluations_per_s: _Optional[float] = ..., hypervolume: _Optional[float] = ..., best_lift_n: _Optional[float] = ..., status: _Optional[_Union[CampaignStatus, str]] = ...) -> None: ...
 
 class CancelCampaignRequest(_message.Message):
+    __slots__ = ("campaign_id",)
+    CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
+    campaign_id: int
+    def __init__(self, campaign_id: _Optional[int] = ...) -> None: ...
+
+class ResumeCampaignRequest(_message.Message):
     __slots__ = ("campaign_id",)
     CAMPAIGN_ID_FIELD_NUMBER: _ClassVar[int]
     campaign_id: int

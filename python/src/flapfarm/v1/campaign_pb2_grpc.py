@@ -75,6 +75,11 @@ class CampaignServiceStub:
                 request_serializer=flapfarm_dot_v1_dot_campaign__pb2.ForkCampaignRequest.SerializeToString,
                 response_deserializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
                 _registered_method=True)
+        self.ResumeCampaign = channel.unary_unary(
+                '/flapfarm.v1.CampaignService/ResumeCampaign',
+                request_serializer=flapfarm_dot_v1_dot_campaign__pb2.ResumeCampaignRequest.SerializeToString,
+                response_deserializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
+                _registered_method=True)
 
 
 class CampaignServiceServicer:
@@ -150,6 +155,19 @@ class CampaignServiceServicer:
         context.set_details('Method not implemented!')
         raise NotImplementedError('Method not implemented!')
 
+    def ResumeCampaign(self, request, context):
+        """Start again a campaign the database failed (its error says the store was
+        unavailable; `campaign.failed` with kind `store`), or one left pending or running
+        that no coordinator runs: it resumes from the store and ends with the front an
+        undisturbed run has. A campaign running here is left as it is (the answer says so).
+        FAILED_PRECONDITION for a completed or cancelled campaign, or one that failed for
+        a reason of its own (its config, engine or evaluator: it would fail again);
+        NOT_FOUND for an unknown id.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
 
 def add_CampaignServiceServicer_to_server(servicer, server):
     rpc_method_handlers = {
@@ -191,6 +209,11 @@ def add_CampaignServiceServicer_to_server(servicer, server):
             'ForkCampaign': grpc.unary_unary_rpc_method_handler(
                     servicer.ForkCampaign,
                     request_deserializer=flapfarm_dot_v1_dot_campaign__pb2.ForkCampaignRequest.FromString,
+                    response_serializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.SerializeToString,
+            ),
+            'ResumeCampaign': grpc.unary_unary_rpc_method_handler(
+                    servicer.ResumeCampaign,
+                    request_deserializer=flapfarm_dot_v1_dot_campaign__pb2.ResumeCampaignRequest.FromString,
                     response_serializer=flapfarm_dot_v1_dot_campaign__pb2.Campaign.SerializeToString,
             ),
     }
@@ -410,6 +433,33 @@ class CampaignService:
             target,
             '/flapfarm.v1.CampaignService/ForkCampaign',
             flapfarm_dot_v1_dot_campaign__pb2.ForkCampaignRequest.SerializeToString,
+            flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def ResumeCampaign(request,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.unary_unary(
+            request,
+            target,
+            '/flapfarm.v1.CampaignService/ResumeCampaign',
+            flapfarm_dot_v1_dot_campaign__pb2.ResumeCampaignRequest.SerializeToString,
             flapfarm_dot_v1_dot_campaign__pb2.Campaign.FromString,
             options,
             channel_credentials,
