@@ -203,6 +203,65 @@ fn batch(c: store::CampaignId, generation: u32, n: u32) -> Vec<EvaluationRow> {
         .collect()
 }
 
+/// A second connection that holds SQLite's write lock until dropped or released.
+async fn hold_write_lock(url: &str) -> sqlx::SqliteConnection {
+    use sqlx::Connection;
+    let mut c = sqlx::SqliteConnection::connect(url).await.expect("connect");
+    sqlx::raw_sql("BEGIN IMMEDIATE")
+        .execute(&mut c)
+        .await
+        .expect("take the write lock");
+    c
+}
+
+#[tokio::test]
+async fn a_busy_sqlite_file_is_retried_until_it_is_free_and_then_given_up_on() {
+    let db = store_support::sqlite();
+    let setup = Store::open(&db.url).await.expect("open");
+    let c = setup.create_campaign(&new_campaign("busy")).await.unwrap();
+    let inds: Vec<_> = (0..4).map(|i| individual(0, i)).collect();
+    setup.insert_generation_individuals(c, 0, &inds).await.unwrap();
+    setup.close().await;
+    let evaluations = "SELECT count(*) FROM evaluations";
+
+    // A 0.1 s busy timeout: every attempt under the lock fails at once, BUSY.
+    let patient = OpenOptions {
+        timeout_s: 0.1,
+        retry_budget_s: 60.0,
+        ..OpenOptions::default()
+    };
+    let store = Store::open_with(&db.url, &patient).await.expect("open");
+    let mut lock = hold_write_lock(&db.url).await;
+    let writer = store.clone();
+    let rows = batch(c, 0, 2);
+    let ingest = tokio::spawn(async move { writer.ingest_evaluations(&rows).await });
+    // Long enough for attempts to fail on the lock (not an assertion of speed).
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    assert!(!ingest.is_finished(), "the write did not wait for the lock");
+    sqlx::raw_sql("ROLLBACK").execute(&mut lock).await.unwrap();
+    let report = ingest.await.unwrap().expect("stored once the file is free");
+    assert_eq!(report.inserted, 2);
+    assert_eq!(count(&store, evaluations).await, 2);
+
+    // A zero budget gives up at the first busy answer: UNAVAILABLE, nothing stored.
+    let impatient = OpenOptions {
+        timeout_s: 0.1,
+        retry_budget_s: 0.0,
+        ..OpenOptions::default()
+    };
+    let store = Store::open_with(&db.url, &impatient).await.expect("open");
+    let lock = hold_write_lock(&db.url).await;
+    let err = store
+        .ingest_evaluations(&batch(c, 0, 4))
+        .await
+        .expect_err("the file is locked");
+    assert!(matches!(err, Error::Unavailable { attempts: 1, .. }), "{err}");
+    assert!(err.to_string().contains("ingesting evaluations"), "{err}");
+    assert_eq!(tonic::Status::from(err).code(), tonic::Code::Unavailable);
+    drop(lock);
+    assert_eq!(count(&store, evaluations).await, 2);
+}
+
 #[tokio::test]
 async fn full_sqlite_fails_the_batch_and_keeps_the_rest() {
     let db = store_support::sqlite();

@@ -20,6 +20,7 @@
 //!   workers;
 //! - [`testdb`]: a fresh SQLite or PostgreSQL store per test, and rows to fill it
 //!   ([`both_backends!`] runs a test on both);
+//! - [`pgserver`]: a private PostgreSQL server for a test that stops or restarts it;
 //! - [`preload`]: a store filled with millions of evaluations by the database itself;
 //! - [`fake_agent`]: an in-test bench-agent that records what it is sent;
 //! - [`browser`]: headless Chromium over the DevTools protocol (dashboard tests);
@@ -38,6 +39,7 @@ pub mod fake_agent;
 pub mod farm;
 pub mod http;
 pub mod load;
+pub mod pgserver;
 pub mod pki;
 pub mod preload;
 pub mod process;
