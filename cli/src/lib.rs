@@ -50,8 +50,8 @@ pub enum Command {
     Run(run::Args),
     /// Serve a lone coordinator (worker, campaign and query services) for a cluster.
     Coordinator(coordinator::Args),
-    /// Campaigns on a remote coordinator: submit, list, show, watch, cancel, front,
-    /// extend, fork.
+    /// Campaigns on a remote coordinator: submit, list, show, watch, cancel, resume,
+    /// front, extend, fork.
     #[command(subcommand)]
     Campaign(campaign::Command),
     /// Run a simulation worker that dials a coordinator (same as `flapfarm-worker`).

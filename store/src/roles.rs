@@ -273,9 +273,10 @@ async fn quoted(
         .map_err(|e| db_err("quoting the reader role's statements", e))
 }
 
-/// The name as a quoted SQL identifier.
+/// The name as a quoted SQL identifier, for a [`quoted`] template (so a `%` in it is
+/// doubled).
 fn quote_ident(name: &str) -> String {
-    format!("\"{}\"", name.replace('"', "\"\""))
+    format!("\"{}\"", name.replace('"', "\"\"")).replace('%', "%%")
 }
 
 /// The [`PRIVILEGED_MEMBERSHIPS`] (of this server's version) `role` is a member of.
@@ -329,6 +330,7 @@ mod tests {
         for ok in ["flapfarm_reader", "_r", "r2"] {
             check_role_name(ok).unwrap();
         }
+        let long = "r".repeat(64);
         for bad in [
             "",
             "Reader",
@@ -336,7 +338,7 @@ mod tests {
             "a-b",
             "a\"b",
             "pg_reader",
-            &"r".repeat(64),
+            long.as_str(),
         ] {
             assert!(check_role_name(bad).is_err(), "{bad:?}");
         }

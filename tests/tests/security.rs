@@ -274,6 +274,19 @@ async fn call_every_rpc(ch: &Channel, tok: Option<&str>) -> Vec<(&'static str, C
         ),
     ));
     out.push((
+        "CampaignService/ResumeCampaign",
+        code(
+            c.resume_campaign(with_token(
+                v1::ResumeCampaignRequest {
+                    campaign_id: 987_654,
+                },
+                tok,
+            ))
+            .await
+            .map(drop),
+        ),
+    ));
+    out.push((
         "CampaignService/GetFront",
         code(
             c.get_front(with_token(

@@ -171,6 +171,8 @@ struct Active {
     /// A store fault met on the campaign's behalf (its results could not be stored for
     /// the whole retry budget): the campaign task fails with it.
     fault: watch::Sender<Option<Arc<store::Error>>>,
+    /// Its task has stopped and is recording how (see [`Farm::finish`]).
+    ending: bool,
     done: watch::Receiver<Done>,
 }
 
@@ -292,8 +294,14 @@ impl Farm {
     /// campaign running here is left alone). FAILED_PRECONDITION for one that
     /// completed, was cancelled, or failed for a reason of its own.
     pub async fn resume(&self, id: CampaignId) -> Result<bool> {
-        if lock(&self.inner.campaigns).contains_key(&id) {
-            return Ok(false);
+        let ending = match lock(&self.inner.campaigns).get(&id) {
+            Some(a) if !a.ending => return Ok(false),
+            Some(a) => Some(a.done.clone()),
+            None => None,
+        };
+        // A task that just failed is still recording it: resume after it is done.
+        if let Some(mut done) = ending {
+            let _ = done.wait_for(Option::is_some).await;
         }
         let row = self.inner.store.get_campaign(id).await?;
         if !is_resumable(&row) {
@@ -313,10 +321,9 @@ impl Farm {
             .store
             .set_campaign_status(id, CampaignStatus::Running)
             .await?;
-        if lock(&self.inner.campaigns).contains_key(&id) {
+        if self.launch_unless_running(driver).is_err() {
             return Ok(false);
         }
-        self.launch(driver);
         tracing::info!(campaign = %id, "campaign resumed");
         Ok(true)
     }
@@ -467,7 +474,20 @@ impl Farm {
         Ok(())
     }
 
+    /// Start a campaign task for `driver`; the receiver of its end. A campaign already
+    /// running here is left alone (the receiver is the running task's).
     fn launch(&self, driver: CampaignDriver) -> watch::Receiver<Done> {
+        match self.launch_unless_running(driver) {
+            Ok(done) | Err(done) => done,
+        }
+    }
+
+    /// [`Farm::launch`], saying whether it started the task (`Ok`) or found one running
+    /// (`Err`): the check and the start are one step, so two callers never start two.
+    fn launch_unless_running(
+        &self,
+        driver: CampaignDriver,
+    ) -> std::result::Result<watch::Receiver<Done>, watch::Receiver<Done>> {
         let id = driver.campaign();
         let (sink, rx) = mpsc::unbounded_channel();
         let (events, _) = broadcast::channel(4096);
@@ -483,10 +503,17 @@ impl Farm {
             generations_total: driver.config().nsga.generations,
             cancel,
             fault,
+            ending: false,
             done,
         };
         let handle = active.done.clone();
-        lock(&self.inner.campaigns).insert(id, active);
+        {
+            let mut campaigns = lock(&self.inner.campaigns);
+            if let Some(running) = campaigns.get(&id) {
+                return Err(running.done.clone());
+            }
+            campaigns.insert(id, active);
+        }
         let farm = self.clone();
         tokio::spawn(async move {
             let inbox = CampaignInbox {
@@ -499,11 +526,14 @@ impl Farm {
             let done = farm.finish(id, result).await;
             let _ = done_tx.send(done);
         });
-        handle
+        Ok(handle)
     }
 
     /// Record how a campaign task ended and forget it; what [`Farm::wait`] returns.
     async fn finish(&self, id: CampaignId, result: Result<Option<RunSummary>>) -> Done {
+        if let Some(a) = lock(&self.inner.campaigns).get_mut(&id) {
+            a.ending = true;
+        }
         let stopping = *self.inner.stopping.borrow();
         let (status, reason, done): (Option<CampaignStatus>, Option<String>, Done) = match result {
             Ok(Some(summary)) => (Some(CampaignStatus::Completed), None, Some(Ok(summary))),

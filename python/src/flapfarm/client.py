@@ -82,6 +82,9 @@ class CampaignInfo:
     parent_generation: Optional[int] = None
     #: ``"extend"``, ``"fork"``, or ``None`` for a submitted campaign.
     lineage: Optional[str] = None
+    #: Why a failed campaign failed: ``"store"`` (the database; :meth:`Campaign.resume`
+    #: starts it again) or ``"campaign"``; ``None`` unless it failed.
+    failure_kind: Optional[str] = None
 
     @classmethod
     def from_wire(cls, c: campaign_pb2.Campaign) -> "CampaignInfo":
@@ -101,6 +104,7 @@ class CampaignInfo:
             parent_campaign_id=c.parent_campaign_id or None,
             parent_generation=c.parent_generation if c.parent_campaign_id else None,
             lineage=c.lineage or None,
+            failure_kind=c.failure_kind or None,
         )
 
 
@@ -293,6 +297,16 @@ class Campaign:
             "CancelCampaign",
             self.client._campaigns.CancelCampaign,
             campaign_pb2.CancelCampaignRequest(campaign_id=self.id),
+        )
+        return CampaignInfo.from_wire(c)
+
+    def resume(self) -> CampaignInfo:
+        """Start the campaign again after the database failed it (or after it was left
+        unfinished with no coordinator running it); its state after."""
+        c = self.client._call(
+            "ResumeCampaign",
+            self.client._campaigns.ResumeCampaign,
+            campaign_pb2.ResumeCampaignRequest(campaign_id=self.id),
         )
         return CampaignInfo.from_wire(c)
 
