@@ -101,7 +101,7 @@ pub fn job_counts(db: &str, id: i64) -> Result<JobCounts> {
              AND e.generation = i.generation AND e.idx = i.idx)) AS orphans, \
          (SELECT COUNT(*) FROM generations WHERE campaign_id = {id} \
             AND completed_at IS NOT NULL) AS generations_done, \
-         (SELECT COALESCE(SUM(population_size), 0) FROM generations \
+         (SELECT CAST(COALESCE(SUM(population_size), 0) AS BIGINT) FROM generations \
             WHERE campaign_id = {id}) AS population_sum"
     );
     let rows = query(db, &sql)?;
