@@ -220,7 +220,10 @@ async fn a_busy_sqlite_file_is_retried_until_it_is_free_and_then_given_up_on() {
     let setup = Store::open(&db.url).await.expect("open");
     let c = setup.create_campaign(&new_campaign("busy")).await.unwrap();
     let inds: Vec<_> = (0..4).map(|i| individual(0, i)).collect();
-    setup.insert_generation_individuals(c, 0, &inds).await.unwrap();
+    setup
+        .insert_generation_individuals(c, 0, &inds)
+        .await
+        .unwrap();
     setup.close().await;
     let evaluations = "SELECT count(*) FROM evaluations";
 
@@ -255,7 +258,10 @@ async fn a_busy_sqlite_file_is_retried_until_it_is_free_and_then_given_up_on() {
         .ingest_evaluations(&batch(c, 0, 4))
         .await
         .expect_err("the file is locked");
-    assert!(matches!(err, Error::Unavailable { attempts: 1, .. }), "{err}");
+    assert!(
+        matches!(err, Error::Unavailable { attempts: 1, .. }),
+        "{err}"
+    );
     assert!(err.to_string().contains("ingesting evaluations"), "{err}");
     assert_eq!(tonic::Status::from(err).code(), tonic::Code::Unavailable);
     drop(lock);

@@ -72,10 +72,12 @@ fn free_port() -> Result<u16> {
         what: "find a free port".into(),
         source,
     })?;
-    l.local_addr().map(|a| a.port()).map_err(|source| Error::Io {
-        what: "read a bound port".into(),
-        source,
-    })
+    l.local_addr()
+        .map(|a| a.port())
+        .map_err(|source| Error::Io {
+            what: "read a bound port".into(),
+            source,
+        })
 }
 
 impl PgServer {

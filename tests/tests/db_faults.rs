@@ -8,7 +8,8 @@
 //!    restart ends them);
 //! 3. the server stopped until a tiny retry budget (1 s) is spent: the campaign fails
 //!    for a store error (`failure_kind` "store"), and once the server is back,
-//!    `ResumeCampaign` finishes it.
+//!    `ResumeCampaign` finishes it;
+//! 4. the same failure, finished by the next start of the coordinator instead.
 //!
 //! One test runs the phases in order, in a binary of its own, on a server of its own: a
 //! stopped or restarting server disturbs no other test. The server is stopped and
@@ -81,9 +82,11 @@ impl Farm {
 
     /// Follow campaign `id` until it has completed generation `g` (or ended).
     async fn until_generation(&mut self, id: i64, g: u32) -> WatchEnd {
-        watch_to_end(&mut self.clients, id, CAMPAIGN_TIMEOUT, |p| p.generation < g)
-            .await
-            .unwrap_or_else(|e| panic!("{e}\n{}", self.logs()))
+        watch_to_end(&mut self.clients, id, CAMPAIGN_TIMEOUT, |p| {
+            p.generation < g
+        })
+        .await
+        .unwrap_or_else(|e| panic!("{e}\n{}", self.logs()))
     }
 
     async fn finished(&mut self, id: i64) -> v1::Campaign {
@@ -163,10 +166,9 @@ async fn restarted_server(pg: &PgServer, baseline: &InProcess) {
     assert_undisturbed(&db, id, baseline, &farm.logs());
 }
 
-async fn budget_spent_then_resumed(pg: &PgServer, baseline: &InProcess) {
-    let db = pg.create_database("resumed").unwrap();
-    let mut farm = Farm::start(&db, 1.0).await;
-    let id = submit(&mut farm).await;
+/// Stop the server under campaign `id` until its 1 s retry budget is spent, then start
+/// it again: the campaign is `failed` for the store.
+async fn fail_for_the_store(pg: &PgServer, farm: &mut Farm, id: i64) {
     farm.until_generation(id, 3).await;
     pg.stop().unwrap();
     let failed = wait_for_log(&farm.coordinator.proc, "campaign failed", CAMPAIGN_TIMEOUT);
@@ -177,7 +179,26 @@ async fn budget_spent_then_resumed(pg: &PgServer, baseline: &InProcess) {
         .unwrap();
     assert_eq!(c.status, v1::CampaignStatus::Failed as i32, "{c:?}");
     assert_eq!(c.failure_kind, "store", "{c:?}");
-    assert!(c.error.contains("store"), "{c:?}");
+    assert!(c.error.contains("the store was unavailable"), "{c:?}");
+}
+
+async fn budget_spent_then_resumed_at_start(pg: &PgServer, baseline: &InProcess) {
+    let db = pg.create_database("restarted_coordinator").unwrap();
+    let mut farm = Farm::start(&db, 1.0).await;
+    let id = submit(&mut farm).await;
+    fail_for_the_store(pg, &mut farm, id).await;
+    farm.coordinator.kill().unwrap();
+    farm.coordinator = farm.coordinator.restart_same_port().unwrap();
+    farm.clients = Clients::connect(&farm.coordinator.url()).await.unwrap();
+    farm.finished(id).await;
+    assert_undisturbed(&db, id, baseline, &farm.logs());
+}
+
+async fn budget_spent_then_resumed(pg: &PgServer, baseline: &InProcess) {
+    let db = pg.create_database("resumed").unwrap();
+    let mut farm = Farm::start(&db, 1.0).await;
+    let id = submit(&mut farm).await;
+    fail_for_the_store(pg, &mut farm, id).await;
 
     let resumed = farm
         .clients
@@ -186,7 +207,11 @@ async fn budget_spent_then_resumed(pg: &PgServer, baseline: &InProcess) {
         .await
         .unwrap_or_else(|s| panic!("ResumeCampaign: {s}\n{}", farm.logs()))
         .into_inner();
-    assert_eq!(resumed.status, v1::CampaignStatus::Running as i32, "{resumed:?}");
+    assert_eq!(
+        resumed.status,
+        v1::CampaignStatus::Running as i32,
+        "{resumed:?}"
+    );
     assert_eq!(resumed.failure_kind, "", "{resumed:?}");
     farm.finished(id).await;
     assert_undisturbed(&db, id, baseline, &farm.logs());
@@ -230,4 +255,5 @@ async fn database_faults_mid_campaign_end_with_the_undisturbed_front() {
     terminated_connections(&pg, &baseline).await;
     restarted_server(&pg, &baseline).await;
     budget_spent_then_resumed(&pg, &baseline).await;
+    budget_spent_then_resumed_at_start(&pg, &baseline).await;
 }

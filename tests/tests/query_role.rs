@@ -8,10 +8,10 @@ use std::process::Command;
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use flapfarm_proto::v1;
+use flapfarm_tests::binary;
 use flapfarm_tests::process::{Coordinator, CoordinatorOptions};
 use flapfarm_tests::rpc::Clients;
 use flapfarm_tests::testdb::{self, TestDb};
-use flapfarm_tests::binary;
 use sqlx::Connection;
 use store::Store;
 use tonic::Code;
@@ -46,11 +46,15 @@ impl Drop for Role {
                 // Its grants live in the test's database; the role in the cluster.
                 if let Ok(mut c) = sqlx::PgConnection::connect(&db_url).await {
                     let sql = format!("DROP OWNED BY {name}");
-                    let _ = sqlx::raw_sql(sqlx::AssertSqlSafe(sql)).execute(&mut c).await;
+                    let _ = sqlx::raw_sql(sqlx::AssertSqlSafe(sql))
+                        .execute(&mut c)
+                        .await;
                 }
                 if let Ok(mut c) = sqlx::PgConnection::connect(&admin).await {
                     let sql = format!("DROP ROLE IF EXISTS {name}");
-                    let _ = sqlx::raw_sql(sqlx::AssertSqlSafe(sql)).execute(&mut c).await;
+                    let _ = sqlx::raw_sql(sqlx::AssertSqlSafe(sql))
+                        .execute(&mut c)
+                        .await;
                 }
             });
         })
@@ -98,7 +102,14 @@ async fn user_sql_runs_as_a_least_privilege_role() {
 
     // The role, made by the documented command.
     let out = Command::new(binary("flapfarm"))
-        .args(["db", "create-reader-role", "--db", &db.url, "--role", &role.name])
+        .args([
+            "db",
+            "create-reader-role",
+            "--db",
+            &db.url,
+            "--role",
+            &role.name,
+        ])
         .output()
         .expect("run flapfarm db create-reader-role");
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -107,7 +118,10 @@ async fn user_sql_runs_as_a_least_privilege_role() {
         "{stdout}{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    assert!(stdout.contains("may SELECT 17 documented tables and views"), "{stdout}");
+    assert!(
+        stdout.contains("may SELECT 17 documented tables and views"),
+        "{stdout}"
+    );
     let reader_url = as_user(&db.url, &role.name);
 
     // As the server's superuser, without the opt-in: refused, in one sentence.
@@ -131,7 +145,10 @@ async fn user_sql_runs_as_a_least_privilege_role() {
         .expect_err("a reader cannot read an undocumented catalog");
     assert_eq!(catalog.code(), Code::PermissionDenied, "{catalog}");
 
-    let count = format!("SELECT count(*) FROM latest_front WHERE campaign_id = {}", campaign.0);
+    let count = format!(
+        "SELECT count(*) FROM latest_front WHERE campaign_id = {}",
+        campaign.0
+    );
     let front = query(&mut clients, &count)
         .await
         .expect("a documented view is readable");
@@ -165,5 +182,8 @@ async fn user_sql_runs_as_a_least_privilege_role() {
         .expect("served as a superuser with allow_privileged_role");
     let mut clients = Clients::connect(&opted_in.url()).await.unwrap();
     let one = query(&mut clients, "SELECT 1").await.expect("SELECT 1");
-    assert_eq!(one.rows[0].values[0].kind, Some(v1::value::Kind::Integer(1)));
+    assert_eq!(
+        one.rows[0].values[0].kind,
+        Some(v1::value::Kind::Integer(1))
+    );
 }
