@@ -311,7 +311,10 @@ fn watch_front_and_refusals_speak_json_csv_and_one_sentence() {
     assert!(err.contains("already completed"), "{err}");
     let err = refused(&farm, &["resume", &id.to_string()]);
     assert!(err.contains("cannot resume campaign"), "{err}");
-    assert!(err.contains("is completed; there is nothing to resume"), "{err}");
+    assert!(
+        err.contains("is completed; there is nothing to resume"),
+        "{err}"
+    );
     let err = refused(&farm, &["extend", &id.to_string(), "--generations", "0"]);
     assert!(err.contains("generations"), "{err}");
     let err = refused(
