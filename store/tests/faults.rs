@@ -1,6 +1,8 @@
 //! Faults: each gives a clear error, and nothing already stored is lost or corrupted.
 //! Unreachable databases, a schema newer than the binary, a read-only or full SQLite
-//! file, and a process killed with SIGKILL in the middle of its batches.
+//! file, and a process killed with SIGKILL in the middle of its batches. Transient
+//! faults (a busy file, a dropped connection, a serialisation failure) are told from the
+//! rest, and retried until the retry budget is spent.
 
 use flapfarm_tests::both_backends;
 use flapfarm_tests::testdb as store_support;
@@ -459,4 +461,86 @@ async fn sigkill_mid_batch_loses_nothing() {
     .await;
     assert_eq!(inds_partial, 0);
     assert!(acknowledged.len() >= 9, "{acknowledged:?}");
+}
+
+#[test]
+fn connection_faults_are_transient_and_the_rest_is_not() {
+    let db = |cause| Error::Database {
+        op: "testing".into(),
+        cause,
+    };
+    let reset = std::io::Error::from(std::io::ErrorKind::ConnectionReset);
+    assert!(db(sqlx::Error::Io(reset)).is_transient());
+    assert!(db(sqlx::Error::PoolTimedOut).is_transient());
+    assert!(!db(sqlx::Error::PoolClosed).is_transient());
+    assert!(!db(sqlx::Error::RowNotFound).is_transient());
+    assert!(!Error::invalid("x", "y").is_transient());
+}
+
+#[tokio::test]
+#[cfg_attr(
+    not(pg_tests),
+    ignore = "needs PostgreSQL: build and run with DATABASE_URL set"
+)]
+async fn postgres_errors_are_transient_by_their_sqlstate() {
+    use sqlx::Connection;
+    let db = store_support::postgres().await;
+    let mut c = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let fault = |cause| Error::Database {
+        op: "testing".into(),
+        cause,
+    };
+    for (code, transient) in [
+        ("40001", true),
+        ("40P01", true),
+        ("57P01", true),
+        ("57P03", true),
+        ("08006", true),
+        ("53300", true),
+        ("23505", false),
+        ("42501", false),
+        ("22012", false),
+    ] {
+        let raise = format!("DO $$ BEGIN RAISE EXCEPTION 'test' USING ERRCODE = '{code}'; END $$");
+        let e = sqlx::raw_sql(sqlx::AssertSqlSafe(raise))
+            .execute(&mut c)
+            .await
+            .expect_err("raised");
+        let e = fault(e);
+        assert_eq!(e.is_transient(), transient, "{code}: {e}");
+    }
+
+    // A session terminated under its running statement.
+    let mut victim = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let pid: i32 = sqlx::query_scalar("SELECT pg_backend_pid()")
+        .fetch_one(&mut victim)
+        .await
+        .unwrap();
+    let sleeper = tokio::spawn(async move {
+        sqlx::query("SELECT pg_sleep(60)")
+            .execute(&mut victim)
+            .await
+            .map(drop)
+    });
+    loop {
+        let running: bool = sqlx::query_scalar(
+            "SELECT EXISTS (SELECT 1 FROM pg_stat_activity WHERE pid = $1 \
+             AND state = 'active' AND query LIKE '%pg_sleep%')",
+        )
+        .bind(pid)
+        .fetch_one(&mut c)
+        .await
+        .unwrap();
+        if running {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    sqlx::query("SELECT pg_terminate_backend($1)")
+        .bind(pid)
+        .execute(&mut c)
+        .await
+        .unwrap();
+    let e = fault(sleeper.await.unwrap().expect_err("terminated"));
+    assert!(e.is_transient(), "{e}");
 }
