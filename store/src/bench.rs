@@ -512,6 +512,12 @@ impl Store {
 
     /// The events of a campaign (or all events with `None`), oldest first.
     pub async fn events(&self, campaign: Option<CampaignId>) -> Result<Vec<EventRow>> {
+        self.retrying("reading events", || self.events_once(campaign))
+            .await
+    }
+
+    /// One attempt of [`Store::events`].
+    async fn events_once(&self, campaign: Option<CampaignId>) -> Result<Vec<EventRow>> {
         let sql = format!(
             "SELECT event_id, {} AS at, campaign_id, actor, kind, detail_json FROM events \
              WHERE ($1 IS NULL OR campaign_id = $1) ORDER BY event_id",

@@ -56,6 +56,14 @@ pub struct FrontRow {
 impl Store {
     /// Generations completed, evaluations stored and the latest hypervolume.
     pub async fn campaign_progress(&self, campaign: CampaignId) -> Result<CampaignProgressRow> {
+        self.retrying("reading a campaign's progress", || {
+            self.campaign_progress_once(campaign)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::campaign_progress`].
+    async fn campaign_progress_once(&self, campaign: CampaignId) -> Result<CampaignProgressRow> {
         let sql = "SELECT \
             (SELECT COUNT(*) FROM generations WHERE campaign_id = $1 AND completed_at IS NOT NULL) AS done, \
             (SELECT COUNT(*) FROM evaluations WHERE campaign_id = $1) AS evals, \
@@ -81,6 +89,18 @@ impl Store {
     /// The front after `generation` (default: the latest completed generation), or
     /// `None` if that generation has not completed.
     pub async fn front_details(
+        &self,
+        campaign: CampaignId,
+        generation: Option<u32>,
+    ) -> Result<Option<FrontRow>> {
+        self.retrying("reading a front", || {
+            self.front_details_once(campaign, generation)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::front_details`].
+    async fn front_details_once(
         &self,
         campaign: CampaignId,
         generation: Option<u32>,
