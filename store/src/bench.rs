@@ -17,6 +17,12 @@ impl Store {
     /// Register a worker by name, or refresh its registration (and heartbeat) if the
     /// name is known; returns its stable id.
     pub async fn upsert_worker(&self, w: &WorkerRegistration) -> Result<WorkerId> {
+        self.retrying("registering a worker", || self.upsert_worker_once(w))
+            .await
+    }
+
+    /// One attempt of [`Store::upsert_worker`].
+    async fn upsert_worker_once(&self, w: &WorkerRegistration) -> Result<WorkerId> {
         if w.threads == 0 {
             return Err(Error::invalid(
                 "threads",
@@ -478,6 +484,20 @@ impl Store {
         kind: &str,
         detail: &Value,
     ) -> Result<i64> {
+        self.retrying("logging an event", || {
+            self.log_event_once(campaign, actor, kind, detail)
+        })
+        .await
+    }
+
+    /// One attempt of [`Store::log_event`].
+    async fn log_event_once(
+        &self,
+        campaign: Option<CampaignId>,
+        actor: &str,
+        kind: &str,
+        detail: &Value,
+    ) -> Result<i64> {
         let sql = "INSERT INTO events (campaign_id, actor, kind, detail_json) \
                    VALUES ($1, $2, $3, $4) RETURNING event_id";
         with_pool!(self, pool => sqlx::query_scalar(sql)
@@ -492,6 +512,12 @@ impl Store {
 
     /// The events of a campaign (or all events with `None`), oldest first.
     pub async fn events(&self, campaign: Option<CampaignId>) -> Result<Vec<EventRow>> {
+        self.retrying("reading events", || self.events_once(campaign))
+            .await
+    }
+
+    /// One attempt of [`Store::events`].
+    async fn events_once(&self, campaign: Option<CampaignId>) -> Result<Vec<EventRow>> {
         let sql = format!(
             "SELECT event_id, {} AS at, campaign_id, actor, kind, detail_json FROM events \
              WHERE ($1 IS NULL OR campaign_id = $1) ORDER BY event_id",

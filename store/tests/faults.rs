@@ -1,6 +1,8 @@
 //! Faults: each gives a clear error, and nothing already stored is lost or corrupted.
 //! Unreachable databases, a schema newer than the binary, a read-only or full SQLite
-//! file, and a process killed with SIGKILL in the middle of its batches.
+//! file, and a process killed with SIGKILL in the middle of its batches. Transient
+//! faults (a busy file, a dropped connection, a serialisation failure) are told from the
+//! rest, and retried until the retry budget is spent.
 
 use flapfarm_tests::both_backends;
 use flapfarm_tests::testdb as store_support;
@@ -203,6 +205,71 @@ fn batch(c: store::CampaignId, generation: u32, n: u32) -> Vec<EvaluationRow> {
         .collect()
 }
 
+/// A second connection that holds SQLite's write lock until dropped or released.
+async fn hold_write_lock(url: &str) -> sqlx::SqliteConnection {
+    use sqlx::Connection;
+    let mut c = sqlx::SqliteConnection::connect(url).await.expect("connect");
+    sqlx::raw_sql("BEGIN IMMEDIATE")
+        .execute(&mut c)
+        .await
+        .expect("take the write lock");
+    c
+}
+
+#[tokio::test]
+async fn a_busy_sqlite_file_is_retried_until_it_is_free_and_then_given_up_on() {
+    let db = store_support::sqlite();
+    let setup = Store::open(&db.url).await.expect("open");
+    let c = setup.create_campaign(&new_campaign("busy")).await.unwrap();
+    let inds: Vec<_> = (0..4).map(|i| individual(0, i)).collect();
+    setup
+        .insert_generation_individuals(c, 0, &inds)
+        .await
+        .unwrap();
+    setup.close().await;
+    let evaluations = "SELECT count(*) FROM evaluations";
+
+    // A 0.1 s busy timeout: every attempt under the lock fails at once, BUSY.
+    let patient = OpenOptions {
+        timeout_s: 0.1,
+        retry_budget_s: 60.0,
+        ..OpenOptions::default()
+    };
+    let store = Store::open_with(&db.url, &patient).await.expect("open");
+    let mut lock = hold_write_lock(&db.url).await;
+    let writer = store.clone();
+    let rows = batch(c, 0, 2);
+    let ingest = tokio::spawn(async move { writer.ingest_evaluations(&rows).await });
+    // Long enough for attempts to fail on the lock (not an assertion of speed).
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    assert!(!ingest.is_finished(), "the write did not wait for the lock");
+    sqlx::raw_sql("ROLLBACK").execute(&mut lock).await.unwrap();
+    let report = ingest.await.unwrap().expect("stored once the file is free");
+    assert_eq!(report.inserted, 2);
+    assert_eq!(count(&store, evaluations).await, 2);
+
+    // A zero budget gives up at the first busy answer: UNAVAILABLE, nothing stored.
+    let impatient = OpenOptions {
+        timeout_s: 0.1,
+        retry_budget_s: 0.0,
+        ..OpenOptions::default()
+    };
+    let store = Store::open_with(&db.url, &impatient).await.expect("open");
+    let lock = hold_write_lock(&db.url).await;
+    let err = store
+        .ingest_evaluations(&batch(c, 0, 4))
+        .await
+        .expect_err("the file is locked");
+    assert!(
+        matches!(err, Error::Unavailable { attempts: 1, .. }),
+        "{err}"
+    );
+    assert!(err.to_string().contains("ingesting evaluations"), "{err}");
+    assert_eq!(tonic::Status::from(err).code(), tonic::Code::Unavailable);
+    drop(lock);
+    assert_eq!(count(&store, evaluations).await, 2);
+}
+
 #[tokio::test]
 async fn full_sqlite_fails_the_batch_and_keeps_the_rest() {
     let db = store_support::sqlite();
@@ -394,4 +461,86 @@ async fn sigkill_mid_batch_loses_nothing() {
     .await;
     assert_eq!(inds_partial, 0);
     assert!(acknowledged.len() >= 9, "{acknowledged:?}");
+}
+
+#[test]
+fn connection_faults_are_transient_and_the_rest_is_not() {
+    let db = |cause| Error::Database {
+        op: "testing".into(),
+        cause,
+    };
+    let reset = std::io::Error::from(std::io::ErrorKind::ConnectionReset);
+    assert!(db(sqlx::Error::Io(reset)).is_transient());
+    assert!(db(sqlx::Error::PoolTimedOut).is_transient());
+    assert!(!db(sqlx::Error::PoolClosed).is_transient());
+    assert!(!db(sqlx::Error::RowNotFound).is_transient());
+    assert!(!Error::invalid("x", "y").is_transient());
+}
+
+#[tokio::test]
+#[cfg_attr(
+    not(pg_tests),
+    ignore = "needs PostgreSQL: build and run with DATABASE_URL set"
+)]
+async fn postgres_errors_are_transient_by_their_sqlstate() {
+    use sqlx::Connection;
+    let db = store_support::postgres().await;
+    let mut c = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let fault = |cause| Error::Database {
+        op: "testing".into(),
+        cause,
+    };
+    for (code, transient) in [
+        ("40001", true),
+        ("40P01", true),
+        ("57P01", true),
+        ("57P03", true),
+        ("08006", true),
+        ("53300", true),
+        ("23505", false),
+        ("42501", false),
+        ("22012", false),
+    ] {
+        let raise = format!("DO $$ BEGIN RAISE EXCEPTION 'test' USING ERRCODE = '{code}'; END $$");
+        let e = sqlx::raw_sql(sqlx::AssertSqlSafe(raise))
+            .execute(&mut c)
+            .await
+            .expect_err("raised");
+        let e = fault(e);
+        assert_eq!(e.is_transient(), transient, "{code}: {e}");
+    }
+
+    // A session terminated under its running statement.
+    let mut victim = sqlx::PgConnection::connect(&db.url).await.unwrap();
+    let pid: i32 = sqlx::query_scalar("SELECT pg_backend_pid()")
+        .fetch_one(&mut victim)
+        .await
+        .unwrap();
+    let sleeper = tokio::spawn(async move {
+        sqlx::query("SELECT pg_sleep(60)")
+            .execute(&mut victim)
+            .await
+            .map(drop)
+    });
+    loop {
+        let running: bool = sqlx::query_scalar(
+            "SELECT EXISTS (SELECT 1 FROM pg_stat_activity WHERE pid = $1 \
+             AND state = 'active' AND query LIKE '%pg_sleep%')",
+        )
+        .bind(pid)
+        .fetch_one(&mut c)
+        .await
+        .unwrap();
+        if running {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    sqlx::query("SELECT pg_terminate_backend($1)")
+        .bind(pid)
+        .execute(&mut c)
+        .await
+        .unwrap();
+    let e = fault(sleeper.await.unwrap().expect_err("terminated"));
+    assert!(e.is_transient(), "{e}");
 }
