@@ -128,7 +128,7 @@ impl LeaseTable {
             .filter(|(k, e)| {
                 e.backup.is_none()
                     && matches!(e.state, JobState::Leased { worker, .. } if worker != id)
-                    && !e.check.as_ref().is_some_and(|c| c.heard_from(id))
+                    && !e.check.as_ref().is_some_and(|c| c.knows(id))
                     && self
                         .campaigns
                         .get(&k.campaign)

@@ -91,17 +91,6 @@ impl Check {
         self.held.contains(&id) || self.heard_from(id)
     }
 
-    /// Workers that gave an opinion.
-    fn workers(&self) -> HashSet<WorkerId> {
-        self.opinions
-            .iter()
-            .filter_map(|o| match o.source {
-                Source::Worker(w) => Some(w),
-                Source::Coordinator => None,
-            })
-            .collect()
-    }
-
     /// The agreed result, if two opinions agree, or (with the coordinator's opinion in)
     /// the coordinator's result.
     fn agreed(&self) -> Option<&Opinion> {
@@ -214,18 +203,22 @@ impl LeaseTable {
         }
     }
 
-    /// Can a connected worker that has not given an opinion on checked job `key` run it?
+    /// Can a connected worker that has neither given an opinion on checked job `key` nor
+    /// held it run it? (A worker that held it may have been told it was done elsewhere,
+    /// and would skip it.)
     pub fn another_worker_for(&self, key: JobKey) -> bool {
         let Some(entry) = self.jobs.get(&key) else {
             return false;
         };
-        let heard = entry.check.as_ref().map(Check::workers).unwrap_or_default();
+        let Some(check) = &entry.check else {
+            return false;
+        };
         let Some(campaign) = self.campaigns.get(&key.campaign) else {
             return false;
         };
         self.workers
             .iter()
-            .any(|(id, s)| !heard.contains(id) && s.serves.runs(&campaign.sim_version))
+            .any(|(id, s)| !check.knows(*id) && s.serves.runs(&campaign.sim_version))
     }
 
     /// Quarantine worker `id`: its session ends (its leases return to the queue), it is
@@ -261,19 +254,23 @@ impl LeaseTable {
         Ok(())
     }
 
-    /// Checked jobs waiting in the queue that no connected worker may give an opinion on
-    /// (each that could has given one, or left): the coordinator must compute them.
+    /// Checked jobs waiting in the queue that the connected workers may not take (each
+    /// that could run it has computed or held it): the coordinator must compute them.
+    /// None while no connected worker could run them at all (the farm is empty).
     pub fn stranded_checks(&self) -> Vec<JobKey> {
         self.pending
             .iter()
             .filter(|k| {
-                self.jobs
-                    .get(k)
-                    .and_then(|e| e.check.as_ref())
-                    .is_some_and(|c| !c.opinions.is_empty())
-                    && !self.another_worker_for(**k)
+                self.is_checked(**k) && self.runnable_here(**k) && !self.another_worker_for(**k)
             })
             .copied()
             .collect()
+    }
+
+    /// Can some connected worker run job `key`'s campaign?
+    fn runnable_here(&self, key: JobKey) -> bool {
+        self.campaigns
+            .get(&key.campaign)
+            .is_some_and(|c| self.workers.values().any(|s| s.serves.runs(&c.sim_version)))
     }
 }

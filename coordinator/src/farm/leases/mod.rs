@@ -595,8 +595,9 @@ impl LeaseTable {
             let Some(entry) = self.jobs.get_mut(&key) else {
                 continue;
             };
-            // A checked job goes to a worker that has not computed it yet.
-            if !runnable || entry.check.as_ref().is_some_and(|c| c.heard_from(id)) {
+            // A checked job goes to a worker that has neither computed nor held it (one
+            // told it was done elsewhere would skip it).
+            if !runnable || entry.check.as_ref().is_some_and(|c| c.knows(id)) {
                 skipped.push(key);
                 continue;
             }

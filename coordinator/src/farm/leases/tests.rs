@@ -585,3 +585,31 @@ fn sampling_takes_about_the_share_asked_and_none_at_zero() {
     let all = LeaseTable::new(LeaseConfig::default()).with_sample(1.0);
     assert!(keys.clone().all(|k| all.sampled(k)));
 }
+
+#[test]
+fn a_checked_job_never_returns_to_a_worker_that_held_it() {
+    let (mut q, now) = queue(1, 1000);
+    q.require_check(key(0), Check::sampled());
+    let a = q.lease(WorkerId(1), 1, now).unwrap().unwrap();
+    assert_eq!(a.len(), 1);
+    // Worker 2 would skip it after being told it was done by worker 1: it held it as a
+    // backup, so it may not take it back; and worker 1 computed it. Nobody can: the
+    // coordinator must.
+    q.jobs
+        .get_mut(&key(0))
+        .unwrap()
+        .check
+        .as_mut()
+        .unwrap()
+        .leased_to(WorkerId(2));
+    q.begin_report(WorkerId(1), key(0), a[0].attempt);
+    q.add_opinion(key(0), opinion(1, &[0.5, 0.25], a[0].attempt));
+    q.requeue_for_opinion(key(0));
+    assert!(q.lease(WorkerId(2), 1, now).unwrap().unwrap().is_empty());
+    assert!(!q.another_worker_for(key(0)));
+    assert_eq!(q.stranded_checks(), vec![key(0)]);
+    // A new worker may.
+    q.register(WorkerId(3), LeaseTable::session(SIM, 1, "c"), now);
+    assert!(q.another_worker_for(key(0)));
+    assert!(q.stranded_checks().is_empty());
+}
