@@ -14,8 +14,11 @@ use flapfarm_tests::zdt::zdt1;
 use tonic::Code;
 use tonic_health::pb::health_check_response::ServingStatus;
 
+/// A coordinator without checked jobs: these tests report results by hand and read them
+/// back at once, while a checked job's first result is only an opinion (that path is
+/// `tests/tests/verification.rs`'s).
 fn lone_coordinator() -> Farm {
-    Farm::start(0, None, None).expect("coordinator")
+    Farm::start_with_args(0, None, None, &["--verify-sample", "0"]).expect("coordinator")
 }
 
 /// Assert `result` is an error with `code` whose message mentions every one of `words`.
