@@ -83,7 +83,10 @@ class Coordinator(Proc):
     """``flapfarm coordinator`` on a free loopback port with its own SQLite store."""
 
     def __init__(self, db: Path, extra: Optional[List[str]] = None, timeout_s: float = 60.0) -> None:
-        args = [flapfarm_bin(), "coordinator", "--listen", "127.0.0.1:0", "--db", str(db)]
+        # No checked jobs: an external problem served by one worker cannot be checked
+        # (the coordinator does not compute external problems; docs/security.md).
+        args = [flapfarm_bin(), "coordinator", "--listen", "127.0.0.1:0", "--db", str(db),
+                "--verify-sample", "0"]
         super().__init__(args + (extra or []), "coordinator")
         self.addr = self._ready(timeout_s)
 
