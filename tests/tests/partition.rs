@@ -104,36 +104,27 @@ impl Link {
 
     /// Cut the link: the workers' end goes down.
     fn cut(&self) {
-        sh(
-            "ip",
-            &[
-                "netns",
-                "exec",
-                &self.ns,
-                "ip",
-                "link",
-                "set",
-                &self.ns_if,
-                "down",
-            ],
-        );
+        self.set_workers_end("down");
     }
 
     /// Heal it.
     fn heal(&self) {
-        sh(
+        self.set_workers_end("up");
+    }
+
+    /// Take the workers' end of the link `up` or `down`.
+    fn set_workers_end(&self, state: &str) {
+        let ns = [
+            "netns",
+            "exec",
+            &self.ns,
             "ip",
-            &[
-                "netns",
-                "exec",
-                &self.ns,
-                "ip",
-                "link",
-                "set",
-                &self.ns_if,
-                "up",
-            ],
-        );
+            "link",
+            "set",
+            &self.ns_if,
+            state,
+        ];
+        sh("ip", &ns);
     }
 
     /// A worker in the namespace dialling `coordinator`.
