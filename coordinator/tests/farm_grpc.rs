@@ -686,3 +686,333 @@ async fn bad_requests_get_clear_statuses_and_store_nothing() {
     );
     coord.stop().await;
 }
+
+// ---- the Work stream -------------------------------------------------------------
+
+type Outbox = tokio::sync::mpsc::Sender<v1::WorkerMessage>;
+type Inbox = tonic::Streaming<v1::CoordinatorMessage>;
+
+fn say(m: v1::worker_message::Message) -> v1::WorkerMessage {
+    v1::WorkerMessage { message: Some(m) }
+}
+
+/// Open a `Work` stream for worker `id`, granting `credit`, still holding `held`.
+async fn open_stream(
+    url: &str,
+    id: i64,
+    credit: u32,
+    held: Vec<v1::JobKey>,
+) -> Result<(Outbox, Inbox), tonic::Status> {
+    use v1::worker_message::Message as Out;
+    let (tx, rx) = tokio::sync::mpsc::channel(16);
+    tx.send(say(Out::Open(v1::WorkOpen {
+        worker_id: id,
+        credit,
+        held,
+    })))
+    .await
+    .unwrap();
+    let mut c = WorkerServiceClient::new(channel(url).await);
+    let answers = c
+        .work(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await?
+        .into_inner();
+    Ok((tx, answers))
+}
+
+/// The next message of a kind `pick` accepts, skipping the rest (the stream's news).
+async fn next<T>(
+    rx: &mut Inbox,
+    pick: impl Fn(v1::coordinator_message::Message) -> Option<T>,
+) -> Result<Option<T>, tonic::Status> {
+    loop {
+        let m = tokio::time::timeout(Duration::from_secs(30), rx.message())
+            .await
+            .expect("the coordinator answers within 30 s")?;
+        let Some(m) = m else { return Ok(None) };
+        if let Some(t) = m.message.and_then(&pick) {
+            return Ok(Some(t));
+        }
+    }
+}
+
+fn jobs_of(m: v1::coordinator_message::Message) -> Option<Vec<v1::Job>> {
+    match m {
+        v1::coordinator_message::Message::Jobs(b) => Some(b.jobs),
+        _ => None,
+    }
+}
+
+fn ack_of(m: v1::coordinator_message::Message) -> Option<v1::ResultAck> {
+    match m {
+        v1::coordinator_message::Message::Ack(a) => Some(a),
+        _ => None,
+    }
+}
+
+/// Poll `cond` on the farm's counters until it holds (bounded, so a bug fails the test).
+async fn until_stats(
+    farm: &Farm,
+    what: &str,
+    cond: impl Fn(&coordinator::farm::FarmStats) -> bool,
+) {
+    for _ in 0..3000 {
+        if cond(&farm.stats()) {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    panic!("timed out waiting for {what}: {:?}", farm.stats());
+}
+
+/// A worker on the `Work` stream: evaluates what is pushed, reports each batch and
+/// grants its credit back; drains when `stop` says so.
+async fn stream_worker(url: String, name: String, mut stop: watch::Receiver<bool>) -> u64 {
+    use v1::coordinator_message::Message as In;
+    use v1::worker_message::Message as Out;
+    let mut done = 0u64;
+    'outer: loop {
+        if *stop.borrow() {
+            return done;
+        }
+        let Ok(ch) = Channel::from_shared(url.clone()).unwrap().connect().await else {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        };
+        let Ok(reg) = WorkerServiceClient::new(ch)
+            .register(register_request(&name))
+            .await
+        else {
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            continue;
+        };
+        let id = reg.into_inner().worker_id;
+        let Ok((tx, mut rx)) = open_stream(&url, id, 50, Vec::new()).await else {
+            continue;
+        };
+        let mut seq = 0;
+        loop {
+            let m = tokio::select! {
+                m = rx.message() => m,
+                _ = stop.changed() => {
+                    let _ = tx.send(say(Out::Drain(true))).await;
+                    while let Ok(Some(m)) = rx.message().await {
+                        if let Some(In::Ack(a)) = m.message {
+                            done += u64::from(a.accepted);
+                        }
+                    }
+                    return done;
+                }
+            };
+            let Ok(Some(m)) = m else { continue 'outer };
+            match m.message {
+                Some(In::Jobs(b)) => {
+                    seq += 1;
+                    let n = u32::try_from(b.jobs.len()).unwrap();
+                    let results = b.jobs.iter().map(flapfarm_tests::load::evaluate).collect();
+                    let batch = v1::ResultBatch { seq, results };
+                    if tx.send(say(Out::Results(batch))).await.is_err()
+                        || tx.send(say(Out::Credit(n))).await.is_err()
+                    {
+                        continue 'outer;
+                    }
+                }
+                Some(In::Ack(a)) => done += u64::from(a.accepted),
+                _ => {}
+            }
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stream_workers_give_the_in_process_front() {
+    let dir = tempfile::tempdir().unwrap();
+    let expected = in_process_front(&dir).await;
+    let coord = Coordinator::start(&temp_db(&dir, "farm.db"), 2000).await;
+    let (stop_tx, stop) = watch::channel(false);
+    let workers: Vec<_> = (0..2)
+        .map(|i| {
+            tokio::spawn(stream_worker(
+                coord.url.clone(),
+                format!("s{i}"),
+                stop.clone(),
+            ))
+        })
+        .collect();
+    let mut c = CampaignServiceClient::new(channel(&coord.url).await);
+    let id = c
+        .submit_campaign(v1::SubmitCampaignRequest {
+            config_toml: CONFIG.into(),
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .campaign_id;
+    let mut watch = c
+        .watch_campaign(v1::WatchCampaignRequest { campaign_id: id })
+        .await
+        .unwrap()
+        .into_inner();
+    while watch.message().await.unwrap().is_some() {}
+    assert_eq!(farm_front(&coord.url, id).await, expected);
+    stop_tx.send(true).unwrap();
+    let mut total = 0;
+    for w in workers {
+        total += w.await.unwrap();
+    }
+    let stored = count(
+        &coord.url,
+        &format!(
+            "SELECT COUNT(*) FROM evaluations WHERE campaign_id = {id} AND worker_id IS NOT NULL"
+        ),
+    )
+    .await;
+    assert_eq!(
+        total as i64, stored,
+        "every acknowledged result is stored, once"
+    );
+    assert_eq!(coord.farm.stats().workers, 0, "both workers drained");
+    coord.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stream_pushes_up_to_its_credit_and_a_new_one_resumes_what_was_held() {
+    use v1::worker_message::Message as Out;
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coordinator::start_with(&temp_db(&dir, "farm.db"), 60_000, false).await;
+    let mut c = CampaignServiceClient::new(channel(&coord.url).await);
+    c.submit_campaign(v1::SubmitCampaignRequest {
+        config_toml: CONFIG.into(),
+    })
+    .await
+    .unwrap();
+    until_stats(&coord.farm, "the first generation queued", |s| {
+        s.pending == 24
+    })
+    .await;
+    let mut w = WorkerServiceClient::new(channel(&coord.url).await);
+    let id = w
+        .register(register_request("streamer"))
+        .await
+        .unwrap()
+        .into_inner()
+        .worker_id;
+
+    // Ten jobs of credit: ten jobs pushed, the rest stay queued.
+    let (tx, mut rx) = open_stream(&coord.url, id, 10, Vec::new()).await.unwrap();
+    let mut got = Vec::new();
+    while got.len() < 10 {
+        got.extend(next(&mut rx, jobs_of).await.unwrap().expect("jobs"));
+    }
+    assert_eq!(got.len(), 10);
+    until_stats(&coord.farm, "ten leased", |s| {
+        s.leased == 10 && s.pending == 14
+    })
+    .await;
+
+    // The stream breaks; a new one holds four of them: the other six are queued again.
+    drop((tx, rx));
+    let held: Vec<v1::JobKey> = got[..4].iter().map(|j| j.key.unwrap()).collect();
+    let (tx, mut rx) = open_stream(&coord.url, id, 0, held).await.unwrap();
+    until_stats(&coord.farm, "six returned", |s| {
+        s.leased == 4 && s.pending == 20
+    })
+    .await;
+    let results = got[..4]
+        .iter()
+        .map(flapfarm_tests::load::evaluate)
+        .collect();
+    tx.send(say(Out::Results(v1::ResultBatch { seq: 7, results })))
+        .await
+        .unwrap();
+    let ack = next(&mut rx, ack_of).await.unwrap().expect("an ack");
+    assert_eq!(
+        (ack.seq, ack.accepted, ack.duplicates),
+        (7, 4, 0),
+        "{ack:?}"
+    );
+    assert!(ack.rejected.is_empty(), "{ack:?}");
+    // A job it no longer holds is refused, and the same four again are duplicates.
+    let mut again: Vec<v1::JobResult> = got[..5]
+        .iter()
+        .map(flapfarm_tests::load::evaluate)
+        .collect();
+    again.rotate_left(4);
+    tx.send(say(Out::Results(v1::ResultBatch {
+        seq: 8,
+        results: again,
+    })))
+    .await
+    .unwrap();
+    let ack = next(&mut rx, ack_of).await.unwrap().expect("an ack");
+    assert_eq!(
+        (ack.seq, ack.accepted, ack.duplicates, ack.rejected.len()),
+        (8, 0, 4, 1),
+        "{ack:?}"
+    );
+
+    // Only the newest stream pushes: the older one, given credit, ends instead.
+    let (newer_tx, _newer_rx) = open_stream(&coord.url, id, 0, Vec::new()).await.unwrap();
+    tx.send(say(Out::Credit(5))).await.unwrap();
+    assert!(
+        next(&mut rx, jobs_of).await.unwrap().is_none(),
+        "a superseded stream pushes nothing and ends"
+    );
+    until_stats(&coord.farm, "nothing leased", |s| s.leased == 0).await;
+    drop(newer_tx);
+    coord.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn malformed_streams_get_clear_statuses() {
+    use v1::worker_message::Message as Out;
+    let dir = tempfile::tempdir().unwrap();
+    let coord = Coordinator::start(&temp_db(&dir, "farm.db"), 5000).await;
+    let status = |r: Result<Option<Vec<v1::Job>>, tonic::Status>| r.expect_err("refused");
+
+    let unknown = open_stream(&coord.url, 4242, 1, Vec::new()).await;
+    let s = match unknown {
+        Err(s) => s,
+        Ok((_tx, mut rx)) => status(next(&mut rx, jobs_of).await),
+    };
+    assert_eq!(s.code(), Code::NotFound, "{s:?}");
+    assert!(s.message().contains("4242"), "{s:?}");
+
+    let mut w = WorkerServiceClient::new(channel(&coord.url).await);
+    let id = w
+        .register(register_request("bad"))
+        .await
+        .unwrap()
+        .into_inner()
+        .worker_id;
+    for (what, m) in [
+        (
+            "open twice",
+            Out::Open(v1::WorkOpen {
+                worker_id: id,
+                credit: 0,
+                held: Vec::new(),
+            }),
+        ),
+        ("credit beyond the bound", Out::Credit(u32::MAX)),
+    ] {
+        let (tx, mut rx) = open_stream(&coord.url, id, 0, Vec::new()).await.unwrap();
+        tx.send(say(m)).await.unwrap();
+        let s = status(next(&mut rx, jobs_of).await);
+        assert_eq!(s.code(), Code::InvalidArgument, "{what}: {s:?}");
+    }
+    // A stream that does not begin with `open`.
+    let (tx, rx) = tokio::sync::mpsc::channel(4);
+    tx.send(say(Out::Credit(3))).await.unwrap();
+    let mut c = WorkerServiceClient::new(channel(&coord.url).await);
+    let s = match c
+        .work(tokio_stream::wrappers::ReceiverStream::new(rx))
+        .await
+    {
+        Err(s) => s,
+        Ok(r) => status(next(&mut r.into_inner(), jobs_of).await),
+    };
+    assert_eq!(s.code(), Code::InvalidArgument, "{s:?}");
+    assert!(s.message().contains("open"), "{s:?}");
+    coord.stop().await;
+}

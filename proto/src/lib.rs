@@ -23,6 +23,6 @@ pub const FILE_DESCRIPTOR_SET: &[u8] = tonic::include_file_descriptor_set!("flap
 
 /// Version of the worker/coordinator protocol; a mismatch at registration is refused
 /// with `FAILED_PRECONDITION`.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 pub use convert::ConvertError;

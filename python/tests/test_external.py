@@ -20,6 +20,7 @@ import flapfarm
 from conftest import zdt1_config
 from farm import REPO, Coordinator, python_worker, rust_worker, wait_until
 from flapfarm.v1 import worker_pb2, worker_pb2_grpc
+from flapfarm.worker import PROTOCOL_VERSION
 
 WORKER_SCRIPT = REPO / "python" / "examples" / "zdt1_worker.py"
 POP, GENERATIONS, SEED = 16, 10, 7
@@ -145,7 +146,7 @@ def test_registration_declares_checked_problem_names(coordinator: Coordinator) -
     stub = worker_pb2_grpc.WorkerServiceStub(grpc.insecure_channel(coordinator.addr))
     with pytest.raises(grpc.RpcError) as err:
         stub.Register(worker_pb2.RegisterRequest(
-            protocol_version=1, sim_version="python/test", capacity=1, problems=["not a name"]))
+            protocol_version=PROTOCOL_VERSION, sim_version="python/test", capacity=1, problems=["not a name"]))
     assert err.value.code() is grpc.StatusCode.INVALID_ARGUMENT and "not a name" in err.value.details()
 
 

@@ -126,6 +126,26 @@ fn with_token<T>(msg: T, tok: Option<&str>) -> Request<T> {
     r
 }
 
+/// Open a `Work` stream for an unknown worker: the status of the call, or of the
+/// stream's first answer once the call is let through.
+async fn work_stream_code(w: &mut WorkerServiceClient<Channel>, tok: Option<&str>) -> Code {
+    let open = v1::WorkerMessage {
+        message: Some(v1::worker_message::Message::Open(v1::WorkOpen {
+            worker_id: 987_654,
+            credit: 1,
+            held: Vec::new(),
+        })),
+    };
+    let outbound = tokio_stream::iter(vec![open]);
+    match w.work(with_token(outbound, tok)).await {
+        Err(s) => s.code(),
+        Ok(r) => match r.into_inner().message().await {
+            Err(s) => s.code(),
+            Ok(_) => Code::Ok,
+        },
+    }
+}
+
 /// Row counts of every table a call could write.
 fn rows(db: &str) -> Vec<(String, i64)> {
     [
@@ -205,6 +225,7 @@ async fn call_every_rpc(ch: &Channel, tok: Option<&str>) -> Vec<(&'static str, C
                 .map(drop),
         ),
     ));
+    out.push(("WorkerService/Work", work_stream_code(&mut w, tok).await));
     out.push((
         "WorkerService/Drain",
         code(

@@ -85,9 +85,6 @@ pub(crate) struct Shared {
     pub epoch: AtomicU64,
     /// Leaving: do not start queued jobs.
     pub stopping: AtomicBool,
-    /// Signalled by the leaser when the coordinator's queue has drained (a generation's
-    /// last jobs are out): the reporter sends what it holds at once.
-    pub flush_now: Notify,
     /// Jobs evaluated.
     pub evaluated: AtomicU64,
     /// Of those, results that are failures.
@@ -137,7 +134,6 @@ impl Shared {
             results_ready: Notify::new(),
             epoch: AtomicU64::new(0),
             stopping: AtomicBool::new(false),
-            flush_now: Notify::new(),
             evaluated: AtomicU64::new(0),
             failed: AtomicU64::new(0),
             skipped: AtomicU64::new(0),

@@ -2,31 +2,14 @@
 //! batches, heartbeat, reconnect, drain. See the crate docs for the behaviour as a
 //! whole; this module is the mechanics.
 //!
-//! # Tasks of one registration ("session")
-//!
-//! * the **leaser** (a tokio task) keeps `capacity + max_jobs` jobs leased and not yet
-//!   done, so the next lease is there before the threads run dry, and sizes each lease
-//!   to ~`lease_target_ms` of work per thread;
-//! * the **heartbeat** (a tokio task) calls Heartbeat every `heartbeat_interval_ms`;
-//! * the **reporter** (the session's own future) collects finished chunks from the
-//!   pool and sends a Report when `report_batch_max` results wait, when the oldest has
-//!   waited `report_flush_ms`, at once when every leased job is done (so the end of a
-//!   generation is not held up by the flush interval), and at once when a Lease answer
-//!   says the coordinator's queue has drained (`queue_drained`: the generation's last
-//!   jobs are out, so the results held are stored while those run and only the last
-//!   few are left to store when they finish).
-//!
-//! Calls that fail with a transient status (UNAVAILABLE, DEADLINE_EXCEEDED, ...) are
-//! retried under the same worker id with backoff — the tonic channel reconnects by
-//! itself — so a network blip loses nothing. NOT_FOUND (the coordinator does not know
-//! this id: it restarted or expired us) ends the session: its queued jobs and unsent
-//! results are dropped (the coordinator re-queues those jobs) and the worker registers
-//! again. Any other unexpected status also ends the session, after a best-effort Drain
-//! so its leases return at once.
+//! Registration is retried with backoff until the coordinator answers; each
+//! registration then runs as a session on the coordinator's `Work` stream (see the
+//! `session` module: credit, pushed jobs, batched reports, heartbeats, reconnects,
+//! leaving). A session lost to NOT_FOUND (the coordinator restarted or expired us)
+//! registers again; a refusal ends the worker.
 
 use std::convert::Infallible;
 use std::future::Future;
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
@@ -34,20 +17,19 @@ use flapfarm_proto::v1::{self, worker_service_client::WorkerServiceClient};
 use flapfarm_rpc::security::{ClientSecurity, TokenInterceptor};
 use flapfarm_rpc::telemetry::{self, Readiness};
 use tokio::sync::watch;
-use tokio::task::JoinHandle;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 use tonic::{Code, Request};
 use tracing::{debug, error, info, warn};
 
 use crate::config::WorkerConfig;
-use crate::pool::{self, Done, Pool, Shared, Submitter};
+use crate::pool::{Pool, Shared};
+use crate::session::Session;
 use crate::{Error, Result};
-use eval::wire::SimVersionMemo;
 use flapfarm_rpc::Backoff;
 
 /// The coordinator client: the channel (TLS for `https://`) with the token attached.
-type Client = WorkerServiceClient<InterceptedService<Channel, TokenInterceptor>>;
+pub(crate) type Client = WorkerServiceClient<InterceptedService<Channel, TokenInterceptor>>;
 
 /// Largest gRPC message the worker sends or accepts, bytes.
 /// Timeout of a Register, Report, Heartbeat or Drain call (a Lease gets its wait on top).
@@ -198,7 +180,7 @@ pub async fn run(config: WorkerConfig, shutdown: impl Future<Output = ()>) -> Re
 }
 
 /// How a session ended.
-enum Ending {
+pub(crate) enum Ending {
     /// Leave the farm: shutdown requested, drain asked, or a fatal refusal.
     Leave(Result<()>),
     /// The coordinator does not know us: register again.
@@ -207,21 +189,12 @@ enum Ending {
     Reset(String),
 }
 
-struct Worker<'a> {
-    config: &'a WorkerConfig,
-    client: Client,
-    pool: &'a Pool,
+pub(crate) struct Worker<'a> {
+    pub(crate) config: &'a WorkerConfig,
+    pub(crate) client: Client,
+    pub(crate) pool: &'a Pool,
     leave_rx: watch::Receiver<bool>,
     readiness: Readiness,
-}
-
-/// One registration's state.
-struct Session {
-    worker_id: i64,
-    epoch: u64,
-    heartbeat: Duration,
-    batch: Vec<v1::JobResult>,
-    oldest: Option<Instant>,
 }
 
 impl Worker<'_> {
@@ -229,7 +202,7 @@ impl Worker<'_> {
         *self.leave_rx.borrow()
     }
 
-    fn wait_leave(&self) -> impl Future<Output = ()> + use<> {
+    pub(crate) fn wait_leave(&self) -> impl Future<Output = ()> + use<> {
         let mut rx = self.leave_rx.clone();
         async move {
             // An Err means the sender is gone, which only happens at the very end.
@@ -275,15 +248,11 @@ impl Worker<'_> {
                         "registered with {}",
                         self.config.coordinator_url
                     );
-                    let session = Session {
-                        worker_id: resp.worker_id,
+                    let session = Session::new(
+                        resp.worker_id,
                         epoch,
-                        heartbeat: Duration::from_millis(u64::from(
-                            resp.heartbeat_interval_ms.max(10),
-                        )),
-                        batch: Vec::new(),
-                        oldest: None,
-                    };
+                        Duration::from_millis(u64::from(resp.heartbeat_interval_ms.max(10))),
+                    );
                     self.readiness.set(true);
                     let ending = self.session(session).await;
                     self.readiness.set(false);
@@ -323,495 +292,6 @@ impl Worker<'_> {
             }
         }
     }
-
-    /// Run one registration until it ends.
-    async fn session(&mut self, mut s: Session) -> Ending {
-        let shared = self.pool.shared.clone();
-        let mut leaser: JoinHandle<Ending> = tokio::spawn(lease_loop(
-            LeaseCtx {
-                client: self.client.clone(),
-                worker_id: s.worker_id,
-                epoch: s.epoch,
-                config: self.config.clone(),
-                shared: shared.clone(),
-            },
-            self.pool.submitter(),
-        ));
-        let mut heart: JoinHandle<Ending> = tokio::spawn(heartbeat_loop(
-            self.client.clone(),
-            s.worker_id,
-            s.heartbeat,
-        ));
-        let (mut leaser_done, mut heart_done) = (false, false);
-        let ending = loop {
-            let flush_at = s.oldest.map(|t| t + self.config.flush_interval());
-            let leave = self.wait_leave();
-            tokio::select! {
-                biased;
-                () = leave => break Ending::Leave(Ok(())),
-                r = &mut leaser, if !leaser_done => {
-                    leaser_done = true;
-                    break joined(r, "lease task");
-                }
-                r = &mut heart, if !heart_done => {
-                    heart_done = true;
-                    break joined(r, "heartbeat task");
-                }
-                () = shared.results_ready.notified() => {
-                    self.collect(&mut s, false);
-                    if s.batch.is_empty() {
-                        // Nothing of this registration's (stale chunks only): the next
-                        // result must wake us again.
-                        self.collect(&mut s, true);
-                    }
-                    let idle = shared.in_flight.load(Ordering::Acquire) == 0;
-                    let due = s.batch.len() >= self.config.report_batch_max
-                        || (idle && !s.batch.is_empty());
-                    if due && let Err(e) = self.flush(&mut s, None).await {
-                        break e;
-                    }
-                }
-                () = sleep_until_opt(flush_at) => {
-                    if let Err(e) = self.flush(&mut s, None).await {
-                        break e;
-                    }
-                }
-                // The generation's last jobs are out: what is held now is stored while
-                // the last jobs run, not after them.
-                () = shared.flush_now.notified() => {
-                    if let Err(e) = self.flush(&mut s, None).await {
-                        break e;
-                    }
-                }
-            }
-        };
-        // Stop both and wait until they are gone (they hold a queue handle and a client).
-        if !leaser_done {
-            leaser.abort();
-            let _ = leaser.await;
-        }
-        if !heart_done {
-            heart.abort();
-            let _ = heart.await;
-        }
-        match ending {
-            Ending::Leave(result) => {
-                self.leave(&mut s).await;
-                Ending::Leave(result)
-            }
-            Ending::Lost(why) => {
-                self.abandon(&mut s);
-                Ending::Lost(why)
-            }
-            Ending::Reset(why) => {
-                self.abandon(&mut s);
-                let deadline = Instant::now() + Duration::from_secs(2);
-                self.drain(&s, deadline).await;
-                Ending::Reset(why)
-            }
-        }
-    }
-
-    /// Take the finished chunks from the pool's done list (`reporting`: all of them are
-    /// about to be sent).
-    fn collect(&self, s: &mut Session, reporting: bool) {
-        for d in self.pool.shared.take_done(reporting) {
-            self.accept(s, d);
-        }
-    }
-
-    /// Keep a finished chunk's results if they belong to this registration.
-    fn accept(&self, s: &mut Session, d: Done) {
-        let shared = &self.pool.shared;
-        if d.epoch == s.epoch {
-            if s.oldest.is_none() && !d.results.is_empty() {
-                s.oldest = Some(Instant::now());
-            }
-            s.batch.extend(d.results);
-        } else {
-            shared
-                .dropped
-                .fetch_add(d.results.len() as u64, Ordering::Relaxed);
-        }
-    }
-
-    /// Drop this registration's queued jobs and unsent results.
-    fn abandon(&self, s: &mut Session) {
-        let shared = &self.pool.shared;
-        // Chunks still queued under this epoch are discarded by the threads.
-        shared.epoch.fetch_add(1, Ordering::Relaxed);
-        shared
-            .dropped
-            .fetch_add(s.batch.len() as u64, Ordering::Relaxed);
-        s.batch.clear();
-        s.oldest = None;
-    }
-
-    /// Leaving: skip jobs not started, wait for the running ones, report them, Drain.
-    async fn leave(&mut self, s: &mut Session) {
-        let shared = self.pool.shared.clone();
-        shared.stopping.store(true, Ordering::Relaxed);
-        loop {
-            self.collect(s, false);
-            if shared.in_flight.load(Ordering::Acquire) == 0 {
-                self.collect(s, false);
-                break;
-            }
-            // The last chunk wakes us; the timeout only bounds a missed wake-up.
-            let _ =
-                tokio::time::timeout(Duration::from_millis(50), shared.results_ready.notified())
-                    .await;
-        }
-        let deadline = Instant::now() + self.config.drain_timeout();
-        match self.flush(s, Some(deadline)).await {
-            Ok(()) => self.drain(s, deadline).await,
-            Err(Ending::Lost(why)) => {
-                info!("not draining: the coordinator no longer knows this worker ({why})");
-            }
-            Err(_) => self.drain(s, deadline).await,
-        }
-    }
-
-    /// Send the waiting results. Transient failures are retried under the same worker
-    /// id; with a `deadline` (leaving) the results are dropped once it passes.
-    async fn flush(&mut self, s: &mut Session, deadline: Option<Instant>) -> Result<(), Ending> {
-        self.collect(s, true);
-        s.oldest = None;
-        if s.batch.is_empty() {
-            return Ok(());
-        }
-        let results = std::mem::take(&mut s.batch);
-        let n = results.len() as u64;
-        let shared = self.pool.shared.clone();
-        let mut backoff = Backoff::new(self.config.backoff_initial_ms, self.config.backoff_max_ms);
-        let mut request = v1::ReportRequest {
-            worker_id: s.worker_id,
-            results,
-        };
-        loop {
-            let mut req = Request::new(request.clone());
-            req.set_timeout(CALL_TIMEOUT);
-            let mut client = self.client.clone();
-            let status = match client.report(req).await {
-                Ok(r) => {
-                    let r = r.into_inner();
-                    shared.cancel(&r.cancelled);
-                    shared.report_calls.fetch_add(1, Ordering::Relaxed);
-                    shared.reported.fetch_add(
-                        u64::from(r.accepted) + u64::from(r.duplicates),
-                        Ordering::Relaxed,
-                    );
-                    shared
-                        .rejected
-                        .fetch_add(r.rejected.len() as u64, Ordering::Relaxed);
-                    for why in &r.rejected {
-                        warn!(worker_id = s.worker_id, "result rejected: {why}");
-                    }
-                    debug!(
-                        results = n,
-                        accepted = r.accepted,
-                        duplicates = r.duplicates,
-                        "reported"
-                    );
-                    return Ok(());
-                }
-                Err(status) => status,
-            };
-            let lose = |shared: &Shared| {
-                shared.dropped.fetch_add(n, Ordering::Relaxed);
-            };
-            match status.code() {
-                Code::NotFound => {
-                    lose(&shared);
-                    return Err(Ending::Lost(format!("Report: {}", status.message())));
-                }
-                c if is_transient(c) => {
-                    let delay = backoff.next_delay();
-                    if let Some(d) = deadline {
-                        if Instant::now() + delay > d {
-                            lose(&shared);
-                            warn!(
-                                results = n,
-                                "coordinator unreachable while leaving; results dropped (their leases expire)"
-                            );
-                            return Err(Ending::Reset("report deadline passed".into()));
-                        }
-                        tokio::time::sleep(delay).await;
-                    } else {
-                        debug!(code = ?c, "report failed, retrying in {delay:?}: {}", status.message());
-                        tokio::select! {
-                            () = tokio::time::sleep(delay) => {}
-                            () = self.wait_leave() => {
-                                // Keep the results for the leaving flush.
-                                s.batch = std::mem::take(&mut request.results);
-                                return Err(Ending::Leave(Ok(())));
-                            }
-                        }
-                    }
-                }
-                c => {
-                    lose(&shared);
-                    error!(code = ?c, results = n, "report refused: {}", status.message());
-                    return Err(Ending::Reset(format!("Report: {status}")));
-                }
-            }
-        }
-    }
-
-    /// Call Drain, retrying transient failures until `deadline`.
-    async fn drain(&self, s: &Session, deadline: Instant) {
-        let mut backoff = Backoff::new(self.config.backoff_initial_ms, self.config.backoff_max_ms);
-        loop {
-            let mut req = Request::new(v1::DrainRequest {
-                worker_id: s.worker_id,
-            });
-            req.set_timeout(
-                CALL_TIMEOUT
-                    .min(deadline.saturating_duration_since(Instant::now()))
-                    .max(Duration::from_millis(10)),
-            );
-            let mut client = self.client.clone();
-            match client.drain(req).await {
-                Ok(r) => {
-                    info!(
-                        worker_id = s.worker_id,
-                        returned_leases = r.into_inner().returned_leases,
-                        "drained"
-                    );
-                    return;
-                }
-                Err(st) if is_transient(st.code()) => {
-                    let delay = backoff.next_delay();
-                    if Instant::now() + delay > deadline {
-                        warn!(
-                            "could not drain ({}); the coordinator will expire this worker's leases",
-                            st.message()
-                        );
-                        return;
-                    }
-                    tokio::time::sleep(delay).await;
-                }
-                Err(st) => {
-                    warn!(code = ?st.code(), "drain refused: {}", st.message());
-                    return;
-                }
-            }
-        }
-    }
-}
-
-/// What the lease task needs.
-struct LeaseCtx {
-    client: Client,
-    worker_id: i64,
-    epoch: u64,
-    config: WorkerConfig,
-    shared: Arc<Shared>,
-}
-
-/// Jobs to ask for in the next lease: ~`lease_target_ms` of work per thread.
-fn lease_size(config: &WorkerConfig, shared: &Shared) -> usize {
-    let cap = config.capacity;
-    let max = config.max_lease_jobs as usize;
-    let n = match shared.mean_job_ms() {
-        Some(ms) => (cap as f64 * config.lease_target_ms / ms).round() as usize,
-        None => cap * 4,
-    };
-    n.clamp(cap.min(max), max)
-}
-
-/// Lease slots taken from [`Shared::lease_slots`] for one Lease call: the slots of the
-/// jobs that arrive stay taken (the evaluation threads return them as the jobs finish),
-/// the rest go back when this is dropped.
-struct LeaseRoom<'a> {
-    shared: &'a Shared,
-    taken: usize,
-    held: usize,
-}
-
-impl LeaseRoom<'_> {
-    /// `jobs` of the taken slots now hold leased jobs.
-    fn hold(mut self, jobs: usize) {
-        self.held = jobs.min(self.taken);
-        if jobs > self.taken {
-            warn!(
-                jobs,
-                asked_at_most = self.taken,
-                "the coordinator leased more jobs than asked for"
-            );
-        }
-    }
-}
-
-impl Drop for LeaseRoom<'_> {
-    fn drop(&mut self) {
-        self.shared.lease_slots.add_permits(self.taken - self.held);
-    }
-}
-
-/// Wait until at most `capacity + max_jobs − 1` jobs are leased and not done, then take
-/// the slots for the next lease. `None` if the semaphore was closed.
-async fn wait_for_lease_room<'a>(
-    config: &WorkerConfig,
-    shared: &'a Shared,
-    max_jobs: usize,
-) -> Option<LeaseRoom<'a>> {
-    let window = pool::lease_window(config.capacity, config.max_lease_jobs as usize);
-    // Free slots ≥ window − (capacity + max_jobs − 1) ⇔ held ≤ capacity + max_jobs − 1.
-    let need = window
-        .saturating_sub(config.capacity + max_jobs - 1)
-        .max(max_jobs);
-    let permits = shared
-        .lease_slots
-        .acquire_many(u32::try_from(need).unwrap_or(u32::MAX))
-        .await
-        .ok()?;
-    permits.forget();
-    Some(LeaseRoom {
-        shared,
-        taken: need,
-        held: 0,
-    })
-}
-
-/// Keep `capacity + lease_size` jobs leased and not yet done; queue what arrives.
-async fn lease_loop(ctx: LeaseCtx, submitter: Submitter) -> Ending {
-    let LeaseCtx {
-        mut client,
-        worker_id,
-        epoch,
-        config,
-        shared,
-    } = ctx;
-    let mut backoff = Backoff::new(config.backoff_initial_ms, config.backoff_max_ms);
-    let mut versions = SimVersionMemo::default();
-    loop {
-        let max_jobs = lease_size(&config, &shared);
-        let Some(slots) = wait_for_lease_room(&config, &shared, max_jobs).await else {
-            return Ending::Leave(Ok(()));
-        };
-        let mut req = Request::new(v1::LeaseRequest {
-            worker_id,
-            max_jobs: u32::try_from(max_jobs).unwrap_or(u32::MAX),
-            wait_ms: config.lease_wait_ms,
-        });
-        req.set_timeout(CALL_TIMEOUT + Duration::from_millis(u64::from(config.lease_wait_ms)));
-        let asked = Instant::now();
-        match client.lease(req).await {
-            Ok(resp) => {
-                backoff.reset();
-                let resp = resp.into_inner();
-                shared.cancel(&resp.cancelled);
-                if resp.queue_drained {
-                    shared.flush_now.notify_one();
-                }
-                let jobs = resp.jobs;
-                shared.lease_calls.fetch_add(1, Ordering::Relaxed);
-                if jobs.is_empty() {
-                    // A coordinator that answers "nothing" at once must not make us spin
-                    // (an answer carrying only cancellations, or that the queue has just
-                    // drained, is news, not nothing).
-                    if resp.cancelled.is_empty()
-                        && !resp.queue_drained
-                        && asked.elapsed() < Duration::from_millis(10)
-                    {
-                        tokio::time::sleep(Duration::from_millis(10)).await;
-                    }
-                    continue;
-                }
-                for job in &jobs {
-                    // A task that cannot be decoded fails as a result; a decodable one
-                    // of another version is not run at all.
-                    if let Ok(mine) = versions.expected(job)
-                        && mine != job.sim_version
-                    {
-                        error!(key = ?job.key, "leased a job of sim_version {:?}, this worker runs {mine:?}: not running it; leaving", job.sim_version);
-                        return Ending::Leave(Err(Error::SimVersionMismatch {
-                            job: job.sim_version.clone(),
-                            worker: mine,
-                        }));
-                    }
-                }
-                shared
-                    .jobs_leased
-                    .fetch_add(jobs.len() as u64, Ordering::Relaxed);
-                shared.in_flight.fetch_add(jobs.len(), Ordering::AcqRel);
-                slots.hold(jobs.len());
-                submitter.submit(epoch, jobs);
-            }
-            Err(status) => match status.code() {
-                Code::NotFound => return Ending::Lost(format!("Lease: {}", status.message())),
-                Code::FailedPrecondition => {
-                    error!(
-                        "the coordinator refused this worker's leases: {}",
-                        status.message()
-                    );
-                    return Ending::Leave(Err(Error::Refused {
-                        call: "Lease",
-                        message: status.message().to_string(),
-                    }));
-                }
-                c if is_transient(c) => {
-                    let delay = backoff.next_delay();
-                    if backoff.attempts() == 1 || backoff.attempts().is_multiple_of(10) {
-                        warn!(code = ?c, "lease failed ({}); retrying in {delay:?}", status.message());
-                    }
-                    tokio::time::sleep(delay).await;
-                }
-                c => {
-                    error!(code = ?c, "lease refused: {}", status.message());
-                    return Ending::Reset(format!("Lease: {status}"));
-                }
-            },
-        }
-    }
-}
-
-/// Heartbeat every `period` until the coordinator asks us to drain or forgets us.
-async fn heartbeat_loop(mut client: Client, worker_id: i64, period: Duration) -> Ending {
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    tick.tick().await;
-    loop {
-        tick.tick().await;
-        let mut req = Request::new(v1::HeartbeatRequest { worker_id });
-        req.set_timeout(CALL_TIMEOUT.min(period * 4).max(Duration::from_secs(1)));
-        match client.heartbeat(req).await {
-            Ok(r) if r.get_ref().drain => {
-                info!("the coordinator asked this worker to drain");
-                return Ending::Leave(Ok(()));
-            }
-            Ok(_) => {}
-            Err(s) if s.code() == Code::NotFound => {
-                return Ending::Lost(format!("Heartbeat: {}", s.message()));
-            }
-            Err(s) => debug!(code = ?s.code(), "heartbeat failed: {}", s.message()),
-        }
-    }
-}
-
-fn joined(r: std::result::Result<Ending, tokio::task::JoinError>, what: &str) -> Ending {
-    r.unwrap_or_else(|e| Ending::Reset(format!("{what} ended: {e}")))
-}
-
-async fn sleep_until_opt(t: Option<Instant>) {
-    match t {
-        Some(t) => tokio::time::sleep_until(t.into()).await,
-        None => std::future::pending().await,
-    }
-}
-
-/// Statuses worth retrying under the same worker id.
-fn is_transient(c: Code) -> bool {
-    matches!(
-        c,
-        Code::Unavailable
-            | Code::DeadlineExceeded
-            | Code::Cancelled
-            | Code::ResourceExhausted
-            | Code::Aborted
-            | Code::Unknown
-    )
 }
 
 /// Statuses at registration that retrying cannot cure.

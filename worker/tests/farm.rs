@@ -145,7 +145,7 @@ async fn failed_precondition_at_lease_drains_and_is_an_error() {
     let (_stop, handle) = start(config(served.url(), 1));
     let err = finish(handle).await.expect_err("refused");
     assert!(
-        matches!(&err, Error::Refused { call: "Lease", message } if message.contains("no campaign")),
+        matches!(&err, Error::Refused { call: "Work", message } if message.contains("no campaign")),
         "{err:?}"
     );
     let s = fake.lock();

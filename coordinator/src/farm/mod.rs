@@ -4,13 +4,16 @@
 //! once, each as a task driving its [`CampaignDriver`] (the same generation loop as the
 //! in-process runner, so the two give the same fronts bit for bit). A generation's
 //! designs become jobs keyed by (campaign, generation, index) in one shared [`LeaseTable`];
-//! workers lease them in batches, report results, heartbeat, drain.
+//! each worker's `Work` stream is pushed jobs up to the credit it grants and carries its
+//! results and heartbeats back ([`stream`]); the unary Lease, Report, Heartbeat and
+//! Drain calls do the same one call at a time.
 //!
 //! # Layout
 //! | module | what it is for |
 //! | --- | --- |
 //! | [`leases`] | the lease table: jobs, leases, attempts, worker sessions; pure state with time passed in |
 //! | [`service`] | the tonic handlers of the worker, campaign and query services |
+//! | [`stream`] | a worker's `Work` stream: jobs pushed up to its credit, results and heartbeats back |
 //! | [`server`] | one gRPC server with the services, health and reflection, graceful shutdown |
 //! | [`transfers`] | the transfer service: bench results from bench-agents, stored exactly once |
 //! | [`rounds`] | a guided campaign's rig rounds: pick, submit, follow, refit, between generations |
@@ -62,6 +65,7 @@ pub mod metrics;
 pub mod rounds;
 pub mod server;
 pub mod service;
+pub mod stream;
 pub mod transfers;
 pub mod verify;
 
@@ -871,6 +875,14 @@ impl Farm {
         })
     }
 
+    /// Lease deadline of jobs leased now, milliseconds since the Unix epoch.
+    fn lease_deadline_unix_ms(&self) -> i64 {
+        let deadline = std::time::SystemTime::now() + self.inner.config.queue.lease_timeout;
+        deadline
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX))
+    }
+
     fn unknown_worker(id: WorkerId) -> Error {
         Error::NotFound {
             what: format!("worker {id} (not registered with this coordinator; register again)"),
@@ -911,12 +923,9 @@ impl Farm {
                 || now >= until
                 || *stopping.borrow()
             {
-                let deadline = std::time::SystemTime::now() + self.inner.config.queue.lease_timeout;
                 return Ok(v1::LeaseResponse {
                     jobs,
-                    lease_deadline_unix_ms: deadline
-                        .duration_since(std::time::UNIX_EPOCH)
-                        .map_or(0, |d| i64::try_from(d.as_millis()).unwrap_or(i64::MAX)),
+                    lease_deadline_unix_ms: self.lease_deadline_unix_ms(),
                     cancelled: cancelled.iter().map(|k| v1::JobKey::from(*k)).collect(),
                     queue_drained: drain.drained,
                 });

@@ -17,7 +17,7 @@ use flapfarm_proto::v1::campaign_service_server::CampaignService;
 use flapfarm_proto::v1::query_service_server::QueryService;
 use flapfarm_proto::v1::worker_service_server::WorkerService;
 use tokio_stream::Stream;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response, Status, Streaming};
 
 use flapfarm_rpc::telemetry::logged;
 
@@ -212,6 +212,21 @@ impl WorkerService for WorkerSvc {
         req: Request<v1::RegisterRequest>,
     ) -> Result<Response<v1::RegisterResponse>, Status> {
         logged(self.0.register(req.get_ref()).await.map_err(Status::from)).map(Response::new)
+    }
+
+    type WorkStream = WorkStream;
+
+    async fn work(
+        &self,
+        req: Request<Streaming<v1::WorkerMessage>>,
+    ) -> Result<Response<WorkStream>, Status> {
+        let inbound = req.into_inner();
+        let (out, rx) = tokio::sync::mpsc::channel(super::stream::OUTBOUND_BUFFER);
+        let farm = self.0.clone();
+        tokio::spawn(async move { farm.work(inbound, out).await });
+        Ok(Response::new(Box::pin(
+            tokio_stream::wrappers::ReceiverStream::new(rx),
+        )))
     }
 
     async fn lease(
@@ -475,6 +490,7 @@ fn omit_large_config(campaign: &mut v1::Campaign, budget: &mut usize) {
     }
 }
 
+type WorkStream = Pin<Box<dyn Stream<Item = Result<v1::CoordinatorMessage, Status>> + Send>>;
 type ProgressStream = Pin<Box<dyn Stream<Item = Result<v1::CampaignProgress, Status>> + Send>>;
 
 #[tonic::async_trait]

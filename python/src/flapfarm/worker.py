@@ -56,7 +56,7 @@ from flapfarm.v1 import worker_pb2, worker_pb2_grpc
 __all__ = ["Worker", "PROTOCOL_VERSION"]
 
 #: The worker protocol version this package speaks (the coordinator's must equal it).
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 #: What the worker calls its simulator version (only external problems are served, so
 #: the coordinator matches it by problem name, not by this).

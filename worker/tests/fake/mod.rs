@@ -6,16 +6,19 @@
 
 use std::collections::{HashMap, HashSet, VecDeque};
 use std::net::SocketAddr;
+use std::pin::Pin;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::Duration;
 
 use flapfarm_proto::v1::worker_service_server::{WorkerService, WorkerServiceServer};
 use flapfarm_proto::v1::{self, Job, JobKey, JobResult};
+use flapfarm_proto::v1::{coordinator_message::Message as Out, worker_message::Message as In};
 use tokio::net::TcpListener;
-use tokio::sync::{Notify, oneshot};
+use tokio::sync::{Notify, mpsc, oneshot};
 use tokio::task::JoinHandle;
-use tokio_stream::wrappers::TcpListenerStream;
-use tonic::{Request, Response, Status};
+use tokio_stream::wrappers::{ReceiverStream, TcpListenerStream};
+use tokio_stream::{Stream, StreamExt};
+use tonic::{Request, Response, Status, Streaming};
 
 /// A job key as a tuple.
 pub type Key = (i64, u32, u32);
@@ -88,6 +91,9 @@ impl State {
 pub struct Fake {
     pub state: Arc<Mutex<State>>,
     pub changed: Arc<Notify>,
+    /// Set when the server shuts down: its streams end (a graceful shutdown waits for
+    /// them), as a stopping coordinator's do.
+    pub closing: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl Fake {
@@ -168,30 +174,21 @@ impl WorkerService for Fake {
         // Long-poll, but briefly: the tests want quick answers.
         let polls = r.wait_ms.min(200) / 5 + 1;
         for _ in 0..polls {
-            {
+            let jobs = {
                 let mut s = self.lock();
                 Fake::known(&s, r.worker_id)?;
                 if let Some(m) = &s.refuse_lease {
                     return Err(Status::failed_precondition(m.clone()));
                 }
-                let n = (r.max_jobs as usize).min(s.queue.len());
-                if n > 0 {
-                    let jobs: Vec<Job> = s.queue.drain(..n).collect();
-                    for j in &jobs {
-                        s.leased.insert(key_of(j.key), (r.worker_id, j.clone()));
-                    }
-                    s.events.push(Event::Lease {
-                        worker: r.worker_id,
-                        jobs: n,
-                    });
-                    drop(s);
-                    self.changed.notify_waiters();
-                    return Ok(Response::new(v1::LeaseResponse {
-                        jobs,
-                        lease_deadline_unix_ms: 0,
-                        ..Default::default()
-                    }));
-                }
+                s.lease(r.worker_id, r.max_jobs as usize)
+            };
+            if !jobs.is_empty() {
+                self.changed.notify_waiters();
+                return Ok(Response::new(v1::LeaseResponse {
+                    jobs,
+                    lease_deadline_unix_ms: 0,
+                    ..Default::default()
+                }));
             }
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
@@ -203,30 +200,7 @@ impl WorkerService for Fake {
         request: Request<v1::ReportRequest>,
     ) -> Result<Response<v1::ReportResponse>, Status> {
         let r = request.into_inner();
-        let mut s = self.lock();
-        Fake::known(&s, r.worker_id)?;
-        let mut resp = v1::ReportResponse::default();
-        let n = r.results.len();
-        for res in r.results {
-            let k = key_of(res.key);
-            if s.results.contains_key(&k) {
-                resp.duplicates += 1;
-                s.duplicates += 1;
-            } else if s.leased.get(&k).is_some_and(|(w, _)| *w == r.worker_id) {
-                s.leased.remove(&k);
-                s.results.insert(k, res);
-                resp.accepted += 1;
-            } else {
-                resp.rejected
-                    .push(format!("{k:?} not leased to {}", r.worker_id));
-                s.rejected += 1;
-            }
-        }
-        s.events.push(Event::Report {
-            worker: r.worker_id,
-            results: n,
-        });
-        drop(s);
+        let resp = self.lock().report(r.worker_id, r.results)?;
         self.changed.notify_waiters();
         Ok(Response::new(resp))
     }
@@ -247,35 +221,186 @@ impl WorkerService for Fake {
         request: Request<v1::DrainRequest>,
     ) -> Result<Response<v1::DrainResponse>, Status> {
         let r = request.into_inner();
-        let mut s = self.lock();
-        Fake::known(&s, r.worker_id)?;
-        let mine: Vec<Key> = s
+        let returned = self.lock().drain(r.worker_id)?;
+        self.changed.notify_waiters();
+        Ok(Response::new(v1::DrainResponse {
+            returned_leases: returned as u32,
+        }))
+    }
+
+    type WorkStream = Pin<Box<dyn Stream<Item = Result<v1::CoordinatorMessage, Status>> + Send>>;
+
+    async fn work(
+        &self,
+        request: Request<Streaming<v1::WorkerMessage>>,
+    ) -> Result<Response<Self::WorkStream>, Status> {
+        let inbound = request.into_inner();
+        let (tx, rx) = mpsc::channel(16);
+        let fake = self.clone();
+        tokio::spawn(async move {
+            if let Err(status) = fake.serve_stream(inbound, &tx).await {
+                let _ = tx.send(Err(status)).await;
+            }
+        });
+        Ok(Response::new(Box::pin(ReceiverStream::new(rx))))
+    }
+}
+
+type Outbound = mpsc::Sender<Result<v1::CoordinatorMessage, Status>>;
+
+fn out(m: Out) -> Result<v1::CoordinatorMessage, Status> {
+    Ok(v1::CoordinatorMessage { message: Some(m) })
+}
+
+impl Fake {
+    /// A `Work` stream, the fake's way: push queued jobs up to the credit every 5 ms,
+    /// store results as Report does, honour the switches.
+    async fn serve_stream(
+        &self,
+        mut inbound: Streaming<v1::WorkerMessage>,
+        tx: &Outbound,
+    ) -> Result<(), Status> {
+        let Some(Ok(v1::WorkerMessage {
+            message: Some(In::Open(open)),
+        })) = inbound.next().await
+        else {
+            return Err(Status::invalid_argument("the first message must be open"));
+        };
+        let worker = open.worker_id;
+        let mut credit = open.credit as usize;
+        Fake::known(&self.lock(), worker)?;
+        let mut tick = tokio::time::interval(Duration::from_millis(5));
+        let mut drain_told = false;
+        loop {
+            tokio::select! {
+                m = inbound.next() => {
+                    let Some(Ok(m)) = m else { return Ok(()) };
+                    match m.message {
+                        Some(In::Credit(n)) => credit += n as usize,
+                        Some(In::Results(b)) => {
+                            let r = self.lock().report(worker, b.results)?;
+                            self.changed.notify_waiters();
+                            let ack = v1::ResultAck {
+                                seq: b.seq,
+                                accepted: r.accepted,
+                                duplicates: r.duplicates,
+                                rejected: r.rejected,
+                            };
+                            let _ = tx.send(out(Out::Ack(ack))).await;
+                        }
+                        Some(In::Heartbeat(_)) => self.lock().heartbeats += 1,
+                        Some(In::Drain(_)) => {
+                            let returned = self.lock().drain(worker)?;
+                            self.changed.notify_waiters();
+                            let d = v1::DrainResponse { returned_leases: returned as u32 };
+                            let _ = tx.send(out(Out::Drained(d))).await;
+                            return Ok(());
+                        }
+                        _ => return Err(Status::invalid_argument("unexpected message")),
+                    }
+                }
+                _ = tick.tick() => {}
+            }
+            if self.closing.load(std::sync::atomic::Ordering::Relaxed) {
+                return Ok(());
+            }
+            let (jobs, drain) = {
+                let mut s = self.lock();
+                Fake::known(&s, worker)?;
+                if let Some(m) = &s.refuse_lease {
+                    return Err(Status::failed_precondition(m.clone()));
+                }
+                (s.lease(worker, credit), s.ask_drain)
+            };
+            if drain && !drain_told {
+                drain_told = true;
+                let _ = tx.send(out(Out::DrainRequested(true))).await;
+            }
+            if !jobs.is_empty() {
+                credit -= jobs.len();
+                self.changed.notify_waiters();
+                let batch = v1::JobBatch {
+                    jobs,
+                    lease_deadline_unix_ms: 0,
+                };
+                if tx.send(out(Out::Jobs(batch))).await.is_err() {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
+
+impl State {
+    /// Lease up to `max` queued jobs to `worker`, as one Lease event.
+    fn lease(&mut self, worker: i64, max: usize) -> Vec<Job> {
+        let n = max.min(self.queue.len());
+        if n == 0 {
+            return Vec::new();
+        }
+        let jobs: Vec<Job> = self.queue.drain(..n).collect();
+        for j in &jobs {
+            self.leased.insert(key_of(j.key), (worker, j.clone()));
+        }
+        self.events.push(Event::Lease { worker, jobs: n });
+        jobs
+    }
+
+    /// Store results: accepted if leased to `worker`, duplicates if stored, else
+    /// rejected.
+    fn report(
+        &mut self,
+        worker: i64,
+        results: Vec<JobResult>,
+    ) -> Result<v1::ReportResponse, Status> {
+        Fake::known(self, worker)?;
+        let mut resp = v1::ReportResponse::default();
+        let n = results.len();
+        for res in results {
+            let k = key_of(res.key);
+            if self.results.contains_key(&k) {
+                resp.duplicates += 1;
+                self.duplicates += 1;
+            } else if self.leased.get(&k).is_some_and(|(w, _)| *w == worker) {
+                self.leased.remove(&k);
+                self.results.insert(k, res);
+                resp.accepted += 1;
+            } else {
+                resp.rejected.push(format!("{k:?} not leased to {worker}"));
+                self.rejected += 1;
+            }
+        }
+        self.events.push(Event::Report { worker, results: n });
+        Ok(resp)
+    }
+
+    /// The worker leaves: its leases go back to the queue. Returns how many.
+    fn drain(&mut self, worker: i64) -> Result<usize, Status> {
+        Fake::known(self, worker)?;
+        let mine: Vec<Key> = self
             .leased
             .iter()
-            .filter(|(_, (w, _))| *w == r.worker_id)
+            .filter(|(_, (w, _))| *w == worker)
             .map(|(k, _)| *k)
             .collect();
         for k in &mine {
-            if let Some((_, job)) = s.leased.remove(k) {
-                s.queue.push_back(job);
+            if let Some((_, job)) = self.leased.remove(k) {
+                self.queue.push_back(job);
             }
         }
-        s.workers.remove(&r.worker_id);
-        s.events.push(Event::Drain {
-            worker: r.worker_id,
+        self.workers.remove(&worker);
+        self.events.push(Event::Drain {
+            worker,
             returned: mine.len(),
         });
-        drop(s);
-        self.changed.notify_waiters();
-        Ok(Response::new(v1::DrainResponse {
-            returned_leases: mine.len() as u32,
-        }))
+        Ok(mine.len())
     }
 }
 
 /// A running fake server; dropping `stop` (or sending on it) shuts it down.
 pub struct Served {
     pub addr: SocketAddr,
+    closing: Arc<std::sync::atomic::AtomicBool>,
     pub stop: oneshot::Sender<()>,
     pub task: JoinHandle<()>,
 }
@@ -288,6 +413,8 @@ impl Served {
 
     /// Stop serving and wait until the listener is closed.
     pub async fn shut_down(self) {
+        self.closing
+            .store(true, std::sync::atomic::Ordering::Relaxed);
         let _ = self.stop.send(());
         let _ = self.task.await;
     }
@@ -298,6 +425,7 @@ pub async fn serve(fake: Fake, addr: &str) -> Served {
     let listener = TcpListener::bind(addr).await.expect("bind");
     let addr = listener.local_addr().expect("local addr");
     let (stop, rx) = oneshot::channel::<()>();
+    let closing = fake.closing.clone();
     let task = tokio::spawn(async move {
         tonic::transport::Server::builder()
             .add_service(WorkerServiceServer::new(fake))
@@ -307,7 +435,12 @@ pub async fn serve(fake: Fake, addr: &str) -> Served {
             .await
             .expect("fake coordinator serves");
     });
-    Served { addr, stop, task }
+    Served {
+        addr,
+        closing,
+        stop,
+        task,
+    }
 }
 
 /// ZDT1 jobs of `campaign`, indices `0..n`, with variables from a fixed LCG in [0, 1).

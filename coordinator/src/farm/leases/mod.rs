@@ -168,6 +168,9 @@ pub struct Session {
     /// Was the queue drained when it last asked for jobs? (See
     /// [`LeaseTable::note_drained`].)
     queue_was_drained: bool,
+    /// Streams opened by this session ([`LeaseTable::open_stream`]): only the newest
+    /// may push jobs.
+    streams: u64,
 }
 
 impl Session {
@@ -447,6 +450,7 @@ impl LeaseTable {
                 leases: HashSet::new(),
                 drain_requested: false,
                 cancelled: Vec::new(),
+                streams: 0,
                 ..session_template
             },
         );
@@ -466,7 +470,48 @@ impl LeaseTable {
             drain_requested: false,
             cancelled: Vec::new(),
             queue_was_drained: false,
+            streams: 0,
         }
+    }
+
+    /// Worker `id` opens a `Work` stream, still holding the jobs `held`: its other
+    /// leases (pushed on a stream that broke, perhaps never received) go to their backup
+    /// holder or back to the front of the queue, without counting as lost. Returns the
+    /// stream's token for [`LeaseTable::is_current_stream`], or `None` for an unknown
+    /// worker.
+    pub fn open_stream(
+        &mut self,
+        id: WorkerId,
+        held: &HashSet<JobKey>,
+        now: Instant,
+    ) -> Option<u64> {
+        let session = self.workers.get_mut(&id)?;
+        session.streams += 1;
+        session.last_seen = now;
+        let token = session.streams;
+        let lost: Vec<JobKey> = session
+            .leases
+            .iter()
+            .filter(|k| !held.contains(k))
+            .copied()
+            .collect();
+        for key in lost {
+            self.give_up_lease(id, key);
+        }
+        self.heartbeat(id, now);
+        Some(token)
+    }
+
+    /// Is `token` the newest stream of worker `id`? A stream superseded by a newer
+    /// one (its worker reconnected before this side noticed the old connection die)
+    /// must not push jobs into a connection nobody reads.
+    pub fn is_current_stream(&self, id: WorkerId, token: u64) -> bool {
+        self.workers.get(&id).is_some_and(|s| s.streams == token)
+    }
+
+    /// Whether the coordinator asked worker `id` to drain (`None`: unknown worker).
+    pub fn drain_requested(&self, id: WorkerId) -> Option<bool> {
+        self.workers.get(&id).map(|s| s.drain_requested)
     }
 
     /// Is nothing pending (a generation's last jobs are out), and is that news to
@@ -743,36 +788,49 @@ impl LeaseTable {
     /// backup holder, or back to the front of the queue without counting as lost.
     /// Returns how many were given up.
     pub fn drop_session(&mut self, id: WorkerId) -> usize {
-        let Some(s) = self.workers.remove(&id) else {
+        let Some(s) = self.workers.get(&id) else {
             return 0;
         };
-        let mut returned = 0;
-        for key in s.leases {
-            let Some(entry) = self.jobs.get_mut(&key) else {
-                continue;
-            };
-            if entry.backup.is_some_and(|b| b.worker == id) {
-                entry.backup = None;
-                continue;
-            }
-            if matches!(entry.state, JobState::Leased { worker, .. } if worker == id) {
-                returned += 1;
-                match entry.backup.take() {
-                    Some(b) => {
-                        entry.state = JobState::Leased {
-                            worker: b.worker,
-                            attempt: b.attempt,
-                            deadline: b.deadline,
-                        }
-                    }
-                    None => {
-                        entry.state = JobState::Pending;
-                        self.pending.push_front(key);
-                    }
+        let keys: Vec<JobKey> = s.leases.iter().copied().collect();
+        let returned = keys
+            .into_iter()
+            .filter(|key| self.give_up_lease(id, *key))
+            .count();
+        self.workers.remove(&id);
+        returned
+    }
+
+    /// Worker `id` gives up its lease of `key` (or its backup lease): the job stays
+    /// with its other holder, or goes back to the front of the queue without counting
+    /// as lost. Returns whether `id` was its primary holder.
+    fn give_up_lease(&mut self, id: WorkerId, key: JobKey) -> bool {
+        if let Some(s) = self.workers.get_mut(&id) {
+            s.leases.remove(&key);
+        }
+        let Some(entry) = self.jobs.get_mut(&key) else {
+            return false;
+        };
+        if entry.backup.is_some_and(|b| b.worker == id) {
+            entry.backup = None;
+            return false;
+        }
+        if !matches!(entry.state, JobState::Leased { worker, .. } if worker == id) {
+            return false;
+        }
+        match entry.backup.take() {
+            Some(b) => {
+                entry.state = JobState::Leased {
+                    worker: b.worker,
+                    attempt: b.attempt,
+                    deadline: b.deadline,
                 }
             }
+            None => {
+                entry.state = JobState::Pending;
+                self.pending.push_front(key);
+            }
         }
-        returned
+        true
     }
 
     /// Expire silent workers and overdue leases. A lost lease of a backed-up job leaves

@@ -198,3 +198,77 @@ class DrainResponse(_message.Message):
     RETURNED_LEASES_FIELD_NUMBER: _ClassVar[int]
     returned_leases: int
     def __init__(self, returned_leases: _Optional[int] = ...) -> None: ...
+
+class WorkerMessage(_message.Message):
+    __slots__ = ("open", "credit", "results", "heartbeat", "drain")
+    OPEN_FIELD_NUMBER: _ClassVar[int]
+    CREDIT_FIELD_NUMBER: _ClassVar[int]
+    RESULTS_FIELD_NUMBER: _ClassVar[int]
+    HEARTBEAT_FIELD_NUMBER: _ClassVar[int]
+    DRAIN_FIELD_NUMBER: _ClassVar[int]
+    open: WorkOpen
+    credit: int
+    results: ResultBatch
+    heartbeat: bool
+    drain: bool
+    def __init__(self, open: _Optional[_Union[WorkOpen, _Mapping]] = ..., credit: _Optional[int] = ..., results: _Optional[_Union[ResultBatch, _Mapping]] = ..., heartbeat: _Optional[bool] = ..., drain: _Optional[bool] = ...) -> None: ...
+
+class WorkOpen(_message.Message):
+    __slots__ = ("worker_id", "credit", "held")
+    WORKER_ID_FIELD_NUMBER: _ClassVar[int]
+    CREDIT_FIELD_NUMBER: _ClassVar[int]
+    HELD_FIELD_NUMBER: _ClassVar[int]
+    worker_id: int
+    credit: int
+    held: _containers.RepeatedCompositeFieldContainer[JobKey]
+    def __init__(self, worker_id: _Optional[int] = ..., credit: _Optional[int] = ..., held: _Optional[_Iterable[_Union[JobKey, _Mapping]]] = ...) -> None: ...
+
+class ResultBatch(_message.Message):
+    __slots__ = ("seq", "results")
+    SEQ_FIELD_NUMBER: _ClassVar[int]
+    RESULTS_FIELD_NUMBER: _ClassVar[int]
+    seq: int
+    results: _containers.RepeatedCompositeFieldContainer[JobResult]
+    def __init__(self, seq: _Optional[int] = ..., results: _Optional[_Iterable[_Union[JobResult, _Mapping]]] = ...) -> None: ...
+
+class CoordinatorMessage(_message.Message):
+    __slots__ = ("jobs", "ack", "cancelled", "queue_drained", "drain_requested", "drained")
+    JOBS_FIELD_NUMBER: _ClassVar[int]
+    ACK_FIELD_NUMBER: _ClassVar[int]
+    CANCELLED_FIELD_NUMBER: _ClassVar[int]
+    QUEUE_DRAINED_FIELD_NUMBER: _ClassVar[int]
+    DRAIN_REQUESTED_FIELD_NUMBER: _ClassVar[int]
+    DRAINED_FIELD_NUMBER: _ClassVar[int]
+    jobs: JobBatch
+    ack: ResultAck
+    cancelled: CancelledJobs
+    queue_drained: bool
+    drain_requested: bool
+    drained: DrainResponse
+    def __init__(self, jobs: _Optional[_Union[JobBatch, _Mapping]] = ..., ack: _Optional[_Union[ResultAck, _Mapping]] = ..., cancelled: _Optional[_Union[CancelledJobs, _Mapping]] = ..., queue_drained: _Optional[bool] = ..., drain_requested: _Optional[bool] = ..., drained: _Optional[_Union[DrainResponse, _Mapping]] = ...) -> None: ...
+
+class JobBatch(_message.Message):
+    __slots__ = ("jobs", "lease_deadline_unix_ms")
+    JOBS_FIELD_NUMBER: _ClassVar[int]
+    LEASE_DEADLINE_UNIX_MS_FIELD_NUMBER: _ClassVar[int]
+    jobs: _containers.RepeatedCompositeFieldContainer[Job]
+    lease_deadline_unix_ms: int
+    def __init__(self, jobs: _Optional[_Iterable[_Union[Job, _Mapping]]] = ..., lease_deadline_unix_ms: _Optional[int] = ...) -> None: ...
+
+class ResultAck(_message.Message):
+    __slots__ = ("seq", "accepted", "duplicates", "rejected")
+    SEQ_FIELD_NUMBER: _ClassVar[int]
+    ACCEPTED_FIELD_NUMBER: _ClassVar[int]
+    DUPLICATES_FIELD_NUMBER: _ClassVar[int]
+    REJECTED_FIELD_NUMBER: _ClassVar[int]
+    seq: int
+    accepted: int
+    duplicates: int
+    rejected: _containers.RepeatedScalarFieldContainer[str]
+    def __init__(self, seq: _Optional[int] = ..., accepted: _Optional[int] = ..., duplicates: _Optional[int] = ..., rejected: _Optional[_Iterable[str]] = ...) -> None: ...
+
+class CancelledJobs(_message.Message):
+    __slots__ = ("keys",)
+    KEYS_FIELD_NUMBER: _ClassVar[int]
+    keys: _containers.RepeatedCompositeFieldContainer[JobKey]
+    def __init__(self, keys: _Optional[_Iterable[_Union[JobKey, _Mapping]]] = ...) -> None: ...

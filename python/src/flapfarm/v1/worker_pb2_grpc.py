@@ -40,6 +40,11 @@ class WorkerServiceStub:
                 request_serializer=flapfarm_dot_v1_dot_worker__pb2.RegisterRequest.SerializeToString,
                 response_deserializer=flapfarm_dot_v1_dot_worker__pb2.RegisterResponse.FromString,
                 _registered_method=True)
+        self.Work = channel.stream_stream(
+                '/flapfarm.v1.WorkerService/Work',
+                request_serializer=flapfarm_dot_v1_dot_worker__pb2.WorkerMessage.SerializeToString,
+                response_deserializer=flapfarm_dot_v1_dot_worker__pb2.CoordinatorMessage.FromString,
+                _registered_method=True)
         self.Lease = channel.unary_unary(
                 '/flapfarm.v1.WorkerService/Lease',
                 request_serializer=flapfarm_dot_v1_dot_worker__pb2.LeaseRequest.SerializeToString,
@@ -69,6 +74,16 @@ class WorkerServiceServicer:
     def Register(self, request, context):
         """Register a worker. FAILED_PRECONDITION if its protocol version differs from the
         coordinator's; its simulator version is checked per campaign at lease time.
+        """
+        context.set_code(grpc.StatusCode.UNIMPLEMENTED)
+        context.set_details('Method not implemented!')
+        raise NotImplementedError('Method not implemented!')
+
+    def Work(self, request_iterator, context):
+        """A registered worker's session on one stream: the first message must be `open`.
+        NOT_FOUND if the coordinator does not know the worker id (register again),
+        PERMISSION_DENIED if it is quarantined, INVALID_ARGUMENT for a malformed message
+        (the stream ends; its leases stay until they expire or a new stream resumes them).
         """
         context.set_code(grpc.StatusCode.UNIMPLEMENTED)
         context.set_details('Method not implemented!')
@@ -109,6 +124,11 @@ def add_WorkerServiceServicer_to_server(servicer, server):
                     servicer.Register,
                     request_deserializer=flapfarm_dot_v1_dot_worker__pb2.RegisterRequest.FromString,
                     response_serializer=flapfarm_dot_v1_dot_worker__pb2.RegisterResponse.SerializeToString,
+            ),
+            'Work': grpc.stream_stream_rpc_method_handler(
+                    servicer.Work,
+                    request_deserializer=flapfarm_dot_v1_dot_worker__pb2.WorkerMessage.FromString,
+                    response_serializer=flapfarm_dot_v1_dot_worker__pb2.CoordinatorMessage.SerializeToString,
             ),
             'Lease': grpc.unary_unary_rpc_method_handler(
                     servicer.Lease,
@@ -159,6 +179,33 @@ class WorkerService:
             '/flapfarm.v1.WorkerService/Register',
             flapfarm_dot_v1_dot_worker__pb2.RegisterRequest.SerializeToString,
             flapfarm_dot_v1_dot_worker__pb2.RegisterResponse.FromString,
+            options,
+            channel_credentials,
+            insecure,
+            call_credentials,
+            compression,
+            wait_for_ready,
+            timeout,
+            metadata,
+            _registered_method=True)
+
+    @staticmethod
+    def Work(request_iterator,
+            target,
+            options=(),
+            channel_credentials=None,
+            call_credentials=None,
+            insecure=False,
+            compression=None,
+            wait_for_ready=None,
+            timeout=None,
+            metadata=None):
+        return grpc.experimental.stream_stream(
+            request_iterator,
+            target,
+            '/flapfarm.v1.WorkerService/Work',
+            flapfarm_dot_v1_dot_worker__pb2.WorkerMessage.SerializeToString,
+            flapfarm_dot_v1_dot_worker__pb2.CoordinatorMessage.FromString,
             options,
             channel_credentials,
             insecure,
