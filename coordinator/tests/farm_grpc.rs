@@ -951,14 +951,17 @@ async fn a_stream_pushes_up_to_its_credit_and_a_new_one_resumes_what_was_held() 
         "{ack:?}"
     );
 
-    // Only the newest stream pushes: the older one, given credit, ends instead.
-    let (newer_tx, _newer_rx) = open_stream(&coord.url, id, 0, Vec::new()).await.unwrap();
+    // Only the newest stream pushes: the older one, given credit, ends instead. (The
+    // newer one's first job shows its open was taken.)
+    let (newer_tx, mut newer_rx) = open_stream(&coord.url, id, 1, Vec::new()).await.unwrap();
+    let pushed = next(&mut newer_rx, jobs_of).await.unwrap().expect("a job");
+    assert_eq!(pushed.len(), 1);
     tx.send(say(Out::Credit(5))).await.unwrap();
     assert!(
         next(&mut rx, jobs_of).await.unwrap().is_none(),
         "a superseded stream pushes nothing and ends"
     );
-    until_stats(&coord.farm, "nothing leased", |s| s.leased == 0).await;
+    until_stats(&coord.farm, "one leased", |s| s.leased == 1).await;
     drop(newer_tx);
     coord.stop().await;
 }
