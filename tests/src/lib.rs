@@ -15,6 +15,8 @@
 //!   in-process baseline (`flapfarm run --in-process`);
 //! - [`load`]: simulated workers (tokio tasks with their own channels) and a monitor
 //!   of the coordinator's memory and health, for load tests;
+//! - [`netns`]: a network namespace for workers joined to this one by a veth pair or
+//!   by a user-space delay-and-loss link between two TUN devices, for partition tests;
 //! - [`campaigns`]: the campaign configs the tests run;
 //! - [`zdt`]: ZDT1 computed here, independently of the coordinator, for simulated
 //!   workers;
@@ -39,6 +41,7 @@ pub mod fake_agent;
 pub mod farm;
 pub mod http;
 pub mod load;
+pub mod netns;
 pub mod pgserver;
 pub mod pki;
 pub mod preload;
