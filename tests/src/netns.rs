@@ -194,6 +194,11 @@ impl Link {
 
     /// A worker of capacity 2 in the namespace dialling `coordinator`.
     pub fn worker(&self, coordinator: &str, name: &str) -> Result<Proc> {
+        self.worker_with_args(coordinator, name, &[])
+    }
+
+    /// [`Link::worker`] with more `flapfarm-worker` arguments.
+    pub fn worker_with_args(&self, coordinator: &str, name: &str, args: &[&str]) -> Result<Proc> {
         let w = worker_command();
         let mut cmd = Command::new("ip");
         cmd.args(["netns", "exec", &self.ns]);
@@ -201,6 +206,7 @@ impl Link {
         cmd.args(w.get_args());
         cmd.args(["--coordinator", coordinator, "--name", name]);
         cmd.args(["--capacity", "2", "--backoff-max-ms", "1000"]);
+        cmd.args(args);
         cmd.stdout(std::process::Stdio::null());
         Proc::spawn(format!("worker {name}"), cmd)
     }

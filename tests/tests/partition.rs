@@ -53,8 +53,9 @@ fn slow_lossy(k: u8) -> Link {
     let link = Link::emulated(k, Shape::rtt_20_ms_loss_1_percent(u64::from(k)))
         .expect("emulated link");
     let rtt = link.round_trip(5).expect("round trip");
+    // Above 20 ms by the time a loaded 2-core CI host takes to wake the emulator.
     assert!(
-        rtt >= Duration::from_millis(20) && rtt < Duration::from_millis(60),
+        rtt >= Duration::from_millis(20) && rtt < Duration::from_millis(100),
         "the emulated link's round trip is {rtt:?}, not 20 ms"
     );
     link
@@ -242,8 +243,9 @@ async fn wait_for_generation(clients: &mut Clients, id: i64, g: u64) {
 enum Path {
     /// Coordinator and workers in this namespace, on 127.0.0.1.
     Loopback,
-    /// Workers across an emulated link (index into the report's links).
-    Emulated(usize),
+    /// Workers across an emulated link (index into the report's links), with more
+    /// worker arguments.
+    Emulated(usize, &'static [&'static str]),
 }
 
 /// One campaign of `config` over `path` on 2 workers of capacity 2, each in a fresh
@@ -258,11 +260,12 @@ async fn timed_campaign(path: Path, links: &[Link], config: &str) -> f64 {
             farm = Farm::start(2, Some(2), Some(LEASE_TIMEOUT_MS)).expect("farm");
             farm.coordinator.url()
         }
-        Path::Emulated(i) => {
+        Path::Emulated(i, args) => {
             across = Across::new();
             coord = coordinator(&links[i], &across.db, &across.config, 0);
             for name in ["w0", "w1"] {
-                workers.push(links[i].worker(&coord.url(), name).expect("worker"));
+                let w = links[i].worker_with_args(&coord.url(), name, args);
+                workers.push(w.expect("worker"));
             }
             coord.url()
         }
@@ -342,8 +345,14 @@ async fn report_throughput() {
     ];
     let paths = [
         ("loopback (127.0.0.1)", Path::Loopback),
-        ("emulated link, 0 ms, 0 % loss", Path::Emulated(0)),
-        ("emulated link, 20 ms RTT, 1 % loss", Path::Emulated(1)),
+        ("emulated link, 0 ms, 0 % loss", Path::Emulated(0, &[])),
+        ("emulated link, 20 ms RTT, 1 % loss", Path::Emulated(1, &[])),
+        // Leases sized for a round trip of 20 ms rather than a LAN's (default 10 ms of
+        // work per thread): is the gap latency the workers sit out between leases?
+        (
+            "the same, workers `--lease-target-ms 50`",
+            Path::Emulated(1, &["--lease-target-ms", "50"]),
+        ),
     ];
     for (what, config, evals) in &campaigns {
         let mut walls = vec![Vec::new(); paths.len()];
