@@ -50,8 +50,8 @@ fn veth(k: u8) -> Link {
 /// An emulated link number `k` with the shape: 20 ms round trip, 1 % loss.
 fn slow_lossy(k: u8) -> Link {
     need_root();
-    let link = Link::emulated(k, Shape::rtt_20_ms_loss_1_percent(u64::from(k)))
-        .expect("emulated link");
+    let link =
+        Link::emulated(k, Shape::rtt_20_ms_loss_1_percent(u64::from(k))).expect("emulated link");
     let rtt = link.round_trip(5).expect("round trip");
     // Above 20 ms by the time a loaded 2-core CI host takes to wake the emulator.
     assert!(
@@ -276,7 +276,9 @@ async fn timed_campaign(path: Path, links: &[Link], config: &str) -> f64 {
     let mut clients = Clients::connect(&url).await.expect("connect");
     let started = Instant::now();
     let id = clients.submit(config).await.expect("submit").campaign_id;
-    let c = wait_until_done(&mut clients, id, TIMEOUT).await.expect("done");
+    let c = wait_until_done(&mut clients, id, TIMEOUT)
+        .await
+        .expect("done");
     let wall = started.elapsed().as_secs_f64();
     assert_eq!(
         c.status,
