@@ -333,7 +333,7 @@ async fn report_throughput() {
         let rtt = link.round_trip(5).expect("round trip");
         println!("emulated link {}: round trip {rtt:?}", link.ns_ip);
     }
-    let campaigns = [
+    let runs = [
         (
             format!("ZDT1, population 1,000, {gens} generations"),
             campaigns::zdt1("bench-link-zdt1", 1, 1000, gens),
@@ -356,7 +356,7 @@ async fn report_throughput() {
             Path::Emulated(1, &["--lease-target-ms", "50"]),
         ),
     ];
-    for (what, config, evals) in &campaigns {
+    for (what, config, evals) in &runs {
         let mut walls = vec![Vec::new(); paths.len()];
         for r in 0..repeats {
             for (p, (name, path)) in paths.iter().enumerate() {
