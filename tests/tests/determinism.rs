@@ -263,6 +263,16 @@ async fn the_coordinator_sigkilled_and_restarted_changes_nothing() {
         !coordinator_log.lines().any(|l| l.contains("ERROR")),
         "{coordinator_log}"
     );
+    // A worker still backing off when the campaign ended registers at its next try.
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    while std::time::Instant::now() < deadline
+        && !farm
+            .workers
+            .iter()
+            .all(|w| w.stderr_all().contains("registering again"))
+    {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     for w in &farm.workers {
         let log = w.stderr_all();
         assert!(log.contains("registering again"), "{}: {log}", w.name());

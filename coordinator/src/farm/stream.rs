@@ -197,7 +197,7 @@ impl Farm {
             }
             let jobs = if state.credit > 0 {
                 let max = usize::try_from(state.credit).unwrap_or(usize::MAX);
-                q.lease(worker, max, Instant::now())?.unwrap_or_default()
+                q.push(worker, max, Instant::now())?.unwrap_or_default()
             } else {
                 Vec::new()
             };

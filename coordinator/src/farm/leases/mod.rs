@@ -587,11 +587,27 @@ impl LeaseTable {
         max: usize,
         now: Instant,
     ) -> Result<Option<Vec<v1::Job>>> {
+        // Asking is a sign of life.
+        if let Some(session) = self.workers.get_mut(&id) {
+            session.last_seen = now;
+        }
+        self.push(id, max, now)
+    }
+
+    /// Lease up to `max` jobs to a worker that did not ask (its stream has credit), as
+    /// [`LeaseTable::lease`] does, but only to a worker heard from within two
+    /// heartbeat intervals (two thirds of the lease timeout): pushing is no sign of
+    /// life, and a worker cut off mid-stream must not be handed job after job that it
+    /// will never see, each lease lost in turn until the job is given up.
+    pub fn push(&mut self, id: WorkerId, max: usize, now: Instant) -> Result<Option<Vec<v1::Job>>> {
         let max = self.fair_share(max);
+        let fresh = self.config.lease_timeout * 2 / 3;
         let Some(session) = self.workers.get_mut(&id) else {
             return Ok(None);
         };
-        session.last_seen = now;
+        if now.saturating_duration_since(session.last_seen) > fresh {
+            return Ok(Some(Vec::new()));
+        }
         let serves = session.serves.clone();
         let idle = session.leases.is_empty();
         let deadline = now + self.config.lease_timeout;

@@ -613,3 +613,40 @@ fn a_checked_job_never_returns_to_a_worker_that_held_it() {
     assert!(q.another_worker_for(key(0)));
     assert!(q.stranded_checks().is_empty());
 }
+
+#[test]
+fn a_push_is_no_sign_of_life_and_goes_only_to_a_worker_heard_from_lately() {
+    let (mut q, now) = queue(6, 900);
+    // Heard from at registration: pushed to.
+    assert_eq!(q.push(WorkerId(1), 2, now).unwrap().unwrap().len(), 2);
+    // Silent past two heartbeat intervals (600 ms of 900): pushed nothing, and the
+    // pushes did not keep its session alive.
+    let later = now + Duration::from_millis(700);
+    assert!(q.push(WorkerId(1), 2, later).unwrap().unwrap().is_empty());
+    // A heartbeat makes a worker fresh again.
+    q.heartbeat(WorkerId(2), later);
+    assert_eq!(q.push(WorkerId(2), 2, later).unwrap().unwrap().len(), 2);
+    let (gone, _) = q.expire(now + Duration::from_millis(1000));
+    assert_eq!(gone, [WorkerId(1)]);
+}
+
+#[test]
+fn a_new_stream_keeps_the_jobs_it_holds_and_returns_the_rest() {
+    let (mut q, now) = queue(6, 1000);
+    let token = q.open_stream(WorkerId(1), &HashSet::new(), now).unwrap();
+    assert!(q.is_current_stream(WorkerId(1), token));
+    // Six pending, two workers: a fair share of three.
+    let got = q.push(WorkerId(1), 4, now).unwrap().unwrap();
+    assert_eq!(got.len(), 3);
+    assert_eq!(q.pending_len(), 3);
+    let held: HashSet<JobKey> = [key(0), key(1)].into();
+    let newer = q.open_stream(WorkerId(1), &held, now).unwrap();
+    assert!(!q.is_current_stream(WorkerId(1), token));
+    assert!(q.is_current_stream(WorkerId(1), newer));
+    assert_eq!((q.leased_len(), q.pending_len()), (2, 4));
+    // The returned job is at the front of the queue, leased next as attempt 2.
+    let again = q.push(WorkerId(2), 10, now).unwrap().unwrap();
+    assert_eq!(again[0].key.unwrap().index, 2, "{again:?}");
+    assert_eq!(again[0].attempt, 2, "{again:?}");
+    assert!(q.open_stream(WorkerId(9), &HashSet::new(), now).is_none());
+}
